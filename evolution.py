@@ -1,0 +1,336 @@
+"""Evolution with learning: the experiment of the paper (SPEC §8 inheritance, §9 evolution, §10 seeds).
+
+Start reading at `evolve`, the steady-state loop: select parents by tournament, make one offspring
+each, let every offspring learn its controller, remove the oldest. Then `make_offspring`, where the
+three inheritance methods differ, and `learn`, the per-robot Bayesian-optimisation loop that workers
+run. `Config` holds every number of the paper; `PRESETS` has the paper's and a quick one.
+"""
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import time
+from concurrent.futures import Executor, as_completed
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from controllers import episode_targets, n_control_calls
+from database import ResultsStore
+from genotype import (Genotype, develop, from_json, gene_ids, mutate, params_vector, random_genotype, to_json,
+                      tree_edit_distance)
+from gp import INHERITED_NOISE, BayesianOptimizer
+from simulation import PHYSICS, compile_robot, run_episode
+from terrains import TERRAINS
+
+CONTROLLERS = ("sine", "cpg")
+METHODS = ("none", "inherit", "reevaluate")
+
+# Kinds of sample a robot's learner holds (the `kind` column of the results store).
+OWN = "own"                  # evaluated by this robot: BO point, or the genotype's own controller
+REEVALUATED = "reevaluated"  # evaluated by this robot: one of the parent's 5 best, re-run (method reevaluate)
+INHERITED = "inherited"      # the parent's sample with the parent's value, a noisy prior (method inherit)
+
+
+# ### Configuration
+
+@dataclass(frozen=True)
+class Config:
+    """One run of the experiment. Every field is a command-line flag of reproduce.py."""
+    controller: str = field(default="sine", metadata={"help": "controller: sine or cpg (paper: both)"})
+    terrain: str = field(default="flat", metadata={"help": "terrain: flat, hills, rugged or steps (paper: all four)"})
+    method: str = field(default="none", metadata={"help": "inheritance: none, inherit or reevaluate (paper: all three)"})
+    seed: int = field(default=0, metadata={"help": "base seed; run I uses the streams of (seed, I)"})
+    run: int = field(default=0, metadata={"help": "repetition index (paper: 20 runs, 0..19)"})
+    population: int = field(default=200, metadata={"help": "population size (paper: 200)"})
+    offspring: int = field(default=20, metadata={"help": "offspring per generation (paper: 20)"})
+    generations: int = field(default=500, metadata={"help": "generations after the initial population (paper: 500)"})
+    budget: int = field(default=30, metadata={"help": "evaluations per robot (paper: 30)"})
+    duration: float = field(default=30.0, metadata={"help": "simulated seconds per evaluation (paper: 30)"})
+    tournament: int = field(default=5, metadata={"help": "tournament size (paper: 5)"})
+    reevaluated: int = field(default=5, metadata={"help": "parent's best samples re-run by method reevaluate (paper: 5)"})
+    physics: str = field(default="paper", metadata={"help": "integrator setting: paper = RK4 at 1 ms (SPEC)"})
+
+    def __post_init__(self):
+        choices = {"controller": CONTROLLERS, "terrain": TERRAINS, "method": METHODS, "physics": tuple(PHYSICS)}
+        for name, allowed in choices.items():
+            if getattr(self, name) not in allowed:
+                raise ValueError(f"--{name} {getattr(self, name)!r}: choose from {', '.join(allowed)}")
+        for name in ("population", "offspring", "budget", "tournament", "reevaluated"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"--{name} must be at least 1, not {getattr(self, name)}")
+        if self.generations < 0 or self.run < 0:
+            raise ValueError("--generations and --run must not be negative")
+        if not self.duration > 0 or not math.isfinite(self.duration):
+            raise ValueError(f"--duration must be a positive number of seconds, not {self.duration}")
+        if self.offspring > self.population:
+            raise ValueError(f"--offspring {self.offspring} exceeds --population {self.population}")
+        if self.method == "reevaluate" and self.budget < self.reevaluated:
+            raise ValueError(f"--budget {self.budget} is smaller than the {self.reevaluated} reevaluations")
+
+    @property
+    def evaluations(self) -> int:
+        """Own evaluations of a whole run: (population + generations · offspring) · budget."""
+        return (self.population + self.generations * self.offspring) * self.budget
+
+
+PAPER = Config()
+PRESETS = {
+    "paper": PAPER,  # SPEC §9: 306 000 evaluations per run
+    "quick": dataclasses.replace(PAPER, population=10, offspring=5, generations=4, budget=10, duration=6.0),
+}
+
+
+# ### Random streams (SPEC §10): one per (run seed, generation, index, purpose)
+
+SELECTION, BIRTH, LEARNING = 0, 1, 2
+
+
+def stream(config: Config, generation: int, index: int, purpose: int) -> np.random.Generator:
+    """The generator of one offspring's birth, one robot's learning, or one generation's selection."""
+    return np.random.default_rng([config.seed, config.run, generation, index, purpose])
+
+
+# ### Individuals and their samples
+
+@dataclass(frozen=True)
+class Sample:
+    x: np.ndarray  # (3·hinges,) controller parameters in [0, 1], in gene_ids order
+    fitness: float
+    kind: str      # OWN, REEVALUATED or INHERITED
+    failed: bool = False
+
+
+@dataclass(frozen=True)
+class Individual:
+    id: int
+    generation: int
+    parent: int | None
+    genotype: Genotype
+    fitness: float              # best own evaluation (SPEC §7); 0 without hinges
+    samples: tuple[Sample, ...]
+    parent_distance: int | None = None
+
+    @property
+    def own_samples(self) -> list[Sample]:
+        return [s for s in self.samples if s.kind != INHERITED]
+
+
+@dataclass(frozen=True)
+class LearningTask:
+    """Everything a worker needs to learn one robot's controller (picklable)."""
+    config: Config
+    id: int
+    generation: int
+    index: int
+    parent: int | None
+    genotype: Genotype
+    prior: tuple[Sample, ...] = ()      # registered with noise 2 before learning (method inherit)
+    first: tuple[np.ndarray, ...] = ()  # evaluated before BO takes over
+    first_kind: str = OWN
+    parent_distance: int | None = None
+
+
+@dataclass(frozen=True)
+class Learned:
+    individual: Individual
+    seconds: float             # wall time of the whole learning task
+    simulation_seconds: float  # of which inside run_episode
+
+
+# ### Learning one robot's controller (SPEC §7–8): runs in a worker
+
+def learn(task: LearningTask) -> Learned:
+    """Bayesian optimisation of one body's controller with a budget of `config.budget` evaluations."""
+    start = time.perf_counter()
+    config, genotype = task.config, task.genotype
+    body = develop(genotype)
+    samples, simulation_seconds = [], 0.0
+    if body.hinges:  # a body without hinges scores 0 and spends nothing (SPEC §3)
+        samples = list(task.prior)
+        robot = compile_robot(body.tree, config.terrain, config.physics)  # once per body, reset per episode
+        row_of_gene = {gene: row for row, gene in enumerate(gene_ids(genotype))}
+        rows = [row_of_gene[hinge.gene] for hinge in body.hinges]  # mirrored copies share their gene's row
+        n_calls = n_control_calls(config.duration)
+        bo = BayesianOptimizer(3 * len(row_of_gene), stream(config, task.generation, task.index, LEARNING))
+        for sample in task.prior:
+            bo.tell(sample.x, sample.fitness, noise=INHERITED_NOISE)
+        for i in range(config.budget):
+            x = task.first[i] if i < len(task.first) else bo.ask()
+            targets = episode_targets(config.controller, x.reshape(-1, 3)[rows], body, genotype.alternating, n_calls)
+            tick = time.perf_counter()
+            episode = run_episode(robot, targets, config.duration)
+            simulation_seconds += time.perf_counter() - tick
+            bo.tell(x, episode.fitness)
+            samples.append(Sample(x, episode.fitness, task.first_kind if i < len(task.first) else OWN, episode.failed))
+    own = [s.fitness for s in samples if s.kind != INHERITED]
+    individual = Individual(task.id, task.generation, task.parent, genotype, max(own, default=0.0),
+                            tuple(samples), task.parent_distance)
+    return Learned(individual, time.perf_counter() - start, simulation_seconds)
+
+
+# ### Making offspring (SPEC §5, §8): where the three methods differ
+
+def remap(x: np.ndarray, parent: Genotype, offspring: Genotype) -> np.ndarray:
+    """A parent's sample in the offspring's parameter space: removed hinges' parameters are dropped,
+    new hinges take the offspring genotype's values (SPEC §8)."""
+    parent_rows = {gene: row for row, gene in enumerate(gene_ids(parent))}
+    X, own = x.reshape(-1, 3), params_vector(offspring).reshape(-1, 3)  # (hinges, 3)
+    rows = [X[parent_rows[g]] if g in parent_rows else own[i] for i, g in enumerate(gene_ids(offspring))]
+    return np.concatenate(rows) if rows else np.empty(0)
+
+
+def initial_task(config: Config, index: int) -> LearningTask:
+    """Initial robots learn from scratch; evaluation 1 is their random genotype controller."""
+    genotype = random_genotype(stream(config, 0, index, BIRTH))
+    return LearningTask(config, index, 0, index, None, genotype, first=(params_vector(genotype),))
+
+
+def make_offspring(parent: Individual, config: Config, generation: int, index: int, id: int) -> LearningTask:
+    """Mutate the parent (controller, then body) and hand over its samples as the method says."""
+    genotype = mutate(parent.genotype, stream(config, generation, index, BIRTH))
+    task = LearningTask(config, id, generation, index, parent.id, genotype,
+                        first=(params_vector(genotype),),  # no inheritance: evaluation 1 = genotype's controller
+                        parent_distance=tree_edit_distance(parent.genotype, genotype))
+    own = parent.own_samples  # only the direct parent's own evaluations are inherited (nothing chained)
+    if not own:  # the parent had no hinges, so nothing to inherit: learn from scratch
+        return task
+    if config.method == "inherit":
+        prior = tuple(Sample(remap(s.x, parent.genotype, genotype), s.fitness, INHERITED, s.failed) for s in own)
+        return dataclasses.replace(task, prior=prior, first=())
+    if config.method == "reevaluate":
+        best = sorted(own, key=lambda s: -s.fitness)[:config.reevaluated]  # stable: earlier sample wins ties
+        return dataclasses.replace(task, first=tuple(remap(s.x, parent.genotype, genotype) for s in best),
+                                   first_kind=REEVALUATED)
+    return task
+
+
+# ### Selection and replacement (SPEC §9)
+
+def tournament(population: list[Individual], rng: np.random.Generator, size: int) -> Individual:
+    """`size` contestants drawn with replacement; the fittest wins (the first drawn among equals)."""
+    contestants = [population[i] for i in rng.integers(len(population), size=size)]
+    return max(contestants, key=lambda individual: individual.fitness)
+
+
+def survivors(individuals: list[Individual], n_removed: int) -> list[Individual]:
+    """Remove the `n_removed` oldest; among the same age the less fit go first."""
+    oldest_first = sorted(individuals, key=lambda i: (i.generation, i.fitness, i.id))
+    return sorted(oldest_first[n_removed:], key=lambda i: i.id)
+
+
+# ### The experiment
+
+def evolve(config: Config, store: ResultsStore, executor: Executor | None = None, log=print) -> list[Individual]:
+    """Run (or resume) one run of the experiment, committing to `store` as it goes; returns the last population."""
+    population, start = resume(store, config)
+    progress = Progress(config, store, log)
+    if population is None:  # generation 0: the initial random population, each robot learning
+        population = learn_all([initial_task(config, i) for i in range(config.population)], executor, store)
+        progress.generation_done(0, population)
+    for generation in range(start, config.generations + 1):
+        rng = stream(config, generation, 0, SELECTION)
+        parents = [tournament(population, rng, config.tournament) for _ in range(config.offspring)]
+        first_id = config.population + (generation - 1) * config.offspring
+        tasks = [make_offspring(p, config, generation, j, first_id + j) for j, p in enumerate(parents)]
+        offspring = learn_all(tasks, executor, store)
+        population = survivors(population + offspring, config.offspring)
+        progress.generation_done(generation, population)
+    return population
+
+
+def learn_all(tasks: list[LearningTask], executor: Executor | None, store: ResultsStore) -> list[Individual]:
+    """Learn every task (in parallel when an executor is given), storing each robot as soon as it is done.
+    Robots already in the store (from an interrupted run) are read back instead of learned again."""
+    done = {}
+    for task in tasks:
+        stored = load_individual(store, task.id)
+        if stored is not None:
+            assert to_json(stored.genotype) == to_json(task.genotype), f"stored individual {task.id} differs"
+            done[task.id] = stored
+    pending = sorted((t for t in tasks if t.id not in done), key=lambda t: -develop(t.genotype).n_modules)
+    if executor is None:
+        results = map(learn, pending)
+    else:  # largest bodies first, so that the last tasks to finish are short ones
+        results = (future.result() for future in as_completed([executor.submit(learn, t) for t in pending]))
+    for learned in results:
+        save_individual(store, learned)
+        done[learned.individual.id] = learned.individual
+    return [done[task.id] for task in tasks]
+
+
+# ### Storing and resuming
+
+def save_individual(store: ResultsStore, learned: Learned) -> None:
+    individual = learned.individual
+    row = {"id": individual.id, "generation": individual.generation, "parent": individual.parent,
+           "genotype": to_json(individual.genotype), "fitness": individual.fitness,
+           "hinges": len(gene_ids(individual.genotype)), "parent_distance": individual.parent_distance}
+    evaluations = [{"idx": i, "kind": s.kind, "params": s.x.tolist(), "fitness": s.fitness, "failed": s.failed}
+                   for i, s in enumerate(individual.samples)]
+    store.add_individual(row, evaluations, learned.seconds, learned.simulation_seconds)
+
+
+def load_individual(store: ResultsStore, individual_id: int) -> Individual | None:
+    row = store.individual(individual_id)
+    if row is None:
+        return None
+    samples = tuple(Sample(np.array(e["params"], dtype=float), e["fitness"], e["kind"], e["failed"])
+                    for e in store.evaluations(individual_id))
+    return Individual(row["id"], row["generation"], row["parent"], from_json(row["genotype"]), row["fitness"],
+                      samples, row["parent_distance"])
+
+
+def resume(store: ResultsStore, config: Config) -> tuple[list[Individual] | None, int]:
+    """The population of the last complete generation and the next generation to run."""
+    last = store.last_generation()
+    if last is None:
+        return None, 1
+    return [load_individual(store, i) for i in store.population(last)], last + 1
+
+
+def config_json(config: Config) -> str:
+    return json.dumps(dataclasses.asdict(config), sort_keys=True)
+
+
+class Progress:
+    """Commits each finished generation and prints one line about it."""
+
+    def __init__(self, config: Config, store: ResultsStore, log):
+        self.config, self.store, self.log = config, store, log
+        self.evaluations = store.db.execute(
+            "SELECT COUNT(*) FROM evaluations WHERE kind != ?", (INHERITED,)).fetchone()[0]
+        self.started = self.tick = time.perf_counter()
+        self.simulated_before = self.simulated()
+        self.generations_timed = 0
+
+    def simulated(self) -> float:
+        return self.store.db.execute(
+            "SELECT COALESCE(SUM(simulation_seconds), 0) FROM timings WHERE individual IS NOT NULL").fetchone()[0]
+
+    def generation_done(self, generation: int, population: list[Individual]) -> None:
+        now, simulated = time.perf_counter(), self.simulated()
+        self.evaluations = self.store.db.execute(
+            "SELECT COUNT(*) FROM evaluations WHERE kind != ?", (INHERITED,)).fetchone()[0]
+        fitness = np.array([i.fitness for i in population])
+        self.store.complete_generation(generation, [i.id for i in population], self.evaluations,
+                                       float(fitness.max()), float(fitness.mean()),
+                                       now - self.tick, simulated - self.simulated_before)
+        seconds, self.tick, self.simulated_before = now - self.tick, now, simulated
+        if generation == 0:
+            self.started = now  # the ETA extrapolates offspring generations only
+        else:
+            self.generations_timed += 1
+        eta = ((now - self.started) / self.generations_timed * (self.config.generations - generation)
+               if self.generations_timed else float("nan"))
+        if self.log:
+            self.log(f"gen {generation}/{self.config.generations}  evals {self.evaluations}  best {fitness.max():.3f}"
+                     f"  mean {fitness.mean():.3f}  {seconds:.1f} s/gen  eta {format_duration(eta)}")
+
+
+def format_duration(seconds: float) -> str:
+    if not math.isfinite(seconds):
+        return "?"
+    hours, rest = divmod(int(round(seconds)), 3600)
+    return f"{hours}h{rest // 60:02d}m" if hours else f"{rest // 60}m{rest % 60:02d}s"

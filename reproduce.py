@@ -1,0 +1,206 @@
+"""Reproduce the experiment of de Bruin, Glette & Ellefsen (ALIFE 2025) from the command line.
+
+    python reproduce.py                      # quick preset: sine, flat, the three methods; minutes on 2 cores
+    python reproduce.py --preset paper --controller all --terrain all --method all --runs 20   # the paper's grid
+    python reproduce.py --preset paper --controller cpg --terrain rugged --method inherit --run 7   # one array job
+    python reproduce.py --preset paper --run 7 --resume            # continue after a crash or a time limit
+    python reproduce.py --scheduler tcp://10.0.0.1:8786 --preset paper ...   # learning tasks on a Dask cluster
+
+Each run writes one SQLite file, OUT/CONTROLLER-TERRAIN-METHOD-runII.sqlite (see database.py), and
+prints one line per generation. Start reading at `main`; the experiment itself is evolution.evolve.
+"""
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import datetime
+import json
+import multiprocessing
+import os
+import platform
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor
+
+from database import ResultsStore, StoreError, already_exists
+from evolution import CONTROLLERS, METHODS, PRESETS, Config, config_json, evolve
+from terrains import TERRAINS
+
+GRID_AXES = {"controller": CONTROLLERS, "terrain": TERRAINS, "method": METHODS}  # accept "a,b" or "all"
+
+
+class UsageError(Exception):
+    """Command-line misuse: reported as one line, exit code 2."""
+
+
+# ### Command line, built from the Config fields
+
+class Parser(argparse.ArgumentParser):
+    def error(self, message):  # one line instead of usage + message
+        raise UsageError(message)
+
+
+def parser() -> argparse.ArgumentParser:
+    p = Parser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--preset", choices=sorted(PRESETS), default="quick",
+                   help="quick (default): the same algorithm scaled down; paper: SPEC's full configuration")
+    for f in dataclasses.fields(Config):
+        if f.name in GRID_AXES:
+            p.add_argument(f"--{f.name}", default=None, metavar="LIST",
+                           help=f"{f.metadata['help']}; a comma list or 'all' (default: "
+                                f"{'all' if f.name == 'method' else f.default})")
+        elif f.name == "run":
+            continue  # --run and --runs below
+        else:
+            kind = {"int": int, "float": float, "str": str}[f.type]  # annotations are strings here
+            p.add_argument(f"--{f.name}", type=kind, default=None, metavar=kind.__name__.upper(),
+                           help=f"{f.metadata['help']} (preset quick: {getattr(PRESETS['quick'], f.name)})")
+    runs = p.add_mutually_exclusive_group()
+    runs.add_argument("--runs", type=int, default=1, metavar="N", help="repetitions 0..N-1 (paper: 20; default 1)")
+    runs.add_argument("--run", type=int, default=None, metavar="I", help="only repetition I (for job arrays)")
+    p.add_argument("--workers", type=int, default=os.cpu_count(), metavar="N",
+                   help=f"learning processes (default: all {os.cpu_count()} cores); results do not depend on it")
+    p.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                   help="run learning tasks on this Dask scheduler instead (needs the extra 'distributed')")
+    p.add_argument("--out", default=None, metavar="DIR", help="results folder (default: runs/PRESET)")
+    p.add_argument("--resume", action="store_true",
+                   help="continue existing results files from their last complete generation")
+    p.add_argument("--quiet", action="store_true", help="no progress lines")
+    return p
+
+
+def grid(args) -> list[Config]:
+    """The runs the command line asks for, one Config each, in a fixed order."""
+    preset = PRESETS[args.preset]
+    overrides = {f.name: getattr(args, f.name) for f in dataclasses.fields(Config)
+                 if f.name not in GRID_AXES and f.name != "run" and getattr(args, f.name) is not None}
+    axes = [choices(args, name, allowed) for name, allowed in GRID_AXES.items()]
+    if args.run is not None and args.run < 0 or args.runs < 1:
+        raise UsageError("--run must be ≥ 0 and --runs ≥ 1")
+    runs = [args.run] if args.run is not None else range(args.runs)
+    try:
+        return [dataclasses.replace(preset, controller=c, terrain=t, method=m, run=r, **overrides)
+                for c in axes[0] for t in axes[1] for m in axes[2] for r in runs]
+    except ValueError as error:
+        raise UsageError(str(error)) from None
+
+
+def choices(args, name: str, allowed: tuple[str, ...]) -> list[str]:
+    value = getattr(args, name) or ("all" if name == "method" else getattr(PRESETS[args.preset], name))
+    if value == "all":
+        return list(allowed)
+    chosen = [v.strip() for v in value.split(",")]
+    for v in chosen:
+        if v not in allowed:
+            raise UsageError(f"--{name} {v!r}: choose from {', '.join(allowed)} or all")
+    return chosen
+
+
+def results_path(out: str, config: Config) -> str:
+    return os.path.join(out, f"{config.controller}-{config.terrain}-{config.method}-run{config.run:02d}.sqlite")
+
+
+# ### Opening results files: refuse anything that could lose stored results
+
+def open_store(path: str, config: Config, resume: bool, command: str) -> ResultsStore | None:
+    """A store to run `config` in; None when it is complete already."""
+    if not os.path.exists(path):
+        meta = {"config": config_json(config), "versions": json.dumps(versions()), "command": command,
+                "started": datetime.datetime.now().isoformat(timespec="seconds")}
+        return ResultsStore.create(path, meta)
+    if not resume:
+        raise StoreError(already_exists(path))
+    store = ResultsStore.open(path, writable=True)
+    stored = store.config()
+    if stored != json.loads(config_json(config)):
+        differ = ", ".join(f"--{k} {stored.get(k)} (asked {v})" for k, v in dataclasses.asdict(config).items()
+                           if stored.get(k) != v)
+        store.close()
+        raise StoreError(f"{path} was made with {differ}: repeat the flags it was made with to resume it")
+    if store.last_generation() == config.generations:
+        store.close()
+        return None
+    store.set_meta("resumed", datetime.datetime.now().isoformat(timespec="seconds"))
+    return store
+
+
+def versions() -> dict[str, str]:
+    import mujoco
+    import numpy
+    import scipy
+    return {"python": platform.python_version(), "numpy": numpy.__version__, "scipy": scipy.__version__,
+            "mujoco": mujoco.__version__}
+
+
+def make_executor(args):
+    """None (in-process), a process pool, or a Dask cluster's executor: evolve() sees no difference."""
+    if args.scheduler:
+        try:
+            from distributed import Client
+        except ImportError:
+            raise UsageError("--scheduler needs the optional extra: pip install distributed") from None
+        return Client(args.scheduler).get_executor(pure=False)
+    if args.workers < 1:
+        raise UsageError(f"--workers must be at least 1, not {args.workers}")
+    if args.workers == 1:
+        return None
+    return ProcessPoolExecutor(args.workers, mp_context=multiprocessing.get_context("spawn"))
+
+
+# ### Summary
+
+def summary(rows: list[tuple[Config, str]]) -> str:
+    lines = [f"{'controller':<10} {'terrain':<8} {'method':<10} {'run':>3} {'gens':>5} {'evals':>7} "
+             f"{'best':>7} {'mean':>7}  file"]
+    for config, path in rows:
+        store = ResultsStore.open(path)
+        last = store.last_generation()
+        best = store.db.execute("SELECT MAX(fitness) FROM individuals").fetchone()[0]
+        evaluations, mean = store.db.execute(
+            "SELECT evaluations, mean FROM generations WHERE generation = ?", (last,)).fetchone()
+        store.close()
+        lines.append(f"{config.controller:<10} {config.terrain:<8} {config.method:<10} {config.run:>3} {last:>5} "
+                     f"{evaluations:>7} {best:>7.3f} {mean:>7.3f}  {path}")
+    return "\n".join(lines)
+
+
+# ### Main
+
+def main(argv: list[str] | None = None) -> int:
+    try:
+        args = parser().parse_args(argv)
+        configs = grid(args)
+        out = args.out or os.path.join("runs", args.preset)
+        command = " ".join(["python reproduce.py", *(sys.argv[1:] if argv is None else argv)])
+        paths = [results_path(out, c) for c in configs]
+        if not args.resume:
+            taken = [p for p in paths if os.path.exists(p)]
+            if taken:
+                raise StoreError(already_exists(taken[0]))
+        executor = make_executor(args)
+        log = None if args.quiet else (lambda line: print(line, flush=True))
+        for config, path in zip(configs, paths):
+            store = open_store(path, config, args.resume, command)
+            if store is None:
+                print(f"{path}: complete already", flush=True)
+                continue
+            if log:
+                log(f"run {path}: {config.controller} {config.terrain} {config.method} run {config.run}, "
+                    f"{config.evaluations} evaluations")
+            started = time.perf_counter()
+            evolve(config, store, executor, log)
+            store.close()
+            if log:
+                log(f"done in {time.perf_counter() - started:.0f} s")
+        print(summary(list(zip(configs, paths))))
+        return 0
+    except (UsageError, StoreError) as error:
+        print(f"reproduce.py: error: {error}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("reproduce.py: interrupted; every complete generation is stored: rerun with --resume", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())
