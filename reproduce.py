@@ -66,6 +66,11 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--resume", action="store_true",
                    help="continue existing results files from their last complete generation")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
+    other = p.add_argument_group("other modes (each has its own --help)")
+    other.add_argument("--study", metavar="NAME", help="learning-delta, longer-budget or physics: studies on stored "
+                       "runs (python reproduce.py --study NAME --help)")
+    other.add_argument("--show", metavar="FILE", help="render a stored robot, a body tree or a genotype JSON "
+                       "(python reproduce.py --show FILE --help)")
     return p
 
 
@@ -167,11 +172,18 @@ def summary(rows: list[tuple[Config, str]]) -> str:
 # ### Main
 
 def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if "--study" in argv:  # the paper's extra studies on stored runs (studies.py)
+        from studies import main as study
+        return study(argv)
+    if "--show" in argv:  # replay and render a stored robot (render.py)
+        from render import main as show
+        return show(argv)
     try:
         args = parser().parse_args(argv)
         configs = grid(args)
         out = args.out or os.path.join("runs", args.preset)
-        command = " ".join(["python reproduce.py", *(sys.argv[1:] if argv is None else argv)])
+        command = " ".join(["python reproduce.py", *argv])
         paths = [results_path(out, c) for c in configs]
         if not args.resume:
             taken = [p for p in paths if os.path.exists(p)]
