@@ -13,6 +13,7 @@ import math
 import time
 from concurrent.futures import Executor, as_completed
 from dataclasses import dataclass, field
+from typing import Callable
 
 import numpy as np
 
@@ -21,7 +22,7 @@ from database import ResultsStore
 from genotype import (Genotype, develop, from_json, gene_ids, mutate, params_vector, random_genotype, to_json,
                       tree_edit_distance)
 from gp import INHERITED_NOISE, BayesianOptimizer
-from simulation import PHYSICS, compile_robot, run_episode
+from simulation import PHYSICS, Episode, compile_robot, run_episode
 from terrains import TERRAINS
 
 CONTROLLERS = ("sine", "cpg")
@@ -145,22 +146,17 @@ def learn(task: LearningTask) -> Learned:
     """Bayesian optimisation of one body's controller with a budget of `config.budget` evaluations."""
     start = time.perf_counter()
     config, genotype = task.config, task.genotype
-    body = develop(genotype)
+    evaluate = body_evaluator(genotype, config)
     samples, simulation_seconds = [], 0.0
-    if body.hinges:  # a body without hinges scores 0 and spends nothing (SPEC §3)
+    if evaluate is not None:  # a body without hinges scores 0 and spends nothing (SPEC §3)
         samples = list(task.prior)
-        robot = compile_robot(body.tree, config.terrain, config.physics)  # once per body, reset per episode
-        row_of_gene = {gene: row for row, gene in enumerate(gene_ids(genotype))}
-        rows = [row_of_gene[hinge.gene] for hinge in body.hinges]  # mirrored copies share their gene's row
-        n_calls = n_control_calls(config.duration)
-        bo = BayesianOptimizer(3 * len(row_of_gene), stream(config, task.generation, task.index, LEARNING))
+        bo = BayesianOptimizer(3 * len(gene_ids(genotype)), stream(config, task.generation, task.index, LEARNING))
         for sample in task.prior:
             bo.tell(sample.x, sample.fitness, noise=INHERITED_NOISE)
         for i in range(config.budget):
             x = task.first[i] if i < len(task.first) else bo.ask()
-            targets = episode_targets(config.controller, x.reshape(-1, 3)[rows], body, genotype.alternating, n_calls)
             tick = time.perf_counter()
-            episode = run_episode(robot, targets, config.duration)
+            episode = evaluate(x)
             simulation_seconds += time.perf_counter() - tick
             bo.tell(x, episode.fitness)
             samples.append(Sample(x, episode.fitness, task.first_kind if i < len(task.first) else OWN, episode.failed))
@@ -168,6 +164,22 @@ def learn(task: LearningTask) -> Learned:
     individual = Individual(task.id, task.generation, task.parent, genotype, max(own, default=0.0),
                             tuple(samples), task.parent_distance)
     return Learned(individual, time.perf_counter() - start, simulation_seconds)
+
+
+def body_evaluator(genotype: Genotype, config: Config) -> Callable[[np.ndarray], Episode] | None:
+    """x (3·hinges,) -> Episode on the developed body, compiled once; None for a body without hinges."""
+    body = develop(genotype)
+    if not body.hinges:
+        return None
+    robot = compile_robot(body.tree, config.terrain, config.physics)  # once per body, reset per episode
+    row_of_gene = {gene: row for row, gene in enumerate(gene_ids(genotype))}
+    rows = [row_of_gene[hinge.gene] for hinge in body.hinges]  # mirrored copies share their gene's row
+    n_calls = n_control_calls(config.duration)
+
+    def evaluate(x: np.ndarray) -> Episode:
+        targets = episode_targets(config.controller, x.reshape(-1, 3)[rows], body, genotype.alternating, n_calls)
+        return run_episode(robot, targets, config.duration)
+    return evaluate
 
 
 # ### Making offspring (SPEC §5, §8): where the three methods differ
