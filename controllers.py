@@ -1,0 +1,120 @@
+"""Open-loop sine and CPG controllers (SPEC §6), as pure functions from parameters to a whole
+episode's joint targets.
+
+Both controllers are open loop, so the (control calls × hinges) target array is computed before
+the episode is simulated. Start at episode_targets; sine_targets and cpg_targets implement the
+two formulas of SPEC §6. Rows are control calls k = 0, 1, … (call k happens at t = 0.05·(k+1) s),
+columns are physical hinges in depth-first pre-order of the body tree (the actuator order of
+simulation.py). Parameters are 3 per physical hinge, in [0, 1]; the two copies of a mirrored
+genotype hinge carry the same values (hinge_params expands a genotype-ordered vector).
+
+    >>> import numpy as np
+    >>> sine_targets(np.array([[0.5, 0.0, 0.5]]), np.array([False]), False, 3).round(4).ravel()
+    array([0.    , 0.0993, 0.1947])
+"""
+
+import math
+
+import numpy as np
+
+CONTROL_PERIOD = 0.05  # s; control at 20 Hz, first call at t = CONTROL_PERIOD
+SINE_FREQUENCY = 4.0  # rad/s; F, so the phase advances 0.2 rad per control call
+JOINT_LIMIT = 1.047197551  # rad; targets are clipped to ±JOINT_LIMIT
+CPG_WEIGHT_RANGE = 4.0  # w = 8p − 4 ∈ [−4, 4]
+CPG_INITIAL_STATE = 0.5 * math.sqrt(2.0)  # x_i = y_i = ½√2 at the start (paper)
+CPG_NEIGHBOUR_DISTANCES = (1, 2)  # grid Manhattan distances that couple two hinges
+
+
+def n_control_calls(duration_s: float) -> int:
+    """Number of control calls in an episode: one every CONTROL_PERIOD, none at t = 0 or at the end."""
+    return int(round(duration_s / CONTROL_PERIOD)) - 1
+
+
+def hinge_params(vector: np.ndarray, gene_ids, hinge_genes) -> np.ndarray:
+    """(3·G,) parameters in gene_ids order -> (H, 3) per physical hinge (mirrored copies share)."""
+    by_gene = np.asarray(vector, dtype=float).reshape(len(gene_ids), 3)
+    row = {gene: i for i, gene in enumerate(gene_ids)}
+    return by_gene[[row[gene] for gene in hinge_genes]]
+
+
+### Sine
+
+def sine_targets(params: np.ndarray, mirrored: np.ndarray, alternating: bool,
+                 n_calls: int) -> np.ndarray:
+    """θ_k = A·sin(0.2·k + P + R) + O per hinge; A = a, P = 2π·p, O = o − 0.5, R = π for a
+    mirrored copy under the alternating phase flag. Returns (n_calls, H)."""
+    params = np.asarray(params, dtype=float).reshape(-1, 3)  # (H, 3)
+    A, P, O = params[:, 0], 2.0 * math.pi * params[:, 1], params[:, 2] - 0.5
+    R = math.pi * (np.asarray(mirrored, dtype=bool) & bool(alternating))  # (H,)
+    k = np.arange(n_calls)[:, None]  # (n_calls, 1)
+    theta = A * np.sin(CONTROL_PERIOD * SINE_FREQUENCY * k + P + R) + O
+    return np.clip(theta, -JOINT_LIMIT, JOINT_LIMIT)
+
+
+### CPG
+
+def neighbours(cells) -> list[tuple[int, int, int]]:
+    """Pairs (i, j, d), i < j, of hinges whose grid cells are at Manhattan distance d ∈ {1, 2}."""
+    cells = np.asarray(cells, dtype=int).reshape(-1, 3)
+    pairs = []
+    for i in range(len(cells)):
+        for j in range(i + 1, len(cells)):
+            d = int(np.abs(cells[i] - cells[j]).sum())
+            if d in CPG_NEIGHBOUR_DISTANCES:
+                pairs.append((i, j, d))
+    return pairs
+
+
+def cpg_weights(params: np.ndarray, cells) -> np.ndarray:
+    """The (2H, 2H) matrix W of ds/dt = W·s, s = (x_0 … x_{H−1}, y_0 … y_{H−1})."""
+    w = 2.0 * CPG_WEIGHT_RANGE * np.asarray(params, dtype=float).reshape(-1, 3) - CPG_WEIGHT_RANGE  # (H, 3)
+    H = len(w)
+    W = np.zeros((2 * H, 2 * H))
+    x, y = np.arange(H), H + np.arange(H)
+    W[x, y] = w[:, 0]  # internal oscillator: x_i driven by y_i …
+    W[y, x] = -w[:, 0]  # … and y_i by −x_i
+    for i, j, d in neighbours(cells):  # coupling uses the earlier hinge's weight w_i^d
+        W[x[i], x[j]] = w[i, d]
+        W[x[j], x[i]] = -w[i, d]
+    return W
+
+
+def rk4_step(W: np.ndarray, s: np.ndarray, h: float) -> np.ndarray:
+    """One classical Runge–Kutta step of ds/dt = W·s."""
+    k1 = W @ s
+    k2 = W @ (s + 0.5 * h * k1)
+    k3 = W @ (s + 0.5 * h * k2)
+    k4 = W @ (s + h * k3)
+    return s + h / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+
+
+def cpg_states(W: np.ndarray, n_calls: int, clip: bool = True) -> np.ndarray:
+    """States after each control call's RK4 step (clipped to [−1, 1]): (n_calls, 2H)."""
+    s = np.full(len(W), CPG_INITIAL_STATE)
+    states = np.empty((n_calls, len(W)))
+    for k in range(n_calls):
+        s = rk4_step(W, s, CONTROL_PERIOD)
+        if clip:
+            s = np.clip(s, -1.0, 1.0)
+        states[k] = s
+    return states
+
+
+def cpg_targets(params: np.ndarray, cells, n_calls: int) -> np.ndarray:
+    """Target_i = x_i · JOINT_LIMIT at every control call. Returns (n_calls, H)."""
+    H = len(np.asarray(params).reshape(-1, 3))
+    return cpg_states(cpg_weights(params, cells), n_calls)[:, :H] * JOINT_LIMIT
+
+
+### Both
+
+def episode_targets(controller: str, params: np.ndarray, body, alternating: bool,
+                    n_calls: int) -> np.ndarray:
+    """The whole episode's (n_calls, H) targets for `body` (uses .hinges[i].mirrored / .cell)."""
+    if controller == "sine":
+        mirrored = np.array([hinge.mirrored for hinge in body.hinges], dtype=bool)
+        return sine_targets(params, mirrored, alternating, n_calls)
+    if controller == "cpg":
+        cells = np.array([hinge.cell for hinge in body.hinges], dtype=int).reshape(-1, 3)
+        return cpg_targets(params, cells, n_calls)
+    raise ValueError(f"unknown controller {controller!r} (expected 'sine' or 'cpg')")

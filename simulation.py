@@ -1,0 +1,313 @@
+"""Modular robots in MuJoCo: from a body tree to a compiled model (SPEC §1–2), and one episode
+of a (control calls × hinges) target array to a fitness (SPEC §3).
+
+Start at compile_robot, then run_episode. A body tree is a dict in the module vocabulary of
+data/penguin.json: {"type": "core" | "brick" | "hinge", "rotation": radians,
+"children": {face: node}}; other keys are ignored. Hinges are numbered in depth-first pre-order
+of the tree (children in dict order), which is the order of joints, actuators and of the columns
+of the target array. MuJoCo names: body/geom "core", geoms "brick<b>", "hinge<i>_frame",
+"hinge<i>_servo1", "hinge<i>_servo2"; body and joint "hinge<i>"; actuators "hinge<i>_position"
+and "hinge<i>_velocity"; free joint "root".
+
+    robot = compile_robot(tree, "flat")            # once per body
+    episode = run_episode(robot, targets)          # reset, simulate 30 s, score
+    episode.fitness, episode.failed, episode.trajectory
+"""
+
+import math
+import xml.etree.ElementTree as ET
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+
+from controllers import CONTROL_PERIOD, JOINT_LIMIT, n_control_calls
+from terrains import terrain_mjcf
+
+### Constants of SPEC §2–3
+
+CORE_SIZE = 0.089  # m; cube edge
+BRICK_SIZE = 0.0603  # m; cube edge
+BRICK_MASS = 0.030  # kg
+HINGE_FRAME_SIZE = (0.018, 0.053, 0.0165891)  # m
+HINGE_FRAME_MASS = 0.011  # kg
+HINGE_FRAME_OFFSET = 0.009  # m; frame box centre beyond the parent face
+HINGE_JOINT_OFFSET = 0.034525  # m; joint beyond the parent face
+SERVO1_SIZE, SERVO1_OFFSET, SERVO1_MASS = (0.0583, 0.0512, 0.020), 0.018, 0.058  # m, m (from joint), kg
+SERVO2_SIZE, SERVO2_OFFSET, SERVO2_MASS = (0.002, 0.053, 0.053), 0.04815, 0.020  # m, m (from joint), kg
+HINGE_ATTACHMENT_OFFSET = 0.04915  # m; child face beyond the joint
+HINGE_KP = 5.0  # N·m/rad; position actuator
+HINGE_KV = 0.05  # N·m·s/rad; velocity actuator with target 0 (a damper)
+HINGE_ARMATURE = 0.02  # kg·m²
+# The root body's geoms carry no mass: MuJoCo's default density of 1000 kg/m³ gives it (SPEC §2).
+
+SAMPLE_PERIOD = 0.2  # s; core position recorded at 5 Hz
+FELL_OFF_Z = -1.0  # m; a core ending below this fell off the terrain: fitness 0
+OUTLIER_IQR_FACTOR = 2.5  # steps outside [Q1 − 2.5·IQR, Q3 + 2.5·IQR] are outliers
+MAX_OUTLIERS = 1  # more outlier steps than this: fitness 0
+INSTABILITY_WARNINGS = (mujoco.mjtWarning.mjWARN_BADQACC, mujoco.mjtWarning.mjWARN_BADQVEL,
+                        mujoco.mjtWarning.mjWARN_BADQPOS, mujoco.mjtWarning.mjWARN_BADCTRL,
+                        mujoco.mjtWarning.mjWARN_CONTACTFULL, mujoco.mjtWarning.mjWARN_CNSTRFULL)
+
+
+@dataclass(frozen=True)
+class Physics:
+    timestep: float  # s
+    integrator: str  # MJCF <option integrator>
+
+    @property
+    def steps_per_call(self) -> int:
+        """Simulation steps per control period."""
+        steps = round(CONTROL_PERIOD / self.timestep)
+        assert math.isclose(steps * self.timestep, CONTROL_PERIOD), "timestep must divide 0.05 s"
+        return steps
+
+
+PHYSICS = {"paper": Physics(timestep=0.001, integrator="RK4")}
+
+
+### Frames of the modules (SPEC §1–2)
+# A module's frame has +x pointing away from its parent; its origin is on the parent's face.
+# The child frame at a face is the face's frame (FACE_FRAMES: translation along the face's outward
+# axis, then this rotation) rolled about its own +x by the child's rotation.
+
+def _rot_z(quarter_turns: int) -> np.ndarray:
+    c, s = [(1, 0), (0, 1), (-1, 0), (0, -1)][quarter_turns % 4]
+    return np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]], dtype=float)
+
+
+def _rot_x(quarter_turns: int) -> np.ndarray:
+    c, s = [(1, 0), (0, 1), (-1, 0), (0, -1)][quarter_turns % 4]
+    return np.array([[1, 0, 0], [0, c, -s], [0, s, c]], dtype=float)
+
+
+_ROT_Y_UP = np.array([[0, 0, -1], [0, 1, 0], [1, 0, 0]], dtype=float)  # +x -> +z, +y kept
+
+FACE_FRAMES = {  # face: rotation of the face frame in the module frame (its +x = outward axis)
+    "front": _rot_z(0), "back": _rot_z(2), "left": _rot_z(1), "right": _rot_z(3),
+    "up": _ROT_Y_UP, "down": _ROT_Y_UP.T, "attachment": _rot_z(0),
+}
+FACES = {  # module type: its faces for children
+    "core": ("front", "back", "left", "right", "up", "down"),
+    "brick": ("front", "left", "right", "up", "down"),
+    "hinge": ("attachment",),
+}
+
+
+def _quarter_turns(rotation: float) -> int:
+    """A rotation in radians as a whole number of quarter turns (the vocabulary has only those)."""
+    n = rotation / (math.pi / 2)
+    if abs(n - round(n)) > 1e-6:
+        raise ValueError(f"rotation {rotation} is not a multiple of π/2")
+    return round(n) % 4
+
+
+def _face_frame(R: np.ndarray, centre: np.ndarray, face: str, distance: float,
+                child_rotation: float) -> tuple[np.ndarray, np.ndarray]:
+    """(R, p) of a child's frame at `face`, `distance` from the parent's centre (R, centre)."""
+    R_face = R @ FACE_FRAMES[face]
+    return R_face @ _rot_x(_quarter_turns(child_rotation)), centre + R_face[:, 0] * distance
+
+
+### Body tree -> MJCF
+
+def _numbers(values) -> str:
+    return " ".join(repr(float(v)) for v in np.ravel(values))
+
+
+def _quat(R: np.ndarray) -> np.ndarray:
+    q = np.empty(4)
+    mujoco.mju_mat2Quat(q, R.ravel())
+    return q
+
+
+@dataclass
+class _BodyBuilder:
+    """One MuJoCo body being filled: its element and the boxes (size, R, p, mass) it holds."""
+    element: ET.Element
+    boxes: list
+
+    def box(self, name: str, size, R: np.ndarray, p: np.ndarray, mass: float) -> None:
+        ET.SubElement(self.element, "geom", name=name, type="box", size=_numbers(np.array(size) / 2),
+                      pos=_numbers(p), quat=_numbers(_quat(R)))
+        self.boxes.append((np.array(size, dtype=float), R, p, mass))
+
+    def set_inertial(self) -> None:
+        """Explicit inertial from the nominal masses: box inertias summed about the centre of mass."""
+        M = sum(mass for *_, mass in self.boxes)
+        com = sum(mass * p for _, _, p, mass in self.boxes) / M
+        I = np.zeros((3, 3))
+        for size, R, p, mass in self.boxes:
+            a, b, c = size
+            I_box = mass / 12.0 * np.diag([b * b + c * c, a * a + c * c, a * a + b * b])
+            r = p - com
+            I += R @ I_box @ R.T + mass * (r @ r * np.eye(3) - np.outer(r, r))
+        inertial = ET.Element("inertial", pos=_numbers(com), mass=repr(M),
+                              fullinertia=_numbers([I[0, 0], I[1, 1], I[2, 2], I[0, 1], I[0, 2], I[1, 2]]))
+        self.element.insert(0, inertial)  # MJCF wants <inertial> before joints and geoms
+
+
+class _RobotBuilder:
+    """Walks the body tree depth-first, numbering bricks and hinges in pre-order."""
+
+    def __init__(self, worldbody: ET.Element):
+        self.n_bricks = 0
+        self.n_hinges = 0
+        self.joints: list[str] = []  # hinge joint names, pre-order
+        self.bodies: list[_BodyBuilder] = []  # the hinge bodies (all but the root)
+        root = ET.SubElement(worldbody, "body", name="core", pos="0 0 0")
+        ET.SubElement(root, "freejoint", name="root")
+        self.root = _BodyBuilder(root, [])
+
+    def module(self, node: dict, body: _BodyBuilder, R: np.ndarray, p: np.ndarray) -> None:
+        """Add `node`, whose frame in `body` is (R, p), and its subtree."""
+        kind = node["type"]
+        if kind == "core":
+            body.box("core", (CORE_SIZE,) * 3, R, p, mass=0.0)  # always on the root: density mass
+            centre, reach = p, CORE_SIZE / 2
+        elif kind == "brick":
+            centre, reach = p + R[:, 0] * (BRICK_SIZE / 2), BRICK_SIZE / 2
+            body.box(f"brick{self.n_bricks}", (BRICK_SIZE,) * 3, R, centre, BRICK_MASS)
+            self.n_bricks += 1
+        elif kind == "hinge":
+            body, R, centre, reach = self.hinge(body, R, p), np.eye(3), np.zeros(3), HINGE_ATTACHMENT_OFFSET
+        else:
+            raise ValueError(f"unknown module type {kind!r}")
+        for face, child in node.get("children", {}).items():
+            if face not in FACES[kind]:
+                raise ValueError(f"a {kind} has no face {face!r}")
+            R_child, p_child = _face_frame(R, centre, face, reach, child.get("rotation", 0.0))
+            self.module(child, body, R_child, p_child)
+
+    def hinge(self, parent: _BodyBuilder, R: np.ndarray, p: np.ndarray) -> _BodyBuilder:
+        """The frame box joins the parent's body; the joint starts a new body holding the servo."""
+        name = f"hinge{self.n_hinges}"
+        self.n_hinges += 1
+        self.joints.append(name)
+        parent.box(f"{name}_frame", HINGE_FRAME_SIZE, R, p + R[:, 0] * HINGE_FRAME_OFFSET,
+                   HINGE_FRAME_MASS)
+        element = ET.SubElement(parent.element, "body", name=name,
+                                pos=_numbers(p + R[:, 0] * HINGE_JOINT_OFFSET), quat=_numbers(_quat(R)))
+        ET.SubElement(element, "joint", name=name, type="hinge", axis="0 1 0",
+                      range=f"{-JOINT_LIMIT!r} {JOINT_LIMIT!r}", armature=repr(HINGE_ARMATURE))
+        body = _BodyBuilder(element, [])
+        body.box(f"{name}_servo1", SERVO1_SIZE, np.eye(3), np.array([SERVO1_OFFSET, 0, 0]), SERVO1_MASS)
+        body.box(f"{name}_servo2", SERVO2_SIZE, np.eye(3), np.array([SERVO2_OFFSET, 0, 0]), SERVO2_MASS)
+        self.bodies.append(body)
+        return body
+
+
+def robot_mjcf(tree: dict, terrain: str, physics: str = "paper") -> str:
+    """The whole scene (terrain + robot at the origin, core at z = 0) as an MJCF string."""
+    settings = PHYSICS[physics]
+    ground = terrain_mjcf(terrain)
+    mjcf = ET.Element("mujoco", model="robot")
+    ET.SubElement(mjcf, "compiler", angle="radian", autolimits="true")
+    ET.SubElement(mjcf, "option", timestep=repr(settings.timestep), integrator=settings.integrator)
+    asset = ET.SubElement(mjcf, "asset")
+    worldbody = ET.SubElement(mjcf, "worldbody")
+    asset.extend(ET.fromstring(f"<asset>{ground.assets}</asset>"))
+    worldbody.extend(ET.fromstring(f"<worldbody>{ground.worldbody}</worldbody>"))
+
+    builder = _RobotBuilder(worldbody)
+    builder.module(tree, builder.root, np.eye(3), np.zeros(3))
+    for body in builder.bodies:  # the root body keeps density-derived mass (no inertial)
+        body.set_inertial()
+
+    actuator = ET.SubElement(mjcf, "actuator")
+    for joint in builder.joints:
+        ET.SubElement(actuator, "position", name=f"{joint}_position", joint=joint, kp=repr(HINGE_KP))
+    for joint in builder.joints:
+        ET.SubElement(actuator, "velocity", name=f"{joint}_velocity", joint=joint, kv=repr(HINGE_KV))
+    return ET.tostring(mjcf, encoding="unicode")
+
+
+### Compiled robot
+
+@dataclass(frozen=True, eq=False)
+class Robot:
+    model: mujoco.MjModel  # compiled once; qpos0 holds the spawn pose
+    data: mujoco.MjData  # reused by every episode (reset, never rebuilt)
+    n_hinges: int
+    steps_per_call: int  # simulation steps per control period
+    position_actuators: np.ndarray  # (H,) ctrl indices, hinge order
+    root_qpos: slice  # qpos of the core's position (x, y, z)
+
+
+def lowest_point(model: mujoco.MjModel, data: mujoco.MjData) -> float:
+    """Lowest z over the corners of the robot's boxes (geoms not on the world body)."""
+    robot = model.geom_bodyid > 0
+    R = data.geom_xmat[robot].reshape(-1, 3, 3)  # (n, 3, 3)
+    reach = (np.abs(R[:, 2, :]) * model.geom_size[robot]).sum(axis=1)  # half-extent along z
+    return float((data.geom_xpos[robot, 2] - reach).min())
+
+
+def compile_robot(tree: dict, terrain: str, physics: str = "paper") -> Robot:
+    """Compile body + terrain once; the spawn lifts the lowest box corner to the terrain's clearance."""
+    model = mujoco.MjModel.from_xml_string(robot_mjcf(tree, terrain, physics))
+    data = mujoco.MjData(model)
+    root = model.joint("root").qposadr[0]
+    mujoco.mj_forward(model, data)
+    model.qpos0[root + 2] += terrain_mjcf(terrain).spawn_clearance - lowest_point(model, data)
+    n_hinges = model.nu // 2
+    position = np.array([model.actuator(f"hinge{i}_position").id for i in range(n_hinges)], dtype=int)
+    return Robot(model, data, n_hinges, PHYSICS[physics].steps_per_call, position,
+                 slice(root, root + 3))
+
+
+### Episode and fitness (SPEC §3)
+
+@dataclass(frozen=True)
+class Episode:
+    fitness: float  # m; forward displacement of the core, 0 when a rule voids it
+    failed: bool  # the simulation went unstable (NaN/inf state or a MuJoCo warning)
+    trajectory: np.ndarray  # (n_samples, 3) core position at 5 Hz from t = 0; NaN after a failure
+
+
+def _unstable(data: mujoco.MjData, position: np.ndarray) -> bool:
+    return (not np.isfinite(position).all()
+            or any(data.warning[w].number > 0 for w in INSTABILITY_WARNINGS))
+
+
+def outlier_count(trajectory: np.ndarray) -> int:
+    """Planar step lengths between samples (the first from the origin) outside Q1/Q3 ± 2.5·IQR."""
+    xy = np.vstack([np.zeros(2), trajectory[:, :2]])
+    steps = np.linalg.norm(np.diff(xy, axis=0), axis=1)  # (n_samples,)
+    q1, q3 = np.percentile(steps, [25, 75])
+    iqr = q3 - q1
+    return int(((steps < q1 - OUTLIER_IQR_FACTOR * iqr) | (steps > q3 + OUTLIER_IQR_FACTOR * iqr)).sum())
+
+
+def fitness(trajectory: np.ndarray) -> float:
+    """x(end) − x(0) of the core, or 0 if it fell off or the trajectory has > 1 outlier step."""
+    if trajectory[-1, 2] < FELL_OFF_Z or outlier_count(trajectory) > MAX_OUTLIERS:
+        return 0.0
+    return float(trajectory[-1, 0] - trajectory[0, 0])
+
+
+def run_episode(robot: Robot, targets: np.ndarray, duration_s: float = 30.0) -> Episode:
+    """Simulate from the spawn pose; targets (n_control_calls(duration_s), H) are clipped to the
+    joint range; call k writes row k at t = 0.05·(k+1) s (targets 0 before). Never raises on
+    physics trouble: an unstable run returns fitness 0 with failed=True."""
+    model, data, steps = robot.model, robot.data, robot.steps_per_call
+    n_calls = n_control_calls(duration_s)
+    targets = np.clip(np.asarray(targets, dtype=float), -JOINT_LIMIT, JOINT_LIMIT)
+    if targets.shape != (n_calls, robot.n_hinges):
+        raise ValueError(f"targets must be {(n_calls, robot.n_hinges)}, got {targets.shape}")
+    periods_per_sample = round(SAMPLE_PERIOD / CONTROL_PERIOD)
+    if (n_calls + 1) % periods_per_sample:
+        raise ValueError(f"duration {duration_s} s is not a multiple of {SAMPLE_PERIOD} s")
+    trajectory = np.full(((n_calls + 1) // periods_per_sample + 1, 3), np.nan)
+
+    mujoco.mj_resetData(model, data)  # qpos0 = spawn pose, ctrl = 0, warnings cleared
+    trajectory[0] = data.qpos[robot.root_qpos]
+    for period in range(n_calls + 1):  # control period `period` starts with call period − 1
+        if period > 0:
+            data.ctrl[robot.position_actuators] = targets[period - 1]
+        mujoco.mj_step(model, data, nstep=steps)
+        if (period + 1) % periods_per_sample == 0:
+            sample = (period + 1) // periods_per_sample
+            trajectory[sample] = data.qpos[robot.root_qpos]
+            if _unstable(data, trajectory[sample]):
+                return Episode(0.0, True, trajectory)
+    return Episode(fitness(trajectory), False, trajectory)
