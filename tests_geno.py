@@ -400,3 +400,28 @@ def test_tree_edit_distance_matches_oracle_on_small_trees():
         for _ in range(rng.integers(0, 7)):
             b = random_walk_add(b, rng)
         assert tree_edit_distance(a, b) == oracle_distance(a, b)
+
+
+### cross-check with the robot model (simulation.py, through the interface contract)
+
+
+def test_equal_targets_give_mirror_image_motion():
+    """Bodies whose central hinges all pitch are mirror-symmetric in motion too: with equal
+    targets on every hinge the core never leaves the mirror plane."""
+    from controllers import n_control_calls
+    from simulation import compile_robot, run_episode
+
+    rng = np.random.default_rng(3)
+    duration_s, checked = 2.0, 0
+    while checked < 3:
+        body = develop(random_genotype(rng))
+        sideways_on_plane = [node for node, cell, frame in module_poses(body.tree)
+                             if node["type"] == "hinge" and cell[1] == 0 and frame[1, 1] == 0]
+        if sideways_on_plane or not body.hinges:
+            continue
+        k = np.arange(n_control_calls(duration_s))[:, None]  # (n_calls, 1)
+        targets = np.repeat(0.8 * np.sin(0.2 * k), len(body.hinges), axis=1)  # (n_calls, H)
+        trajectory = run_episode(compile_robot(body.tree, "flat"), targets, duration_s).trajectory
+        assert np.abs(trajectory[:, 1]).max() < 1e-9
+        assert np.abs(trajectory[:, [0, 2]] - trajectory[0, [0, 2]]).max() > 1e-3  # it did move
+        checked += 1
