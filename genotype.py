@@ -200,15 +200,16 @@ def mutate(parent: Genotype, rng: np.random.Generator) -> Genotype:
 
 
 def random_genotype(rng: np.random.Generator) -> Genotype:
-    """Random initial body: random-walk adds until a target size drawn from INITIAL_SIZE is
-    reached. An add is kept only if every module of the result is placed by `develop` (no cell
-    collision) and the size stays within MAX_MODULES, so the developed body has the target size."""
+    """Random initial body: random-walk adds until a target size drawn uniformly from
+    INITIAL_SIZE is reached. An add is kept only if it does not overshoot the target and every
+    module of the result is placed by `develop` (no cell collision), so the developed body has
+    exactly the target size."""
     target = int(rng.integers(INITIAL_SIZE[0], INITIAL_SIZE[1] + 1))
     genotype = Genotype(Node("core"), alternating=bool(rng.random() < 0.5), next_gene=0)
     while genotype_size(genotype) < target:
         candidate = random_walk_add(genotype, rng)
         size = genotype_size(candidate)
-        if size <= MAX_MODULES and develop(candidate).n_modules == size:
+        if size <= target and develop(candidate).n_modules == size:
             genotype = candidate
     return genotype
 
@@ -220,19 +221,27 @@ def random_genotype(rng: np.random.Generator) -> Genotype:
 # by the child's rotation. Checked against Revolve2's compiled penguin in the tests.
 
 
+COS_SIN = ((1, 0), (0, 1), (-1, 0), (0, -1))  # (cos, sin) of k quarter turns, k = 0..3
+
+
+def _quarter_turns(rotation: float) -> int:
+    """A rotation in radians (a multiple of π/2) as a number of quarter turns, 0..3."""
+    return round(rotation / (math.pi / 2)) % 4
+
+
 def _rz(quarter_turns: int) -> np.ndarray:
-    c, s = [(1, 0), (0, 1), (-1, 0), (0, -1)][quarter_turns % 4]
+    c, s = COS_SIN[quarter_turns % 4]
     return np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])
 
 
 def _ry(quarter_turns: int) -> np.ndarray:
-    c, s = [(1, 0), (0, 1), (-1, 0), (0, -1)][quarter_turns % 4]
+    c, s = COS_SIN[quarter_turns % 4]
     return np.array([[c, 0, s], [0, 1, 0], [-s, 0, c]])
 
 
 def _roll(rotation: float) -> np.ndarray:
     """Rotation about local +x by `rotation` rad (a multiple of π/2)."""
-    c, s = [(1, 0), (0, 1), (-1, 0), (0, -1)][round(rotation / (math.pi / 2)) % 4]
+    c, s = COS_SIN[_quarter_turns(rotation)]
     return np.array([[1, 0, 0], [0, c, -s], [0, s, c]])
 
 
@@ -267,8 +276,7 @@ def attach(parent_type: str, parent_frame: np.ndarray, frame: np.ndarray) -> tup
         face_frame = parent_frame @ FACE_FRAMES[face]
         if np.array_equal(face_frame[:, 0], frame[:, 0]):
             roll = face_frame.T @ frame
-            quarter_turns = [(1, 0), (0, 1), (-1, 0), (0, -1)].index((roll[1, 1], roll[2, 1]))
-            return face, quarter_turns * math.pi / 2
+            return face, COS_SIN.index((roll[1, 1], roll[2, 1])) * math.pi / 2
     raise ValueError(f"no face of a {parent_type} points along {frame[:, 0]}")
 
 
@@ -316,10 +324,11 @@ class _Placed:
 
 
 def _child_frames(spine, parent: _Placed, central: bool, slot: str, rotation: float) -> list:
-    """Frames of the copies of a child in `slot`: one for a central child, left then mirrored
-    copy for a child below a mirrored pair. Central slots name directions of the parent's
-    `spine` (its frame without the rolls of spine hinges, local y = ±world y); below a pair, the
-    first copy uses the genotype faces as its own faces."""
+    """Frames of the copies of the child in `slot`: [frame] for a central child, [first copy,
+    mirrored copy] below a pair. Central slots name directions of the parent's `spine` frame
+    (its frame without the rolls of spine hinges; local y = ±world y): front = onward, up/down
+    = ±local z, sides = ±world y. Below a pair the first copy uses the genotype faces as its own
+    faces and the second copy is its reflection."""
     if central and slot != PAIR:
         return [child_frame(spine, slot, rotation)]
     if central:  # the first copy goes to the robot's left (+y), whichever way the spine faces
@@ -330,9 +339,11 @@ def _child_frames(spine, parent: _Placed, central: bool, slot: str, rotation: fl
 
 
 def develop(genotype: Genotype) -> Body:
-    """Breadth-first placement on the integer grid. A node (both copies of a pair node) is placed
-    only if all its cells are free and distinct and the body stays within MAX_MODULES; otherwise
-    it and its subtree are skipped. Placing pair copies together keeps the body symmetric."""
+    """Breadth-first placement on the integer grid, one cell per module. A genotype node is
+    placed (both copies of a pair node, or neither) only if its cells are free and distinct (a
+    copy on y = 0 would meet its twin) and the body stays within MAX_MODULES; otherwise it and
+    its subtree are skipped. So the occupied cells stay mirror-symmetric, and an off-plane
+    subtree never crosses y = 0: first copies lie at y > 0, mirrored copies at y < 0."""
     root = {"type": "core", "rotation": 0.0}
     core = _Placed(root, np.eye(3, dtype=int), (0, 0, 0))
     occupied = {core.cell}

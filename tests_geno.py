@@ -194,7 +194,7 @@ def test_random_bodies():
         body = check_body(g)
         assert 15 <= body.n_modules <= 20 and body.n_modules == genotype_size(g)
         sizes[body.n_modules] += 1
-    assert set(sizes) == set(range(15, 21))
+    assert set(sizes) == set(range(15, 21)) and min(sizes.values()) > 40  # uniform target size
 
 
 @pytest.mark.slow
@@ -318,10 +318,10 @@ def test_seeded_regression():
     rng = np.random.default_rng(2025)
     g = random_genotype(rng)
     child = mutate(g, rng)
-    assert (genotype_size(g), gene_ids(g), g.alternating) == (18, (0, 1, 2, 3, 4), True)
-    assert _sha256(to_json(g)) == "e6da933bb50452c50fe697e9af939421314105fdbaa8da300dc15a2d2960b311"
-    assert _sha256(json.dumps(develop(g).tree)) == "8c1918d8be36d56873991811698ab33456ae689e406aa04a6b13110c647ff5a1"
-    assert _sha256(to_json(child)) == "23917714ed0d410ec7a3057d54954bba34c0a31bf5a59aa874c11943fefcb771"
+    assert (genotype_size(g), gene_ids(g), g.alternating) == (17, (0, 1, 2, 3, 4), True)
+    assert _sha256(to_json(g)) == "1d6efe9f03a24db760b95e86f66ea49607ae5e4354fd6dcfe3c7db4507283a99"
+    assert _sha256(json.dumps(develop(g).tree)) == "abcb48b797da2480d5c0d81a979bc498681ae8541dc798b13437ef26493ec3a3"
+    assert _sha256(to_json(child)) == "999c11eb83bf07625d414cd6a885d18ef724ecef727dc3e1d0baa15ebeb598f1"
 
 
 def _sha256(text):
