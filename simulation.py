@@ -22,7 +22,7 @@ import mujoco
 import numpy as np
 
 from controllers import CONTROL_PERIOD, JOINT_LIMIT, n_control_calls
-from terrains import terrain_mjcf
+from terrains import Terrain, terrain_mjcf
 
 ### Constants of SPEC §2–3
 
@@ -197,10 +197,14 @@ class _RobotBuilder:
         return body
 
 
-def robot_mjcf(tree: dict, terrain: str, physics: str = "paper") -> str:
+def _terrain(terrain: "str | Terrain") -> Terrain:
+    return terrain_mjcf(terrain) if isinstance(terrain, str) else terrain
+
+
+def robot_mjcf(tree: dict, terrain: "str | Terrain", physics: str = "paper") -> str:
     """The whole scene (terrain + robot at the origin, core at z = 0) as an MJCF string."""
     settings = PHYSICS[physics]
-    ground = terrain_mjcf(terrain)
+    ground = _terrain(terrain)
     mjcf = ET.Element("mujoco", model="robot")
     ET.SubElement(mjcf, "compiler", angle="radian", autolimits="true")
     ET.SubElement(mjcf, "option", timestep=repr(settings.timestep), integrator=settings.integrator)
@@ -242,13 +246,14 @@ def lowest_point(model: mujoco.MjModel, data: mujoco.MjData) -> float:
     return float((data.geom_xpos[robot, 2] - reach).min())
 
 
-def compile_robot(tree: dict, terrain: str, physics: str = "paper") -> Robot:
-    """Compile body + terrain once; the spawn lifts the lowest box corner to the terrain's clearance."""
+def compile_robot(tree: dict, terrain: "str | Terrain", physics: str = "paper") -> Robot:
+    """Compile body + terrain (a name of terrains.py, or a Terrain) once; the spawn pose lifts the
+    lowest box corner to the terrain's clearance above z = 0."""
     model = mujoco.MjModel.from_xml_string(robot_mjcf(tree, terrain, physics))
     data = mujoco.MjData(model)
     root = model.joint("root").qposadr[0]
     mujoco.mj_forward(model, data)
-    model.qpos0[root + 2] += terrain_mjcf(terrain).spawn_clearance - lowest_point(model, data)
+    model.qpos0[root + 2] += _terrain(terrain).spawn_clearance - lowest_point(model, data)
     n_hinges = model.nu // 2
     position = np.array([model.actuator(f"hinge{i}_position").id for i in range(n_hinges)], dtype=int)
     return Robot(model, data, n_hinges, PHYSICS[physics].steps_per_call, position,

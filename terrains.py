@@ -65,8 +65,10 @@ def ridge_peaks() -> np.ndarray:
 
 
 def surface_height(name: str, x) -> np.ndarray:
-    """Height of the hills or steps surface at x (any y on the strip)."""
+    """Height of the flat, hills or steps surface at x (any y on the strip)."""
     x = np.asarray(x, dtype=float)[..., None]
+    if name == "flat":
+        return np.zeros(x.shape[:-1])
     if name == "hills":
         tent = RIDGE_HEIGHT * (1.0 - np.abs(x - ridge_peaks()) / RIDGE_HALF_BASE)
         return np.maximum(tent, 0.0).max(axis=-1)
@@ -147,10 +149,11 @@ def _prism(name: str, profile_xz: list) -> tuple[str, str]:
 def _heightfield(name: str, x: np.ndarray, y: np.ndarray, heights: np.ndarray) -> tuple[str, str]:
     """A height field over the grid x (ncol,) × y (nrow,), BASE_THICKNESS below its lowest vertex."""
     low, high = heights.min(), heights.max()
-    elevation = (heights - low) / (high - low)  # MuJoCo stores [0, 1] and scales by size[2]
+    span = (high - low) or 1.0  # an all-flat field still needs a positive elevation scale
+    elevation = (heights - low) / span  # MuJoCo stores [0, 1] and scales by size[2]
     elevation = elevation[::-1]  # MJCF elevation lists the row at +y first
     centre = ((x[0] + x[-1]) / 2, (y[0] + y[-1]) / 2, low)
-    size = ((x[-1] - x[0]) / 2, (y[-1] - y[0]) / 2, high - low, BASE_THICKNESS)
+    size = ((x[-1] - x[0]) / 2, (y[-1] - y[0]) / 2, span, BASE_THICKNESS)
     return (f'<hfield name="{name}" nrow="{len(y)}" ncol="{len(x)}" size="{_numbers(size)}" '
             f'elevation="{_numbers(elevation)}"/>',
             f'<geom name="{name}" type="hfield" hfield="{name}" pos="{_numbers(centre)}"/>')
@@ -191,23 +194,28 @@ def _rugged() -> tuple[list, list]:
 
 
 def _profile_heightfield(name: str) -> tuple[list, list]:
-    """Hills or steps as a height field (for the speed comparison): 99 columns over the strip put
-    a vertex within 0.4 mm of every kink of the profile (spacing 20/98 m ≈ RIDGE_PERIOD / 10)."""
-    x = np.linspace(*STRIP_X, 99)
+    """Flat, hills or steps as a height field (only for the speed comparison of bench_sim.py).
+    Hills and steps: 99 columns over the strip put a vertex within 0.4 mm of every kink of the
+    profile (spacing 20/98 m ≈ RIDGE_PERIOD / 10), so the surface is the same to that tolerance."""
+    x = np.linspace(*FLAT_X, 2) if name == "flat" else np.linspace(*STRIP_X, 99)
     y = np.array([-STRIP_HALF_WIDTH, STRIP_HALF_WIDTH])
     asset, geom = _heightfield(name, x, y, np.tile(surface_height(name, x), (2, 1)))
     return [asset], [geom]
 
 
 def terrain_mjcf(name: str, heightfield: bool = False) -> Terrain:
-    """MJCF fragments of a terrain; deterministic. `heightfield=True` builds hills/steps as height
-    fields instead of prisms (same surface, for measuring collision cost)."""
+    """MJCF fragments of a terrain; deterministic. `heightfield=True` builds flat, hills and steps
+    as height fields instead of boxes and prisms (same surface; for measuring collision cost)."""
     if name == "plane":  # infinite plane, the reference fixture's ground: no spawn drop
         return Terrain("", '<geom name="ground" type="plane" size="0 0 1"/>', spawn_clearance=0.0)
-    if name == "flat":
+    if heightfield and name in ("flat", "hills", "steps"):
+        assets, geoms = _profile_heightfield(name)
+    elif name == "flat":
         assets, geoms = [], [_ground(FLAT_X)]
-    elif name in ("hills", "steps"):
-        assets, geoms = _profile_heightfield(name) if heightfield else (_hills() if name == "hills" else _steps())
+    elif name == "hills":
+        assets, geoms = _hills()
+    elif name == "steps":
+        assets, geoms = _steps()
     elif name == "rugged":
         assets, geoms = _rugged()
     else:
