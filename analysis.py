@@ -1,0 +1,592 @@
+"""The paper's analyses of stored runs (SPEC §11) as CSV tables, and its figures.
+
+    python analysis.py runs/paper --out results/paper                           # every table below
+    python analysis.py 'cluster/*/sine-*.sqlite' --out results/sine --generation 250 --plots
+
+Reads results files (database.py) named by folders, files or quoted globs, read-only, and the study files
+that `python reproduce.py --study ...` (studies.py) wrote beside them. A run is analysed up to generation
+`--generation` (default: the generations it was configured with, 500 in the paper) or its last complete
+generation if it has not got that far; incomplete runs, missing runs (a cell without a run index that other
+cells have) and unfinished studies are listed on stdout. Empty or foreign input, the same run twice, or runs
+made with different settings (`physics`, budget, population, ...: anything but controller, terrain, method,
+run, seed, generations) stop with a one-line error, exit code 2. Start reading at `main`.
+
+Tables (CSV, one header row, floats in full precision, `nan` where undefined). A cell is (controller,
+terrain, method), a panel is (controller, terrain).
+
+runs.csv: one row per run
+    controller, terrain, method, run, seed, physics; generations (configured), last_generation (last complete
+    one stored), generation (analysed: min(--generation or generations, last_generation)), complete (1 if
+    last_generation = generations); best_fitness (max fitness of the individuals born up to `generation`),
+    individuals (how many were born up to it), evaluations (own evaluations spent up to it); path
+summary.csv: one row per cell, statistics of best_fitness over its runs
+    controller, terrain, method, n, median, q1, q3 (25th and 75th percentiles, linear), min, max
+comparisons.csv: one row per pair of methods in a panel (method_a before method_b in evolution.METHODS)
+    controller, terrain, method_a, method_b, n_a, n_b, median_a, median_b;
+    U (Mann-Whitney U statistic of method_a), p (two-sided, scipy.stats.mannwhitneyu, exact for small samples
+    without ties), stars (the paper's: * p < 0.05, ** p < 0.01, *** p < 0.001, ns otherwise);
+    p_holm (Holm-Bonferroni over the pairs of the panel: the family is the 3 pairwise tests of one
+    (controller, terrain)), stars_holm (the same thresholds on p_holm);
+    A12 (Vargha-Delaney effect size: P(a > b) + P(a = b) / 2 for a run a of method_a and b of method_b),
+    magnitude (of |A12 - 0.5|, symmetric: negligible for A12 in (0.44, 0.56), small within (0.36, 0.64),
+    medium within (0.29, 0.71), large beyond)
+learning_delta_runs.csv: one row per run and generation (needs --study learning-delta)
+    controller, terrain, method, run, generation, robots (population members), delta (population mean of
+    fitness - best of the study's random controllers on the same body)
+learning_delta.csv: one row per cell and generation, over runs
+    controller, terrain, method, generation, runs, mean, std (sample standard deviation, ddof 1)
+longer_budget.csv: one row per cell and iteration t (needs --study longer-budget), and rows with controller
+    and terrain `all` pooling every robot of a method
+    controller, terrain, method, iteration (1..iterations), robots, mean, q25, q75 of the scaled improvement
+    (BO best-so-far(t) - random best-so-far(t)) / best of all 2 x iterations evaluations (robots whose best
+    is not positive are left out and counted on stdout)
+parent_distance.csv: one row per cell and distance, summed over runs (offspring born up to `generation`)
+    controller, terrain, method, distance (tree edit distance to the parent: 0, 1, 2, 3, 4, 5+), offspring,
+    fitter (offspring with fitness > their parent's)
+
+Figures (--plots, needs matplotlib): performance.png (boxplots per panel with the paper's stars),
+learning_delta.png (mean +- std across runs per generation), longer_budget.png (pooled scaled improvement,
+mean and 25-75 % band), parent_distance.png (bars per distance, all offspring and the fitter ones).
+"""
+from __future__ import annotations
+
+import argparse
+import csv
+import itertools
+import json
+import os
+import sys
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.stats import mannwhitneyu
+
+from database import ResultsStore, StoreError
+from evolution import CONTROLLERS, METHODS
+from studies import StudyStore, results_files, study_path
+from terrains import TERRAINS
+
+STAR_LEVELS = ((0.001, "***"), (0.01, "**"), (0.05, "*"))  # paper: stars at p < 0.05, 0.01, 0.001
+A12_LEVELS = ((0.56, "negligible"), (0.64, "small"), (0.71, "medium"))  # Vargha & Delaney (2000), of max(A, 1 - A)
+DISTANCES = ("0", "1", "2", "3", "4", "5+")  # parent distance bins (SPEC §11)
+CELL_FIELDS = ("controller", "terrain", "method")
+FREE_FIELDS = CELL_FIELDS + ("run", "seed", "generations")  # may differ between runs analysed together
+
+RUNS_COLUMNS = ("controller", "terrain", "method", "run", "seed", "physics", "generations", "last_generation",
+                "generation", "complete", "best_fitness", "individuals", "evaluations", "path")
+SUMMARY_COLUMNS = ("controller", "terrain", "method", "n", "median", "q1", "q3", "min", "max")
+COMPARISON_COLUMNS = ("controller", "terrain", "method_a", "method_b", "n_a", "n_b", "median_a", "median_b",
+                      "U", "p", "stars", "p_holm", "stars_holm", "A12", "magnitude")
+DELTA_RUN_COLUMNS = ("controller", "terrain", "method", "run", "generation", "robots", "delta")
+DELTA_COLUMNS = ("controller", "terrain", "method", "generation", "runs", "mean", "std")
+LONGER_COLUMNS = ("controller", "terrain", "method", "iteration", "robots", "mean", "q25", "q75")
+DISTANCE_COLUMNS = ("controller", "terrain", "method", "distance", "offspring", "fitter")
+
+
+nan = float("nan")
+
+
+class AnalysisError(Exception):
+    """Input that cannot be analysed: reported as one line, exit code 2."""
+
+
+# ### Statistics
+
+def stars(p: float) -> str:
+    """The paper's significance marks."""
+    for level, mark in STAR_LEVELS:
+        if p < level:
+            return mark
+    return "ns"
+
+
+def mann_whitney(a, b) -> tuple[float, float]:
+    """Two-sided Mann-Whitney U test: (U of a, p)."""
+    result = mannwhitneyu(a, b, alternative="two-sided")
+    return float(result.statistic), float(result.pvalue)
+
+
+def holm(p) -> np.ndarray:
+    """Holm-Bonferroni adjusted p-values of one family, in the input order."""
+    p = np.asarray(p, dtype=float)
+    m = len(p)
+    order = np.argsort(p, kind="stable")
+    adjusted = np.maximum.accumulate((m - np.arange(m)) * p[order])  # (m - i) · p_(i), monotone
+    out = np.empty(m)
+    out[order] = np.minimum(adjusted, 1.0)
+    return out
+
+
+def a12(a, b) -> float:
+    """Vargha-Delaney A12 = P(a > b) + ½ P(a = b) over all pairs (a_i, b_j)."""
+    a, b = np.asarray(a, dtype=float)[:, None], np.asarray(b, dtype=float)[None, :]
+    return float(np.mean((a > b) + 0.5 * (a == b)))
+
+
+def magnitude(A12: float) -> str:
+    """Vargha & Delaney's labels, symmetric around 0.5."""
+    A = max(A12, 1.0 - A12)
+    for level, label in A12_LEVELS:
+        if A < level:
+            return label
+    return "large"
+
+
+def quartiles(values) -> dict:
+    values = np.asarray(values, dtype=float)
+    q1, median, q3 = np.percentile(values, [25, 50, 75])
+    return {"n": len(values), "median": float(median), "q1": float(q1), "q3": float(q3),
+            "min": float(values.min()), "max": float(values.max())}
+
+
+# ### Reading the runs
+
+@dataclass(frozen=True)
+class Run:
+    path: str
+    config: dict
+    last_generation: int | None  # last complete generation stored (None: not even the initial population)
+    generation: int | None       # analysed up to this generation
+
+    @property
+    def cell(self) -> tuple[str, str, str]:
+        return tuple(self.config[f] for f in CELL_FIELDS)
+
+    @property
+    def name(self) -> str:
+        return f"{'-'.join(self.cell)} run {self.config['run']}"
+
+
+def read_runs(patterns: list[str], generation: int | None) -> list[Run]:
+    """Every run named by `patterns`, checked to be comparable."""
+    paths = results_files(patterns)
+    if not paths:
+        raise AnalysisError(f"no results files in {' '.join(patterns)}")
+    runs = []
+    for path in paths:
+        store = ResultsStore.open(path)
+        config, last = store.config(), store.last_generation()
+        store.close()
+        target = config["generations"] if generation is None else generation
+        runs.append(Run(path, config, last, None if last is None else min(target, last)))
+    check_comparable(runs)
+    return runs
+
+
+def analysable(runs: list[Run]) -> list[Run]:
+    """The runs with at least their initial population complete."""
+    return [run for run in runs if run.generation is not None]
+
+
+def check_comparable(runs: list[Run]) -> None:
+    seen = {}
+    for run in runs:
+        key = (*run.cell, run.config["seed"], run.config["run"])
+        if key in seen:
+            raise AnalysisError(f"{seen[key]} and {run.path} hold the same run: pass one of them")
+        seen[key] = run.path
+    fields = sorted({f for run in runs for f in run.config} - set(FREE_FIELDS))
+    for f in ["physics"] + [f for f in fields if f != "physics"]:
+        values = {}
+        for run in runs:
+            values.setdefault(json.dumps(run.config.get(f)), run.path)
+        if len(values) > 1:
+            found = ", ".join(f"{value} in {path}" for value, path in values.items())
+            raise AnalysisError(f"runs made with different {f} settings must not be compared ({found}): "
+                                f"analyse them separately")
+
+
+def status_lines(runs: list[Run], asked: int | None) -> list[str]:
+    """Runs left out, incomplete runs and missing runs, one line each."""
+    lines = []
+    for run in runs:
+        configured, last = run.config["generations"], run.last_generation
+        if last is None:
+            lines.append(f"left out: {run.name}: no complete generation yet ({run.path})")
+        elif last < configured:
+            lines.append(f"incomplete: {run.name}: generation {last} of {configured}, analysed up to "
+                         f"{run.generation} ({run.path})")
+        elif asked is not None and asked > last:
+            lines.append(f"short: {run.name}: asked for generation {asked}, the run has {last}")
+    cells = by_cell(runs)
+    seeds = {run.config["seed"] for run in runs}
+    expected = sorted({(run.config["seed"], run.config["run"]) for run in runs})
+    for cell in sorted(itertools.product(*({c[k] for c in cells} for k in range(3))), key=order_key):
+        have = {(run.config["seed"], run.config["run"]) for run in cells.get(cell, [])}
+        missing = [(seed, r) for seed, r in expected if (seed, r) not in have]
+        if missing:
+            names = ", ".join(str(r) if len(seeds) == 1 else f"{r} (seed {seed})" for seed, r in missing)
+            lines.append(f"missing: {'-'.join(cell)} run{'s' if len(missing) > 1 else ''} {names}")
+    return lines
+
+
+def order_key(cell: tuple) -> tuple:
+    """Cells in the paper's order: controllers, then terrains, then methods; `all` first."""
+    orders = (("all",) + CONTROLLERS, ("all",) + TERRAINS, METHODS)
+    return tuple(order.index(value) if value in order else len(order) for value, order in zip(cell, orders))
+
+
+def by_cell(runs: list[Run]) -> dict[tuple, list[Run]]:
+    cells = {}
+    for run in sorted(runs, key=lambda r: (order_key(r.cell), r.config["seed"], r.config["run"])):
+        cells.setdefault(run.cell, []).append(run)
+    return cells
+
+
+# ### Read-only queries on one run up to its analysed generation
+
+def performance_row(run: Run) -> dict:
+    store = ResultsStore.open(run.path)
+    best, born = store.db.execute(
+        "SELECT MAX(fitness), COUNT(*) FROM individuals WHERE generation <= ?", (run.generation,)).fetchone()
+    (evaluations,) = store.db.execute(
+        "SELECT evaluations FROM generations WHERE generation = ?", (run.generation,)).fetchone()
+    store.close()
+    return {**{f: run.config[f] for f in ("controller", "terrain", "method", "run", "seed", "physics",
+                                          "generations")},
+            "last_generation": run.last_generation, "generation": run.generation,
+            "complete": int(run.last_generation == run.config["generations"]), "best_fitness": best,
+            "individuals": born, "evaluations": evaluations, "path": run.path}
+
+
+def parent_distances(run: Run) -> tuple[np.ndarray, np.ndarray]:
+    """Offspring counts per distance bin (DISTANCES): all, and those fitter than their parent."""
+    store = ResultsStore.open(run.path)
+    rows = store.db.execute(
+        "SELECT child.parent_distance, child.fitness > parent.fitness FROM individuals AS child"
+        " JOIN individuals AS parent ON child.parent = parent.id WHERE child.generation <= ?",
+        (run.generation,)).fetchall()
+    store.close()
+    offspring, fitter = np.zeros(len(DISTANCES), int), np.zeros(len(DISTANCES), int)
+    for distance, better in rows:
+        k = min(distance, len(DISTANCES) - 1)
+        offspring[k] += 1
+        fitter[k] += better
+    return offspring, fitter
+
+
+def open_study(run: Run) -> StudyStore | None:
+    path = study_path(run.path)
+    if not os.path.exists(path):
+        return None
+    study = StudyStore.open(path)
+    study.check(run.config)
+    return study
+
+
+def learning_delta(run: Run) -> tuple[list[tuple[int, int, float]], str | None]:
+    """(generation, robots, population mean of fitness - best random) for each generation whose members all
+    have their random controllers evaluated; and a note when the study is missing or unfinished."""
+    study = open_study(run)
+    if study is None or "learning-delta" not in study.meta():
+        return [], f"no learning-delta study: {run.name}"
+    best_random = study.random_best()
+    study.close()
+    store = ResultsStore.open(run.path)
+    fitness = dict(store.db.execute("SELECT id, fitness FROM individuals"))
+    populations = {}
+    for g, i in store.db.execute("SELECT generation, individual FROM populations WHERE generation <= ?"
+                                 " ORDER BY generation, individual", (run.generation,)):
+        populations.setdefault(g, []).append(i)
+    store.close()
+    rows = []
+    for g in range(run.generation + 1):
+        members = populations[g]
+        if not all(i in best_random for i in members):
+            return rows, (f"learning-delta study unfinished: {run.name}: generations 0..{g - 1} of "
+                          f"0..{run.generation}")
+        rows.append((g, len(members), float(np.mean([fitness[i] - best_random[i] for i in members]))))
+    return rows, None
+
+
+def scaled_improvements(run: Run) -> tuple[list[np.ndarray], str | None]:
+    """Per finished longer-budget robot: (iterations,) scaled improvement; and a note on what is missing."""
+    study = open_study(run)
+    if study is None or "longer-budget" not in study.meta():
+        return [], f"no longer-budget study: {run.name}"
+    robots, curves = study.longer_robots(), study.longer_fitness()
+    study.close()
+    out, left_out = [], 0
+    for robot in robots:
+        if (robot, "random") not in curves or (robot, "bo") not in curves:
+            continue
+        random_best = np.maximum.accumulate(curves[robot, "random"])  # (iterations,)
+        bo_best = np.maximum.accumulate(curves[robot, "bo"])
+        best = max(random_best[-1], bo_best[-1])
+        if not best > 0:
+            left_out += 1
+            continue
+        out.append((bo_best - random_best) / best)
+    notes = []
+    if len(out) + left_out < len(robots):
+        notes.append(f"{len(robots) - len(out) - left_out} of {len(robots)} robots unfinished")
+    if left_out:
+        notes.append(f"{left_out} robots left out (best fitness not positive)")
+    return out, (f"longer-budget study: {run.name}: {', '.join(notes)}" if notes else None)
+
+
+# ### Tables
+
+def performance_tables(runs: list[Run]) -> tuple[list[dict], list[dict], list[dict]]:
+    """runs.csv, summary.csv and comparisons.csv rows."""
+    rows = [performance_row(run) for cell_runs in by_cell(runs).values() for run in cell_runs]
+    best = {}
+    for row in rows:
+        best.setdefault((row["controller"], row["terrain"], row["method"]), []).append(row["best_fitness"])
+    summary = [{"controller": c, "terrain": t, "method": m, **quartiles(values)} for (c, t, m), values in best.items()]
+    comparisons = []
+    panels = {}
+    for (c, t, m) in best:
+        panels.setdefault((c, t), []).append(m)
+    for (c, t), methods in panels.items():
+        panel = []
+        for m_a, m_b in itertools.combinations(methods, 2):
+            a, b = best[c, t, m_a], best[c, t, m_b]
+            U, p = mann_whitney(a, b)
+            A = a12(a, b)
+            panel.append({"controller": c, "terrain": t, "method_a": m_a, "method_b": m_b, "n_a": len(a),
+                          "n_b": len(b), "median_a": float(np.median(a)), "median_b": float(np.median(b)),
+                          "U": U, "p": p, "stars": stars(p), "A12": A, "magnitude": magnitude(A)})
+        for row, p_holm in zip(panel, holm([row["p"] for row in panel])):
+            row.update(p_holm=float(p_holm), stars_holm=stars(p_holm))
+        comparisons += panel
+    return rows, summary, comparisons
+
+
+def learning_delta_tables(runs: list[Run]) -> tuple[list[dict], list[dict], list[str]]:
+    per_run, notes = [], []
+    per_cell: dict[tuple, dict[int, list[float]]] = {}
+    for cell, cell_runs in by_cell(runs).items():
+        for run in cell_runs:
+            rows, note = learning_delta(run)
+            notes += [note] if note else []
+            for g, robots, delta in rows:
+                per_run.append({**dict(zip(CELL_FIELDS, cell)), "run": run.config["run"], "generation": g,
+                                "robots": robots, "delta": delta})
+                per_cell.setdefault(cell, {}).setdefault(g, []).append(delta)
+    aggregated = [{**dict(zip(CELL_FIELDS, cell)), "generation": g, "runs": len(deltas),
+                   "mean": float(np.mean(deltas)), "std": float(np.std(deltas, ddof=1)) if len(deltas) > 1 else nan}
+                  for cell, generations in per_cell.items() for g, deltas in sorted(generations.items())]
+    return per_run, aggregated, notes
+
+
+
+def longer_budget_table(runs: list[Run]) -> tuple[list[dict], list[str]]:
+    curves: dict[tuple, list[np.ndarray]] = {}
+    notes = []
+    for cell, cell_runs in by_cell(runs).items():
+        for run in cell_runs:
+            improvements, note = scaled_improvements(run)
+            notes += [note] if note else []
+            curves.setdefault(cell, []).extend(improvements)
+            curves.setdefault(("all", "all", cell[2]), []).extend(improvements)
+    rows = []
+    for cell in sorted(curves, key=order_key):
+        robots = curves[cell]
+        for t in range(max((len(s) for s in robots), default=0)):
+            values = np.array([s[t] for s in robots if len(s) > t])
+            rows.append({**dict(zip(CELL_FIELDS, cell)), "iteration": t + 1, "robots": len(values),
+                         "mean": float(values.mean()), "q25": float(np.percentile(values, 25)),
+                         "q75": float(np.percentile(values, 75))})
+    return rows, notes
+
+
+def parent_distance_table(runs: list[Run]) -> list[dict]:
+    rows = []
+    for cell, cell_runs in by_cell(runs).items():
+        offspring, fitter = np.zeros(len(DISTANCES), int), np.zeros(len(DISTANCES), int)
+        for run in cell_runs:
+            o, f = parent_distances(run)
+            offspring, fitter = offspring + o, fitter + f
+        rows += [{**dict(zip(CELL_FIELDS, cell)), "distance": d, "offspring": int(o), "fitter": int(f)}
+                 for d, o, f in zip(DISTANCES, offspring, fitter)]
+    return rows
+
+
+def write_csv(path: str, columns: tuple[str, ...], rows: list[dict]) -> None:
+    """One header row; every row must have exactly `columns`."""
+    with open(path, "w", newline="") as file:
+        writer = csv.writer(file)
+        writer.writerow(columns)
+        for row in rows:
+            assert set(row) == set(columns), f"{path}: row {sorted(row)} does not match the columns"
+            writer.writerow([row[c] for c in columns])
+
+
+# ### Figures (optional: matplotlib is imported only in `plot`)
+
+def rows_of(rows: list[dict], cell: tuple) -> list[dict]:
+    return [row for row in rows if tuple(row[f] for f in CELL_FIELDS) == cell]
+
+
+def panel_grid(plt, rows: list[dict], ylabel: str):
+    """A figure with one axes per (controller, terrain) present in `rows` (controllers down, terrains across),
+    and (axes, controller, terrain, methods present) per panel."""
+    cells = {tuple(row[f] for f in CELL_FIELDS) for row in rows}
+    controllers = sorted({c for c, _, _ in cells}, key=CONTROLLERS.index)
+    terrains = sorted({t for _, t, _ in cells}, key=TERRAINS.index)
+    figure, axes = plt.subplots(len(controllers), len(terrains), squeeze=False,
+                                figsize=(3.2 * len(terrains), 2.8 * len(controllers)))
+    panels = []
+    for r, c in enumerate(controllers):
+        axes[r, 0].set_ylabel(ylabel)
+        for k, t in enumerate(terrains):
+            axes[r, k].set_title(f"{c}, {t}", fontsize=9)
+            panels.append((axes[r, k], c, t, [m for m in METHODS if (c, t, m) in cells]))
+    return figure, panels
+
+
+def plot_performance(plt, runs: list[dict], comparisons: list[dict]):
+    """Boxplots of each run's best fitness per method, a bracket with the paper's stars over each p < 0.05."""
+    figure, panels = panel_grid(plt, runs, "best fitness (m)")
+    for ax, c, t, methods in panels:
+        data = [[row["best_fitness"] for row in rows_of(runs, (c, t, m))] for m in methods]
+        ax.boxplot(data, tick_labels=methods)
+        top, span = max(map(max, data)), float(np.ptp(np.concatenate(data))) or 1.0
+        significant = [row for row in comparisons if (row["controller"], row["terrain"]) == (c, t)
+                       and row["stars"] != "ns"]
+        for level, row in enumerate(significant, 1):
+            x_a, x_b = methods.index(row["method_a"]) + 1, methods.index(row["method_b"]) + 1
+            y = top + 0.12 * span * level
+            ax.plot([x_a, x_a, x_b, x_b], [y - 0.03 * span, y, y, y - 0.03 * span], color="k", lw=0.8)
+            ax.text((x_a + x_b) / 2, y, row["stars"], ha="center", va="bottom")
+        ax.set_ylim(top=top + 0.12 * span * (len(significant) + 1))
+    return figure
+
+
+def plot_learning_delta(plt, rows: list[dict]):
+    """Mean learning delta per generation with a ± std band across runs, per method."""
+    figure, panels = panel_grid(plt, rows, "learning delta (m)")
+    for ax, c, t, methods in panels:
+        for m in methods:
+            cell = rows_of(rows, (c, t, m))
+            g = np.array([row["generation"] for row in cell])
+            mean, std = np.array([row["mean"] for row in cell]), np.nan_to_num([row["std"] for row in cell])
+            ax.plot(g, mean, color=COLOURS[m], label=m)
+            ax.fill_between(g, mean - std, mean + std, color=COLOURS[m], alpha=0.2)
+        ax.axhline(0, color="k", lw=0.5)
+        ax.set_xlabel("generation")
+        ax.legend(fontsize=7)
+    return figure
+
+
+def plot_parent_distance(plt, rows: list[dict]):
+    """Offspring per distance to the parent: all (light) and those fitter than their parent (dark)."""
+    figure, panels = panel_grid(plt, rows, "offspring")
+    for ax, c, t, methods in panels:
+        width = 0.8 / len(methods)
+        for j, m in enumerate(methods):
+            cell = rows_of(rows, (c, t, m))
+            x = np.arange(len(DISTANCES)) + (j - (len(methods) - 1) / 2) * width
+            ax.bar(x, [row["offspring"] for row in cell], width, color=COLOURS[m], alpha=0.35)
+            ax.bar(x, [row["fitter"] for row in cell], width, color=COLOURS[m], label=m)
+        ax.set_xticks(range(len(DISTANCES)), DISTANCES)
+        ax.set_xlabel("tree edit distance to the parent")
+        ax.legend(fontsize=7)
+    return figure
+
+
+def plot_longer_budget(plt, rows: list[dict]):
+    """Scaled improvement of BO over random search per iteration, every robot of a method pooled."""
+    figure, ax = plt.subplots(figsize=(4.5, 3.2))
+    for m in METHODS:
+        cell = rows_of(rows, ("all", "all", m))
+        if cell:
+            t = [row["iteration"] for row in cell]
+            ax.plot(t, [row["mean"] for row in cell], color=COLOURS[m], label=m)
+            ax.fill_between(t, [row["q25"] for row in cell], [row["q75"] for row in cell], color=COLOURS[m],
+                            alpha=0.2)
+    ax.axhline(0, color="k", lw=0.5)
+    ax.set_xlabel("iteration")
+    ax.set_ylabel("scaled improvement, BO over random")
+    ax.legend(fontsize=7)
+    return figure
+
+
+COLOURS = {m: f"C{k}" for k, m in enumerate(METHODS)}
+FIGURES = {  # file -> (table it draws, function)
+    "performance.png": ("runs", lambda plt, tables: plot_performance(plt, tables["runs"], tables["comparisons"])),
+    "learning_delta.png": ("learning_delta", lambda plt, tables: plot_learning_delta(plt, tables["learning_delta"])),
+    "longer_budget.png": ("longer_budget", lambda plt, tables: plot_longer_budget(plt, tables["longer_budget"])),
+    "parent_distance.png": ("parent_distance",
+                            lambda plt, tables: plot_parent_distance(plt, tables["parent_distance"])),
+}
+
+
+def plot(out: str, tables: dict[str, list[dict]]) -> list[str]:
+    """The figures whose tables have rows, as PNG files in `out`; returns their paths."""
+    try:
+        import matplotlib
+    except ImportError:
+        raise AnalysisError("--plots needs the optional extra: pip install matplotlib") from None
+    matplotlib.use("Agg")  # files only, no display
+    import matplotlib.pyplot as plt
+    written = []
+    for name, (table, draw) in FIGURES.items():
+        if tables[table]:
+            figure = draw(plt, tables)
+            figure.tight_layout()
+            figure.savefig(os.path.join(out, name), dpi=120)
+            plt.close(figure)
+            written.append(os.path.join(out, name))
+    return written
+
+
+# ### Command line
+
+TABLES = {  # name -> columns, in the order they are written
+    "runs": RUNS_COLUMNS, "summary": SUMMARY_COLUMNS, "comparisons": COMPARISON_COLUMNS,
+    "learning_delta_runs": DELTA_RUN_COLUMNS, "learning_delta": DELTA_COLUMNS,
+    "longer_budget": LONGER_COLUMNS, "parent_distance": DISTANCE_COLUMNS,
+}
+
+
+def analyse(runs: list[Run]) -> tuple[dict[str, list[dict]], list[str]]:
+    """Every table, and the notes about unfinished studies."""
+    tables = dict(zip(("runs", "summary", "comparisons"), performance_tables(runs)))
+    tables["learning_delta_runs"], tables["learning_delta"], delta_notes = learning_delta_tables(runs)
+    tables["longer_budget"], longer_notes = longer_budget_table(runs)
+    tables["parent_distance"] = parent_distance_table(runs)
+    return tables, delta_notes + longer_notes
+
+
+def parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="python analysis.py", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("paths", nargs="+", metavar="DIR_OR_GLOB", help="results files: folders, files or quoted globs")
+    p.add_argument("--out", required=True, metavar="DIR", help="folder for the CSV tables (and figures)")
+    p.add_argument("--generation", type=int, default=None, metavar="N",
+                   help="analyse every run up to generation N (default: its configured generations, paper 500)")
+    p.add_argument("--plots", action="store_true", help="also write the figures as PNG (needs matplotlib)")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parser().parse_args(argv)
+    try:
+        if args.generation is not None and args.generation < 0:
+            raise AnalysisError(f"--generation must not be negative, not {args.generation}")
+        runs = read_runs(args.paths, args.generation)
+        for line in status_lines(runs, args.generation):
+            print(line)
+        runs = analysable(runs)
+        if not runs:
+            raise AnalysisError("no run has a complete generation yet: nothing to analyse")
+        tables, notes = analyse(runs)
+        for line in notes:
+            print(line)
+        os.makedirs(args.out, exist_ok=True)
+        for name, columns in TABLES.items():
+            write_csv(os.path.join(args.out, f"{name}.csv"), columns, tables[name])
+        figures = plot(args.out, tables) if args.plots else []
+        cells = len(tables["summary"])
+        print(f"analysed {len(runs)} runs in {cells} cells; wrote {len(TABLES)} tables"
+              f"{f' and {len(figures)} figures' if figures else ''} to {args.out}")
+        return 0
+    except (AnalysisError, StoreError) as error:
+        print(f"analysis.py: error: {error}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())
