@@ -1,0 +1,258 @@
+"""Gaussian-process surrogate and UCB acquisition for controller learning (SPEC.md §7; paper:
+Controller optimization).
+
+A robot learns its controller parameters x ∈ [0, 1]^D with an ask/tell loop:
+
+    bo = BayesianOptimizer(dim=D, rng=rng)
+    for x, y in parent_samples: bo.tell(x, y, noise=INHERITED_NOISE)   # inherit samples only
+    for _ in range(30): x = bo.ask(); bo.tell(x, evaluate(x))
+
+The GP has a Matérn 5/2 kernel (fixed length scale, unit signal variance), a zero prior mean on
+standardised targets and per-point noise on the kernel diagonal. Its posterior follows Rasmussen &
+Williams, *Gaussian Processes for Machine Learning* (2006), Algorithm 2.1, cited as "R&W 2.1" at
+the lines that implement it. Start reading at BayesianOptimizer.ask, then maximise_ucb, then
+fit_posterior.
+"""
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.linalg import LinAlgError, cholesky, solve_triangular
+from scipy.optimize import Bounds, minimize
+
+OWN_NOISE = 1e-10       # kernel-diagonal noise of a robot's own evaluations, standardised units
+INHERITED_NOISE = 2.0   # kernel-diagonal noise of samples inherited from the parent, standardised units
+KAPPA = 3.0             # UCB exploration weight κ, constant
+LENGTH_SCALE = 0.2      # Matérn length scale ℓ, fixed, in units of the [0, 1] parameter range
+
+N_RANDOM_CANDIDATES = 10_000  # uniform random candidates per ask (as the authors' warm-up)
+N_LOCAL_CANDIDATES = 1_000    # candidates scattered around the registered points of highest mean
+N_STARTS = 5                  # best candidates refined by L-BFGS-B
+LBFGSB_MAX_ITER = 100         # iterations of the joint L-BFGS-B run (it usually stops before)
+SCREEN_DTYPE = np.float32     # precision of the candidate screening (refinement is in float64)
+PREDICT_BLOCK = 256           # rows per block when predicting many points (keeps work in cache)
+JITTER_START = 1e-10          # first jitter added to the kernel diagonal if Cholesky fails ...
+JITTER_GROWTH = 10.0          # ... multiplied by this on each further failure ...
+JITTER_MAX = 1e-2             # ... up to this; beyond it the kernel matrix is declared broken
+SQRT5 = np.sqrt(5.0)
+
+
+### Kernel: Matérn ν = 5/2, unit signal variance
+
+def lifted(X, length_scale=LENGTH_SCALE):
+    """[z, |z|², 1] (m, D+2) with z = (X − ½)·√5/ℓ, in X's precision. The distance s = √5 r/ℓ
+    between two points is then s² = lifted(a)·partner(b): all squared distances of a block in one
+    matrix product. (Centring on ½ halves |z| and so the rounding of |a|² + |b|² − 2a·b.)"""
+    m, dim = X.shape
+    A = np.empty((m, dim + 2), dtype=X.dtype)
+    Z = np.subtract(X, 0.5, out=A[:, :dim])
+    Z *= SQRT5 / length_scale
+    np.einsum("ij,ij->i", Z, Z, out=A[:, dim])
+    A[:, dim + 1] = 1.0
+    return A
+
+
+def partner(X, length_scale=LENGTH_SCALE):
+    """[−2z, 1, |z|²] (n, D+2), the other half of lifted()."""
+    A = lifted(X, length_scale)
+    return np.concatenate([-2.0 * A[:, :-2], A[:, -1:], A[:, -2:-1]], axis=1)
+
+
+def cross_kernel(A, P):
+    """Matérn 5/2 k = (1 + s + s²/3)·exp(−s), s = √5 r/ℓ, between lifted points A (m, D+2) and
+    partner points P (n, D+2); returns k (m, n) and s (m, n). In place: the hot loop of ask()."""
+    s2 = A @ P.T                                                     # (m, n) s²
+    np.maximum(s2, 0.0, out=s2)                                      # rounding can make s² < 0
+    s = np.sqrt(s2)
+    k = s2
+    k *= 1.0 / 3.0
+    k += s
+    k += 1.0                                                         # 1 + s + s²/3
+    k /= np.exp(s)                                                   # exp(s) = inf only where k = 0
+    return k, s
+
+
+def kernel_matrix(X, length_scale=LENGTH_SCALE):
+    """K = k(X, X), (n, n), unit signal variance."""
+    return cross_kernel(lifted(X, length_scale), partner(X, length_scale))[0]
+
+
+### Posterior (R&W Alg. 2.1) on standardised targets
+
+@dataclass(frozen=True)
+class Posterior:
+    """The GP conditioned on the registered points; everything ask() and predict() need."""
+    X: np.ndarray        # (n, D) registered inputs
+    P: np.ndarray        # (n, D+2) partner(X), for cross_kernel
+    L_inv: np.ndarray    # (n, n) L⁻¹, L the lower Cholesky factor of K + diag(noise) (+ jitter·I)
+    alpha: np.ndarray    # (n,) α = (K + diag(noise))⁻¹ y, y standardised
+    y_mean: float        # standardisation: y = (target − y_mean) / y_scale
+    y_scale: float
+    jitter: float        # extra diagonal that made the Cholesky succeed (0 in the usual case)
+    length_scale: float
+
+
+def robust_cholesky(A):
+    """Lower Cholesky factor of the symmetric matrix A, and the jitter it needed.
+
+    With the own-sample noise 1e-10, K + diag(noise) is nearly singular when points coincide (an
+    own sample evaluated twice, an inherited sample re-evaluated): the noise itself then acts as
+    a jitter of 1e-10, which suffices in double precision. Should the factorisation still fail
+    (e.g. duplicates told with noise 0), retry with JITTER_START·I added, growing ×JITTER_GROWTH
+    up to JITTER_MAX.
+    """
+    jitter = 0.0
+    while True:
+        try:
+            return cholesky(A + jitter * np.eye(len(A)), lower=True, check_finite=False), jitter
+        except LinAlgError:
+            jitter = JITTER_START if jitter == 0.0 else jitter * JITTER_GROWTH
+            if jitter > JITTER_MAX:
+                raise
+
+
+def standardise(y):
+    """Mean and scale of the targets (std 0, e.g. a single point, → scale 1)."""
+    y_mean, y_scale = float(np.mean(y)), float(np.std(y))
+    return y_mean, (y_scale if y_scale > 0.0 else 1.0)
+
+
+def fit_posterior(X, y, noise, length_scale=LENGTH_SCALE):
+    """Condition the zero-mean GP on inputs X (n, D), targets y (n,), per-point noise (n,)."""
+    y_mean, y_scale = standardise(y)
+    y = (y - y_mean) / y_scale                                       # (n,) standardised
+    K = kernel_matrix(X, length_scale)                               # (n, n)
+    K[np.diag_indices_from(K)] += noise
+    L, jitter = robust_cholesky(K)                                   # R&W 2.1 line 2: L = chol(K + σ²I)
+    alpha = solve_triangular(L.T, solve_triangular(L, y, lower=True, check_finite=False),
+                             lower=False, check_finite=False)       # R&W 2.1 line 3: α = Lᵀ\(L\y)
+    L_inv = solve_triangular(L, np.eye(len(L)), lower=True, check_finite=False)  # for line 5
+    return Posterior(X=X, P=partner(X, length_scale), L_inv=L_inv, alpha=alpha, y_mean=y_mean,
+                     y_scale=y_scale, jitter=jitter, length_scale=length_scale)
+
+
+def standardised_predict(post, Xs):
+    """Posterior mean and standard deviation at Xs (m, D), in standardised units and in Xs's
+    precision. Rows go in blocks of PREDICT_BLOCK, which keeps the (block, n) arrays in cache."""
+    P, L_inv, alpha = (a.astype(Xs.dtype, copy=False) for a in (post.P, post.L_inv, post.alpha))
+    mu, sigma = np.empty(len(Xs), Xs.dtype), np.empty(len(Xs), Xs.dtype)
+    for i in range(0, len(Xs), PREDICT_BLOCK):
+        block = slice(i, i + PREDICT_BLOCK)
+        Ks, _ = cross_kernel(lifted(Xs[block], post.length_scale), P)  # (b, n) k(x*, X)
+        mu[block] = Ks @ alpha                                       # R&W 2.1 line 4: f̄* = k*ᵀα
+        V = Ks @ L_inv.T                                             # R&W 2.1 line 5: v = L\k*
+        V *= V
+        var = 1.0 - V.sum(1)                                         # R&W 2.1 line 6: k(x*,x*) − vᵀv
+        sigma[block] = np.sqrt(np.maximum(var, 0.0))
+    return mu, sigma
+
+
+### Acquisition: UCB(x) = μ(x) + κ σ(x), maximised over [0, 1]^D
+
+def ucb(post, Xs, kappa=KAPPA):
+    """UCB at Xs (m, D) in standardised units (a positive affine map of the de-standardised UCB,
+    so both have the same maximiser)."""
+    mu, sigma = standardised_predict(post, Xs)
+    return mu + kappa * sigma
+
+
+def ucb_with_gradient(post, Xs, kappa=KAPPA):
+    """UCB at a few points Xs (m, D) and its gradient with respect to each point (m, D).
+
+    With k = k(x, X), v = L\\k, w = Lᵀ\\v = (K + σ²I)⁻¹k and, for the Matérn 5/2 kernel,
+    ∂k_i/∂x = −(5/(3ℓ²))·(1 + s_i)·exp(−s_i)·(x − x_i):
+    ∂μ/∂x = Σ_i α_i ∂k_i/∂x and ∂σ/∂x = −Σ_i w_i ∂k_i/∂x / σ.
+    σ is floored at 1e-12 where it vanishes (at an exact point).
+    """
+    k, s = cross_kernel(lifted(Xs, post.length_scale), post.P)       # (m, n) each
+    V = k @ post.L_inv.T                                             # (m, n) v
+    W = V @ post.L_inv                                               # (m, n) w
+    sigma = np.sqrt(np.maximum(1.0 - (V * V).sum(1), 1e-24))        # (m,)
+    value = k @ post.alpha + kappa * sigma                           # (m,)
+    dUCB_dk = post.alpha[None, :] - kappa * W / sigma[:, None]       # (m, n)
+    C = dUCB_dk * (-5.0 / (3.0 * post.length_scale ** 2)) * (1.0 + s) * np.exp(-s)
+    gradient = Xs * C.sum(1)[:, None] - C @ post.X                   # (m, D) Σ_i C_i·(x − x_i)
+    return value, gradient
+
+
+def local_candidates(post, rng, n):
+    """n points scattered around the N_STARTS registered points of highest posterior mean, at
+    distances 0.1ℓ…2ℓ (where UCB rises above its far-field value κ), clipped to [0, 1]^D."""
+    best = np.argsort(standardised_predict(post, post.X)[0])[::-1][:N_STARTS]
+    centres = post.X[rng.choice(best, size=n)]                       # (n, D)
+    radius = post.length_scale * rng.uniform(0.1, 2.0, size=(n, 1))
+    direction = rng.standard_normal(centres.shape)
+    direction /= np.linalg.norm(direction, axis=1, keepdims=True)
+    return np.clip(centres + radius * direction, 0.0, 1.0)
+
+
+def maximise_ucb(post, rng, kappa=KAPPA, n_starts=N_STARTS, max_iter=LBFGSB_MAX_ITER):
+    """argmax of UCB over [0, 1]^D, deterministic given rng.
+
+    1. Screen N_RANDOM_CANDIDATES uniform random points (the authors' warm-up) and
+       N_LOCAL_CANDIDATES points near the registered points of highest mean (in D = 30 uniform
+       points all lie ≫ ℓ from the data, where UCB ≈ κ is flat), vectorised, in single precision.
+    2. Refine the n_starts best with L-BFGS-B (bounds [0, 1], analytic gradient), all in one run:
+       the objective is the sum of their independent UCBs, so its optimum is each start's
+       optimum, and the optimiser's per-iteration overhead is paid once (as in BoTorch's
+       gen_candidates_scipy).
+    3. Return the best of the starts and refined points, compared in double precision.
+    """
+    dim = post.X.shape[1]
+    candidates = np.concatenate([rng.random((N_RANDOM_CANDIDATES, dim), dtype=SCREEN_DTYPE),
+                                 local_candidates(post, rng, N_LOCAL_CANDIDATES).astype(SCREEN_DTYPE)])
+    screened = ucb(post, candidates, kappa)                          # (m,) single precision
+    starts = candidates[np.argsort(screened)[::-1][:n_starts]].astype(float)  # (n_starts, D)
+
+    def negative_ucb_sum(flat):
+        value, gradient = ucb_with_gradient(post, flat.reshape(-1, dim), kappa)
+        return -value.sum(), -gradient.ravel()
+
+    result = minimize(negative_ucb_sum, starts.ravel(), jac=True, method="L-BFGS-B",
+                      bounds=Bounds(0.0, 1.0), options={"maxiter": max_iter})
+    points = np.concatenate([starts, np.clip(result.x.reshape(starts.shape), 0.0, 1.0)])
+    return points[np.argmax(ucb(post, points, kappa))]
+
+
+### Ask/tell optimiser
+
+class BayesianOptimizer:
+    """UCB Bayesian optimisation over [0, 1]^dim with per-point noise (own or inherited samples).
+
+    The posterior (Cholesky factor and α) is computed at the first ask or predict after a tell
+    and cached until the next tell.
+    """
+
+    def __init__(self, dim: int, rng: np.random.Generator):
+        self.dim = dim
+        self.rng = rng
+        self._X, self._y, self._noise = [], [], []
+        self._posterior = None
+
+    def tell(self, x, y: float, noise: float = OWN_NOISE):
+        """Register target y at x (D,) with kernel-diagonal noise (standardised units)."""
+        self._X.append(np.asarray(x, dtype=float).reshape(self.dim))
+        self._y.append(float(y))
+        self._noise.append(float(noise))
+        self._posterior = None
+
+    def posterior(self) -> Posterior:
+        """The GP conditioned on everything told so far (at least one point)."""
+        if self._posterior is None:
+            self._posterior = fit_posterior(np.array(self._X), np.array(self._y),
+                                            np.array(self._noise))
+        return self._posterior
+
+    def ask(self) -> np.ndarray:
+        """Next point to evaluate, (D,): the UCB maximiser, or uniform random when empty."""
+        if not self._y:
+            return self.rng.random(self.dim)
+        return maximise_ucb(self.posterior(), self.rng)
+
+    def predict(self, X):
+        """De-standardised posterior mean and standard deviation at X (n, D): (mu, sigma)."""
+        X = np.atleast_2d(np.asarray(X, dtype=float))
+        if not self._y:
+            return np.zeros(len(X)), np.ones(len(X))                 # the prior
+        post = self.posterior()
+        mu, sigma = standardised_predict(post, X)
+        return post.y_mean + post.y_scale * mu, post.y_scale * sigma
