@@ -125,7 +125,7 @@ def a12(a, b) -> float:
 
 def magnitude(A12: float) -> str:
     """Vargha & Delaney's labels, symmetric around 0.5."""
-    A = max(A12, 1.0 - A12)
+    A = round(max(A12, 1.0 - A12), 12)  # 1 - 0.44 must count as 0.56
     for level, label in A12_LEVELS:
         if A < level:
             return label
