@@ -12,6 +12,7 @@ prints one line per generation. Start reading at `main`; the experiment itself i
 from __future__ import annotations
 
 import argparse
+import contextlib
 import dataclasses
 import datetime
 import json
@@ -21,6 +22,11 @@ import platform
 import sys
 import time
 from concurrent.futures import ProcessPoolExecutor
+
+# One BLAS thread per process: parallelism is across robots (--workers), and the GP's matrices are small.
+# Set before numpy is imported, so that worker processes inherit it too.
+for variable in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(variable, "1")
 
 from database import ResultsStore, StoreError, already_exists
 from evolution import CONTROLLERS, METHODS, PRESETS, Config, config_json, evolve
@@ -137,19 +143,23 @@ def versions() -> dict[str, str]:
             "mujoco": mujoco.__version__}
 
 
-def make_executor(args):
+@contextlib.contextmanager
+def executor_for(args):
     """None (in-process), a process pool, or a Dask cluster's executor: evolve() sees no difference."""
     if args.scheduler:
         try:
             from distributed import Client
         except ImportError:
             raise UsageError("--scheduler needs the optional extra: pip install distributed") from None
-        return Client(args.scheduler).get_executor(pure=False)
-    if args.workers < 1:
+        with Client(args.scheduler) as client:
+            yield client.get_executor(pure=False)
+    elif args.workers < 1:
         raise UsageError(f"--workers must be at least 1, not {args.workers}")
-    if args.workers == 1:
-        return None
-    return ProcessPoolExecutor(args.workers, mp_context=multiprocessing.get_context("spawn"))
+    elif args.workers == 1:
+        yield None
+    else:
+        with ProcessPoolExecutor(args.workers, mp_context=multiprocessing.get_context("spawn")) as pool:
+            yield pool
 
 
 # ### Summary
@@ -189,21 +199,21 @@ def main(argv: list[str] | None = None) -> int:
             taken = [p for p in paths if os.path.exists(p)]
             if taken:
                 raise StoreError(already_exists(taken[0]))
-        executor = make_executor(args)
         log = None if args.quiet else (lambda line: print(line, flush=True))
-        for config, path in zip(configs, paths):
-            store = open_store(path, config, args.resume, command)
-            if store is None:
-                print(f"{path}: complete already", flush=True)
-                continue
-            if log:
-                log(f"run {path}: {config.controller} {config.terrain} {config.method} run {config.run}, "
-                    f"{config.evaluations} evaluations")
-            started = time.perf_counter()
-            evolve(config, store, executor, log)
-            store.close()
-            if log:
-                log(f"done in {time.perf_counter() - started:.0f} s")
+        with executor_for(args) as executor:
+            for config, path in zip(configs, paths):
+                store = open_store(path, config, args.resume, command)
+                if store is None:
+                    print(f"{path}: complete already", flush=True)
+                    continue
+                if log:
+                    log(f"run {path}: {config.controller} {config.terrain} {config.method} run {config.run}, "
+                        f"{config.evaluations} evaluations")
+                started = time.perf_counter()
+                evolve(config, store, executor, log)
+                store.close()
+                if log:
+                    log(f"done in {time.perf_counter() - started:.0f} s")
         print(summary(list(zip(configs, paths))))
         return 0
     except (UsageError, StoreError) as error:
