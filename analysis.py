@@ -63,7 +63,7 @@ from scipy.stats import mannwhitneyu
 
 from database import ResultsStore, StoreError
 from evolution import CONTROLLERS, METHODS
-from studies import StudyStore, results_files, study_path
+from studies import BO, RANDOM, StudyStore, results_files, study_path
 from terrains import TERRAINS
 
 STAR_LEVELS = ((0.001, "***"), (0.01, "**"), (0.05, "*"))  # paper: stars at p < 0.05, 0.01, 0.001
@@ -274,12 +274,12 @@ def open_study(run: Run) -> StudyStore | None:
     return study
 
 
-def learning_delta(run: Run) -> tuple[list[tuple[int, int, float]], str | None]:
+def learning_delta(run: Run) -> tuple[list[tuple[int, int, float]] | None, str | None]:
     """(generation, robots, population mean of fitness - best random) for each generation whose members all
-    have their random controllers evaluated; and a note when the study is missing or unfinished."""
+    have their random controllers evaluated (None without a study), and a note when the study is unfinished."""
     study = open_study(run)
     if study is None or "learning-delta" not in study.meta():
-        return [], f"no learning-delta study: {run.name}"
+        return None, None
     best_random = study.random_best()
     study.close()
     store = ResultsStore.open(run.path)
@@ -293,25 +293,26 @@ def learning_delta(run: Run) -> tuple[list[tuple[int, int, float]], str | None]:
     for g in range(run.generation + 1):
         members = populations[g]
         if not all(i in best_random for i in members):
-            return rows, (f"learning-delta study unfinished: {run.name}: generations 0..{g - 1} of "
-                          f"0..{run.generation}")
+            return rows, (f"learning-delta study unfinished: {run.name}: {g} of {run.generation + 1} "
+                          f"generations complete: rerun the study")
         rows.append((g, len(members), float(np.mean([fitness[i] - best_random[i] for i in members]))))
     return rows, None
 
 
-def scaled_improvements(run: Run) -> tuple[list[np.ndarray], str | None]:
-    """Per finished longer-budget robot: (iterations,) scaled improvement; and a note on what is missing."""
+def scaled_improvements(run: Run) -> tuple[list[np.ndarray] | None, str | None]:
+    """Per finished longer-budget robot: (iterations,) scaled improvement (None without a study), and a note
+    on what is left out."""
     study = open_study(run)
     if study is None or "longer-budget" not in study.meta():
-        return [], f"no longer-budget study: {run.name}"
+        return None, None
     robots, curves = study.longer_robots(), study.longer_fitness()
     study.close()
     out, left_out = [], 0
     for robot in robots:
-        if (robot, "random") not in curves or (robot, "bo") not in curves:
+        if (robot, RANDOM) not in curves or (robot, BO) not in curves:
             continue
-        random_best = np.maximum.accumulate(curves[robot, "random"])  # (iterations,)
-        bo_best = np.maximum.accumulate(curves[robot, "bo"])
+        random_best = np.maximum.accumulate(curves[robot, RANDOM])  # (iterations,)
+        bo_best = np.maximum.accumulate(curves[robot, BO])
         best = max(random_best[-1], bo_best[-1])
         if not best > 0:
             left_out += 1
@@ -319,7 +320,7 @@ def scaled_improvements(run: Run) -> tuple[list[np.ndarray], str | None]:
         out.append((bo_best - random_best) / best)
     notes = []
     if len(out) + left_out < len(robots):
-        notes.append(f"{len(robots) - len(out) - left_out} of {len(robots)} robots unfinished")
+        notes.append(f"{len(robots) - len(out) - left_out} of {len(robots)} robots unfinished: rerun the study")
     if left_out:
         notes.append(f"{left_out} robots left out (best fitness not positive)")
     return out, (f"longer-budget study: {run.name}: {', '.join(notes)}" if notes else None)
@@ -354,30 +355,34 @@ def performance_tables(runs: list[Run]) -> tuple[list[dict], list[dict], list[di
 
 
 def learning_delta_tables(runs: list[Run]) -> tuple[list[dict], list[dict], list[str]]:
-    per_run, notes = [], []
+    per_run, notes, without = [], [], []
     per_cell: dict[tuple, dict[int, list[float]]] = {}
     for cell, cell_runs in by_cell(runs).items():
         for run in cell_runs:
             rows, note = learning_delta(run)
             notes += [note] if note else []
-            for g, robots, delta in rows:
+            without += [run] if rows is None else []
+            for g, robots, delta in rows or []:
                 per_run.append({**dict(zip(CELL_FIELDS, cell)), "run": run.config["run"], "generation": g,
                                 "robots": robots, "delta": delta})
                 per_cell.setdefault(cell, {}).setdefault(g, []).append(delta)
     aggregated = [{**dict(zip(CELL_FIELDS, cell)), "generation": g, "runs": len(deltas),
                    "mean": float(np.mean(deltas)), "std": float(np.std(deltas, ddof=1)) if len(deltas) > 1 else nan}
                   for cell, generations in per_cell.items() for g, deltas in sorted(generations.items())]
-    return per_run, aggregated, notes
+    return per_run, aggregated, notes + no_study("learning-delta", without, len(runs))
 
 
 
 def longer_budget_table(runs: list[Run]) -> tuple[list[dict], list[str]]:
     curves: dict[tuple, list[np.ndarray]] = {}
-    notes = []
+    notes, without = [], []
     for cell, cell_runs in by_cell(runs).items():
         for run in cell_runs:
             improvements, note = scaled_improvements(run)
             notes += [note] if note else []
+            if improvements is None:
+                without.append(run)
+                continue
             curves.setdefault(cell, []).extend(improvements)
             curves.setdefault(("all", "all", cell[2]), []).extend(improvements)
     rows = []
@@ -388,7 +393,16 @@ def longer_budget_table(runs: list[Run]) -> tuple[list[dict], list[str]]:
             rows.append({**dict(zip(CELL_FIELDS, cell)), "iteration": t + 1, "robots": len(values),
                          "mean": float(values.mean()), "q25": float(np.percentile(values, 25)),
                          "q75": float(np.percentile(values, 75))})
-    return rows, notes
+    return rows, notes + no_study("longer-budget", without, len(runs))
+
+
+def no_study(study: str, without: list[Run], n_runs: int) -> list[str]:
+    """One line for all the runs that have no such study."""
+    if not without:
+        return []
+    examples = ", ".join(run.name for run in without[:3]) + (", ..." if len(without) > 3 else "")
+    return [f"no {study} study for {len(without)} of {n_runs} runs ({examples}): "
+            f"python reproduce.py --study {study} --from DIR"]
 
 
 def parent_distance_table(runs: list[Run]) -> list[dict]:
