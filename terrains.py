@@ -13,7 +13,7 @@ variants that bench_sim.py measures against.
     1
 """
 
-import math
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -203,6 +203,7 @@ def _profile_heightfield(name: str) -> tuple[list, list]:
     return [asset], [geom]
 
 
+@functools.lru_cache(maxsize=None)  # deterministic, so built once per process
 def terrain_mjcf(name: str, heightfield: bool = False) -> Terrain:
     """MJCF fragments of a terrain; deterministic. `heightfield=True` builds flat, hills and steps
     as height fields instead of boxes and prisms (same surface; for measuring collision cost)."""
