@@ -36,7 +36,7 @@ import os
 import sqlite3
 import sys
 import time
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures import as_completed
 from dataclasses import dataclass
 
 import numpy as np
@@ -44,7 +44,7 @@ import numpy as np
 from database import ResultsStore, StoreError
 from evolution import INHERITED, Config, LearningTask, body_evaluator, format_duration, learn, stream
 from genotype import Genotype, from_json, gene_ids
-from reproduce import Parser, UsageError, make_executor
+from reproduce import Parser, UsageError, executor_for
 
 # ### Seeds and sizes
 
@@ -267,18 +267,25 @@ def learned_samples(learned) -> list[tuple[np.ndarray, float, bool]]:
 
 
 def run_all(jobs: list[tuple[object, callable, object]], executor, store_result, log) -> None:
-    """Run every (key, function, task) job, in the executor when there is one; store each result as it comes."""
-    if executor is None:
-        results = ((key, function(task)) for key, function, task in jobs)
-    else:
-        futures = {executor.submit(function, task): key for key, function, task in jobs}
-        results = ((futures[future], future.result()) for future in as_completed(futures))
-    started, every = time.perf_counter(), max(1, len(jobs) // 10)
-    for n, (key, result) in enumerate(results, 1):
-        store_result(key, result)
-        if log and len(jobs) >= 20 and n % every == 0:
-            seconds = time.perf_counter() - started
-            log(f"  {n}/{len(jobs)} done  {seconds:.1f} s  eta {format_duration(seconds / n * (len(jobs) - n))}")
+    """Run every (key, function, task) job, in the executor when there is one; store each result as it comes.
+    On an interruption the jobs not yet started are cancelled: what is stored stays, a rerun does the rest."""
+    futures = {}
+    try:
+        if executor is None:
+            results = ((key, function(task)) for key, function, task in jobs)
+        else:
+            futures = {executor.submit(function, task): key for key, function, task in jobs}
+            results = ((futures[future], future.result()) for future in as_completed(futures))
+        started, every = time.perf_counter(), max(1, len(jobs) // 10)
+        for n, (key, result) in enumerate(results, 1):
+            store_result(key, result)
+            if log and len(jobs) >= 20 and n % every == 0:
+                seconds = time.perf_counter() - started
+                log(f"  {n}/{len(jobs)} done  {seconds:.1f} s  eta {format_duration(seconds / n * (len(jobs) - n))}")
+    except BaseException:
+        for future in futures:
+            future.cancel()
+        raise
 
 
 # ### The studies: one function per study, each over one run
@@ -391,7 +398,6 @@ def parse(argv: list[str]):
 
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
-    executor = None
     try:
         args = parse(argv)
         if args.study not in STUDIES:
@@ -401,21 +407,21 @@ def main(argv: list[str] | None = None) -> int:
         if not paths:
             raise UsageError(f"no results files in {' '.join(args.paths)}")
         configs = [check_run(path, args.study, asked) for path in paths]  # all, before any work
-        executor = make_executor(args)
         log = None if args.quiet else (lambda line: print(line, flush=True))
-        for path, config in zip(paths, configs):
-            started = time.perf_counter()
-            run = ResultsStore.open(path)
-            study = StudyStore.open_for(path, run.config())
-            try:
-                line = STUDIES[args.study](config, run, study, asked, executor, log)
-            except ValueError as error:  # e.g. a budget the run's Config refuses
-                raise UsageError(f"{path}: {error}") from None
-            finally:
-                study.close()
-                run.close()
-            if log:
-                log(f"{args.study} {os.path.basename(path)}: {line} in {time.perf_counter() - started:.1f} s")
+        with executor_for(args) as executor:
+            for path, config in zip(paths, configs):
+                started = time.perf_counter()
+                run = ResultsStore.open(path)
+                study = StudyStore.open_for(path, run.config())
+                try:
+                    line = STUDIES[args.study](config, run, study, asked, executor, log)
+                except ValueError as error:  # e.g. a budget the run's Config refuses
+                    raise UsageError(f"{path}: {error}") from None
+                finally:
+                    study.close()
+                    run.close()
+                if log:
+                    log(f"{args.study} {os.path.basename(path)}: {line} in {time.perf_counter() - started:.1f} s")
         return 0
     except (UsageError, StoreError) as error:
         print(f"reproduce.py --study: error: {error}", file=sys.stderr)
@@ -424,9 +430,6 @@ def main(argv: list[str] | None = None) -> int:
         print("reproduce.py --study: interrupted; every finished robot is stored: rerun the same command",
               file=sys.stderr)
         return 130
-    finally:
-        if isinstance(executor, ProcessPoolExecutor):
-            executor.shutdown(cancel_futures=True)
 
 
 def check_run(path: str, study: str, asked: dict) -> Config:

@@ -3,7 +3,11 @@ import csv
 import json
 import os
 import shutil
+import signal
 import sqlite3
+import subprocess
+import sys
+import time
 
 import numpy as np
 import pytest
@@ -17,6 +21,7 @@ from database import ResultsStore
 from evolution import INHERITED, Config, body_evaluator, learn, stream
 from genotype import from_json
 
+HERE = os.path.dirname(os.path.abspath(__file__))
 TINY = ["--population", "4", "--offspring", "2", "--generations", "2", "--budget", "4", "--reevaluated", "2",
         "--duration", "0.4", "--runs", "2", "--method", "all", "--workers", "1", "--quiet"]
 RANDOM, ROBOTS, ITERATIONS = 3, 2, 5
@@ -289,6 +294,37 @@ def test_studies_resume_after_interruption_with_the_same_results(experiment, tmp
     assert study_rows(str(copy)) == complete
     # resuming with other parameters would mix two studies in one file
     assert studies.main(["--study", "learning-delta", "--random", "4", "--from", str(copy), "--quiet"]) == 2
+
+
+@pytest.mark.slow
+def test_killed_study_resumes_to_the_same_results(experiment, tmp_path):
+    runs, _ = experiment
+    copy = copy_runs(runs, tmp_path / "runs")
+    command = [sys.executable, "reproduce.py", *LEARNING_DELTA, "--from", str(copy), "--workers", "1"]
+    process = subprocess.Popen(command, cwd=HERE)
+    first = studies.study_path(run_files(copy)[0])
+    deadline = time.time() + 60
+    while time.time() < deadline and stored_robots(first) < 1:
+        time.sleep(0.02)
+    process.send_signal(signal.SIGKILL)  # the hardest interruption: no clean-up at all
+    assert process.wait() == -signal.SIGKILL
+    assert stored_robots(first) >= 1
+    assert not os.path.exists(studies.study_path(run_files(copy)[-1]))  # killed early: later runs not started
+    assert studies.main([*LEARNING_DELTA, "--from", str(copy), "--workers", "1"]) == 0
+    for original, resumed in zip(run_files(runs), run_files(copy)):
+        a, b = study_rows(original), study_rows(resumed)
+        assert a["random_samples"] == b["random_samples"] and a["random_robots"] == b["random_robots"]
+
+
+def stored_robots(path):
+    try:
+        db = sqlite3.connect(f"file:{path}?mode=ro", uri=True)
+        try:
+            return db.execute("SELECT COUNT(*) FROM random_robots").fetchone()[0]
+        finally:
+            db.close()
+    except sqlite3.Error:  # not created yet
+        return 0
 
 
 def test_study_command_line_errors(tmp_path, capsys):
