@@ -42,6 +42,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from database import ResultsStore, StoreError
+from database import _transaction as transaction  # one transaction helper for both kinds of file
 from evolution import INHERITED, Config, LearningTask, body_evaluator, format_duration, learn, stream
 from genotype import Genotype, from_json, gene_ids
 from reproduce import Parser, UsageError, executor_for
@@ -214,20 +215,6 @@ class StudyStore:
                 "SELECT robot, search, fitness FROM longer_samples ORDER BY robot, search, idx"):
             curves.setdefault((robot, search), []).append(fitness)
         return {key: np.array(values) for key, values in curves.items()}
-
-
-class transaction:
-    """`with transaction(db):` BEGIN … COMMIT, or ROLLBACK on error."""
-
-    def __init__(self, db: sqlite3.Connection):
-        self.db = db
-
-    def __enter__(self):
-        self.db.execute("BEGIN IMMEDIATE")
-
-    def __exit__(self, kind, value, traceback):
-        self.db.execute("COMMIT" if kind is None else "ROLLBACK")
-        return False
 
 
 # ### Work done in the workers
