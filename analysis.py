@@ -23,8 +23,9 @@ summary.csv: one row per cell, statistics of best_fitness over its runs
     controller, terrain, method, n, median, q1, q3 (25th and 75th percentiles, linear), min, max
 comparisons.csv: one row per pair of methods in a panel (method_a before method_b in evolution.METHODS)
     controller, terrain, method_a, method_b, n_a, n_b, median_a, median_b;
-    U (Mann-Whitney U statistic of method_a), p (two-sided, scipy.stats.mannwhitneyu, exact for small samples
-    without ties), stars (the paper's: * p < 0.05, ** p < 0.01, *** p < 0.001, ns otherwise);
+    U (Mann-Whitney U statistic of method_a), p (two-sided, scipy.stats.mannwhitneyu's default: exact when a
+    sample has at most 8 runs and there are no ties, else normal approximation with continuity correction),
+    stars (the paper's: * p < 0.05, ** p < 0.01, *** p < 0.001, ns otherwise);
     p_holm (Holm-Bonferroni over the pairs of the panel: the family is the 3 pairwise tests of one
     (controller, terrain)), stars_holm (the same thresholds on p_holm);
     A12 (Vargha-Delaney effect size: P(a > b) + P(a = b) / 2 for a run a of method_a and b of method_b),
@@ -63,6 +64,7 @@ from scipy.stats import mannwhitneyu
 
 from database import ResultsStore, StoreError
 from evolution import CONTROLLERS, METHODS
+from reproduce import Parser, UsageError
 from studies import BO, RANDOM, StudyStore, results_files, study_path
 from terrains import TERRAINS
 
@@ -564,9 +566,8 @@ def analyse(runs: list[Run]) -> tuple[dict[str, list[dict]], list[str]]:
     return tables, delta_notes + longer_notes
 
 
-def parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="python analysis.py", description=__doc__,
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
+def parser() -> Parser:
+    p = Parser(prog="python analysis.py", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("paths", nargs="+", metavar="DIR_OR_GLOB", help="results files: folders, files or quoted globs")
     p.add_argument("--out", required=True, metavar="DIR", help="folder for the CSV tables (and figures)")
     p.add_argument("--generation", type=int, default=None, metavar="N",
@@ -576,8 +577,8 @@ def parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = parser().parse_args(argv)
     try:
+        args = parser().parse_args(argv)
         if args.generation is not None and args.generation < 0:
             raise AnalysisError(f"--generation must not be negative, not {args.generation}")
         runs = read_runs(args.paths, args.generation)
@@ -597,7 +598,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"analysed {len(runs)} runs in {cells} cells; wrote {len(TABLES)} tables"
               f"{f' and {len(figures)} figures' if figures else ''} to {args.out}")
         return 0
-    except (AnalysisError, StoreError) as error:
+    except (AnalysisError, StoreError, UsageError) as error:
         print(f"analysis.py: error: {error}", file=sys.stderr)
         return 2
 
