@@ -17,7 +17,7 @@ from typing import Callable
 
 import numpy as np
 
-from controllers import episode_targets, n_control_calls
+from controllers import episode_targets, hinge_params, n_control_calls
 from database import ResultsStore
 from genotype import (Genotype, develop, from_json, gene_ids, mutate, params_vector, random_genotype, to_json,
                       tree_edit_distance)
@@ -172,12 +172,12 @@ def body_evaluator(genotype: Genotype, config: Config) -> Callable[[np.ndarray],
     if not body.hinges:
         return None
     robot = compile_robot(body.tree, config.terrain, config.physics)  # once per body, reset per episode
-    row_of_gene = {gene: row for row, gene in enumerate(gene_ids(genotype))}
-    rows = [row_of_gene[hinge.gene] for hinge in body.hinges]  # mirrored copies share their gene's row
+    genes, hinge_genes = gene_ids(genotype), [hinge.gene for hinge in body.hinges]
     n_calls = n_control_calls(config.duration)
 
     def evaluate(x: np.ndarray) -> Episode:
-        targets = episode_targets(config.controller, x.reshape(-1, 3)[rows], body, genotype.alternating, n_calls)
+        params = hinge_params(x, genes, hinge_genes)  # (H, 3): mirrored copies share their gene's parameters
+        targets = episode_targets(config.controller, params, body, genotype.alternating, n_calls)
         return run_episode(robot, targets, config.duration)
     return evaluate
 
