@@ -4,7 +4,14 @@ of one robot's learning, and the acquisition maximiser against the authors' sett
     python bench_gp.py
 
 Figures are medians (the machine is shared). bench_gp() is merged into bench.py by the lead.
+BLAS threads: OpenBLAS's default of one thread per core makes these small matrix products up to
+10× slower when the other core is busy (measured: 30 asks 4.3 s instead of 0.7 s), so the entry
+point pins it to 1 before numpy is imported; learning tasks run in parallel processes anyway.
 """
+import os
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # must precede the numpy import; see above
+
 import time
 from pathlib import Path
 
@@ -107,12 +114,12 @@ def authors_maximise_ucb(post, rng, n_warmup=10_000, n_iter=10):
     return best_x
 
 
-def compare_maximisers(n_posteriors=20, seed=0):
-    """UCB(ours) − UCB(authors') on the posteriors met along inheriting learners' runs."""
+def compare_maximisers(per_dim=7, seed=0, dims=(3, 12, 30)):
+    """UCB(ours) − UCB(authors') on posteriors met along inheriting learners' runs: {D: gaps}."""
     rng = np.random.default_rng(seed)
-    gaps = []
-    for dim in (3, 12, 30):
-        for _ in range(n_posteriors // 3 + 1):
+    gaps = {}
+    for dim in dims:
+        for _ in range(per_dim):
             bo = inheriting_learner(parent_samples(rng, dim), rng, dim)
             for _ in range(int(rng.integers(0, 10))):
                 x = bo.ask()
@@ -120,8 +127,8 @@ def compare_maximisers(n_posteriors=20, seed=0):
             post = bo.posterior()
             ours = gp.ucb(post, gp.maximise_ucb(post, rng)[None, :])[0]
             theirs = gp.ucb(post, authors_maximise_ucb(post, rng)[None, :])[0]
-            gaps.append(ours - theirs)
-    return np.array(gaps)
+            gaps.setdefault(dim, []).append(ours - theirs)
+    return {dim: np.array(g) for dim, g in gaps.items()}
 
 
 def bench_gp():
@@ -137,9 +144,11 @@ def bench_gp():
           f"({episode_s:.2f} s each, bare mj_step loop); asks/episodes = {100 * share:.2f} % "
           f"(target <= 2 %)")
     gaps = compare_maximisers()
-    print(f"gp maximiser vs authors' setting (10 000 random + 10 L-BFGS-B) on {len(gaps)} posteriors "
-          f"(D = 3, 12, 30): UCB(ours) - UCB(authors') median {np.median(gaps):+.3g}, "
-          f"min {gaps.min():+.3g}, ours >= theirs in {np.mean(gaps >= -1e-9):.0%}")
+    print("gp maximiser vs authors' setting (10 000 random + 10 L-BFGS-B), UCB(ours) - UCB(authors'), "
+          "standardised units: " + "; ".join(
+              f"D={dim}: median {np.median(g):+.2g} min {g.min():+.2g} (n={len(g)})"
+              for dim, g in gaps.items()))
+    print(f"gp OPENBLAS_NUM_THREADS={os.environ.get('OPENBLAS_NUM_THREADS')}")
 
 
 if __name__ == "__main__":

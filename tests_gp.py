@@ -4,6 +4,10 @@ BO against random search on standard test functions, and determinism.
 
     python -m pytest tests_gp.py -q
 """
+import os
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # before numpy: 6× faster on a busy 2-core machine
+
 import numpy as np
 import pytest
 from scipy.spatial.distance import cdist
