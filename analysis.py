@@ -27,7 +27,7 @@ comparisons.csv: one row per pair of methods in a panel (method_a before method_
     sample has at most 8 runs and there are no ties, else normal approximation with continuity correction),
     stars (the paper's: * p < 0.05, ** p < 0.01, *** p < 0.001, ns otherwise);
     p_holm (Holm-Bonferroni over the pairs of the panel: the family is the 3 pairwise tests of one
-    (controller, terrain)), stars_holm (the same thresholds on p_holm);
+    (controller, terrain), fewer when a method is missing), stars_holm (the same thresholds on p_holm);
     A12 (Vargha-Delaney effect size: P(a > b) + P(a = b) / 2 for a run a of method_a and b of method_b),
     magnitude (of |A12 - 0.5|, symmetric: negligible for A12 in (0.44, 0.56), small within (0.36, 0.64),
     medium within (0.29, 0.71), large beyond)
