@@ -1,0 +1,108 @@
+"""Fast physics mode and its fidelity study (issue 8), merged into test_all.py by the lead."""
+import os
+
+import mujoco
+import numpy as np
+import pytest
+
+import bench_physics
+import reproduce
+from bench_physics import CONTROLLER, BODY, episode_summary, read_rows, stream
+from database import ResultsStore
+from evolution import Config, body_evaluator
+from genotype import gene_ids, random_genotype
+from simulation import PHYSICS, compile_robot
+
+ONE_HINGE_TREE = {"type": "core", "children": {"front": {"type": "hinge", "children": {"attachment": {"type": "brick"}}}}}
+TINY = ["--population", "4", "--offspring", "2", "--generations", "1", "--budget", "6", "--duration", "1.0",
+        "--quiet", "--workers", "1"]
+
+
+def test_fast_setting_compiles_to_its_integrator_and_step():
+    fast = PHYSICS["fast"]
+    assert fast.steps_per_call * fast.timestep == pytest.approx(0.05)  # whole steps per control call
+    model = compile_robot(ONE_HINGE_TREE, "flat", "fast").model
+    assert model.opt.timestep == fast.timestep == 0.002
+    assert model.opt.integrator == mujoco.mjtIntegrator.mjINT_IMPLICITFAST
+    assert compile_robot(ONE_HINGE_TREE, "flat").model.opt.integrator == mujoco.mjtIntegrator.mjINT_RK4
+    with pytest.raises(ValueError, match="--physics"):
+        Config(physics="fastest")
+
+
+def _run(out, physics):
+    """The tiny configuration (three methods, one file each): {method: (stored config, first evaluations)},
+    first evaluations = (params, fitness) of each robot's first sample, its genotype's own controller."""
+    assert reproduce.main([*TINY, "--physics", physics, "--out", str(out)]) == 0
+    runs = {}
+    for name in os.listdir(out):
+        store = ResultsStore.open(os.path.join(out, name))
+        try:
+            config = store.config()
+            runs[config["method"]] = config, [(params, fitness) for params, fitness in store.db.execute(
+                "SELECT params, fitness FROM evaluations WHERE idx = 0 AND individual < 4 ORDER BY individual")]
+        finally:
+            store.close()
+    return runs
+
+
+@pytest.mark.slow
+def test_fast_runs_end_to_end_and_is_recorded(tmp_path):
+    fast, paper = _run(tmp_path / "fast", "fast"), _run(tmp_path / "paper", "paper")
+    assert set(fast) == set(paper) == {"none", "inherit", "reevaluate"}
+    assert {config["physics"] for config, _ in fast.values()} == {"fast"}
+    assert {config["physics"] for config, _ in paper.values()} == {"paper"}
+    (_, fast_first), (_, paper_first) = fast["none"], paper["none"]
+    assert len(fast_first) == 4 and [p for p, _ in fast_first] == [p for p, _ in paper_first]  # same controllers
+    assert [f for _, f in fast_first] != [f for _, f in paper_first]  # … simulated with different physics
+
+
+def _rows(terrain, paper, fast, wall=(2.0, 0.5)):
+    rows = []
+    for i, (p, f) in enumerate(zip(paper, fast)):
+        for physics, fitness, seconds in (("paper", p, wall[0]), ("fast", f, wall[1])):
+            rows.append({"terrain": terrain, "body": i // 2, "controller_index": i % 2, "physics": physics,
+                         "fitness": fitness, "failed": fitness is None, "zeroed": fitness == 0.0,
+                         "wall_s": seconds, "cpu_s": seconds / 2})
+    for row in rows:
+        row["fitness"] = row["fitness"] or 0.0
+    return rows
+
+
+def test_episode_summary_figures():
+    paper = [0.1, 0.2, 0.3, 0.4, 0.5, 0.6]
+    same_order = episode_summary(_rows("flat", paper, [2 * p for p in paper]))["flat"]
+    assert same_order["spearman"] == pytest.approx(1.0)
+    assert same_order["median_abs_diff"] == pytest.approx(0.35)
+    assert same_order["wall_ratio"] == pytest.approx(4.0) and same_order["cpu_ratio"] == pytest.approx(4.0)
+    assert same_order["bodies"] == 3 and same_order["episodes"] == 6 and same_order["passes"]
+    reversed_order = episode_summary(_rows("hills", paper, paper[::-1]))["hills"]
+    assert reversed_order["spearman"] == pytest.approx(-1.0) and not reversed_order["passes"]
+    failing = episode_summary(_rows("steps", paper, [None, 0.0, 0.3, 0.4, 0.5, 0.6]))["steps"]
+    assert failing["failed_paper"] == 0 and failing["failed_fast"] == pytest.approx(1 / 6)
+    assert failing["zeroed_fast"] == pytest.approx(1 / 6) and not failing["passes"]
+    slow = episode_summary(_rows("rugged", paper, paper, wall=(1.0, 0.5)))["rugged"]
+    assert slow["spearman"] == pytest.approx(1.0) and not slow["passes"]  # only 2× faster
+
+
+@pytest.mark.slow
+def test_study_runs_end_to_end_on_a_tiny_sample(tmp_path, capsys):
+    out = str(tmp_path / "physics.csv")
+    lines = []
+    episodes, learning = bench_physics.bench_physics(bodies=2, controllers=2, terrains=("flat", "steps"),
+                                                     learning_bodies=1, budget=3, duration=1.0, workers=1,
+                                                     out=out, log=lines.append)
+    rows = read_rows(out)
+    assert len(rows) == 2 * 2 * 2 * 2  # terrains × bodies × controllers × settings
+    assert episode_summary(rows) == episodes  # the figures can be recomputed from the CSV
+    assert set(episodes) == {"flat", "steps"} and learning["bodies"] == 1
+    assert lines[0].startswith("job 1/5") and "learning, 1 bodies" in lines[-1]
+    # a row is the episode of its seeded body and controller through the experiment's evaluation path
+    row = next(r for r in rows if r["physics"] == "paper" and r["terrain"] == "steps" and r["controller_index"] == 1)
+    genotype = random_genotype(stream(0, BODY, row["body"]))
+    x = stream(0, CONTROLLER, row["body"], 1).random(3 * len(gene_ids(genotype)))
+    evaluate = body_evaluator(genotype, Config(controller="cpg", terrain="steps", duration=1.0))
+    assert row["fitness"] == evaluate(x).fitness
+    (learned,) = read_rows(bench_physics.learning_path(out))
+    assert learned["budget"] == 3 and learned["controller"] == "sine"
+    assert bench_physics.main(["--from", out]) == 0
+    assert "learning, 1 bodies" in capsys.readouterr().out
