@@ -1,0 +1,432 @@
+"""See the robots: replay a stored robot, a genotype or a body tree in MuJoCo and write a PNG
+snapshot and a video, filmed offscreen (mujoco.Renderer) by a camera that follows the core.
+
+    python reproduce.py --show runs/quick/sine-flat-none-run00.sqlite             # the run's best robot
+    python reproduce.py --show RESULTS.sqlite --individual 12 --out renders       # one stored robot
+    python reproduce.py --show RESULTS.sqlite --duration 10 --fps 10 --width 320 --height 240
+    python reproduce.py --show data/penguin.json --terrain hills --controller cpg  # a body tree, random controller
+    python reproduce.py --show genotype.json --terrain rugged                     # a genotype.to_json file, its own controller
+
+A stored robot is replayed with its best own controller (its highest-fitness own or reevaluated
+evaluation, the earliest among equals) on its run's terrain, controller, physics and duration,
+through evolution.body_evaluator, the function every learning evaluation went through: the fitness
+printed is recomputed and equals the stored one. A genotype JSON file is shown with its own
+controller parameters (--params own), a body tree (penguin.json vocabulary, or a file whose "body"
+is one) with uniform random parameters from --seed (--params random) since it carries none; both
+with the phase flag of the genotype (a body tree: off). --params zero sets every parameter to 0.
+
+Output, in --out (default runs/show): NAME.png (the last frame) and NAME.mp4, or NAME.gif when
+imageio has no ffmpeg, or a folder NAME-frames/ of PNG files without imageio (the extras imageio and
+imageio-ffmpeg of requirements-extras.txt). Headless machines need an OpenGL backend:
+MUJOCO_GL=egl (a GPU driver or Mesa's EGL) or MUJOCO_GL=osmesa PYOPENGL_PLATFORM=osmesa (CPU; Debian:
+apt-get install libosmesa6). With MUJOCO_GL unset and no display, egl then osmesa is tried.
+
+Start reading at `show`: load_subject -> replay (the episode, period by period) -> film -> files.
+"""
+from __future__ import annotations
+
+import argparse
+import importlib
+import json
+import os
+import sqlite3
+import struct
+import subprocess
+import sys
+import xml.etree.ElementTree as ET
+import zlib
+from dataclasses import dataclass, replace
+from typing import Iterator
+
+import mujoco
+import numpy as np
+
+from controllers import JOINT_LIMIT, episode_targets, hinge_params, n_control_calls
+from database import ResultsStore, StoreError
+from evolution import CONTROLLERS, INHERITED, Config, body_evaluator, load_individual
+from genotype import Body, Genotype, Hinge, develop, from_json, gene_ids, module_poses, params_vector
+from simulation import CONTROL_PERIOD, SAMPLE_PERIOD, Episode, Robot, compile_robot, robot_mjcf, run_episode
+from terrains import TERRAINS
+
+### Picture settings
+
+FPS = 20  # frames per simulated second by default: one per control period (the finest a frame can be)
+WIDTH, HEIGHT = 640, 480  # px
+CAMERA_DISTANCE = 1.2  # m from the robot's centre of mass (tracking camera)
+CAMERA_AZIMUTH = 60.0  # deg; 90 = side view with +x (the fitness direction) to the right
+CAMERA_ELEVATION = -25.0  # deg; looking down
+ROBOT_GEOM_GROUP = 2  # MuJoCo geom group of the robot's boxes (hide it to see the empty scene)
+MODULE_COLOURS = {  # geom name prefix: rgba (simulation.py's geom names)
+    "core": "0.95 0.75 0.2 1", "brick": "0.2 0.45 0.85 1",
+    "hinge": "0.85 0.3 0.25 1",  # frame and servo boxes
+}
+GROUND_TEXTURE = ('<texture name="grid" type="2d" builtin="checker" width="512" height="512" '
+                  'rgb1="0.82 0.82 0.78" rgb2="0.62 0.62 0.58"/>'
+                  '<material name="ground" texture="grid" texrepeat="2 2" texuniform="true"/>'
+                  '<texture type="skybox" builtin="gradient" rgb1="0.55 0.7 0.9" rgb2="1 1 1" width="64" height="64"/>')
+SUN = '<light name="sun" directional="true" pos="0 0 5" dir="-0.3 0.4 -1" diffuse="0.6 0.6 0.6"/>'
+
+PROBE = ("import mujoco; m = mujoco.MjModel.from_xml_string('<mujoco/>'); "
+         "r = mujoco.Renderer(m, 8, 8); r.update_scene(mujoco.MjData(m)); r.render(); r.close()")
+GL_BACKENDS = ("egl", "osmesa")  # tried in this order when MUJOCO_GL is unset and there is no display
+NO_GL = ("no OpenGL backend could start: install libosmesa6 (CPU; apt-get install libosmesa6) or an EGL "
+         "driver (libegl1), or set MUJOCO_GL=egl|osmesa|glfw")
+
+
+class ShowError(Exception):
+    """Bad input or an unusable machine: reported as one line, exit code 2."""
+
+
+### What to show: a stored individual, a genotype, or a body tree
+
+@dataclass(frozen=True)
+class Subject:
+    """A body with its whole episode's joint targets on a terrain, and the episode as evaluated."""
+    name: str  # for messages and file names
+    tree: dict  # body tree, penguin.json vocabulary
+    targets: np.ndarray  # (n_control_calls(duration), H) joint targets, hinge order
+    config: Config  # terrain, controller, physics, duration
+    episode: Episode  # evaluated the experiment's way (body_evaluator, or run_episode for a bare tree)
+    stored_fitness: float | None = None  # the results file's fitness, for comparison
+    stored_duration: float | None = None  # s; the episode length that fitness was measured over
+
+
+def best_own_sample(samples) -> int:
+    """Index of the highest-fitness own or reevaluated sample (the earliest among equals)."""
+    own = [i for i, s in enumerate(samples) if s.kind != INHERITED]
+    return max(own, key=lambda i: (samples[i].fitness, -i))
+
+
+def genotype_targets(genotype: Genotype, body: Body, x: np.ndarray, config: Config) -> np.ndarray:
+    """(n_calls, H) targets of parameters x (3·G,) in gene_ids order: what body_evaluator simulates."""
+    params = hinge_params(x, gene_ids(genotype), [hinge.gene for hinge in body.hinges])
+    return episode_targets(config.controller, params, body, genotype.alternating, n_control_calls(config.duration))
+
+
+def genotype_subject(genotype: Genotype, x: np.ndarray, config: Config, name: str,
+                     stored_fitness: float | None = None, stored_duration: float | None = None) -> Subject:
+    body = develop(genotype)
+    evaluate = body_evaluator(genotype, config)
+    targets = genotype_targets(genotype, body, x, config)
+    episode = evaluate(x) if evaluate else run_episode(compile_robot(body.tree, config.terrain, config.physics),
+                                                       targets, config.duration)  # no hinges: scores 0, still shown
+    return Subject(name, body.tree, targets, config, episode, stored_fitness, stored_duration)
+
+
+def stored_subject(path: str, individual: int | None, duration: float | None) -> Subject:
+    """Individual `individual` (None: the fittest, lowest id among equals) of a results file."""
+    store = ResultsStore.open(path)
+    try:
+        config = Config(**store.config())
+        if individual is None:
+            row = store.db.execute("SELECT id FROM individuals ORDER BY fitness DESC, id LIMIT 1").fetchone()
+            if row is None:
+                raise ShowError(f"{path} holds no individual yet")
+            individual = row[0]
+        stored = load_individual(store, individual)
+    except (sqlite3.Error, KeyError, TypeError) as error:
+        raise ShowError(f"{path}: not a readable results file ({error})") from None
+    finally:
+        store.close()
+    if stored is None:
+        raise ShowError(f"{path} has no individual {individual}")
+    samples = stored.samples
+    x = samples[best_own_sample(samples)].x if stored.own_samples else params_vector(stored.genotype)
+    name = f"{os.path.splitext(os.path.basename(path))[0]}-id{individual}"
+    return genotype_subject(stored.genotype, x, replace(config, duration=duration or config.duration), name,
+                            stored_fitness=stored.fitness, stored_duration=config.duration)
+
+
+def tree_body(tree: dict) -> Body:
+    """A Body for a bare tree: hinges in pre-order with their grid cells; none counts as a mirrored copy."""
+    poses = module_poses(tree)
+    hinges = tuple(Hinge(gene=i, mirrored=False, cell=cell)
+                   for i, (_, cell, _) in enumerate(p for p in poses if p[0]["type"] == "hinge"))
+    return Body(tree, hinges, len(poses))
+
+
+def controller_params(mode: str, n_rows: int, own: np.ndarray | None, rng: np.random.Generator) -> np.ndarray:
+    """(n_rows, 3) parameters in [0, 1]: the genotype's own, uniform random, or all zero."""
+    if mode == "own":
+        if own is None:
+            raise ShowError("--params own: a body tree carries no controller parameters (use random or zero)")
+        return own.reshape(n_rows, 3)
+    return rng.uniform(size=(n_rows, 3)) if mode == "random" else np.zeros((n_rows, 3))
+
+
+def json_subject(path: str, config: Config, mode: str | None, seed: int) -> Subject:
+    """A genotype.to_json file or a body tree (bare, or under "body" as in data/penguin.json)."""
+    try:
+        with open(path) as file:
+            data = json.load(file)
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as error:
+        raise ShowError(f"{path}: not a JSON file ({error})") from None
+    rng = np.random.default_rng(seed)
+    name = f"{os.path.splitext(os.path.basename(path))[0]}-{config.terrain}-{config.controller}"
+    try:
+        if isinstance(data, dict) and {"alternating", "next_gene", "body"} <= data.keys():
+            genotype = from_json(json.dumps(data))
+            x = controller_params(mode or "own", len(gene_ids(genotype)), params_vector(genotype), rng).ravel()
+            return genotype_subject(genotype, x, config, name)
+        tree = data.get("body", data) if isinstance(data, dict) else None
+        if not (isinstance(tree, dict) and tree.get("type") == "core"):
+            raise ShowError(f"{path}: neither a genotype (genotype.to_json) nor a body tree (a 'core' node)")
+        body = tree_body(tree)
+        params = controller_params(mode or "random", len(body.hinges), None, rng)
+        targets = episode_targets(config.controller, params, body, False, n_control_calls(config.duration))
+        robot = compile_robot(tree, config.terrain, config.physics)
+        return Subject(name, tree, targets, config, run_episode(robot, targets, config.duration))
+    except (KeyError, TypeError, AttributeError, ValueError) as error:
+        raise ShowError(f"{path}: not a valid body ({type(error).__name__}: {error})") from None
+
+
+def load_subject(args) -> Subject:
+    if not os.path.isfile(args.show):
+        raise ShowError(f"{args.show}: no such file")
+    with open(args.show, "rb") as file:
+        is_sqlite = file.read(16) == b"SQLite format 3\x00"
+    if is_sqlite:
+        if args.terrain or args.controller or args.params:
+            raise ShowError("--terrain, --controller and --params are for JSON files: a stored robot uses its run's")
+        try:
+            return stored_subject(args.show, args.individual, args.duration)
+        except StoreError as error:
+            raise ShowError(str(error)) from None
+    if args.individual is not None or args.best:
+        raise ShowError("--individual and --best are for results files (.sqlite)")
+    try:
+        config = Config(controller=args.controller or "sine", terrain=args.terrain or "flat",
+                        duration=args.duration or Config.duration)
+    except ValueError as error:
+        raise ShowError(str(error)) from None
+    return json_subject(args.show, config, args.params, args.seed)
+
+
+### Replay: the episode of simulation.run_episode, period by period
+
+def replay(robot: Robot, targets: np.ndarray, every: int) -> Iterator[np.ndarray]:
+    """qpos at t = 0 and after every `every` control periods of the episode that run_episode simulates
+    (same reset, same control writes, same mj_step calls; tests check the trajectories are identical)."""
+    model, data = robot.model, robot.data
+    targets = np.clip(np.asarray(targets, dtype=float), -JOINT_LIMIT, JOINT_LIMIT)
+    mujoco.mj_resetData(model, data)
+    yield data.qpos.copy()
+    for period in range(len(targets) + 1):  # control period `period` starts with call period − 1
+        if period > 0:
+            data.ctrl[robot.position_actuators] = targets[period - 1]
+        mujoco.mj_step(model, data, nstep=robot.steps_per_call)
+        if (period + 1) % every == 0:
+            yield data.qpos.copy()
+
+
+def periods_per_frame(fps: int) -> int:
+    every = round(1 / (fps * CONTROL_PERIOD))
+    if fps < 1 or every < 1 or abs(every * CONTROL_PERIOD * fps - 1) > 1e-9:
+        raise ShowError(f"--fps {fps}: choose a divisor of {round(1 / CONTROL_PERIOD)} (one frame per whole "
+                        f"number of {CONTROL_PERIOD} s control periods)")
+    return every
+
+
+def sampled(poses: list[np.ndarray], every: int, robot: Robot) -> np.ndarray:
+    """The core positions of `poses` at the 5 Hz sample times of Episode.trajectory."""
+    per_sample = round(SAMPLE_PERIOD / CONTROL_PERIOD)
+    return np.array([q[robot.root_qpos] for i, q in enumerate(poses) if (i * every) % per_sample == 0])
+
+
+### Filming
+
+def scene_mjcf(tree: dict, terrain: str, physics: str, width: int, height: int) -> str:
+    """simulation.robot_mjcf with looks added (colours, checker ground, sky, a light); same physics."""
+    mjcf = ET.fromstring(robot_mjcf(tree, terrain, physics))
+    visual = ET.SubElement(mjcf, "visual")
+    ET.SubElement(visual, "global", offwidth=str(width), offheight=str(height))
+    ET.SubElement(visual, "headlight", ambient="0.35 0.35 0.35", diffuse="0.5 0.5 0.5")
+    mjcf.find("asset").extend(ET.fromstring(f"<asset>{GROUND_TEXTURE}</asset>"))
+    worldbody = mjcf.find("worldbody")
+    worldbody.append(ET.fromstring(SUN))
+    for geom in worldbody.findall("geom"):  # the terrain
+        geom.set("material", "ground")
+    for geom in worldbody.find("body").iter("geom"):  # the robot
+        prefix = next(p for p in MODULE_COLOURS if geom.get("name").startswith(p))
+        geom.set("rgba", MODULE_COLOURS[prefix])
+        geom.set("group", str(ROBOT_GEOM_GROUP))
+    return ET.tostring(mjcf, encoding="unicode")
+
+
+def tracking_camera(model: mujoco.MjModel) -> mujoco.MjvCamera:
+    """A camera that keeps the core's subtree (the whole robot) centred, at a fixed distance and angle."""
+    camera = mujoco.MjvCamera()
+    camera.type = mujoco.mjtCamera.mjCAMERA_TRACKING
+    camera.trackbodyid = model.body("core").id
+    camera.distance, camera.azimuth, camera.elevation = CAMERA_DISTANCE, CAMERA_AZIMUTH, CAMERA_ELEVATION
+    return camera
+
+
+def film(subject: Subject, poses: Iterator[np.ndarray], width: int, height: int,
+         scene_option: mujoco.MjvOption | None = None) -> Iterator[np.ndarray]:
+    """(height, width, 3) uint8 images of the poses, rendered in the decorated scene."""
+    model = mujoco.MjModel.from_xml_string(scene_mjcf(subject.tree, subject.config.terrain, subject.config.physics,
+                                                      width, height))
+    data = mujoco.MjData(model)
+    camera = tracking_camera(model)
+    with mujoco.Renderer(model, height, width) as renderer:
+        for qpos in poses:
+            data.qpos[:] = qpos
+            mujoco.mj_forward(model, data)
+            renderer.update_scene(data, camera, scene_option)
+            yield renderer.render()
+
+
+### Files: PNG (standard library), video through the optional imageio
+
+def write_png(path: str, image: np.ndarray) -> None:
+    """An 8-bit RGB PNG (PNG spec: signature, IHDR, one zlib IDAT of filter-0 rows, IEND)."""
+    height, width, _ = image.shape
+
+    def chunk(tag: bytes, payload: bytes) -> bytes:
+        return struct.pack(">I", len(payload)) + tag + payload + struct.pack(">I", zlib.crc32(tag + payload))
+    rows = b"".join(b"\x00" + row.tobytes() for row in np.ascontiguousarray(image, dtype=np.uint8))
+    with open(path, "wb") as file:
+        file.write(b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", struct.pack(">IIBBBBB", width, height, 8, 2, 0, 0, 0))
+                   + chunk(b"IDAT", zlib.compress(rows, 6)) + chunk(b"IEND", b""))
+
+
+class FrameFolder:
+    """The video fallback without imageio: numbered PNG files (same interface as imageio's writers)."""
+
+    def __init__(self, folder: str):
+        self.folder, self.count = folder, 0
+        os.makedirs(folder, exist_ok=True)
+
+    def append_data(self, image: np.ndarray) -> None:
+        write_png(os.path.join(self.folder, f"frame{self.count:05d}.png"), image)
+        self.count += 1
+
+    def close(self) -> None:
+        pass
+
+
+def open_video(stem: str, fps: int, log) -> tuple[str, object]:
+    """(path, writer) for STEM.mp4, else STEM.gif, else STEM-frames/, saying why when falling back."""
+    try:
+        import imageio.v2 as imageio
+    except ImportError:
+        log("render: no imageio (pip install imageio imageio-ffmpeg): writing PNG frames instead of a video")
+        return stem + "-frames", FrameFolder(stem + "-frames")
+    try:
+        import imageio_ffmpeg
+        imageio_ffmpeg.get_ffmpeg_exe()
+    except (ImportError, RuntimeError):
+        log("render: no MP4 encoder (pip install imageio-ffmpeg): writing a GIF instead")
+        return stem + ".gif", imageio.get_writer(stem + ".gif", mode="I", duration=1000 / fps, loop=0)
+    return stem + ".mp4", imageio.get_writer(stem + ".mp4", fps=fps, codec="libx264", quality=8,
+                                             macro_block_size=8, ffmpeg_log_level="error")
+
+
+### OpenGL backend
+
+def choose_gl_backend() -> str:
+    """MUJOCO_GL as set; else with a display MuJoCo's default (glfw); else the first of egl, osmesa that
+    can render (tried in a subprocess). Raises ShowError when none can."""
+    if os.environ.get("MUJOCO_GL"):
+        return os.environ["MUJOCO_GL"]
+    if os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY") or sys.platform != "linux":
+        return "default"
+    for backend in GL_BACKENDS:
+        env = dict(os.environ, MUJOCO_GL=backend, PYOPENGL_PLATFORM=backend)
+        try:
+            probe = subprocess.run([sys.executable, "-c", PROBE], env=env, capture_output=True, timeout=120)
+        except subprocess.TimeoutExpired:
+            continue
+        if probe.returncode == 0:
+            os.environ.update(MUJOCO_GL=backend, PYOPENGL_PLATFORM=backend)
+            # mujoco read MUJOCO_GL (unset) when first imported: let it choose again.
+            importlib.reload(sys.modules["mujoco.rendering.classic.gl_context"])
+            return backend
+    raise ShowError(NO_GL)
+
+
+### Command line
+
+def parser() -> argparse.ArgumentParser:
+    class Parser(argparse.ArgumentParser):
+        def error(self, message):  # one line instead of usage + message
+            raise ShowError(message)
+    p = Parser(prog="reproduce.py --show", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--show", required=True, metavar="FILE", help="a results file (.sqlite), a genotype JSON "
+                   "(genotype.to_json) or a body tree JSON (data/penguin.json vocabulary)")
+    which = p.add_mutually_exclusive_group()
+    which.add_argument("--individual", type=int, metavar="ID", help="results file: the individual with this id")
+    which.add_argument("--best", action="store_true", help="results file: the fittest individual (the default)")
+    p.add_argument("--out", default=os.path.join("runs", "show"), metavar="DIR", help="output folder (default runs/show)")
+    p.add_argument("--duration", type=float, metavar="S", help="simulated seconds (default: the run's; JSON: 30)")
+    p.add_argument("--fps", type=int, default=FPS, metavar="N", help=f"frames per simulated second, a divisor of 20 "
+                   f"(default {FPS})")
+    p.add_argument("--width", type=int, default=WIDTH, metavar="W", help=f"pixels (default {WIDTH})")
+    p.add_argument("--height", type=int, default=HEIGHT, metavar="H", help=f"pixels (default {HEIGHT})")
+    p.add_argument("--terrain", choices=TERRAINS + ("plane",), help="JSON file: terrain (default flat)")
+    p.add_argument("--controller", choices=CONTROLLERS, help="JSON file: controller (default sine)")
+    p.add_argument("--params", choices=("own", "random", "zero"), help="JSON file: controller parameters "
+                   "(default: a genotype's own; a body tree: random)")
+    p.add_argument("--seed", type=int, default=0, help="--params random: generator seed (default 0)")
+    return p
+
+
+def show(args, log=print) -> dict:
+    """Replay, film and write the files; returns what it did (paths, fitness values, frame count)."""
+    every = periods_per_frame(args.fps)
+    if args.width < 1 or args.height < 1:
+        raise ShowError("--width and --height must be positive")
+    subject = load_subject(args)
+    backend = choose_gl_backend()
+    os.makedirs(args.out, exist_ok=True)
+    stem = os.path.join(args.out, subject.name)
+    robot = compile_robot(subject.tree, subject.config.terrain, subject.config.physics)
+    poses = []  # (frames, nq) as replayed, to check them against the evaluated episode
+
+    def recorded(qposes):
+        for qpos in qposes:
+            poses.append(qpos)
+            yield qpos
+    video_path, video = open_video(stem, args.fps, log)
+    try:
+        for image in film(subject, recorded(replay(robot, subject.targets, every)), args.width, args.height):
+            video.append_data(image)
+    finally:
+        video.close()
+    write_png(stem + ".png", image)
+    replayed = sampled(poses, every, robot)
+    n = min(len(replayed), int(np.isfinite(subject.episode.trajectory).all(axis=1).sum()))
+    return {"png": stem + ".png", "video": video_path, "frames": len(poses), "backend": backend,
+            "fitness": subject.episode.fitness, "stored_fitness": subject.stored_fitness,
+            "failed": subject.episode.failed, "subject": subject,
+            "same_trajectory": bool(np.array_equal(replayed[:n], subject.episode.trajectory[:n]))}
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else list(argv)
+    try:
+        args = parser().parse_args(argv)
+        result = show(args)
+    except ShowError as error:
+        print(f"reproduce.py --show: error: {error}", file=sys.stderr)
+        return 2
+    subject, fitness, stored = result["subject"], result["fitness"], result["stored_fitness"]
+    config = subject.config
+    line = (f"{subject.name}: {config.controller} on {config.terrain}, {config.duration:g} s, "
+            f"fitness {fitness:.6f}" + (" (unstable: fitness 0)" if result["failed"] else ""))
+    if stored is not None:
+        comparable = config.duration == subject.stored_duration
+        verdict = ("identical" if fitness == stored else "DIFFERENT") if comparable else \
+            f"over {subject.stored_duration:g} s: not comparable"
+        line += f", stored {stored:.6f} ({verdict})"
+    print(line)
+    if not result["same_trajectory"]:
+        print("render: warning: the filmed replay differs from the evaluated episode", file=sys.stderr)
+    print(f"wrote {result['png']} and {result['video']} ({result['frames']} frames at {args.fps} fps, "
+          f"{args.width}x{args.height}, MUJOCO_GL={result['backend']})")
+    return 1 if stored is not None and config.duration == subject.stored_duration and fitness != stored else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
