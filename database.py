@@ -98,7 +98,7 @@ class ResultsStore:
         db = _connect(path)
         db.executescript(f"BEGIN; {SCHEMA} PRAGMA application_id = {APPLICATION_ID};"
                          f" PRAGMA user_version = {SCHEMA_VERSION}; COMMIT;")
-        with _transaction(db):
+        with transaction(db):
             db.executemany("INSERT INTO meta VALUES (?, ?)", sorted(meta.items()))
         return cls(path, db)
 
@@ -132,14 +132,14 @@ class ResultsStore:
         return json.loads(self.meta()["config"])
 
     def set_meta(self, key: str, value: str) -> None:
-        with _transaction(self.db):
+        with transaction(self.db):
             self.db.execute("INSERT OR REPLACE INTO meta VALUES (?, ?)", (key, value))
 
     # ### Writing
 
     def add_individual(self, row: dict, evaluations: list[dict], seconds: float, simulation_seconds: float) -> None:
         """One learned robot with all its evaluations, in one transaction."""
-        with _transaction(self.db):
+        with transaction(self.db):
             self.db.execute(
                 "INSERT INTO individuals VALUES (:id, :generation, :parent, :genotype, :fitness, :hinges, :parent_distance)",
                 row,
@@ -155,7 +155,7 @@ class ResultsStore:
     def complete_generation(self, generation: int, population: list[int], evaluations: int,
                             best: float, mean: float, seconds: float, simulation_seconds: float) -> None:
         """The population at the end of a generation and its summary, in one transaction."""
-        with _transaction(self.db):
+        with transaction(self.db):
             self.db.executemany("INSERT INTO populations VALUES (?, ?)", [(generation, i) for i in population])
             self.db.execute("INSERT INTO generations VALUES (?, ?, ?, ?)", (generation, evaluations, best, mean))
             self.db.execute("INSERT INTO timings VALUES (?, NULL, ?, ?)", (generation, seconds, simulation_seconds))
@@ -197,8 +197,8 @@ class ResultsStore:
         return dump
 
 
-class _transaction:
-    """`with _transaction(db):` BEGIN … COMMIT, or ROLLBACK on error."""
+class transaction:
+    """`with transaction(db):` BEGIN … COMMIT, or ROLLBACK on error."""
 
     def __init__(self, db: sqlite3.Connection):
         self.db = db

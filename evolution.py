@@ -42,7 +42,7 @@ class Config:
     controller: str = field(default="sine", metadata={"help": "controller: sine or cpg (paper: both)"})
     terrain: str = field(default="flat", metadata={"help": "terrain: flat, hills, rugged or steps (paper: all four)"})
     method: str = field(default="none", metadata={"help": "inheritance: none, inherit or reevaluate (paper: all three)"})
-    seed: int = field(default=0, metadata={"help": "base seed; run I uses the streams of (seed, I)"})
+    seed: int = field(default=0, metadata={"help": "base seed; each run's streams derive from (seed, its grid cell, I)"})
     run: int = field(default=0, metadata={"help": "repetition index (paper: 20 runs, 0..19)"})
     population: int = field(default=200, metadata={"help": "population size (paper: 200)"})
     offspring: int = field(default=20, metadata={"help": "offspring per generation (paper: 20)"})
@@ -89,8 +89,12 @@ SELECTION, BIRTH, LEARNING = 0, 1, 2
 
 
 def stream(config: Config, generation: int, index: int, purpose: int) -> np.random.Generator:
-    """The generator of one offspring's birth, one robot's learning, or one generation's selection."""
-    return np.random.default_rng([config.seed, config.run, generation, index, purpose])
+    """The generator of one offspring's birth, one robot's learning, or one generation's selection.
+    Each run of the grid (controller, terrain, method, repetition) has a seed of its own, so that the
+    runs compared by the Mann–Whitney tests are independent samples."""
+    run_seed = [config.seed, CONTROLLERS.index(config.controller), TERRAINS.index(config.terrain),
+                METHODS.index(config.method), config.run]
+    return np.random.default_rng([*run_seed, generation, index, purpose])
 
 
 # ### Individuals and their samples

@@ -42,7 +42,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from database import ResultsStore, StoreError
-from database import _transaction as transaction  # one transaction helper for both kinds of file
+from database import transaction  # one transaction helper for both kinds of file
 from evolution import INHERITED, Config, LearningTask, body_evaluator, format_duration, learn, stream
 from genotype import Genotype, from_json, gene_ids
 from reproduce import Parser, UsageError, executor_for
