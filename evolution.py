@@ -86,6 +86,7 @@ PRESETS = {
 # ### Random streams (SPEC §10): one per (run seed, generation, index, purpose)
 
 SELECTION, BIRTH, LEARNING = 0, 1, 2
+BATCH_PROGRESS = 50  # robots in a batch from which learn_all reports progress within the generation
 
 
 def stream(config: Config, generation: int, index: int, purpose: int) -> np.random.Generator:
@@ -243,7 +244,7 @@ def evolve(config: Config, store: ResultsStore, executor: Executor | None = None
     population, start = resume(store, config)
     progress = Progress(config, store, log)
     if population is None:  # generation 0: the initial random population, each robot learning
-        population = learn_all([initial_task(config, i) for i in range(config.population)], executor, store)
+        population = learn_all([initial_task(config, i) for i in range(config.population)], executor, store, log)
         progress.generation_done(0, population)
     for generation in range(start, config.generations + 1):
         rng = stream(config, generation, 0, SELECTION)
@@ -256,9 +257,10 @@ def evolve(config: Config, store: ResultsStore, executor: Executor | None = None
     return population
 
 
-def learn_all(tasks: list[LearningTask], executor: Executor | None, store: ResultsStore) -> list[Individual]:
+def learn_all(tasks: list[LearningTask], executor: Executor | None, store: ResultsStore, log=None) -> list[Individual]:
     """Learn every task (in parallel when an executor is given), storing each robot as soon as it is done.
-    Robots already in the store (from an interrupted run) are read back instead of learned again."""
+    Robots already in the store (from an interrupted run) are read back instead of learned again.
+    With `log`, a line every tenth of a long batch (the initial population takes hours at paper scale)."""
     done = {}
     for task in tasks:
         stored = load_individual(store, task.id)
@@ -270,9 +272,11 @@ def learn_all(tasks: list[LearningTask], executor: Executor | None, store: Resul
         results = map(learn, pending)
     else:  # largest bodies first, so that the last tasks to finish are short ones
         results = (future.result() for future in as_completed([executor.submit(learn, t) for t in pending]))
-    for learned in results:
+    for count, learned in enumerate(results, 1):
         save_individual(store, learned)
         done[learned.individual.id] = learned.individual
+        if log and len(tasks) >= BATCH_PROGRESS and count % (len(tasks) // 10) == 0:
+            log(f"  gen {learned.individual.generation}: {len(done)}/{len(tasks)} robots learned")
     return [done[task.id] for task in tasks]
 
 
@@ -338,8 +342,9 @@ class Progress:
             self.started = now  # the ETA extrapolates offspring generations only
         else:
             self.generations_timed += 1
-        eta = ((now - self.started) / self.generations_timed * (self.config.generations - generation)
-               if self.generations_timed else float("nan"))
+        remaining = self.config.generations - generation
+        eta = (now - self.started) / self.generations_timed * remaining if self.generations_timed else float("nan")
+        eta = 0.0 if remaining == 0 else eta
         if self.log:
             self.log(f"gen {generation}/{self.config.generations}  evals {self.evaluations}  best {fitness.max():.3f}"
                      f"  mean {fitness.mean():.3f}  {seconds:.1f} s/gen  eta {format_duration(eta)}")
