@@ -55,6 +55,8 @@ WIDTH, HEIGHT = 640, 480  # px
 CAMERA_DISTANCE = 1.2  # m from the robot's centre of mass (tracking camera)
 CAMERA_AZIMUTH = 60.0  # deg; 90 = side view with +x (the fitness direction) to the right
 CAMERA_ELEVATION = -25.0  # deg; looking down
+SHADOW_MAP = 2048  # px; MuJoCo's 4096 costs 4x the frame time in CPU rendering
+MULTISAMPLES = 0  # no anti-aliasing: CPU (osmesa / Mesa EGL) frames 3x faster; the video encoder smooths anyway
 ROBOT_GEOM_GROUP = 2  # MuJoCo geom group of the robot's boxes (hide it to see the empty scene)
 MODULE_COLOURS = {  # geom name prefix: rgba (simulation.py's geom names)
     "core": "0.95 0.75 0.2 1", "brick": "0.2 0.45 0.85 1",
@@ -240,6 +242,7 @@ def scene_mjcf(tree: dict, terrain: str, physics: str, width: int, height: int) 
     mjcf = ET.fromstring(robot_mjcf(tree, terrain, physics))
     visual = ET.SubElement(mjcf, "visual")
     ET.SubElement(visual, "global", offwidth=str(width), offheight=str(height))
+    ET.SubElement(visual, "quality", shadowsize=str(SHADOW_MAP), offsamples=str(MULTISAMPLES))
     ET.SubElement(visual, "headlight", ambient="0.35 0.35 0.35", diffuse="0.5 0.5 0.5")
     mjcf.find("asset").extend(ET.fromstring(f"<asset>{GROUND_TEXTURE}</asset>"))
     worldbody = mjcf.find("worldbody")
@@ -269,7 +272,11 @@ def film(subject: Subject, poses: Iterator[np.ndarray], width: int, height: int,
                                                       width, height))
     data = mujoco.MjData(model)
     camera = tracking_camera(model)
-    with mujoco.Renderer(model, height, width) as renderer:
+    try:
+        renderer = mujoco.Renderer(model, height, width)
+    except Exception as error:  # FatalError, ImportError, AttributeError...: whatever the backend raises
+        raise ShowError(f"MUJOCO_GL={os.environ.get('MUJOCO_GL', '')}: no OpenGL context ({error}); {NO_GL}") from None
+    with renderer:
         for qpos in poses:
             data.qpos[:] = qpos
             mujoco.mj_forward(model, data)
@@ -364,7 +371,7 @@ def parser() -> argparse.ArgumentParser:
                    f"(default {FPS})")
     p.add_argument("--width", type=int, default=WIDTH, metavar="W", help=f"pixels (default {WIDTH})")
     p.add_argument("--height", type=int, default=HEIGHT, metavar="H", help=f"pixels (default {HEIGHT})")
-    p.add_argument("--terrain", choices=TERRAINS + ("plane",), help="JSON file: terrain (default flat)")
+    p.add_argument("--terrain", choices=TERRAINS, help="JSON file: terrain (default flat)")
     p.add_argument("--controller", choices=CONTROLLERS, help="JSON file: controller (default sine)")
     p.add_argument("--params", choices=("own", "random", "zero"), help="JSON file: controller parameters "
                    "(default: a genotype's own; a body tree: random)")
@@ -379,7 +386,6 @@ def show(args, log=print) -> dict:
         raise ShowError("--width and --height must be positive")
     subject = load_subject(args)
     backend = choose_gl_backend()
-    os.makedirs(args.out, exist_ok=True)
     stem = os.path.join(args.out, subject.name)
     robot = compile_robot(subject.tree, subject.config.terrain, subject.config.physics)
     poses = []  # (frames, nq) as replayed, to check them against the evaluated episode
@@ -388,9 +394,13 @@ def show(args, log=print) -> dict:
         for qpos in qposes:
             poses.append(qpos)
             yield qpos
+    frames = film(subject, recorded(replay(robot, subject.targets, every)), args.width, args.height)
+    image = next(frames)  # the OpenGL context first: no half-written files when there is none
+    os.makedirs(args.out, exist_ok=True)
     video_path, video = open_video(stem, args.fps, log)
     try:
-        for image in film(subject, recorded(replay(robot, subject.targets, every)), args.width, args.height):
+        video.append_data(image)
+        for image in frames:
             video.append_data(image)
     finally:
         video.close()
@@ -407,7 +417,7 @@ def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     try:
         args = parser().parse_args(argv)
-        result = show(args)
+        result = show(args, log=lambda line: print(line, file=sys.stderr))
     except ShowError as error:
         print(f"reproduce.py --show: error: {error}", file=sys.stderr)
         return 2
