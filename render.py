@@ -48,8 +48,9 @@ from genotype import Body, Genotype, Hinge, develop, from_json, gene_ids, module
 from simulation import CONTROL_PERIOD, SAMPLE_PERIOD, Episode, Robot, compile_robot, robot_mjcf, run_episode
 from terrains import TERRAINS
 
-### Picture settings
+### Settings
 
+PERIODS_PER_SAMPLE = round(SAMPLE_PERIOD / CONTROL_PERIOD)  # control periods between fitness samples (4)
 FPS = 20  # frames per simulated second by default: one per control period (the finest a frame can be)
 WIDTH, HEIGHT = 640, 480  # px
 CAMERA_DISTANCE = 1.2  # m from the robot's centre of mass (tracking camera)
@@ -105,13 +106,18 @@ def genotype_targets(genotype: Genotype, body: Body, x: np.ndarray, config: Conf
     return episode_targets(config.controller, params, body, genotype.alternating, n_control_calls(config.duration))
 
 
+def tree_episode(tree: dict, targets: np.ndarray, config: Config) -> Episode:
+    """run_episode on the compiled tree; a body without hinges scores 0 (SPEC §3: it is not evaluated)."""
+    episode = run_episode(compile_robot(tree, config.terrain, config.physics), targets, config.duration)
+    return episode if targets.shape[1] else replace(episode, fitness=0.0)
+
+
 def genotype_subject(genotype: Genotype, x: np.ndarray, config: Config, name: str,
                      stored_fitness: float | None = None, stored_duration: float | None = None) -> Subject:
     body = develop(genotype)
     evaluate = body_evaluator(genotype, config)
     targets = genotype_targets(genotype, body, x, config)
-    episode = evaluate(x) if evaluate else run_episode(compile_robot(body.tree, config.terrain, config.physics),
-                                                       targets, config.duration)  # no hinges: scores 0, still shown
+    episode = evaluate(x) if evaluate is not None else tree_episode(body.tree, targets, config)
     return Subject(name, body.tree, targets, config, episode, stored_fitness, stored_duration)
 
 
@@ -126,7 +132,7 @@ def stored_subject(path: str, individual: int | None, duration: float | None) ->
                 raise ShowError(f"{path} holds no individual yet")
             individual = row[0]
         stored = load_individual(store, individual)
-    except (sqlite3.Error, KeyError, TypeError) as error:
+    except (sqlite3.Error, KeyError, TypeError, ValueError) as error:
         raise ShowError(f"{path}: not a readable results file ({error})") from None
     finally:
         store.close()
@@ -176,8 +182,7 @@ def json_subject(path: str, config: Config, mode: str | None, seed: int) -> Subj
         body = tree_body(tree)
         params = controller_params(mode or "random", len(body.hinges), None, rng)
         targets = episode_targets(config.controller, params, body, False, n_control_calls(config.duration))
-        robot = compile_robot(tree, config.terrain, config.physics)
-        return Subject(name, tree, targets, config, run_episode(robot, targets, config.duration))
+        return Subject(name, tree, targets, config, tree_episode(tree, targets, config))
     except (KeyError, TypeError, AttributeError, ValueError) as error:
         raise ShowError(f"{path}: not a valid body ({type(error).__name__}: {error})") from None
 
@@ -231,8 +236,7 @@ def periods_per_frame(fps: int) -> int:
 
 def sampled(poses: list[np.ndarray], every: int, robot: Robot) -> np.ndarray:
     """The core positions of `poses` at the 5 Hz sample times of Episode.trajectory."""
-    per_sample = round(SAMPLE_PERIOD / CONTROL_PERIOD)
-    return np.array([q[robot.root_qpos] for i, q in enumerate(poses) if (i * every) % per_sample == 0])
+    return np.array([q[robot.root_qpos] for i, q in enumerate(poses) if (i * every) % PERIODS_PER_SAMPLE == 0])
 
 
 ### Filming
@@ -384,6 +388,9 @@ def show(args, log=print) -> dict:
     every = periods_per_frame(args.fps)
     if args.width < 1 or args.height < 1:
         raise ShowError("--width and --height must be positive")
+    if args.duration is not None and not (args.duration > 0 and
+                                          (n_control_calls(args.duration) + 1) % PERIODS_PER_SAMPLE == 0):
+        raise ShowError(f"--duration {args.duration}: a positive multiple of {SAMPLE_PERIOD} s (the fitness samples)")
     subject = load_subject(args)
     backend = choose_gl_backend()
     stem = os.path.join(args.out, subject.name)

@@ -168,7 +168,8 @@ def test_bad_input_is_one_line_and_exit_2(tiny_run, tmp_path, capsys):
     cases = [[tmp_path / "missing.sqlite"], [tiny_run, "--individual", 999], [foreign_json], [text],
              [bad_tree], [DATA / "penguin_revolve2.xml"], [tiny_run, "--terrain", "hills"],
              [DATA / "penguin.json", "--individual", 1], [DATA / "penguin.json", "--fps", 7],
-             [DATA / "penguin.json", "--params", "own"], [DATA / "penguin.json", "--terrain", "moon"]]
+             [DATA / "penguin.json", "--params", "own"], [DATA / "penguin.json", "--terrain", "moon"],
+             [DATA / "penguin.json", "--duration", 0.3], [DATA / "penguin.json", "--duration", 0]]
     for case in cases:
         assert render.main(["--show", *map(str, case), "--out", str(tmp_path / "out")]) == 2, case
         err = capsys.readouterr().err
