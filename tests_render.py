@@ -2,6 +2,7 @@
 import json
 import os
 import pathlib
+import subprocess
 import sys
 
 import mujoco
@@ -11,17 +12,16 @@ import pytest
 import render
 import reproduce
 from database import ResultsStore
-from evolution import load_individual
+from evolution import Config, config_json, load_individual
 from genotype import to_json
 from simulation import compile_robot
 
 DATA = pathlib.Path(__file__).with_name("data")
-PENGUIN = json.loads((DATA / "penguin.json").read_text())
-SMALL = ["--width", "160", "--height", "120"]
+RENDER_SIZE = ["--width", "160", "--height", "120"]
 
 
 @pytest.fixture(scope="module")
-def tiny_run(tmp_path_factory):
+def render_run(tmp_path_factory):
     """A real run small enough for a test: 4 + 2 robots, 4 evaluations of 1 s each."""
     out = tmp_path_factory.mktemp("run")
     assert reproduce.main(["--population", "4", "--offspring", "2", "--generations", "1", "--budget", "4",
@@ -32,7 +32,7 @@ def tiny_run(tmp_path_factory):
 
 
 @pytest.fixture(scope="module")
-def gl():
+def gl_backend():
     """The OpenGL backend render.py picks; skips (saying why) only where none can start."""
     try:
         backend = render.choose_gl_backend()
@@ -44,11 +44,11 @@ def gl():
     return backend
 
 
-def args(*argv):
+def show_args(*argv):
     return render.parser().parse_args(["--show", *map(str, argv)])
 
 
-def stored_rows(path):
+def stored_fitness_rows(path):
     store = ResultsStore.open(path)
     rows = store.db.execute("SELECT id, fitness FROM individuals ORDER BY id").fetchall()
     individuals = {i: load_individual(store, i) for i, _ in rows}
@@ -59,32 +59,32 @@ def stored_rows(path):
 ### Replay = the stored evaluation
 
 @pytest.mark.slow
-def test_replay_gives_every_stored_fitness_exactly(tiny_run):
-    rows, individuals = stored_rows(tiny_run)
+def test_replay_gives_every_stored_fitness_exactly(render_run):
+    rows, individuals = stored_fitness_rows(render_run)
     assert len(rows) == 6 and any(f != 0 for _, f in rows)
     for individual, stored in rows:
-        subject = render.stored_subject(tiny_run, individual, None)
+        subject = render.stored_subject(render_run, individual, None)
         assert subject.episode.fitness == stored == subject.stored_fitness, individual
         samples = individuals[individual].samples
         assert samples[render.best_own_sample(samples)].kind != "inherited"
-    best = render.stored_subject(tiny_run, None, None)
+    best = render.stored_subject(render_run, None, None)
     assert best.stored_fitness == max(f for _, f in rows)
 
 
 @pytest.mark.slow
-def test_genotype_json_with_its_own_controller_is_the_first_evaluation(tiny_run, tmp_path):
+def test_genotype_json_with_its_own_controller_is_the_first_evaluation(render_run, tmp_path):
     """Initial robots spend evaluation 1 on their genotype's own controller: --show GENOTYPE.json gives it."""
-    _, individuals = stored_rows(tiny_run)
+    _, individuals = stored_fitness_rows(render_run)
     for individual in (i for i in individuals.values() if i.generation == 0):
         path = tmp_path / f"genotype{individual.id}.json"
         path.write_text(to_json(individual.genotype))
-        subject = render.load_subject(args(path, "--duration", 1.0))
+        subject = render.load_subject(show_args(path, "--duration", 1.0))
         assert subject.episode.fitness == individual.samples[0].fitness
 
 
 @pytest.mark.parametrize("controller, fps", [("sine", 20), ("cpg", 5), ("cpg", 2)])
 def test_filmed_replay_steps_exactly_the_evaluated_episode(controller, fps):
-    subject = render.load_subject(args(DATA / "penguin.json", "--controller", controller, "--duration", 2.0))
+    subject = render.load_subject(show_args(DATA / "penguin.json", "--controller", controller, "--duration", 2.0))
     robot = compile_robot(subject.tree, subject.config.terrain, subject.config.physics)
     every = render.periods_per_frame(fps)
     poses = list(render.replay(robot, subject.targets, every))
@@ -95,17 +95,17 @@ def test_filmed_replay_steps_exactly_the_evaluated_episode(controller, fps):
 
 
 def test_body_tree_params_random_is_seeded_and_zero_is_still():
-    first, again, other = (render.load_subject(args(DATA / "penguin.json", "--duration", 1.0, "--seed", s))
+    first, again, other = (render.load_subject(show_args(DATA / "penguin.json", "--duration", 1.0, "--seed", s))
                            for s in (3, 3, 4))
     assert np.array_equal(first.targets, again.targets) and not np.array_equal(first.targets, other.targets)
-    zero = render.load_subject(args(DATA / "penguin.json", "--duration", 1.0, "--params", "zero"))
+    zero = render.load_subject(show_args(DATA / "penguin.json", "--duration", 1.0, "--params", "zero"))
     assert zero.targets.shape == (19, 12) and np.ptp(zero.targets, axis=0).max() == 0  # constant targets
 
 
 ### Pictures and files
 
-def test_frame_shows_the_robot_in_the_middle(gl):
-    subject = render.load_subject(args(DATA / "penguin.json", "--duration", 1.0))
+def test_frame_shows_the_robot_in_the_middle(gl_backend):
+    subject = render.load_subject(show_args(DATA / "penguin.json", "--duration", 1.0))
     robot = compile_robot(subject.tree, subject.config.terrain, subject.config.physics)
     spawn = next(render.replay(robot, subject.targets, 1))
     empty_option = mujoco.MjvOption()
@@ -119,10 +119,11 @@ def test_frame_shows_the_robot_in_the_middle(gl):
     assert 30 < rows.mean() < 90 and 40 < cols.mean() < 120, "the camera does not follow the robot"
 
 
-def test_show_stored_robot_writes_png_and_video(tiny_run, gl, tmp_path, capsys):
-    assert render.main(["--show", tiny_run, "--best", "--out", str(tmp_path), *SMALL]) == 0
+@pytest.mark.slow
+def test_show_stored_robot_writes_png_and_video(render_run, gl_backend, tmp_path, capsys):
+    assert render.main(["--show", render_run, "--best", "--out", str(tmp_path), *RENDER_SIZE]) == 0
     out = capsys.readouterr().out
-    assert "(identical)" in out and f"MUJOCO_GL={gl}" in out
+    assert "(identical)" in out and f"MUJOCO_GL={gl_backend}" in out
     (png,) = tmp_path.glob("*.png")
     assert png.read_bytes().startswith(b"\x89PNG") and png.stat().st_size > 1000
     videos = [p for p in tmp_path.iterdir() if p.suffix in (".mp4", ".gif") or p.is_dir()]
@@ -158,15 +159,17 @@ def test_video_falls_back_visibly_without_an_encoder(missing, written, tmp_path,
 
 ### Bad input: one line, exit 2
 
-def test_bad_input_is_one_line_and_exit_2(tiny_run, tmp_path, capsys):
+def test_bad_input_is_one_line_and_exit_2(tmp_path, capsys):
+    empty_run = str(tmp_path / "empty.sqlite")  # a results file of ours with no individual yet
+    ResultsStore.create(empty_run, {"config": config_json(Config())}).close()
     foreign_json = tmp_path / "foreign.json"
     foreign_json.write_text('{"a": 1}')
     text = tmp_path / "notes.txt"
     text.write_text("hello")
     bad_tree = tmp_path / "tree.json"
     bad_tree.write_text('{"type": "core", "children": {"front": {"type": "wheel"}}}')
-    cases = [[tmp_path / "missing.sqlite"], [tiny_run, "--individual", 999], [foreign_json], [text],
-             [bad_tree], [DATA / "penguin_revolve2.xml"], [tiny_run, "--terrain", "hills"],
+    cases = [[tmp_path / "missing.sqlite"], [empty_run, "--individual", 999], [empty_run], [foreign_json], [text],
+             [bad_tree], [DATA / "penguin_revolve2.xml"], [empty_run, "--terrain", "hills"],
              [DATA / "penguin.json", "--individual", 1], [DATA / "penguin.json", "--fps", 7],
              [DATA / "penguin.json", "--params", "own"], [DATA / "penguin.json", "--terrain", "moon"],
              [DATA / "penguin.json", "--duration", 0.3], [DATA / "penguin.json", "--duration", 0]]
@@ -175,3 +178,18 @@ def test_bad_input_is_one_line_and_exit_2(tiny_run, tmp_path, capsys):
         err = capsys.readouterr().err
         assert err.count("\n") == 1 and err.startswith("reproduce.py --show: error: "), (case, err)
     assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.slow
+def test_without_mujoco_gl_and_display_a_backend_is_picked_or_named(tmp_path):
+    """What a researcher on a headless machine gets with no setup: a working backend, else what to install."""
+    env = {k: v for k, v in os.environ.items() if k not in ("MUJOCO_GL", "PYOPENGL_PLATFORM", "DISPLAY",
+                                                             "WAYLAND_DISPLAY")}
+    shown = subprocess.run([sys.executable, "reproduce.py", "--show", str(DATA / "penguin.json"), "--duration", "0.2",
+                            "--out", str(tmp_path), *RENDER_SIZE], cwd=DATA.parent, env=env,
+                           capture_output=True, text=True, timeout=300)
+    if shown.returncode == 2:
+        assert shown.stderr.strip() == f"reproduce.py --show: error: {render.NO_GL}"
+        pytest.skip(f"no OpenGL backend can start here: {render.NO_GL}")
+    assert shown.returncode == 0, shown.stderr
+    assert any(f"MUJOCO_GL={b})" in shown.stdout for b in render.GL_BACKENDS) and list(tmp_path.glob("*.png"))
