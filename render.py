@@ -383,8 +383,19 @@ def parser() -> argparse.ArgumentParser:
     return p
 
 
-def show(args, log=print) -> dict:
-    """Replay, film and write the files; returns what it did (paths, fitness values, frame count)."""
+@dataclass(frozen=True)
+class Shown:
+    """What show() did."""
+    subject: Subject
+    png: str  # path of the snapshot (the last frame)
+    video: str  # path of the .mp4, the .gif or the folder of PNG frames
+    frames: int
+    backend: str  # MUJOCO_GL used
+    same_trajectory: bool  # the filmed replay met the evaluated episode at every 5 Hz sample
+
+
+def show(args, log=print) -> Shown:
+    """Evaluate, replay and film the subject of the command line `args`, and write the files."""
     every = periods_per_frame(args.fps)
     if args.width < 1 or args.height < 1:
         raise ShowError("--width and --height must be positive")
@@ -414,34 +425,32 @@ def show(args, log=print) -> dict:
     write_png(stem + ".png", image)
     replayed = sampled(poses, every, robot)
     n = min(len(replayed), int(np.isfinite(subject.episode.trajectory).all(axis=1).sum()))
-    return {"png": stem + ".png", "video": video_path, "frames": len(poses), "backend": backend,
-            "fitness": subject.episode.fitness, "stored_fitness": subject.stored_fitness,
-            "failed": subject.episode.failed, "subject": subject,
-            "same_trajectory": bool(np.array_equal(replayed[:n], subject.episode.trajectory[:n]))}
+    return Shown(subject, stem + ".png", video_path, len(poses), backend,
+                 bool(np.array_equal(replayed[:n], subject.episode.trajectory[:n])))
 
 
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     try:
         args = parser().parse_args(argv)
-        result = show(args, log=lambda line: print(line, file=sys.stderr))
+        shown = show(args, log=lambda line: print(line, file=sys.stderr))
     except ShowError as error:
         print(f"reproduce.py --show: error: {error}", file=sys.stderr)
         return 2
-    subject, fitness, stored = result["subject"], result["fitness"], result["stored_fitness"]
-    config = subject.config
+    subject = shown.subject
+    config, fitness, stored = subject.config, subject.episode.fitness, subject.stored_fitness
     line = (f"{subject.name}: {config.controller} on {config.terrain}, {config.duration:g} s, "
-            f"fitness {fitness:.6f}" + (" (unstable: fitness 0)" if result["failed"] else ""))
+            f"fitness {fitness:.6f}" + (" (unstable: fitness 0)" if subject.episode.failed else ""))
     if stored is not None:
         comparable = config.duration == subject.stored_duration
         verdict = ("identical" if fitness == stored else "DIFFERENT") if comparable else \
             f"over {subject.stored_duration:g} s: not comparable"
         line += f", stored {stored:.6f} ({verdict})"
     print(line)
-    if not result["same_trajectory"]:
+    if not shown.same_trajectory:
         print("render: warning: the filmed replay differs from the evaluated episode", file=sys.stderr)
-    print(f"wrote {result['png']} and {result['video']} ({result['frames']} frames at {args.fps} fps, "
-          f"{args.width}x{args.height}, MUJOCO_GL={result['backend']})")
+    print(f"wrote {shown.png} and {shown.video} ({shown.frames} frames at {args.fps} fps, "
+          f"{args.width}x{args.height}, MUJOCO_GL={shown.backend})")
     return 1 if stored is not None and config.duration == subject.stored_duration and fitness != stored else 0
 
 

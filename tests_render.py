@@ -122,8 +122,9 @@ def test_frame_shows_the_robot_in_the_middle(gl_backend):
 @pytest.mark.slow
 def test_show_stored_robot_writes_png_and_video(render_run, gl_backend, tmp_path, capsys):
     assert render.main(["--show", render_run, "--best", "--out", str(tmp_path), *RENDER_SIZE]) == 0
-    out = capsys.readouterr().out
-    assert "(identical)" in out and f"MUJOCO_GL={gl_backend}" in out
+    captured = capsys.readouterr()
+    out = captured.out
+    assert "differs" not in captured.err and "(identical)" in out and f"MUJOCO_GL={gl_backend}" in out
     (png,) = tmp_path.glob("*.png")
     assert png.read_bytes().startswith(b"\x89PNG") and png.stat().st_size > 1000
     videos = [p for p in tmp_path.iterdir() if p.suffix in (".mp4", ".gif") or p.is_dir()]
