@@ -363,7 +363,7 @@ def parser() -> argparse.ArgumentParser:
     class Parser(argparse.ArgumentParser):
         def error(self, message):  # one line instead of usage + message
             raise ShowError(message)
-    p = Parser(prog="reproduce.py --show", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = Parser(prog="reproduce.py", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--show", required=True, metavar="FILE", help="a results file (.sqlite), a genotype JSON "
                    "(genotype.to_json) or a body tree JSON (data/penguin.json vocabulary)")
     which = p.add_mutually_exclusive_group()
