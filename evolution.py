@@ -171,20 +171,20 @@ def learn(task: LearningTask) -> Learned:
     return Learned(individual, time.perf_counter() - start, simulation_seconds)
 
 
-def body_evaluator(genotype: Genotype, config: Config) -> Callable[[np.ndarray], Episode] | None:
-    """x (3·hinges,) -> Episode on the developed body, compiled once; None for a body without hinges."""
+def body_evaluator(genotype: Genotype, config: Config, on_period=None) -> Callable[[np.ndarray], Episode] | None:
+    """x (3·hinges,) -> Episode on the developed body, compiled once; None for a body without hinges.
+    `on_period` is handed to run_episode (render.py films episodes with it)."""
     body = develop(genotype)
     if not body.hinges:
         return None
     robot = compile_robot(body.tree, config.terrain, config.physics)  # once per body, reset per episode
-    genes, hinge_genes = gene_ids(genotype), [hinge.gene for hinge in body.hinges]
-    n_calls = n_control_calls(config.duration)
+    return lambda x: run_episode(robot, controller_targets(genotype, body, x, config), config.duration, on_period)
 
-    def evaluate(x: np.ndarray) -> Episode:
-        params = hinge_params(x, genes, hinge_genes)  # (H, 3): mirrored copies share their gene's parameters
-        targets = episode_targets(config.controller, params, body, genotype.alternating, n_calls)
-        return run_episode(robot, targets, config.duration)
-    return evaluate
+
+def controller_targets(genotype: Genotype, body, x: np.ndarray, config: Config) -> np.ndarray:
+    """The whole episode's (control calls, physical hinges) targets of parameters x (3·hinges,), gene_ids order."""
+    params = hinge_params(x, gene_ids(genotype), [hinge.gene for hinge in body.hinges])  # (H, 3): mirrored share
+    return episode_targets(config.controller, params, body, genotype.alternating, n_control_calls(config.duration))
 
 
 # ### Making offspring (SPEC §5, §8): where the three methods differ

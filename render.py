@@ -9,8 +9,8 @@ snapshot and a video, filmed offscreen (mujoco.Renderer) by a camera that follow
 
 A stored robot is replayed with its best own controller (its highest-fitness own or reevaluated
 evaluation, the earliest among equals) on its run's terrain, controller, physics and duration,
-through evolution.body_evaluator, the function every learning evaluation went through: the fitness
-printed is recomputed and equals the stored one. A genotype JSON file is shown with its own
+with the targets of evolution.controller_targets and simulation.run_episode, as every learning
+evaluation was: the fitness printed is recomputed and equals the stored one. A genotype JSON file is shown with its own
 controller parameters (--params own), a body tree (penguin.json vocabulary, or a file whose "body"
 is one) with uniform random parameters from --seed (--params random) since it carries none; both
 with the phase flag of the genotype (a body tree: off). --params zero sets every parameter to 0.
@@ -21,7 +21,7 @@ imageio-ffmpeg of requirements-extras.txt). Headless machines need an OpenGL bac
 MUJOCO_GL=egl (a GPU driver or Mesa's EGL) or MUJOCO_GL=osmesa PYOPENGL_PLATFORM=osmesa (CPU; Debian:
 apt-get install libosmesa6). With MUJOCO_GL unset and no display, egl then osmesa is tried.
 
-Start reading at `show`: load_subject -> replay (the episode, period by period) -> film -> files.
+Start reading at `show`: load_subject -> record (the episode, with a pose every frame) -> film -> files.
 """
 from __future__ import annotations
 
@@ -41,11 +41,11 @@ from typing import Iterator
 import mujoco
 import numpy as np
 
-from controllers import JOINT_LIMIT, episode_targets, hinge_params, n_control_calls
+from controllers import episode_targets, n_control_calls
 from database import ResultsStore, StoreError
-from evolution import CONTROLLERS, INHERITED, Config, body_evaluator, load_individual
+from evolution import CONTROLLERS, INHERITED, Config, controller_targets, load_individual
 from genotype import Body, Genotype, Hinge, develop, from_json, gene_ids, module_poses, params_vector
-from simulation import CONTROL_PERIOD, SAMPLE_PERIOD, Episode, Robot, compile_robot, robot_mjcf, run_episode
+from simulation import CONTROL_PERIOD, SAMPLE_PERIOD, Episode, compile_robot, robot_mjcf, run_episode
 from terrains import TERRAINS
 
 ### Settings
@@ -84,12 +84,11 @@ class ShowError(Exception):
 
 @dataclass(frozen=True)
 class Subject:
-    """A body with its whole episode's joint targets on a terrain, and the episode as evaluated."""
+    """A body with its whole episode's joint targets on a terrain."""
     name: str  # for messages and file names
     tree: dict  # body tree, penguin.json vocabulary
     targets: np.ndarray  # (n_control_calls(duration), H) joint targets, hinge order
     config: Config  # terrain, controller, physics, duration
-    episode: Episode  # evaluated the experiment's way (body_evaluator, or run_episode for a bare tree)
     stored_fitness: float | None = None  # the results file's fitness, for comparison
     stored_duration: float | None = None  # s; the episode length that fitness was measured over
 
@@ -100,25 +99,29 @@ def best_own_sample(samples) -> int:
     return max(own, key=lambda i: (samples[i].fitness, -i))
 
 
-def genotype_targets(genotype: Genotype, body: Body, x: np.ndarray, config: Config) -> np.ndarray:
-    """(n_calls, H) targets of parameters x (3·G,) in gene_ids order: what body_evaluator simulates."""
-    params = hinge_params(x, gene_ids(genotype), [hinge.gene for hinge in body.hinges])
-    return episode_targets(config.controller, params, body, genotype.alternating, n_control_calls(config.duration))
+def evaluate(subject: Subject, on_period=None) -> Episode:
+    """The subject's episode, simulated as every learning evaluation is (compile_robot + run_episode, with
+    the targets of evolution.controller_targets); a body without hinges scores 0 (SPEC §3)."""
+    robot = compile_robot(subject.tree, subject.config.terrain, subject.config.physics)
+    episode = run_episode(robot, subject.targets, subject.config.duration, on_period)
+    return episode if subject.targets.shape[1] else replace(episode, fitness=0.0)
 
 
-def tree_episode(tree: dict, targets: np.ndarray, config: Config) -> Episode:
-    """run_episode on the compiled tree; a body without hinges scores 0 (SPEC §3: it is not evaluated)."""
-    episode = run_episode(compile_robot(tree, config.terrain, config.physics), targets, config.duration)
-    return episode if targets.shape[1] else replace(episode, fitness=0.0)
+def record(subject: Subject, every: int) -> tuple[Episode, list[np.ndarray]]:
+    """The episode, and its qpos at t = 0 and after every `every` control periods (the frames to film)."""
+    poses = [compile_robot(subject.tree, subject.config.terrain, subject.config.physics).model.qpos0.copy()]
+
+    def keep(period: int, data: mujoco.MjData) -> None:
+        if (period + 1) % every == 0:
+            poses.append(data.qpos.copy())
+    return evaluate(subject, keep), poses
 
 
 def genotype_subject(genotype: Genotype, x: np.ndarray, config: Config, name: str,
                      stored_fitness: float | None = None, stored_duration: float | None = None) -> Subject:
     body = develop(genotype)
-    evaluate = body_evaluator(genotype, config)
-    targets = genotype_targets(genotype, body, x, config)
-    episode = evaluate(x) if evaluate is not None else tree_episode(body.tree, targets, config)
-    return Subject(name, body.tree, targets, config, episode, stored_fitness, stored_duration)
+    return Subject(name, body.tree, controller_targets(genotype, body, x, config), config, stored_fitness,
+                   stored_duration)
 
 
 def stored_subject(path: str, individual: int | None, duration: float | None) -> Subject:
@@ -182,7 +185,7 @@ def json_subject(path: str, config: Config, mode: str | None, seed: int) -> Subj
         body = tree_body(tree)
         params = controller_params(mode or "random", len(body.hinges), None, rng)
         targets = episode_targets(config.controller, params, body, False, n_control_calls(config.duration))
-        return Subject(name, tree, targets, config, tree_episode(tree, targets, config))
+        return Subject(name, tree, targets, config)
     except (KeyError, TypeError, AttributeError, ValueError) as error:
         raise ShowError(f"{path}: not a valid body ({type(error).__name__}: {error})") from None
 
@@ -209,34 +212,12 @@ def load_subject(args) -> Subject:
     return json_subject(args.show, config, args.params, args.seed)
 
 
-### Replay: the episode of simulation.run_episode, period by period
-
-def replay(robot: Robot, targets: np.ndarray, every: int) -> Iterator[np.ndarray]:
-    """qpos at t = 0 and after every `every` control periods of the episode that run_episode simulates
-    (same reset, same control writes, same mj_step calls; tests check the trajectories are identical)."""
-    model, data = robot.model, robot.data
-    targets = np.clip(np.asarray(targets, dtype=float), -JOINT_LIMIT, JOINT_LIMIT)
-    mujoco.mj_resetData(model, data)
-    yield data.qpos.copy()
-    for period in range(len(targets) + 1):  # control period `period` starts with call period − 1
-        if period > 0:
-            data.ctrl[robot.position_actuators] = targets[period - 1]
-        mujoco.mj_step(model, data, nstep=robot.steps_per_call)
-        if (period + 1) % every == 0:
-            yield data.qpos.copy()
-
-
 def periods_per_frame(fps: int) -> int:
     every = round(1 / (fps * CONTROL_PERIOD))
     if fps < 1 or every < 1 or abs(every * CONTROL_PERIOD * fps - 1) > 1e-9:
         raise ShowError(f"--fps {fps}: choose a divisor of {round(1 / CONTROL_PERIOD)} (one frame per whole "
                         f"number of {CONTROL_PERIOD} s control periods)")
     return every
-
-
-def sampled(poses: list[np.ndarray], every: int, robot: Robot) -> np.ndarray:
-    """The core positions of `poses` at the 5 Hz sample times of Episode.trajectory."""
-    return np.array([q[robot.root_qpos] for i, q in enumerate(poses) if (i * every) % PERIODS_PER_SAMPLE == 0])
 
 
 ### Filming
@@ -391,7 +372,7 @@ class Shown:
     video: str  # path of the .mp4, the .gif or the folder of PNG frames
     frames: int
     backend: str  # MUJOCO_GL used
-    same_trajectory: bool  # the filmed replay met the evaluated episode at every 5 Hz sample
+    episode: Episode  # the filmed episode
 
 
 def show(args, log=print) -> Shown:
@@ -405,14 +386,8 @@ def show(args, log=print) -> Shown:
     subject = load_subject(args)
     backend = choose_gl_backend()
     stem = os.path.join(args.out, subject.name)
-    robot = compile_robot(subject.tree, subject.config.terrain, subject.config.physics)
-    poses = []  # (frames, nq) as replayed, to check them against the evaluated episode
-
-    def recorded(qposes):
-        for qpos in qposes:
-            poses.append(qpos)
-            yield qpos
-    frames = film(subject, recorded(replay(robot, subject.targets, every)), args.width, args.height)
+    episode, poses = record(subject, every)
+    frames = film(subject, iter(poses), args.width, args.height)
     image = next(frames)  # the OpenGL context first: no half-written files when there is none
     os.makedirs(args.out, exist_ok=True)
     video_path, video = open_video(stem, args.fps, log)
@@ -423,10 +398,7 @@ def show(args, log=print) -> Shown:
     finally:
         video.close()
     write_png(stem + ".png", image)
-    replayed = sampled(poses, every, robot)
-    n = min(len(replayed), int(np.isfinite(subject.episode.trajectory).all(axis=1).sum()))
-    return Shown(subject, stem + ".png", video_path, len(poses), backend,
-                 bool(np.array_equal(replayed[:n], subject.episode.trajectory[:n])))
+    return Shown(subject, stem + ".png", video_path, len(poses), backend, episode)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -438,17 +410,15 @@ def main(argv: list[str] | None = None) -> int:
         print(f"reproduce.py --show: error: {error}", file=sys.stderr)
         return 2
     subject = shown.subject
-    config, fitness, stored = subject.config, subject.episode.fitness, subject.stored_fitness
+    config, fitness, stored = subject.config, shown.episode.fitness, subject.stored_fitness
     line = (f"{subject.name}: {config.controller} on {config.terrain}, {config.duration:g} s, "
-            f"fitness {fitness:.6f}" + (" (unstable: fitness 0)" if subject.episode.failed else ""))
+            f"fitness {fitness:.6f}" + (" (unstable: fitness 0)" if shown.episode.failed else ""))
     if stored is not None:
         comparable = config.duration == subject.stored_duration
         verdict = ("identical" if fitness == stored else "DIFFERENT") if comparable else \
             f"over {subject.stored_duration:g} s: not comparable"
         line += f", stored {stored:.6f} ({verdict})"
     print(line)
-    if not shown.same_trajectory:
-        print("render: warning: the filmed replay differs from the evaluated episode", file=sys.stderr)
     print(f"wrote {shown.png} and {shown.video} ({shown.frames} frames at {args.fps} fps, "
           f"{args.width}x{args.height}, MUJOCO_GL={shown.backend})")
     return 1 if stored is not None and config.duration == subject.stored_duration and fitness != stored else 0

@@ -17,6 +17,7 @@ and "hinge<i>_velocity"; free joint "root".
 import math
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
+from typing import Callable
 
 import mujoco
 import numpy as np
@@ -63,7 +64,10 @@ class Physics:
         return steps
 
 
-PHYSICS = {"paper": Physics(timestep=0.001, integrator="RK4")}
+PHYSICS = {
+    "paper": Physics(timestep=0.001, integrator="RK4"),  # SPEC §2: the authors' setting
+    "fast": Physics(timestep=0.002, integrator="implicitfast"),  # issue 8: fidelity study in bench_physics.py
+}
 
 
 ### Frames of the modules (SPEC §1–2)
@@ -290,10 +294,12 @@ def fitness(trajectory: np.ndarray) -> float:
     return float(trajectory[-1, 0] - trajectory[0, 0])
 
 
-def run_episode(robot: Robot, targets: np.ndarray, duration_s: float = 30.0) -> Episode:
+def run_episode(robot: Robot, targets: np.ndarray, duration_s: float = 30.0,
+                on_period: Callable[[int, mujoco.MjData], None] | None = None) -> Episode:
     """Simulate from the spawn pose; targets (n_control_calls(duration_s), H) are clipped to the
     joint range; call k writes row k at t = 0.05·(k+1) s (targets 0 before). Never raises on
-    physics trouble: an unstable run returns fitness 0 with failed=True."""
+    physics trouble: an unstable run returns fitness 0 with failed=True. `on_period(period, data)`,
+    if given, is called after each control period's steps (render.py films the episode this way)."""
     model, data, steps = robot.model, robot.data, robot.steps_per_call
     n_calls = n_control_calls(duration_s)
     targets = np.clip(np.asarray(targets, dtype=float), -JOINT_LIMIT, JOINT_LIMIT)
@@ -310,6 +316,8 @@ def run_episode(robot: Robot, targets: np.ndarray, duration_s: float = 30.0) -> 
         if period > 0:
             data.ctrl[robot.position_actuators] = targets[period - 1]
         mujoco.mj_step(model, data, nstep=steps)
+        if on_period is not None:
+            on_period(period, data)
         if (period + 1) % periods_per_sample == 0:
             sample = (period + 1) // periods_per_sample
             trajectory[sample] = data.qpos[robot.root_qpos]

@@ -64,7 +64,7 @@ def test_replay_gives_every_stored_fitness_exactly(render_run):
     assert len(rows) == 6 and any(f != 0 for _, f in rows)
     for individual, stored in rows:
         subject = render.stored_subject(render_run, individual, None)
-        assert subject.episode.fitness == stored == subject.stored_fitness, individual
+        assert render.evaluate(subject).fitness == stored == subject.stored_fitness, individual
         samples = individuals[individual].samples
         assert samples[render.best_own_sample(samples)].kind != "inherited"
     best = render.stored_subject(render_run, None, None)
@@ -79,19 +79,19 @@ def test_genotype_json_with_its_own_controller_is_the_first_evaluation(render_ru
         path = tmp_path / f"genotype{individual.id}.json"
         path.write_text(to_json(individual.genotype))
         subject = render.load_subject(show_args(path, "--duration", 1.0))
-        assert subject.episode.fitness == individual.samples[0].fitness
+        assert render.evaluate(subject).fitness == individual.samples[0].fitness
 
 
 @pytest.mark.parametrize("controller, fps", [("sine", 20), ("cpg", 5), ("cpg", 2)])
-def test_filmed_replay_steps_exactly_the_evaluated_episode(controller, fps):
+def test_filmed_poses_are_the_episode_at_its_frame_times(controller, fps):
     subject = render.load_subject(show_args(DATA / "penguin.json", "--controller", controller, "--duration", 2.0))
-    robot = compile_robot(subject.tree, subject.config.terrain, subject.config.physics)
     every = render.periods_per_frame(fps)
-    poses = list(render.replay(robot, subject.targets, every))
+    episode, poses = render.record(subject, every)
     assert len(poses) == 2.0 * fps + 1
-    replayed = render.sampled(poses, every, robot)
+    robot = compile_robot(subject.tree, subject.config.terrain, subject.config.physics)
+    at_samples = np.array([q[robot.root_qpos] for i, q in enumerate(poses) if (i * every) % 4 == 0])
     step = np.lcm(every, 4) // 4  # trajectory rows (5 Hz) between sample-aligned poses
-    np.testing.assert_array_equal(replayed, subject.episode.trajectory[::step])
+    np.testing.assert_array_equal(at_samples, episode.trajectory[::step])
 
 
 def test_body_tree_params_random_is_seeded_and_zero_is_still():
@@ -106,8 +106,7 @@ def test_body_tree_params_random_is_seeded_and_zero_is_still():
 
 def test_frame_shows_the_robot_in_the_middle(gl_backend):
     subject = render.load_subject(show_args(DATA / "penguin.json", "--duration", 1.0))
-    robot = compile_robot(subject.tree, subject.config.terrain, subject.config.physics)
-    spawn = next(render.replay(robot, subject.targets, 1))
+    spawn = compile_robot(subject.tree, subject.config.terrain, subject.config.physics).model.qpos0
     empty_option = mujoco.MjvOption()
     empty_option.geomgroup[render.ROBOT_GEOM_GROUP] = 0
     (with_robot,) = render.film(subject, iter([spawn]), 160, 120)
