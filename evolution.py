@@ -22,7 +22,7 @@ from database import ResultsStore
 from genotype import (Genotype, develop, from_json, gene_ids, mutate, params_vector, random_genotype, to_json,
                       tree_edit_distance)
 from gp import INHERITED_NOISE, BayesianOptimizer
-from simulation import PHYSICS, Episode, compile_robot, run_episode
+from simulation import PHYSICS, SAMPLE_PERIOD, Episode, compile_robot, run_episode
 from terrains import TERRAINS
 
 CONTROLLERS = ("sine", "cpg")
@@ -63,8 +63,10 @@ class Config:
                 raise ValueError(f"--{name} must be at least 1, not {getattr(self, name)}")
         if self.generations < 0 or self.run < 0:
             raise ValueError("--generations and --run must not be negative")
-        if not self.duration > 0 or not math.isfinite(self.duration):
-            raise ValueError(f"--duration must be a positive number of seconds, not {self.duration}")
+        samples = self.duration / SAMPLE_PERIOD
+        if not (self.duration > 0 and math.isfinite(self.duration) and math.isclose(samples, round(samples))):
+            raise ValueError(f"--duration must be a positive multiple of {SAMPLE_PERIOD} s (the 5 Hz trajectory "
+                             f"samples of the fitness), not {self.duration}")
         if self.offspring > self.population:
             raise ValueError(f"--offspring {self.offspring} exceeds --population {self.population}")
         if self.method == "reevaluate" and self.budget < self.reevaluated:

@@ -23,6 +23,7 @@ import mujoco
 import numpy as np
 
 from controllers import CONTROL_PERIOD, JOINT_LIMIT, n_control_calls
+from genotype import FACE_FRAMES, child_frame
 from terrains import Terrain, terrain_mjcf
 
 ### Constants of SPEC §2–3
@@ -72,45 +73,24 @@ PHYSICS = {
 
 ### Frames of the modules (SPEC §1–2)
 # A module's frame has +x pointing away from its parent; its origin is on the parent's face.
-# The child frame at a face is the face's frame (FACE_FRAMES: translation along the face's outward
-# axis, then this rotation) rolled about its own +x by the child's rotation.
+# The child frame at a face is the face's frame (genotype.FACE_FRAMES: translation along the face's
+# outward axis, then that rotation) rolled about its own +x by the child's rotation: the same
+# genotype.child_frame that development places modules on the grid with.
 
-def _rot_z(quarter_turns: int) -> np.ndarray:
-    c, s = [(1, 0), (0, 1), (-1, 0), (0, -1)][quarter_turns % 4]
-    return np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]], dtype=float)
-
-
-def _rot_x(quarter_turns: int) -> np.ndarray:
-    c, s = [(1, 0), (0, 1), (-1, 0), (0, -1)][quarter_turns % 4]
-    return np.array([[1, 0, 0], [0, c, -s], [0, s, c]], dtype=float)
-
-
-_ROT_Y_UP = np.array([[0, 0, -1], [0, 1, 0], [1, 0, 0]], dtype=float)  # +x -> +z, +y kept
-
-FACE_FRAMES = {  # face: rotation of the face frame in the module frame (its +x = outward axis)
-    "front": _rot_z(0), "back": _rot_z(2), "left": _rot_z(1), "right": _rot_z(3),
-    "up": _ROT_Y_UP, "down": _ROT_Y_UP.T, "attachment": _rot_z(0),
-}
-FACES = {  # module type: its faces for children
+FACES = {  # module type: its faces for children (the core's up and down are unused by the genotype)
     "core": ("front", "back", "left", "right", "up", "down"),
     "brick": ("front", "left", "right", "up", "down"),
     "hinge": ("attachment",),
 }
 
 
-def _quarter_turns(rotation: float) -> int:
-    """A rotation in radians as a whole number of quarter turns (the vocabulary has only those)."""
-    n = rotation / (math.pi / 2)
-    if abs(n - round(n)) > 1e-6:
-        raise ValueError(f"rotation {rotation} is not a multiple of π/2")
-    return round(n) % 4
-
-
 def _face_frame(R: np.ndarray, centre: np.ndarray, face: str, distance: float,
                 child_rotation: float) -> tuple[np.ndarray, np.ndarray]:
     """(R, p) of a child's frame at `face`, `distance` from the parent's centre (R, centre)."""
-    R_face = R @ FACE_FRAMES[face]
-    return R_face @ _rot_x(_quarter_turns(child_rotation)), centre + R_face[:, 0] * distance
+    n = child_rotation / (math.pi / 2)
+    if abs(n - round(n)) > 1e-6:
+        raise ValueError(f"rotation {child_rotation} is not a multiple of π/2")
+    return child_frame(R, face, child_rotation), centre + (R @ FACE_FRAMES[face])[:, 0] * distance
 
 
 ### Body tree -> MJCF
