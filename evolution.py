@@ -18,7 +18,7 @@ from typing import Callable
 import numpy as np
 
 from controllers import episode_targets, hinge_params, n_control_calls
-from database import ResultsStore
+from database import ResultsStore, StoreError
 from genotype import (Genotype, develop, from_json, gene_ids, mutate, params_vector, random_genotype, to_json,
                       tree_edit_distance)
 from gp import INHERITED_NOISE, BayesianOptimizer
@@ -161,12 +161,13 @@ def learn(task: LearningTask) -> Learned:
         for sample in task.prior:
             bo.tell(sample.x, sample.fitness, noise=INHERITED_NOISE)
         for i in range(config.budget):
-            x = task.first[i] if i < len(task.first) else bo.ask()
+            given = i < len(task.first)  # the genotype's own controller, or one of the parent's best
+            x = task.first[i] if given else bo.ask()
             tick = time.perf_counter()
             episode = evaluate(x)
             simulation_seconds += time.perf_counter() - tick
             bo.tell(x, episode.fitness)
-            samples.append(Sample(x, episode.fitness, task.first_kind if i < len(task.first) else OWN, episode.failed))
+            samples.append(Sample(x, episode.fitness, task.first_kind if given else OWN, episode.failed))
     own = [s.fitness for s in samples if s.kind != INHERITED]
     individual = Individual(task.id, task.generation, task.parent, genotype, max(own, default=0.0),
                             tuple(samples), task.parent_distance)
@@ -243,7 +244,7 @@ def survivors(individuals: list[Individual], n_removed: int) -> list[Individual]
 
 def evolve(config: Config, store: ResultsStore, executor: Executor | None = None, log=print) -> list[Individual]:
     """Run (or resume) one run of the experiment, committing to `store` as it goes; returns the last population."""
-    population, start = resume(store, config)
+    population, start = resume(store)
     progress = Progress(config, store, log)
     if population is None:  # generation 0: the initial random population, each robot learning
         population = learn_all([initial_task(config, i) for i in range(config.population)], executor, store, log)
@@ -253,7 +254,7 @@ def evolve(config: Config, store: ResultsStore, executor: Executor | None = None
         parents = [tournament(population, rng, config.tournament) for _ in range(config.offspring)]
         first_id = config.population + (generation - 1) * config.offspring
         tasks = [make_offspring(p, config, generation, j, first_id + j) for j, p in enumerate(parents)]
-        offspring = learn_all(tasks, executor, store)
+        offspring = learn_all(tasks, executor, store, log)
         population = survivors(population + offspring, config.offspring)
         progress.generation_done(generation, population)
     return population
@@ -267,7 +268,9 @@ def learn_all(tasks: list[LearningTask], executor: Executor | None, store: Resul
     for task in tasks:
         stored = load_individual(store, task.id)
         if stored is not None:
-            assert to_json(stored.genotype) == to_json(task.genotype), f"stored individual {task.id} differs"
+            if to_json(stored.genotype) != to_json(task.genotype):
+                raise StoreError(f"{store.path}: stored individual {task.id} is not the one this code makes "
+                                 f"(made by another version?): cannot resume it")
             done[task.id] = stored
     pending = sorted((t for t in tasks if t.id not in done), key=lambda t: -develop(t.genotype).n_modules)
     if executor is None:
@@ -304,7 +307,7 @@ def load_individual(store: ResultsStore, individual_id: int) -> Individual | Non
                       samples, row["parent_distance"])
 
 
-def resume(store: ResultsStore, config: Config) -> tuple[list[Individual] | None, int]:
+def resume(store: ResultsStore) -> tuple[list[Individual] | None, int]:
     """The population of the last complete generation and the next generation to run."""
     last = store.last_generation()
     if last is None:
