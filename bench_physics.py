@@ -6,7 +6,7 @@ controllers as the paper's physics (SPEC §2: RK4 at 1 ms) does, and how much ch
     python bench_physics.py --from physics.csv                 # recompute the figures from stored rows
 
 Part 1, episodes: per terrain, random bodies (genotype.random_genotype, seeded by body index)
-× random controllers (x uniform in [0, 1]^(3·hinges); sine and CPG alternate), each episode run
+× random controllers (x uniform in [0, 1]^(3·genotype hinges); sine and CPG alternate), each episode run
 under both settings through evolution.body_evaluator, the experiment's one evaluation path. Per
 terrain: Spearman rank correlation of fitness, median |difference|, the rate of failed episodes
 (unstable simulation) and of zeroed ones (fell off, or > 1 outlier step) under each, and the
@@ -21,10 +21,8 @@ from __future__ import annotations
 
 import argparse
 import csv
-import dataclasses
 import multiprocessing
 import os
-import statistics
 import sys
 import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -37,10 +35,14 @@ from scipy.stats import spearmanr
 
 from evolution import CONTROLLERS, Config, LearningTask, body_evaluator, format_duration, learn
 from genotype import develop, gene_ids, params_vector, random_genotype
-from simulation import FELL_OFF_Z, MAX_OUTLIERS, outlier_count
+from simulation import FELL_OFF_Z, MAX_OUTLIERS, PHYSICS, Physics, outlier_count
 from terrains import TERRAINS
 
 SETTINGS = ("paper", "fast")  # the reference first: compared setting = SETTINGS[1]
+# The candidate: the cheapest setting with ≥ 3× speed-up and the best fidelity in a screening of
+# Euler, implicitfast and RK4 at 1-5 ms. It misses the Spearman bar, so simulation.PHYSICS leaves it
+# out and the experiment cannot select it; only this study's worker processes add it (add_candidate).
+CANDIDATE = Physics(timestep=0.002, integrator="implicitfast")
 SPEARMAN_BAR = 0.9  # issue 8: rank correlation of fitness on every terrain
 SPEEDUP_BAR = 3.0  # issue 8: paper / fast time per episode
 BODY, CONTROLLER, LEARNING_BODY = 0, 1, 2  # purposes of the random streams, as in evolution.stream
@@ -48,6 +50,11 @@ BODY, CONTROLLER, LEARNING_BODY = 0, 1, 2  # purposes of the random streams, as 
 
 def stream(seed: int, purpose: int, *index: int) -> np.random.Generator:
     return np.random.default_rng([seed, purpose, *index])
+
+
+def add_candidate() -> None:
+    """Initialiser of the study's workers: the candidate as PHYSICS["fast"], unless the experiment has one."""
+    PHYSICS.setdefault("fast", CANDIDATE)
 
 
 ### Part 1: the same random episodes under both settings
@@ -111,14 +118,15 @@ def episode_summary(rows: list[dict]) -> dict[str, dict]:
 
 ### Part 2: learning under fast, judged under paper
 
-LEARNING_COLUMNS = ("terrain", "body", "controller", "budget", "learned_fast", "fast_best_under_paper",
+LEARNING_COLUMNS = ("terrain", "body", "hinges", "controller", "budget", "learned_fast", "fast_best_under_paper",
                     "learned_paper", "fast_seconds", "paper_seconds")
 
 
 def learning_row(terrain: str, body: int, controller: str, budget: int, duration: float, seed: int) -> dict:
     """One random body learned under each setting with the same BO seed; fast's best re-run under paper."""
     genotype = random_genotype(stream(seed, LEARNING_BODY, body))
-    row = {"terrain": terrain, "body": body, "controller": controller, "budget": budget}
+    row = {"terrain": terrain, "body": body, "hinges": len(develop(genotype).hinges), "controller": controller,
+           "budget": budget}
     best = {}
     for physics in SETTINGS:
         config = Config(controller=controller, terrain=terrain, budget=budget, duration=duration, physics=physics,
@@ -133,9 +141,11 @@ def learning_row(terrain: str, body: int, controller: str, budget: int, duration
 
 
 def learning_summary(rows: list[dict]) -> dict:
+    """Medians and rank correlation over the bodies with hinges (the others score 0 under both)."""
+    rows = [r for r in rows if r["hinges"] > 0]
     judged, direct = (np.array([r[k] for r in rows], dtype=float) for k in ("fast_best_under_paper", "learned_paper"))
     return {"bodies": len(rows), "median_fast_under_paper": float(np.median(judged)),
-            "median_paper": float(np.median(direct)),
+            "median_paper": float(np.median(direct)), "median_difference": float(np.median(judged - direct)),
             "median_learned_fast": float(np.median([r["learned_fast"] for r in rows])),
             "spearman": float(spearmanr(judged, direct)[0]) if len(rows) > 2 else float("nan"),
             "time_ratio": float(np.median([r["paper_seconds"] / r["fast_seconds"] for r in rows]))}
@@ -155,7 +165,7 @@ def bench_physics(bodies: int = 200, controllers: int = 5, terrains=TERRAINS, le
     episodes, learning = [], []
     writers = _csv_writers(out)
     started = time.perf_counter()
-    with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn")) as pool:
+    with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"), initializer=add_candidate) as pool:
         futures = [pool.submit(function, *arguments) for function, arguments in jobs]
         try:
             for done, future in enumerate(as_completed(futures), 1):
@@ -225,7 +235,8 @@ def report(episodes: dict, learning: dict | None) -> str:
     if learning:
         lines.append(f"learning, {learning['bodies']} bodies: median best learned under paper "
                      f"{learning['median_paper']:.4f} m; learned under fast {learning['median_learned_fast']:.4f} m, "
-                     f"re-evaluated under paper {learning['median_fast_under_paper']:.4f} m; "
+                     f"re-evaluated under paper {learning['median_fast_under_paper']:.4f} m "
+                     f"(median paired difference {learning['median_difference']:+.4f} m); "
                      f"Spearman {learning['spearman']:.3f}; paper/fast learning time {learning['time_ratio']:.2f}×")
     return "\n".join(lines)
 

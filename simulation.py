@@ -65,10 +65,7 @@ class Physics:
         return steps
 
 
-PHYSICS = {
-    "paper": Physics(timestep=0.001, integrator="RK4"),  # SPEC §2: the authors' setting
-    "fast": Physics(timestep=0.002, integrator="implicitfast"),  # issue 8: fidelity study in bench_physics.py
-}
+PHYSICS = {"paper": Physics(timestep=0.001, integrator="RK4")}  # SPEC §2; no "fast": see bench_physics.py
 
 
 ### Frames of the modules (SPEC §1–2)

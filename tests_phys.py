@@ -1,59 +1,20 @@
-"""Fast physics mode and its fidelity study (issue 8), merged into test_all.py by the lead."""
-import os
+"""Fidelity study of a fast physics setting (issue 8), merged into test_all.py by the lead. The candidate
+misses the bar, so there is no --physics fast and no fast-mode test (see bench_physics.py)."""
 
-import mujoco
-import numpy as np
 import pytest
 
 import bench_physics
-import reproduce
 from bench_physics import CONTROLLER, BODY, episode_summary, read_rows, stream
-from database import ResultsStore
 from evolution import Config, body_evaluator
 from genotype import gene_ids, random_genotype
-from simulation import PHYSICS, compile_robot
-
-ONE_HINGE_TREE = {"type": "core", "children": {"front": {"type": "hinge", "children": {"attachment": {"type": "brick"}}}}}
-TINY = ["--population", "4", "--offspring", "2", "--generations", "1", "--budget", "6", "--duration", "1.0",
-        "--quiet", "--workers", "1"]
+from simulation import PHYSICS
 
 
-def test_fast_setting_compiles_to_its_integrator_and_step():
-    fast = PHYSICS["fast"]
-    assert fast.steps_per_call * fast.timestep == pytest.approx(0.05)  # whole steps per control call
-    model = compile_robot(ONE_HINGE_TREE, "flat", "fast").model
-    assert model.opt.timestep == fast.timestep == 0.002
-    assert model.opt.integrator == mujoco.mjtIntegrator.mjINT_IMPLICITFAST
-    assert compile_robot(ONE_HINGE_TREE, "flat").model.opt.integrator == mujoco.mjtIntegrator.mjINT_RK4
+def test_candidate_divides_the_control_period_and_stays_out_of_the_experiment():
+    assert bench_physics.CANDIDATE.steps_per_call * bench_physics.CANDIDATE.timestep == pytest.approx(0.05)
+    assert "fast" not in PHYSICS  # it misses the bar (README): --physics fast is refused
     with pytest.raises(ValueError, match="--physics"):
-        Config(physics="fastest")
-
-
-def _run(out, physics):
-    """The tiny configuration (three methods, one file each): {method: (stored config, first evaluations)},
-    first evaluations = (params, fitness) of each robot's first sample, its genotype's own controller."""
-    assert reproduce.main([*TINY, "--physics", physics, "--out", str(out)]) == 0
-    runs = {}
-    for name in os.listdir(out):
-        store = ResultsStore.open(os.path.join(out, name))
-        try:
-            config = store.config()
-            runs[config["method"]] = config, [(params, fitness) for params, fitness in store.db.execute(
-                "SELECT params, fitness FROM evaluations WHERE idx = 0 AND individual < 4 ORDER BY individual")]
-        finally:
-            store.close()
-    return runs
-
-
-@pytest.mark.slow
-def test_fast_runs_end_to_end_and_is_recorded(tmp_path):
-    fast, paper = _run(tmp_path / "fast", "fast"), _run(tmp_path / "paper", "paper")
-    assert set(fast) == set(paper) == {"none", "inherit", "reevaluate"}
-    assert {config["physics"] for config, _ in fast.values()} == {"fast"}
-    assert {config["physics"] for config, _ in paper.values()} == {"paper"}
-    (_, fast_first), (_, paper_first) = fast["none"], paper["none"]
-    assert len(fast_first) == 4 and [p for p, _ in fast_first] == [p for p, _ in paper_first]  # same controllers
-    assert [f for _, f in fast_first] != [f for _, f in paper_first]  # … simulated with different physics
+        Config(physics="fast")
 
 
 def _rows(terrain, paper, fast, wall=(2.0, 0.5)):
@@ -102,6 +63,10 @@ def test_study_runs_end_to_end_on_a_tiny_sample(tmp_path, capsys):
     x = stream(0, CONTROLLER, row["body"], 1).random(3 * len(gene_ids(genotype)))
     evaluate = body_evaluator(genotype, Config(controller="cpg", terrain="steps", duration=1.0))
     assert row["fitness"] == evaluate(x).fitness
+    fast = next(r for r in rows if r["physics"] == "fast" and all(r[k] == row[k] for k in ("terrain", "body",
+                                                                                           "controller_index")))
+    assert fast["fitness"] != row["fitness"]  # the workers simulated the candidate …
+    assert "fast" not in PHYSICS  # … which never reaches this process's experiment
     (learned,) = read_rows(bench_physics.learning_path(out))
     assert learned["budget"] == 3 and learned["controller"] == "sine"
     assert bench_physics.main(["--from", out]) == 0
