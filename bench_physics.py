@@ -99,9 +99,14 @@ def episode_summary(rows: list[dict]) -> dict[str, dict]:
         keys = sorted(by[SETTINGS[0]].keys() & by[SETTINGS[1]].keys())
         paper, fast = ([by[s][k] for k in keys] for s in SETTINGS)
         fitness = np.array([[r["fitness"] for r in paper], [r["fitness"] for r in fast]])  # (2, n)
-        figures = {"episodes": len(keys), "bodies": len({k[0] for k in keys}),
-                   "spearman": float(spearmanr(fitness[0], fitness[1])[0]) if len(keys) > 2 else float("nan"),
-                   "median_abs_diff": float(np.median(np.abs(fitness[0] - fitness[1])))}
+        controller = np.array([r["controller"] for r in paper])
+        moved = (fitness != 0).all(axis=0)  # scored under both: neither zeroed nor failed
+        figures = {"episodes": len(keys), "bodies": len({k[0] for k in keys}), "spearman": _spearman(fitness),
+                   "median_abs_diff": float(np.median(np.abs(fitness[0] - fitness[1]))),
+                   "spearman_sine": _spearman(fitness[:, controller == "sine"]),
+                   "spearman_cpg": _spearman(fitness[:, controller == "cpg"]),
+                   "spearman_scored": _spearman(fitness[:, moved]),  # the rank order apart from the zeroing rules
+                   "zero_flips": float(np.mean((fitness[0] == 0) != (fitness[1] == 0)))}  # 0 under one setting only
         for setting, episodes in zip(SETTINGS, (paper, fast)):
             figures[f"failed_{setting}"] = float(np.mean([r["failed"] for r in episodes]))
             figures[f"zeroed_{setting}"] = float(np.mean([r["zeroed"] for r in episodes]))
@@ -114,6 +119,11 @@ def episode_summary(rows: list[dict]) -> dict[str, dict]:
                                  <= figures["zeroed_paper"] + figures["failed_paper"])
         summary[terrain] = figures
     return summary
+
+
+def _spearman(fitness: np.ndarray) -> float:
+    """Rank correlation of the two rows of (2, n) fitness; NaN for fewer than 3 episodes."""
+    return float(spearmanr(fitness[0], fitness[1])[0]) if fitness.shape[1] > 2 else float("nan")
 
 
 ### Part 2: learning under fast, judged under paper
@@ -147,7 +157,7 @@ def learning_summary(rows: list[dict]) -> dict:
     return {"bodies": len(rows), "median_fast_under_paper": float(np.median(judged)),
             "median_paper": float(np.median(direct)), "median_difference": float(np.median(judged - direct)),
             "median_learned_fast": float(np.median([r["learned_fast"] for r in rows])),
-            "spearman": float(spearmanr(judged, direct)[0]) if len(rows) > 2 else float("nan"),
+            "spearman": _spearman(np.array([judged, direct])),
             "time_ratio": float(np.median([r["paper_seconds"] / r["fast_seconds"] for r in rows]))}
 
 
@@ -232,6 +242,11 @@ def report(episodes: dict, learning: dict | None) -> str:
                      f"{f['median_abs_diff']:>9.4f} {f['failed_paper']:>5.3f}/{f['failed_fast']:<5.3f} "
                      f"{f['zeroed_paper']:>5.3f}/{f['zeroed_fast']:<5.3f} {f['wall_ratio']:>7.2f} "
                      f"{f['cpu_ratio']:>6.2f} {f['wall_paper_s']:>8.2f}  {'pass' if f['passes'] else 'FAIL'}")
+    lines.append("spearman by controller, and over the episodes scored under both settings (the zeroing rules "
+                 "aside); zero flips = fitness 0 under one setting only:")
+    for terrain, f in episodes.items():
+        lines.append(f"  {terrain:<8} sine {f['spearman_sine']:.3f}  cpg {f['spearman_cpg']:.3f}  "
+                     f"scored {f['spearman_scored']:.3f}  zero flips {f['zero_flips']:.3f}")
     if learning:
         lines.append(f"learning, {learning['bodies']} bodies: median best learned under paper "
                      f"{learning['median_paper']:.4f} m; learned under fast {learning['median_learned_fast']:.4f} m, "
