@@ -21,7 +21,8 @@ def _rows(terrain, paper, fast, wall=(2.0, 0.5)):
     rows = []
     for i, (p, f) in enumerate(zip(paper, fast)):
         for physics, fitness, seconds in (("paper", p, wall[0]), ("fast", f, wall[1])):
-            rows.append({"terrain": terrain, "body": i // 2, "controller_index": i % 2, "physics": physics,
+            rows.append({"terrain": terrain, "body": i // 2, "controller_index": i % 2,
+                         "controller": ("sine", "cpg")[i % 2], "physics": physics,
                          "fitness": fitness, "failed": fitness is None, "zeroed": fitness == 0.0,
                          "wall_s": seconds, "cpu_s": seconds / 2})
     for row in rows:
@@ -41,6 +42,8 @@ def test_episode_summary_figures():
     failing = episode_summary(_rows("steps", paper, [None, 0.0, 0.3, 0.4, 0.5, 0.6]))["steps"]
     assert failing["failed_paper"] == 0 and failing["failed_fast"] == pytest.approx(1 / 6)
     assert failing["zeroed_fast"] == pytest.approx(1 / 6) and not failing["passes"]
+    assert failing["zero_flips"] == pytest.approx(2 / 6) and failing["spearman_scored"] == pytest.approx(1.0)
+    assert same_order["spearman_sine"] == same_order["spearman_cpg"] == pytest.approx(1.0)
     slow = episode_summary(_rows("rugged", paper, paper, wall=(1.0, 0.5)))["rugged"]
     assert slow["spearman"] == pytest.approx(1.0) and not slow["passes"]  # only 2× faster
 
@@ -54,8 +57,11 @@ def test_study_runs_end_to_end_on_a_tiny_sample(tmp_path, capsys):
                                                      out=out, log=lines.append)
     rows = read_rows(out)
     assert len(rows) == 2 * 2 * 2 * 2  # terrains × bodies × controllers × settings
-    assert episode_summary(rows) == episodes  # the figures can be recomputed from the CSV
-    assert set(episodes) == {"flat", "steps"} and learning["bodies"] == 1
+    recomputed = episode_summary(rows)  # the figures can be recomputed from the CSV
+    assert set(recomputed) == set(episodes) == {"flat", "steps"}
+    for terrain, figures in recomputed.items():
+        assert figures == pytest.approx(episodes[terrain], nan_ok=True)  # NaN: too few episodes to rank
+    assert learning["bodies"] == 1
     assert lines[0].startswith("job 1/5") and "learning, 1 bodies" in lines[-1]
     # a row is the episode of its seeded body and controller through the experiment's evaluation path
     row = next(r for r in rows if r["physics"] == "paper" and r["terrain"] == "steps" and r["controller_index"] == 1)
