@@ -1,5 +1,7 @@
-"""Fidelity study of the fast physics setting (issue 8): does `--physics fast` rank robots and
-controllers as the paper's physics (SPEC §2: RK4 at 1 ms) does, and how much cheaper is it?
+"""Fidelity study of a fast physics setting (issue 8): does a cheaper integrator/timestep (CANDIDATE,
+implicitfast at 2 ms, called "fast" in the rows) rank robots and controllers as the paper's physics
+(SPEC §2: RK4 at 1 ms) does, and how much cheaper is it? Result (README): 7× cheaper, but Spearman
+0.80-0.88 < 0.9, so the experiment has no --physics fast.
 
     python bench_physics.py                                    # the full study: 4 terrains × 200 bodies × 5 controllers
     python bench_physics.py --bodies 50 --out physics.csv      # smaller; per-episode rows in physics.csv
@@ -67,7 +69,7 @@ def episode_rows(terrain: str, body: int, controllers: int, duration: float, see
     """Body `body` on `terrain` with `controllers` random controllers, each run under every setting
     (alternately, so that a drift of the machine's load hits both alike)."""
     genotype = random_genotype(stream(seed, BODY, body))
-    n_genes, n_hinges = len(gene_ids(genotype)), len(develop(genotype).hinges)
+    body_plan, n_genes = develop(genotype), len(gene_ids(genotype))
     rows = []
     for c in range(controllers):
         controller = CONTROLLERS[c % len(CONTROLLERS)]
@@ -82,8 +84,8 @@ def episode_rows(terrain: str, body: int, controllers: int, duration: float, see
             wall, cpu = time.perf_counter() - wall, time.process_time() - cpu
             fell_off = bool(episode.trajectory[-1, 2] < FELL_OFF_Z)
             outliers = 0 if episode.failed else outlier_count(episode.trajectory)
-            rows.append({"terrain": terrain, "body": body, "modules": develop(genotype).n_modules,
-                         "hinges": n_hinges, "controller_index": c, "controller": controller, "physics": physics,
+            rows.append({"terrain": terrain, "body": body, "modules": body_plan.n_modules,
+                         "hinges": len(body_plan.hinges), "controller_index": c, "controller": controller, "physics": physics,
                          "fitness": episode.fitness, "failed": episode.failed, "fell_off": fell_off,
                          "outliers": outliers, "zeroed": not episode.failed and (fell_off or outliers > MAX_OUTLIERS),
                          "wall_s": wall, "cpu_s": cpu})
