@@ -215,6 +215,8 @@ def main(argv: list[str] | None = None) -> int:
                 if log:
                     log(f"done in {time.perf_counter() - started:.0f} s")
         print(summary(list(zip(configs, paths))))
+        print(f"next: python analysis.py {out} --out {os.path.join(out, 'stats')} --plots   "
+              f"(statistics as CSV); python reproduce.py --show FILE --best   (a video of the best robot)")
         return 0
     except (UsageError, StoreError) as error:
         print(f"reproduce.py: error: {error}", file=sys.stderr)
