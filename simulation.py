@@ -52,6 +52,11 @@ INSTABILITY_WARNINGS = (mujoco.mjtWarning.mjWARN_BADQACC, mujoco.mjtWarning.mjWA
                         mujoco.mjtWarning.mjWARN_CONTACTFULL, mujoco.mjtWarning.mjWARN_CNSTRFULL)
 
 
+# MuJoCo's own warning printer writes to stdout and appends to MUJOCO_LOG.TXT in the working directory;
+# an unstable episode is instead read off data.warning by run_episode and stored as failed (SPEC §3).
+mujoco.set_mju_user_warning(lambda message: None)
+
+
 @dataclass(frozen=True)
 class Physics:
     timestep: float  # s

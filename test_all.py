@@ -301,7 +301,7 @@ def test_robot_pushed_off_the_strip_scores_zero():
 
 
 def test_unstable_model_is_flagged_not_raised(tmp_path, monkeypatch):
-    monkeypatch.chdir(tmp_path)  # MuJoCo appends its warnings to ./MUJOCO_LOG.TXT
+    monkeypatch.chdir(tmp_path)  # MuJoCo's default printer would append its warnings to ./MUJOCO_LOG.TXT
     robot = compile_robot(PENGUIN["body"], "flat")
     robot.model.actuator_gainprm[robot.position_actuators, 0] = 1e12  # absurd position gains
     robot.model.actuator_biasprm[robot.position_actuators, 1] = -1e12
@@ -311,7 +311,7 @@ def test_unstable_model_is_flagged_not_raised(tmp_path, monkeypatch):
     assert episode.failed and episode.fitness == 0.0
     nan = run_episode(compile_robot(PENGUIN["body"], "flat"), np.full_like(targets, np.nan), duration)
     assert nan.failed and nan.fitness == 0.0
-    assert (tmp_path / "MUJOCO_LOG.TXT").exists()  # MuJoCo did see the instability
+    assert not (tmp_path / "MUJOCO_LOG.TXT").exists()  # flagged in the episode, not littered into the folder
 
 
 def test_fitness_rules():
