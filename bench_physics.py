@@ -1,7 +1,7 @@
 """Fidelity study of a fast physics setting (issue 8): does a cheaper integrator/timestep (CANDIDATE,
 implicitfast at 2 ms, called "fast" in the rows) rank robots and controllers as the paper's physics
 (SPEC §2: RK4 at 1 ms) does, and how much cheaper is it? Result (README; 99 bodies × 5 controllers
-per terrain): 7× cheaper, but Spearman 0.91 / 0.90 / 0.91 / 0.78 on flat / hills / steps / rugged,
+per terrain): 7× cheaper, but Spearman 0.911 / 0.897 / 0.908 / 0.781 on flat / hills / steps / rugged,
 below 0.9 on hills and rugged, so the experiment has no --physics fast.
 
     python bench_physics.py                                    # the full study: 4 terrains × 200 bodies × 5 controllers
