@@ -73,7 +73,7 @@ def parser() -> argparse.ArgumentParser:
                    help="continue existing results files from their last complete generation")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
     other = p.add_argument_group("other modes (each has its own --help)")
-    other.add_argument("--study", metavar="NAME", help="learning-delta, longer-budget or physics: studies on stored "
+    other.add_argument("--study", metavar="NAME", help="learning-delta or longer-budget: studies on stored "
                        "runs (python reproduce.py --study NAME --help)")
     other.add_argument("--show", metavar="FILE", help="render a stored robot, a body tree or a genotype JSON "
                        "(python reproduce.py --show FILE --help)")

@@ -24,7 +24,7 @@ controllers from stream(config, STUDY_GENERATION, k, RANDOM_CONTROLLERS) and its
 stream of a LearningTask of generation STUDY_GENERATION, index k. Results do not depend on --workers.
 
 Start reading at `main`, then `learning_delta` and `longer_budget`; workers run `random_search` and
-evolution.learn. Issue 8 adds the physics study to `STUDIES`.
+evolution.learn. The physics-fidelity study (issue 8) is `python bench.py physics`.
 """
 from __future__ import annotations
 
@@ -341,8 +341,7 @@ def choose_robots(config: Config, run: ResultsStore, generation: int, robots: in
 STUDIES = {  # --study NAME -> the function that runs it on one run; its parameters are stored under NAME
     "learning-delta": learning_delta,
     "longer-budget": longer_budget,
-    # "physics": issue 8
-}
+}  # the physics-fidelity study compares settings, not stored runs: python bench.py physics
 FLAGS = {"learning-delta": ("random",), "longer-budget": ("robots", "iterations")}  # each study's parameters
 
 
@@ -351,7 +350,7 @@ FLAGS = {"learning-delta": ("random",), "longer-budget": ("robots", "iterations"
 def parser() -> Parser:
     p = Parser(prog="python reproduce.py --study", description=__doc__,
                formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--study", required=True, choices=("learning-delta", "longer-budget", "physics"))
+    p.add_argument("--study", required=True, choices=tuple(STUDIES))
     p.add_argument("--from", dest="paths", nargs="+", required=True, metavar="DIR_OR_GLOB",
                    help="run files: folders, files or quoted globs")
     p.add_argument("--random", type=int, default=None, metavar="K",
@@ -387,8 +386,6 @@ def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     try:
         args = parse(argv)
-        if args.study not in STUDIES:
-            raise UsageError(f"--study {args.study} is not implemented yet")
         asked = {name: getattr(args, name) for name in FLAGS[args.study]}
         paths = results_files(args.paths)
         if not paths:
