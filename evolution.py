@@ -51,7 +51,8 @@ class Config:
     duration: float = field(default=30.0, metadata={"help": "simulated seconds per evaluation (paper: 30)"})
     tournament: int = field(default=5, metadata={"help": "tournament size (paper: 5)"})
     reevaluated: int = field(default=5, metadata={"help": "parent's best samples re-run by method reevaluate (paper: 5)"})
-    physics: str = field(default="paper", metadata={"help": "integrator setting: paper = RK4 at 1 ms (SPEC)"})
+    physics: str = field(default="paper", metadata={"help": "integrator setting: paper = RK4 at 1 ms (SPEC; the "
+                                                          "only one: bench.py physics found no faithful cheaper one)"})
 
     def __post_init__(self):
         choices = {"controller": CONTROLLERS, "terrain": TERRAINS, "method": METHODS, "physics": tuple(PHYSICS)}
