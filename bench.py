@@ -45,7 +45,7 @@ from terrains import TERRAINS, terrain_mjcf
 # ==================================================================================================
 # Speed of the episode loop and of the terrains (issue 2), measured side by side in one run.
 #
-#     python bench_sim.py            # penguin body, 30 s episodes, median of 5 per figure
+#     python bench.py sim            # penguin body, 30 s episodes, median of 5 per figure
 #
 # For every terrain: the time of run_episode, of a bare loop of single mujoco.mj_step calls
 # that writes the same targets at the same steps (identical physics), and their ratio (target
@@ -113,9 +113,9 @@ def bench_sim(repeats: int = 5, out=print) -> dict:
 # Benchmark of gp.py (issue 4; SPEC.md §7): the cost of ask() in the paper's largest case, its share
 # of one robot's learning, and the acquisition maximiser against the authors' setting.
 #
-#     python bench_gp.py
+#     python bench.py gp
 #
-# Figures are medians (the machine is shared). bench_gp() is merged into bench.py by the lead.
+# Figures are medians (the machine is shared).
 # BLAS threads: OpenBLAS's default of one thread per core makes these small matrix products up to
 # 10× slower when the other core is busy (measured: 30 asks 4.3 s instead of 0.7 s), so the entry
 # point pins it to 1 before numpy is imported; learning tasks run in parallel processes anyway.
@@ -324,9 +324,9 @@ def main_experiment(argv=None):
 # per terrain): 7× cheaper, but Spearman 0.911 / 0.897 / 0.908 / 0.781 on flat / hills / steps / rugged,
 # below 0.9 on hills and rugged, so the experiment has no --physics fast.
 #
-#     python bench_physics.py                                    # the full study: 4 terrains × 200 bodies × 5 controllers
-#     python bench_physics.py --bodies 50 --out physics.csv      # smaller; per-episode rows in physics.csv
-#     python bench_physics.py --from physics.csv                 # recompute the figures from stored rows
+#     python bench.py physics                                    # the full study: 4 terrains × 200 bodies × 5 controllers
+#     python bench.py physics --bodies 50 --out physics.csv      # smaller; per-episode rows in physics.csv
+#     python bench.py physics --from physics.csv                 # recompute the figures from stored rows
 #
 # Part 1, episodes: per terrain, random bodies (genotype.random_genotype, seeded by body index)
 # × random controllers (x uniform in [0, 1]^(3·genotype hinges); sine and CPG alternate), each episode run

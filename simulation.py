@@ -70,7 +70,7 @@ class Physics:
         return steps
 
 
-PHYSICS = {"paper": Physics(timestep=0.001, integrator="RK4")}  # SPEC §2; no "fast": see bench_physics.py
+PHYSICS = {"paper": Physics(timestep=0.001, integrator="RK4")}  # SPEC §2; no "fast": see python bench.py physics
 
 
 ### Frames of the modules (SPEC §1–2)

@@ -7,7 +7,7 @@ extruded along y) on boxes, which are exactly the piecewise-linear profiles of S
 cheaper than a height field; only rugged, which needs one, is a height field (2-D Perlin fBm
 computed here in numpy with a fixed seed). surface_height(name, x) gives the profile of the
 prism terrains and rugged_heights() the rugged grid, for tests and for the height-field
-variants that bench_sim.py measures against.
+variants that `python bench.py sim` measures against.
 
     >>> terrain_mjcf("flat").worldbody.count("<geom")
     1
@@ -194,7 +194,7 @@ def _rugged() -> tuple[list, list]:
 
 
 def _profile_heightfield(name: str) -> tuple[list, list]:
-    """Flat, hills or steps as a height field (only for the speed comparison of bench_sim.py).
+    """Flat, hills or steps as a height field (only for the speed comparison of `python bench.py sim`).
     Hills and steps: 99 columns over the strip put a vertex within 0.4 mm of every kink of the
     profile (spacing 20/98 m ≈ RIDGE_PERIOD / 10), so the surface is the same to that tolerance."""
     x = np.linspace(*FLAT_X, 2) if name == "flat" else np.linspace(*STRIP_X, 99)
