@@ -601,6 +601,9 @@ def main(argv: list[str] | None = None) -> int:
     except (AnalysisError, StoreError, UsageError) as error:
         print(f"analysis.py: error: {error}", file=sys.stderr)
         return 2
+    except OSError as error:  # e.g. an --out that cannot be created
+        print(f"analysis.py: error: {error.filename or ''}: {error.strerror or error}", file=sys.stderr)
+        return 2
 
 
 if __name__ == "__main__":

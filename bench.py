@@ -279,7 +279,7 @@ def timed_run(config, workers: int, folder: str) -> dict:
     rows = store.db.execute("SELECT generation, seconds FROM timings WHERE individual IS NULL").fetchall()
     simulated = dict(store.db.execute(
         "SELECT generation, SUM(simulation_seconds) FROM timings WHERE individual IS NOT NULL GROUP BY generation"))
-    evaluations = store.db.execute("SELECT COUNT(*) FROM evaluations WHERE kind != 'inherited'").fetchone()[0]
+    evaluations = store.own_evaluations()
     store.close()
     return {"seconds": dict(rows), "simulated": simulated, "evaluations": evaluations}
 

@@ -7,8 +7,8 @@ holds every complete individual and every complete generation, and nothing half-
 - `individuals` row and its `evaluations` rows are committed together as soon as a robot has learned;
 - a generation's `population` and its `generations` summary are committed together when it ends.
 
-Everything except the `timings` table and the `meta` row `started` is a deterministic function of the
-run's configuration, so a resumed run and an uninterrupted one hold identical data
+Everything except the `timings` table and the `meta` rows `started`, `command` and `resumed` is a
+deterministic function of the run's configuration, so a resumed run and an uninterrupted one hold identical data
 (`deterministic_dump` is what the tests compare).
 """
 from __future__ import annotations
@@ -37,7 +37,7 @@ CREATE TABLE evaluations (
     kind TEXT NOT NULL,              -- own | reevaluated | inherited (a prior: the parent's value, not run)
     params TEXT NOT NULL,            -- JSON list of 3*hinges numbers in [0, 1], genotype.gene_ids order
     fitness REAL NOT NULL,
-    failed INTEGER NOT NULL,         -- 1: physics blew up or the outlier rule fired (fitness 0)
+    failed INTEGER NOT NULL,         -- 1: the physics went unstable (fitness 0); falling off and outliers give 0 unflagged
     PRIMARY KEY (individual, idx)
 );
 CREATE TABLE populations (
@@ -161,6 +161,10 @@ class ResultsStore:
             self.db.execute("INSERT INTO timings VALUES (?, NULL, ?, ?)", (generation, seconds, simulation_seconds))
 
     # ### Reading
+
+    def own_evaluations(self) -> int:
+        """Evaluations the run has spent (own and reevaluated; inherited priors are not run)."""
+        return self.db.execute("SELECT COUNT(*) FROM evaluations WHERE kind != 'inherited'").fetchone()[0]
 
     def last_generation(self) -> int | None:
         """The last complete generation, or None when not even the initial population is complete."""

@@ -169,20 +169,19 @@ def learn(task: LearningTask) -> Learned:
             simulation_seconds += time.perf_counter() - tick
             bo.tell(x, episode.fitness)
             samples.append(Sample(x, episode.fitness, task.first_kind if given else OWN, episode.failed))
-    own = [s.fitness for s in samples if s.kind != INHERITED]
+    own = [s.fitness for s in samples if s.kind != INHERITED]  # inherited values never count (SPEC §7)
     individual = Individual(task.id, task.generation, task.parent, genotype, max(own, default=0.0),
                             tuple(samples), task.parent_distance)
     return Learned(individual, time.perf_counter() - start, simulation_seconds)
 
 
-def body_evaluator(genotype: Genotype, config: Config, on_period=None) -> Callable[[np.ndarray], Episode] | None:
-    """x (3·hinges,) -> Episode on the developed body, compiled once; None for a body without hinges.
-    `on_period` is handed to run_episode (render.py films episodes with it)."""
+def body_evaluator(genotype: Genotype, config: Config) -> Callable[[np.ndarray], Episode] | None:
+    """x (3·hinges,) -> Episode on the developed body, compiled once; None for a body without hinges."""
     body = develop(genotype)
     if not body.hinges:
         return None
     robot = compile_robot(body.tree, config.terrain, config.physics)  # once per body, reset per episode
-    return lambda x: run_episode(robot, controller_targets(genotype, body, x, config), config.duration, on_period)
+    return lambda x: run_episode(robot, controller_targets(genotype, body, x, config), config.duration)
 
 
 def controller_targets(genotype: Genotype, body, x: np.ndarray, config: Config) -> np.ndarray:
@@ -273,16 +272,20 @@ def learn_all(tasks: list[LearningTask], executor: Executor | None, store: Resul
                 raise StoreError(f"{store.path}: stored individual {task.id} is not the one this code makes "
                                  f"(made by another version?): cannot resume it")
             done[task.id] = stored
+    # largest bodies first, so that the last tasks to finish are short ones
     pending = sorted((t for t in tasks if t.id not in done), key=lambda t: -develop(t.genotype).n_modules)
-    if executor is None:
-        results = map(learn, pending)
-    else:  # largest bodies first, so that the last tasks to finish are short ones
-        results = (future.result() for future in as_completed([executor.submit(learn, t) for t in pending]))
-    for count, learned in enumerate(results, 1):
-        save_individual(store, learned)
-        done[learned.individual.id] = learned.individual
-        if log and len(tasks) >= BATCH_PROGRESS and count % (len(tasks) // 10) == 0:
-            log(f"  gen {learned.individual.generation}: {len(done)}/{len(tasks)} robots learned")
+    futures = [] if executor is None else [executor.submit(learn, t) for t in pending]
+    results = map(learn, pending) if executor is None else (f.result() for f in as_completed(futures))
+    try:
+        for count, learned in enumerate(results, 1):
+            save_individual(store, learned)
+            done[learned.individual.id] = learned.individual
+            if log and len(tasks) >= BATCH_PROGRESS and count % (len(tasks) // 10) == 0:
+                log(f"  gen {learned.individual.generation}: {len(done)}/{len(tasks)} robots learned")
+    except BaseException:  # an error or Ctrl-C: do not wait for the queued robots
+        for future in futures:
+            future.cancel()
+        raise
     return [done[task.id] for task in tasks]
 
 
@@ -325,8 +328,6 @@ class Progress:
 
     def __init__(self, config: Config, store: ResultsStore, log):
         self.config, self.store, self.log = config, store, log
-        self.evaluations = store.db.execute(
-            "SELECT COUNT(*) FROM evaluations WHERE kind != ?", (INHERITED,)).fetchone()[0]
         self.started = self.tick = time.perf_counter()
         self.simulated_before = self.simulated()
         self.generations_timed = 0
@@ -337,10 +338,9 @@ class Progress:
 
     def generation_done(self, generation: int, population: list[Individual]) -> None:
         now, simulated = time.perf_counter(), self.simulated()
-        self.evaluations = self.store.db.execute(
-            "SELECT COUNT(*) FROM evaluations WHERE kind != ?", (INHERITED,)).fetchone()[0]
+        evaluations = self.store.own_evaluations()
         fitness = np.array([i.fitness for i in population])
-        self.store.complete_generation(generation, [i.id for i in population], self.evaluations,
+        self.store.complete_generation(generation, [i.id for i in population], evaluations,
                                        float(fitness.max()), float(fitness.mean()),
                                        now - self.tick, simulated - self.simulated_before)
         seconds, self.tick, self.simulated_before = now - self.tick, now, simulated
@@ -352,7 +352,7 @@ class Progress:
         eta = (now - self.started) / self.generations_timed * remaining if self.generations_timed else float("nan")
         eta = 0.0 if remaining == 0 else eta
         if self.log:
-            self.log(f"gen {generation}/{self.config.generations}  evals {self.evaluations}  best {fitness.max():.3f}"
+            self.log(f"gen {generation}/{self.config.generations}  evals {evaluations}  best {fitness.max():.3f}"
                      f"  mean {fitness.mean():.3f}  {seconds:.1f} s/gen  eta {format_duration(eta)}")
 
 

@@ -162,11 +162,14 @@ def remove_node(genotype: Genotype, path: tuple[str, ...]) -> Genotype:
     return replace(genotype, body=_replace(genotype.body, path, heir))
 
 
-def _mutate_body(genotype: Genotype, rng: np.random.Generator) -> Genotype:
-    """One body mutation: add (k random-walk adds), remove (k nodes) or phase switch."""
+def _mutate_body(genotype: Genotype, rng: np.random.Generator) -> Genotype | None:
+    """One body mutation: add (k random-walk adds), remove (k nodes) or phase switch; None when a
+    remove is drawn for a body that is only the core (nothing to remove: draw again)."""
     kind = BODY_MUTATIONS[rng.choice(len(BODY_MUTATIONS), p=BODY_MUTATION_P)]
     if kind == "phase":
         return replace(genotype, alternating=not genotype.alternating)
+    if kind == "remove" and not genotype.body.children:
+        return None
     k = int(rng.integers(1, MAX_EDITS + 1))
     for _ in range(k):
         if kind == "add":
@@ -191,11 +194,12 @@ def _mutate_params(node: Node, rng: np.random.Generator) -> Node:
 
 def mutate(parent: Genotype, rng: np.random.Generator) -> Genotype:
     """Offspring = controller mutation, then exactly one body mutation; a body mutation whose
-    result describes more than MAX_MODULES modules is discarded and drawn afresh."""
+    result describes more than MAX_MODULES modules (or a remove from a bare core) is discarded and
+    drawn afresh."""
     mutated = replace(parent, body=_mutate_params(parent.body, rng))
     while True:
         offspring = _mutate_body(mutated, rng)
-        if genotype_size(offspring) <= MAX_MODULES:
+        if offspring is not None and genotype_size(offspring) <= MAX_MODULES:
             return offspring
 
 

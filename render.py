@@ -45,7 +45,7 @@ from controllers import episode_targets, n_control_calls
 from database import ResultsStore, StoreError
 from evolution import CONTROLLERS, INHERITED, Config, controller_targets, load_individual
 from genotype import Body, Genotype, Hinge, develop, from_json, gene_ids, module_poses, params_vector
-from simulation import CONTROL_PERIOD, SAMPLE_PERIOD, Episode, compile_robot, robot_mjcf, run_episode
+from simulation import CONTROL_PERIOD, SAMPLE_PERIOD, Episode, Robot, compile_robot, robot_mjcf, run_episode
 from terrains import TERRAINS
 
 ### Settings
@@ -99,22 +99,29 @@ def best_own_sample(samples) -> int:
     return max(own, key=lambda i: (samples[i].fitness, -i))
 
 
-def evaluate(subject: Subject, on_period=None) -> Episode:
+def compiled(subject: Subject) -> Robot:
+    try:
+        return compile_robot(subject.tree, subject.config.terrain, subject.config.physics)
+    except ValueError as error:  # a hand-made tree with a face or rotation the modules do not have
+        raise ShowError(f"{subject.name}: not a valid body ({error})") from None
+
+
+def evaluate(subject: Subject, on_period=None, robot: Robot | None = None) -> Episode:
     """The subject's episode, simulated as every learning evaluation is (compile_robot + run_episode, with
     the targets of evolution.controller_targets); a body without hinges scores 0 (SPEC §3)."""
-    robot = compile_robot(subject.tree, subject.config.terrain, subject.config.physics)
-    episode = run_episode(robot, subject.targets, subject.config.duration, on_period)
+    episode = run_episode(robot or compiled(subject), subject.targets, subject.config.duration, on_period)
     return episode if subject.targets.shape[1] else replace(episode, fitness=0.0)
 
 
 def record(subject: Subject, every: int) -> tuple[Episode, list[np.ndarray]]:
     """The episode, and its qpos at t = 0 and after every `every` control periods (the frames to film)."""
-    poses = [compile_robot(subject.tree, subject.config.terrain, subject.config.physics).model.qpos0.copy()]
+    robot = compiled(subject)
+    poses = [robot.model.qpos0.copy()]  # the spawn pose: run_episode resets to it
 
     def keep(period: int, data: mujoco.MjData) -> None:
         if (period + 1) % every == 0:
             poses.append(data.qpos.copy())
-    return evaluate(subject, keep), poses
+    return evaluate(subject, keep, robot), poses
 
 
 def genotype_subject(genotype: Genotype, x: np.ndarray, config: Config, name: str,
@@ -213,8 +220,8 @@ def load_subject(args) -> Subject:
 
 
 def periods_per_frame(fps: int) -> int:
-    every = round(1 / (fps * CONTROL_PERIOD))
-    if fps < 1 or every < 1 or abs(every * CONTROL_PERIOD * fps - 1) > 1e-9:
+    every = round(1 / (fps * CONTROL_PERIOD)) if fps >= 1 else 0
+    if every < 1 or abs(every * CONTROL_PERIOD * fps - 1) > 1e-9:
         raise ShowError(f"--fps {fps}: choose a divisor of {round(1 / CONTROL_PERIOD)} (one frame per whole "
                         f"number of {CONTROL_PERIOD} s control periods)")
     return every
@@ -408,6 +415,9 @@ def main(argv: list[str] | None = None) -> int:
         shown = show(args, log=lambda line: print(line, file=sys.stderr))
     except ShowError as error:
         print(f"reproduce.py --show: error: {error}", file=sys.stderr)
+        return 2
+    except OSError as error:  # e.g. an --out that cannot be created
+        print(f"reproduce.py --show: error: {error.filename or ''}: {error.strerror or error}", file=sys.stderr)
         return 2
     subject = shown.subject
     config, fitness, stored = subject.config, shown.episode.fitness, subject.stored_fitness

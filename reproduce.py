@@ -47,7 +47,7 @@ class Parser(argparse.ArgumentParser):
 
 
 def parser() -> argparse.ArgumentParser:
-    p = Parser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = Parser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter, allow_abbrev=False)
     p.add_argument("--preset", choices=sorted(PRESETS), default="quick",
                    help="quick (default): the same algorithm scaled down; paper: SPEC's full configuration")
     for f in dataclasses.fields(Config):
@@ -183,10 +183,10 @@ def summary(rows: list[tuple[Config, str]]) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
-    if "--study" in argv:  # the paper's extra studies on stored runs (studies.py)
+    if any(a.split("=")[0] == "--study" for a in argv):  # the paper's extra studies on stored runs (studies.py)
         from studies import main as study
         return study(argv)
-    if "--show" in argv:  # replay and render a stored robot (render.py)
+    if any(a.split("=")[0] == "--show" for a in argv):  # replay and render a stored robot (render.py)
         from render import main as show
         return show(argv)
     try:
@@ -220,6 +220,9 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     except (UsageError, StoreError) as error:
         print(f"reproduce.py: error: {error}", file=sys.stderr)
+        return 2
+    except OSError as error:  # e.g. an --out that cannot be created
+        print(f"reproduce.py: error: {error.filename or ''}: {error.strerror or error}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("reproduce.py: interrupted; every complete generation is stored: rerun with --resume", file=sys.stderr)

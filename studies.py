@@ -13,7 +13,7 @@ evaluation); analysis.py turns the two best-so-far curves into the scaled improv
 
 Where results go: beside each run file RUN.sqlite, a study file RUN.study.sqlite (`STUDY_SCHEMA`). The
 run's own file is only ever opened read-only, so a study never changes a run's results (nor its
-`deterministic_dump`), works on run files that are still being written or are read-only archives, and is
+`deterministic_dump`), works on run files that are still being written or are read-only (in a writable folder), and is
 removed by deleting one file. Every robot's samples are committed in one transaction, so an interrupted
 study resumes where it stopped (rerun the same command) and gives the same numbers as an uninterrupted one.
 

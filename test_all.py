@@ -57,7 +57,7 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 
 
 # ==================================================================================================
-# Robot model, terrains, episodes and controllers (SPEC §2-4, §6): oracle against Revolve2  [tests_sim.py]
+# Robot model, terrains, episodes and controllers (SPEC §2-4, §6): oracle against Revolve2
 # ==================================================================================================
 
 DATA = pathlib.Path(__file__).with_name("data")
@@ -405,7 +405,7 @@ def test_episode_targets_and_hinge_params():
 
 
 # ==================================================================================================
-# Body genotype (SPEC §5): development, symmetry, mutations, JSON, tree edit distance  [tests_geno.py]
+# Body genotype (SPEC §5): development, symmetry, mutations, JSON, tree edit distance
 # ==================================================================================================
 
 PENGUIN_JSON = os.path.join(HERE, "data", "penguin.json")
@@ -621,6 +621,10 @@ def test_body_mutations_keep_parameters_by_identity():
     for parent in _lineage(5, 40):
         for _ in range(25):
             child = genotype._mutate_body(parent, rng)
+            if child is None:  # a remove drawn for a bare core: mutate() draws again
+                assert genotype_size(parent) == 1
+                kinds["remove"] += 1
+                continue
             before, after = params_of(parent), params_of(child)
             if child.alternating != parent.alternating:  # phase switch changes nothing else
                 kinds["phase"] += 1
@@ -635,9 +639,16 @@ def test_body_mutations_keep_parameters_by_identity():
                 kinds["remove"] += 1
                 assert set(after) <= set(before)
                 assert after == {k: before[k] for k in after}
-                assert genotype_size(child) < genotype_size(parent) or genotype_size(parent) == 1
+                assert genotype_size(child) < genotype_size(parent)
     n = sum(kinds.values())
     assert abs(kinds["phase"] / n - 0.10) < 0.03 and abs(kinds["add"] / n - 0.45) < 0.05
+
+
+def test_a_bare_core_always_gets_a_body_mutation():
+    bare = core()
+    for seed in range(200):
+        child = mutate(bare, np.random.default_rng(seed))
+        assert genotype_size(child) > 1 or child.alternating != bare.alternating
 
 
 def test_remove_splices_a_hinge_and_drops_exactly_its_parameters():
@@ -818,7 +829,7 @@ def test_equal_targets_give_mirror_image_motion():
 
 
 # ==================================================================================================
-# Gaussian process and Bayesian optimiser (SPEC §7): against a naive dense GP  [tests_gp.py]
+# Gaussian process and Bayesian optimiser (SPEC §7): against a naive dense GP
 # ==================================================================================================
 
 ### A naive dense GP (explicit inverse), independent of gp.py
@@ -1054,7 +1065,7 @@ def test_same_seed_same_asks():
 
 
 # ==================================================================================================
-# The experiment (SPEC §8-10): invariants, workers, resume, Dask, bad input  [tests_exp.py]
+# The experiment (SPEC §8-10): invariants, workers, resume, Dask, bad input
 # ==================================================================================================
 
 TINY = ["--population", "4", "--offspring", "2", "--generations", "2", "--budget", "6", "--duration", "1.0",
@@ -1225,7 +1236,7 @@ def test_resume_refuses_other_flags_and_skips_complete_runs(tmp_path):
 
 
 # ==================================================================================================
-# Analysis and studies (SPEC §11): statistics, CSVs, resume  [tests_analysis.py]
+# Analysis and studies (SPEC §11): statistics, CSVs, resume
 # ==================================================================================================
 
 ANALYSIS_TINY = ["--population", "4", "--offspring", "2", "--generations", "2", "--budget", "4", "--reevaluated", "2",
@@ -1607,7 +1618,7 @@ def test_incomplete_and_missing_runs_are_reported_and_analysed_as_far_as_they_go
 
 
 # ==================================================================================================
-# Rendering stored robots  [tests_render.py]
+# Rendering stored robots
 # ==================================================================================================
 
 RENDER_SIZE = ["--width", "160", "--height", "120"]
@@ -1789,7 +1800,7 @@ def test_without_mujoco_gl_and_display_a_backend_is_picked_or_named(tmp_path):
 
 
 # ==================================================================================================
-# Fast physics mode and fidelity study  [tests_phys.py]
+# Fast physics mode and fidelity study
 # ==================================================================================================
 
 def test_candidate_divides_the_control_period_and_stays_out_of_the_experiment():
