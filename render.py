@@ -45,6 +45,7 @@ from controllers import episode_targets, n_control_calls
 from database import ResultsStore, StoreError
 from evolution import CONTROLLERS, INHERITED, Config, controller_targets, load_individual
 from genotype import Body, Genotype, Hinge, develop, from_json, gene_ids, module_poses, params_vector
+from reproduce import Parser, UsageError
 from simulation import CONTROL_PERIOD, SAMPLE_PERIOD, Episode, Robot, compile_robot, robot_mjcf, run_episode
 from terrains import TERRAINS
 
@@ -348,10 +349,8 @@ def choose_gl_backend() -> str:
 ### Command line
 
 def parser() -> argparse.ArgumentParser:
-    class Parser(argparse.ArgumentParser):
-        def error(self, message):  # one line instead of usage + message
-            raise ShowError(message)
-    p = Parser(prog="reproduce.py", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = Parser(prog="reproduce.py", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter,
+               allow_abbrev=False)
     p.add_argument("--show", required=True, metavar="FILE", help="a results file (.sqlite), a genotype JSON "
                    "(genotype.to_json) or a body tree JSON (data/penguin.json vocabulary)")
     which = p.add_mutually_exclusive_group()
@@ -413,7 +412,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         args = parser().parse_args(argv)
         shown = show(args, log=lambda line: print(line, file=sys.stderr))
-    except ShowError as error:
+    except (ShowError, UsageError) as error:
         print(f"reproduce.py --show: error: {error}", file=sys.stderr)
         return 2
     except OSError as error:  # e.g. an --out that cannot be created
