@@ -11,7 +11,8 @@ ratio of runs made alternately in the same process.
 """
 import os
 
-os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # before numpy: one BLAS thread, as in reproduce.py
+for variable in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):  # before numpy, as in reproduce.py
+    os.environ.setdefault(variable, "1")
 
 import argparse
 import csv
