@@ -64,7 +64,7 @@ from scipy.stats import mannwhitneyu
 
 from database import ResultsStore, StoreError
 from evolution import CONTROLLERS, METHODS
-from reproduce import Parser, UsageError
+from reproduce import Parser, UsageError, one_line_error
 from studies import BO, RANDOM, StudyStore, results_files, study_path
 from terrains import TERRAINS
 
@@ -598,12 +598,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"analysed {len(runs)} runs in {cells} cells; wrote {len(TABLES)} tables"
               f"{f' and {len(figures)} figures' if figures else ''} to {args.out}")
         return 0
-    except (AnalysisError, StoreError, UsageError) as error:
-        print(f"analysis.py: error: {error}", file=sys.stderr)
-        return 2
-    except OSError as error:  # e.g. an --out that cannot be created
-        print(f"analysis.py: error: {error.filename or ''}: {error.strerror or error}", file=sys.stderr)
-        return 2
+    except (AnalysisError, StoreError, UsageError, OSError) as error:  # OSError: e.g. an unwritable --out
+        return one_line_error("analysis.py", error)
 
 
 if __name__ == "__main__":

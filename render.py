@@ -45,7 +45,7 @@ from controllers import episode_targets, n_control_calls
 from database import ResultsStore, StoreError
 from evolution import CONTROLLERS, INHERITED, Config, controller_targets, load_individual
 from genotype import Body, Genotype, Hinge, develop, from_json, gene_ids, module_poses, params_vector
-from reproduce import Parser, UsageError
+from reproduce import Parser, UsageError, one_line_error
 from simulation import CONTROL_PERIOD, SAMPLE_PERIOD, Episode, Robot, compile_robot, robot_mjcf, run_episode
 from terrains import TERRAINS
 
@@ -412,12 +412,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         args = parser().parse_args(argv)
         shown = show(args, log=lambda line: print(line, file=sys.stderr))
-    except (ShowError, UsageError) as error:
-        print(f"reproduce.py --show: error: {error}", file=sys.stderr)
-        return 2
-    except OSError as error:  # e.g. an --out that cannot be created
-        print(f"reproduce.py --show: error: {error.filename or ''}: {error.strerror or error}", file=sys.stderr)
-        return 2
+    except (ShowError, UsageError, OSError) as error:  # OSError: e.g. an --out that cannot be created
+        return one_line_error("reproduce.py --show", error)
     subject = shown.subject
     config, fitness, stored = subject.config, shown.episode.fitness, subject.stored_fitness
     line = (f"{subject.name}: {config.controller} on {config.terrain}, {config.duration:g} s, "

@@ -39,6 +39,13 @@ class UsageError(Exception):
     """Command-line misuse: reported as one line, exit code 2."""
 
 
+def one_line_error(program: str, error: Exception) -> int:
+    """Report misuse or an unusable file as `PROGRAM: error: ...` on one line; the exit code (2)."""
+    message = f"{error.filename or ''}: {error.strerror or error}" if isinstance(error, OSError) else str(error)
+    print(f"{program}: error: {message}", file=sys.stderr)
+    return 2
+
+
 # ### Command line, built from the Config fields
 
 class Parser(argparse.ArgumentParser):
@@ -218,12 +225,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"next: python analysis.py {out} --out {os.path.join(out, 'stats')} --plots   "
               f"(statistics as CSV); python reproduce.py --show FILE --best   (a video of the best robot)")
         return 0
-    except (UsageError, StoreError) as error:
-        print(f"reproduce.py: error: {error}", file=sys.stderr)
-        return 2
-    except OSError as error:  # e.g. an --out that cannot be created
-        print(f"reproduce.py: error: {error.filename or ''}: {error.strerror or error}", file=sys.stderr)
-        return 2
+    except (UsageError, StoreError, OSError) as error:  # OSError: e.g. an --out that cannot be created
+        return one_line_error("reproduce.py", error)
     except KeyboardInterrupt:
         print("reproduce.py: interrupted; every complete generation is stored: rerun with --resume", file=sys.stderr)
         return 130

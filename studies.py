@@ -45,7 +45,7 @@ from database import ResultsStore, StoreError
 from database import transaction  # one transaction helper for both kinds of file
 from evolution import INHERITED, Config, LearningTask, body_evaluator, format_duration, learn, stream
 from genotype import Genotype, from_json, gene_ids
-from reproduce import Parser, UsageError, executor_for
+from reproduce import Parser, UsageError, executor_for, one_line_error
 
 # ### Seeds and sizes
 
@@ -407,9 +407,8 @@ def main(argv: list[str] | None = None) -> int:
                 if log:
                     log(f"{args.study} {os.path.basename(path)}: {line} in {time.perf_counter() - started:.1f} s")
         return 0
-    except (UsageError, StoreError) as error:
-        print(f"reproduce.py --study: error: {error}", file=sys.stderr)
-        return 2
+    except (UsageError, StoreError, OSError) as error:  # OSError: e.g. a run folder that is not writable
+        return one_line_error("reproduce.py --study", error)
     except KeyboardInterrupt:
         print("reproduce.py --study: interrupted; every finished robot is stored: rerun the same command",
               file=sys.stderr)
