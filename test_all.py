@@ -1297,7 +1297,7 @@ def experiment(tmp_path_factory):
     assert studies.main([*LEARNING_DELTA, "--from", str(runs), "--workers", "1"]) == 0
     assert studies.main([*LONGER_BUDGET, "--from", str(runs), "--workers", "1"]) == 0
     out = root / "tables"
-    assert analysis.main([str(runs), "--out", str(out), "--plots"]) == 0
+    assert analysis.main([str(runs), "--out", str(out)]) == 0
     return runs, out
 
 
@@ -1470,8 +1470,11 @@ def test_parent_distance_counts_match_the_stored_individuals(experiment):
 
 
 @pytest.mark.slow
-def test_plots_are_non_empty_pngs(experiment):
-    _, out = experiment
+def test_plots_are_non_empty_pngs(experiment, tmp_path):
+    pytest.importorskip("matplotlib", reason="the optional extra 'matplotlib' is not installed")
+    runs, _ = experiment
+    out = tmp_path / "figures"
+    assert analysis.main([str(runs), "--out", str(out), "--plots"]) == 0
     for name in analysis.FIGURES:
         with open(out / name, "rb") as file:
             data = file.read()
