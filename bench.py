@@ -321,9 +321,11 @@ def main_experiment(argv=None):
 # ==================================================================================================
 # Fidelity study of a fast physics setting (issue 8): does a cheaper integrator/timestep (CANDIDATE,
 # implicitfast at 2 ms, called "fast" in the rows) rank robots and controllers as the paper's physics
-# (SPEC §2: RK4 at 1 ms) does, and how much cheaper is it? Result (README; 99 bodies × 5 controllers
-# per terrain): 7× cheaper, but Spearman 0.911 / 0.897 / 0.908 / 0.781 on flat / hills / steps / rugged,
-# below 0.9 on hills and rugged, so the experiment has no --physics fast.
+# (SPEC §2: RK4 at 1 ms) does, and how much cheaper is it? Result (README; 200 bodies × 5 controllers
+# per terrain, rows in data/physics-study/): 7× cheaper, but Spearman 0.898 / 0.881 / 0.899 / 0.807 on
+# flat / hills / steps / rugged, below the 0.9 bar everywhere, so the experiment has no --physics fast.
+#
+#     python bench.py physics --from data/physics-study/bodies-000-099.csv data/physics-study/bodies-100-199.csv
 #
 #     python bench.py physics                                    # the full study: 4 terrains × 200 bodies × 5 controllers
 #     python bench.py physics --bodies 50 --out physics.csv      # smaller; per-episode rows in physics.csv
