@@ -1645,7 +1645,7 @@ def gl_backend():
         backend = render.choose_gl_backend()
         with mujoco.Renderer(mujoco.MjModel.from_xml_string("<mujoco/>"), 8, 8):
             pass
-    except Exception as error:  # noqa: BLE001: any failure to make a context means no GL here
+    except Exception as error:  # noqa: BLE001 (any failure to make a context means no GL here)
         pytest.skip(f"no OpenGL backend can start (MUJOCO_GL={os.environ.get('MUJOCO_GL')}): {error}. "
                     f"{render.NO_GL}")
     return backend
@@ -1816,10 +1816,10 @@ def test_candidate_divides_the_control_period_and_stays_out_of_the_experiment():
 def _rows(terrain, paper, fast, wall=(2.0, 0.5)):
     rows = []
     for i, (p, f) in enumerate(zip(paper, fast)):
-        for physics, fitness, seconds in (("paper", p, wall[0]), ("fast", f, wall[1])):
+        for physics, value, seconds in (("paper", p, wall[0]), ("fast", f, wall[1])):
             rows.append({"terrain": terrain, "body": i // 2, "controller_index": i % 2,
                          "controller": ("sine", "cpg")[i % 2], "physics": physics,
-                         "fitness": fitness, "failed": fitness is None, "zeroed": fitness == 0.0,
+                         "fitness": value, "failed": value is None, "zeroed": value == 0.0,
                          "wall_s": seconds, "cpu_s": seconds / 2})
     for row in rows:
         row["fitness"] = row["fitness"] or 0.0
