@@ -22,7 +22,7 @@ from database import ResultsStore, StoreError
 from genotype import (Genotype, develop, from_json, gene_ids, mutate, params_vector, random_genotype, to_json,
                       tree_edit_distance)
 from gp import INHERITED_NOISE, BayesianOptimizer
-from simulation import PHYSICS, SAMPLE_PERIOD, Episode, compile_robot, run_episode
+from simulation import PHYSICS, SAMPLE_PERIOD, Episode, compile_robot, run_episode, valid_duration
 from terrains import TERRAINS
 
 CONTROLLERS = ("sine", "cpg")
@@ -64,8 +64,7 @@ class Config:
                 raise ValueError(f"--{name} must be at least 1, not {getattr(self, name)}")
         if self.generations < 0 or self.run < 0:
             raise ValueError("--generations and --run must not be negative")
-        samples = self.duration / SAMPLE_PERIOD
-        if not (self.duration > 0 and math.isfinite(self.duration) and math.isclose(samples, round(samples))):
+        if not valid_duration(self.duration):
             raise ValueError(f"--duration must be a positive multiple of {SAMPLE_PERIOD} s (the 5 Hz trajectory "
                              f"samples of the fitness), not {self.duration}")
         if self.offspring > self.population:

@@ -27,6 +27,7 @@ LENGTH_SCALE = 0.2      # Matérn length scale ℓ, fixed, in units of the [0, 1
 N_RANDOM_CANDIDATES = 10_000  # uniform random candidates per ask (as the authors' warm-up)
 N_LOCAL_CANDIDATES = 1_000    # candidates scattered around the registered points of highest mean
 N_STARTS = 5                  # best candidates refined by L-BFGS-B
+N_CENTRES = 5                 # registered points of highest mean that the local candidates surround
 LBFGSB_MAX_ITER = 60          # iterations of the joint L-BFGS-B run (UCB left on the table ≲ 1e-4)
 SCREEN_DTYPE = np.float32     # precision of the candidate screening (refinement is in float64)
 PREDICT_BLOCK = 1024          # rows per block when predicting many points (keeps work in cache)
@@ -175,9 +176,9 @@ def ucb_with_gradient(post, Xs, kappa=KAPPA):
 
 
 def local_candidates(post, rng, n):
-    """n points scattered around the N_STARTS registered points of highest posterior mean, at
+    """n points scattered around the N_CENTRES registered points of highest posterior mean, at
     distances 0.1ℓ…2ℓ (where UCB rises above its far-field value κ), clipped to [0, 1]^D."""
-    best = np.argsort(standardised_predict(post, post.X)[0])[::-1][:N_STARTS]
+    best = np.argsort(standardised_predict(post, post.X)[0])[::-1][:N_CENTRES]
     centres = post.X[rng.choice(best, size=n)]                       # (n, D)
     radius = post.length_scale * rng.uniform(0.1, 2.0, size=(n, 1))
     direction = rng.standard_normal(centres.shape)

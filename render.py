@@ -46,12 +46,11 @@ from database import ResultsStore, StoreError
 from evolution import CONTROLLERS, INHERITED, Config, controller_targets, load_individual
 from genotype import Body, Genotype, Hinge, develop, from_json, gene_ids, module_poses, params_vector
 from reproduce import Parser, UsageError, one_line_error
-from simulation import CONTROL_PERIOD, SAMPLE_PERIOD, Episode, Robot, compile_robot, robot_mjcf, run_episode
+from simulation import CONTROL_PERIOD, SAMPLE_PERIOD, Episode, Robot, compile_robot, robot_mjcf, run_episode, valid_duration
 from terrains import TERRAINS
 
 ### Settings
 
-PERIODS_PER_SAMPLE = round(SAMPLE_PERIOD / CONTROL_PERIOD)  # control periods between fitness samples (4)
 FPS = 20  # frames per simulated second by default: one per control period (the finest a frame can be)
 WIDTH, HEIGHT = 640, 480  # px
 CAMERA_DISTANCE = 1.2  # m from the robot's centre of mass (tracking camera)
@@ -386,8 +385,7 @@ def show(args, log=print) -> Shown:
     every = periods_per_frame(args.fps)
     if args.width < 1 or args.height < 1:
         raise ShowError("--width and --height must be positive")
-    if args.duration is not None and not (args.duration > 0 and
-                                          (n_control_calls(args.duration) + 1) % PERIODS_PER_SAMPLE == 0):
+    if args.duration is not None and not valid_duration(args.duration):
         raise ShowError(f"--duration {args.duration}: a positive multiple of {SAMPLE_PERIOD} s (the fitness samples)")
     subject = load_subject(args)
     backend = choose_gl_backend()

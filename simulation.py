@@ -44,6 +44,7 @@ HINGE_ARMATURE = 0.02  # kg·m²
 # The root body's geoms carry no mass: MuJoCo's default density of 1000 kg/m³ gives it (SPEC §2).
 
 SAMPLE_PERIOD = 0.2  # s; core position recorded at 5 Hz
+PERIODS_PER_SAMPLE = round(SAMPLE_PERIOD / CONTROL_PERIOD)  # control periods between trajectory samples (4)
 FELL_OFF_Z = -1.0  # m; a core ending below this fell off the terrain: fitness 0
 OUTLIER_IQR_FACTOR = 2.5  # steps outside [Q1 − 2.5·IQR, Q3 + 2.5·IQR] are outliers
 MAX_OUTLIERS = 1  # more outlier steps than this: fitness 0
@@ -276,6 +277,12 @@ def fitness(trajectory: np.ndarray) -> float:
     return float(trajectory[-1, 0] - trajectory[0, 0])
 
 
+def valid_duration(duration_s: float) -> bool:
+    """An episode must last a positive whole number of trajectory samples (SAMPLE_PERIOD)."""
+    samples = duration_s / SAMPLE_PERIOD
+    return math.isfinite(samples) and round(samples) >= 1 and math.isclose(samples, round(samples))
+
+
 def run_episode(robot: Robot, targets: np.ndarray, duration_s: float = 30.0,
                 on_period: Callable[[int, mujoco.MjData], None] | None = None) -> Episode:
     """Simulate from the spawn pose; targets (n_control_calls(duration_s), H) are clipped to the
@@ -287,10 +294,9 @@ def run_episode(robot: Robot, targets: np.ndarray, duration_s: float = 30.0,
     targets = np.clip(np.asarray(targets, dtype=float), -JOINT_LIMIT, JOINT_LIMIT)
     if targets.shape != (n_calls, robot.n_hinges):
         raise ValueError(f"targets must be {(n_calls, robot.n_hinges)}, got {targets.shape}")
-    periods_per_sample = round(SAMPLE_PERIOD / CONTROL_PERIOD)
-    if (n_calls + 1) % periods_per_sample:
-        raise ValueError(f"duration {duration_s} s is not a multiple of {SAMPLE_PERIOD} s")
-    trajectory = np.full(((n_calls + 1) // periods_per_sample + 1, 3), np.nan)
+    if not valid_duration(duration_s):
+        raise ValueError(f"duration {duration_s} s is not a positive multiple of {SAMPLE_PERIOD} s")
+    trajectory = np.full(((n_calls + 1) // PERIODS_PER_SAMPLE + 1, 3), np.nan)
 
     mujoco.mj_resetData(model, data)  # qpos0 = spawn pose, ctrl = 0, warnings cleared
     trajectory[0] = data.qpos[robot.root_qpos]
@@ -300,8 +306,8 @@ def run_episode(robot: Robot, targets: np.ndarray, duration_s: float = 30.0,
         mujoco.mj_step(model, data, nstep=steps)
         if on_period is not None:
             on_period(period, data)
-        if (period + 1) % periods_per_sample == 0:
-            sample = (period + 1) // periods_per_sample
+        if (period + 1) % PERIODS_PER_SAMPLE == 0:
+            sample = (period + 1) // PERIODS_PER_SAMPLE
             trajectory[sample] = data.qpos[robot.root_qpos]
             if _unstable(data, trajectory[sample]):
                 return Episode(0.0, True, trajectory)
