@@ -62,10 +62,10 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.stats import mannwhitneyu
 
-from database import ResultsStore, StoreError
+from database import ResultsStore, StoreError, StudyStore, results_files, study_path
 from evolution import CONTROLLERS, METHODS
 from reproduce import Parser, UsageError, one_line_error
-from studies import BO, RANDOM, StudyStore, results_files, study_path
+from studies import BO, RANDOM
 from terrains import TERRAINS
 
 STAR_LEVELS = ((0.001, "***"), (0.01, "**"), (0.05, "*"))  # paper: stars at p < 0.05, 0.01, 0.001
@@ -239,10 +239,8 @@ def by_cell(runs: list[Run]) -> dict[tuple, list[Run]]:
 
 def performance_row(run: Run) -> dict:
     store = ResultsStore.open(run.path)
-    best, born = store.db.execute(
-        "SELECT MAX(fitness), COUNT(*) FROM individuals WHERE generation <= ?", (run.generation,)).fetchone()
-    (evaluations,) = store.db.execute(
-        "SELECT evaluations FROM generations WHERE generation = ?", (run.generation,)).fetchone()
+    best, born = store.best_and_born(run.generation)
+    evaluations = store.generation_summary(run.generation)["evaluations"]
     store.close()
     return {**{f: run.config[f] for f in ("controller", "terrain", "method", "run", "seed", "physics",
                                           "generations")},
@@ -254,10 +252,7 @@ def performance_row(run: Run) -> dict:
 def parent_distances(run: Run) -> tuple[np.ndarray, np.ndarray]:
     """Offspring counts per distance bin (DISTANCES): all, and those fitter than their parent."""
     store = ResultsStore.open(run.path)
-    rows = store.db.execute(
-        "SELECT child.parent_distance, child.fitness > parent.fitness FROM individuals AS child"
-        " JOIN individuals AS parent ON child.parent = parent.id WHERE child.generation <= ?",
-        (run.generation,)).fetchall()
+    rows = store.offspring_distances(run.generation)
     store.close()
     offspring, fitter = np.zeros(len(DISTANCES), int), np.zeros(len(DISTANCES), int)
     for distance, better in rows:
@@ -285,11 +280,7 @@ def learning_delta(run: Run) -> tuple[list[tuple[int, int, float]] | None, str |
     best_random = study.random_best()
     study.close()
     store = ResultsStore.open(run.path)
-    fitness = dict(store.db.execute("SELECT id, fitness FROM individuals"))
-    populations = {}
-    for g, i in store.db.execute("SELECT generation, individual FROM populations WHERE generation <= ?"
-                                 " ORDER BY generation, individual", (run.generation,)):
-        populations.setdefault(g, []).append(i)
+    fitness, populations = store.fitness_by_id(), store.populations(run.generation)
     store.close()
     rows = []
     for g in range(run.generation + 1):

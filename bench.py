@@ -3,28 +3,25 @@
     python bench.py sim          # episode time per terrain, ratio to a bare mj_step loop, height fields vs boxes
     python bench.py gp           # one ask() at 60 points in D = 30; BO's share of a robot's learning
     python bench.py experiment   # --workers 2 vs 1, time outside the simulator, core-hours of a paper run
-    python bench.py physics      # fast vs paper physics: the fidelity study (long; see --help)
-    python bench.py all          # sim, gp and experiment
+    python bench.py physics --from data/physics-study/*.csv   # the physics-fidelity study's figures
+    python bench.py all          # sim, gp and experiment (the default)
+    python bench.py experiment --help                          # a benchmark's own flags
 
 The machine these figures are quoted for (README) is shared and noisy: every figure is a median or a
 ratio of runs made alternately in the same process.
 """
-import os
-
-for variable in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):  # before numpy, as in reproduce.py
-    os.environ.setdefault(variable, "1")
+import reproduce  # noqa: F401  first: it sets one BLAS thread per process before numpy is imported
 
 import argparse
 import csv
 import dataclasses
 import json
-import multiprocessing
+import os
 import pathlib
 import statistics
 import sys
 import tempfile
 import time
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 
 import mujoco
@@ -35,16 +32,15 @@ from scipy.stats import spearmanr
 import gp
 from controllers import JOINT_LIMIT, n_control_calls
 from database import ResultsStore
-from evolution import CONTROLLERS, Config, LearningTask, PAPER, body_evaluator, config_json, evolve, format_duration, learn
-from genotype import develop, gene_ids, params_vector, random_genotype
-from simulation import FELL_OFF_Z, MAX_OUTLIERS, PHYSICS, Physics, compile_robot, outlier_count, run_episode
+from evolution import PAPER, config_json, evolve, executor_for
+from simulation import compile_robot, run_episode
 from terrains import TERRAINS, terrain_mjcf
 
 
 # ==================================================================================================
-# Episode loop and terrains (issue 2)
+# Episode loop and terrains (SPEC §2-4)
 # ==================================================================================================
-# Speed of the episode loop and of the terrains (issue 2), measured side by side in one run.
+# Speed of the episode loop and of the terrains, measured side by side in one run.
 #
 #     python bench.py sim            # penguin body, 30 s episodes, median of 5 per figure
 #
@@ -109,9 +105,9 @@ def bench_sim(repeats: int = 5, out=print) -> dict:
 
 
 # ==================================================================================================
-# Gaussian process and acquisition (issue 4)
+# Gaussian process and acquisition (SPEC §7)
 # ==================================================================================================
-# Benchmark of gp.py (issue 4; SPEC.md §7): the cost of ask() in the paper's largest case, its share
+# Benchmark of gp.py (SPEC.md §7): the cost of ask() in the paper's largest case, its share
 # of one robot's learning, and the acquisition maximiser against the authors' setting.
 #
 #     python bench.py gp
@@ -252,9 +248,9 @@ def bench_gp():
 
 
 # ==================================================================================================
-# The experiment: workers, overheads, projected cost (issue 5)
+# The experiment: workers, overheads, projected cost (SPEC §9)
 # ==================================================================================================
-# Speed of the experiment (issue 5): parallel speed-up, the share of everything outside the simulator,
+# Speed of the experiment: parallel speed-up, the share of everything outside the simulator,
 # and the projected cost of one paper run.
 #
 #     python bench.py experiment [--offspring 10] [--budget 30] [--duration 10] [--method inherit]
@@ -272,17 +268,12 @@ PAPER_DURATION = 30.0  # s of simulated time per paper evaluation
 def timed_run(config, workers: int, folder: str) -> dict:
     """Run `config` with `workers` processes; return its recorded timings per generation."""
     store = ResultsStore.create(os.path.join(folder, f"workers{workers}.sqlite"), {"config": config_json(config)})
-    if workers == 1:
-        evolve(config, store, None, log=None)
-    else:
-        with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn")) as pool:
-            evolve(config, store, pool, log=None)
-    rows = store.db.execute("SELECT generation, seconds FROM timings WHERE individual IS NULL").fetchall()
-    simulated = dict(store.db.execute(
-        "SELECT generation, SUM(simulation_seconds) FROM timings WHERE individual IS NOT NULL GROUP BY generation"))
-    evaluations = store.own_evaluations()
+    with executor_for(workers) as pool:
+        evolve(config, store, pool, log=None)
+    timings, evaluations = store.generation_timings(), store.own_evaluations()
     store.close()
-    return {"seconds": dict(rows), "simulated": simulated, "evaluations": evaluations}
+    return {"seconds": {g: wall for g, wall, _ in timings}, "simulated": {g: sim for g, _, sim in timings},
+            "evaluations": evaluations}
 
 
 def bench_experiment(offspring: int = 10, budget: int = 30, duration: float = 10.0, method: str = "inherit",
@@ -306,97 +297,44 @@ def bench_experiment(offspring: int = 10, budget: int = 30, duration: float = 10
     return {"workers1": one, "workers2": two, "core_hours": PAPER.evaluations * per_evaluation / 3600}
 
 
-def main_experiment(argv=None):
-    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--offspring", type=int, default=10)
-    p.add_argument("--budget", type=int, default=30)
-    p.add_argument("--duration", type=float, default=10.0)
-    p.add_argument("--method", default="inherit")
+def main_experiment(argv: list[str]) -> None:
+    p = argparse.ArgumentParser(prog="bench.py experiment", description="--workers 2 vs 1 on one generation, "
+                                "the time outside the simulator, and the projected cost of a paper run")
+    p.add_argument("--offspring", type=int, default=10, help="population = offspring (default 10)")
+    p.add_argument("--budget", type=int, default=30, help="evaluations per robot (default 30)")
+    p.add_argument("--duration", type=float, default=10.0, help="simulated seconds per evaluation (default 10)")
+    p.add_argument("--method", default="inherit", choices=("none", "inherit", "reevaluate"))
     args = p.parse_args(argv)
     bench_experiment(args.offspring, args.budget, args.duration, args.method)
 
 
 # ==================================================================================================
-# Fast physics: the fidelity study (issue 8)
+# Fast physics: the fidelity study's figures, recomputed from its committed rows
 # ==================================================================================================
-# Fidelity study of a fast physics setting (issue 8): does a cheaper integrator/timestep (CANDIDATE,
-# implicitfast at 2 ms, called "fast" in the rows) rank robots and controllers as the paper's physics
-# (SPEC §2: RK4 at 1 ms) does, and how much cheaper is it? Result (README; 200 bodies × 5 controllers
-# per terrain, rows in data/physics-study/): 7× cheaper, but Spearman 0.898 / 0.881 / 0.899 / 0.807 on
-# flat / hills / steps / rugged, below the 0.9 bar everywhere, so the experiment has no --physics fast.
+# Does a cheaper integrator/timestep ("fast": implicitfast at 2 ms, the best of a screening of Euler,
+# implicitfast and RK4 at 1-5 ms) rank robots and controllers as the paper's physics (SPEC §2: RK4 at
+# 1 ms) does? The study ran 200 random bodies × 5 random controllers per terrain (sine and CPG
+# alternating, 30 s episodes), each episode under both settings, and 20 random bodies learned by BO
+# under each; its rows are in data/physics-study/. Result: 7× cheaper, but Spearman 0.898 / 0.881 /
+# 0.899 / 0.807 on flat / hills / steps / rugged, below the 0.9 bar everywhere, so simulation.PHYSICS
+# has only "paper". The code that simulated the rows is at commit 549ddd9 (`git show 549ddd9:bench.py`);
+# what is left recomputes every figure:
 #
 #     python bench.py physics --from data/physics-study/bodies-000-099.csv data/physics-study/bodies-100-199.csv
 #
-#     python bench.py physics                                    # the full study: 4 terrains × 200 bodies × 5 controllers
-#     python bench.py physics --bodies 50 --out physics.csv      # smaller; per-episode rows in physics.csv
-#     python bench.py physics --from physics.csv                 # recompute the figures from stored rows
-#
-# Part 1, episodes: per terrain, random bodies (genotype.random_genotype, seeded by body index)
-# × random controllers (x uniform in [0, 1]^(3·genotype hinges); sine and CPG alternate), each episode run
-# under both settings through evolution.body_evaluator, the experiment's one evaluation path. Per
-# terrain: Spearman rank correlation of fitness, median |difference|, the rate of failed episodes
-# (unstable simulation) and of zeroed ones (fell off, or > 1 outlier step) under each, and the
-# median per-episode ratio of wall time and of CPU time (paper / fast, the same episode).
-# Part 2, learning: for a few random bodies, best-of-budget BO learned under fast and re-evaluated
-# under paper, against learning under paper directly (evolution.learn with the same seeds).
-#
-# The bar (issue 8): Spearman ≥ 0.9 on every terrain, no more failures than paper, ≥ 3× less time.
-# Start reading at bench_physics; episode_rows and learning_row are what the workers run.
+# Episode rows: terrain, body, controller_index, controller, physics (paper | fast), fitness, failed,
+# zeroed (fell off or > 1 outlier step), wall_s, cpu_s, ...; learning rows (FILE-learning.csv beside an
+# episode file): learned_paper, learned_fast, fast_best_under_paper (fast's best controller re-run
+# under paper), paper_seconds, fast_seconds. The bar: Spearman ≥ 0.9 on every terrain, no more
+# failures than paper, ≥ 3× less time.
 
 SETTINGS = ("paper", "fast")  # the reference first: compared setting = SETTINGS[1]
-# The candidate: the cheapest setting with ≥ 3× speed-up and the best fidelity in a screening of
-# Euler, implicitfast and RK4 at 1-5 ms. It misses the Spearman bar, so simulation.PHYSICS leaves it
-# out and the experiment cannot select it; only this study's worker processes add it (add_candidate).
-CANDIDATE = Physics(timestep=0.002, integrator="implicitfast")
-SPEARMAN_BAR = 0.9  # issue 8: rank correlation of fitness on every terrain
-SPEEDUP_BAR = 3.0  # issue 8: paper / fast time per episode
-BODY, CONTROLLER, LEARNING_BODY = 0, 1, 2  # purposes of the random streams, as in evolution.stream
-
-
-def study_stream(seed: int, purpose: int, *index: int) -> np.random.Generator:
-    return np.random.default_rng([seed, purpose, *index])
-
-
-def add_candidate() -> None:
-    """Initialiser of the study's workers: the candidate as PHYSICS["fast"], unless the experiment has one."""
-    PHYSICS.setdefault("fast", CANDIDATE)
-
-
-### Part 1: the same random episodes under both settings
-
-EPISODE_COLUMNS = ("terrain", "body", "modules", "hinges", "controller_index", "controller", "physics",
-                   "fitness", "failed", "fell_off", "outliers", "zeroed", "wall_s", "cpu_s")
-
-
-def episode_rows(terrain: str, body: int, controllers: int, duration: float, seed: int) -> list[dict]:
-    """Body `body` on `terrain` with `controllers` random controllers, each run under every setting
-    (alternately, so that a drift of the machine's load hits both alike)."""
-    genotype = random_genotype(study_stream(seed, BODY, body))
-    body_plan, n_genes = develop(genotype), len(gene_ids(genotype))
-    rows = []
-    for c in range(controllers):
-        controller = CONTROLLERS[c % len(CONTROLLERS)]
-        x = study_stream(seed, CONTROLLER, body, c).random(3 * n_genes)
-        for physics in SETTINGS:
-            evaluate = body_evaluator(genotype, Config(controller=controller, terrain=terrain, duration=duration,
-                                                       physics=physics))
-            if evaluate is None:  # no hinges: nothing to compare
-                return []
-            wall, cpu = time.perf_counter(), time.process_time()
-            episode = evaluate(x)
-            wall, cpu = time.perf_counter() - wall, time.process_time() - cpu
-            fell_off = bool(episode.trajectory[-1, 2] < FELL_OFF_Z)
-            outliers = 0 if episode.failed else outlier_count(episode.trajectory)
-            rows.append({"terrain": terrain, "body": body, "modules": body_plan.n_modules,
-                         "hinges": len(body_plan.hinges), "controller_index": c, "controller": controller, "physics": physics,
-                         "fitness": episode.fitness, "failed": episode.failed, "fell_off": fell_off,
-                         "outliers": outliers, "zeroed": not episode.failed and (fell_off or outliers > MAX_OUTLIERS),
-                         "wall_s": wall, "cpu_s": cpu})
-    return rows
+SPEARMAN_BAR = 0.9  # rank correlation of fitness on every terrain
+SPEEDUP_BAR = 3.0  # paper / fast time per episode
 
 
 def episode_summary(rows: list[dict]) -> dict[str, dict]:
-    """{terrain: figures} from episode rows (as returned, or as read back from the CSV)."""
+    """{terrain: figures} from episode rows (as read back from the CSV)."""
     summary = {}
     for terrain in dict.fromkeys(r["terrain"] for r in rows):
         by = {s: {(r["body"], r["controller_index"]): r for r in rows if r["terrain"] == terrain and r["physics"] == s}
@@ -431,30 +369,6 @@ def _spearman(fitness: np.ndarray) -> float:
     return float(spearmanr(fitness[0], fitness[1])[0]) if fitness.shape[1] > 2 else float("nan")
 
 
-### Part 2: learning under fast, judged under paper
-
-LEARNING_COLUMNS = ("terrain", "body", "hinges", "controller", "budget", "learned_fast", "fast_best_under_paper",
-                    "learned_paper", "fast_seconds", "paper_seconds")
-
-
-def learning_row(terrain: str, body: int, controller: str, budget: int, duration: float, seed: int) -> dict:
-    """One random body learned under each setting with the same BO seed; fast's best re-run under paper."""
-    genotype = random_genotype(study_stream(seed, LEARNING_BODY, body))
-    row = {"terrain": terrain, "body": body, "hinges": len(develop(genotype).hinges), "controller": controller,
-           "budget": budget}
-    best = {}
-    for physics in SETTINGS:
-        config = Config(controller=controller, terrain=terrain, budget=budget, duration=duration, physics=physics,
-                        seed=seed)
-        learned = learn(LearningTask(config, body, 0, body, None, genotype, first=(params_vector(genotype),)))
-        best[physics] = max(learned.individual.own_samples, key=lambda s: s.fitness, default=None)
-        row[f"learned_{physics}"] = learned.individual.fitness
-        row[f"{physics}_seconds"] = learned.seconds
-    evaluate = body_evaluator(genotype, Config(controller=controller, terrain=terrain, duration=duration))
-    row["fast_best_under_paper"] = 0.0 if evaluate is None else evaluate(best["fast"].x).fitness
-    return row
-
-
 def learning_summary(rows: list[dict]) -> dict:
     """Medians and rank correlation over the bodies with hinges (the others score 0 under both)."""
     rows = [r for r in rows if r["hinges"] > 0]
@@ -464,60 +378,6 @@ def learning_summary(rows: list[dict]) -> dict:
             "median_learned_fast": float(np.median([r["learned_fast"] for r in rows])),
             "spearman": _spearman(np.array([judged, direct])),
             "time_ratio": float(np.median([r["paper_seconds"] / r["fast_seconds"] for r in rows]))}
-
-
-### Running, in parallel
-
-def bench_physics(bodies: int = 200, controllers: int = 5, terrains=TERRAINS, learning_bodies: int = 20,
-                  budget: int = 30, duration: float = 30.0, workers: int = 2, seed: int = 0,
-                  out: str | None = None, log=None, first_body: int = 0) -> tuple[dict, dict | None]:
-    """Run both parts, writing per-episode rows to `out` (and learning rows beside it) as they
-    arrive; print (or pass each line to `log`) and return (episode summary per terrain, learning summary)."""
-    log = log or (lambda line: print(line, flush=True))
-    jobs = [(learning_row, (terrains[b % len(terrains)], b, CONTROLLERS[b % len(CONTROLLERS)], budget, duration,
-                             seed)) for b in range(learning_bodies)]  # the long jobs first
-    jobs += [(episode_rows, (t, b, controllers, duration, seed))
-             for b in range(first_body, first_body + bodies) for t in terrains]
-    episodes, learning = [], []
-    writers = _csv_writers(out)
-    started = time.perf_counter()
-    with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"), initializer=add_candidate) as pool:
-        futures = [pool.submit(function, *arguments) for function, arguments in jobs]
-        try:
-            for done, future in enumerate(as_completed(futures), 1):
-                result = future.result()
-                rows, kind = (result, "episodes") if isinstance(result, list) else ([result], "learning")
-                (episodes if kind == "episodes" else learning).extend(rows)
-                if writers:
-                    writers[kind](rows)
-                elapsed = time.perf_counter() - started
-                log(f"job {done}/{len(jobs)}  episodes {len(episodes)}  learned {len(learning)}  "
-                    f"{elapsed:.0f} s  eta {format_duration(elapsed / done * (len(jobs) - done))}")
-        except BaseException:
-            for future in futures:
-                future.cancel()
-            raise
-    summary = episode_summary(episodes), (learning_summary(learning) if learning else None)
-    log(report(*summary))
-    return summary
-
-
-def _csv_writers(out: str | None) -> dict | None:
-    """{kind: write(rows)} appending to OUT and OUT-learning.csv, each with a header."""
-    if out is None:
-        return None
-    writers = {}
-    for kind, path, columns in (("episodes", out, EPISODE_COLUMNS),
-                                ("learning", learning_path(out), LEARNING_COLUMNS)):
-        handle = open(path, "w", newline="")
-        writer = csv.DictWriter(handle, columns)
-        writer.writeheader()
-
-        def write(rows, writer=writer, handle=handle):
-            writer.writerows(rows)
-            handle.flush()
-        writers[kind] = write
-    return writers
 
 
 def learning_path(out: str) -> str:
@@ -562,50 +422,34 @@ def report(episodes: dict, learning: dict | None) -> str:
     return "\n".join(lines)
 
 
-def main_physics(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--bodies", type=int, default=200, help="random bodies per terrain (issue 8: at least 200)")
-    p.add_argument("--controllers", type=int, default=5, help="random controllers per body, sine and CPG alternating")
-    p.add_argument("--terrains", default=",".join(TERRAINS), help="comma list of terrains")
-    p.add_argument("--learning-bodies", type=int, default=20, help="bodies learned under both settings (part 2)")
-    p.add_argument("--budget", type=int, default=30, help="BO evaluations per learned body (paper: 30)")
-    p.add_argument("--duration", type=float, default=30.0, help="simulated seconds per episode (paper: 30)")
-    p.add_argument("--workers", type=int, default=2, help="worker processes")
-    p.add_argument("--seed", type=int, default=0, help="seed of the random bodies and controllers")
-    p.add_argument("--out", default=None, metavar="FILE.csv", help="per-episode rows (learning rows: FILE-learning.csv)")
-    p.add_argument("--first-body", type=int, default=0, metavar="N",
-                   help="index of the first random body (to extend a study: bodies N..N+bodies-1)")
-    p.add_argument("--from", dest="source", nargs="+", default=None, metavar="FILE.csv",
-                   help="only recompute the figures from stored rows (several files: their union)")
+def main_physics(argv: list[str]) -> int:
+    p = argparse.ArgumentParser(prog="bench.py physics", description="the physics-fidelity study's figures "
+                                "from its rows (data/physics-study/)")
+    p.add_argument("--from", dest="source", nargs="+", required=True, metavar="FILE.csv",
+                   help="episode rows (several files: their union); FILE-learning.csv beside one is read too")
     args = p.parse_args(argv)
-    if args.source:
-        episodes = [row for path in args.source for row in read_rows(path)]
-        learning = [row for path in args.source if os.path.exists(learning_path(path))
-                    for row in read_rows(learning_path(path))]
-        print(report(episode_summary(episodes), learning_summary(learning) if learning else None))
-        return 0
-    terrains = tuple(t.strip() for t in args.terrains.split(","))
-    for terrain in terrains:
-        if terrain not in TERRAINS:
-            p.error(f"--terrains {terrain!r}: choose from {', '.join(TERRAINS)}")
-    bench_physics(args.bodies, args.controllers, terrains, args.learning_bodies, args.budget, args.duration,
-                  args.workers, args.seed, args.out, first_body=args.first_body)
+    episodes = [row for path in args.source for row in read_rows(path)]
+    learning = [row for path in args.source if os.path.exists(learning_path(path))
+                for row in read_rows(learning_path(path))]
+    print(report(episode_summary(episodes), learning_summary(learning) if learning else None))
     return 0
 
 
+# ==================================================================================================
+# Command line
+# ==================================================================================================
+
 def main(argv=None) -> int:
-    argv = sys.argv[1:] if argv is None else list(argv)
-    which, rest = (argv[0], argv[1:]) if argv and not argv[0].startswith("-") else ("all", argv)
-    benches = {"sim": lambda: bench_sim(), "gp": lambda: bench_gp(), "experiment": lambda: main_experiment(rest),
-               "physics": lambda: main_physics(rest)}
-    if which == "all":
-        for name in ("sim", "gp", "experiment"):
-            benches[name]()
-        return 0
-    if which not in benches:
-        print(f"bench.py: error: unknown benchmark {which!r}: choose from {', '.join(benches)} or all", file=sys.stderr)
-        return 2
-    benches[which]()
+    p = argparse.ArgumentParser(prog="bench.py", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("benchmark", choices=("sim", "gp", "experiment", "physics", "all"), nargs="?", default="all",
+                   help="which benchmark (default: all = sim, gp and experiment); BENCHMARK --help for its flags")
+    p.add_argument("rest", nargs=argparse.REMAINDER, help=argparse.SUPPRESS)
+    args = p.parse_args(argv)
+    benches = {"sim": lambda rest: bench_sim(), "gp": lambda rest: bench_gp(), "experiment": main_experiment,
+               "physics": main_physics}
+    for name in (("sim", "gp", "experiment") if args.benchmark == "all" else (args.benchmark,)):
+        benches[name](args.rest)
     return 0
 
 

@@ -1,6 +1,10 @@
-"""The results store: one SQLite file per run (SPEC §8–10: what a run produced, and what resume needs).
+"""The results store: every stored byte of the package, in SQLite (SPEC §8–11: what a run and its
+studies produced, and what resume needs). No other module contains SQL.
 
-Start reading at `SCHEMA`; `ResultsStore` wraps it with one method per thing the experiment stores.
+Start reading at `SCHEMA` (one file per run) and `ResultsStore`, then `STUDY_SCHEMA` (one study file
+beside each run) and `StudyStore`; `results_files` finds run files in folders and globs. Each store has
+one method per thing that is written or read, and returns plain rows (dicts, tuples, lists).
+
 Every write is one transaction, so a run killed at any moment (SIGKILL included) leaves a file that
 holds every complete individual and every complete generation, and nothing half-written:
 
@@ -8,16 +12,20 @@ holds every complete individual and every complete generation, and nothing half-
 - a generation's `population` and its `generations` summary are committed together when it ends.
 
 Everything except the `timings` table and the `meta` rows `started`, `command` and `resumed` is a
-deterministic function of the run's configuration, so a resumed run and an uninterrupted one hold identical data
-(`deterministic_dump` is what the tests compare).
+deterministic function of the run's configuration, so a resumed run and an uninterrupted one hold
+identical data (`deterministic_dump` is what the tests compare).
 """
 from __future__ import annotations
 
+import glob
 import json
 import os
+import pathlib
 import sqlite3
 
-APPLICATION_ID = 0x52424F31  # "RBO1": marks a file as one of ours (PRAGMA application_id)
+import numpy as np
+
+APPLICATION_ID = 0x52424F31  # "RBO1": marks a file as a run file of this package (PRAGMA application_id)
 SCHEMA_VERSION = 1
 
 SCHEMA = """
@@ -61,24 +69,81 @@ CREATE TABLE timings (               -- wall-clock figures: not part of the dete
 
 NONDETERMINISTIC_TABLES = ("timings",)
 NONDETERMINISTIC_META = ("started", "command", "resumed")
+INHERITED_KIND = "inherited"  # evaluations.kind of a prior that was not run (evolution.INHERITED)
 
 
 class StoreError(Exception):
-    """A results file that cannot be used: unreadable, foreign, or not matching the request."""
+    """A results or study file that cannot be used: unreadable, foreign, or not matching the request."""
 
 
 def already_exists(path: str) -> str:
     return f"{path} already exists: pass --resume to continue it, or choose another --out"
 
 
-def _connect(path: str) -> sqlite3.Connection:
-    try:
-        connection = sqlite3.connect(path, isolation_level=None)  # explicit transactions only
-        connection.execute("PRAGMA foreign_keys = ON")
-        return connection
-    except sqlite3.Error as error:
-        raise StoreError(f"{path}: cannot open as SQLite ({error})") from None
+# ### Connections
 
+def _uri(path: str, mode: str) -> str:
+    """An SQLite URI for `path`: characters such as #, ? and % in folder names are percent-escaped."""
+    return f"{pathlib.Path(os.path.abspath(path)).as_uri()}?mode={mode}"
+
+
+def _create(path: str, schema: str, application_id: int, version: int, meta: dict[str, str]) -> sqlite3.Connection:
+    """A new file with its schema and meta rows; refuses to touch an existing one."""
+    if os.path.exists(path):
+        raise StoreError(already_exists(path))
+    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+    try:
+        db = sqlite3.connect(_uri(path, "rwc"), uri=True, isolation_level=None)  # explicit transactions only
+        db.execute("PRAGMA foreign_keys = ON")
+        db.executescript(f"BEGIN; {schema} PRAGMA application_id = {application_id};"
+                         f" PRAGMA user_version = {version}; COMMIT;")
+        with transaction(db):
+            db.executemany("INSERT INTO meta VALUES (?, ?)", sorted(meta.items()))
+    except sqlite3.Error as error:
+        raise StoreError(f"{path}: cannot create ({error})") from None
+    return db
+
+
+def _open(path: str, application_id: int, version: int, writable: bool, what: str) -> sqlite3.Connection:
+    """An existing file, checked to be one of ours of this schema version."""
+    if not os.path.isfile(path):
+        raise StoreError(f"{path}: no such {what}")
+    try:
+        db = sqlite3.connect(_uri(path, "rw" if writable else "ro"), uri=True, isolation_level=None)
+        found_id = db.execute("PRAGMA application_id").fetchone()[0]
+        found_version = db.execute("PRAGMA user_version").fetchone()[0]
+    except sqlite3.Error as error:
+        raise StoreError(f"{path}: not a readable {what} ({error})") from None
+    if found_id != application_id:
+        db.close()
+        raise StoreError(f"{path}: not a {what} of this package")
+    if found_version != version:
+        db.close()
+        raise StoreError(f"{path}: {what} schema {found_version}, this code reads {version}")
+    if writable:
+        db.execute("PRAGMA foreign_keys = ON")
+    return db
+
+
+class transaction:
+    """`with transaction(db):` BEGIN … COMMIT, or ROLLBACK on error."""
+
+    def __init__(self, db: sqlite3.Connection):
+        self.db = db
+
+    def __enter__(self):
+        self.db.execute("BEGIN IMMEDIATE")
+
+    def __exit__(self, kind, value, traceback):
+        self.db.execute("COMMIT" if kind is None else "ROLLBACK")
+        return False
+
+
+def _meta(db: sqlite3.Connection) -> dict[str, str]:
+    return dict(db.execute("SELECT key, value FROM meta"))
+
+
+# ### One run's results file
 
 class ResultsStore:
     """One run's results file. Open with `create` (new file) or `open` (existing one)."""
@@ -87,38 +152,15 @@ class ResultsStore:
         self.path = path
         self.db = connection
 
-    # ### Opening
-
     @classmethod
     def create(cls, path: str, meta: dict[str, str]) -> "ResultsStore":
         """Make a new results file; refuses to touch an existing one."""
-        if os.path.exists(path):
-            raise StoreError(already_exists(path))
-        os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
-        db = _connect(path)
-        db.executescript(f"BEGIN; {SCHEMA} PRAGMA application_id = {APPLICATION_ID};"
-                         f" PRAGMA user_version = {SCHEMA_VERSION}; COMMIT;")
-        with transaction(db):
-            db.executemany("INSERT INTO meta VALUES (?, ?)", sorted(meta.items()))
-        return cls(path, db)
+        return cls(path, _create(path, SCHEMA, APPLICATION_ID, SCHEMA_VERSION, meta))
 
     @classmethod
     def open(cls, path: str, writable: bool = False) -> "ResultsStore":
         """Open an existing results file, checking that it is one of ours."""
-        if not os.path.isfile(path):
-            raise StoreError(f"{path}: no such results file")
-        uri = f"file:{os.path.abspath(path)}?mode={'rw' if writable else 'ro'}"
-        try:
-            db = sqlite3.connect(uri, uri=True, isolation_level=None)
-            application_id = db.execute("PRAGMA application_id").fetchone()[0]
-            version = db.execute("PRAGMA user_version").fetchone()[0]
-        except sqlite3.Error as error:
-            raise StoreError(f"{path}: not a readable results file ({error})") from None
-        if application_id != APPLICATION_ID:
-            raise StoreError(f"{path}: not a results file of this package")
-        if version != SCHEMA_VERSION:
-            raise StoreError(f"{path}: results schema {version}, this code reads {SCHEMA_VERSION}")
-        return cls(path, db)
+        return cls(path, _open(path, APPLICATION_ID, SCHEMA_VERSION, writable, "results file"))
 
     def close(self) -> None:
         self.db.close()
@@ -126,7 +168,7 @@ class ResultsStore:
     # ### Metadata: configuration, versions, command line
 
     def meta(self) -> dict[str, str]:
-        return dict(self.db.execute("SELECT key, value FROM meta"))
+        return _meta(self.db)
 
     def config(self) -> dict:
         return json.loads(self.meta()["config"])
@@ -160,11 +202,11 @@ class ResultsStore:
             self.db.execute("INSERT INTO generations VALUES (?, ?, ?, ?)", (generation, evaluations, best, mean))
             self.db.execute("INSERT INTO timings VALUES (?, NULL, ?, ?)", (generation, seconds, simulation_seconds))
 
-    # ### Reading
+    # ### Reading: individuals and populations
 
     def own_evaluations(self) -> int:
         """Evaluations the run has spent (own and reevaluated; inherited priors are not run)."""
-        return self.db.execute("SELECT COUNT(*) FROM evaluations WHERE kind != 'inherited'").fetchone()[0]
+        return self.db.execute("SELECT COUNT(*) FROM evaluations WHERE kind != ?", (INHERITED_KIND,)).fetchone()[0]
 
     def last_generation(self) -> int | None:
         """The last complete generation, or None when not even the initial population is complete."""
@@ -174,12 +216,41 @@ class ResultsStore:
         return [i for (i,) in self.db.execute(
             "SELECT individual FROM populations WHERE generation = ? ORDER BY individual", (generation,))]
 
+    def populations(self, up_to: int) -> dict[int, list[int]]:
+        """generation -> its members' ids, for generations 0..up_to."""
+        members: dict[int, list[int]] = {}
+        for g, i in self.db.execute("SELECT generation, individual FROM populations WHERE generation <= ?"
+                                    " ORDER BY generation, individual", (up_to,)):
+            members.setdefault(g, []).append(i)
+        return members
+
+    def first_seen(self) -> list[tuple[int, int]]:
+        """(individual, first generation it is a population member in) for every member, in that order."""
+        return self.db.execute(
+            "SELECT individual, MIN(generation) FROM populations GROUP BY individual ORDER BY 2, 1").fetchall()
+
+    def individual_ids(self) -> list[int]:
+        return [i for (i,) in self.db.execute("SELECT id FROM individuals ORDER BY id")]
+
     def individual(self, individual_id: int) -> dict | None:
         cursor = self.db.execute("SELECT * FROM individuals WHERE id = ?", (individual_id,))
         row = cursor.fetchone()
         if row is None:
             return None
         return dict(zip([c[0] for c in cursor.description], row))
+
+    def fitness_by_id(self) -> dict[int, float]:
+        return dict(self.db.execute("SELECT id, fitness FROM individuals"))
+
+    def best_individual(self) -> int | None:
+        """The fittest individual's id (the lowest among equals), None in an empty run."""
+        row = self.db.execute("SELECT id FROM individuals ORDER BY fitness DESC, id LIMIT 1").fetchone()
+        return None if row is None else row[0]
+
+    def learned_individuals(self) -> set[int]:
+        """Individuals with at least one evaluation of their own (bodies that learned)."""
+        return {i for (i,) in self.db.execute(
+            "SELECT DISTINCT individual FROM evaluations WHERE kind != ?", (INHERITED_KIND,))}
 
     def evaluations(self, individual_id: int) -> list[dict]:
         cursor = self.db.execute(
@@ -188,28 +259,213 @@ class ResultsStore:
         return [{"idx": idx, "kind": kind, "params": json.loads(params), "fitness": fitness, "failed": bool(failed)}
                 for idx, kind, params, fitness, failed in cursor]
 
+    # ### Reading: summaries
+
+    def best_and_born(self, up_to: int) -> tuple[float | None, int]:
+        """(max fitness, number of individuals) over the individuals born up to generation `up_to`."""
+        return self.db.execute(
+            "SELECT MAX(fitness), COUNT(*) FROM individuals WHERE generation <= ?", (up_to,)).fetchone()
+
+    def generation_summary(self, generation: int) -> dict | None:
+        """The `generations` row of a complete generation: evaluations, best, mean."""
+        row = self.db.execute("SELECT evaluations, best, mean FROM generations WHERE generation = ?",
+                              (generation,)).fetchone()
+        return None if row is None else dict(zip(("evaluations", "best", "mean"), row))
+
+    def offspring_distances(self, up_to: int) -> list[tuple[int, bool]]:
+        """(parent distance, fitter than the parent) of every offspring born up to generation `up_to`."""
+        return [(distance, bool(fitter)) for distance, fitter in self.db.execute(
+            "SELECT child.parent_distance, child.fitness > parent.fitness FROM individuals AS child"
+            " JOIN individuals AS parent ON child.parent = parent.id WHERE child.generation <= ?", (up_to,))]
+
+    def simulation_seconds(self) -> float:
+        """Time spent inside the simulator by every stored robot."""
+        return self.db.execute(
+            "SELECT COALESCE(SUM(simulation_seconds), 0) FROM timings WHERE individual IS NOT NULL").fetchone()[0]
+
+    def generation_timings(self) -> list[tuple[int, float, float]]:
+        """(generation, wall seconds, seconds inside the simulator) of every complete generation."""
+        simulated = dict(self.db.execute("SELECT generation, SUM(simulation_seconds) FROM timings"
+                                         " WHERE individual IS NOT NULL GROUP BY generation"))
+        return [(g, seconds, simulated.get(g, 0.0)) for g, seconds in self.db.execute(
+            "SELECT generation, seconds FROM timings WHERE individual IS NULL ORDER BY generation")]
+
     def deterministic_dump(self) -> dict[str, list[tuple]]:
         """Every deterministic row of the file, table by table, in key order (what tests compare)."""
-        dump = {}
-        for (table,) in self.db.execute("SELECT name FROM sqlite_master WHERE type = 'table' ORDER BY name"):
-            if table in NONDETERMINISTIC_TABLES:
-                continue
-            rows = self.db.execute(f"SELECT * FROM {table} ORDER BY 1, 2").fetchall()
-            if table == "meta":
-                rows = [r for r in rows if r[0] not in NONDETERMINISTIC_META]
-            dump[table] = rows
-        return dump
+        return _dump(self.db, NONDETERMINISTIC_TABLES, NONDETERMINISTIC_META)
 
 
-class transaction:
-    """`with transaction(db):` BEGIN … COMMIT, or ROLLBACK on error."""
+def _dump(db: sqlite3.Connection, skip_tables=(), skip_meta=()) -> dict[str, list[tuple]]:
+    dump = {}
+    for (table,) in db.execute("SELECT name FROM sqlite_master WHERE type = 'table' ORDER BY name"):
+        if table in skip_tables:
+            continue
+        rows = db.execute(f"SELECT * FROM {table} ORDER BY 1, 2").fetchall()
+        if table == "meta":
+            rows = [r for r in rows if r[0] not in skip_meta]
+        dump[table] = rows
+    return dump
 
-    def __init__(self, db: sqlite3.Connection):
-        self.db = db
 
-    def __enter__(self):
-        self.db.execute("BEGIN IMMEDIATE")
+# ### Finding run files
 
-    def __exit__(self, kind, value, traceback):
-        self.db.execute("COMMIT" if kind is None else "ROLLBACK")
-        return False
+RESULTS_SUFFIX = ".sqlite"
+STUDY_SUFFIX = ".study.sqlite"
+
+
+def study_path(run_path: str) -> str:
+    """RUN.sqlite -> RUN.study.sqlite (a run file named otherwise: RUN.ext -> RUN.ext.study.sqlite)."""
+    stem = run_path[:-len(RESULTS_SUFFIX)] if run_path.endswith(RESULTS_SUFFIX) else run_path
+    return stem + STUDY_SUFFIX
+
+
+def results_files(patterns: list[str]) -> list[str]:
+    """Run files named by folders, files or globs (study files beside them are skipped), sorted, unique."""
+    found = []
+    for pattern in patterns:
+        if os.path.isdir(pattern):
+            matches = glob.glob(os.path.join(glob.escape(pattern), "*" + RESULTS_SUFFIX))
+        else:
+            matches = glob.glob(pattern) or [pattern]  # a missing file is reported by whoever opens it
+        found += [m for m in matches if not m.endswith(STUDY_SUFFIX)]
+    unique = {os.path.realpath(p): p for p in sorted(found)}
+    return sorted(unique.values())
+
+
+# ### One run's study file (SPEC §11: learning delta, longer budget)
+
+STUDY_APPLICATION_ID = 0x52424F53  # "RBOS": marks a file as a study file of this package
+STUDY_SCHEMA_VERSION = 1
+
+STUDY_SCHEMA = """
+CREATE TABLE meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);   -- run_config; each study's parameters
+CREATE TABLE random_robots (           -- learning delta: one row per genotype, committed with its samples
+    individual INTEGER PRIMARY KEY,    -- id in the run's individuals table
+    best REAL NOT NULL                 -- best of the random controllers (0 for a body without hinges)
+);
+CREATE TABLE random_samples (          -- params: row idx of stream(config, generation, individual,
+    individual INTEGER NOT NULL,       --   RANDOM_CONTROLLERS).random((random, 3 * hinges)), not stored
+    idx INTEGER NOT NULL,
+    fitness REAL NOT NULL,
+    failed INTEGER NOT NULL,
+    PRIMARY KEY (individual, idx)
+);
+CREATE TABLE longer_robots (           -- longer budget: the chosen genotypes, committed with the parameters
+    robot INTEGER PRIMARY KEY,         -- 0..robots-1
+    individual INTEGER NOT NULL        -- id in the run's individuals table
+);
+CREATE TABLE longer_samples (          -- one search of one robot is committed in one transaction
+    robot INTEGER NOT NULL,
+    search TEXT NOT NULL,              -- random | bo
+    idx INTEGER NOT NULL,              -- evaluation order, 0..iterations-1
+    params TEXT NOT NULL,              -- JSON list of 3*hinges numbers in [0, 1], genotype.gene_ids order
+    fitness REAL NOT NULL,
+    failed INTEGER NOT NULL,
+    PRIMARY KEY (robot, search, idx)
+);
+"""
+
+
+class StudyStore:
+    """One run's study file. `open_for(run_path, run_config)` creates it or checks it belongs to the run;
+    `open(path)` reads it."""
+
+    def __init__(self, path: str, db: sqlite3.Connection):
+        self.path, self.db = path, db
+
+    @classmethod
+    def open_for(cls, run_path: str, run_config: dict) -> "StudyStore":
+        path = study_path(run_path)
+        if os.path.exists(path):
+            store = cls(path, _open(path, STUDY_APPLICATION_ID, STUDY_SCHEMA_VERSION, True, "study file"))
+        else:
+            meta = {"run_config": json.dumps(run_config, sort_keys=True)}
+            store = cls(path, _create(path, STUDY_SCHEMA, STUDY_APPLICATION_ID, STUDY_SCHEMA_VERSION, meta))
+        store.check(run_config)
+        return store
+
+    @classmethod
+    def open(cls, path: str) -> "StudyStore":
+        """Read-only."""
+        return cls(path, _open(path, STUDY_APPLICATION_ID, STUDY_SCHEMA_VERSION, False, "study file"))
+
+    def check(self, run_config: dict) -> None:
+        if json.loads(self.meta()["run_config"]) != run_config:
+            raise StoreError(f"{self.path} belongs to another run than the run file beside it: "
+                             f"move it away to start the study afresh")
+
+    def close(self) -> None:
+        self.db.close()
+
+    def meta(self) -> dict[str, str]:
+        return _meta(self.db)
+
+    def parameters(self, study: str, asked: dict) -> dict | None:
+        """The parameters the study was started with (None: not started). Resuming with other parameters
+        would mix two studies in one file: refused."""
+        stored = self.meta().get(study)
+        if stored is None:
+            return None
+        stored = json.loads(stored)
+        differ = [f"--{k} {stored[k]} (asked {v})" for k, v in asked.items() if stored.get(k) != v]
+        if differ:
+            raise StoreError(f"{self.path}: {study} was started with {', '.join(differ)}: repeat those flags, "
+                             f"or delete the file to start afresh")
+        return stored
+
+    def start(self, study: str, parameters: dict, longer_robots: list[tuple[int, int]] = ()) -> None:
+        with transaction(self.db):
+            self.db.execute("INSERT INTO meta VALUES (?, ?)", (study, json.dumps(parameters, sort_keys=True)))
+            self.db.executemany("INSERT INTO longer_robots VALUES (?, ?)", longer_robots)
+
+    def dump(self) -> dict[str, list[tuple]]:
+        """Every row of the file, table by table, in key order (what tests compare)."""
+        return _dump(self.db)
+
+    # ### Learning delta
+
+    def random_done(self) -> set[int]:
+        return {i for (i,) in self.db.execute("SELECT individual FROM random_robots")}
+
+    def add_random(self, individual: int, episodes: list[tuple[float, bool]]) -> None:
+        with transaction(self.db):
+            self.db.execute("INSERT INTO random_robots VALUES (?, ?)",
+                            (individual, max((f for f, _ in episodes), default=0.0)))
+            self.db.executemany("INSERT INTO random_samples VALUES (?, ?, ?, ?)",
+                                [(individual, k, f, int(failed)) for k, (f, failed) in enumerate(episodes)])
+
+    def random_best(self) -> dict[int, float]:
+        return dict(self.db.execute("SELECT individual, best FROM random_robots"))
+
+    def random_fitness(self, individual: int) -> list[float]:
+        """The fitness of each random controller of one genotype, in draw order."""
+        return [f for (f,) in self.db.execute(
+            "SELECT fitness FROM random_samples WHERE individual = ? ORDER BY idx", (individual,))]
+
+    # ### Longer budget
+
+    def longer_robots(self) -> dict[int, int]:
+        return dict(self.db.execute("SELECT robot, individual FROM longer_robots ORDER BY robot"))
+
+    def longer_done(self) -> set[tuple[int, str]]:
+        return set(self.db.execute("SELECT DISTINCT robot, search FROM longer_samples"))
+
+    def add_longer(self, robot: int, search: str, samples: list[tuple[np.ndarray, float, bool]]) -> None:
+        with transaction(self.db):
+            self.db.executemany("INSERT INTO longer_samples VALUES (?, ?, ?, ?, ?, ?)",
+                                [(robot, search, k, json.dumps(x.tolist()), f, int(failed))
+                                 for k, (x, f, failed) in enumerate(samples)])
+
+    def longer_fitness(self) -> dict[tuple[int, str], np.ndarray]:
+        """(robot, search) -> fitness in evaluation order, for every search stored."""
+        curves: dict[tuple[int, str], list[float]] = {}
+        for robot, search, fitness in self.db.execute(
+                "SELECT robot, search, fitness FROM longer_samples ORDER BY robot, search, idx"):
+            curves.setdefault((robot, search), []).append(fitness)
+        return {key: np.array(values) for key, values in curves.items()}
+
+    def longer_samples(self, robot: int, search: str) -> list[tuple[list[float], float]]:
+        """(params, fitness) of one search of one robot, in evaluation order."""
+        return [(json.loads(params), fitness) for params, fitness in self.db.execute(
+            "SELECT params, fitness FROM longer_samples WHERE robot = ? AND search = ? ORDER BY idx",
+            (robot, search))]

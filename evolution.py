@@ -3,15 +3,19 @@
 Start reading at `evolve`, the steady-state loop: select parents by tournament, make one offspring
 each, let every offspring learn its controller, remove the oldest. Then `make_offspring`, where the
 three inheritance methods differ, and `learn`, the per-robot Bayesian-optimisation loop that workers
-run. `Config` holds every number of the paper; `PRESETS` has the paper's and a quick one.
+run. `Config` holds the numbers of the experiment's loop (the robot's, the GP's and the genotype's
+constants live in their own modules); `PRESETS` has the paper's and a quick one. `stream` is the one
+place random generators come from, and `run_jobs` the one loop that hands tasks to workers.
 """
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import json
 import math
+import multiprocessing
 import time
-from concurrent.futures import Executor, as_completed
+from concurrent.futures import Executor, ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
 from typing import Callable
 
@@ -86,9 +90,13 @@ PRESETS = {
 
 
 # ### Random streams (SPEC §10): one per (run seed, generation, index, purpose)
+# Every purpose of the package, the studies' included, is here, so that no two share a stream.
 
-SELECTION, BIRTH, LEARNING = 0, 1, 2
-BATCH_PROGRESS = 50  # robots in a batch from which learn_all reports progress within the generation
+SELECTION, BIRTH, LEARNING = 0, 1, 2  # the experiment: a generation's tournaments, an offspring, a learner
+RANDOM_CONTROLLERS = 100  # studies: uniformly random controllers of one body
+CHOICE = 101              # studies: which stored genotypes the longer-budget study takes
+STUDY_GENERATION = 10**6  # studies: robots made for a study draw as if born in this generation, which no run reaches
+BATCH_PROGRESS = 20  # jobs in a batch from which run_jobs reports progress within it
 
 
 def stream(config: Config, generation: int, index: int, purpose: int) -> np.random.Generator:
@@ -261,8 +269,7 @@ def evolve(config: Config, store: ResultsStore, executor: Executor | None = None
 
 def learn_all(tasks: list[LearningTask], executor: Executor | None, store: ResultsStore, log=None) -> list[Individual]:
     """Learn every task (in parallel when an executor is given), storing each robot as soon as it is done.
-    Robots already in the store (from an interrupted run) are read back instead of learned again.
-    With `log`, a line every tenth of a long batch (the initial population takes hours at paper scale)."""
+    Robots already in the store (from an interrupted run) are read back instead of learned again."""
     done = {}
     for task in tasks:
         stored = load_individual(store, task.id)
@@ -273,19 +280,74 @@ def learn_all(tasks: list[LearningTask], executor: Executor | None, store: Resul
             done[task.id] = stored
     # largest bodies first, so that the last tasks to finish are short ones
     pending = sorted((t for t in tasks if t.id not in done), key=lambda t: -develop(t.genotype).n_modules)
-    futures = [] if executor is None else [executor.submit(learn, t) for t in pending]
-    results = map(learn, pending) if executor is None else (f.result() for f in as_completed(futures))
+
+    def stored(key, learned: Learned) -> None:
+        save_individual(store, learned)
+        done[key] = learned.individual
+    label = f"gen {tasks[0].generation}: robots learned" if tasks else ""
+    run_jobs([(t.id, learn, t) for t in pending], executor, stored, batch_progress(log, label))
+    return [done[task.id] for task in tasks]
+
+
+# ### Running tasks: in this process, on a process pool or on a Dask cluster
+
+def executor_for(workers: int, scheduler: str | None = None):
+    """A context manager giving None (in-process), a process pool of `workers`, or a Dask scheduler's
+    executor: run_jobs sees no difference, and results do not depend on which. ValueError for a request
+    that cannot be met, before anything starts."""
+    if scheduler:
+        try:
+            from distributed import Client
+        except ImportError:
+            raise ValueError("--scheduler needs the optional extra: pip install distributed") from None
+        return _dask_executor(Client, scheduler)
+    if workers < 1:
+        raise ValueError(f"--workers must be at least 1, not {workers}")
+    if workers == 1:
+        return contextlib.nullcontext(None)
+    return ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"))
+
+
+@contextlib.contextmanager
+def _dask_executor(Client, scheduler: str):
+    with Client(scheduler) as client:
+        yield client.get_executor(pure=False)
+
+
+def run_jobs(jobs: list[tuple[object, Callable, object]], executor: Executor | None,
+             on_result: Callable[[object, object], None], progress: Callable[[int, int], None] | None = None) -> None:
+    """Run every (key, function, task) job, in the executor when there is one, and hand each result to
+    `on_result(key, result)` as it comes (in completion order). On an error or an interruption the jobs
+    not yet started are cancelled at once: what was handed over stays, a rerun does the rest."""
+    futures = {}
     try:
-        for count, learned in enumerate(results, 1):
-            save_individual(store, learned)
-            done[learned.individual.id] = learned.individual
-            if log and len(tasks) >= BATCH_PROGRESS and count % (len(tasks) // 10) == 0:
-                log(f"  gen {learned.individual.generation}: {len(done)}/{len(tasks)} robots learned")
-    except BaseException:  # an error or Ctrl-C: do not wait for the queued robots
+        if executor is None:
+            results = ((key, function(task)) for key, function, task in jobs)
+        else:
+            futures = {executor.submit(function, task): key for key, function, task in jobs}
+            results = ((futures[future], future.result()) for future in as_completed(futures))
+        for n, (key, result) in enumerate(results, 1):
+            on_result(key, result)
+            if progress:
+                progress(n, len(jobs))
+    except BaseException:
         for future in futures:
             future.cancel()
         raise
-    return [done[task.id] for task in tasks]
+
+
+def batch_progress(log, label: str) -> Callable[[int, int], None] | None:
+    """A progress(n, total) that logs `label` with an ETA every tenth of a batch of at least BATCH_PROGRESS
+    jobs (the initial population takes hours at paper scale); None without a log."""
+    if not log:
+        return None
+    started = time.perf_counter()
+
+    def progress(n: int, total: int) -> None:
+        if total >= BATCH_PROGRESS and n % (total // 10) == 0:
+            seconds = time.perf_counter() - started
+            log(f"  {label} {n}/{total}  {seconds:.1f} s  eta {format_duration(seconds / n * (total - n))}")
+    return progress
 
 
 # ### Storing and resuming
@@ -328,15 +390,11 @@ class Progress:
     def __init__(self, config: Config, store: ResultsStore, log):
         self.config, self.store, self.log = config, store, log
         self.started = self.tick = time.perf_counter()
-        self.simulated_before = self.simulated()
+        self.simulated_before = self.store.simulation_seconds()
         self.generations_timed = 0
 
-    def simulated(self) -> float:
-        return self.store.db.execute(
-            "SELECT COALESCE(SUM(simulation_seconds), 0) FROM timings WHERE individual IS NOT NULL").fetchone()[0]
-
     def generation_done(self, generation: int, population: list[Individual]) -> None:
-        now, simulated = time.perf_counter(), self.simulated()
+        now, simulated = time.perf_counter(), self.store.simulation_seconds()
         evaluations = self.store.own_evaluations()
         fitness = np.array([i.fitness for i in population])
         self.store.complete_generation(generation, [i.id for i in population], evaluations,

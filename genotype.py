@@ -253,8 +253,8 @@ FACE_FRAMES = {
     "front": _rz(0), "back": _rz(2), "left": _rz(1), "right": _rz(3),
     "up": _ry(-1), "down": _ry(1), "attachment": _rz(0),
 }
-FACES = {  # physical faces that take children
-    "core": ("front", "back", "left", "right"),
+FACES = {  # physical faces that take children (the genotype's core slots use front, back, left and right;
+    "core": ("front", "back", "left", "right", "up", "down"),  # hand-made body trees may use up and down)
     "brick": ("front", "left", "right", "up", "down"),
     "hinge": ("attachment",),
 }

@@ -22,14 +22,13 @@ MUJOCO_GL=egl (a GPU driver or Mesa's EGL) or MUJOCO_GL=osmesa PYOPENGL_PLATFORM
 apt-get install libosmesa6). With MUJOCO_GL unset and no display, egl then osmesa is tried.
 
 Start reading at `show`: load_subject -> record (the episode, with a pose every frame) -> film -> files.
+The command line (reproduce.py --show) fills a `ShowRequest`; `report` turns what was shown into its lines.
 """
 from __future__ import annotations
 
-import argparse
 import importlib
 import json
 import os
-import sqlite3
 import struct
 import subprocess
 import sys
@@ -43,11 +42,9 @@ import numpy as np
 
 from controllers import episode_targets, n_control_calls
 from database import ResultsStore, StoreError
-from evolution import CONTROLLERS, INHERITED, Config, controller_targets, load_individual
+from evolution import INHERITED, Config, controller_targets, load_individual
 from genotype import Body, Genotype, Hinge, develop, from_json, gene_ids, module_poses, params_vector
-from reproduce import Parser, UsageError, one_line_error
 from simulation import CONTROL_PERIOD, SAMPLE_PERIOD, Episode, Robot, compile_robot, robot_mjcf, run_episode, valid_duration
-from terrains import TERRAINS
 
 ### Settings
 
@@ -137,12 +134,11 @@ def stored_subject(path: str, individual: int | None, duration: float | None) ->
     try:
         config = Config(**store.config())
         if individual is None:
-            row = store.db.execute("SELECT id FROM individuals ORDER BY fitness DESC, id LIMIT 1").fetchone()
-            if row is None:
+            individual = store.best_individual()
+            if individual is None:
                 raise ShowError(f"{path} holds no individual yet")
-            individual = row[0]
         stored = load_individual(store, individual)
-    except (sqlite3.Error, KeyError, TypeError, ValueError) as error:
+    except (KeyError, TypeError, ValueError) as error:
         raise ShowError(f"{path}: not a readable results file ({error})") from None
     finally:
         store.close()
@@ -197,16 +193,16 @@ def json_subject(path: str, config: Config, mode: str | None, seed: int) -> Subj
         raise ShowError(f"{path}: not a valid body ({type(error).__name__}: {error})") from None
 
 
-def load_subject(args) -> Subject:
-    if not os.path.isfile(args.show):
-        raise ShowError(f"{args.show}: no such file")
-    with open(args.show, "rb") as file:
+def load_subject(args: "ShowRequest") -> Subject:
+    if not os.path.isfile(args.source):
+        raise ShowError(f"{args.source}: no such file")
+    with open(args.source, "rb") as file:
         is_sqlite = file.read(16) == b"SQLite format 3\x00"
     if is_sqlite:
         if args.terrain or args.controller or args.params:
             raise ShowError("--terrain, --controller and --params are for JSON files: a stored robot uses its run's")
         try:
-            return stored_subject(args.show, args.individual, args.duration)
+            return stored_subject(args.source, args.individual, args.duration)
         except StoreError as error:
             raise ShowError(str(error)) from None
     if args.individual is not None or args.best:
@@ -216,7 +212,7 @@ def load_subject(args) -> Subject:
                         duration=args.duration or Config.duration)
     except ValueError as error:
         raise ShowError(str(error)) from None
-    return json_subject(args.show, config, args.params, args.seed)
+    return json_subject(args.source, config, args.params, args.seed)
 
 
 def periods_per_frame(fps: int) -> int:
@@ -345,28 +341,23 @@ def choose_gl_backend() -> str:
     raise ShowError(NO_GL)
 
 
-### Command line
+### What to show, and what was shown
 
-def parser() -> argparse.ArgumentParser:
-    p = Parser(prog="reproduce.py", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter,
-               allow_abbrev=False)
-    p.add_argument("--show", required=True, metavar="FILE", help="a results file (.sqlite), a genotype JSON "
-                   "(genotype.to_json) or a body tree JSON (data/penguin.json vocabulary)")
-    which = p.add_mutually_exclusive_group()
-    which.add_argument("--individual", type=int, metavar="ID", help="results file: the individual with this id")
-    which.add_argument("--best", action="store_true", help="results file: the fittest individual (the default)")
-    p.add_argument("--out", default=os.path.join("runs", "show"), metavar="DIR", help="output folder (default runs/show)")
-    p.add_argument("--duration", type=float, metavar="S", help="simulated seconds (default: the run's; JSON: 30)")
-    p.add_argument("--fps", type=int, default=FPS, metavar="N", help=f"frames per simulated second, a divisor of 20 "
-                   f"(default {FPS})")
-    p.add_argument("--width", type=int, default=WIDTH, metavar="W", help=f"pixels (default {WIDTH})")
-    p.add_argument("--height", type=int, default=HEIGHT, metavar="H", help=f"pixels (default {HEIGHT})")
-    p.add_argument("--terrain", choices=TERRAINS, help="JSON file: terrain (default flat)")
-    p.add_argument("--controller", choices=CONTROLLERS, help="JSON file: controller (default sine)")
-    p.add_argument("--params", choices=("own", "random", "zero"), help="JSON file: controller parameters "
-                   "(default: a genotype's own; a body tree: random)")
-    p.add_argument("--seed", type=int, default=0, help="--params random: generator seed (default 0)")
-    return p
+@dataclass(frozen=True)
+class ShowRequest:
+    """Everything `python reproduce.py --show` asks for (its flags, with their defaults)."""
+    source: str                     # a results file (.sqlite), a genotype JSON or a body tree JSON
+    out: str = os.path.join("runs", "show")  # output folder
+    individual: int | None = None   # results file: this individual (default: the fittest)
+    best: bool = False              # results file: the fittest individual (the default anyway)
+    duration: float | None = None   # simulated seconds (default: the run's; JSON: 30)
+    fps: int = FPS                  # frames per simulated second, a divisor of 20
+    width: int = WIDTH              # px
+    height: int = HEIGHT            # px
+    terrain: str | None = None      # JSON file: terrain (default flat)
+    controller: str | None = None   # JSON file: controller (default sine)
+    params: str | None = None       # JSON file: own | random | zero (default: a genotype's own; a body tree: random)
+    seed: int = 0                   # --params random: generator seed
 
 
 @dataclass(frozen=True)
@@ -378,10 +369,11 @@ class Shown:
     frames: int
     backend: str  # MUJOCO_GL used
     episode: Episode  # the filmed episode
+    size: tuple[int, int]  # (width, height) px
 
 
-def show(args, log=print) -> Shown:
-    """Evaluate, replay and film the subject of the command line `args`, and write the files."""
+def show(args: ShowRequest, log=print) -> Shown:
+    """Evaluate, replay and film the subject of `args`, and write the files."""
     every = periods_per_frame(args.fps)
     if args.width < 1 or args.height < 1:
         raise ShowError("--width and --height must be positive")
@@ -402,30 +394,22 @@ def show(args, log=print) -> Shown:
     finally:
         video.close()
     write_png(stem + ".png", image)
-    return Shown(subject, stem + ".png", video_path, len(poses), backend, episode)
+    return Shown(subject, stem + ".png", video_path, len(poses), backend, episode, (args.width, args.height))
 
 
-def main(argv: list[str] | None = None) -> int:
-    argv = sys.argv[1:] if argv is None else list(argv)
-    try:
-        args = parser().parse_args(argv)
-        shown = show(args, log=lambda line: print(line, file=sys.stderr))
-    except (ShowError, UsageError, OSError) as error:  # OSError: e.g. an --out that cannot be created
-        return one_line_error("reproduce.py --show", error)
+def report(shown: Shown, fps: int) -> tuple[list[str], int]:
+    """The lines that say what was shown, and the exit code: 1 if a stored robot's replay did not give
+    its stored fitness (over the stored duration), else 0."""
     subject = shown.subject
     config, fitness, stored = subject.config, shown.episode.fitness, subject.stored_fitness
     line = (f"{subject.name}: {config.controller} on {config.terrain}, {config.duration:g} s, "
             f"fitness {fitness:.6f}" + (" (unstable: fitness 0)" if shown.episode.failed else ""))
+    comparable = stored is not None and config.duration == subject.stored_duration
     if stored is not None:
-        comparable = config.duration == subject.stored_duration
         verdict = ("identical" if fitness == stored else "DIFFERENT") if comparable else \
             f"over {subject.stored_duration:g} s: not comparable"
         line += f", stored {stored:.6f} ({verdict})"
-    print(line)
-    print(f"wrote {shown.png} and {shown.video} ({shown.frames} frames at {args.fps} fps, "
-          f"{args.width}x{args.height}, MUJOCO_GL={shown.backend})")
-    return 1 if stored is not None and config.duration == subject.stored_duration and fitness != stored else 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())
+    width, height = shown.size
+    written = (f"wrote {shown.png} and {shown.video} ({shown.frames} frames at {fps} fps, "
+               f"{width}x{height}, MUJOCO_GL={shown.backend})")
+    return [line, written], 1 if comparable and fitness != stored else 0

@@ -5,32 +5,37 @@
     python reproduce.py --preset paper --controller cpg --terrain rugged --method inherit --run 7   # one array job
     python reproduce.py --preset paper --run 7 --resume            # continue after a crash or a time limit
     python reproduce.py --scheduler tcp://10.0.0.1:8786 --preset paper ...   # learning tasks on a Dask cluster
+    python reproduce.py --study learning-delta --from runs/paper    # a study on stored runs (studies.py)
+    python reproduce.py --show runs/quick/sine-flat-none-run00.sqlite --best   # film a stored robot (render.py)
 
 Each run writes one SQLite file, OUT/CONTROLLER-TERRAIN-METHOD-runII.sqlite (see database.py), and
-prints one line per generation. Start reading at `main`; the experiment itself is evolution.evolve.
+prints one line per generation. This file is the package's one command line: the experiment, the
+studies (--study) and rendering (--show) are libraries that it calls. Start reading at `main`; the
+experiment itself is evolution.evolve.
 """
 from __future__ import annotations
 
 import argparse
-import contextlib
 import dataclasses
 import datetime
 import json
-import multiprocessing
 import os
 import platform
 import sys
 import time
-from concurrent.futures import ProcessPoolExecutor
 
-# One BLAS thread per process: parallelism is across robots (--workers), and the GP's matrices are small.
-# Set before numpy is imported, so that worker processes inherit it too.
-for variable in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
-    os.environ.setdefault(variable, "1")
+# One BLAS thread per process: parallelism is across robots (--workers), and the GP's matrices are small
+# (OpenBLAS's per-core default made the GP up to 10x slower with the other core busy). Set before numpy is
+# imported, so that worker processes inherit it too; bench.py and test_all.py import this module first for it.
+BLAS_THREADS = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+for variable, value in BLAS_THREADS.items():
+    os.environ.setdefault(variable, value)
 
-from database import ResultsStore, StoreError, already_exists
-from evolution import CONTROLLERS, METHODS, PRESETS, Config, config_json, evolve
-from terrains import TERRAINS
+import render  # noqa: E402  (after the BLAS setting)
+import studies  # noqa: E402
+from database import ResultsStore, StoreError, already_exists, results_files  # noqa: E402
+from evolution import CONTROLLERS, METHODS, PRESETS, Config, config_json, evolve, executor_for  # noqa: E402
+from terrains import TERRAINS  # noqa: E402
 
 GRID_AXES = {"controller": CONTROLLERS, "terrain": TERRAINS, "method": METHODS}  # accept "a,b" or "all"
 
@@ -71,19 +76,67 @@ def parser() -> argparse.ArgumentParser:
     runs = p.add_mutually_exclusive_group()
     runs.add_argument("--runs", type=int, default=1, metavar="N", help="repetitions 0..N-1 (paper: 20; default 1)")
     runs.add_argument("--run", type=int, default=None, metavar="I", help="only repetition I (for job arrays)")
-    p.add_argument("--workers", type=int, default=os.cpu_count(), metavar="N",
-                   help=f"learning processes (default: all {os.cpu_count()} cores); results do not depend on it")
-    p.add_argument("--scheduler", default=None, metavar="ADDRESS",
-                   help="run learning tasks on this Dask scheduler instead (needs the extra 'distributed')")
-    p.add_argument("--out", default=None, metavar="DIR", help="results folder (default: runs/PRESET)")
+    add_execution_flags(p)
+    add_out_flag(p, None, "results folder (default: runs/PRESET)")
     p.add_argument("--resume", action="store_true",
                    help="continue existing results files from their last complete generation")
-    p.add_argument("--quiet", action="store_true", help="no progress lines")
     other = p.add_argument_group("other modes (each has its own --help)")
     other.add_argument("--study", metavar="NAME", help="learning-delta or longer-budget: studies on stored "
                        "runs (python reproduce.py --study NAME --help)")
     other.add_argument("--show", metavar="FILE", help="render a stored robot, a body tree or a genotype JSON "
                        "(python reproduce.py --show FILE --help)")
+    return p
+
+
+def add_execution_flags(p: argparse.ArgumentParser) -> None:
+    """--workers, --scheduler and --quiet: where learning tasks run, and whether progress is printed."""
+    p.add_argument("--workers", type=int, default=os.cpu_count(), metavar="N",
+                   help=f"learning processes (default: all {os.cpu_count()} cores); results do not depend on it")
+    p.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                   help="run learning tasks on this Dask scheduler instead (needs the extra 'distributed')")
+    p.add_argument("--quiet", action="store_true", help="no progress lines")
+
+
+def add_out_flag(p: argparse.ArgumentParser, default: str | None, help: str) -> None:
+    p.add_argument("--out", default=default, metavar="DIR", help=help)
+
+
+def study_parser() -> argparse.ArgumentParser:
+    """python reproduce.py --study NAME --from RUNS [its parameters]: studies.run_study."""
+    p = Parser(prog="python reproduce.py --study", description=studies.__doc__,
+               formatter_class=argparse.RawDescriptionHelpFormatter, allow_abbrev=False)
+    p.add_argument("--study", required=True, choices=tuple(studies.STUDIES))
+    p.add_argument("--from", dest="paths", nargs="+", required=True, metavar="DIR_OR_GLOB",
+                   help="run files: folders, files or quoted globs")
+    names = {name: study for study, parameters in studies.PARAMETERS.items() for name in parameters}
+    for name, study in names.items():
+        p.add_argument(f"--{name}", type=int, default=None, metavar="N",
+                       help=f"{studies.HELP[name]} (paper: {studies.PARAMETERS[study][name]})")
+    add_execution_flags(p)
+    return p
+
+
+def show_parser() -> argparse.ArgumentParser:
+    """python reproduce.py --show FILE [flags]: render.show."""
+    p = Parser(prog="python reproduce.py --show", description=render.__doc__,
+               formatter_class=argparse.RawDescriptionHelpFormatter, allow_abbrev=False)
+    p.add_argument("--show", dest="source", required=True, metavar="FILE", help="a results file (.sqlite), a "
+                   "genotype JSON (genotype.to_json) or a body tree JSON (data/penguin.json vocabulary)")
+    which = p.add_mutually_exclusive_group()
+    which.add_argument("--individual", type=int, metavar="ID", help="results file: the individual with this id")
+    which.add_argument("--best", action="store_true", help="results file: the fittest individual (the default)")
+    add_out_flag(p, render.ShowRequest.out, f"output folder (default {render.ShowRequest.out})")
+    p.add_argument("--duration", type=float, metavar="S", help="simulated seconds (default: the run's; JSON: 30)")
+    p.add_argument("--fps", type=int, default=render.FPS, metavar="N",
+                   help=f"frames per simulated second, a divisor of 20 (default {render.FPS})")
+    p.add_argument("--width", type=int, default=render.WIDTH, metavar="W", help=f"pixels (default {render.WIDTH})")
+    p.add_argument("--height", type=int, default=render.HEIGHT, metavar="H",
+                   help=f"pixels (default {render.HEIGHT})")
+    p.add_argument("--terrain", choices=TERRAINS, help="JSON file: terrain (default flat)")
+    p.add_argument("--controller", choices=CONTROLLERS, help="JSON file: controller (default sine)")
+    p.add_argument("--params", choices=("own", "random", "zero"), help="JSON file: controller parameters "
+                   "(default: a genotype's own; a body tree: random)")
+    p.add_argument("--seed", type=int, default=0, help="--params random: generator seed (default 0)")
     return p
 
 
@@ -150,23 +203,12 @@ def versions() -> dict[str, str]:
             "mujoco": mujoco.__version__}
 
 
-@contextlib.contextmanager
-def executor_for(args):
-    """None (in-process), a process pool, or a Dask cluster's executor: evolve() sees no difference."""
-    if args.scheduler:
-        try:
-            from distributed import Client
-        except ImportError:
-            raise UsageError("--scheduler needs the optional extra: pip install distributed") from None
-        with Client(args.scheduler) as client:
-            yield client.get_executor(pure=False)
-    elif args.workers < 1:
-        raise UsageError(f"--workers must be at least 1, not {args.workers}")
-    elif args.workers == 1:
-        yield None
-    else:
-        with ProcessPoolExecutor(args.workers, mp_context=multiprocessing.get_context("spawn")) as pool:
-            yield pool
+def executor(args):
+    """evolution.executor_for from the command line's --workers and --scheduler (misuse: UsageError)."""
+    try:
+        return executor_for(args.workers, args.scheduler)
+    except ValueError as error:
+        raise UsageError(str(error)) from None
 
 
 # ### Summary
@@ -177,10 +219,10 @@ def summary(rows: list[tuple[Config, str]]) -> str:
     for config, path in rows:
         store = ResultsStore.open(path)
         last = store.last_generation()
-        best = store.db.execute("SELECT MAX(fitness) FROM individuals").fetchone()[0]
-        evaluations, mean = store.db.execute(
-            "SELECT evaluations, mean FROM generations WHERE generation = ?", (last,)).fetchone()
+        best, _ = store.best_and_born(last)
+        generation = store.generation_summary(last)
         store.close()
+        evaluations, mean = generation["evaluations"], generation["mean"]
         lines.append(f"{config.controller:<10} {config.terrain:<8} {config.method:<10} {config.run:>3} {last:>5} "
                      f"{evaluations:>7} {best:>7.3f} {mean:>7.3f}  {path}")
     return "\n".join(lines)
@@ -190,12 +232,10 @@ def summary(rows: list[tuple[Config, str]]) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
-    if any(a.split("=")[0] == "--study" for a in argv):  # the paper's extra studies on stored runs (studies.py)
-        from studies import main as study
-        return study(argv)
-    if any(a.split("=")[0] == "--show" for a in argv):  # replay and render a stored robot (render.py)
-        from render import main as show
-        return show(argv)
+    if any(a.split("=")[0] == "--study" for a in argv):  # the paper's extra studies on stored runs
+        return study_main(argv)
+    if any(a.split("=")[0] == "--show" for a in argv):  # replay and render a stored robot
+        return show_main(argv)
     try:
         args = parser().parse_args(argv)
         configs = grid(args)
@@ -207,7 +247,7 @@ def main(argv: list[str] | None = None) -> int:
             if taken:
                 raise StoreError(already_exists(taken[0]))
         log = None if args.quiet else (lambda line: print(line, flush=True))
-        with executor_for(args) as executor:
+        with executor(args) as pool:
             for config, path in zip(configs, paths):
                 store = open_store(path, config, args.resume, command)
                 if store is None:
@@ -217,7 +257,7 @@ def main(argv: list[str] | None = None) -> int:
                     log(f"run {path}: {config.controller} {config.terrain} {config.method} run {config.run}, "
                         f"{config.evaluations} evaluations")
                 started = time.perf_counter()
-                evolve(config, store, executor, log)
+                evolve(config, store, pool, log)
                 store.close()
                 if log:
                     log(f"done in {time.perf_counter() - started:.0f} s")
@@ -230,6 +270,48 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("reproduce.py: interrupted; every complete generation is stored: rerun with --resume", file=sys.stderr)
         return 130
+
+
+def study_main(argv: list[str]) -> int:
+    try:
+        args = study_parser().parse_args(argv)
+        asked = {}
+        for name, default in studies.PARAMETERS[args.study].items():
+            value = default if getattr(args, name) is None else getattr(args, name)
+            if value < 1:
+                raise UsageError(f"--{name} must be at least 1, not {value}")
+            asked[name] = value
+        for name in {n for parameters in studies.PARAMETERS.values() for n in parameters} - asked.keys():
+            if getattr(args, name) is not None:
+                raise UsageError(f"--{name} does not apply to --study {args.study}")
+        paths = results_files(args.paths)
+        if not paths:
+            raise UsageError(f"no results files in {' '.join(args.paths)}")
+        log = None if args.quiet else (lambda line: print(line, flush=True))
+        for path in paths:  # every file, before any work
+            studies.check_run(path, args.study, asked)
+        with executor(args) as pool:
+            studies.run_study(args.study, paths, asked, pool, log)
+        return 0
+    except ValueError as error:  # a parameter the run's configuration refuses
+        return one_line_error("reproduce.py --study", UsageError(str(error)))
+    except (UsageError, StoreError, OSError) as error:  # OSError: e.g. a run folder that is not writable
+        return one_line_error("reproduce.py --study", error)
+    except KeyboardInterrupt:
+        print("reproduce.py --study: interrupted; every finished robot is stored: rerun the same command",
+              file=sys.stderr)
+        return 130
+
+
+def show_main(argv: list[str]) -> int:
+    try:
+        args = show_parser().parse_args(argv)
+        shown = render.show(render.ShowRequest(**vars(args)), log=lambda line: print(line, file=sys.stderr))
+    except (render.ShowError, UsageError, OSError) as error:  # OSError: e.g. an --out that cannot be created
+        return one_line_error("reproduce.py --show", error)
+    lines, code = render.report(shown, args.fps)
+    print("\n".join(lines))
+    return code
 
 
 if __name__ == "__main__":

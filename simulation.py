@@ -17,13 +17,14 @@ and "hinge<i>_velocity"; free joint "root".
 import math
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
+from types import MappingProxyType
 from typing import Callable
 
 import mujoco
 import numpy as np
 
 from controllers import CONTROL_PERIOD, JOINT_LIMIT, n_control_calls
-from genotype import FACE_FRAMES, child_frame
+from genotype import FACE_FRAMES, FACES, child_frame
 from terrains import Terrain, terrain_mjcf
 
 ### Constants of SPEC §2–3
@@ -71,20 +72,17 @@ class Physics:
         return steps
 
 
-PHYSICS = {"paper": Physics(timestep=0.001, integrator="RK4")}  # SPEC §2; no "fast": see python bench.py physics
+PHYSICS = MappingProxyType({  # read-only: the settings a run may name (--physics), recorded in its file
+    "paper": Physics(timestep=0.001, integrator="RK4"),  # SPEC §2; no "fast": see python bench.py physics
+})
 
 
 ### Frames of the modules (SPEC §1–2)
 # A module's frame has +x pointing away from its parent; its origin is on the parent's face.
 # The child frame at a face is the face's frame (genotype.FACE_FRAMES: translation along the face's
 # outward axis, then that rotation) rolled about its own +x by the child's rotation: the same
-# genotype.child_frame that development places modules on the grid with.
-
-FACES = {  # module type: its faces for children (the core's up and down are unused by the genotype)
-    "core": ("front", "back", "left", "right", "up", "down"),
-    "brick": ("front", "left", "right", "up", "down"),
-    "hinge": ("attachment",),
-}
+# genotype.child_frame that development places modules on the grid with. genotype.py owns the body
+# plan (module types, their faces and face frames); this module adds sizes, masses and MuJoCo.
 
 
 def _face_frame(R: np.ndarray, centre: np.ndarray, face: str, distance: float,

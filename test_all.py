@@ -8,14 +8,13 @@ depend on the number of workers) and smoke tests (tiny configurations end to end
 
 Sections follow the modules: simulation, genotype, gp, the experiment, analysis, rendering, physics.
 """
-import os
-
-os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # before numpy: the GP's small products, one thread
+import reproduce  # noqa: F401  first: it sets one BLAS thread per process before numpy is imported
 
 import csv
 import hashlib
 import json
 import math
+import os
 import pathlib
 import shutil
 import signal
@@ -35,14 +34,14 @@ from scipy.stats import mannwhitneyu
 
 import analysis
 import bench
+import database
 import evolution
 import genotype
 import gp
 import render
-import reproduce
 import studies
 from analysis import a12, holm, magnitude, mann_whitney, stars
-from bench import BODY, CONTROLLER, episode_summary, read_rows
+from bench import episode_summary, read_rows
 from controllers import (CONTROL_PERIOD, JOINT_LIMIT, cpg_states, cpg_targets, cpg_weights, episode_targets,
     hinge_params, n_control_calls, neighbours, sine_targets)
 from database import ResultsStore
@@ -1294,8 +1293,8 @@ def experiment(tmp_path_factory):
     root = tmp_path_factory.mktemp("analysis")
     runs = root / "runs"
     assert reproduce.main([*ANALYSIS_TINY, "--out", str(runs)]) == 0
-    assert studies.main([*LEARNING_DELTA, "--from", str(runs), "--workers", "1"]) == 0
-    assert studies.main([*LONGER_BUDGET, "--from", str(runs), "--workers", "1"]) == 0
+    assert reproduce.main([*LEARNING_DELTA, "--from", str(runs), "--workers", "1"]) == 0
+    assert reproduce.main([*LONGER_BUDGET, "--from", str(runs), "--workers", "1"]) == 0
     out = root / "tables"
     assert analysis.main([str(runs), "--out", str(out)]) == 0
     return runs, out
@@ -1309,7 +1308,7 @@ def read_csv(path):
 
 def run_files(runs):
     return sorted(str(runs / f) for f in os.listdir(runs) if f.endswith(".sqlite")
-                  and not f.endswith(studies.STUDY_SUFFIX))
+                  and not f.endswith(database.STUDY_SUFFIX))
 
 
 def cell(row):
@@ -1374,7 +1373,7 @@ def test_learning_delta_matches_the_stored_samples(experiment):
     path = run_files(runs)[0]
     store = ResultsStore.open(path)
     config = store.config()
-    study = sqlite3.connect(studies.study_path(path))
+    study = sqlite3.connect(database.study_path(path))
     for g in range(3):
         deltas = []
         for i in store.population(g):
@@ -1388,7 +1387,7 @@ def test_learning_delta_matches_the_stored_samples(experiment):
     i, idx, fitness = study.execute("SELECT individual, idx, fitness FROM random_samples ORDER BY 1, 2").fetchone()
     row = store.individual(i)
     genotype, cfg = from_json(row["genotype"]), Config(**config)
-    X = stream(cfg, row["generation"], i, studies.RANDOM_CONTROLLERS).random((RANDOM, 3 * row["hinges"]))
+    X = stream(cfg, row["generation"], i, evolution.RANDOM_CONTROLLERS).random((RANDOM, 3 * row["hinges"]))
     assert body_evaluator(genotype, cfg)(X[idx]).fitness == fitness
     store.close()
     study.close()
@@ -1406,7 +1405,7 @@ def test_longer_budget_matches_the_stored_samples(experiment):
     curves = {}
     for path in run_files(runs):
         method = json.loads(ResultsStore.open(path).meta()["config"])["method"]
-        study = sqlite3.connect(studies.study_path(path))
+        study = sqlite3.connect(database.study_path(path))
         robots = study.execute("SELECT robot FROM longer_robots").fetchall()
         assert len(robots) == ROBOTS
         for (robot,) in robots:
@@ -1437,7 +1436,7 @@ def test_longer_budget_bo_is_evolution_learn_from_scratch(experiment):
     path = run_files(runs)[0]
     store = ResultsStore.open(path)
     config = Config(**store.config())
-    study = sqlite3.connect(studies.study_path(path))
+    study = sqlite3.connect(database.study_path(path))
     robot, i = study.execute("SELECT robot, individual FROM longer_robots ORDER BY robot").fetchone()
     stored = study.execute("SELECT params, fitness FROM longer_samples WHERE robot = ? AND search = 'bo'"
                            " ORDER BY idx", (robot,)).fetchall()
@@ -1484,7 +1483,7 @@ def test_plots_are_non_empty_pngs(experiment, tmp_path):
 # ### Resuming the studies
 
 def study_rows(path):
-    db = sqlite3.connect(studies.study_path(path))
+    db = sqlite3.connect(database.study_path(path))
     tables = ("meta", "random_robots", "random_samples", "longer_robots", "longer_samples")
     rows = {table: db.execute(f"SELECT * FROM {table} ORDER BY 1, 2").fetchall() for table in tables}
     db.close()
@@ -1497,10 +1496,10 @@ def test_studies_resume_after_interruption_with_the_same_results(experiment, tmp
     path = run_files(runs)[0]
     copy = tmp_path / os.path.basename(path)
     shutil.copy(path, copy)
-    shutil.copy(studies.study_path(path), studies.study_path(str(copy)))
+    shutil.copy(database.study_path(path), database.study_path(str(copy)))
     complete = study_rows(path)
     # what an interrupted study leaves: whole robots committed, the rest not (one transaction per robot)
-    db = sqlite3.connect(studies.study_path(str(copy)))
+    db = sqlite3.connect(database.study_path(str(copy)))
     later = [i for (i,) in db.execute("SELECT individual FROM random_robots ORDER BY individual")][3:]
     db.executemany("DELETE FROM random_samples WHERE individual = ?", [(i,) for i in later])
     db.executemany("DELETE FROM random_robots WHERE individual = ?", [(i,) for i in later])
@@ -1509,11 +1508,11 @@ def test_studies_resume_after_interruption_with_the_same_results(experiment, tmp
     db.close()
     assert study_rows(str(copy)) != complete
     # resumed with a different worker count: the results do not depend on it
-    assert studies.main([*LEARNING_DELTA, "--from", str(copy), "--workers", "2"]) == 0
-    assert studies.main([*LONGER_BUDGET, "--from", str(copy), "--workers", "2"]) == 0
+    assert reproduce.main([*LEARNING_DELTA, "--from", str(copy), "--workers", "2"]) == 0
+    assert reproduce.main([*LONGER_BUDGET, "--from", str(copy), "--workers", "2"]) == 0
     assert study_rows(str(copy)) == complete
     # resuming with other parameters would mix two studies in one file
-    assert studies.main(["--study", "learning-delta", "--random", "4", "--from", str(copy), "--quiet"]) == 2
+    assert reproduce.main(["--study", "learning-delta", "--random", "4", "--from", str(copy), "--quiet"]) == 2
 
 
 @pytest.mark.slow
@@ -1522,15 +1521,15 @@ def test_killed_study_resumes_to_the_same_results(experiment, tmp_path):
     copy = copy_runs(runs, tmp_path / "runs")
     command = [sys.executable, "reproduce.py", *LEARNING_DELTA, "--from", str(copy), "--workers", "1"]
     process = subprocess.Popen(command, cwd=HERE)
-    first = studies.study_path(run_files(copy)[0])
+    first = database.study_path(run_files(copy)[0])
     deadline = time.time() + 60
     while time.time() < deadline and stored_robots(first) < 1:
         time.sleep(0.02)
     process.send_signal(signal.SIGKILL)  # the hardest interruption: no clean-up at all
     assert process.wait() == -signal.SIGKILL
     assert stored_robots(first) >= 1
-    assert not os.path.exists(studies.study_path(run_files(copy)[-1]))  # killed early: later runs not started
-    assert studies.main([*LEARNING_DELTA, "--from", str(copy), "--workers", "1"]) == 0
+    assert not os.path.exists(database.study_path(run_files(copy)[-1]))  # killed early: later runs not started
+    assert reproduce.main([*LEARNING_DELTA, "--from", str(copy), "--workers", "1"]) == 0
     for original, resumed in zip(run_files(runs), run_files(copy)):
         a, b = study_rows(original), study_rows(resumed)
         assert a["random_samples"] == b["random_samples"] and a["random_robots"] == b["random_robots"]
@@ -1548,11 +1547,11 @@ def stored_robots(path):
 
 
 def test_study_command_line_errors(tmp_path, capsys):
-    assert studies.main(["--study", "learning-delta", "--from", str(tmp_path)]) == 2
+    assert reproduce.main(["--study", "learning-delta", "--from", str(tmp_path)]) == 2
     assert "no results files" in capsys.readouterr().err
-    assert studies.main(["--study", "longer-budget", "--random", "3", "--from", str(tmp_path)]) == 2
+    assert reproduce.main(["--study", "longer-budget", "--random", "3", "--from", str(tmp_path)]) == 2
     assert "does not apply" in capsys.readouterr().err
-    assert studies.main(["--study", "physics", "--from", str(tmp_path)]) == 2
+    assert reproduce.main(["--study", "physics", "--from", str(tmp_path)]) == 2
     assert reproduce.main(["--study", "nonsense", "--from", str(tmp_path)]) == 2
 
 
@@ -1652,7 +1651,7 @@ def gl_backend():
 
 
 def show_args(*argv):
-    return render.parser().parse_args(["--show", *map(str, argv)])
+    return render.ShowRequest(**vars(reproduce.show_parser().parse_args(["--show", *map(str, argv)])))
 
 
 def stored_fitness_rows(path):
@@ -1727,7 +1726,7 @@ def test_frame_shows_the_robot_in_the_middle(gl_backend):
 
 @pytest.mark.slow
 def test_show_stored_robot_writes_png_and_video(render_run, gl_backend, tmp_path, capsys):
-    assert render.main(["--show", render_run, "--best", "--out", str(tmp_path), *RENDER_SIZE]) == 0
+    assert reproduce.main(["--show", render_run, "--best", "--out", str(tmp_path), *RENDER_SIZE]) == 0
     captured = capsys.readouterr()
     out = captured.out
     assert "differs" not in captured.err and "(identical)" in out and f"MUJOCO_GL={gl_backend}" in out
@@ -1781,7 +1780,7 @@ def test_bad_input_is_one_line_and_exit_2(tmp_path, capsys):
              [DATA / "penguin.json", "--params", "own"], [DATA / "penguin.json", "--terrain", "moon"],
              [DATA / "penguin.json", "--duration", 0.3], [DATA / "penguin.json", "--duration", 0]]
     for case in cases:
-        assert render.main(["--show", *map(str, case), "--out", str(tmp_path / "out")]) == 2, case
+        assert reproduce.main(["--show", *map(str, case), "--out", str(tmp_path / "out")]) == 2, case
         err = capsys.readouterr().err
         assert err.count("\n") == 1 and err.startswith("reproduce.py --show: error: "), (case, err)
     assert not (tmp_path / "out").exists()
@@ -1806,11 +1805,12 @@ def test_without_mujoco_gl_and_display_a_backend_is_picked_or_named(tmp_path):
 # Fast physics mode and fidelity study
 # ==================================================================================================
 
-def test_candidate_divides_the_control_period_and_stays_out_of_the_experiment():
-    assert bench.CANDIDATE.steps_per_call * bench.CANDIDATE.timestep == pytest.approx(0.05)
+def test_fast_physics_stays_out_of_the_experiment():
     assert "fast" not in PHYSICS  # it misses the bar (README): --physics fast is refused
     with pytest.raises(ValueError, match="--physics"):
         Config(physics="fast")
+    with pytest.raises(TypeError):  # no module can add a setting at run time
+        PHYSICS["fast"] = PHYSICS["paper"]
 
 
 def _rows(terrain, paper, fast, wall=(2.0, 0.5)):
@@ -1844,32 +1844,15 @@ def test_episode_summary_figures():
     assert slow["spearman"] == pytest.approx(1.0) and not slow["passes"]  # only 2× faster
 
 
-@pytest.mark.slow
-def test_study_runs_end_to_end_on_a_tiny_sample(tmp_path, capsys):
-    out = str(tmp_path / "physics.csv")
-    lines = []
-    episodes, learning = bench.bench_physics(bodies=2, controllers=2, terrains=("flat", "steps"),
-                                                     learning_bodies=1, budget=3, duration=1.0, workers=1,
-                                                     out=out, log=lines.append)
-    rows = read_rows(out)
-    assert len(rows) == 2 * 2 * 2 * 2  # terrains × bodies × controllers × settings
-    recomputed = episode_summary(rows)  # the figures can be recomputed from the CSV
-    assert set(recomputed) == set(episodes) == {"flat", "steps"}
-    for terrain, figures in recomputed.items():
-        assert figures == pytest.approx(episodes[terrain], nan_ok=True)  # NaN: too few episodes to rank
-    assert learning["bodies"] == 1
-    assert lines[0].startswith("job 1/5") and "learning, 1 bodies" in lines[-1]
-    # a row is the episode of its seeded body and controller through the experiment's evaluation path
-    row = next(r for r in rows if r["physics"] == "paper" and r["terrain"] == "steps" and r["controller_index"] == 1)
-    genotype = random_genotype(bench.study_stream(0, BODY, row["body"]))
-    x = bench.study_stream(0, CONTROLLER, row["body"], 1).random(3 * len(gene_ids(genotype)))
-    evaluate = body_evaluator(genotype, Config(controller="cpg", terrain="steps", duration=1.0))
-    assert row["fitness"] == evaluate(x).fitness
-    fast = next(r for r in rows if r["physics"] == "fast" and all(r[k] == row[k] for k in ("terrain", "body",
-                                                                                           "controller_index")))
-    assert fast["fitness"] != row["fitness"]  # the workers simulated the candidate …
-    assert "fast" not in PHYSICS  # … which never reaches this process's experiment
-    (learned,) = read_rows(bench.learning_path(out))
-    assert learned["budget"] == 3 and learned["controller"] == "sine"
-    assert bench.main_physics(["--from", out]) == 0
-    assert "learning, 1 bodies" in capsys.readouterr().out
+PHYSICS_STUDY = [str(DATA / "physics-study" / f"bodies-{bodies}.csv") for bodies in ("000-099", "100-199")]
+
+
+def test_physics_study_figures_recompute_from_the_committed_rows(capsys):
+    episodes = [row for path in PHYSICS_STUDY for row in read_rows(path)]
+    summary = episode_summary(episodes)
+    quoted = {"flat": 0.898, "hills": 0.881, "steps": 0.899, "rugged": 0.807}  # README, Physics settings
+    assert {t: round(f["spearman"], 3) for t, f in summary.items()} == quoted
+    assert all(f["episodes"] == 985 and not f["passes"] for f in summary.values())
+    assert bench.main(["physics", "--from", *PHYSICS_STUDY]) == 0
+    printed = capsys.readouterr().out
+    assert "learning, 19 bodies" in printed and printed.count("FAIL") == 4
