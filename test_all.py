@@ -10,12 +10,16 @@ Sections follow the modules: simulation, genotype, gp, the experiment, analysis,
 """
 import reproduce  # noqa: F401  first: it sets one BLAS thread per process before numpy is imported
 
+import ast
 import csv
+import doctest
 import hashlib
+import importlib
 import json
 import math
 import os
 import pathlib
+import re
 import shutil
 import signal
 import sqlite3
@@ -53,6 +57,68 @@ from simulation import PHYSICS, compile_robot, fitness, lowest_point, run_episod
 from terrains import TERRAINS, ridge_peaks, rugged_heights, terrain_mjcf
 
 HERE = os.path.dirname(os.path.abspath(__file__))
+
+
+# ==================================================================================================
+# The package's layout: one direction of imports, SQL only in database.py, doctests that run
+# ==================================================================================================
+
+MODULES = sorted(p.stem for p in pathlib.Path(HERE).glob("*.py") if p.stem != "test_all")
+SQL = re.compile(r"\b(SELECT\b.*\bFROM|INSERT\s+(OR\s+\w+\s+)?INTO|CREATE\s+TABLE|UPDATE\s+\w+\s+SET|DELETE\s+FROM|"
+                 r"PRAGMA\s+\w+)\b")  # SQL as this package writes it: upper-case keywords
+
+
+def local_imports(module: str) -> set[str]:
+    """The package's modules that `module` imports anywhere in its source (function bodies included)."""
+    tree = ast.parse(pathlib.Path(HERE, f"{module}.py").read_text())
+    names = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            names |= {alias.name.split(".")[0] for alias in node.names}
+        elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+            names.add(node.module.split(".")[0])
+    return names & set(MODULES)
+
+
+def test_no_import_circles():
+    graph = {m: local_imports(m) for m in MODULES}
+    done, path = set(), []
+
+    def visit(m):
+        assert m not in path, f"import circle: {' -> '.join(path[path.index(m):] + [m])}"
+        if m in done:
+            return
+        path.append(m)
+        for n in sorted(graph[m]):
+            visit(n)
+        path.pop()
+        done.add(m)
+    for m in MODULES:
+        visit(m)
+    assert "reproduce" not in graph["studies"] | graph["render"]  # the studies and rendering are libraries
+    assert "simulation" not in graph["genotype"]  # the body plan lives in genotype.py; simulation builds on it
+
+
+def test_no_sql_outside_database():
+    assert SQL.search('db.execute("SELECT id FROM individuals")') and SQL.search("INSERT OR REPLACE INTO meta")
+    for module in MODULES:
+        source = pathlib.Path(HERE, f"{module}.py").read_text()
+        strings = [node.value for node in ast.walk(ast.parse(source))
+                   if isinstance(node, ast.Constant) and isinstance(node.value, str)]
+        with_sql = [text for text in strings if SQL.search(text)]
+        imports_sqlite = re.search(r"^\s*(import|from)\s+sqlite3\b", source, re.MULTILINE)
+        if module == "database":
+            assert with_sql and imports_sqlite
+        else:
+            assert not imports_sqlite and not with_sql, f"SQL in {module}.py: {with_sql[:1]}"
+
+
+@pytest.mark.parametrize("module", MODULES)
+def test_doctests_pass(module):
+    result = doctest.testmod(importlib.import_module(module), optionflags=doctest.NORMALIZE_WHITESPACE)
+    assert result.failed == 0
+    if module in ("controllers", "terrains"):  # the modules whose docstrings carry examples
+        assert result.attempted > 0
 
 
 # ==================================================================================================
@@ -1163,23 +1229,111 @@ def test_workers_do_not_change_results(tmp_path):
     assert dump(one[0]) == dump(two[0])
 
 
+def stored_individuals(path):
+    """How many robots a run file being written holds (0 while it cannot be read yet)."""
+    try:
+        store = ResultsStore.open(path)
+    except database.StoreError:
+        return 0
+    try:
+        return len(store.individual_ids())
+    except sqlite3.Error:  # the schema is not committed yet
+        return 0
+    finally:
+        store.close()
+
+
 @pytest.mark.slow
 def test_killed_run_resumes_identically(tmp_path):
+    """SIGKILL after a seeded number of stored robots (so mid-run, not before or after it), then --resume:
+    the file ends up exactly as an uninterrupted run's."""
     flags = [*TINY, "--method", "reevaluate", "--generations", "4", "--workers", "1"]
     reference = run_tiny(tmp_path / "reference", "--method", "reevaluate", "--generations", "4")[0]
+    total = 4 + 4 * 2  # population + generations × offspring
+    kill_after = int(np.random.default_rng(11).integers(2, total - 2))  # robots stored when the kill lands
     out = tmp_path / "killed"
     command = [sys.executable, os.path.join(HERE, "reproduce.py"), *flags, "--out", str(out)]
     process = subprocess.Popen(command, cwd=HERE)
     path = os.path.join(out, os.path.basename(reference))
-    rng = np.random.default_rng()
-    deadline = time.time() + 60
-    while not os.path.exists(path) and time.time() < deadline:
-        time.sleep(0.05)
-    time.sleep(rng.uniform(0.5, 3.0))
+    deadline = time.time() + 120
+    while stored_individuals(path) < kill_after and process.poll() is None and time.time() < deadline:
+        time.sleep(0.005)
     process.send_signal(signal.SIGKILL)
     process.wait()
+    store = ResultsStore.open(path)
+    stored, last = len(store.individual_ids()), store.last_generation()
+    store.close()
+    assert kill_after <= stored < total and (last is None or last < 4), "the kill did not land mid-run"
     assert subprocess.run([*command, "--resume"], cwd=HERE).returncode == 0
     assert dump(path) == dump(reference)
+
+
+# The digest of a tiny whole run of every controller and method. Any change of the EA, the random
+# streams, the genotype's operators, the learner or the physics changes it: that is its purpose. When a
+# change of results is intended, recompute it (run this test: it prints the new digest on failure),
+# paste it here, and say in the commit message what changed and why.
+PINNED_DIGEST = "55ecdef1af70a3ef59f2d3ffacf2a17aaabdf4ec889f2aa479e5e55f3c5cc6f8"
+
+
+def run_digest(out) -> str:
+    """sha256 of the deterministic contents of every run file in `out` (package versions left out)."""
+    digest = hashlib.sha256()
+    for name in sorted(f for f in os.listdir(out) if f.endswith(".sqlite")):
+        contents = dump(os.path.join(out, name))
+        contents["meta"] = [row for row in contents["meta"] if row[0] != "versions"]
+        digest.update(name.encode())
+        digest.update(json.dumps(contents, sort_keys=True).encode())
+    return digest.hexdigest()
+
+
+@pytest.mark.slow
+def test_pinned_digest_of_a_tiny_whole_run(tmp_path):
+    for controller in ("sine", "cpg"):
+        run_tiny(tmp_path, "--controller", controller, "--method", "all")
+    assert run_digest(tmp_path) == PINNED_DIGEST
+
+
+# ### Selection and replacement on hand-made populations (SPEC §9)
+
+def individual(id, generation, fitness):
+    return evolution.Individual(id, generation, None, random_genotype(np.random.default_rng(id)), fitness, ())
+
+
+class Draws:
+    """A stand-in generator whose integers() returns fixed indices, recording what was asked."""
+
+    def __init__(self, indices):
+        self.indices, self.asked = np.array(indices), []
+
+    def integers(self, high, size):
+        self.asked.append((high, size))
+        return self.indices[:size]
+
+
+def test_tournament_draws_size_contestants_with_replacement_and_the_first_drawn_wins_ties():
+    population = [individual(i, 0, f) for i, f in enumerate([0.1, 0.9, 0.5, 0.9, 0.3])]
+    draws = Draws([2, 2, 0, 4, 2])  # with replacement: 2 drawn three times; 1 and 3 not drawn
+    assert evolution.tournament(population, draws, 5).id == 2
+    assert draws.asked == [(5, 5)]
+    assert evolution.tournament(population, Draws([0, 3, 1, 4]), 4).id == 3  # 3 and 1 tie at 0.9: 3 came first
+    assert evolution.tournament(population, Draws([0, 1, 3]), 3).id == 1
+    assert evolution.tournament(population, Draws([4, 0]), 2).id == 4  # only the drawn ones compete
+    rng, twin = np.random.default_rng(5), np.random.default_rng(5)
+    for _ in range(50):  # with a real generator: the fittest of `size` uniform draws, first among equals
+        drawn = [population[i] for i in twin.integers(len(population), size=3)]
+        best = max(d.fitness for d in drawn)
+        assert evolution.tournament(population, rng, 3) is next(d for d in drawn if d.fitness == best)
+
+
+def test_survivors_remove_the_oldest_and_the_less_fit_first_within_an_age():
+    old = [individual(0, 0, 0.9), individual(1, 0, 0.2), individual(2, 0, 0.5)]
+    middle = [individual(3, 1, 0.1), individual(4, 1, 0.1), individual(5, 1, 0.8)]
+    young = [individual(6, 2, 0.0), individual(7, 2, 0.0)]
+    everyone = young + middle + old  # order of the input does not matter
+    assert [i.id for i in evolution.survivors(everyone, 2)] == [0, 3, 4, 5, 6, 7]  # the two less fit of gen 0
+    assert [i.id for i in evolution.survivors(everyone, 4)] == [4, 5, 6, 7]  # all of gen 0, then 3 (tie: lower id)
+    assert [i.id for i in evolution.survivors(everyone, 6)] == [6, 7]  # the young survive even at fitness 0
+    assert [i.id for i in evolution.survivors(everyone, 0)] == list(range(8))
 
 
 @pytest.mark.slow
@@ -1322,8 +1476,18 @@ def test_every_table_has_its_documented_columns(experiment):
         header, rows = read_csv(out / f"{name}.csv")
         assert tuple(header) == columns
         assert rows, f"{name}.csv is empty"
+        block = documented_block(name)
         for column in columns:
-            assert column in analysis.__doc__, f"{name}.csv column {column} is not documented"
+            assert re.search(rf"(?<![\w.-]){re.escape(column)}(?![\w-])", block), \
+                f"{name}.csv column {column} is not documented in its entry of analysis.py's docstring"
+
+
+def documented_block(table: str) -> str:
+    """The entry of `table`.csv in analysis.py's docstring: from `TABLE.csv:` to the next entry."""
+    doc = analysis.__doc__
+    start = doc.index(f"\n{table}.csv:")
+    following = re.search(r"\n(\S+\.csv:|Figures)", doc[start + 1:])
+    return doc[start: start + 1 + following.start()] if following else doc[start:]
 
 
 @pytest.mark.slow
