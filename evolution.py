@@ -208,7 +208,7 @@ def initial_task(config: Config, index: int) -> LearningTask:
 
 def make_offspring(parent: Individual, config: Config, generation: int, index: int, id: int) -> LearningTask:
     """Mutate the parent (controller, then body) and hand over its samples as the method says."""
-    genotype = mutate(parent.genotype, stream(config, generation, index, BIRTH))
+    genotype = mutate(parent.genotype, stream(config, generation, index, BIRTH), config.controller)
     task = LearningTask(config, id, generation, index, parent.id, genotype,
                         first=(params_vector(genotype),),  # no inheritance: evaluation 1 = genotype's controller
                         parent_distance=tree_edit_distance(parent.genotype, genotype))

@@ -1,6 +1,6 @@
 """Body genotype: a direct tree encoding with enforced left/right symmetry (SPEC §5), its
 mutations, its development into the body tree that simulation.py builds (SPEC §1-2), and the
-tree edit distance between genotypes (SPEC §11).
+tree edit distance and the authors' top-down distance between genotypes (SPEC §11).
 
 Start reading at `develop`: it walks the genotype breadth-first, gives every module a frame
 (a rotation matrix on the integer grid, core frame = robot frame) and a grid cell, builds the
@@ -10,7 +10,7 @@ of data/penguin.json. `mutate` and `random_genotype` are the evolutionary operat
 
     rng = np.random.default_rng(1)
     parent = random_genotype(rng)
-    child = mutate(parent, rng)
+    child = mutate(parent, rng, "sine")  # the body mutations depend on the controller
     body = develop(child)            # body.tree -> simulation.compile_robot, body.hinges -> controllers
     tree_edit_distance(parent, child)
 
@@ -33,8 +33,9 @@ MAX_MODULES = 20  # modules placed, core included (paper); also the genotype siz
 INITIAL_SIZE = (15, 20)  # random initial body: target size drawn uniformly from 15..20 modules
 P_BRICK = 0.7  # random-walk add: brick with p = 0.7, else hinge
 HINGE_ROTATIONS = (0.0, math.pi / 2)  # rad; 0: the child pitches up and down, π/2: it swings sideways
-BODY_MUTATIONS = ("add", "remove", "phase")
-BODY_MUTATION_P = (0.45, 0.45, 0.10)
+SINE_BODY_MUTATION_P = {"add": 0.45, "remove": 0.45, "phase": 0.10}
+CPG_BODY_MUTATION_P = {"add": 0.5, "remove": 0.5}  # the phase flag has no effect on a CPG: no clones
+BODY_MUTATION_P = {"sine": SINE_BODY_MUTATION_P, "cpg": CPG_BODY_MUTATION_P}  # by controller
 MAX_EDITS = 3  # add / remove: k ∈ {1, 2, 3} (paper: "up to 3")
 PARAM_SIGMA = 0.1  # controller mutation: Gaussian noise on every parameter, clipped to [0, 1]
 N_PARAMS = 3  # controller parameters per genotype hinge
@@ -92,6 +93,11 @@ def _subtree(node: Node, path: tuple[str, ...]) -> Node:
     return node
 
 
+def _ordered(children: dict) -> tuple[tuple[str, Node], ...]:
+    """(slot, node) pairs in SLOT_ORDER."""
+    return tuple(sorted(children.items(), key=lambda item: SLOT_ORDER.index(item[0])))
+
+
 def _replace(node: Node, path: tuple[str, ...], subtree: Node | None) -> Node:
     """Copy of `node` with the subtree at `path` replaced (None: removed)."""
     if not path:
@@ -103,8 +109,7 @@ def _replace(node: Node, path: tuple[str, ...], subtree: Node | None) -> Node:
         children.pop(slot, None)
     else:
         children[slot] = new_child
-    ordered = tuple(sorted(children.items(), key=lambda item: SLOT_ORDER.index(item[0])))
-    return replace(node, children=ordered)
+    return replace(node, children=_ordered(children))
 
 
 def genotype_size(genotype: Genotype) -> int:
@@ -153,19 +158,35 @@ def random_walk_add(genotype: Genotype, rng: np.random.Generator) -> Genotype:
 
 
 def remove_node(genotype: Genotype, path: tuple[str, ...]) -> Genotype:
-    """Detach the node at `path`. Its first child (SLOT_ORDER) that keeps its slot type takes
-    its place; the other children are dropped with their subtrees. A child in the pair slot of
-    a central node would become central in a single slot, which its type forbids."""
-    node = _subtree(genotype.body, path)
-    central = PAIR not in path
-    heir = next((child for slot, child in node.children if not (central and slot == PAIR)), None)
-    return replace(genotype, body=_replace(genotype.body, path, heir))
+    """Detach the node R at `path` from its slot s on its parent P and re-attach R's children to P
+    as the authors' remove does (SPEC §5), in slot order: (i) if R is a hinge, its child goes to s;
+    (ii) if P is a hinge, the child in R's front goes to s; (iii) otherwise a child goes to P's slot
+    of its own name. A child is re-attached only if that slot exists on P, is free and keeps the
+    child on its side of the mirror plane; a child that finds no slot is dropped with its subtree."""
+    parent_path, s = path[:-1], path[-1]
+    parent = _subtree(genotype.body, parent_path)
+    removed = parent.child(s)
+    parent_central = PAIR not in parent_path
+    removed_central = parent_central and s != PAIR
+    children = {slot: child for slot, child in parent.children if slot != s}
+    for slot, child in removed.children:
+        if removed.type == "hinge" or (parent.type == "hinge" and slot == "front"):  # (i), (ii)
+            target = s
+        else:  # (iii)
+            target = slot
+        stays_on_its_side = (parent_central and target != PAIR) == (removed_central and slot != PAIR)
+        if target in slots(parent.type, parent_central) and target not in children and stays_on_its_side:
+            children[target] = child
+    new_parent = replace(parent, children=_ordered(children))
+    return replace(genotype, body=_replace(genotype.body, parent_path, new_parent))
 
 
-def _mutate_body(genotype: Genotype, rng: np.random.Generator) -> Genotype | None:
-    """One body mutation: add (k random-walk adds), remove (k nodes) or phase switch; None when a
-    remove is drawn for a body that is only the core (nothing to remove: draw again)."""
-    kind = BODY_MUTATIONS[rng.choice(len(BODY_MUTATIONS), p=BODY_MUTATION_P)]
+def _mutate_body(genotype: Genotype, rng: np.random.Generator, controller: str) -> Genotype | None:
+    """One body mutation, drawn with the controller's BODY_MUTATION_P: add (k random-walk adds),
+    remove (k nodes, each uniform among the non-core nodes) or phase switch; None when a remove is
+    drawn for a body that is only the core (nothing to remove: draw again)."""
+    kinds, p = zip(*BODY_MUTATION_P[controller].items())
+    kind = kinds[rng.choice(len(kinds), p=p)]
     if kind == "phase":
         return replace(genotype, alternating=not genotype.alternating)
     if kind == "remove" and not genotype.body.children:
@@ -175,7 +196,7 @@ def _mutate_body(genotype: Genotype, rng: np.random.Generator) -> Genotype | Non
         if kind == "add":
             genotype = random_walk_add(genotype, rng)
             continue
-        paths = [path for path, _, _ in _walk(genotype.body) if path]  # every node but the core
+        paths = [path for path, _, _ in _walk(genotype.body) if path]  # every node but the core, pre-order
         if not paths:
             break
         genotype = remove_node(genotype, paths[rng.integers(len(paths))])
@@ -192,13 +213,14 @@ def _mutate_params(node: Node, rng: np.random.Generator) -> Node:
     return replace(node, params=params, children=children)
 
 
-def mutate(parent: Genotype, rng: np.random.Generator) -> Genotype:
-    """Offspring = controller mutation, then exactly one body mutation; a body mutation whose
-    result describes more than MAX_MODULES modules (or a remove from a bare core) is discarded and
-    drawn afresh."""
+def mutate(parent: Genotype, rng: np.random.Generator, controller: str) -> Genotype:
+    """Offspring = controller mutation, then exactly one body mutation drawn for `controller`
+    ("sine" or "cpg", see BODY_MUTATION_P); a body mutation whose result describes more than
+    MAX_MODULES modules (or a remove from a bare core) is discarded and drawn afresh. So a CPG
+    offspring's body tree always differs from its parent's: an add adds nodes, a remove deletes."""
     mutated = replace(parent, body=_mutate_params(parent.body, rng))
     while True:
-        offspring = _mutate_body(mutated, rng)
+        offspring = _mutate_body(mutated, rng, controller)
         if offspring is not None and genotype_size(offspring) <= MAX_MODULES:
             return offspring
 
@@ -455,3 +477,79 @@ def tree_edit_distance(a: Genotype, b: Genotype) -> int:
                         subtrees = fd[l_a[x] - 1 - di, l_b[y] - 1 - dj] + treedist[x, y]
                         fd[x - di, y - dj] = min(delete, insert, subtrees)
     return int(treedist[n, m])
+
+
+### Top-down distance (SPEC §11): the authors' measure for the parent-distance figure.
+# Selkow's (1977) top-down edit distance: an edit mapping that maps a node only if it maps its
+# parent, so a deleted node takes its subtree with it. Same trees as tree_edit_distance (label =
+# module type, children in SLOT_ORDER, a mirrored pair is one node); it is never below it.
+
+
+def _n_nodes(node: Node) -> int:
+    return 1 + sum(_n_nodes(child) for _, child in node.children)
+
+
+def _top_down(x: Node, y: Node) -> int:
+    """Relabel cost of the roots plus the cheapest alignment of their ordered child lists."""
+    xs, ys = [c for _, c in x.children], [c for _, c in y.children]
+    size_x, size_y = [_n_nodes(c) for c in xs], [_n_nodes(c) for c in ys]
+    # D[i][j]: cost of aligning the first i children of x with the first j children of y
+    D = [[0] * (len(ys) + 1) for _ in range(len(xs) + 1)]
+    for i in range(1, len(xs) + 1):
+        D[i][0] = D[i - 1][0] + size_x[i - 1]
+    for j in range(1, len(ys) + 1):
+        D[0][j] = D[0][j - 1] + size_y[j - 1]
+    for i in range(1, len(xs) + 1):
+        for j in range(1, len(ys) + 1):
+            D[i][j] = min(D[i - 1][j] + size_x[i - 1],  # delete x's child subtree
+                          D[i][j - 1] + size_y[j - 1],  # insert y's child subtree
+                          D[i - 1][j - 1] + _top_down(xs[i - 1], ys[j - 1]))  # match the two children
+    return int(x.type != y.type) + D[len(xs)][len(ys)]
+
+
+def top_down_distance(a: Genotype, b: Genotype) -> int:
+    """Roots compared (relabel cost 1), ordered child lists aligned by a sequence dynamic programme:
+    delete a child subtree (cost = its node count), insert one (its node count) or match two
+    children (their distance, recursively)."""
+    return _top_down(a.body, b.body)
+
+
+### Mutation sizes: how many modules one body mutation changes
+
+
+MUTATION_SIZE_BINS = 7  # offspring with 0, 1, …, 5 and 6 or more modules changed
+
+
+def mutation_kind(parent: Genotype, child: Genotype) -> str:
+    """The body mutation that made `child`: an add always grows the genotype, a remove always
+    shrinks it, a phase switch keeps its size."""
+    change = genotype_size(child) - genotype_size(parent)
+    return "add" if change > 0 else "remove" if change < 0 else "phase"
+
+
+def modules_changed(parent: Genotype, child: Genotype) -> int:
+    """Modules the body mutation put into or took out of the genotype: |genotype_size(child) −
+    genotype_size(parent)|, mirrored copies counted twice (an add only adds, a remove only deletes)."""
+    return abs(genotype_size(child) - genotype_size(parent))
+
+
+def mutation_size_table(pairs) -> dict[str, tuple[int, ...]]:
+    """Per body-mutation kind, the number of (parent, child) pairs with 0, 1, …, 5 and 6 or more
+    modules changed (MUTATION_SIZE_BINS columns)."""
+    table = {}
+    for parent, child in pairs:
+        row = table.setdefault(mutation_kind(parent, child), [0] * MUTATION_SIZE_BINS)
+        row[min(modules_changed(parent, child), MUTATION_SIZE_BINS - 1)] += 1
+    return {kind: tuple(row) for kind, row in sorted(table.items())}
+
+
+def drifting_pool(rng: np.random.Generator, controller: str, pool_size: int,
+                  generations: int) -> list[tuple[Genotype, Genotype]]:
+    """(parent, child) pairs of a pool of random genotypes evolving without selection: every
+    generation each member is replaced by its offspring. Input for mutation_size_table."""
+    pool, pairs = [random_genotype(rng) for _ in range(pool_size)], []
+    for _ in range(generations):
+        children = [mutate(parent, rng, controller) for parent in pool]
+        pairs += zip(pool, children)
+        pool = children
+    return pairs

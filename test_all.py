@@ -47,9 +47,10 @@ from controllers import (CONTROL_PERIOD, JOINT_LIMIT, cpg_states, cpg_targets, c
     hinge_params, n_control_calls, neighbours, sine_targets)
 from database import ResultsStore
 from evolution import Config, INHERITED, body_evaluator, config_json, learn, load_individual, stream
-from genotype import (Genotype, MAX_MODULES, MIRROR, Node, child_frame, develop, from_json, gene_ids,
-    genotype_size, module_poses, mutate, params_of, params_vector, random_genotype, random_walk_add,
-    remove_node, to_json, tree_edit_distance)
+from genotype import (Genotype, MAX_EDITS, MAX_MODULES, MIRROR, MUTATION_SIZE_BINS, Node, child_frame, develop,
+    drifting_pool, from_json, gene_ids, genotype_size, module_poses, modules_changed, mutate, mutation_kind,
+    mutation_size_table, params_of, params_vector, random_genotype, random_walk_add, remove_node, to_json,
+    top_down_distance, tree_edit_distance)
 from simulation import PHYSICS, compile_robot, fitness, lowest_point, run_episode
 from terrains import TERRAINS, ridge_peaks, rugged_heights, terrain_mjcf
 
@@ -589,14 +590,14 @@ def test_random_bodies():
 
 @pytest.mark.slow
 def test_mutation_chains():
-    """1 000 successive mutations from each of 5 random bodies; every body is valid; gene
-    identities are never reused along the lineage."""
+    """1 000 successive mutations from each of 5 random bodies (sine and CPG mutations); every body
+    is valid; gene identities are never reused along the lineage."""
     for seed in range(5):
         rng = np.random.default_rng(seed)
         parent = random_genotype(rng)
         seen = set(gene_ids(parent))
         for _ in range(1000):
-            child = mutate(parent, rng)
+            child = mutate(parent, rng, ("sine", "cpg")[seed % 2])
             assert genotype_size(child) <= MAX_MODULES
             check_body(child)
             new = set(gene_ids(child)) - set(gene_ids(parent))
@@ -605,12 +606,12 @@ def test_mutation_chains():
             parent = child
 
 
-def _lineage(seed, n):
+def _lineage(seed, n, controller="sine"):
     rng = np.random.default_rng(seed)
     g = random_genotype(rng)
     out = [g]
     for _ in range(n - 1):
-        g = mutate(g, rng)
+        g = mutate(g, rng, controller)
         out.append(g)
     return out
 
@@ -620,7 +621,7 @@ def test_body_mutations_keep_parameters_by_identity():
     kinds = Counter()
     for parent in _lineage(5, 40):
         for _ in range(25):
-            child = genotype._mutate_body(parent, rng)
+            child = genotype._mutate_body(parent, rng, "sine")
             if child is None:  # a remove drawn for a bare core: mutate() draws again
                 assert genotype_size(parent) == 1
                 kinds["remove"] += 1
@@ -644,11 +645,16 @@ def test_body_mutations_keep_parameters_by_identity():
     assert abs(kinds["phase"] / n - 0.10) < 0.03 and abs(kinds["add"] / n - 0.45) < 0.05
 
 
-def test_a_bare_core_always_gets_a_body_mutation():
+@pytest.mark.parametrize("controller", ["sine", "cpg"])
+def test_a_bare_core_always_gets_a_body_mutation(controller):
+    """A remove drawn for a bare core is drawn again: a CPG offspring of a bare core is an add."""
     bare = core()
     for seed in range(200):
-        child = mutate(bare, np.random.default_rng(seed))
-        assert genotype_size(child) > 1 or child.alternating != bare.alternating
+        child = mutate(bare, np.random.default_rng(seed), controller)
+        if controller == "cpg":
+            assert genotype_size(child) > 1 and child.alternating == bare.alternating
+        else:
+            assert genotype_size(child) > 1 or child.alternating != bare.alternating
 
 
 def test_remove_splices_a_hinge_and_drops_exactly_its_parameters():
@@ -658,15 +664,34 @@ def test_remove_splices_a_hinge_and_drops_exactly_its_parameters():
     assert params_of(child) == {k: v for k, v in params_of(g).items() if k != 0}
 
 
-def test_remove_drops_children_that_would_change_slot_type():
-    # the pair below a central brick cannot move into the core's single front slot
+def test_remove_reattaches_children_by_slot_name_on_their_side():
+    """SPEC §5's remove of R from slot s of P, one rule per case."""
+    def removed(g, path):
+        return shape(remove_node(g, path).body)
+
+    # (i) R a hinge: its child takes s (also for a hinge below a hinge)
+    g = core(front=hinge(0, attachment=hinge(1, attachment=brick())))
+    assert removed(g, ("front", "attachment")) == shape(core(front=hinge(0, attachment=brick())).body)
+    # (ii) P a hinge: R's front child takes s; R's other children have no slot on a hinge
+    g = core(front=hinge(0, attachment=brick(front=hinge(1), up=hinge(2))))
+    assert removed(g, ("front", "attachment")) == shape(core(front=hinge(0, attachment=hinge(1))).body)
+    # (iii) off the plane: children keep their names on P where P's slot is free (up is taken)
+    g = core(sides=brick(front=brick(front=hinge(0), left=hinge(1), up=brick()), up=hinge(2)))
+    assert removed(g, ("sides", "front")) == shape(core(sides=brick(front=hinge(0), left=hinge(1), up=hinge(2))).body)
+    # (iii) below the core: a pair stays a pair; the core has no up slot
     g = core(front=brick(sides=hinge(0), up=hinge(1)))
-    assert shape(remove_node(g, ("front",)).body) == shape(core(front=hinge(1)).body)
-    g = core(front=brick(sides=hinge(0)))
-    assert remove_node(g, ("front",)).body == Node("core") and gene_ids(remove_node(g, ("front",))) == ()
-    # off the plane any child fits: the first one in slot order takes the place
-    g = core(sides=brick(left=hinge(0), up=brick()))
-    assert shape(remove_node(g, ("sides",)).body) == shape(core(sides=hinge(0)).body)
+    assert removed(g, ("front",)) == shape(core(sides=hinge(0)).body)
+    g = core(front=brick(sides=hinge(0)), sides=brick())  # the core's pair slot is taken
+    assert removed(g, ("front",)) == shape(core(sides=brick()).body)
+    # (iii) the child in R's front goes to P's front, also when R sat in P's back
+    g = core(back=brick(front=hinge(0)))
+    assert removed(g, ("back",)) == shape(core(front=hinge(0)).body)
+    # side of the mirror plane: below a pair nothing may move onto the plane, so the whole
+    # subtree of a pair brick goes (P's front, up exist and are free, left does not exist)
+    g = core(front=brick(sides=brick(front=hinge(0), up=hinge(1), left=hinge(2))))
+    assert removed(g, ("front", "sides")) == shape(core(front=brick()).body)
+    g = core(sides=brick(front=brick(), left=hinge(0)))
+    assert remove_node(g, ("sides",)).body == Node("core") and gene_ids(remove_node(g, ("sides",))) == ()
 
 
 def test_random_walk_add_puts_one_fresh_leaf():
@@ -685,7 +710,7 @@ def test_controller_mutation_noise_and_clipping():
     before = params_vector(g)
     deltas = []
     for _ in range(300):
-        child = mutate(g, rng)
+        child = mutate(g, rng, "sine")
         after = np.array([params_of(child)[k] for k in gene_ids(g) if k in params_of(child)])
         kept = np.array([params_of(g)[k] for k in gene_ids(g) if k in params_of(child)])
         assert np.all((0 <= after) & (after <= 1))
@@ -698,10 +723,10 @@ def test_controller_mutation_noise_and_clipping():
 def test_same_seed_same_offspring():
     parent = random_genotype(np.random.default_rng(8))
     assert random_genotype(np.random.default_rng(8)) == parent
-    a = mutate(parent, np.random.default_rng(9))
-    b = mutate(parent, np.random.default_rng(9))
+    a = mutate(parent, np.random.default_rng(9), "sine")
+    b = mutate(parent, np.random.default_rng(9), "sine")
     assert a == b and to_json(a) == to_json(b)
-    assert mutate(parent, np.random.default_rng(10)) != a
+    assert mutate(parent, np.random.default_rng(10), "sine") != a
 
 
 ### JSON
@@ -718,7 +743,7 @@ def test_seeded_regression():
     """A fixed seed gives a fixed genotype, body and offspring (pinned once, sha256 of the JSON)."""
     rng = np.random.default_rng(2025)
     g = random_genotype(rng)
-    child = mutate(g, rng)
+    child = mutate(g, rng, "sine")
     assert (genotype_size(g), gene_ids(g), g.alternating) == (17, (0, 1, 2, 3, 4), True)
     assert _sha256(to_json(g)) == "1d6efe9f03a24db760b95e86f66ea49607ae5e4354fd6dcfe3c7db4507283a99"
     assert _sha256(json.dumps(develop(g).tree)) == "abcb48b797da2480d5c0d81a979bc498681ae8541dc798b13437ef26493ec3a3"
