@@ -14,6 +14,7 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # before numpy: the GP's sma
 
 import csv
 import hashlib
+import itertools
 import json
 import math
 import pathlib
@@ -748,6 +749,14 @@ def test_seeded_regression():
     assert _sha256(to_json(g)) == "1d6efe9f03a24db760b95e86f66ea49607ae5e4354fd6dcfe3c7db4507283a99"
     assert _sha256(json.dumps(develop(g).tree)) == "abcb48b797da2480d5c0d81a979bc498681ae8541dc798b13437ef26493ec3a3"
     assert _sha256(to_json(child)) == "999c11eb83bf07625d414cd6a885d18ef724ecef727dc3e1d0baa15ebeb598f1"
+    # pinned with the authors' remove and the per-controller mutation choice (issue 15): a
+    # 20-offspring lineage per controller, each with removes in it
+    for controller, expected in (
+            ("sine", "33c45be3c17e7a1cb87c539b63ce651f98001c2c9599929655deabeed36318a6"),
+            ("cpg", "8a8c186824273d52a537c3e6b9dc282b12e750af4cbc0dcc92b772b488b3e949")):
+        lineage = _lineage(2025, 20, controller)
+        assert "remove" in {mutation_kind(a, b) for a, b in zip(lineage, lineage[1:])}
+        assert _sha256("".join(map(to_json, lineage))) == expected
 
 
 def _sha256(text):
@@ -1898,3 +1907,175 @@ def test_study_runs_end_to_end_on_a_tiny_sample(tmp_path, capsys):
     assert learned["budget"] == 3 and learned["controller"] == "sine"
     assert bench.main_physics(["--from", out]) == 0
     assert "learning, 1 bodies" in capsys.readouterr().out
+
+
+# ==================================================================================================
+# Issue 15: the authors' remove, body mutations per controller, mutation sizes, top-down distance
+# ==================================================================================================
+
+
+def _side_of(path):
+    return "sides" not in path  # True: on the mirror plane
+
+
+def _modules(node, central):
+    """Modules a genotype subtree describes (below a pair, every node counts twice)."""
+    return sum(1 if c else 2 for _, _, c in genotype._walk(node, central))
+
+
+def _without(body, path):
+    return genotype._replace(body, path, None) if path else None
+
+
+def test_remove_follows_the_rules_on_random_bodies():
+    """Every non-core node of 60 random bodies removed in turn: each child of R ends up where SPEC
+    §5 sends it, or, when that slot is missing, taken or on the other side of the mirror plane,
+    is dropped with its subtree; P's other children and everything else are untouched. (The old
+    rule, first child into R's slot whatever its name, breaks this at once.)"""
+    rng = np.random.default_rng(21)
+    checked = Counter()
+    for _ in range(60):
+        g = random_genotype(rng)
+        for path, removed, central in genotype._walk(g.body):
+            if not path:
+                continue
+            parent_path, s = path[:-1], path[-1]
+            parent = genotype._subtree(g.body, parent_path)
+            child = remove_node(g, path)
+            new_parent = genotype._subtree(child.body, parent_path)
+            assert _without(child.body, parent_path) == _without(g.body, parent_path)  # outside P: untouched
+            siblings = {slot: node for slot, node in parent.children if slot != s}
+            assert all(new_parent.child(slot) is node for slot, node in siblings.items())
+            where = {id(node): slot for slot, node in new_parent.children}
+            kept_modules = 0
+            for slot, grandchild in removed.children:
+                rule = "i" if removed.type == "hinge" else "ii" if parent.type == "hinge" and slot == "front" else "iii"
+                target = s if rule in ("i", "ii") else slot
+                possible = (target in genotype.slots(parent.type, _side_of(parent_path)) and target not in siblings
+                            and _side_of(parent_path + (target,)) == _side_of(path + (slot,)))
+                assert where.get(id(grandchild)) == (target if possible else None)
+                checked[rule, possible] += 1
+                if possible:
+                    kept_modules += _modules(grandchild, _side_of(path + (slot,)))
+            assert len(new_parent.children) == len(siblings) + sum(id(n) in where for _, n in removed.children)
+            own = _modules(removed, central)
+            if removed.type == "hinge" or not removed.children:  # nothing is dropped
+                assert genotype_size(g) - genotype_size(child) == (1 if central else 2)
+            assert genotype_size(g) - genotype_size(child) == own - kept_modules  # nobody changes side
+    assert min(checked[rule, True] for rule in ("i", "ii", "iii")) > 10 and checked["iii", False] > 100, checked
+
+
+@pytest.mark.parametrize("controller", ["sine", "cpg"])
+def test_mutation_sizes_on_a_drifting_pool(controller):
+    """1 500 offspring of a pool of 50 random genotypes mutated for 30 generations: per kind, the
+    number of offspring with 0, 1, …, 5, 6+ modules changed (|genotype_size(child) − genotype_size(
+    parent)|, mirrored copies count twice). An add is 1..3 leaves of 1 or 2 modules each."""
+    pairs = drifting_pool(np.random.default_rng(15), controller, 50, 30)
+    table = mutation_size_table(pairs)
+    assert sum(map(sum, table.values())) == len(pairs) == 1500
+    assert all(1 <= modules_changed(a, b) <= 2 * MAX_EDITS for a, b in pairs if mutation_kind(a, b) == "add")
+    assert table["add"][0] == table["remove"][0] == 0 and len(table["add"]) == MUTATION_SIZE_BINS
+    shares = {kind: sum(row) / len(pairs) for kind, row in table.items()}
+    if controller == "sine":
+        assert table["phase"][1:] == (0,) * (MUTATION_SIZE_BINS - 1) and abs(shares["phase"] - 0.10) < 0.03
+        assert table == {"add": (0, 118, 181, 136, 140, 67, 16), "phase": (171, 0, 0, 0, 0, 0, 0),
+                         "remove": (0, 134, 155, 119, 86, 48, 129)}
+    else:
+        assert set(table) == {"add", "remove"} and abs(shares["add"] - 0.5) < 0.05
+        assert table == {"add": (0, 148, 202, 156, 158, 78, 23), "remove": (0, 153, 176, 111, 91, 68, 136)}
+
+
+def test_cpg_offspring_never_get_the_phase_mutation():
+    """CPG: add or remove only, 0.5 / 0.5, so every offspring's body tree differs from its parent's
+    and the (CPG-inert) phase flag is inherited; sine: 10 % phase switches, which keep the body."""
+    assert all(math.isclose(sum(p.values()), 1.0) for p in genotype.BODY_MUTATION_P.values())
+    parents = _lineage(4, 20, "cpg") + _lineage(5, 20, "sine")
+    rng = np.random.default_rng(16)
+    kinds = {"sine": Counter(), "cpg": Counter()}
+    for parent in parents:
+        for controller in kinds:
+            for _ in range(20):
+                child = mutate(parent, rng, controller)
+                kind = mutation_kind(parent, child)
+                kinds[controller][kind] += 1
+                assert (child.alternating != parent.alternating) == (kind == "phase")
+                assert (shape(child.body) == shape(parent.body)) == (kind == "phase")
+    assert kinds["cpg"]["phase"] == 0 and abs(kinds["cpg"]["add"] / 800 - 0.5) < 0.06
+    assert abs(kinds["sine"]["phase"] / 800 - 0.10) < 0.03
+
+
+def _tree_size(tree):
+    return 1 + sum(map(_tree_size, tree[1]))
+
+
+@lru_cache(maxsize=None)
+def _top_down_oracle(x, y):
+    """Top-down distance of two `_as_tree` trees by trying every order-preserving matching of
+    their child lists: unmatched children are deleted or inserted whole."""
+    (label_x, xs), (label_y, ys) = x, y
+    best = _tree_size(x) + _tree_size(y)
+    for k in range(min(len(xs), len(ys)) + 1):
+        for I in itertools.combinations(range(len(xs)), k):
+            for J in itertools.combinations(range(len(ys)), k):
+                cost = (sum(_tree_size(xs[i]) for i in range(len(xs)) if i not in I)
+                        + sum(_tree_size(ys[j]) for j in range(len(ys)) if j not in J)
+                        + sum(_top_down_oracle(xs[i], ys[j]) for i, j in zip(I, J)))
+                best = min(best, cost)
+    return (label_x != label_y) + best
+
+
+def test_top_down_distance_hand_computed():
+    chain = core(front=brick(front=brick(front=brick())))
+    star = core(front=brick(), back=brick(), sides=brick())
+    spliced = core(front=hinge(0, attachment=brick(up=hinge(1), down=hinge(2))))
+    cases = [  # (a, b, top-down, Zhang–Shasha)
+        # [b(h)] vs [h(b)]: match, relabel b->h, match, relabel h->b
+        (core(front=brick(front=hinge(0))), core(front=hinge(0, attachment=brick())), 2, 2),
+        # [b, b] vs [b]: delete one leaf
+        (core(front=brick(), back=brick()), core(sides=brick()), 1, 1),
+        # [b(b(b))] vs [b, b, b]: match the first brick (delete its subtree b(b): 2), insert two leaves: 4
+        (chain, star, 4, 4),
+        # [h(b(h, h))] vs [b(h, h)]: match, relabel h->b (1); then [b(h, h)] vs [h, h]: match b with
+        # one h (relabel 1 + delete its two leaves 2) and insert the other h (1) = 4; total 5.
+        # Zhang–Shasha deletes the hinge alone: 1
+        (spliced, core(front=brick(up=hinge(1), down=hinge(2))), 5, 1),
+        # [b(b(h))] vs [b(h)]: match b, then [b(h)] vs [h]: relabel b->h 1 + delete h 1 = 2 (ZS 1)
+        (core(front=brick(front=brick(front=hinge(0)))), core(front=brick(front=hinge(0))), 2, 1),
+        # insert a subtree of 3 nodes
+        (core(), core(front=brick(up=hinge(0), down=hinge(1))), 3, 3),
+        # [b, h] vs [h, b]: two relabels, or delete b, match h, insert b: 2
+        (core(front=brick(), back=hinge(0)), core(front=hinge(0), back=brick()), 2, 2),
+        # slot names, rotations and the phase flag are not labels
+        (core(front=brick()), core(alternating=True, back=brick()), 0, 0),
+        (core(front=hinge(0)), core(front=hinge(0, math.pi / 2)), 0, 0),
+    ]
+    for a, b, top_down, zhang_shasha in cases:
+        assert top_down_distance(a, b) == top_down == _top_down_oracle(_as_tree(a.body), _as_tree(b.body))
+        assert tree_edit_distance(a, b) == zhang_shasha
+
+
+def test_top_down_distance_properties():
+    """A metric on labelled ordered trees, between Zhang–Shasha (it is a restricted edit mapping)
+    and deleting every non-root node of a and inserting every one of b."""
+    rng = np.random.default_rng(17)
+    pool = _lineage(7, 15, "sine") + _lineage(8, 15, "cpg") + [random_genotype(rng) for _ in range(10)]
+    for _ in range(120):
+        a, b, c = (pool[i] for i in rng.choice(len(pool), 3, replace=False))
+        ab, bc, ac = top_down_distance(a, b), top_down_distance(b, c), top_down_distance(a, c)
+        n_a, n_b = _tree_size(_as_tree(a.body)), _tree_size(_as_tree(b.body))
+        assert ab == top_down_distance(b, a) and ac <= ab + bc
+        assert (ab == 0) == (_as_tree(a.body) == _as_tree(b.body))
+        assert max(tree_edit_distance(a, b), abs(n_a - n_b)) <= ab <= n_a + n_b - 2
+    for a, b in zip(pool, pool[1:15]):  # a lineage: parent and offspring
+        assert top_down_distance(a, a) == 0 and tree_edit_distance(a, b) <= top_down_distance(a, b)
+
+
+def test_top_down_distance_matches_the_brute_force_alignment():
+    rng = np.random.default_rng(18)
+    for _ in range(150):
+        a, b = core(), core()
+        for _ in range(rng.integers(0, 8)):
+            a = random_walk_add(a, rng)
+        for _ in range(rng.integers(0, 8)):
+            b = random_walk_add(b, rng)
+        assert top_down_distance(a, b) == _top_down_oracle(_as_tree(a.body), _as_tree(b.body))
