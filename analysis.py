@@ -42,12 +42,15 @@ longer_budget.csv: one row per cell and iteration t (needs --study longer-budget
     (BO best-so-far(t) - random best-so-far(t)) / best of all 2 x iterations evaluations (robots whose best
     is not positive are left out and counted on stdout)
 parent_distance.csv: one row per cell and distance, summed over runs (offspring born up to `generation`)
-    controller, terrain, method, distance (tree edit distance to the parent: 0, 1, 2, 3, 4, 5+), offspring,
-    fitter (offspring with fitness > their parent's)
+    controller, terrain, method, distance (to the parent: 0, 1, 2, 3, 4, 5+); offspring and fitter (offspring
+    with fitness > their parent's) at that Zhang-Shasha tree edit distance (unit costs); offspring_authors and
+    fitter_authors at that distance of the authors' top-down measure (a deleted or inserted subtree costs its
+    size; the paper's figure)
 
 Figures (--plots, needs matplotlib): performance.png (boxplots per panel with the paper's stars),
 learning_delta.png (mean +- std across runs per generation), longer_budget.png (pooled scaled improvement,
-mean and 25-75 % band), parent_distance.png (bars per distance, all offspring and the fitter ones).
+mean and 25-75 % band), parent_distance.png (bars per distance of the authors' measure: all offspring pale,
+the fitter ones dark).
 """
 from __future__ import annotations
 
@@ -82,7 +85,8 @@ COMPARISON_COLUMNS = ("controller", "terrain", "method_a", "method_b", "n_a", "n
 DELTA_RUN_COLUMNS = ("controller", "terrain", "method", "run", "generation", "robots", "delta")
 DELTA_COLUMNS = ("controller", "terrain", "method", "generation", "runs", "mean", "std")
 LONGER_COLUMNS = ("controller", "terrain", "method", "iteration", "robots", "mean", "q25", "q75")
-DISTANCE_COLUMNS = ("controller", "terrain", "method", "distance", "offspring", "fitter")
+DISTANCE_COLUMNS = ("controller", "terrain", "method", "distance", "offspring", "fitter", "offspring_authors",
+                    "fitter_authors")
 
 
 nan = float("nan")
@@ -147,6 +151,7 @@ def quartiles(values) -> dict:
 class Run:
     path: str
     config: dict
+    rules: int                   # evolution.RULES_VERSION the run was made under
     last_generation: int | None  # last complete generation stored (None: not even the initial population)
     generation: int | None       # analysed up to this generation
 
@@ -167,10 +172,10 @@ def read_runs(patterns: list[str], generation: int | None) -> list[Run]:
     runs = []
     for path in paths:
         store = ResultsStore.open(path)
-        config, last = store.config(), store.last_generation()
+        config, rules, last = store.config(), store.rules(), store.last_generation()
         store.close()
         target = config["generations"] if generation is None else generation
-        runs.append(Run(path, config, last, None if last is None else min(target, last)))
+        runs.append(Run(path, config, rules, last, None if last is None else min(target, last)))
     check_comparable(runs)
     return runs
 
@@ -181,14 +186,17 @@ def analysable(runs: list[Run]) -> list[Run]:
 
 
 def check_comparable(runs: list[Run]) -> None:
-    seen = {}
+    """Refuse runs made under different rules or settings (anything but FREE_FIELDS), then the same run twice
+    (equal settings, cell, seed and repetition: a copy, or the same run from two folders)."""
+    rules = {}
     for run in runs:
-        key = (*run.cell, run.config["seed"], run.config["run"])
-        if key in seen:
-            raise AnalysisError(f"{seen[key]} and {run.path} hold the same run: pass one of them")
-        seen[key] = run.path
+        rules.setdefault(run.rules, run.path)
+    if len(rules) > 1:
+        found = ", ".join(f"version {version} in {path}" for version, path in rules.items())
+        raise AnalysisError(f"runs made under different rules (evolution.RULES_VERSION) must not be compared "
+                            f"({found}): analyse them separately")
     fields = sorted({f for run in runs for f in run.config} - set(FREE_FIELDS))
-    for f in ["physics"] + [f for f in fields if f != "physics"]:
+    for f in ["physics", "acquisition"] + [f for f in fields if f not in ("physics", "acquisition")]:
         values = {}
         for run in runs:
             values.setdefault(json.dumps(run.config.get(f)), run.path)
@@ -196,6 +204,13 @@ def check_comparable(runs: list[Run]) -> None:
             found = ", ".join(f"{value} in {path}" for value, path in values.items())
             raise AnalysisError(f"runs made with different {f} settings must not be compared ({found}): "
                                 f"analyse them separately")
+    seen = {}
+    for run in runs:
+        key = (*run.cell, run.config["seed"], run.config["run"])
+        if key in seen:
+            raise AnalysisError(f"{seen[key]} and {run.path} hold the same run (same settings, cell, seed and "
+                                f"repetition): pass one of them")
+        seen[key] = run.path
 
 
 def status_lines(runs: list[Run], asked: int | None) -> list[str]:
@@ -249,17 +264,19 @@ def performance_row(run: Run) -> dict:
             "individuals": born, "evaluations": evaluations, "path": run.path}
 
 
-def parent_distances(run: Run) -> tuple[np.ndarray, np.ndarray]:
-    """Offspring counts per distance bin (DISTANCES): all, and those fitter than their parent."""
+def parent_distances(run: Run) -> np.ndarray:
+    """(4, bins) offspring counts per distance bin (DISTANCES): all and those fitter than their parent, at
+    the Zhang-Shasha distance (rows 0, 1) and at the authors' (rows 2, 3)."""
     store = ResultsStore.open(run.path)
     rows = store.offspring_distances(run.generation)
     store.close()
-    offspring, fitter = np.zeros(len(DISTANCES), int), np.zeros(len(DISTANCES), int)
-    for distance, better in rows:
-        k = min(distance, len(DISTANCES) - 1)
-        offspring[k] += 1
-        fitter[k] += better
-    return offspring, fitter
+    counts = np.zeros((4, len(DISTANCES)), int)
+    for distance, authors, better in rows:
+        for row, d in ((0, distance), (2, authors)):
+            k = min(d, len(DISTANCES) - 1)
+            counts[row, k] += 1
+            counts[row + 1, k] += better
+    return counts
 
 
 def open_study(run: Run) -> StudyStore | None:
@@ -271,13 +288,14 @@ def open_study(run: Run) -> StudyStore | None:
     return study
 
 
-def learning_delta(run: Run) -> tuple[list[tuple[int, int, float]] | None, str | None]:
+def learning_delta(run: Run) -> tuple[list[tuple[int, int, float]] | None, str | None, int | None]:
     """(generation, robots, population mean of fitness - best random) for each generation whose members all
-    have their random controllers evaluated (None without a study), and a note when the study is unfinished."""
+    have their random controllers evaluated (None without a study), a note when the study is unfinished,
+    and the number of random controllers per genotype the study used."""
     study = open_study(run)
     if study is None or "learning-delta" not in study.meta():
-        return None, None
-    best_random = study.random_best()
+        return None, None, None
+    best_random, random = study.random_best(), json.loads(study.meta()["learning-delta"])["random"]
     study.close()
     store = ResultsStore.open(run.path)
     fitness, populations = store.fitness_by_id(), store.populations(run.generation)
@@ -287,9 +305,9 @@ def learning_delta(run: Run) -> tuple[list[tuple[int, int, float]] | None, str |
         members = populations[g]
         if not all(i in best_random for i in members):
             return rows, (f"learning-delta study unfinished: {run.name}: {g} of {run.generation + 1} "
-                          f"generations complete: rerun the study")
+                          f"generations complete: rerun the study"), random
         rows.append((g, len(members), float(np.mean([fitness[i] - best_random[i] for i in members]))))
-    return rows, None
+    return rows, None, random
 
 
 def scaled_improvements(run: Run) -> tuple[list[np.ndarray] | None, str | None]:
@@ -350,9 +368,16 @@ def performance_tables(runs: list[Run]) -> tuple[list[dict], list[dict], list[di
 def learning_delta_tables(runs: list[Run]) -> tuple[list[dict], list[dict], list[str]]:
     per_run, notes, without = [], [], []
     per_cell: dict[tuple, dict[int, list[float]]] = {}
+    counts: dict[int, str] = {}  # random controllers per genotype -> a run whose study used that many
     for cell, cell_runs in by_cell(runs).items():
         for run in cell_runs:
-            rows, note = learning_delta(run)
+            rows, note, random = learning_delta(run)
+            if random is not None:
+                counts.setdefault(random, run.path)
+                if len(counts) > 1:
+                    found = ", ".join(f"{n} in {path}" for n, path in counts.items())
+                    raise AnalysisError(f"learning-delta studies with different numbers of random controllers "
+                                        f"must not be pooled ({found}): analyse them separately")
             notes += [note] if note else []
             without += [run] if rows is None else []
             for g, robots, delta in rows or []:
@@ -401,12 +426,10 @@ def no_study(study: str, without: list[Run], n_runs: int) -> list[str]:
 def parent_distance_table(runs: list[Run]) -> list[dict]:
     rows = []
     for cell, cell_runs in by_cell(runs).items():
-        offspring, fitter = np.zeros(len(DISTANCES), int), np.zeros(len(DISTANCES), int)
-        for run in cell_runs:
-            o, f = parent_distances(run)
-            offspring, fitter = offspring + o, fitter + f
-        rows += [{**dict(zip(CELL_FIELDS, cell)), "distance": d, "offspring": int(o), "fitter": int(f)}
-                 for d, o, f in zip(DISTANCES, offspring, fitter)]
+        counts = sum(parent_distances(run) for run in cell_runs)  # (4, bins)
+        rows += [{**dict(zip(CELL_FIELDS, cell)), "distance": d,
+                  **dict(zip(DISTANCE_COLUMNS[-4:], (int(n) for n in counts[:, k])))}
+                 for k, d in enumerate(DISTANCES)]
     return rows
 
 
@@ -478,17 +501,19 @@ def plot_learning_delta(plt, rows: list[dict]):
 
 
 def plot_parent_distance(plt, rows: list[dict]):
-    """Offspring per distance to the parent: all (light) and those fitter than their parent (dark)."""
+    """Offspring per distance to the parent (the authors' measure): all (pale) and those fitter than their
+    parent (dark)."""
     figure, panels = panel_grid(plt, rows, "offspring")
     for ax, c, t, methods in panels:
         width = 0.8 / len(methods)
         for j, m in enumerate(methods):
             cell = rows_of(rows, (c, t, m))
             x = np.arange(len(DISTANCES)) + (j - (len(methods) - 1) / 2) * width
-            ax.bar(x, [row["offspring"] for row in cell], width, color=COLOURS[m], alpha=0.35)
-            ax.bar(x, [row["fitter"] for row in cell], width, color=COLOURS[m], label=m)
+            ax.bar(x, [row["offspring_authors"] for row in cell], width, color=COLOURS[m], alpha=0.35,
+                   label=f"{m}: all offspring")
+            ax.bar(x, [row["fitter_authors"] for row in cell], width, color=COLOURS[m], label=f"{m}: fitter than parent")
         ax.set_xticks(range(len(DISTANCES)), DISTANCES)
-        ax.set_xlabel("tree edit distance to the parent")
+        ax.set_xlabel("top-down tree distance to the parent (the authors')")
         ax.legend(fontsize=7)
     return figure
 

@@ -26,7 +26,7 @@ import sqlite3
 import numpy as np
 
 APPLICATION_ID = 0x52424F31  # "RBO1": marks a file as a run file of this package (PRAGMA application_id)
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2  # 2: parent_distance_authors
 
 SCHEMA = """
 CREATE TABLE meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);      -- config, versions, command line
@@ -37,7 +37,8 @@ CREATE TABLE individuals (
     genotype TEXT NOT NULL,          -- genotype.to_json
     fitness REAL NOT NULL,           -- best own evaluation (0 for a body without hinges)
     hinges INTEGER NOT NULL,         -- number of genotype hinges (D = 3 * hinges)
-    parent_distance INTEGER          -- tree edit distance to the parent's genotype
+    parent_distance INTEGER,         -- tree edit distance to the parent's genotype (Zhang-Shasha, unit costs)
+    parent_distance_authors INTEGER  -- the authors' top-down distance to the parent's genotype (SPEC §11)
 );
 CREATE TABLE evaluations (
     individual INTEGER NOT NULL REFERENCES individuals(id),
@@ -173,6 +174,10 @@ class ResultsStore:
     def config(self) -> dict:
         return json.loads(self.meta()["config"])
 
+    def rules(self) -> int:
+        """The version of the rules the run was made under (evolution.RULES_VERSION; 1 before it was recorded)."""
+        return int(self.meta().get("rules", "1"))
+
     def set_meta(self, key: str, value: str) -> None:
         with transaction(self.db):
             self.db.execute("INSERT OR REPLACE INTO meta VALUES (?, ?)", (key, value))
@@ -183,7 +188,8 @@ class ResultsStore:
         """One learned robot with all its evaluations, in one transaction."""
         with transaction(self.db):
             self.db.execute(
-                "INSERT INTO individuals VALUES (:id, :generation, :parent, :genotype, :fitness, :hinges, :parent_distance)",
+                "INSERT INTO individuals VALUES (:id, :generation, :parent, :genotype, :fitness, :hinges, :parent_distance,"
+                " :parent_distance_authors)",
                 row,
             )
             self.db.executemany(
@@ -239,6 +245,11 @@ class ResultsStore:
             return None
         return dict(zip([c[0] for c in cursor.description], row))
 
+    def genotypes_born(self, up_to: int) -> list[tuple[int, str]]:
+        """(id, genotype JSON) of every individual born up to generation `up_to`, by id."""
+        return self.db.execute("SELECT id, genotype FROM individuals WHERE generation <= ? ORDER BY id",
+                               (up_to,)).fetchall()
+
     def fitness_by_id(self) -> dict[int, float]:
         return dict(self.db.execute("SELECT id, fitness FROM individuals"))
 
@@ -272,11 +283,13 @@ class ResultsStore:
                               (generation,)).fetchone()
         return None if row is None else dict(zip(("evaluations", "best", "mean"), row))
 
-    def offspring_distances(self, up_to: int) -> list[tuple[int, bool]]:
-        """(parent distance, fitter than the parent) of every offspring born up to generation `up_to`."""
-        return [(distance, bool(fitter)) for distance, fitter in self.db.execute(
-            "SELECT child.parent_distance, child.fitness > parent.fitness FROM individuals AS child"
-            " JOIN individuals AS parent ON child.parent = parent.id WHERE child.generation <= ?", (up_to,))]
+    def offspring_distances(self, up_to: int) -> list[tuple[int, int, bool]]:
+        """(Zhang-Shasha distance, the authors' distance, fitter than the parent) of every offspring born up
+        to generation `up_to`."""
+        return [(distance, authors, bool(fitter)) for distance, authors, fitter in self.db.execute(
+            "SELECT child.parent_distance, child.parent_distance_authors, child.fitness > parent.fitness"
+            " FROM individuals AS child JOIN individuals AS parent ON child.parent = parent.id"
+            " WHERE child.generation <= ?", (up_to,))]
 
     def simulation_seconds(self) -> float:
         """Time spent inside the simulator by every stored robot."""
@@ -335,7 +348,7 @@ def results_files(patterns: list[str]) -> list[str]:
 # ### One run's study file (SPEC §11: learning delta, longer budget)
 
 STUDY_APPLICATION_ID = 0x52424F53  # "RBOS": marks a file as a study file of this package
-STUDY_SCHEMA_VERSION = 1
+STUDY_SCHEMA_VERSION = 2  # 2: parent_distance_authors
 
 STUDY_SCHEMA = """
 CREATE TABLE meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);   -- run_config; each study's parameters

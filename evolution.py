@@ -24,7 +24,7 @@ import numpy as np
 from controllers import episode_targets, hinge_params, n_control_calls
 from database import ResultsStore, StoreError
 from genotype import (Genotype, develop, from_json, gene_ids, mutate, params_vector, random_genotype, to_json,
-                      tree_edit_distance)
+                      top_down_distance, tree_edit_distance)
 from gp import INHERITED_NOISE, BayesianOptimizer
 from simulation import PHYSICS, SAMPLE_PERIOD, Episode, compile_robot, run_episode, valid_duration
 from terrains import TERRAINS
@@ -82,6 +82,13 @@ class Config:
         return (self.population + self.generations * self.offspring) * self.budget
 
 
+# The version of the rules that turn a Config into results (mutation, physics, learner, ...), recorded in
+# every results file (meta "rules"): bump it with every change that alters results, so that resume, the
+# studies and analysis.py never mix runs made under different rules. 1: until December 2026; 2: the
+# authors' remove rule, add/remove only under CPG, Revolve2's inertias and control schedule, the authors'
+# acquisition maximiser.
+RULES_VERSION = 2
+
 PAPER = Config()
 PRESETS = {
     "paper": PAPER,  # SPEC §9: 306 000 evaluations per run
@@ -126,7 +133,8 @@ class Individual:
     genotype: Genotype
     fitness: float              # best own evaluation (SPEC §7); 0 without hinges
     samples: tuple[Sample, ...]
-    parent_distance: int | None = None
+    parent_distance: int | None = None          # Zhang-Shasha tree edit distance to the parent (SPEC §11)
+    parent_distance_authors: int | None = None  # the authors' top-down distance to the parent (SPEC §11)
 
     @property
     def own_samples(self) -> list[Sample]:
@@ -146,6 +154,7 @@ class LearningTask:
     first: tuple[np.ndarray, ...] = ()  # evaluated before BO takes over
     first_kind: str = OWN
     parent_distance: int | None = None
+    parent_distance_authors: int | None = None
 
 
 @dataclass(frozen=True)
@@ -178,7 +187,7 @@ def learn(task: LearningTask) -> Learned:
             samples.append(Sample(x, episode.fitness, task.first_kind if given else OWN, episode.failed))
     own = [s.fitness for s in samples if s.kind != INHERITED]  # inherited values never count (SPEC §7)
     individual = Individual(task.id, task.generation, task.parent, genotype, max(own, default=0.0),
-                            tuple(samples), task.parent_distance)
+                            tuple(samples), task.parent_distance, task.parent_distance_authors)
     return Learned(individual, time.perf_counter() - start, simulation_seconds)
 
 
@@ -219,7 +228,8 @@ def make_offspring(parent: Individual, config: Config, generation: int, index: i
     genotype = mutate(parent.genotype, stream(config, generation, index, BIRTH), config.controller)
     task = LearningTask(config, id, generation, index, parent.id, genotype,
                         first=(params_vector(genotype),),  # no inheritance: evaluation 1 = genotype's controller
-                        parent_distance=tree_edit_distance(parent.genotype, genotype))
+                        parent_distance=tree_edit_distance(parent.genotype, genotype),
+                        parent_distance_authors=top_down_distance(parent.genotype, genotype))
     own = parent.own_samples  # only the direct parent's own evaluations are inherited (nothing chained)
     if not own:  # the parent had no hinges, so nothing to inherit: learn from scratch
         return task
@@ -356,7 +366,8 @@ def save_individual(store: ResultsStore, learned: Learned) -> None:
     individual = learned.individual
     row = {"id": individual.id, "generation": individual.generation, "parent": individual.parent,
            "genotype": to_json(individual.genotype), "fitness": individual.fitness,
-           "hinges": len(gene_ids(individual.genotype)), "parent_distance": individual.parent_distance}
+           "hinges": len(gene_ids(individual.genotype)), "parent_distance": individual.parent_distance,
+           "parent_distance_authors": individual.parent_distance_authors}
     evaluations = [{"idx": i, "kind": s.kind, "params": s.x.tolist(), "fitness": s.fitness, "failed": s.failed}
                    for i, s in enumerate(individual.samples)]
     store.add_individual(row, evaluations, learned.seconds, learned.simulation_seconds)
@@ -369,7 +380,7 @@ def load_individual(store: ResultsStore, individual_id: int) -> Individual | Non
     samples = tuple(Sample(np.array(e["params"], dtype=float), e["fitness"], e["kind"], e["failed"])
                     for e in store.evaluations(individual_id))
     return Individual(row["id"], row["generation"], row["parent"], from_json(row["genotype"]), row["fitness"],
-                      samples, row["parent_distance"])
+                      samples, row["parent_distance"], row["parent_distance_authors"])
 
 
 def resume(store: ResultsStore) -> tuple[list[Individual] | None, int]:

@@ -34,7 +34,7 @@ for variable, value in BLAS_THREADS.items():
 import render  # noqa: E402  (after the BLAS setting)
 import studies  # noqa: E402
 from database import ResultsStore, StoreError, already_exists, results_files  # noqa: E402
-from evolution import CONTROLLERS, METHODS, PRESETS, Config, config_json, evolve, executor_for  # noqa: E402
+from evolution import CONTROLLERS, METHODS, PRESETS, RULES_VERSION, Config, config_json, evolve, executor_for  # noqa: E402
 from terrains import TERRAINS  # noqa: E402
 
 GRID_AXES = {"controller": CONTROLLERS, "terrain": TERRAINS, "method": METHODS}  # accept "a,b" or "all"
@@ -110,8 +110,12 @@ def study_parser() -> argparse.ArgumentParser:
                    help="run files: folders, files or quoted globs")
     names = {name: study for study, parameters in studies.PARAMETERS.items() for name in parameters}
     for name, study in names.items():
+        paper = studies.PARAMETERS[study][name]
         p.add_argument(f"--{name}", type=int, default=None, metavar="N",
-                       help=f"{studies.HELP[name]} (paper: {studies.PARAMETERS[study][name]})")
+                       help=studies.HELP[name] + (f" (paper: {paper})" if paper is not None else ""))
+    p.add_argument("--controller", choices=(*CONTROLLERS, "all"), default=None,
+                   help="only the runs of this controller (default: " +
+                        "; ".join(f"{s}: {c}" for s, c in studies.CONTROLLERS.items()) + ")")
     add_execution_flags(p)
     return p
 
@@ -176,13 +180,18 @@ def results_path(out: str, config: Config) -> str:
 def open_store(path: str, config: Config, resume: bool, command: str) -> ResultsStore | None:
     """A store to run `config` in; None when it is complete already."""
     if not os.path.exists(path):
-        meta = {"config": config_json(config), "versions": json.dumps(versions()), "command": command,
+        meta = {"config": config_json(config), "rules": str(RULES_VERSION), "versions": json.dumps(versions()),
+                "command": command,
                 "started": datetime.datetime.now().isoformat(timespec="seconds")}
         return ResultsStore.create(path, meta)
     if not resume:
         raise StoreError(already_exists(path))
     store = ResultsStore.open(path, writable=True)
     stored = store.config()
+    if store.rules() != RULES_VERSION:
+        store.close()
+        raise StoreError(f"{path} was made under rules version {store.rules()}, this code runs {RULES_VERSION} "
+                         f"(evolution.RULES_VERSION): it cannot be continued")
     if stored != json.loads(config_json(config)):
         differ = ", ".join(f"--{k} {stored.get(k)} (asked {v})" for k, v in dataclasses.asdict(config).items()
                            if stored.get(k) != v)
@@ -278,7 +287,7 @@ def study_main(argv: list[str]) -> int:
         asked = {}
         for name, default in studies.PARAMETERS[args.study].items():
             value = default if getattr(args, name) is None else getattr(args, name)
-            if value < 1:
+            if value is not None and value < 1:
                 raise UsageError(f"--{name} must be at least 1, not {value}")
             asked[name] = value
         for name in {n for parameters in studies.PARAMETERS.values() for n in parameters} - asked.keys():
@@ -291,7 +300,8 @@ def study_main(argv: list[str]) -> int:
         for path in paths:  # every file, before any work
             studies.check_run(path, args.study, asked)
         with executor(args) as pool:
-            studies.run_study(args.study, paths, asked, pool, log)
+            studies.run_study(args.study, paths, asked, pool, log,
+                              args.controller or studies.CONTROLLERS[args.study])
         return 0
     except ValueError as error:  # a parameter the run's configuration refuses
         return one_line_error("reproduce.py --study", UsageError(str(error)))

@@ -6,10 +6,13 @@
     python analysis.py runs/paper --out results/paper                             # reads what the studies stored
 
 Learning delta: every genotype that appears in a stored population gets `--random` uniformly random
-controllers on its own body and terrain; analysis.py subtracts their best from the robot's learned fitness.
-Longer budget: `--robots` genotypes drawn from each run's last stored population each get `--iterations`
-uniformly random controllers and `--iterations` BO iterations from scratch (evolution.learn, no first
-evaluation); analysis.py turns the two best-so-far curves into the scaled improvement.
+controllers (default: as many as the run's budget, so that 30 BO samples meet the best of 30 random ones)
+on its own body and terrain; analysis.py subtracts their best from the robot's learned fitness.
+Longer budget (sine runs by default, `--controller` to change): `--robots` distinct genotypes drawn
+uniformly from all individuals born in the run up to its last complete generation each get
+`--iterations` uniformly random controllers and `--iterations` BO iterations from scratch
+(evolution.learn, no first evaluation); analysis.py turns the two best-so-far curves into the scaled
+improvement.
 
 Where results go: beside each run file RUN.sqlite, a study file RUN.study.sqlite (database.STUDY_SCHEMA). The
 run's own file is only ever opened read-only, so a study never changes a run's results (nor its
@@ -36,18 +39,22 @@ from dataclasses import dataclass
 import numpy as np
 
 from database import ResultsStore, StoreError, StudyStore, study_path
-from evolution import (CHOICE, RANDOM_CONTROLLERS, STUDY_GENERATION, Config, LearningTask, batch_progress,
+from evolution import (CHOICE, RANDOM_CONTROLLERS, RULES_VERSION, STUDY_GENERATION, Config, LearningTask, batch_progress,
                        body_evaluator, learn, run_jobs, stream)
 from genotype import Genotype, from_json, gene_ids
 
 # ### The studies' parameters (their command-line flags) with the paper's values
 
-PARAMETERS = {
-    "learning-delta": {"random": 30},                     # paper: the best of 30 random controllers
+PARAMETERS = {  # None: the run's own value (resolved per run by `parameters_for`)
+    "learning-delta": {"random": None},                   # paper: the best of 30 (= the budget) random controllers
     "longer-budget": {"robots": 20, "iterations": 500},   # paper: 20 genotypes per run, 500 + 500 evaluations
 }
+CONTROLLERS = {  # the runs a study takes by default (--controller): the paper's longer budget used the sine runs
+    "learning-delta": "all",
+    "longer-budget": "sine",
+}
 HELP = {
-    "random": "learning-delta: random controllers per genotype",
+    "random": "learning-delta: random controllers per genotype (default: the run's budget)",
     "robots": "longer-budget: genotypes per run",
     "iterations": "longer-budget: random controllers and BO iterations per genotype",
 }
@@ -114,7 +121,7 @@ def learning_delta(config: Config, run: ResultsStore, study: StudyStore, asked: 
 
 
 def longer_budget(config: Config, run: ResultsStore, study: StudyStore, asked: dict, executor, log) -> str:
-    """`robots` genotypes of the last stored population, each searched randomly and by BO from scratch."""
+    """`robots` distinct genotypes born in the run, each searched randomly and by BO from scratch."""
     parameters = study.parameters("longer-budget", asked)
     if parameters is None:
         last = run.last_generation()
@@ -137,17 +144,22 @@ def longer_budget(config: Config, run: ResultsStore, study: StudyStore, asked: d
         robot, search = key
         study.add_longer(robot, search, result if search == RANDOM else learned_samples(result))
     run_jobs(jobs, executor, store, batch_progress(log, "searches done"))
-    return (f"{len(chosen)} robots of generation {parameters['generation']}, {iterations} random + {iterations} BO "
+    return (f"{len(chosen)} robots born up to generation {parameters['generation']}, {iterations} random + {iterations} BO "
             f"evaluations each ({len(done)} of {2 * len(chosen)} searches stored before)")
 
 
 def choose_robots(config: Config, run: ResultsStore, generation: int, robots: int) -> list[tuple[int, int]]:
-    """(robot, individual) rows: `robots` members of the population that learned (bodies with physical
-    hinges), uniformly without replacement."""
+    """(robot, individual) rows: `robots` distinct genotypes, uniformly without replacement, among the
+    individuals born up to `generation` that learned (bodies with physical hinges); of identical genotypes
+    (an offspring may equal its parent's) the first born stands for all."""
     learned = run.learned_individuals()
-    members = [i for i in run.population(generation) if i in learned]
+    distinct = {}
+    for i, genotype in run.genotypes_born(generation):
+        if i in learned:
+            distinct.setdefault(genotype, i)
+    candidates = sorted(distinct.values())
     rng = stream(config, STUDY_GENERATION, 0, CHOICE)
-    picked = rng.choice(members, size=min(robots, len(members)), replace=False)
+    picked = rng.choice(candidates, size=min(robots, len(candidates)), replace=False)
     return [(robot, int(i)) for robot, i in enumerate(picked)]
 
 
@@ -159,16 +171,20 @@ STUDIES = {  # --study NAME -> the function that runs it on one run; its paramet
 
 # ### Running a study on a set of run files
 
-def run_study(study: str, paths: list[str], asked: dict, executor=None, log=None) -> None:
-    """Run `study` with parameters `asked` (PARAMETERS[study]'s keys) on every run file, one after the
-    other, each robot's work committed as it finishes. Every file is checked before any work is done."""
-    configs = [check_run(path, study, asked) for path in paths]
-    for path, config in zip(paths, configs):
+def run_study(study: str, paths: list[str], asked: dict, executor=None, log=None, controller: str = "all") -> None:
+    """Run `study` with parameters `asked` (PARAMETERS[study]'s keys; None = the run's own value) on every
+    run file of `controller` (or all), one after the other, each robot's work committed as it finishes.
+    Every file is checked before any work is done."""
+    chosen = [(path, config) for path, config in ((p, check_run(p, study, asked)) for p in paths)
+              if controller in ("all", config.controller)]
+    if log and len(chosen) < len(paths):
+        log(f"{study}: {len(paths) - len(chosen)} of {len(paths)} runs are not {controller} runs: skipped")
+    for path, config in chosen:
         started = time.perf_counter()
         run = ResultsStore.open(path)
         store = StudyStore.open_for(path, run.config())
         try:
-            line = STUDIES[study](config, run, store, asked, executor, log)
+            line = STUDIES[study](config, run, store, parameters_for(asked, config), executor, log)
         finally:
             store.close()
             run.close()
@@ -180,8 +196,11 @@ def check_run(path: str, study: str, asked: dict) -> Config:
     """The run's Config, after checking that the run file and its study file (if any) can take the study.
     ValueError when the run's configuration refuses the study's parameters."""
     run = ResultsStore.open(path)
-    stored = run.config()
+    stored, rules = run.config(), run.rules()
     run.close()
+    if rules != RULES_VERSION:
+        raise StoreError(f"{path} was made under rules version {rules}, this code simulates version "
+                         f"{RULES_VERSION} (evolution.RULES_VERSION): a study would mix the two")
     try:
         config = Config(**stored)
     except (TypeError, ValueError) as error:
@@ -195,7 +214,12 @@ def check_run(path: str, study: str, asked: dict) -> Config:
         store = StudyStore.open(study_path(path))
         try:
             store.check(stored)
-            store.parameters(study, asked)
+            store.parameters(study, parameters_for(asked, config))
         finally:
             store.close()
     return config
+
+
+def parameters_for(asked: dict, config: Config) -> dict:
+    """The study's parameters for one run: `random` None becomes the run's budget."""
+    return {name: (config.budget if name == "random" and value is None else value) for name, value in asked.items()}

@@ -1188,7 +1188,7 @@ def dump(path):
 def read_run(path):
     store = ResultsStore.open(path)
     config = store.config()
-    individuals = {i: store.individual(i) for (i,) in store.db.execute("SELECT id FROM individuals")}
+    individuals = {i: store.individual(i) for i in store.individual_ids()}
     evaluations = {i: store.evaluations(i) for i in individuals}
     populations = {g: store.population(g) for g in range(store.last_generation() + 1)}
     store.close()
@@ -1533,7 +1533,7 @@ def test_performance_tables_match_the_stored_runs(experiment):
     best = {}
     for row in rows:
         store = ResultsStore.open(row["path"])
-        individuals = [store.individual(i) for (i,) in store.db.execute("SELECT id FROM individuals")]
+        individuals = [store.individual(i) for i in store.individual_ids()]
         own = sum(len([e for e in store.evaluations(i["id"]) if e["kind"] != INHERITED]) for i in individuals)
         store.close()
         assert float(row["best_fitness"]) == max(i["fitness"] for i in individuals)
@@ -1641,7 +1641,16 @@ def test_longer_budget_bo_is_evolution_learn_from_scratch(experiment):
                            " ORDER BY idx", (robot,)).fetchall()
     learned = learn(studies.bo_search(config, robot, from_json(store.individual(i)["genotype"]), ITERATIONS))
     assert [(s.x.tolist(), s.fitness) for s in learned.individual.samples] == [(json.loads(p), f) for p, f in stored]
-    assert i in store.population(store.last_generation())
+    chosen = [individual for _, individual in study.execute("SELECT robot, individual FROM longer_robots ORDER BY robot")]
+    last, learned = store.last_generation(), store.learned_individuals()
+    genotypes = {j: store.individual(j)["genotype"] for j in store.individual_ids()}
+    first_of_each = {}
+    for j in sorted(genotypes):  # every individual born in the run that learned, one per distinct genotype
+        if store.individual(j)["generation"] <= last and j in learned:
+            first_of_each.setdefault(genotypes[j], j)
+    rng = stream(config, evolution.STUDY_GENERATION, 0, evolution.CHOICE)
+    expected = rng.choice(sorted(first_of_each.values()), size=min(ROBOTS, len(first_of_each)), replace=False)
+    assert chosen == expected.tolist() and len({genotypes[j] for j in chosen}) == len(chosen)
     store.close()
     study.close()
 
@@ -1654,17 +1663,22 @@ def test_parent_distance_counts_match_the_stored_individuals(experiment):
     for path in run_files(runs):
         store = ResultsStore.open(path)
         method = store.config()["method"]
-        individuals = {i["id"]: i for i in (store.individual(i) for (i,) in store.db.execute("SELECT id FROM individuals"))}
+        individuals = {i["id"]: i for i in (store.individual(i) for i in store.individual_ids())}
         store.close()
-        counts = expected.setdefault(method, {d: [0, 0] for d in analysis.DISTANCES})
+        counts = expected.setdefault(method, {d: [0, 0, 0, 0] for d in analysis.DISTANCES})
         for child in individuals.values():
             if child["parent"] is not None:
-                d = analysis.DISTANCES[min(child["parent_distance"], 5)]
-                counts[d][0] += 1
-                counts[d][1] += child["fitness"] > individuals[child["parent"]]["fitness"]
+                parent = individuals[child["parent"]]
+                genotypes = from_json(parent["genotype"]), from_json(child["genotype"])
+                assert child["parent_distance"] == tree_edit_distance(*genotypes)
+                assert child["parent_distance_authors"] == top_down_distance(*genotypes)
+                for k, d in enumerate((child["parent_distance"], child["parent_distance_authors"])):
+                    counts[analysis.DISTANCES[min(d, 5)]][2 * k] += 1
+                    counts[analysis.DISTANCES[min(d, 5)]][2 * k + 1] += child["fitness"] > parent["fitness"]
     for row in rows:
-        assert [int(row["offspring"]), int(row["fitter"])] == expected[row["method"]][row["distance"]]
-    assert sum(int(r["offspring"]) for r in rows) == 6 * 2 * 2  # every offspring counted once
+        assert [int(row[c]) for c in ("offspring", "fitter", "offspring_authors", "fitter_authors")] == \
+            expected[row["method"]][row["distance"]]
+    assert sum(int(r["offspring"]) for r in rows) == sum(int(r["offspring_authors"]) for r in rows) == 6 * 2 * 2
 
 
 @pytest.mark.slow
@@ -1786,6 +1800,42 @@ def test_different_physics_or_the_same_run_twice_is_refused(experiment, tmp_path
     assert "physics" in capsys.readouterr().err
     assert analysis.main([str(runs), run_files(mixed)[1], "--out", str(tmp_path / "out")]) == 2
     assert "same run" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_learning_delta_defaults_to_the_budget_and_different_counts_are_not_pooled(experiment, tmp_path, capsys):
+    runs, _ = experiment
+    default = copy_runs(runs, tmp_path / "default", keep=lambda name: name.startswith("sine-flat-none"))
+    assert reproduce.main(["--study", "learning-delta", "--from", str(default), "--workers", "1", "--quiet"]) == 0
+    for path in run_files(default):
+        study = database.StudyStore.open(database.study_path(path))
+        assert json.loads(study.meta()["learning-delta"]) == {"random": 4}  # ANALYSIS_TINY's budget
+        counts = {len(study.random_fitness(i)) for i in study.random_done()}
+        assert counts <= {0, 4} and 4 in counts  # 0: a body without hinges
+        study.close()
+    mixed = copy_runs(runs, tmp_path / "mixed", keep=lambda name: not name.startswith("sine-flat-none"))
+    for path in run_files(runs):  # the other runs' studies were made with --random 3
+        if not os.path.basename(path).startswith("sine-flat-none"):
+            shutil.copy(database.study_path(path), mixed / os.path.basename(database.study_path(path)))
+    for path in run_files(default):
+        shutil.copy(path, mixed)
+        shutil.copy(database.study_path(path), mixed)
+    assert analysis.main([str(mixed), "--out", str(tmp_path / "out")]) == 2
+    error = capsys.readouterr().err
+    assert "random controllers" in error and len(error.strip().splitlines()) == 1
+
+
+def test_longer_budget_takes_sine_runs_unless_told(tmp_path, capsys):
+    runs = tmp_path / "runs"
+    tiny = ["--population", "2", "--offspring", "1", "--generations", "0", "--budget", "2", "--duration", "0.2",
+            "--method", "none", "--workers", "1", "--quiet", "--out", str(runs)]
+    assert reproduce.main([*tiny, "--controller", "sine,cpg"]) == 0
+    flags = ["--study", "longer-budget", "--robots", "1", "--iterations", "1", "--from", str(runs), "--workers", "1"]
+    assert reproduce.main(flags) == 0
+    assert "1 of 2 runs are not sine runs: skipped" in capsys.readouterr().out
+    assert sorted(os.path.basename(p) for p in runs.glob("*.study.sqlite")) == ["sine-flat-none-run00.study.sqlite"]
+    assert reproduce.main([*flags, "--controller", "cpg", "--quiet"]) == 0
+    assert len(list(runs.glob("*.study.sqlite"))) == 2
 
 
 @pytest.mark.slow
