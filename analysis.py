@@ -47,10 +47,27 @@ parent_distance.csv: one row per cell and distance, summed over runs (offspring 
     fitter_authors at that distance of the authors' top-down measure (a deleted or inserted subtree costs its
     size; the paper's figure)
 
+one_generation.csv: one row per offspring of the one-generation study (`python reproduce.py --study
+one-generation`; its *.onegen.sqlite files are read from the same folders and globs), bodies whose five
+searches are all stored
+    controller, terrain, acquisition, duration, seed, body; parent_fitness (the random initial body's learned
+    fitness), distance (Zhang-Shasha tree edit distance of the offspring to the parent), distance_authors (the
+    authors' top-down distance), parent_hinges, offspring_hinges; none, inherit, reevaluate (the offspring's
+    fitness learned under each method), random (best of `budget` uniformly random controllers on it)
+one_generation_summary.csv: per study (controller, terrain, acquisition, duration) and parent distance split
+    (all, or Zhang-Shasha distance 0, 1, 2, 3+), two kinds of rows; each is about the paired values b - a
+    controller, terrain, acquisition, duration, distance; comparison (paired difference: a and b are two
+    methods, b - a their fitness difference on the same offspring; learning delta: a = random, b a method,
+    b - a = fitness - random best), a, b, n (offspring), median (of b - a), ci_low, ci_high (bootstrap 95 %
+    interval of the median: 10 000 resamples of the offspring, percentiles 2.5 and 97.5, seed 0), p
+    (two-sided Wilcoxon signed-rank test of b - a, scipy.stats.wilcoxon's default; nan when every difference
+    is 0 or n < 2)
+
 Figures (--plots, needs matplotlib): performance.png (boxplots per panel with the paper's stars),
 learning_delta.png (mean +- std across runs per generation), longer_budget.png (pooled scaled improvement,
 mean and 25-75 % band), parent_distance.png (bars per distance of the authors' measure: all offspring pale,
-the fitter ones dark).
+the fitter ones dark), one_generation.png (per study: learning delta per method; median paired differences
+with their 95 % intervals by parent distance).
 """
 from __future__ import annotations
 
@@ -63,12 +80,13 @@ import sys
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.stats import mannwhitneyu
+from scipy.stats import mannwhitneyu, wilcoxon
 
-from database import ResultsStore, StoreError, StudyStore, results_files, study_path
+from database import (OneGenerationStore, ResultsStore, StoreError, StudyStore, one_generation_files, results_files,
+                      study_path)
 from evolution import CONTROLLERS, METHODS
 from reproduce import Parser, UsageError, one_line_error
-from studies import BO, RANDOM
+from studies import BO, PARENT, RANDOM, RANDOM_BASELINE
 from terrains import TERRAINS
 
 STAR_LEVELS = ((0.001, "***"), (0.01, "**"), (0.05, "*"))  # paper: stars at p < 0.05, 0.01, 0.001
@@ -85,6 +103,15 @@ COMPARISON_COLUMNS = ("controller", "terrain", "method_a", "method_b", "n_a", "n
 DELTA_RUN_COLUMNS = ("controller", "terrain", "method", "run", "generation", "robots", "delta")
 DELTA_COLUMNS = ("controller", "terrain", "method", "generation", "runs", "mean", "std")
 LONGER_COLUMNS = ("controller", "terrain", "method", "iteration", "robots", "mean", "q25", "q75")
+ONE_GENERATION_COLUMNS = ("controller", "terrain", "acquisition", "duration", "seed", "body", "parent_fitness",
+                          "distance", "distance_authors", "parent_hinges", "offspring_hinges", *METHODS, "random")
+ONE_GENERATION_SUMMARY_COLUMNS = ("controller", "terrain", "acquisition", "duration", "distance", "comparison", "a",
+                                  "b", "n", "median", "ci_low", "ci_high", "p")
+STUDY_FIELDS = ("controller", "terrain", "acquisition", "duration")  # a one-generation study, in the summary
+ONE_GENERATION_SPLITS = ("all", "0", "1", "2", "3+")  # Zhang-Shasha distance to the parent
+METHOD_PAIRS = (("none", "inherit"), ("none", "reevaluate"), ("inherit", "reevaluate"))
+BOOTSTRAP_RESAMPLES = 10_000
+BOOTSTRAP_SEED = 0
 DISTANCE_COLUMNS = ("controller", "terrain", "method", "distance", "offspring", "fitter", "offspring_authors",
                     "fitter_authors")
 
@@ -164,10 +191,10 @@ class Run:
         return f"{'-'.join(self.cell)} run {self.config['run']}"
 
 
-def read_runs(patterns: list[str], generation: int | None) -> list[Run]:
-    """Every run named by `patterns`, checked to be comparable."""
-    paths = results_files(patterns)
-    if not paths:
+def read_runs(patterns: list[str], generation: int | None, allow_none: bool = False) -> list[Run]:
+    """Every run named by `patterns`, checked to be comparable (none at all is an error unless allowed)."""
+    paths = [p for p in results_files(patterns) if not (allow_none and not os.path.exists(p))]
+    if not paths and not allow_none:
         raise AnalysisError(f"no results files in {' '.join(patterns)}")
     runs = []
     for path in paths:
@@ -335,6 +362,76 @@ def scaled_improvements(run: Run) -> tuple[list[np.ndarray] | None, str | None]:
     if left_out:
         notes.append(f"{left_out} robots left out (best fitness not positive)")
     return out, (f"longer-budget study: {run.name}: {', '.join(notes)}" if notes else None)
+
+
+# ### The one-generation study
+
+def one_generation_rows(paths: list[str]) -> tuple[list[dict], list[str]]:
+    """one_generation.csv rows of every study file, and a note per file with unfinished bodies."""
+    rows, notes = [], []
+    for path in paths:
+        store = OneGenerationStore.open(path)
+        config, robots = store.config(), store.robots()
+        store.close()
+        by_body: dict[int, dict[str, dict]] = {}
+        for robot in robots:
+            by_body.setdefault(robot["body"], {})[robot["learner"]] = robot
+        complete = [b for b, learners in sorted(by_body.items()) if len(learners) == 2 + len(METHODS)]
+        if len(complete) < len(by_body):
+            notes.append(f"one-generation study unfinished: {path}: {len(complete)} of {len(by_body)} bodies "
+                         f"complete: rerun the study")
+        for b in complete:
+            learners, parent = by_body[b], by_body[b][PARENT]
+            child = learners[METHODS[0]]
+            rows.append({**{f: config[f] for f in ("controller", "terrain", "acquisition", "duration", "seed")},
+                         "body": b, "parent_fitness": parent["fitness"], "distance": child["parent_distance"],
+                         "distance_authors": child["parent_distance_authors"], "parent_hinges": parent["hinges"],
+                         "offspring_hinges": child["hinges"], **{m: learners[m]["fitness"] for m in METHODS},
+                         "random": learners[RANDOM_BASELINE]["fitness"]})
+    return rows, notes
+
+
+def median_interval(values: np.ndarray) -> tuple[float, float, float]:
+    """The median of `values` and its bootstrap 95 % interval (percentile method, BOOTSTRAP_RESAMPLES, seeded)."""
+    if len(values) == 0:
+        return nan, nan, nan
+    rng = np.random.default_rng(BOOTSTRAP_SEED)
+    medians = np.median(values[rng.integers(len(values), size=(BOOTSTRAP_RESAMPLES, len(values)))], axis=1)
+    low, high = np.percentile(medians, [2.5, 97.5])
+    return float(np.median(values)), float(low), float(high)
+
+
+def signed_rank_p(differences: np.ndarray) -> float:
+    """Two-sided Wilcoxon signed-rank p of paired differences; nan when undefined (n < 2 or all zero)."""
+    if len(differences) < 2 or not np.any(differences != 0):
+        return nan
+    return float(wilcoxon(differences).pvalue)
+
+
+def distance_split(distance: int) -> str:
+    return str(distance) if distance < 3 else "3+"
+
+
+def one_generation_summary(rows: list[dict]) -> list[dict]:
+    """one_generation_summary.csv: per study and distance split, the paired differences and learning deltas."""
+    studies = {}
+    for row in rows:
+        studies.setdefault(tuple(row[f] for f in STUDY_FIELDS), []).append(row)
+    out = []
+    for study, study_rows in studies.items():
+        for split in ONE_GENERATION_SPLITS:
+            chosen = [r for r in study_rows if split == "all" or distance_split(r["distance"]) == split]
+            if not chosen:
+                continue
+            comparisons = [("paired difference", a, b) for a, b in METHOD_PAIRS]
+            comparisons += [("learning delta", "random", m) for m in METHODS]
+            for comparison, a, b in comparisons:
+                d = np.array([r[b] - r[a] for r in chosen])  # (n,) paired
+                median, low, high = median_interval(d)
+                out.append({**dict(zip(STUDY_FIELDS, study)), "distance": split, "comparison": comparison,
+                            "a": a, "b": b, "n": len(d), "median": median, "ci_low": low, "ci_high": high,
+                            "p": signed_rank_p(d)})
+    return out
 
 
 # ### Tables
@@ -535,6 +632,34 @@ def plot_longer_budget(plt, rows: list[dict]):
     return figure
 
 
+def plot_one_generation(plt, rows: list[dict], summary: list[dict]):
+    """Per study (a row of panels): the learning delta of each method on the same offspring (boxes), and the
+    median paired difference against none by parent distance, with its 95 % interval."""
+    studies = sorted({tuple(r[f] for f in STUDY_FIELDS) for r in rows})
+    figure, axes = plt.subplots(len(studies), 2, squeeze=False, figsize=(8, 3 * len(studies)))
+    for (left, right), study in zip(axes, studies):
+        mine = [r for r in rows if tuple(r[f] for f in STUDY_FIELDS) == study]
+        title = f"{study[0]}, {study[1]}, acquisition {study[2]}, {study[3]:g} s: {len(mine)} offspring"
+        left.boxplot([[r[m] - r["random"] for r in mine] for m in METHODS], showfliers=False)
+        left.set_xticks(range(1, len(METHODS) + 1), METHODS)
+        left.axhline(0.0, color="grey", linewidth=0.8)
+        left.set_ylabel("fitness − best random (m)")
+        left.set_title(title, fontsize=8)
+        for k, (a, b) in enumerate(pair for pair in METHOD_PAIRS if pair[0] == "none"):
+            cells = [s for s in summary if tuple(s[f] for f in STUDY_FIELDS) == study and s["a"] == a
+                     and s["b"] == b and s["comparison"] == "paired difference"]
+            x = np.arange(len(cells)) + (k - 0.5) * 0.3
+            median = np.array([c["median"] for c in cells])
+            error = np.array([[c["median"] - c["ci_low"] for c in cells], [c["ci_high"] - c["median"] for c in cells]])
+            right.errorbar(x, median, yerr=error, fmt="o", color=COLOURS[b], label=f"{b} − {a}", capsize=3)
+            right.set_xticks(range(len(cells)), [f"{c['distance']}\n(n={c['n']})" for c in cells], fontsize=7)
+        right.axhline(0.0, color="grey", linewidth=0.8)
+        right.set_xlabel("tree edit distance to the parent")
+        right.set_ylabel("median paired difference (m)")
+        right.legend(fontsize=7)
+    return figure
+
+
 COLOURS = {m: f"C{k}" for k, m in enumerate(METHODS)}
 FIGURES = {  # file -> (table it draws, function)
     "performance.png": ("runs", lambda plt, tables: plot_performance(plt, tables["runs"], tables["comparisons"])),
@@ -542,6 +667,8 @@ FIGURES = {  # file -> (table it draws, function)
     "longer_budget.png": ("longer_budget", lambda plt, tables: plot_longer_budget(plt, tables["longer_budget"])),
     "parent_distance.png": ("parent_distance",
                             lambda plt, tables: plot_parent_distance(plt, tables["parent_distance"])),
+    "one_generation.png": ("one_generation", lambda plt, tables: plot_one_generation(
+        plt, tables["one_generation"], tables["one_generation_summary"])),
 }
 
 
@@ -571,6 +698,8 @@ TABLES = {  # name -> columns, in the order they are written
     "learning_delta_runs": DELTA_RUN_COLUMNS, "learning_delta": DELTA_COLUMNS,
     "longer_budget": LONGER_COLUMNS, "parent_distance": DISTANCE_COLUMNS,
 }
+ONE_GENERATION_TABLES = {"one_generation": ONE_GENERATION_COLUMNS,
+                         "one_generation_summary": ONE_GENERATION_SUMMARY_COLUMNS}
 
 
 def analyse(runs: list[Run]) -> tuple[dict[str, list[dict]], list[str]]:
@@ -597,21 +726,32 @@ def main(argv: list[str] | None = None) -> int:
         args = parser().parse_args(argv)
         if args.generation is not None and args.generation < 0:
             raise AnalysisError(f"--generation must not be negative, not {args.generation}")
-        runs = read_runs(args.paths, args.generation)
+        study_files = one_generation_files(args.paths)
+        runs = read_runs(args.paths, args.generation, allow_none=bool(study_files))
         for line in status_lines(runs, args.generation):
             print(line)
         runs = analysable(runs)
-        if not runs:
+        if not runs and not study_files:
             raise AnalysisError("no run has a complete generation yet: nothing to analyse")
-        tables, notes = analyse(runs)
+        tables, notes, written = {name: [] for name in (*TABLES, *ONE_GENERATION_TABLES)}, [], {}
+        if runs:
+            analysed, notes = analyse(runs)
+            tables.update(analysed)
+            written.update(TABLES)
+        if study_files:
+            tables["one_generation"], study_notes = one_generation_rows(study_files)
+            tables["one_generation_summary"] = one_generation_summary(tables["one_generation"])
+            notes += study_notes
+            written.update(ONE_GENERATION_TABLES)
         for line in notes:
             print(line)
         os.makedirs(args.out, exist_ok=True)
-        for name, columns in TABLES.items():
+        for name, columns in written.items():
             write_csv(os.path.join(args.out, f"{name}.csv"), columns, tables[name])
         figures = plot(args.out, tables) if args.plots else []
-        cells = len(tables["summary"])
-        print(f"analysed {len(runs)} runs in {cells} cells; wrote {len(TABLES)} tables"
+        what = [f"{len(runs)} runs in {len(tables['summary'])} cells"] if runs else []
+        what += [f"{len(tables['one_generation'])} one-generation offspring"] if study_files else []
+        print(f"analysed {' and '.join(what)}; wrote {len(written)} tables"
               f"{f' and {len(figures)} figures' if figures else ''} to {args.out}")
         return 0
     except (AnalysisError, StoreError, UsageError, OSError) as error:  # OSError: e.g. an unwritable --out

@@ -333,16 +333,28 @@ def study_path(run_path: str) -> str:
 
 
 def results_files(patterns: list[str]) -> list[str]:
-    """Run files named by folders, files or globs (study files beside them are skipped), sorted, unique."""
+    """Run files named by folders, files or globs (study files beside them and one-generation study files are
+    skipped: `one_generation_files`), sorted, unique."""
     found = []
     for pattern in patterns:
         if os.path.isdir(pattern):
             matches = glob.glob(os.path.join(glob.escape(pattern), "*" + RESULTS_SUFFIX))
         else:
             matches = glob.glob(pattern) or [pattern]  # a missing file is reported by whoever opens it
-        found += [m for m in matches if not m.endswith(STUDY_SUFFIX)]
+        found += [m for m in matches if not m.endswith((STUDY_SUFFIX, ONE_GENERATION_SUFFIX))]
     unique = {os.path.realpath(p): p for p in sorted(found)}
     return sorted(unique.values())
+
+
+def one_generation_files(patterns: list[str]) -> list[str]:
+    """One-generation study files (*.onegen.sqlite) named by folders, files or globs, sorted, unique."""
+    found = []
+    for pattern in patterns:
+        if os.path.isdir(pattern):
+            found += glob.glob(os.path.join(glob.escape(pattern), "*" + ONE_GENERATION_SUFFIX))
+        else:
+            found += [m for m in glob.glob(pattern) if m.endswith(ONE_GENERATION_SUFFIX)]
+    return sorted({os.path.realpath(p): p for p in found}.values())
 
 
 # ### One run's study file (SPEC §11: learning delta, longer budget)
@@ -482,3 +494,97 @@ class StudyStore:
         return [(json.loads(params), fitness) for params, fitness in self.db.execute(
             "SELECT params, fitness FROM longer_samples WHERE robot = ? AND search = ? ORDER BY idx",
             (robot, search))]
+
+
+# ### The one-generation study's file (its own: it makes its robots rather than reading a run's)
+
+ONE_GENERATION_SUFFIX = ".onegen.sqlite"
+ONE_GENERATION_APPLICATION_ID = 0x52424F47  # "RBOG"
+ONE_GENERATION_SCHEMA_VERSION = 1
+
+ONE_GENERATION_SCHEMA = """
+CREATE TABLE meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);   -- config, rules, versions, command
+CREATE TABLE robots (                  -- one learner of one body, committed with its samples
+    body INTEGER NOT NULL,             -- 0..bodies-1: random initial body `body` and its one offspring
+    learner TEXT NOT NULL,             -- parent | none | inherit | reevaluate (the offspring) | random
+    genotype TEXT NOT NULL,            -- genotype.to_json: the parent's, or the offspring's (all but parent)
+    fitness REAL NOT NULL,             -- best own evaluation (random: best random controller; 0 without hinges)
+    hinges INTEGER NOT NULL,
+    parent_distance INTEGER,           -- offspring: Zhang-Shasha distance to the parent (NULL for the parent)
+    parent_distance_authors INTEGER,   -- offspring: the authors' top-down distance to the parent
+    PRIMARY KEY (body, learner)
+);
+CREATE TABLE samples (
+    body INTEGER NOT NULL,
+    learner TEXT NOT NULL,
+    idx INTEGER NOT NULL,              -- registration order (as evaluations.idx of a run)
+    kind TEXT NOT NULL,                -- own | reevaluated | inherited | random
+    params TEXT NOT NULL,              -- JSON list of 3*hinges numbers in [0, 1], genotype.gene_ids order
+    fitness REAL NOT NULL,
+    failed INTEGER NOT NULL,
+    PRIMARY KEY (body, learner, idx)
+);
+"""
+
+
+class OneGenerationStore:
+    """One one-generation study: `create(path, meta)` or `open(path, writable)`."""
+
+    def __init__(self, path: str, db: sqlite3.Connection):
+        self.path, self.db = path, db
+
+    @classmethod
+    def create(cls, path: str, meta: dict[str, str]) -> "OneGenerationStore":
+        return cls(path, _create(path, ONE_GENERATION_SCHEMA, ONE_GENERATION_APPLICATION_ID,
+                                 ONE_GENERATION_SCHEMA_VERSION, meta))
+
+    @classmethod
+    def open(cls, path: str, writable: bool = False) -> "OneGenerationStore":
+        return cls(path, _open(path, ONE_GENERATION_APPLICATION_ID, ONE_GENERATION_SCHEMA_VERSION, writable,
+                               "one-generation study file"))
+
+    def close(self) -> None:
+        self.db.close()
+
+    def meta(self) -> dict[str, str]:
+        return _meta(self.db)
+
+    def config(self) -> dict:
+        return json.loads(self.meta()["config"])
+
+    def set_meta(self, key: str, value: str) -> None:
+        with transaction(self.db):
+            self.db.execute("INSERT OR REPLACE INTO meta VALUES (?, ?)", (key, value))
+
+    def done(self) -> set[tuple[int, str]]:
+        return set(self.db.execute("SELECT body, learner FROM robots"))
+
+    def add_robot(self, row: dict, samples: list[dict]) -> None:
+        """One learner of one body with all its samples, in one transaction."""
+        with transaction(self.db):
+            self.db.execute("INSERT INTO robots VALUES (:body, :learner, :genotype, :fitness, :hinges,"
+                            " :parent_distance, :parent_distance_authors)", row)
+            self.db.executemany("INSERT INTO samples VALUES (?, ?, ?, ?, ?, ?, ?)",
+                                [(row["body"], row["learner"], s["idx"], s["kind"], json.dumps(s["params"]),
+                                  s["fitness"], int(s["failed"])) for s in samples])
+
+    def robot(self, body: int, learner: str) -> dict | None:
+        cursor = self.db.execute("SELECT * FROM robots WHERE body = ? AND learner = ?", (body, learner))
+        row = cursor.fetchone()
+        return None if row is None else dict(zip([c[0] for c in cursor.description], row))
+
+    def robots(self) -> list[dict]:
+        """Every stored learner of every body, by body then learner."""
+        cursor = self.db.execute("SELECT * FROM robots ORDER BY body, learner")
+        names = [c[0] for c in cursor.description]
+        return [dict(zip(names, row)) for row in cursor]
+
+    def samples(self, body: int, learner: str) -> list[dict]:
+        cursor = self.db.execute("SELECT idx, kind, params, fitness, failed FROM samples WHERE body = ? AND"
+                                 " learner = ? ORDER BY idx", (body, learner))
+        return [{"idx": idx, "kind": kind, "params": json.loads(params), "fitness": fitness, "failed": bool(failed)}
+                for idx, kind, params, fitness, failed in cursor]
+
+    def dump(self) -> dict[str, list[tuple]]:
+        """Every deterministic row (the command line and versions left out), table by table (tests compare)."""
+        return _dump(self.db, skip_meta=("command", "versions", "started", "resumed"))

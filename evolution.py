@@ -226,6 +226,12 @@ def initial_task(config: Config, index: int) -> LearningTask:
 def make_offspring(parent: Individual, config: Config, generation: int, index: int, id: int) -> LearningTask:
     """Mutate the parent (controller, then body) and hand over its samples as the method says."""
     genotype = mutate(parent.genotype, stream(config, generation, index, BIRTH), config.controller)
+    return offspring_task(parent, genotype, config.method, config, generation, index, id)
+
+
+def offspring_task(parent: Individual, genotype: Genotype, method: str, config: Config, generation: int,
+                   index: int, id: int) -> LearningTask:
+    """The learning task of the offspring `genotype` of `parent` under inheritance `method` (SPEC §8)."""
     task = LearningTask(config, id, generation, index, parent.id, genotype,
                         first=(params_vector(genotype),),  # no inheritance: evaluation 1 = genotype's controller
                         parent_distance=tree_edit_distance(parent.genotype, genotype),
@@ -233,10 +239,10 @@ def make_offspring(parent: Individual, config: Config, generation: int, index: i
     own = parent.own_samples  # only the direct parent's own evaluations are inherited (nothing chained)
     if not own:  # the parent had no hinges, so nothing to inherit: learn from scratch
         return task
-    if config.method == "inherit":
+    if method == "inherit":
         prior = tuple(Sample(remap(s.x, parent.genotype, genotype), s.fitness, INHERITED, s.failed) for s in own)
         return dataclasses.replace(task, prior=prior, first=())
-    if config.method == "reevaluate":
+    if method == "reevaluate":
         best = sorted(own, key=lambda s: -s.fitness)[:config.reevaluated]  # stable: earlier sample wins ties
         return dataclasses.replace(task, first=tuple(remap(s.x, parent.genotype, genotype) for s in best),
                                    first_kind=REEVALUATED)

@@ -34,7 +34,8 @@ for variable, value in BLAS_THREADS.items():
 import render  # noqa: E402  (after the BLAS setting)
 import studies  # noqa: E402
 from database import ResultsStore, StoreError, already_exists, results_files  # noqa: E402
-from evolution import CONTROLLERS, METHODS, PRESETS, RULES_VERSION, Config, config_json, evolve, executor_for  # noqa: E402
+from evolution import CONTROLLERS, METHODS, PAPER, PRESETS, RULES_VERSION, Config, config_json, evolve, executor_for
+from gp import ACQUISITIONS  # noqa: E402  # noqa: E402
 from terrains import TERRAINS  # noqa: E402
 
 GRID_AXES = {"controller": CONTROLLERS, "terrain": TERRAINS, "method": METHODS}  # accept "a,b" or "all"
@@ -105,9 +106,9 @@ def study_parser() -> argparse.ArgumentParser:
     """python reproduce.py --study NAME --from RUNS [its parameters]: studies.run_study."""
     p = Parser(prog="python reproduce.py --study", description=studies.__doc__,
                formatter_class=argparse.RawDescriptionHelpFormatter, allow_abbrev=False)
-    p.add_argument("--study", required=True, choices=tuple(studies.STUDIES))
-    p.add_argument("--from", dest="paths", nargs="+", required=True, metavar="DIR_OR_GLOB",
-                   help="run files: folders, files or quoted globs")
+    p.add_argument("--study", required=True, choices=(*studies.STUDIES, studies.ONE_GENERATION))
+    p.add_argument("--from", dest="paths", nargs="+", metavar="DIR_OR_GLOB",
+                   help="run files: folders, files or quoted globs (the studies of stored runs)")
     names = {name: study for study, parameters in studies.PARAMETERS.items() for name in parameters}
     for name, study in names.items():
         paper = studies.PARAMETERS[study][name]
@@ -115,7 +116,18 @@ def study_parser() -> argparse.ArgumentParser:
                        help=studies.HELP[name] + (f" (paper: {paper})" if paper is not None else ""))
     p.add_argument("--controller", choices=(*CONTROLLERS, "all"), default=None,
                    help="only the runs of this controller (default: " +
-                        "; ".join(f"{s}: {c}" for s, c in studies.CONTROLLERS.items()) + ")")
+                        "; ".join(f"{s}: {c}" for s, c in studies.CONTROLLERS.items()) +
+                        "); one-generation: the robots' controller (default sine)")
+    one = p.add_argument_group("one-generation: N random bodies, one offspring each, learned under each method")
+    one.add_argument("--bodies", type=int, default=None, metavar="N", help="random initial bodies (default 20; "
+                     "a larger N later extends the same study file)")
+    one.add_argument("--terrain", choices=TERRAINS, default=None, help="default flat")
+    one.add_argument("--acquisition", choices=ACQUISITIONS, default=None,
+                     help=f"the learner's acquisition maximiser (default {PAPER.acquisition})")
+    one.add_argument("--duration", type=float, default=None, metavar="S",
+                     help=f"simulated seconds per evaluation (default {PAPER.duration:g})")
+    one.add_argument("--seed", type=int, default=None, help="base seed (default 0)")
+    add_out_flag(p, None, "one-generation: folder of the study file (default runs/one-generation)")
     add_execution_flags(p)
     return p
 
@@ -281,9 +293,19 @@ def main(argv: list[str] | None = None) -> int:
         return 130
 
 
+ONE_GENERATION_FLAGS = ("bodies", "terrain", "acquisition", "duration", "seed", "out")
+
+
 def study_main(argv: list[str]) -> int:
     try:
         args = study_parser().parse_args(argv)
+        if args.study == studies.ONE_GENERATION:
+            return one_generation_main(args, " ".join(["python reproduce.py", *argv]))
+        for name in ONE_GENERATION_FLAGS:
+            if getattr(args, name) is not None:
+                raise UsageError(f"--{name} is for --study {studies.ONE_GENERATION}")
+        if not args.paths:
+            raise UsageError(f"--study {args.study} needs --from: the run files to study")
         asked = {}
         for name, default in studies.PARAMETERS[args.study].items():
             value = default if getattr(args, name) is None else getattr(args, name)
@@ -311,6 +333,40 @@ def study_main(argv: list[str]) -> int:
         print("reproduce.py --study: interrupted; every finished robot is stored: rerun the same command",
               file=sys.stderr)
         return 130
+
+
+def one_generation_main(args, command: str) -> int:
+    """--study one-generation: make (or extend) the study file and learn what is missing."""
+    for name in ("paths", *(n for parameters in studies.PARAMETERS.values() for n in parameters)):
+        if getattr(args, name) is not None:
+            raise UsageError(f"--{'from' if name == 'paths' else name} does not apply to --study {args.study}")
+    if args.controller == "all":
+        raise UsageError(f"--study {args.study} takes one --controller: {' or '.join(CONTROLLERS)}")
+    bodies = 20 if args.bodies is None else args.bodies
+    if bodies < 1:
+        raise UsageError(f"--bodies must be at least 1, not {bodies}")
+    try:
+        config = studies.one_generation_config(args.controller or "sine", args.terrain or "flat",
+                                               args.acquisition or PAPER.acquisition,
+                                               PAPER.duration if args.duration is None else args.duration,
+                                               0 if args.seed is None else args.seed)
+    except ValueError as error:
+        raise UsageError(str(error)) from None
+    path = studies.one_generation_path(args.out or os.path.join("runs", studies.ONE_GENERATION), config)
+    meta = {"config": config_json(config), "rules": str(RULES_VERSION), "versions": json.dumps(versions()),
+            "command": command}
+    log = None if args.quiet else (lambda line: print(line, flush=True))
+    with executor(args) as pool:
+        store = studies.open_one_generation(path, config, meta)
+        try:
+            started = time.perf_counter()
+            line = studies.one_generation(config, bodies, store, pool, log)
+        finally:
+            store.close()
+    if log:
+        log(f"{studies.ONE_GENERATION} {path}: {line} in {time.perf_counter() - started:.0f} s")
+    print(f"next: python analysis.py {path} --out {os.path.join(os.path.dirname(path), 'stats')}")
+    return 0
 
 
 def show_main(argv: list[str]) -> int:

@@ -32,16 +32,18 @@ evolution.learn. The command line (reproduce.py --study) is built from `STUDIES`
 from __future__ import annotations
 
 import dataclasses
+import json
 import os
 import time
 from dataclasses import dataclass
 
 import numpy as np
 
-from database import ResultsStore, StoreError, StudyStore, study_path
-from evolution import (CHOICE, RANDOM_CONTROLLERS, RULES_VERSION, STUDY_GENERATION, Config, LearningTask, batch_progress,
-                       body_evaluator, learn, run_jobs, stream)
-from genotype import Genotype, from_json, gene_ids
+from database import ONE_GENERATION_SUFFIX, OneGenerationStore, ResultsStore, StoreError, StudyStore, study_path
+from evolution import (BIRTH, CHOICE, METHODS, PAPER, RANDOM_CONTROLLERS, RULES_VERSION, STUDY_GENERATION, Config,
+                       Individual, LearningTask, Sample, batch_progress, body_evaluator, config_json, initial_task, learn,
+                       offspring_task, run_jobs, stream)
+from genotype import Genotype, from_json, gene_ids, mutate, to_json
 
 # ### The studies' parameters (their command-line flags) with the paper's values
 
@@ -223,3 +225,85 @@ def check_run(path: str, study: str, asked: dict) -> Config:
 def parameters_for(asked: dict, config: Config) -> dict:
     """The study's parameters for one run: `random` None becomes the run's budget."""
     return {name: (config.budget if name == "random" and value is None else value) for name, value in asked.items()}
+
+
+# ### One generation (SPEC §8, §11): the paper's mechanism on one machine, paired by offspring
+# N random initial bodies learn from scratch exactly as generation 0 of a run does (evolution.initial_task:
+# the birth and learning streams of generation 0, index k); each gets one offspring by the paper's mutation
+# (stream(config, 1, k, BIRTH)); the same offspring genotype then learns three times, under none, inherit
+# and reevaluate (evolution.offspring_task), all three with the learning stream of (generation 1, index k),
+# so that the method is the only difference; and the best of `budget` uniformly random controllers on it
+# (stream(config, 1, k, RANDOM_CONTROLLERS)) is the learning delta's baseline. The study's Config has
+# method "none": learn() never reads the method (inheritance is in the task), and the streams key on it.
+
+ONE_GENERATION = "one-generation"
+PARENT, RANDOM_BASELINE = "parent", "random"  # robots.learner besides the three METHODS
+
+
+def one_generation_config(controller: str, terrain: str, acquisition: str, duration: float, seed: int) -> Config:
+    """The paper's Config for the study's robots (ValueError for values it refuses)."""
+    return dataclasses.replace(PAPER, controller=controller, terrain=terrain, method="none", seed=seed,
+                               duration=duration, acquisition=acquisition)
+
+
+def one_generation_path(out: str, config: Config) -> str:
+    name = f"{config.controller}-{config.terrain}-{config.acquisition}-{config.duration:g}s-seed{config.seed}"
+    return os.path.join(out, name + ONE_GENERATION_SUFFIX)
+
+
+def open_one_generation(path: str, config: Config, meta: dict[str, str]) -> OneGenerationStore:
+    """The study's file: created with `meta`, or reopened when it was made with the same Config and rules."""
+    if not os.path.exists(path):
+        return OneGenerationStore.create(path, meta)
+    store = OneGenerationStore.open(path, writable=True)
+    stored, rules = store.config(), int(store.meta().get("rules", "1"))
+    if stored != json.loads(config_json(config)) or rules != RULES_VERSION:
+        store.close()
+        raise StoreError(f"{path} was made with other settings or rules: move it away to start afresh")
+    return store
+
+
+def one_generation(config: Config, bodies: int, store: OneGenerationStore, executor=None, log=None) -> str:
+    """Learn what is missing of bodies 0..bodies-1: parents first, then each offspring's four searches."""
+    done = store.done()
+    parents = [((k, PARENT), learn, initial_task(config, k)) for k in range(bodies) if (k, PARENT) not in done]
+    run_jobs(parents, executor, lambda key, learned: store.add_robot(*robot_row(key, learned.individual)),
+             batch_progress(log, "parents learned"))
+    jobs, offspring = [], {}
+    for k in range(bodies):
+        parent = stored_parent(store, k)
+        genotype = offspring[k] = mutate(parent.genotype, stream(config, 1, k, BIRTH), config.controller)
+        for method in METHODS:
+            if (k, method) not in done:
+                jobs.append(((k, method), learn, offspring_task(parent, genotype, method, config, 1, k, bodies + k)))
+        if (k, RANDOM_BASELINE) not in done:
+            jobs.append(((k, RANDOM_BASELINE), random_search, RandomSearch(config, 1, k, genotype, config.budget)))
+
+    def stored(key, result) -> None:
+        if key[1] == RANDOM_BASELINE:
+            samples = tuple(Sample(x, f, RANDOM_BASELINE, failed) for x, f, failed in result)
+            result = Individual(bodies + key[0], 1, key[0], offspring[key[0]],
+                                max((s.fitness for s in samples), default=0.0), samples)
+        else:
+            result = result.individual
+        store.add_robot(*robot_row(key, result))
+    run_jobs(jobs, executor, stored, batch_progress(log, "offspring searches done"))
+    return f"{bodies} bodies ({len(done)} of {5 * bodies} searches stored before)"
+
+
+def robot_row(key: tuple[int, str], individual: Individual) -> tuple[dict, list[dict]]:
+    """The robots row and samples rows of one learner of body key[0]."""
+    body, learner = key
+    row = {"body": body, "learner": learner, "genotype": to_json(individual.genotype), "fitness": individual.fitness,
+           "hinges": len(gene_ids(individual.genotype)), "parent_distance": individual.parent_distance,
+           "parent_distance_authors": individual.parent_distance_authors}
+    samples = [{"idx": i, "kind": s.kind, "params": s.x.tolist(), "fitness": s.fitness, "failed": s.failed}
+               for i, s in enumerate(individual.samples)]
+    return row, samples
+
+
+def stored_parent(store: OneGenerationStore, body: int) -> Individual:
+    row = store.robot(body, PARENT)
+    samples = tuple(Sample(np.array(s["params"], dtype=float), s["fitness"], s["kind"], s["failed"])
+                    for s in store.samples(body, PARENT))
+    return Individual(body, 0, None, from_json(row["genotype"]), row["fitness"], samples)
