@@ -214,6 +214,108 @@ def maximise_ucb(post, rng, kappa=KAPPA, n_starts=N_STARTS, max_iter=LBFGSB_MAX_
     return points[np.argmax(ucb(post, points, kappa))]
 
 
+### Maximiser "authors": bayes_opt 2.0.3's UpperConfidenceBound.suggest, on our GP
+#
+# bayes_opt/acquisition.py of bayesian-optimization 2.0.3 (identical in 2.0.0-2.0.2; 2.0.4 changes
+# line 303 only). suggest (line 85) fits the GP and minimises acq = -UCB (_get_acq, lines 171-178:
+# sklearn's predict(return_std=True) with normalize_y=True, i.e. in fitness units; base_acq line 373:
+# mean + kappa*std) by _acq_min (lines 182-225): _random_sample_minimize (lines 227-259: the best
+# of n_random uniform points) and _l_bfgs_b_minimize (lines 261-313: n_l_bfgs_b fresh uniform
+# starts, drawn after the random points, line 289; scipy.optimize.minimize(acq, x_try,
+# bounds=bounds, method="L-BFGS-B") with scipy's defaults, line 296; unsuccessful runs skipped,
+# lines 299-300; `if min_acq is None or np.squeeze(res.fun) >= min_acq: x_min = res.x`, lines
+# 303-305, so the LARGEST -UCB, the worst local optimum, is kept; none successful -> x_min = NaN,
+# min_acq = inf, lines 307-309; x_min clipped to the bounds, line 313). _acq_min returns the
+# random point if min_acq_r < min_acq_l (line 223), else the L-BFGS-B point.
+
+BAYES_OPT_N_RANDOM = 10_000   # suggest(n_random=10_000): uniform random points (the authors' call)
+BAYES_OPT_N_L_BFGS_B = 10     # suggest(n_l_bfgs_b=10): L-BFGS-B runs from uniform random starts
+SCIPY_FD_STEP = 1e-8          # L-BFGS-B's default eps: absolute forward-difference step, parameter units
+SCIPY_MAXFUN = 15_000         # L-BFGS-B's default maxfun, counting the finite-difference evaluations
+
+
+def negative_ucb_fitness_units(post, Xs, kappa=KAPPA):
+    """bayes_opt's acq(x) = -(mean + κ·std) at Xs (m, D), with mean = y_mean + y_scale·μ and
+    std = y_scale·σ as sklearn de-standardises (the operations in sklearn's order).
+
+    Each row is computed on its own (einsum, no BLAS blocking across rows), so a point's value
+    does not depend on the other rows of Xs: the vectorised finite differences of
+    forward_difference_objective then equal scipy's one-point-at-a-time ones bit for bit.
+    """
+    A = lifted(Xs, post.length_scale)                                # (m, D+2)
+    s2 = np.maximum(np.einsum("ij,kj->ik", A, post.P), 0.0)          # (m, n) s²
+    s = np.sqrt(s2)
+    k = (1.0 + s + s2 / 3.0) * np.exp(-s)                            # (m, n) k(x*, X)
+    mu = np.einsum("ij,j->i", k, post.alpha)                         # R&W 2.1 line 4
+    V = np.einsum("ij,kj->ik", k, post.L_inv)                        # R&W 2.1 line 5: v = L\k*
+    sigma = np.sqrt(np.maximum(1.0 - np.einsum("ij,ij->i", V, V), 0.0))  # R&W 2.1 line 6
+    mean, std = post.y_scale * mu + post.y_mean, sigma * post.y_scale
+    return -(mean + kappa * std)
+
+
+def forward_difference_objective(post, kappa=KAPPA):
+    """x (D,) -> (acq(x), gradient (D,)) with the gradient scipy's L-BFGS-B estimates when given no
+    jac (scipy 1.17 _numdiff.approx_derivative, method "2-point", abs_step = eps = SCIPY_FD_STEP):
+    x + h·e_i with h = +eps, or -eps where x_i + eps > 1 (_adjust_scheme_to_bounds, "1-sided":
+    the step is flipped where it leaves the bounds; |eps| always fits in [0, 1]), df/dx_i =
+    (f(x + h·e_i) - f(x)) / ((x_i + h) - x_i). All D + 1 points in one prediction."""
+    def objective(x):
+        dim = len(x)
+        h = np.where(x + SCIPY_FD_STEP > 1.0, -SCIPY_FD_STEP, SCIPY_FD_STEP)  # (D,)
+        X = np.tile(x, (dim + 1, 1))                                 # (D+1, D): x, then x + h·e_i
+        X[np.arange(1, dim + 1), np.arange(dim)] = x + h
+        f = negative_ucb_fitness_units(post, X, kappa)               # (D+1,)
+        return f[0], (f[1:] - f[0]) / ((x + h) - x)
+    return objective
+
+
+def bayes_opt_local_search(post, starts, keep, kappa=KAPPA):
+    """bayes_opt's _l_bfgs_b_minimize from the given starts (k, D): one L-BFGS-B run per start
+    (scipy defaults; the gradient of forward_difference_objective, with maxfun scaled so that
+    runs stop where scipy's own finite differences, D + 1 evaluations per point, would), the
+    unsuccessful ones skipped; of the successful ones keep="worst" keeps the largest -UCB (2.0.3,
+    `>=`), keep="best" the smallest (2.0.4, `<=`); later runs win ties. Returns (x clipped to
+    [0, 1]^D, its -UCB), or (NaN·D, inf) when no run succeeded."""
+    dim = starts.shape[1]
+    bounds = np.tile([0.0, 1.0], (dim, 1))                           # (D, 2), as target_space.bounds
+    objective = forward_difference_objective(post, kappa)
+    x_min, min_acq = np.full(dim, np.nan), None
+    for x_try in starts:
+        res = minimize(objective, x_try, jac=True, method="L-BFGS-B", bounds=bounds,
+                       options={"maxfun": SCIPY_MAXFUN // (dim + 1)})
+        if not res.success:
+            continue
+        if min_acq is None or (res.fun >= min_acq if keep == "worst" else res.fun <= min_acq):
+            x_min, min_acq = res.x, float(res.fun)
+    return np.clip(x_min, 0.0, 1.0), (np.inf if min_acq is None else min_acq)
+
+
+def bayes_opt_maximise_ucb(post, rng, keep, n_random=BAYES_OPT_N_RANDOM,
+                           n_l_bfgs_b=BAYES_OPT_N_L_BFGS_B, kappa=KAPPA):
+    """bayes_opt's _acq_min with rng for its RandomState: the best of n_random uniform points,
+    then bayes_opt_local_search from n_l_bfgs_b uniform starts; the random point if its -UCB is
+    lower, else the L-BFGS-B point. The random points are screened in the fast blocked
+    prediction; the best one's -UCB is then recomputed as the L-BFGS-B values are."""
+    dim = post.X.shape[1]
+    x_tries = rng.random((n_random, dim))                            # (n_random, D)
+    mu, sigma = standardised_predict(post, x_tries)
+    x_min_r = x_tries[np.argmin(-((post.y_scale * mu + post.y_mean) + kappa * (sigma * post.y_scale)))]
+    min_acq_r = negative_ucb_fitness_units(post, x_min_r[None, :], kappa)[0]
+    x_min_l, min_acq_l = bayes_opt_local_search(post, rng.random((n_l_bfgs_b, dim)), keep, kappa)
+    return x_min_r if min_acq_r < min_acq_l else x_min_l
+
+
+def authors_maximise_ucb(post, rng):
+    """The paper's acquisition (SPEC §7 `authors`): bayes_opt 2.0.3, keeping the worst local optimum."""
+    return bayes_opt_maximise_ucb(post, rng, keep="worst")
+
+
+def bayes_opt_204_maximise_ucb(post, rng):
+    """bayes_opt 2.0.4's procedure on our GP, keeping the best local optimum: the reference the
+    `exact` maximiser must match or beat."""
+    return bayes_opt_maximise_ucb(post, rng, keep="best")
+
+
 ### Ask/tell optimiser
 
 class BayesianOptimizer:
