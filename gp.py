@@ -3,14 +3,17 @@ Controller optimization).
 
 A robot learns its controller parameters x ∈ [0, 1]^D with an ask/tell loop:
 
-    bo = BayesianOptimizer(dim=D, rng=rng)
+    bo = BayesianOptimizer(dim=D, rng=rng, acquisition="exact")       # or "authors"
     for x, y in parent_samples: bo.tell(x, y, noise=INHERITED_NOISE)   # inherit samples only
     for _ in range(30): x = bo.ask(); bo.tell(x, evaluate(x))
 
 The GP has a Matérn 5/2 kernel (fixed length scale, unit signal variance), a zero prior mean on
 standardised targets and per-point noise on the kernel diagonal. Its posterior follows Rasmussen &
 Williams, *Gaussian Processes for Machine Learning* (2006), Algorithm 2.1, cited as "R&W 2.1" at
-the lines that implement it. Start reading at BayesianOptimizer.ask, then maximise_ucb, then
+the lines that implement it. ask() maximises UCB in one of two ways (ACQUISITIONS): "exact", our
+maximiser, or "authors", bayes_opt 2.0.3's procedure as the paper's runs used it (with its
+keep-the-worst-local-optimum slip; bayes_opt_204_maximise_ucb is the corrected 2.0.4 procedure).
+Start reading at BayesianOptimizer.ask, then exact_maximise_ucb and bayes_opt_maximise_ucb, then
 fit_posterior.
 """
 from dataclasses import dataclass
@@ -26,15 +29,20 @@ LENGTH_SCALE = 0.2      # Matérn length scale ℓ, fixed, in units of the [0, 1
 
 N_RANDOM_CANDIDATES = 10_000  # uniform random candidates per ask (as the authors' warm-up)
 N_LOCAL_CANDIDATES = 1_000    # candidates scattered around the registered points of highest mean
-N_STARTS = 5                  # best candidates refined by L-BFGS-B
 N_CENTRES = 5                 # registered points of highest mean that the local candidates surround
-LBFGSB_MAX_ITER = 60          # iterations of the joint L-BFGS-B run (UCB left on the table ≲ 1e-4)
+N_STARTS = 6                  # screened candidates refined by L-BFGS-B, each in its own run ...
+START_SEPARATION = 0.2        # ... at least this far apart (= ℓ), parameter units
+LBFGSB_ITER_EACH = 30         # L-BFGS-B iterations per start
+LBFGSB_ITER_POLISH = 500      # further iterations from the best point found
+LBFGSB_FTOL = 1e-12           # a run stops when an iteration gains less than this fraction of UCB ...
+LBFGSB_GTOL = 1e-9            # ... or the projected gradient is below this, standardised UCB per unit
 SCREEN_DTYPE = np.float32     # precision of the candidate screening (refinement is in float64)
 PREDICT_BLOCK = 1024          # rows per block when predicting many points (keeps work in cache)
 JITTER_START = 1e-10          # first jitter added to the kernel diagonal if Cholesky fails ...
 JITTER_GROWTH = 10.0          # ... multiplied by this on each further failure ...
 JITTER_MAX = 1e-2             # ... up to this; beyond it the kernel matrix is declared broken
 SQRT5 = np.sqrt(5.0)
+ACQUISITIONS = ("authors", "exact")  # acquisition maximisers (SPEC §7 --acquisition), see ask()
 
 
 ### Kernel: Matérn ν = 5/2, unit signal variance
@@ -186,31 +194,54 @@ def local_candidates(post, rng, n):
     return np.clip(centres + radius * direction, 0.0, 1.0)
 
 
-def maximise_ucb(post, rng, kappa=KAPPA, n_starts=N_STARTS, max_iter=LBFGSB_MAX_ITER):
-    """argmax of UCB over [0, 1]^D, deterministic given rng.
+def diverse_starts(candidates, values, n_starts, separation):
+    """Up to n_starts candidates (m, D), best value first, each at least `separation` from the
+    ones chosen before it (greedy): one start per promising region instead of n_starts from the
+    slope of the same peak. Returns (k, D) in double precision, k ≤ n_starts."""
+    pool = candidates[np.argsort(values)[::-1]].astype(float)       # (m, D) best first
+    free = np.ones(len(pool), dtype=bool)
+    chosen = []
+    while len(chosen) < n_starts and free.any():
+        i = int(np.argmax(free))                                     # best candidate still free
+        chosen.append(i)
+        free &= ((pool - pool[i]) ** 2).sum(1) >= separation ** 2
+    return pool[chosen]
 
-    1. Screen N_RANDOM_CANDIDATES uniform random points (the authors' warm-up) and
+
+def climb(post, x0, kappa, max_iter):
+    """One L-BFGS-B run of UCB from x0 (D,) in [0, 1]^D with the analytic gradient, run until an
+    iteration gains less than LBFGSB_FTOL (relative) or the projected gradient falls below
+    LBFGSB_GTOL, or max_iter; returns the end point clipped to [0, 1]^D."""
+    def negative_ucb(x):
+        value, gradient = ucb_with_gradient(post, x[None, :], kappa)
+        return -value[0], -gradient[0]
+
+    result = minimize(negative_ucb, x0, jac=True, method="L-BFGS-B", bounds=Bounds(0.0, 1.0),
+                      options={"maxiter": max_iter, "ftol": LBFGSB_FTOL, "gtol": LBFGSB_GTOL})
+    return np.clip(result.x, 0.0, 1.0)
+
+
+def exact_maximise_ucb(post, rng, kappa=KAPPA):
+    """argmax of UCB over [0, 1]^D (SPEC §7 `exact`), deterministic given rng.
+
+    1. Screen N_RANDOM_CANDIDATES uniform random points (as many as bayes_opt's) and
        N_LOCAL_CANDIDATES points near the registered points of highest mean (in D = 30 uniform
        points all lie ≫ ℓ from the data, where UCB ≈ κ is flat), vectorised, in single precision.
-    2. Refine the n_starts best with L-BFGS-B (bounds [0, 1], analytic gradient), all in one run:
-       the objective is the sum of their independent UCBs, so its optimum is each start's
-       optimum, and the optimiser's per-iteration overhead is paid once (as in BoTorch's
-       gen_candidates_scipy).
-    3. Return the best of the starts and refined points, compared in double precision.
+    2. Take N_STARTS of them, best first, START_SEPARATION apart (diverse_starts), and climb from
+       each in its own L-BFGS-B run of up to LBFGSB_ITER_EACH iterations (one run per start:
+       each stops on its own criterion; a joint run stops all together).
+    3. Continue from the best point found for up to LBFGSB_ITER_POLISH iterations, to a gain per
+       iteration below LBFGSB_FTOL, and return the best point, compared in double precision.
     """
     dim = post.X.shape[1]
     candidates = np.concatenate([rng.random((N_RANDOM_CANDIDATES, dim), dtype=SCREEN_DTYPE),
                                  local_candidates(post, rng, N_LOCAL_CANDIDATES).astype(SCREEN_DTYPE)])
     screened = ucb(post, candidates, kappa)                          # (m,) single precision
-    starts = candidates[np.argsort(screened)[::-1][:n_starts]].astype(float)  # (n_starts, D)
-
-    def negative_ucb_sum(flat):
-        value, gradient = ucb_with_gradient(post, flat.reshape(-1, dim), kappa)
-        return -value.sum(), -gradient.ravel()
-
-    result = minimize(negative_ucb_sum, starts.ravel(), jac=True, method="L-BFGS-B",
-                      bounds=Bounds(0.0, 1.0), options={"maxiter": max_iter})
-    points = np.concatenate([starts, np.clip(result.x.reshape(starts.shape), 0.0, 1.0)])
+    starts = diverse_starts(candidates, screened, N_STARTS, START_SEPARATION)  # (k, D)
+    ends = np.array([climb(post, x0, kappa, LBFGSB_ITER_EACH) for x0 in starts])
+    points = np.concatenate([starts, ends])                          # (2k, D)
+    best = points[np.argmax(ucb(post, points, kappa))]
+    points = np.stack([best, climb(post, best, kappa, LBFGSB_ITER_POLISH)])
     return points[np.argmax(ucb(post, points, kappa))]
 
 
@@ -319,15 +350,20 @@ def bayes_opt_204_maximise_ucb(post, rng):
 ### Ask/tell optimiser
 
 class BayesianOptimizer:
-    """UCB Bayesian optimisation over [0, 1]^dim with per-point noise (own or inherited samples).
+    """UCB Bayesian optimisation over [0, 1]^dim with per-point noise (own or inherited samples);
+    acquisition is one of ACQUISITIONS: "exact" (the true UCB maximiser) or "authors" (bayes_opt
+    2.0.3's procedure, as in the paper's runs).
 
     The posterior (Cholesky factor and α) is computed at the first ask or predict after a tell
     and cached until the next tell.
     """
 
-    def __init__(self, dim: int, rng: np.random.Generator):
+    def __init__(self, dim: int, rng: np.random.Generator, acquisition: str = "exact"):
+        if acquisition not in ACQUISITIONS:
+            raise ValueError(f"acquisition {acquisition!r}: choose from {', '.join(ACQUISITIONS)}")
         self.dim = dim
         self.rng = rng
+        self.acquisition = acquisition
         self._X, self._y, self._noise = [], [], []
         self._posterior = None
 
@@ -346,10 +382,13 @@ class BayesianOptimizer:
         return self._posterior
 
     def ask(self) -> np.ndarray:
-        """Next point to evaluate, (D,): the UCB maximiser, or uniform random when empty."""
+        """Next point to evaluate, (D,): uniform random when empty, else the UCB maximiser of the
+        chosen acquisition setting (SPEC §7): exact_maximise_ucb or authors_maximise_ucb."""
         if not self._y:
             return self.rng.random(self.dim)
-        return maximise_ucb(self.posterior(), self.rng)
+        if self.acquisition == "authors":
+            return authors_maximise_ucb(self.posterior(), self.rng)
+        return exact_maximise_ucb(self.posterior(), self.rng)
 
     def predict(self, X):
         """De-standardised posterior mean and standard deviation at X (n, D): (mu, sigma)."""

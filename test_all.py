@@ -30,6 +30,7 @@ import mujoco
 import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
+from scipy.optimize import minimize
 from scipy.spatial.distance import cdist
 from scipy.stats import mannwhitneyu
 
@@ -859,8 +860,8 @@ def naive_ucb(X, y, noise, Xs, kappa=3.0):
     return (mu - mean) / std + kappa * sigma / std
 
 
-def told(dim, X, y, noise, seed=0):
-    bo = gp.BayesianOptimizer(dim, np.random.default_rng(seed))
+def told(dim, X, y, noise, seed=0, acquisition="exact"):
+    bo = gp.BayesianOptimizer(dim, np.random.default_rng(seed), acquisition)
     for x_i, y_i, noise_i in zip(X, y, noise):
         bo.tell(x_i, y_i, noise_i)
     return bo
@@ -1873,3 +1874,112 @@ def test_study_runs_end_to_end_on_a_tiny_sample(tmp_path, capsys):
     assert learned["budget"] == 3 and learned["controller"] == "sine"
     assert bench.main_physics(["--from", out]) == 0
     assert "learning, 1 bodies" in capsys.readouterr().out
+
+
+# ==================================================================================================
+# Acquisition settings (SPEC §7 --acquisition): bayes_opt 2.0.3 as the authors ran it, and exact
+# ==================================================================================================
+
+def bayes_opt_acq(post):
+    """bayes_opt's acq(x) = −UCB in fitness units, on gp.py's posterior (tested above)."""
+    return lambda x: gp.negative_ucb_fitness_units(post, np.reshape(x, (-1, post.X.shape[1])))
+
+
+def plain_bayes_opt(post, rng, keep_largest, n_random=10_000, n_l_bfgs_b=10):
+    """bayes_opt 2.0.3 (keep_largest) / 2.0.4 acquisition._acq_min, step by step as the library
+    does it: scipy's own finite differences, one run per start."""
+    dim, acq = post.X.shape[1], bayes_opt_acq(post)
+    bounds = np.array([[0.0, 1.0]] * dim)
+    x_tries = rng.random((n_random, dim))
+    ys = acq(x_tries)
+    x_min_r, min_acq_r = x_tries[ys.argmin()], ys.min()
+    min_acq, x_min = None, None
+    for x_try in rng.random((n_l_bfgs_b, dim)):
+        res = minimize(acq, x_try, bounds=bounds, method="L-BFGS-B")
+        if not res.success:
+            continue
+        if min_acq is None or (res.fun >= min_acq if keep_largest else res.fun <= min_acq):
+            x_min, min_acq = res.x, res.fun
+    if min_acq is None:
+        min_acq, x_min = np.inf, np.full(dim, np.nan)
+    return x_min_r if min_acq_r < min_acq else np.clip(x_min, 0.0, 1.0)
+
+
+def two_peak_posterior():
+    """D = 1, 21 exact samples of two bumps: UCB has its maxima at x = 0.275 (higher) and 0.725."""
+    X = np.linspace(0.0, 1.0, 21)[:, None]
+    y = np.exp(-((X[:, 0] - 0.275) / 0.15) ** 2) + 0.6 * np.exp(-((X[:, 0] - 0.725) / 0.15) ** 2)
+    return told(1, X, y, np.full(21, gp.OWN_NOISE)).posterior()
+
+
+def test_authors_keeps_the_worst_local_optimum():
+    post = two_peak_posterior()
+    high, low = (gp.bayes_opt_local_search(post, np.array([[x0]]), keep="worst") for x0 in (0.2, 0.8))
+    assert abs(high[0][0] - 0.275) < 0.005 and abs(low[0][0] - 0.725) < 0.005 and low[1] > high[1] + 0.3
+    both = np.array([[0.2], [0.8]])
+    assert gp.bayes_opt_local_search(post, both, keep="worst") == low      # 2.0.3: largest −UCB
+    assert gp.bayes_opt_local_search(post, both, keep="best") == high      # 2.0.4: smallest
+    # The whole procedure, with one random point (worse than both optima) and 10 random starts
+    # (reaching both): the authors' setting returns the lower maximum, 2.0.4's the higher one.
+    seed = 3
+    draws = np.random.default_rng(seed)
+    x_random, starts = draws.random((1, 1)), draws.random((10, 1))      # the library's draw order
+    assert bayes_opt_acq(post)(x_random)[0] > low[1]
+    ends = [gp.bayes_opt_local_search(post, x0[None, :], keep="worst")[0][0] for x0 in starts]
+    assert min(abs(np.array(ends) - 0.275)) < 0.005 and min(abs(np.array(ends) - 0.725)) < 0.005
+    authors = gp.bayes_opt_maximise_ucb(post, np.random.default_rng(seed), keep="worst", n_random=1)
+    fixed = gp.bayes_opt_maximise_ucb(post, np.random.default_rng(seed), keep="best", n_random=1)
+    assert abs(authors[0] - 0.725) < 0.005 and abs(fixed[0] - 0.275) < 0.005
+
+
+def test_vectorised_finite_differences_equal_scipys():
+    # L-BFGS-B given no jac (scipy's forward differences, one point at a time) and given
+    # forward_difference_objective: the same runs, bit for bit, also from starts on and next to
+    # the upper bound (where scipy steps backwards).
+    rng = np.random.default_rng(30)
+    for dim, n in ((1, 3), (4, 12), (30, 60)):
+        post = told(dim, *random_problem(rng, dim, n)).posterior()
+        acq, objective = bayes_opt_acq(post), gp.forward_difference_objective(post)
+        bounds = np.array([[0.0, 1.0]] * dim)
+        starts = rng.random((4, dim))
+        starts[0, : dim // 2 + 1] = rng.choice([0.0, 1.0, 1.0 - 5e-9], size=dim // 2 + 1)
+        for x0 in starts:
+            theirs = minimize(acq, x0, bounds=bounds, method="L-BFGS-B")
+            ours = minimize(objective, x0, jac=True, bounds=bounds, method="L-BFGS-B")
+            assert (ours.success, ours.nit, ours.fun) == (theirs.success, theirs.nit, theirs.fun)
+            np.testing.assert_array_equal(ours.jac, theirs.jac)
+            np.testing.assert_array_equal(ours.x, theirs.x)
+            assert ours.nfev * (dim + 1) == theirs.nfev     # why maxfun is divided by D + 1
+
+
+@pytest.mark.parametrize("dim, n", [(1, 3), (2, 8), (5, 20), (10, 40), (30, 60)])
+def test_authors_and_204_equal_the_library_steps(dim, n):
+    rng = np.random.default_rng(40 + dim)
+    post = told(dim, *random_problem(rng, dim, n)).posterior()
+    for seed in range(2):
+        for keep_largest, maximise in ((True, gp.authors_maximise_ucb), (False, gp.bayes_opt_204_maximise_ucb)):
+            expected = plain_bayes_opt(post, np.random.default_rng(seed), keep_largest)
+            np.testing.assert_allclose(maximise(post, np.random.default_rng(seed)), expected, rtol=0, atol=1e-12)
+
+
+def test_acquisition_setting_selects_the_maximiser():
+    assert gp.ACQUISITIONS == ("authors", "exact")
+    X, y, noise = random_problem(np.random.default_rng(50), 4, 15)
+    asked = {}
+    for name, maximise in (("authors", gp.authors_maximise_ucb), ("exact", gp.exact_maximise_ucb)):
+        bo = told(4, X, y, noise, seed=5, acquisition=name)
+        asked[name] = bo.ask()
+        np.testing.assert_array_equal(asked[name], maximise(bo.posterior(), np.random.default_rng(5)))
+    assert not np.array_equal(asked["authors"], asked["exact"])
+    assert gp.BayesianOptimizer(4, np.random.default_rng(0)).acquisition == "exact"
+    with pytest.raises(ValueError, match="authors, exact"):
+        gp.BayesianOptimizer(4, np.random.default_rng(0), acquisition="sklearn")
+
+
+@pytest.mark.slow
+def test_exact_reaches_bayes_opt_204s_ucb():
+    # SPEC §7 `exact`: at least bayes_opt 2.0.4's UCB (10 000 random points + 10 L-BFGS-B runs
+    # keeping the best) in ≥ 99 % of asks, on random posteriors over D × n, own and inherited noise.
+    shortfalls = np.concatenate(list(bench.ucb_shortfalls(per_cell=10, seed=1).values()))
+    assert len(shortfalls) == 120
+    assert np.mean(shortfalls > bench.SHORTFALL_TOLERANCE) <= 0.01, np.sort(shortfalls)[-5:]
