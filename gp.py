@@ -3,14 +3,17 @@ Controller optimization).
 
 A robot learns its controller parameters x ∈ [0, 1]^D with an ask/tell loop:
 
-    bo = BayesianOptimizer(dim=D, rng=rng)
+    bo = BayesianOptimizer(dim=D, rng=rng, acquisition="exact")       # or "authors"
     for x, y in parent_samples: bo.tell(x, y, noise=INHERITED_NOISE)   # inherit samples only
     for _ in range(30): x = bo.ask(); bo.tell(x, evaluate(x))
 
 The GP has a Matérn 5/2 kernel (fixed length scale, unit signal variance), a zero prior mean on
 standardised targets and per-point noise on the kernel diagonal. Its posterior follows Rasmussen &
 Williams, *Gaussian Processes for Machine Learning* (2006), Algorithm 2.1, cited as "R&W 2.1" at
-the lines that implement it. Start reading at BayesianOptimizer.ask, then maximise_ucb, then
+the lines that implement it. ask() maximises UCB in one of two ways (ACQUISITIONS): "exact", our
+maximiser, or "authors", bayes_opt 2.0.3's procedure as the paper's runs used it (with its
+keep-the-worst-local-optimum slip; bayes_opt_204_maximise_ucb is the corrected 2.0.4 procedure).
+Start reading at BayesianOptimizer.ask, then exact_maximise_ucb and bayes_opt_maximise_ucb, then
 fit_posterior.
 """
 from dataclasses import dataclass
@@ -26,15 +29,20 @@ LENGTH_SCALE = 0.2      # Matérn length scale ℓ, fixed, in units of the [0, 1
 
 N_RANDOM_CANDIDATES = 10_000  # uniform random candidates per ask (as the authors' warm-up)
 N_LOCAL_CANDIDATES = 1_000    # candidates scattered around the registered points of highest mean
-N_STARTS = 5                  # best candidates refined by L-BFGS-B
 N_CENTRES = 5                 # registered points of highest mean that the local candidates surround
-LBFGSB_MAX_ITER = 60          # iterations of the joint L-BFGS-B run (UCB left on the table ≲ 1e-4)
+N_STARTS = 6                  # screened candidates refined by L-BFGS-B, each in its own run ...
+START_SEPARATION = 0.2        # ... at least this far apart (= ℓ), parameter units
+LBFGSB_ITER_EACH = 30         # L-BFGS-B iterations per start
+LBFGSB_ITER_POLISH = 500      # further iterations from the best point found
+LBFGSB_FTOL = 1e-12           # a run stops when an iteration gains less than this fraction of UCB ...
+LBFGSB_GTOL = 1e-9            # ... or the projected gradient is below this, standardised UCB per unit
 SCREEN_DTYPE = np.float32     # precision of the candidate screening (refinement is in float64)
 PREDICT_BLOCK = 1024          # rows per block when predicting many points (keeps work in cache)
 JITTER_START = 1e-10          # first jitter added to the kernel diagonal if Cholesky fails ...
 JITTER_GROWTH = 10.0          # ... multiplied by this on each further failure ...
 JITTER_MAX = 1e-2             # ... up to this; beyond it the kernel matrix is declared broken
 SQRT5 = np.sqrt(5.0)
+ACQUISITIONS = ("authors", "exact")  # acquisition maximisers (SPEC §7 --acquisition), see ask()
 
 
 ### Kernel: Matérn ν = 5/2, unit signal variance
@@ -186,46 +194,176 @@ def local_candidates(post, rng, n):
     return np.clip(centres + radius * direction, 0.0, 1.0)
 
 
-def maximise_ucb(post, rng, kappa=KAPPA, n_starts=N_STARTS, max_iter=LBFGSB_MAX_ITER):
-    """argmax of UCB over [0, 1]^D, deterministic given rng.
+def diverse_starts(candidates, values, n_starts, separation):
+    """Up to n_starts candidates (m, D), best value first, each at least `separation` from the
+    ones chosen before it (greedy): one start per promising region instead of n_starts from the
+    slope of the same peak. Returns (k, D) in double precision, k ≤ n_starts."""
+    pool = candidates[np.argsort(values)[::-1]].astype(float)       # (m, D) best first
+    free = np.ones(len(pool), dtype=bool)
+    chosen = []
+    while len(chosen) < n_starts and free.any():
+        i = int(np.argmax(free))                                     # best candidate still free
+        chosen.append(i)
+        free &= ((pool - pool[i]) ** 2).sum(1) >= separation ** 2
+    return pool[chosen]
 
-    1. Screen N_RANDOM_CANDIDATES uniform random points (the authors' warm-up) and
+
+def climb(post, x0, kappa, max_iter):
+    """One L-BFGS-B run of UCB from x0 (D,) in [0, 1]^D with the analytic gradient, run until an
+    iteration gains less than LBFGSB_FTOL (relative) or the projected gradient falls below
+    LBFGSB_GTOL, or max_iter; returns the end point clipped to [0, 1]^D."""
+    def negative_ucb(x):
+        value, gradient = ucb_with_gradient(post, x[None, :], kappa)
+        return -value[0], -gradient[0]
+
+    result = minimize(negative_ucb, x0, jac=True, method="L-BFGS-B", bounds=Bounds(0.0, 1.0),
+                      options={"maxiter": max_iter, "ftol": LBFGSB_FTOL, "gtol": LBFGSB_GTOL})
+    return np.clip(result.x, 0.0, 1.0)
+
+
+def exact_maximise_ucb(post, rng, kappa=KAPPA):
+    """argmax of UCB over [0, 1]^D (SPEC §7 `exact`), deterministic given rng.
+
+    1. Screen N_RANDOM_CANDIDATES uniform random points (as many as bayes_opt's) and
        N_LOCAL_CANDIDATES points near the registered points of highest mean (in D = 30 uniform
        points all lie ≫ ℓ from the data, where UCB ≈ κ is flat), vectorised, in single precision.
-    2. Refine the n_starts best with L-BFGS-B (bounds [0, 1], analytic gradient), all in one run:
-       the objective is the sum of their independent UCBs, so its optimum is each start's
-       optimum, and the optimiser's per-iteration overhead is paid once (as in BoTorch's
-       gen_candidates_scipy).
-    3. Return the best of the starts and refined points, compared in double precision.
+    2. Take N_STARTS of them, best first, START_SEPARATION apart (diverse_starts), and climb from
+       each in its own L-BFGS-B run of up to LBFGSB_ITER_EACH iterations (one run per start:
+       each stops on its own criterion; a joint run stops all together).
+    3. Continue from the best point found for up to LBFGSB_ITER_POLISH iterations, to a gain per
+       iteration below LBFGSB_FTOL, and return the best point, compared in double precision.
     """
     dim = post.X.shape[1]
     candidates = np.concatenate([rng.random((N_RANDOM_CANDIDATES, dim), dtype=SCREEN_DTYPE),
                                  local_candidates(post, rng, N_LOCAL_CANDIDATES).astype(SCREEN_DTYPE)])
     screened = ucb(post, candidates, kappa)                          # (m,) single precision
-    starts = candidates[np.argsort(screened)[::-1][:n_starts]].astype(float)  # (n_starts, D)
-
-    def negative_ucb_sum(flat):
-        value, gradient = ucb_with_gradient(post, flat.reshape(-1, dim), kappa)
-        return -value.sum(), -gradient.ravel()
-
-    result = minimize(negative_ucb_sum, starts.ravel(), jac=True, method="L-BFGS-B",
-                      bounds=Bounds(0.0, 1.0), options={"maxiter": max_iter})
-    points = np.concatenate([starts, np.clip(result.x.reshape(starts.shape), 0.0, 1.0)])
+    starts = diverse_starts(candidates, screened, N_STARTS, START_SEPARATION)  # (k, D)
+    ends = np.array([climb(post, x0, kappa, LBFGSB_ITER_EACH) for x0 in starts])
+    points = np.concatenate([starts, ends])                          # (2k, D)
+    best = points[np.argmax(ucb(post, points, kappa))]
+    points = np.stack([best, climb(post, best, kappa, LBFGSB_ITER_POLISH)])
     return points[np.argmax(ucb(post, points, kappa))]
+
+
+### Maximiser "authors": bayes_opt 2.0.3's UpperConfidenceBound.suggest, on our GP
+#
+# bayes_opt/acquisition.py of bayesian-optimization 2.0.3 (identical in 2.0.0-2.0.2; 2.0.4 changes
+# line 303 only). suggest (line 85) fits the GP and minimises acq = -UCB (_get_acq, lines 171-178:
+# sklearn's predict(return_std=True) with normalize_y=True, i.e. in fitness units; base_acq line 373:
+# mean + kappa*std) by _acq_min (lines 182-225): _random_sample_minimize (lines 227-259: the best
+# of n_random uniform points) and _l_bfgs_b_minimize (lines 261-313: n_l_bfgs_b fresh uniform
+# starts, drawn after the random points, line 289; scipy.optimize.minimize(acq, x_try,
+# bounds=bounds, method="L-BFGS-B") with scipy's defaults, line 296; unsuccessful runs skipped,
+# lines 299-300; `if min_acq is None or np.squeeze(res.fun) >= min_acq: x_min = res.x`, lines
+# 303-305, so the LARGEST -UCB, the worst local optimum, is kept; none successful -> x_min = NaN,
+# min_acq = inf, lines 307-309; x_min clipped to the bounds, line 313). _acq_min returns the
+# random point if min_acq_r < min_acq_l (line 223), else the L-BFGS-B point.
+
+BAYES_OPT_N_RANDOM = 10_000   # suggest(n_random=10_000): uniform random points (the authors' call)
+BAYES_OPT_N_L_BFGS_B = 10     # suggest(n_l_bfgs_b=10): L-BFGS-B runs from uniform random starts
+SCIPY_FD_STEP = 1e-8          # L-BFGS-B's default eps: absolute forward-difference step, parameter units
+SCIPY_MAXFUN = 15_000         # L-BFGS-B's default maxfun, counting the finite-difference evaluations
+
+
+def negative_ucb_fitness_units(post, Xs, kappa=KAPPA):
+    """bayes_opt's acq(x) = -(mean + κ·std) at Xs (m, D), with mean = y_mean + y_scale·μ and
+    std = y_scale·σ as sklearn de-standardises (the operations in sklearn's order).
+
+    Each row is computed on its own (einsum, no BLAS blocking across rows), so a point's value
+    does not depend on the other rows of Xs: the vectorised finite differences of
+    forward_difference_objective then equal scipy's one-point-at-a-time ones bit for bit.
+    """
+    A = lifted(Xs, post.length_scale)                                # (m, D+2)
+    s2 = np.maximum(np.einsum("ij,kj->ik", A, post.P), 0.0)          # (m, n) s²
+    s = np.sqrt(s2)
+    k = (1.0 + s + s2 / 3.0) * np.exp(-s)                            # (m, n) k(x*, X)
+    mu = np.einsum("ij,j->i", k, post.alpha)                         # R&W 2.1 line 4
+    V = np.einsum("ij,kj->ik", k, post.L_inv)                        # R&W 2.1 line 5: v = L\k*
+    sigma = np.sqrt(np.maximum(1.0 - np.einsum("ij,ij->i", V, V), 0.0))  # R&W 2.1 line 6
+    mean, std = post.y_scale * mu + post.y_mean, sigma * post.y_scale
+    return -(mean + kappa * std)
+
+
+def forward_difference_objective(post, kappa=KAPPA):
+    """x (D,) -> (acq(x), gradient (D,)) with the gradient scipy's L-BFGS-B estimates when given no
+    jac (scipy 1.17 _numdiff.approx_derivative, method "2-point", abs_step = eps = SCIPY_FD_STEP):
+    x + h·e_i with h = +eps, or -eps where x_i + eps > 1 (_adjust_scheme_to_bounds, "1-sided":
+    the step is flipped where it leaves the bounds; |eps| always fits in [0, 1]), df/dx_i =
+    (f(x + h·e_i) - f(x)) / ((x_i + h) - x_i). All D + 1 points in one prediction."""
+    def objective(x):
+        dim = len(x)
+        h = np.where(x + SCIPY_FD_STEP > 1.0, -SCIPY_FD_STEP, SCIPY_FD_STEP)  # (D,)
+        X = np.tile(x, (dim + 1, 1))                                 # (D+1, D): x, then x + h·e_i
+        X[np.arange(1, dim + 1), np.arange(dim)] = x + h
+        f = negative_ucb_fitness_units(post, X, kappa)               # (D+1,)
+        return f[0], (f[1:] - f[0]) / ((x + h) - x)
+    return objective
+
+
+def bayes_opt_local_search(post, starts, keep, kappa=KAPPA):
+    """bayes_opt's _l_bfgs_b_minimize from the given starts (k, D): one L-BFGS-B run per start
+    (scipy defaults; the gradient of forward_difference_objective, with maxfun scaled so that
+    runs stop where scipy's own finite differences, D + 1 evaluations per point, would), the
+    unsuccessful ones skipped; of the successful ones keep="worst" keeps the largest -UCB (2.0.3,
+    `>=`), keep="best" the smallest (2.0.4, `<=`); later runs win ties. Returns (x clipped to
+    [0, 1]^D, its -UCB), or (NaN·D, inf) when no run succeeded."""
+    dim = starts.shape[1]
+    bounds = np.tile([0.0, 1.0], (dim, 1))                           # (D, 2), as target_space.bounds
+    objective = forward_difference_objective(post, kappa)
+    x_min, min_acq = np.full(dim, np.nan), None
+    for x_try in starts:
+        res = minimize(objective, x_try, jac=True, method="L-BFGS-B", bounds=bounds,
+                       options={"maxfun": SCIPY_MAXFUN // (dim + 1)})
+        if not res.success:
+            continue
+        if min_acq is None or (res.fun >= min_acq if keep == "worst" else res.fun <= min_acq):
+            x_min, min_acq = res.x, float(res.fun)
+    return np.clip(x_min, 0.0, 1.0), (np.inf if min_acq is None else min_acq)
+
+
+def bayes_opt_maximise_ucb(post, rng, keep, n_random=BAYES_OPT_N_RANDOM,
+                           n_l_bfgs_b=BAYES_OPT_N_L_BFGS_B, kappa=KAPPA):
+    """bayes_opt's _acq_min with rng for its RandomState: the best of n_random uniform points,
+    then bayes_opt_local_search from n_l_bfgs_b uniform starts; the random point if its -UCB is
+    lower, else the L-BFGS-B point. The random points are screened in the fast blocked
+    prediction; the best one's -UCB is then recomputed as the L-BFGS-B values are."""
+    dim = post.X.shape[1]
+    x_tries = rng.random((n_random, dim))                            # (n_random, D)
+    mu, sigma = standardised_predict(post, x_tries)
+    x_min_r = x_tries[np.argmin(-((post.y_scale * mu + post.y_mean) + kappa * (sigma * post.y_scale)))]
+    min_acq_r = negative_ucb_fitness_units(post, x_min_r[None, :], kappa)[0]
+    x_min_l, min_acq_l = bayes_opt_local_search(post, rng.random((n_l_bfgs_b, dim)), keep, kappa)
+    return x_min_r if min_acq_r < min_acq_l else x_min_l
+
+
+def authors_maximise_ucb(post, rng):
+    """The paper's acquisition (SPEC §7 `authors`): bayes_opt 2.0.3, keeping the worst local optimum."""
+    return bayes_opt_maximise_ucb(post, rng, keep="worst")
+
+
+def bayes_opt_204_maximise_ucb(post, rng):
+    """bayes_opt 2.0.4's procedure on our GP, keeping the best local optimum: the reference the
+    `exact` maximiser must match or beat."""
+    return bayes_opt_maximise_ucb(post, rng, keep="best")
 
 
 ### Ask/tell optimiser
 
 class BayesianOptimizer:
-    """UCB Bayesian optimisation over [0, 1]^dim with per-point noise (own or inherited samples).
+    """UCB Bayesian optimisation over [0, 1]^dim with per-point noise (own or inherited samples);
+    acquisition is one of ACQUISITIONS: "exact" (the true UCB maximiser) or "authors" (bayes_opt
+    2.0.3's procedure, as in the paper's runs).
 
     The posterior (Cholesky factor and α) is computed at the first ask or predict after a tell
     and cached until the next tell.
     """
 
-    def __init__(self, dim: int, rng: np.random.Generator):
+    def __init__(self, dim: int, rng: np.random.Generator, acquisition: str = "exact"):
+        if acquisition not in ACQUISITIONS:
+            raise ValueError(f"acquisition {acquisition!r}: choose from {', '.join(ACQUISITIONS)}")
         self.dim = dim
         self.rng = rng
+        self.acquisition = acquisition
         self._X, self._y, self._noise = [], [], []
         self._posterior = None
 
@@ -244,10 +382,13 @@ class BayesianOptimizer:
         return self._posterior
 
     def ask(self) -> np.ndarray:
-        """Next point to evaluate, (D,): the UCB maximiser, or uniform random when empty."""
+        """Next point to evaluate, (D,): uniform random when empty, else the UCB maximiser of the
+        chosen acquisition setting (SPEC §7): exact_maximise_ucb or authors_maximise_ucb."""
         if not self._y:
             return self.rng.random(self.dim)
-        return maximise_ucb(self.posterior(), self.rng)
+        if self.acquisition == "authors":
+            return authors_maximise_ucb(self.posterior(), self.rng)
+        return exact_maximise_ucb(self.posterior(), self.rng)
 
     def predict(self, X):
         """De-standardised posterior mean and standard deviation at X (n, D): (mu, sigma)."""
