@@ -25,7 +25,7 @@ from controllers import episode_targets, hinge_params, n_control_calls
 from database import ResultsStore, StoreError
 from genotype import (Genotype, develop, from_json, gene_ids, mutate, params_vector, random_genotype, to_json,
                       top_down_distance, tree_edit_distance)
-from gp import INHERITED_NOISE, BayesianOptimizer
+from gp import ACQUISITIONS, INHERITED_NOISE, BayesianOptimizer
 from simulation import PHYSICS, SAMPLE_PERIOD, Episode, compile_robot, run_episode, valid_duration
 from terrains import TERRAINS
 
@@ -57,9 +57,12 @@ class Config:
     reevaluated: int = field(default=5, metadata={"help": "parent's best samples re-run by method reevaluate (paper: 5)"})
     physics: str = field(default="paper", metadata={"help": "integrator setting: paper = RK4 at 1 ms (SPEC; the "
                                                           "only one: bench.py physics found no faithful cheaper one)"})
+    acquisition: str = field(default="authors", metadata={"help": "UCB maximiser of the learner (SPEC §7): authors = "
+                             "bayes_opt 2.0.3 as the paper's runs used it; exact = the true maximum"})
 
     def __post_init__(self):
-        choices = {"controller": CONTROLLERS, "terrain": TERRAINS, "method": METHODS, "physics": tuple(PHYSICS)}
+        choices = {"controller": CONTROLLERS, "terrain": TERRAINS, "method": METHODS, "physics": tuple(PHYSICS),
+                   "acquisition": ACQUISITIONS}
         for name, allowed in choices.items():
             if getattr(self, name) not in allowed:
                 raise ValueError(f"--{name} {getattr(self, name)!r}: choose from {', '.join(allowed)}")
@@ -174,7 +177,8 @@ def learn(task: LearningTask) -> Learned:
     samples, simulation_seconds = [], 0.0
     if evaluate is not None:  # a body without hinges scores 0 and spends nothing (SPEC §3)
         samples = list(task.prior)
-        bo = BayesianOptimizer(3 * len(gene_ids(genotype)), stream(config, task.generation, task.index, LEARNING))
+        bo = BayesianOptimizer(3 * len(gene_ids(genotype)), stream(config, task.generation, task.index, LEARNING),
+                               config.acquisition)
         for sample in task.prior:
             bo.tell(sample.x, sample.fitness, noise=INHERITED_NOISE)
         for i in range(config.budget):
