@@ -3,7 +3,8 @@ episode's joint targets.
 
 Both controllers are open loop, so the (control calls × hinges) target array is computed before
 the episode is simulated. Start at episode_targets; sine_targets and cpg_targets implement the
-two formulas of SPEC §6. Rows are control calls k = 0, 1, … (call k happens at t = 0.05·(k+1) s),
+two formulas of SPEC §6; control_steps says when the calls happen (SPEC §3, Revolve2's loop).
+Rows are control calls k = 0, 1, … (call k happens at t ≈ 0.05·(k+1) s),
 columns are physical hinges in depth-first pre-order of the body tree (the actuator order of
 simulation.py). Parameters are 3 per physical hinge, in [0, 1]; the two copies of a mirrored
 genotype hinge carry the same values (hinge_params expands a genotype-ordered vector).
@@ -14,10 +15,12 @@ genotype hinge carry the same values (hinge_params expands a genotype-ordered ve
 """
 
 import math
+from functools import lru_cache
 
 import numpy as np
 
-CONTROL_PERIOD = 0.05  # s; control at 20 Hz, first call at t = CONTROL_PERIOD
+CONTROL_PERIOD = 0.05  # s; control at 20 Hz, first call at t ≈ CONTROL_PERIOD (Revolve2: 1.0 / 20, the same double)
+PAPER_TIMESTEP = 0.001  # s; the MuJoCo step of the paper's runs (SPEC §2): control instants are counted in it
 SINE_FREQUENCY = 4.0  # rad/s; F, so the phase advances 0.2 rad per control call
 JOINT_LIMIT = 1.047197551  # rad; targets are clipped to ±JOINT_LIMIT
 CPG_WEIGHT_RANGE = 4.0  # w = 8p − 4 ∈ [−4, 4]
@@ -25,9 +28,54 @@ CPG_INITIAL_STATE = 0.5 * math.sqrt(2.0)  # x_i = y_i = ½√2 at the start (pap
 CPG_NEIGHBOUR_DISTANCES = (1, 2)  # grid Manhattan distances that couple two hinges
 
 
-def n_control_calls(duration_s: float) -> int:
-    """Number of control calls in an episode: one every CONTROL_PERIOD, none at t = 0 or at the end."""
-    return int(round(duration_s / CONTROL_PERIOD)) - 1
+### When the controller is called (SPEC §3)
+# Revolve2's simulate_scene (simulators/mujoco_simulator/_simulate_scene.py) runs
+#     while data.time < duration:
+#         if data.time >= last_control + CONTROL_PERIOD:
+#             last_control = floor(data.time / CONTROL_PERIOD) * CONTROL_PERIOD;  call the controller
+#         (the same test with int() for the 5 Hz samples);  mj_step
+# and mj_step (RK4 too) advances data.time by `time += timestep` in double precision. The floating-point
+# comparisons put a few calls one step early or late (49- and 51-step gaps), and for some durations
+# the loop makes one step more than duration/timestep. Which steps fire depends only on the duration
+# and the timestep, so it is replayed here once, without MuJoCo.
+
+@lru_cache(maxsize=32)
+def step_times(duration_s: float, timestep_s: float) -> tuple[float, ...]:
+    """data.time before each mj_step of Revolve2's loop: 0, h, h + h, … while below the duration."""
+    times, t = [], 0.0
+    while t < duration_s:
+        times.append(t)
+        t += timestep_s  # as mj_step: d->time += m->opt.timestep
+    return tuple(times)
+
+
+def due_steps(times: tuple[float, ...], period: float) -> np.ndarray:
+    """Indices of the steps before which Revolve2's loop fires an event of `period` (a control call
+    or a sample): data.time >= last + period, then last = floor(data.time / period) · period."""
+    due, last = [], 0.0
+    for step, t in enumerate(times):
+        if t >= last + period:
+            last = math.floor(t / period) * period  # int() for the samples: the same for t >= 0
+            due.append(step)
+    return np.array(due, dtype=int)
+
+
+@lru_cache(maxsize=32)
+def control_steps(duration_s: float, timestep_s: float = PAPER_TIMESTEP) -> np.ndarray:
+    """Step indices (steps taken before the call) of the control calls of an episode, as Revolve2's
+    loop makes them. Read-only (cached)."""
+    steps = due_steps(step_times(duration_s, timestep_s), CONTROL_PERIOD)
+    steps.flags.writeable = False
+    return steps
+
+
+def n_control_calls(duration_s: float, timestep_s: float = PAPER_TIMESTEP) -> int:
+    """Number of control calls in an episode (rows of the target array): none at t = 0 or at the end.
+
+    >>> n_control_calls(30.0), n_control_calls(6.0), n_control_calls(10.0)
+    (599, 119, 199)
+    """
+    return len(control_steps(duration_s, timestep_s))
 
 
 def hinge_params(vector: np.ndarray, gene_ids, hinge_genes) -> np.ndarray:

@@ -1,6 +1,9 @@
 """Modular robots in MuJoCo: from a body tree to a compiled model (SPEC §1–2), and one episode
 of a (control calls × hinges) target array to a fitness (SPEC §3).
 
+The model is the one Revolve2 compiled for the authors: its inertia formula (revolve2_inertia) and
+the six significant digits its robot description went through (revolve2_number); the episode calls
+the controller and samples the core at the steps Revolve2's loop chooses (episode_schedule).
 Start at compile_robot, then run_episode. A body tree is a dict in the module vocabulary of
 data/penguin.json: {"type": "core" | "brick" | "hinge", "rotation": radians,
 "children": {face: node}}; other keys are ignored. Hinges are numbered in depth-first pre-order
@@ -17,12 +20,13 @@ and "hinge<i>_velocity"; free joint "root".
 import math
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
+from functools import lru_cache
 from typing import Callable
 
 import mujoco
 import numpy as np
 
-from controllers import CONTROL_PERIOD, JOINT_LIMIT, n_control_calls
+from controllers import CONTROL_PERIOD, JOINT_LIMIT, PAPER_TIMESTEP, control_steps, due_steps, step_times
 from genotype import FACE_FRAMES, child_frame
 from terrains import Terrain, terrain_mjcf
 
@@ -43,8 +47,7 @@ HINGE_KV = 0.05  # N·m·s/rad; velocity actuator with target 0 (a damper)
 HINGE_ARMATURE = 0.02  # kg·m²
 # The root body's geoms carry no mass: MuJoCo's default density of 1000 kg/m³ gives it (SPEC §2).
 
-SAMPLE_PERIOD = 0.2  # s; core position recorded at 5 Hz
-PERIODS_PER_SAMPLE = round(SAMPLE_PERIOD / CONTROL_PERIOD)  # control periods between trajectory samples (4)
+SAMPLE_PERIOD = 0.2  # s; core position recorded at 5 Hz (Revolve2: 1.0 / 5, the same double)
 FELL_OFF_Z = -1.0  # m; a core ending below this fell off the terrain: fitness 0
 OUTLIER_IQR_FACTOR = 2.5  # steps outside [Q1 − 2.5·IQR, Q3 + 2.5·IQR] are outliers
 MAX_OUTLIERS = 1  # more outlier steps than this: fitness 0
@@ -71,7 +74,7 @@ class Physics:
         return steps
 
 
-PHYSICS = {"paper": Physics(timestep=0.001, integrator="RK4")}  # SPEC §2; no "fast": see python bench.py physics
+PHYSICS = {"paper": Physics(timestep=PAPER_TIMESTEP, integrator="RK4")}  # SPEC §2; no "fast": see python bench.py physics
 
 
 ### Frames of the modules (SPEC §1–2)
@@ -96,16 +99,82 @@ def _face_frame(R: np.ndarray, centre: np.ndarray, face: str, distance: float,
     return child_frame(R, face, child_rotation), centre + (R @ FACE_FRAMES[face])[:, 0] * distance
 
 
-### Body tree -> MJCF
+### Revolve2's numbers (SPEC §2)
+# Revolve2 writes a URDF (simulation/scene/conversion/_multi_body_system_to_urdf.py: positions and
+# angles with repr, mass and inertia with "{:e}", i.e. 7 significant digits), compiles it with
+# MuJoCo, saves that model with mj_saveLastXML (6 significant digits in MuJoCo 2.x: xml_util.cc
+# WriteAttr, precision 6, near-integers as integers) and attaches the saved MJCF to its scene
+# (simulators/mujoco_simulator/_scene_to_model.py). So every number of the robot the authors simulated
+# (geom and body positions, quaternions, half sizes, joint ranges, inertials) has 6 significant
+# digits, and the inertia is MuJoCo's eigen-decomposition of the 7-digit URDF tensor.
+
+URDF_DIGITS = 7  # significant digits of "{:e}": Revolve2's URDF mass and inertia
+SAVED_DIGITS = 6  # significant digits of mj_saveLastXML (MuJoCo 2.3.7 XML writer)
+SAVED_INTEGER_TOLERANCE = 1e-12  # the writer prints numbers this close to an integer as that integer
+
+
+def revolve2_number(value: float) -> float:
+    """`value` as Revolve2's saved robot MJCF carries it (mj_saveLastXML's 6 significant digits)."""
+    nearest = round(value)
+    if abs(value - nearest) < SAVED_INTEGER_TOLERANCE:
+        return float(nearest)
+    return float(f"{value:.{SAVED_DIGITS}g}")
+
 
 def _numbers(values) -> str:
-    return " ".join(repr(float(v)) for v in np.ravel(values))
+    return " ".join(repr(revolve2_number(v)) for v in np.ravel(values))
 
 
 def _quat(R: np.ndarray) -> np.ndarray:
     q = np.empty(4)
     mujoco.mju_mat2Quat(q, R.ravel())
     return q
+
+
+def _revolve2_rotation(R: np.ndarray) -> np.ndarray:
+    """The matrix Revolve2's RigidBody._quaternion_to_rotation_matrix makes of the orientation R:
+    the textbook (w, x, y, z) formula fed pyrr's (x, y, z, w) components (SPEC §2)."""
+    w, x, y, z = _quat(R)
+    q0, q1, q2, q3 = x, y, z, w  # the quirk: pyrr's component order into a (w, x, y, z) formula
+    return np.array([
+        [2 * (q0 * q0 + q1 * q1) - 1, 2 * (q1 * q2 - q0 * q3), 2 * (q1 * q3 + q0 * q2)],
+        [2 * (q1 * q2 + q0 * q3), 2 * (q0 * q0 + q2 * q2) - 1, 2 * (q2 * q3 - q0 * q1)],
+        [2 * (q1 * q3 - q0 * q2), 2 * (q2 * q3 + q0 * q1), 2 * (q0 * q0 + q3 * q3) - 1]])
+
+
+def revolve2_inertia(boxes) -> tuple[float, np.ndarray, np.ndarray]:
+    """Mass (kg), centre of mass (3,) and inertia tensor about it (3, 3) of boxes (size, R, p, mass)
+    in a body's frame, as Revolve2's RigidBody computes them (simulation/scene/_rigid_body.py,
+    SPEC §2): Rᵀ·I·R of its rotation matrix (pyrr's `R * I * R.transpose()`) plus a diagonal-only
+    parallel-axis term."""
+    M = sum(mass for *_, mass in boxes)
+    C = sum(mass * p for _, _, p, mass in boxes) / M  # (3,)
+    I = np.zeros((3, 3))
+    for (sx, sy, sz), R, p, mass in boxes:
+        I_box = mass / 12.0 * np.diag([sy * sy + sz * sz, sx * sx + sz * sz, sx * sx + sy * sy])
+        d = p - C
+        T = mass * np.diag([d[1] ** 2 + d[2] ** 2, d[0] ** 2 + d[2] ** 2, d[0] ** 2 + d[1] ** 2])
+        Q = _revolve2_rotation(R)
+        I += Q.T @ I_box @ Q + T
+    return M, C, I
+
+
+def revolve2_inertial(boxes) -> dict[str, str]:
+    """MJCF <inertial> attributes of a body as Revolve2's saved model has them: the URDF's 7-digit
+    mass and tensor, MuJoCo's eigen-decomposition of it (mju_eig3, as its compiler does for a
+    full inertia), then 6 digits for all."""
+    M, C, I = revolve2_inertia(boxes)
+    urdf = lambda value: float(f"{value:.{URDF_DIGITS - 1}e}")
+    full = np.array([[urdf(I[0, 0]), urdf(I[0, 1]), urdf(I[0, 2])],
+                     [urdf(I[0, 1]), urdf(I[1, 1]), urdf(I[1, 2])],
+                     [urdf(I[0, 2]), urdf(I[1, 2]), urdf(I[2, 2])]])  # the URDF's ixx … izz, symmetric
+    principal, axes, quat = np.empty(3), np.empty(9), np.empty(4)
+    mujoco.mju_eig3(principal, axes, quat, full.ravel())
+    return {"pos": _numbers(C), "quat": _numbers(quat), "mass": _numbers([urdf(M)]),
+            "diaginertia": _numbers(principal)}
+
+
+### Body tree -> MJCF
 
 
 @dataclass
@@ -120,18 +189,8 @@ class _BodyBuilder:
         self.boxes.append((np.array(size, dtype=float), R, p, mass))
 
     def set_inertial(self) -> None:
-        """Explicit inertial from the nominal masses: box inertias summed about the centre of mass."""
-        M = sum(mass for *_, mass in self.boxes)
-        com = sum(mass * p for _, _, p, mass in self.boxes) / M
-        I = np.zeros((3, 3))
-        for size, R, p, mass in self.boxes:
-            a, b, c = size
-            I_box = mass / 12.0 * np.diag([b * b + c * c, a * a + c * c, a * a + b * b])
-            r = p - com
-            I += R @ I_box @ R.T + mass * (r @ r * np.eye(3) - np.outer(r, r))
-        inertial = ET.Element("inertial", pos=_numbers(com), mass=repr(M),
-                              fullinertia=_numbers([I[0, 0], I[1, 1], I[2, 2], I[0, 1], I[0, 2], I[1, 2]]))
-        self.element.insert(0, inertial)  # MJCF wants <inertial> before joints and geoms
+        """Explicit inertial from the nominal masses, as Revolve2 computed and rounded it."""
+        self.element.insert(0, ET.Element("inertial", revolve2_inertial(self.boxes)))  # MJCF: before joints, geoms
 
 
 class _RobotBuilder:
@@ -176,7 +235,7 @@ class _RobotBuilder:
         element = ET.SubElement(parent.element, "body", name=name,
                                 pos=_numbers(p + R[:, 0] * HINGE_JOINT_OFFSET), quat=_numbers(_quat(R)))
         ET.SubElement(element, "joint", name=name, type="hinge", axis="0 1 0",
-                      range=f"{-JOINT_LIMIT!r} {JOINT_LIMIT!r}", armature=repr(HINGE_ARMATURE))
+                      range=_numbers([-JOINT_LIMIT, JOINT_LIMIT]), armature=_numbers([HINGE_ARMATURE]))
         body = _BodyBuilder(element, [])
         body.box(f"{name}_servo1", SERVO1_SIZE, np.eye(3), np.array([SERVO1_OFFSET, 0, 0]), SERVO1_MASS)
         body.box(f"{name}_servo2", SERVO2_SIZE, np.eye(3), np.array([SERVO2_OFFSET, 0, 0]), SERVO2_MASS)
@@ -220,9 +279,9 @@ class Robot:
     model: mujoco.MjModel  # compiled once; qpos0 holds the spawn pose
     data: mujoco.MjData  # reused by every episode (reset, never rebuilt)
     n_hinges: int
-    steps_per_call: int  # simulation steps per control period
     position_actuators: np.ndarray  # (H,) ctrl indices, hinge order
     root_qpos: slice  # qpos of the core's position (x, y, z)
+    core: int  # body id of the core: data.xpos[core] is what the trajectory records
 
 
 def lowest_point(model: mujoco.MjModel, data: mujoco.MjData) -> float:
@@ -243,8 +302,7 @@ def compile_robot(tree: dict, terrain: "str | Terrain", physics: str = "paper") 
     model.qpos0[root + 2] += _terrain(terrain).spawn_clearance - lowest_point(model, data)
     n_hinges = model.nu // 2
     position = np.array([model.actuator(f"hinge{i}_position").id for i in range(n_hinges)], dtype=int)
-    return Robot(model, data, n_hinges, PHYSICS[physics].steps_per_call, position,
-                 slice(root, root + 3))
+    return Robot(model, data, n_hinges, position, slice(root, root + 3), model.body("core").id)
 
 
 ### Episode and fitness (SPEC §3)
@@ -253,7 +311,7 @@ def compile_robot(tree: dict, terrain: "str | Terrain", physics: str = "paper") 
 class Episode:
     fitness: float  # m; forward displacement of the core, 0 when a rule voids it
     failed: bool  # the simulation went unstable (NaN/inf state or a MuJoCo warning)
-    trajectory: np.ndarray  # (n_samples, 3) core position at 5 Hz from t = 0; NaN after a failure
+    trajectory: np.ndarray  # (n_samples, 3) core position at 5 Hz from t = 0 (Revolve2's instants); NaN after a failure
 
 
 def _unstable(data: mujoco.MjData, position: np.ndarray) -> bool:
@@ -283,32 +341,66 @@ def valid_duration(duration_s: float) -> bool:
     return math.isfinite(samples) and round(samples) >= 1 and math.isclose(samples, round(samples))
 
 
+@dataclass(frozen=True)
+class Schedule:
+    """The steps of one episode as Revolve2's loop makes them (SPEC §3; controllers.step_times)."""
+    n_steps: int  # mj_step calls in all
+    control_steps: np.ndarray  # (n_calls,) steps taken before each control call
+    sample_steps: np.ndarray  # (n_samples − 2,) steps taken before each sample between the first and the last
+    chunks: tuple  # (steps, period, sample): mj_step(nstep=steps); then, unless −1, the end of control
+    # period `period` (followed by call `period`, if there is one) and trajectory row `sample`
+
+
+@lru_cache(maxsize=32)
+def episode_schedule(duration_s: float, timestep_s: float = PAPER_TIMESTEP) -> Schedule:
+    """When Revolve2's loop calls the controller and samples the core, as step indices: computed
+    once per (duration, timestep), so that the episode can step in chunks between the events.
+    Sample 0 is taken at t = 0 (after mj_forward) and the last one after the loop."""
+    calls = control_steps(duration_s, timestep_s)
+    samples = due_steps(step_times(duration_s, timestep_s), SAMPLE_PERIOD)
+    n_steps = len(step_times(duration_s, timestep_s))
+    call_at = {int(step): k for k, step in enumerate(calls)}
+    sample_at = {int(step): j + 1 for j, step in enumerate(samples)}
+    chunks, previous = [], 0
+    for step in sorted(call_at.keys() | sample_at.keys()):
+        chunks.append((step - previous, call_at.get(step, -1), sample_at.get(step, -1)))
+        previous = step
+    chunks.append((n_steps - previous, len(calls), len(samples) + 1))  # the last period; the last sample
+    return Schedule(n_steps, calls, samples, tuple(chunks))
+
+
 def run_episode(robot: Robot, targets: np.ndarray, duration_s: float = 30.0,
                 on_period: Callable[[int, mujoco.MjData], None] | None = None) -> Episode:
     """Simulate from the spawn pose; targets (n_control_calls(duration_s), H) are clipped to the
-    joint range; call k writes row k at t = 0.05·(k+1) s (targets 0 before). Never raises on
+    joint range; call k writes row k at step episode_schedule(…).control_steps[k] (targets 0
+    before), t ≈ 0.05·(k+1) s. The trajectory holds data.xpos of the core, as Revolve2 samples it
+    (after an RK4 step that is the kinematics of its last stage, not of qpos). Never raises on
     physics trouble: an unstable run returns fitness 0 with failed=True. `on_period(period, data)`,
-    if given, is called after each control period's steps (render.py films the episode this way)."""
-    model, data, steps = robot.model, robot.data, robot.steps_per_call
-    n_calls = n_control_calls(duration_s)
+    if given, is called after each control period's steps, before the next call (period 0 ends at
+    the first call; render.py films the episode this way)."""
+    model, data = robot.model, robot.data
+    if not valid_duration(duration_s):
+        raise ValueError(f"duration {duration_s} s is not a positive multiple of {SAMPLE_PERIOD} s")
+    schedule = episode_schedule(duration_s, float(model.opt.timestep))
+    n_calls = len(schedule.control_steps)
     targets = np.clip(np.asarray(targets, dtype=float), -JOINT_LIMIT, JOINT_LIMIT)
     if targets.shape != (n_calls, robot.n_hinges):
         raise ValueError(f"targets must be {(n_calls, robot.n_hinges)}, got {targets.shape}")
-    if not valid_duration(duration_s):
-        raise ValueError(f"duration {duration_s} s is not a positive multiple of {SAMPLE_PERIOD} s")
-    trajectory = np.full(((n_calls + 1) // PERIODS_PER_SAMPLE + 1, 3), np.nan)
+    trajectory = np.full((len(schedule.sample_steps) + 2, 3), np.nan)
+    xpos = data.xpos[robot.core]  # a view: always the current value
 
     mujoco.mj_resetData(model, data)  # qpos0 = spawn pose, ctrl = 0, warnings cleared
-    trajectory[0] = data.qpos[robot.root_qpos]
-    for period in range(n_calls + 1):  # control period `period` starts with call period − 1
-        if period > 0:
-            data.ctrl[robot.position_actuators] = targets[period - 1]
+    mujoco.mj_forward(model, data)  # as Revolve2: the first sample is the spawn pose's kinematics
+    trajectory[0] = xpos
+    for steps, period, sample in schedule.chunks:
         mujoco.mj_step(model, data, nstep=steps)
-        if on_period is not None:
-            on_period(period, data)
-        if (period + 1) % PERIODS_PER_SAMPLE == 0:
-            sample = (period + 1) // PERIODS_PER_SAMPLE
-            trajectory[sample] = data.qpos[robot.root_qpos]
+        if period >= 0:
+            if on_period is not None:
+                on_period(period, data)
+            if period < n_calls:
+                data.ctrl[robot.position_actuators] = targets[period]  # call `period`
+        if sample >= 0:
+            trajectory[sample] = xpos
             if _unstable(data, trajectory[sample]):
                 return Episode(0.0, True, trajectory)
     return Episode(fitness(trajectory), False, trajectory)

@@ -50,7 +50,7 @@ from evolution import Config, INHERITED, body_evaluator, config_json, learn, loa
 from genotype import (Genotype, MAX_MODULES, MIRROR, Node, child_frame, develop, from_json, gene_ids,
     genotype_size, module_poses, mutate, params_of, params_vector, random_genotype, random_walk_add,
     remove_node, to_json, tree_edit_distance)
-from simulation import PHYSICS, compile_robot, fitness, lowest_point, run_episode
+from simulation import PHYSICS, Robot, compile_robot, fitness, lowest_point, revolve2_number, run_episode
 from terrains import TERRAINS, ridge_peaks, rugged_heights, terrain_mjcf
 
 HERE = os.path.dirname(os.path.abspath(__file__))
@@ -89,6 +89,49 @@ def spawned(robot):
     return robot.model, robot.data
 
 
+def revolve2_hinge_joints(robot, revolve2):
+    """For each of our hinges (pre-order), the joint id of the same hinge in Revolve2's model: the
+    one whose anchor is at the same place in the core's frame (Revolve2 orders its joints otherwise)."""
+    model, data = spawned(robot)
+    ref_model, ref_data = revolve2
+    core = ref_data.body("mbs1/")
+    R, p = core.xmat.reshape(3, 3), core.xpos
+    theirs = [j for j in range(ref_model.njnt) if ref_model.jnt_type[j] == mujoco.mjtJoint.mjJNT_HINGE]
+    joints = []
+    for i in range(robot.n_hinges):
+        anchor = data.joint(f"hinge{i}").xanchor - data.body("core").xpos
+        distance, j = min((np.linalg.norm(R.T @ (ref_data.xanchor[j] - p) - anchor), j) for j in theirs)
+        assert distance < 1e-9
+        joints.append(j)
+    assert len(set(joints)) == robot.n_hinges
+    return joints
+
+
+def revolve2_body_pairs(robot, revolve2):
+    """(our body id, Revolve2's body id) for the core and every hinge body, with their frames
+    checked to coincide in the core's frame."""
+    model, data = spawned(robot)
+    ref_model, ref_data = revolve2
+    core = ref_data.body("mbs1/")
+    pairs = [(robot.core, core.id)]
+    pairs += [(model.body(f"hinge{i}").id, ref_model.jnt_bodyid[j])
+              for i, j in enumerate(revolve2_hinge_joints(robot, revolve2))]
+    R = core.xmat.reshape(3, 3)
+    for ours, theirs in pairs:
+        np.testing.assert_allclose(data.xmat[ours].reshape(3, 3), R.T @ ref_data.xmat[theirs].reshape(3, 3),
+                                   atol=1e-12)
+    return pairs
+
+
+def full_inertia(model, body):
+    """The (3, 3) inertia tensor of a body about its centre of mass, in the body's frame (the
+    principal axes' order and signs in body_iquat are not unique)."""
+    R = np.empty(9)
+    mujoco.mju_quat2Mat(R, model.body_iquat[body])
+    R = R.reshape(3, 3)
+    return R @ np.diag(model.body_inertia[body]) @ R.T
+
+
 ### Robot model against the Revolve2 oracle
 
 def test_penguin_masses_match_revolve2(penguin_on_plane):
@@ -125,7 +168,54 @@ def test_penguin_geometry_and_centres_of_mass_match_revolve2(penguin_on_plane, r
                       for b in range(1, model.nbody))
     theirs_com = sorted(tuple(np.round(REVOLVE2_TO_OURS @ ref_data.xipos[b], 9)) + (round(ref_model.body_mass[b], 9),)
                         for b in range(1, ref_model.nbody) if ref_model.body_mass[b] > 0)
-    np.testing.assert_allclose(ours_com, theirs_com, atol=1e-7)  # Revolve2 wrote 6 significant digits
+    np.testing.assert_allclose(ours_com, theirs_com, atol=1e-12)
+
+
+INERTIA_ATOL = 1e-12  # kg·m² (inertias are 1e-5…4e-4): the same digits as Revolve2's saved model
+
+
+def test_penguin_inertials_equal_revolve2s(penguin_on_plane, revolve2):
+    """Every body's mass, centre of mass and full inertia tensor (SPEC §2: Revolve2's formula, its
+    7-digit URDF, MuJoCo's eigen-decomposition, 6-digit saved model) are Revolve2's."""
+    model, ref_model = penguin_on_plane.model, revolve2[0]
+    pairs = revolve2_body_pairs(penguin_on_plane, revolve2)
+    assert len(pairs) == 1 + PENGUIN["hinges"]
+    for ours, theirs in pairs:
+        assert abs(model.body_mass[ours] - ref_model.body_mass[theirs]) < 1e-12
+        np.testing.assert_allclose(model.body_ipos[ours], ref_model.body_ipos[theirs], rtol=0, atol=1e-12)
+        np.testing.assert_allclose(full_inertia(model, ours), full_inertia(ref_model, theirs), rtol=0,
+                                   atol=INERTIA_ATOL)
+    worst = max(np.abs(full_inertia(model, ours) - full_inertia(ref_model, theirs)).max() for ours, theirs in pairs)
+    assert worst == 0.0  # measured: bit for bit, the root's density-derived inertia included
+
+
+def _same_quat(q1, q2):
+    return min(np.abs(q1 - q2).max(), np.abs(q1 + q2).max())
+
+
+def test_penguin_bodies_geoms_and_joint_range_are_revolve2s_numbers(penguin_on_plane, revolve2):
+    """Body and geom frames and box sizes, in each body's frame, are the numbers of Revolve2's
+    saved model (6 significant digits): equal to the last bit, as is the joint range (1.0472 rad)."""
+    model, ref_model = penguin_on_plane.model, revolve2[0]
+    for ours, theirs in revolve2_body_pairs(penguin_on_plane, revolve2):
+        if ours != penguin_on_plane.core:  # the root's frame is Revolve2's rotated 180° about z
+            np.testing.assert_array_equal(model.body_pos[ours], ref_model.body_pos[theirs])
+            assert _same_quat(model.body_quat[ours], ref_model.body_quat[theirs]) == 0.0
+        our_geoms = np.flatnonzero(model.geom_bodyid == ours)
+        their_geoms = np.flatnonzero(ref_model.geom_bodyid == theirs)
+        assert len(our_geoms) == len(their_geoms)
+        for g in our_geoms:
+            h = min(their_geoms, key=lambda h: np.abs(model.geom_pos[g] - ref_model.geom_pos[h]).max())
+            np.testing.assert_array_equal(model.geom_pos[g], ref_model.geom_pos[h])
+            np.testing.assert_array_equal(model.geom_size[g], ref_model.geom_size[h])
+            assert _same_quat(model.geom_quat[g], ref_model.geom_quat[h]) == 0.0
+    np.testing.assert_array_equal(model.jnt_range[1:], ref_model.jnt_range[1:])
+
+
+def test_revolve2_number_is_the_saved_xml_format():
+    assert revolve2_number(1.047197551) == 1.0472 and revolve2_number(0.0165891 / 2) == 0.00829455
+    assert revolve2_number(6.030951e-05) == 6.03095e-05 and revolve2_number(0.7071067811865476) == 0.707107
+    assert revolve2_number(3e-17) == 0.0 and revolve2_number(-0.9999999999999999) == -1.0
 
 
 def test_penguin_joints_and_actuators(penguin_on_plane):
@@ -133,7 +223,8 @@ def test_penguin_joints_and_actuators(penguin_on_plane):
     assert penguin_on_plane.n_hinges == PENGUIN["hinges"] == model.njnt - 1
     for i in range(penguin_on_plane.n_hinges):
         joint = model.joint(f"hinge{i}")
-        assert math.isclose(joint.range[1], JOINT_LIMIT) and math.isclose(joint.armature[0], 0.02)
+        assert joint.range[1] == revolve2_number(JOINT_LIMIT) == 1.0472  # as Revolve2's saved model
+        assert joint.armature[0] == 0.02
         assert joint.damping[0] == 0.0 and joint.frictionloss[0] == 0.0
         position, velocity = model.actuator(f"hinge{i}_position"), model.actuator(f"hinge{i}_velocity")
         assert position.trnid[0] == velocity.trnid[0] == joint.id
@@ -171,19 +262,39 @@ def test_spawn_lowest_point_and_joints_at_zero(terrain, clearance):
     np.testing.assert_allclose(data.body("core").xpos[:2], 0.0)
 
 
+def xy_displacement(episode):
+    return float(np.linalg.norm(episode.trajectory[-1, :2] - episode.trajectory[0, :2]))
+
+
+@pytest.mark.slow
+def test_revolve2_xml_through_our_episode_loop_gives_revolve2s_displacement(penguin_on_plane, revolve2):
+    """Revolve2's own model, run by run_episode (its control and sampling instants, data.xpos of
+    the core): 1.559296580785 m against Revolve2's 1.559296580784 (mujoco 4.0.1), printed to 12
+    decimals. Sampling qpos instead of xpos would give 1.559296585555 m (+4.8e-9 m)."""
+    ref_model, ref_data = revolve2
+    joints = revolve2_hinge_joints(penguin_on_plane, revolve2)
+    position = [next(a for a in range(ref_model.nu) if ref_model.actuator_trnid[a, 0] == j
+                     and ref_model.actuator_biasprm[a, 1] != 0) for j in joints]  # the position servos
+    core = ref_model.body("mbs1/")
+    xml_robot = Robot(ref_model, ref_data, len(joints), np.array(position),
+                      slice(ref_model.jnt_qposadr[core.jntadr[0]], ref_model.jnt_qposadr[core.jntadr[0]] + 3), core.id)
+    episode = run_episode(xml_robot, penguin_fixture_targets(len(joints), n_control_calls(30.0)))
+    expected = PENGUIN["episode"]["xy_displacement_m"]["mujoco_" + mujoco.__version__]
+    assert episode.trajectory.shape == (151, 3) and not episode.failed
+    assert abs(xy_displacement(episode) - expected) < 1e-9, xy_displacement(episode)
+
+
 @pytest.mark.slow
 def test_penguin_displacement_on_plane_matches_revolve2(penguin_on_plane):
-    """Recorded with mujoco 4.0.1: 1.539050 m here vs 1.559297 m from Revolve2 (−1.3 %). The
-    Revolve2 XML itself under this episode loop gives 1.5264 m: the gap is chaos-amplified detail
-    (body order, Revolve2's rotated-box inertias, its float-time control schedule), not geometry."""
+    """Our model of the penguin (compiled from data/penguin.json): 1.559296580785 m with mujoco
+    4.0.1, Revolve2's 1.559296580784 m (+4e-13 relative; the bar is 0.1 %)."""
     targets = penguin_fixture_targets(penguin_on_plane.n_hinges, n_control_calls(30.0))
     episode = run_episode(penguin_on_plane, targets)
     assert episode.trajectory.shape == (151, 3) and not episode.failed
     start = np.array(PENGUIN["episode"]["start_core_position_m"])
     np.testing.assert_allclose(episode.trajectory[0], start, atol=1e-12)
-    displacement = np.linalg.norm(episode.trajectory[-1, :2] - episode.trajectory[0, :2])
     expected = PENGUIN["episode"]["xy_displacement_m"]["mujoco_" + mujoco.__version__]
-    assert abs(displacement - expected) / expected < 0.05, displacement
+    assert abs(xy_displacement(episode) - expected) / expected < 1e-3, xy_displacement(episode)
 
 
 ### Terrains (measured on the compiled MuJoCo geometry with rays)
