@@ -37,7 +37,8 @@ from controllers import JOINT_LIMIT, n_control_calls
 from database import ResultsStore
 from evolution import CONTROLLERS, Config, LearningTask, PAPER, body_evaluator, config_json, evolve, format_duration, learn
 from genotype import develop, gene_ids, params_vector, random_genotype
-from simulation import FELL_OFF_Z, MAX_OUTLIERS, PHYSICS, Physics, compile_robot, outlier_count, run_episode
+from simulation import (FELL_OFF_Z, MAX_OUTLIERS, PHYSICS, Physics, compile_robot, episode_schedule, outlier_count,
+    run_episode)
 from terrains import TERRAINS, terrain_mjcf
 
 
@@ -48,10 +49,10 @@ from terrains import TERRAINS, terrain_mjcf
 #
 #     python bench.py sim            # penguin body, 30 s episodes, median of 5 per figure
 #
-# For every terrain: the time of run_episode, of a bare loop of single mujoco.mj_step calls
-# that writes the same targets at the same steps (identical physics), and their ratio (target
-# ≤ 1.05). Times are CPU seconds of this process (the machine is shared), medians of
-# alternating runs. Flat, hills and steps are also timed as height fields of the same surface, to show
+# For every terrain: the time of run_episode (Revolve2's control instants, precomputed, stepped in
+# chunks with mj_step(nstep=…)), of a bare loop of single mujoco.mj_step calls that writes the same
+# targets at the same steps (identical physics), and their ratio (target ≤ 1.05). Times are CPU
+# seconds of this process (the machine is shared), medians of alternating runs. Flat, hills and steps are also timed as height fields of the same surface, to show
 # what the boxes and prisms save.
 
 PENGUIN = pathlib.Path(__file__).with_name("data") / "penguin.json"
@@ -64,14 +65,16 @@ def penguin_targets(n_hinges: int, n_calls: int) -> np.ndarray:
     return np.clip(0.8 * np.sin(0.2 * k + i * np.pi / 2), -JOINT_LIMIT, JOINT_LIMIT)
 
 
-def bare_step_loop(robot, targets: np.ndarray) -> None:
-    """The same episode as one mujoco.mj_step call per step and nothing else."""
+def bare_step_loop(robot, targets: np.ndarray, duration_s: float = DURATION) -> None:
+    """The same episode as one mujoco.mj_step call per step and nothing else: the targets written
+    at the episode's control steps (simulation.episode_schedule)."""
     model, data = robot.model, robot.data
+    schedule = episode_schedule(duration_s, float(model.opt.timestep))
+    call_at = dict(zip(schedule.control_steps.tolist(), targets))
     mujoco.mj_resetData(model, data)
-    for step in range(robot.steps_per_call * (len(targets) + 1)):
-        call, offset = divmod(step, robot.steps_per_call)
-        if offset == 0 and call > 0:
-            data.ctrl[robot.position_actuators] = targets[call - 1]
+    for step in range(schedule.n_steps):
+        if step in call_at:
+            data.ctrl[robot.position_actuators] = call_at[step]
         mujoco.mj_step(model, data)
 
 

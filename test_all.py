@@ -1984,3 +1984,88 @@ def test_study_runs_end_to_end_on_a_tiny_sample(tmp_path, capsys):
     assert learned["budget"] == 3 and learned["controller"] == "sine"
     assert bench.main_physics(["--from", out]) == 0
     assert "learning, 1 bodies" in capsys.readouterr().out
+
+
+# ==================================================================================================
+# Revolve2's control and sampling instants (SPEC §3): the precomputed schedule against its loop
+# ==================================================================================================
+
+from controllers import PAPER_TIMESTEP, control_steps, step_times  # noqa: E402
+from simulation import SAMPLE_PERIOD, episode_schedule  # noqa: E402
+
+REVOLVE2_CONTROL_FREQUENCY, REVOLVE2_SAMPLING_FREQUENCY = 20, 5  # Hz: revolve2.standards.simulation_parameters
+FREE_BALL = f"""<mujoco><option timestep="{PAPER_TIMESTEP!r}" integrator="RK4"/>
+<worldbody><body><freejoint/><geom size="0.1"/></body></worldbody></mujoco>"""
+
+
+def revolve2_loop(model, data, duration_s, body, on_call=lambda call: None):
+    """Revolve2's simulate_scene, step by step: its float tests of data.time, floor/int, one
+    mj_step per iteration. Returns (steps before each call, before each sample, data.time before
+    each step, data.xpos[body] at every sample)."""
+    control_step, sample_step = 1.0 / REVOLVE2_CONTROL_FREQUENCY, 1.0 / REVOLVE2_SAMPLING_FREQUENCY
+    last_control = last_sample = 0.0
+    calls, samples, times = [], [], []
+    mujoco.mj_forward(model, data)
+    xpos = [data.xpos[body].copy()]
+    while (t := data.time) < duration_s:
+        if t >= last_control + control_step:
+            last_control = math.floor(t / control_step) * control_step
+            on_call(len(calls))
+            calls.append(len(times))
+        if t >= last_sample + sample_step:
+            last_sample = int(t / sample_step) * sample_step
+            samples.append(len(times))
+            xpos.append(data.xpos[body].copy())
+        times.append(t)
+        mujoco.mj_step(model, data)
+    xpos.append(data.xpos[body].copy())
+    return calls, samples, times, np.array(xpos)
+
+
+def test_revolve2_periods_are_our_constants():
+    assert 1.0 / REVOLVE2_CONTROL_FREQUENCY == CONTROL_PERIOD and 1.0 / REVOLVE2_SAMPLING_FREQUENCY == SAMPLE_PERIOD
+    assert PHYSICS["paper"].timestep == PAPER_TIMESTEP
+
+
+@pytest.mark.parametrize("duration", [0.2, 1.0, 2.0, 6.0, 10.0, 30.0])
+def test_schedule_is_revolve2s_loop_step_by_step(duration):
+    """The replayed data.time (time += timestep, as mj_step does with RK4) and the control and
+    sample steps equal those of Revolve2's loop run with MuJoCo."""
+    model = mujoco.MjModel.from_xml_string(FREE_BALL)
+    calls, samples, times, _ = revolve2_loop(model, mujoco.MjData(model), duration, body=1)
+    assert step_times(duration, PAPER_TIMESTEP) == tuple(times)  # bit for bit
+    schedule = episode_schedule(duration)
+    np.testing.assert_array_equal(schedule.control_steps, calls)
+    np.testing.assert_array_equal(control_steps(duration), calls)
+    np.testing.assert_array_equal(schedule.sample_steps, samples)
+    assert schedule.n_steps == len(times) and n_control_calls(duration) == len(calls)
+    assert sum(steps for steps, _, _ in schedule.chunks) == len(times)
+
+
+def test_schedule_figures():
+    """SPEC §3: 599 calls in 30 s, 50 steps apart except two 49- and two 51-step gaps; 151 samples.
+    Revolve2's loop makes one step more than duration/timestep for 2 s and 10 s."""
+    gaps = Counter(np.diff(control_steps(30.0)).tolist())
+    assert n_control_calls(30.0) == 599 and gaps == {50: 594, 49: 2, 51: 2} and control_steps(30.0)[0] == 50
+    assert len(episode_schedule(30.0).sample_steps) + 2 == 151
+    assert (n_control_calls(6.0), n_control_calls(10.0), n_control_calls(0.2)) == (119, 199, 3)
+    assert [episode_schedule(d).n_steps for d in (2.0, 6.0, 10.0, 30.0)] == [2001, 6000, 10001, 30000]
+
+
+def test_chunked_episode_is_revolve2s_loop_bit_for_bit(penguin_on_flat):
+    """run_episode (precomputed schedule, mj_step(nstep=…)) against Revolve2's loop step by step on
+    the penguin: the same trajectory to the last bit, and on_period once per control period,
+    just before each call (period k ends at call k) and at the end."""
+    duration = 2.0
+    robot = penguin_on_flat
+    targets = penguin_fixture_targets(robot.n_hinges, n_control_calls(duration))
+    periods = []
+    episode = run_episode(robot, targets, duration, on_period=lambda period, data: periods.append((period, data.time)))
+
+    def write(call):
+        robot.data.ctrl[robot.position_actuators] = targets[call]
+    mujoco.mj_resetData(robot.model, robot.data)
+    calls, _, times, xpos = revolve2_loop(robot.model, robot.data, duration, robot.core, write)
+    np.testing.assert_array_equal(episode.trajectory, xpos)
+    assert [period for period, _ in periods] == list(range(len(calls) + 1))
+    assert [t for _, t in periods] == [times[step] for step in calls] + [robot.data.time]
