@@ -1809,7 +1809,9 @@ def test_filmed_poses_are_the_episode_at_its_frame_times(controller, fps):
     robot = compile_robot(subject.tree, subject.config.terrain, subject.config.physics)
     at_samples = np.array([q[robot.root_qpos] for i, q in enumerate(poses) if (i * every) % 4 == 0])
     step = np.lcm(every, 4) // 4  # trajectory rows (5 Hz) between sample-aligned poses
-    np.testing.assert_array_equal(at_samples, episode.trajectory[::step])
+    # frames are qpos; the trajectory is data.xpos of the core as Revolve2 samples it (after an RK4 step,
+    # its last stage's kinematics): measured up to 7e-6 m apart; a frame one control period off is ~1e-3 m
+    np.testing.assert_allclose(at_samples, episode.trajectory[::step], rtol=0, atol=2e-5)
 
 
 def test_body_tree_params_random_is_seeded_and_zero_is_still():
