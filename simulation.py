@@ -121,6 +121,11 @@ def revolve2_number(value: float) -> float:
     return float(f"{value:.{SAVED_DIGITS}g}")
 
 
+def _urdf_number(value: float) -> float:
+    """`value` as Revolve2's URDF writes a mass or an inertia ("{:e}")."""
+    return float(f"{value:.{URDF_DIGITS - 1}e}")
+
+
 def _numbers(values) -> str:
     return " ".join(repr(revolve2_number(v)) for v in np.ravel(values))
 
@@ -133,7 +138,8 @@ def _quat(R: np.ndarray) -> np.ndarray:
 
 def _revolve2_rotation(R: np.ndarray) -> np.ndarray:
     """The matrix Revolve2's RigidBody._quaternion_to_rotation_matrix makes of the orientation R:
-    the textbook (w, x, y, z) formula fed pyrr's (x, y, z, w) components (SPEC §2)."""
+    the textbook (w, x, y, z) formula fed pyrr's (x, y, z, w) components (SPEC §2). The formula is
+    quadratic in q, so the sign of the quaternion does not matter."""
     w, x, y, z = _quat(R)
     q0, q1, q2, q3 = x, y, z, w  # the quirk: pyrr's component order into a (w, x, y, z) formula
     return np.array([
@@ -164,18 +170,15 @@ def revolve2_inertial(boxes) -> dict[str, str]:
     mass and tensor, MuJoCo's eigen-decomposition of it (mju_eig3, as its compiler does for a
     full inertia), then 6 digits for all."""
     M, C, I = revolve2_inertia(boxes)
-    urdf = lambda value: float(f"{value:.{URDF_DIGITS - 1}e}")
-    full = np.array([[urdf(I[0, 0]), urdf(I[0, 1]), urdf(I[0, 2])],
-                     [urdf(I[0, 1]), urdf(I[1, 1]), urdf(I[1, 2])],
-                     [urdf(I[0, 2]), urdf(I[1, 2]), urdf(I[2, 2])]])  # the URDF's ixx … izz, symmetric
+    upper = np.triu(np.vectorize(_urdf_number)(I))  # the URDF's ixx, ixy, ixz, iyy, iyz, izz
+    full = upper + np.triu(upper, 1).T  # (3, 3) as MuJoCo's URDF parser rebuilds it
     principal, axes, quat = np.empty(3), np.empty(9), np.empty(4)
     mujoco.mju_eig3(principal, axes, quat, full.ravel())
-    return {"pos": _numbers(C), "quat": _numbers(quat), "mass": _numbers([urdf(M)]),
+    return {"pos": _numbers(C), "quat": _numbers(quat), "mass": _numbers([_urdf_number(M)]),
             "diaginertia": _numbers(principal)}
 
 
 ### Body tree -> MJCF
-
 
 @dataclass
 class _BodyBuilder:
@@ -311,7 +314,8 @@ def compile_robot(tree: dict, terrain: "str | Terrain", physics: str = "paper") 
 class Episode:
     fitness: float  # m; forward displacement of the core, 0 when a rule voids it
     failed: bool  # the simulation went unstable (NaN/inf state or a MuJoCo warning)
-    trajectory: np.ndarray  # (n_samples, 3) core position at 5 Hz from t = 0 (Revolve2's instants); NaN after a failure
+    trajectory: np.ndarray  # (n_samples, 3) core position at 5 Hz from t = 0, read as and when Revolve2
+    # reads it (episode_schedule, data.xpos); NaN after a failure
 
 
 def _unstable(data: mujoco.MjData, position: np.ndarray) -> bool:
@@ -358,6 +362,7 @@ def episode_schedule(duration_s: float, timestep_s: float = PAPER_TIMESTEP) -> S
     Sample 0 is taken at t = 0 (after mj_forward) and the last one after the loop."""
     calls = control_steps(duration_s, timestep_s)
     samples = due_steps(step_times(duration_s, timestep_s), SAMPLE_PERIOD)
+    samples.flags.writeable = False  # cached: shared by every episode
     n_steps = len(step_times(duration_s, timestep_s))
     call_at = {int(step): k for k, step in enumerate(calls)}
     sample_at = {int(step): j + 1 for j, step in enumerate(samples)}
