@@ -56,7 +56,7 @@ from genotype import (Genotype, MAX_EDITS, MAX_MODULES, MIRROR, MUTATION_SIZE_BI
     drifting_pool, from_json, gene_ids, genotype_size, module_poses, modules_changed, mutate, mutation_kind,
     mutation_size_table, params_of, params_vector, random_genotype, random_walk_add, remove_node, to_json,
     top_down_distance, tree_edit_distance)
-from simulation import PHYSICS, compile_robot, fitness, lowest_point, run_episode
+from simulation import PHYSICS, Robot, compile_robot, fitness, lowest_point, revolve2_number, run_episode
 from terrains import TERRAINS, ridge_peaks, rugged_heights, terrain_mjcf
 
 HERE = os.path.dirname(os.path.abspath(__file__))
@@ -157,6 +157,49 @@ def spawned(robot):
     return robot.model, robot.data
 
 
+def revolve2_hinge_joints(robot, revolve2):
+    """For each of our hinges (pre-order), the joint id of the same hinge in Revolve2's model: the
+    one whose anchor is at the same place in the core's frame (Revolve2 orders its joints otherwise)."""
+    model, data = spawned(robot)
+    ref_model, ref_data = revolve2
+    core = ref_data.body("mbs1/")
+    R, p = core.xmat.reshape(3, 3), core.xpos
+    theirs = [j for j in range(ref_model.njnt) if ref_model.jnt_type[j] == mujoco.mjtJoint.mjJNT_HINGE]
+    joints = []
+    for i in range(robot.n_hinges):
+        anchor = data.joint(f"hinge{i}").xanchor - data.body("core").xpos
+        distance, j = min((np.linalg.norm(R.T @ (ref_data.xanchor[j] - p) - anchor), j) for j in theirs)
+        assert distance < 1e-9
+        joints.append(j)
+    assert len(set(joints)) == robot.n_hinges
+    return joints
+
+
+def revolve2_body_pairs(robot, revolve2):
+    """(our body id, Revolve2's body id) for the core and every hinge body, with their frames
+    checked to coincide in the core's frame."""
+    model, data = spawned(robot)
+    ref_model, ref_data = revolve2
+    core = ref_data.body("mbs1/")
+    pairs = [(robot.core, core.id)]
+    pairs += [(model.body(f"hinge{i}").id, ref_model.jnt_bodyid[j])
+              for i, j in enumerate(revolve2_hinge_joints(robot, revolve2))]
+    R = core.xmat.reshape(3, 3)
+    for ours, theirs in pairs:
+        np.testing.assert_allclose(data.xmat[ours].reshape(3, 3), R.T @ ref_data.xmat[theirs].reshape(3, 3),
+                                   atol=1e-12)
+    return pairs
+
+
+def full_inertia(model, body):
+    """The (3, 3) inertia tensor of a body about its centre of mass, in the body's frame (the
+    principal axes' order and signs in body_iquat are not unique)."""
+    R = np.empty(9)
+    mujoco.mju_quat2Mat(R, model.body_iquat[body])
+    R = R.reshape(3, 3)
+    return R @ np.diag(model.body_inertia[body]) @ R.T
+
+
 ### Robot model against the Revolve2 oracle
 
 def test_penguin_masses_match_revolve2(penguin_on_plane):
@@ -193,7 +236,54 @@ def test_penguin_geometry_and_centres_of_mass_match_revolve2(penguin_on_plane, r
                       for b in range(1, model.nbody))
     theirs_com = sorted(tuple(np.round(REVOLVE2_TO_OURS @ ref_data.xipos[b], 9)) + (round(ref_model.body_mass[b], 9),)
                         for b in range(1, ref_model.nbody) if ref_model.body_mass[b] > 0)
-    np.testing.assert_allclose(ours_com, theirs_com, atol=1e-7)  # Revolve2 wrote 6 significant digits
+    np.testing.assert_allclose(ours_com, theirs_com, atol=1e-12)
+
+
+INERTIA_ATOL = 1e-12  # kg·m² (inertias are 1e-5…4e-4): the same digits as Revolve2's saved model
+
+
+def test_penguin_inertials_equal_revolve2s(penguin_on_plane, revolve2):
+    """Every body's mass, centre of mass and full inertia tensor (SPEC §2: Revolve2's formula, its
+    7-digit URDF, MuJoCo's eigen-decomposition, 6-digit saved model) are Revolve2's."""
+    model, ref_model = penguin_on_plane.model, revolve2[0]
+    pairs = revolve2_body_pairs(penguin_on_plane, revolve2)
+    assert len(pairs) == 1 + PENGUIN["hinges"]
+    for ours, theirs in pairs:
+        assert abs(model.body_mass[ours] - ref_model.body_mass[theirs]) < 1e-12
+        np.testing.assert_allclose(model.body_ipos[ours], ref_model.body_ipos[theirs], rtol=0, atol=1e-12)
+        np.testing.assert_allclose(full_inertia(model, ours), full_inertia(ref_model, theirs), rtol=0,
+                                   atol=INERTIA_ATOL)
+    worst = max(np.abs(full_inertia(model, ours) - full_inertia(ref_model, theirs)).max() for ours, theirs in pairs)
+    assert worst == 0.0  # measured: bit for bit, the root's density-derived inertia included
+
+
+def _same_quat(q1, q2):
+    return min(np.abs(q1 - q2).max(), np.abs(q1 + q2).max())
+
+
+def test_penguin_bodies_geoms_and_joint_range_are_revolve2s_numbers(penguin_on_plane, revolve2):
+    """Body and geom frames and box sizes, in each body's frame, are the numbers of Revolve2's
+    saved model (6 significant digits): equal to the last bit, as is the joint range (1.0472 rad)."""
+    model, ref_model = penguin_on_plane.model, revolve2[0]
+    for ours, theirs in revolve2_body_pairs(penguin_on_plane, revolve2):
+        if ours != penguin_on_plane.core:  # the root's frame is Revolve2's rotated 180° about z
+            np.testing.assert_array_equal(model.body_pos[ours], ref_model.body_pos[theirs])
+            assert _same_quat(model.body_quat[ours], ref_model.body_quat[theirs]) == 0.0
+        our_geoms = np.flatnonzero(model.geom_bodyid == ours)
+        their_geoms = np.flatnonzero(ref_model.geom_bodyid == theirs)
+        assert len(our_geoms) == len(their_geoms)
+        for g in our_geoms:
+            h = min(their_geoms, key=lambda h: np.abs(model.geom_pos[g] - ref_model.geom_pos[h]).max())
+            np.testing.assert_array_equal(model.geom_pos[g], ref_model.geom_pos[h])
+            np.testing.assert_array_equal(model.geom_size[g], ref_model.geom_size[h])
+            assert _same_quat(model.geom_quat[g], ref_model.geom_quat[h]) == 0.0
+    np.testing.assert_array_equal(model.jnt_range[1:], ref_model.jnt_range[1:])
+
+
+def test_revolve2_number_is_the_saved_xml_format():
+    assert revolve2_number(1.047197551) == 1.0472 and revolve2_number(0.0165891 / 2) == 0.00829455
+    assert revolve2_number(6.030951e-05) == 6.03095e-05 and revolve2_number(0.7071067811865476) == 0.707107
+    assert revolve2_number(3e-17) == 0.0 and revolve2_number(-0.9999999999999999) == -1.0
 
 
 def test_penguin_joints_and_actuators(penguin_on_plane):
@@ -201,7 +291,8 @@ def test_penguin_joints_and_actuators(penguin_on_plane):
     assert penguin_on_plane.n_hinges == PENGUIN["hinges"] == model.njnt - 1
     for i in range(penguin_on_plane.n_hinges):
         joint = model.joint(f"hinge{i}")
-        assert math.isclose(joint.range[1], JOINT_LIMIT) and math.isclose(joint.armature[0], 0.02)
+        assert joint.range[1] == revolve2_number(JOINT_LIMIT) == 1.0472  # as Revolve2's saved model
+        assert joint.armature[0] == 0.02
         assert joint.damping[0] == 0.0 and joint.frictionloss[0] == 0.0
         position, velocity = model.actuator(f"hinge{i}_position"), model.actuator(f"hinge{i}_velocity")
         assert position.trnid[0] == velocity.trnid[0] == joint.id
@@ -239,19 +330,39 @@ def test_spawn_lowest_point_and_joints_at_zero(terrain, clearance):
     np.testing.assert_allclose(data.body("core").xpos[:2], 0.0)
 
 
+def xy_displacement(episode):
+    return float(np.linalg.norm(episode.trajectory[-1, :2] - episode.trajectory[0, :2]))
+
+
+@pytest.mark.slow
+def test_revolve2_xml_through_our_episode_loop_gives_revolve2s_displacement(penguin_on_plane, revolve2):
+    """Revolve2's own model, run by run_episode (its control and sampling instants, data.xpos of
+    the core): 1.559296580785 m against Revolve2's 1.559296580784 (mujoco 4.0.1), printed to 12
+    decimals. Sampling qpos instead of xpos would give 1.559296585555 m (+4.8e-9 m)."""
+    ref_model, ref_data = revolve2
+    joints = revolve2_hinge_joints(penguin_on_plane, revolve2)
+    position = [next(a for a in range(ref_model.nu) if ref_model.actuator_trnid[a, 0] == j
+                     and ref_model.actuator_biasprm[a, 1] != 0) for j in joints]  # the position servos
+    core = ref_model.body("mbs1/")
+    xml_robot = Robot(ref_model, ref_data, len(joints), np.array(position),
+                      slice(ref_model.jnt_qposadr[core.jntadr[0]], ref_model.jnt_qposadr[core.jntadr[0]] + 3), core.id)
+    episode = run_episode(xml_robot, penguin_fixture_targets(len(joints), n_control_calls(30.0)))
+    expected = PENGUIN["episode"]["xy_displacement_m"]["mujoco_" + mujoco.__version__]
+    assert episode.trajectory.shape == (151, 3) and not episode.failed
+    assert abs(xy_displacement(episode) - expected) < 1e-9, xy_displacement(episode)
+
+
 @pytest.mark.slow
 def test_penguin_displacement_on_plane_matches_revolve2(penguin_on_plane):
-    """Recorded with mujoco 4.0.1: 1.539050 m here vs 1.559297 m from Revolve2 (−1.3 %). The
-    Revolve2 XML itself under this episode loop gives 1.5264 m: the gap is chaos-amplified detail
-    (body order, Revolve2's rotated-box inertias, its float-time control schedule), not geometry."""
+    """Our model of the penguin (compiled from data/penguin.json): 1.559296580785 m with mujoco
+    4.0.1, Revolve2's 1.559296580784 m (+4e-13 relative; the bar is 0.1 %)."""
     targets = penguin_fixture_targets(penguin_on_plane.n_hinges, n_control_calls(30.0))
     episode = run_episode(penguin_on_plane, targets)
     assert episode.trajectory.shape == (151, 3) and not episode.failed
     start = np.array(PENGUIN["episode"]["start_core_position_m"])
     np.testing.assert_allclose(episode.trajectory[0], start, atol=1e-12)
-    displacement = np.linalg.norm(episode.trajectory[-1, :2] - episode.trajectory[0, :2])
     expected = PENGUIN["episode"]["xy_displacement_m"]["mujoco_" + mujoco.__version__]
-    assert abs(displacement - expected) / expected < 0.05, displacement
+    assert abs(xy_displacement(episode) - expected) / expected < 1e-3, xy_displacement(episode)
 
 
 ### Terrains (measured on the compiled MuJoCo geometry with rays)
@@ -1947,7 +2058,9 @@ def test_filmed_poses_are_the_episode_at_its_frame_times(controller, fps):
     robot = compile_robot(subject.tree, subject.config.terrain, subject.config.physics)
     at_samples = np.array([q[robot.root_qpos] for i, q in enumerate(poses) if (i * every) % 4 == 0])
     step = np.lcm(every, 4) // 4  # trajectory rows (5 Hz) between sample-aligned poses
-    np.testing.assert_array_equal(at_samples, episode.trajectory[::step])
+    # frames are qpos; the trajectory is data.xpos of the core as Revolve2 samples it (after an RK4 step,
+    # its last stage's kinematics): measured up to 7e-6 m apart; a frame one control period off is ~1e-3 m
+    np.testing.assert_allclose(at_samples, episode.trajectory[::step], rtol=0, atol=2e-5)
 
 
 def test_body_tree_params_random_is_seeded_and_zero_is_still():
@@ -2387,3 +2500,88 @@ def test_exact_reaches_bayes_opt_204s_ucb():
     shortfalls = np.concatenate(list(bench.ucb_shortfalls(per_cell=10, seed=1).values()))
     assert len(shortfalls) == 120
     assert np.mean(shortfalls > bench.SHORTFALL_TOLERANCE) <= 0.01, np.sort(shortfalls)[-5:]
+
+
+# ==================================================================================================
+# Revolve2's control and sampling instants (SPEC §3): the precomputed schedule against its loop
+# ==================================================================================================
+
+from controllers import PAPER_TIMESTEP, control_steps, step_times  # noqa: E402
+from simulation import SAMPLE_PERIOD, episode_schedule  # noqa: E402
+
+REVOLVE2_CONTROL_FREQUENCY, REVOLVE2_SAMPLING_FREQUENCY = 20, 5  # Hz: revolve2.standards.simulation_parameters
+FREE_BALL = f"""<mujoco><option timestep="{PAPER_TIMESTEP!r}" integrator="RK4"/>
+<worldbody><body><freejoint/><geom size="0.1"/></body></worldbody></mujoco>"""
+
+
+def revolve2_loop(model, data, duration_s, body, on_call=lambda call: None):
+    """Revolve2's simulate_scene, step by step: its float tests of data.time, floor/int, one
+    mj_step per iteration. Returns (steps before each call, before each sample, data.time before
+    each step, data.xpos[body] at every sample)."""
+    control_step, sample_step = 1.0 / REVOLVE2_CONTROL_FREQUENCY, 1.0 / REVOLVE2_SAMPLING_FREQUENCY
+    last_control = last_sample = 0.0
+    calls, samples, times = [], [], []
+    mujoco.mj_forward(model, data)
+    xpos = [data.xpos[body].copy()]
+    while (t := data.time) < duration_s:
+        if t >= last_control + control_step:
+            last_control = math.floor(t / control_step) * control_step
+            on_call(len(calls))
+            calls.append(len(times))
+        if t >= last_sample + sample_step:
+            last_sample = int(t / sample_step) * sample_step
+            samples.append(len(times))
+            xpos.append(data.xpos[body].copy())
+        times.append(t)
+        mujoco.mj_step(model, data)
+    xpos.append(data.xpos[body].copy())
+    return calls, samples, times, np.array(xpos)
+
+
+def test_revolve2_periods_are_our_constants():
+    assert 1.0 / REVOLVE2_CONTROL_FREQUENCY == CONTROL_PERIOD and 1.0 / REVOLVE2_SAMPLING_FREQUENCY == SAMPLE_PERIOD
+    assert PHYSICS["paper"].timestep == PAPER_TIMESTEP
+
+
+@pytest.mark.parametrize("duration", [0.2, 1.0, 2.0, 6.0, 10.0, 30.0])
+def test_schedule_is_revolve2s_loop_step_by_step(duration):
+    """The replayed data.time (time += timestep, as mj_step does with RK4) and the control and
+    sample steps equal those of Revolve2's loop run with MuJoCo."""
+    model = mujoco.MjModel.from_xml_string(FREE_BALL)
+    calls, samples, times, _ = revolve2_loop(model, mujoco.MjData(model), duration, body=1)
+    assert step_times(duration, PAPER_TIMESTEP) == tuple(times)  # bit for bit
+    schedule = episode_schedule(duration)
+    np.testing.assert_array_equal(schedule.control_steps, calls)
+    np.testing.assert_array_equal(control_steps(duration), calls)
+    np.testing.assert_array_equal(schedule.sample_steps, samples)
+    assert schedule.n_steps == len(times) and n_control_calls(duration) == len(calls)
+    assert sum(steps for steps, _, _ in schedule.chunks) == len(times)
+
+
+def test_schedule_figures():
+    """SPEC §3: 599 calls in 30 s, 50 steps apart except two 49- and two 51-step gaps; 151 samples.
+    Revolve2's loop makes one step more than duration/timestep for 2 s and 10 s."""
+    gaps = Counter(np.diff(control_steps(30.0)).tolist())
+    assert n_control_calls(30.0) == 599 and gaps == {50: 594, 49: 2, 51: 2} and control_steps(30.0)[0] == 50
+    assert len(episode_schedule(30.0).sample_steps) + 2 == 151
+    assert (n_control_calls(6.0), n_control_calls(10.0), n_control_calls(0.2)) == (119, 199, 3)
+    assert [episode_schedule(d).n_steps for d in (2.0, 6.0, 10.0, 30.0)] == [2001, 6000, 10001, 30000]
+
+
+def test_chunked_episode_is_revolve2s_loop_bit_for_bit(penguin_on_flat):
+    """run_episode (precomputed schedule, mj_step(nstep=…)) against Revolve2's loop step by step on
+    the penguin: the same trajectory to the last bit, and on_period once per control period,
+    just before each call (period k ends at call k) and at the end."""
+    duration = 2.0
+    robot = penguin_on_flat
+    targets = penguin_fixture_targets(robot.n_hinges, n_control_calls(duration))
+    periods = []
+    episode = run_episode(robot, targets, duration, on_period=lambda period, data: periods.append((period, data.time)))
+
+    def write(call):
+        robot.data.ctrl[robot.position_actuators] = targets[call]
+    mujoco.mj_resetData(robot.model, robot.data)
+    calls, _, times, xpos = revolve2_loop(robot.model, robot.data, duration, robot.core, write)
+    np.testing.assert_array_equal(episode.trajectory, xpos)
+    assert [period for period, _ in periods] == list(range(len(calls) + 1))
+    assert [t for _, t in periods] == [times[step] for step in calls] + [robot.data.time]
