@@ -47,6 +47,10 @@ parent_distance.csv: one row per cell and distance, summed over runs (offspring 
     fitter_authors at that distance of the authors' top-down measure (a deleted or inserted subtree costs its
     size; the paper's figure)
 
+reasons.csv: one row per cell, over the own evaluations of the individuals born up to `generation` in its runs
+    controller, terrain, method, evaluations (how many), ok, fell, outlier, unstable (the share of evaluations
+    that scored for that reason: ok = a displacement was scored; fell = the core fell off the terrain, 0;
+    outlier = more than one outlier step, 0; unstable = the physics failed, 0)
 one_generation.csv: one row per offspring of the one-generation study (`python reproduce.py --study
 one-generation`; its *.onegen.sqlite files are read from the same folders and globs), bodies whose five
 searches are all stored
@@ -85,6 +89,7 @@ from scipy.stats import mannwhitneyu, wilcoxon
 from database import (OneGenerationStore, ResultsStore, StoreError, StudyStore, one_generation_files, results_files,
                       study_path)
 from evolution import CONTROLLERS, METHODS
+from simulation import REASONS
 from reproduce import Parser, UsageError, one_line_error
 from studies import BO, PARENT, RANDOM, RANDOM_BASELINE
 from terrains import TERRAINS
@@ -112,6 +117,7 @@ ONE_GENERATION_SPLITS = ("all", "0", "1", "2", "3+")  # Zhang-Shasha distance to
 METHOD_PAIRS = (("none", "inherit"), ("none", "reevaluate"), ("inherit", "reevaluate"))
 BOOTSTRAP_RESAMPLES = 10_000
 BOOTSTRAP_SEED = 0
+REASON_COLUMNS = ("controller", "terrain", "method", "evaluations", *REASONS)
 DISTANCE_COLUMNS = ("controller", "terrain", "method", "distance", "offspring", "fitter", "offspring_authors",
                     "fitter_authors")
 
@@ -520,6 +526,22 @@ def no_study(study: str, without: list[Run], n_runs: int) -> list[str]:
             f"python reproduce.py --study {study} --from DIR"]
 
 
+def reasons_table(runs: list[Run]) -> list[dict]:
+    """reasons.csv: per cell, the share of own evaluations that scored for each reason."""
+    rows = []
+    for cell, cell_runs in by_cell(runs).items():
+        counts = dict.fromkeys(REASONS, 0)
+        for run in cell_runs:
+            store = ResultsStore.open(run.path)
+            for reason, n in store.reason_counts(run.generation).items():
+                counts[reason] += n
+            store.close()
+        total = sum(counts.values())
+        rows.append({**dict(zip(CELL_FIELDS, cell)), "evaluations": total,
+                     **{r: (n / total if total else nan) for r, n in counts.items()}})
+    return rows
+
+
 def parent_distance_table(runs: list[Run]) -> list[dict]:
     rows = []
     for cell, cell_runs in by_cell(runs).items():
@@ -696,7 +718,7 @@ def plot(out: str, tables: dict[str, list[dict]]) -> list[str]:
 TABLES = {  # name -> columns, in the order they are written
     "runs": RUNS_COLUMNS, "summary": SUMMARY_COLUMNS, "comparisons": COMPARISON_COLUMNS,
     "learning_delta_runs": DELTA_RUN_COLUMNS, "learning_delta": DELTA_COLUMNS,
-    "longer_budget": LONGER_COLUMNS, "parent_distance": DISTANCE_COLUMNS,
+    "longer_budget": LONGER_COLUMNS, "parent_distance": DISTANCE_COLUMNS, "reasons": REASON_COLUMNS,
 }
 ONE_GENERATION_TABLES = {"one_generation": ONE_GENERATION_COLUMNS,
                          "one_generation_summary": ONE_GENERATION_SUMMARY_COLUMNS}
@@ -708,6 +730,7 @@ def analyse(runs: list[Run]) -> tuple[dict[str, list[dict]], list[str]]:
     tables["learning_delta_runs"], tables["learning_delta"], delta_notes = learning_delta_tables(runs)
     tables["longer_budget"], longer_notes = longer_budget_table(runs)
     tables["parent_distance"] = parent_distance_table(runs)
+    tables["reasons"] = reasons_table(runs)
     return tables, delta_notes + longer_notes
 
 

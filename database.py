@@ -26,7 +26,7 @@ import sqlite3
 import numpy as np
 
 APPLICATION_ID = 0x52424F31  # "RBO1": marks a file as a run file of this package (PRAGMA application_id)
-SCHEMA_VERSION = 2  # 2: parent_distance_authors
+SCHEMA_VERSION = 2  # 2: parent_distance_authors, evaluations.reason, trajectories
 
 SCHEMA = """
 CREATE TABLE meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);      -- config, versions, command line
@@ -46,8 +46,13 @@ CREATE TABLE evaluations (
     kind TEXT NOT NULL,              -- own | reevaluated | inherited (a prior: the parent's value, not run)
     params TEXT NOT NULL,            -- JSON list of 3*hinges numbers in [0, 1], genotype.gene_ids order
     fitness REAL NOT NULL,
-    failed INTEGER NOT NULL,         -- 1: the physics went unstable (fitness 0); falling off and outliers give 0 unflagged
+    failed INTEGER NOT NULL,         -- 1 if reason = 'unstable'
+    reason TEXT NOT NULL,            -- ok | fell (fell off: 0) | outlier (> 1 outlier step: 0) | unstable (physics: 0)
     PRIMARY KEY (individual, idx)
+);
+CREATE TABLE trajectories (          -- each robot's best own evaluation (the earliest among equals)
+    individual INTEGER PRIMARY KEY REFERENCES individuals(id),
+    xyz BLOB NOT NULL                -- (samples, 3) float32 core position at 5 Hz from t = 0, m (NaN after a failure)
 );
 CREATE TABLE populations (
     generation INTEGER NOT NULL,
@@ -71,6 +76,7 @@ CREATE TABLE timings (               -- wall-clock figures: not part of the dete
 NONDETERMINISTIC_TABLES = ("timings",)
 NONDETERMINISTIC_META = ("started", "command", "resumed")
 INHERITED_KIND = "inherited"  # evaluations.kind of a prior that was not run (evolution.INHERITED)
+UNSTABLE_REASON = "unstable"  # evaluations.reason of an episode whose physics failed (simulation.UNSTABLE)
 
 
 class StoreError(Exception):
@@ -184,8 +190,9 @@ class ResultsStore:
 
     # ### Writing
 
-    def add_individual(self, row: dict, evaluations: list[dict], seconds: float, simulation_seconds: float) -> None:
-        """One learned robot with all its evaluations, in one transaction."""
+    def add_individual(self, row: dict, evaluations: list[dict], seconds: float, simulation_seconds: float,
+                       trajectory: np.ndarray | None = None) -> None:
+        """One learned robot with all its evaluations (and its best evaluation's trajectory), in one transaction."""
         with transaction(self.db):
             self.db.execute(
                 "INSERT INTO individuals VALUES (:id, :generation, :parent, :genotype, :fitness, :hinges, :parent_distance,"
@@ -193,10 +200,13 @@ class ResultsStore:
                 row,
             )
             self.db.executemany(
-                "INSERT INTO evaluations VALUES (?, ?, ?, ?, ?, ?)",
-                [(row["id"], e["idx"], e["kind"], json.dumps(e["params"]), e["fitness"], int(e["failed"]))
-                 for e in evaluations],
+                "INSERT INTO evaluations VALUES (?, ?, ?, ?, ?, ?, ?)",
+                [(row["id"], e["idx"], e["kind"], json.dumps(e["params"]), e["fitness"],
+                  int(e["reason"] == UNSTABLE_REASON), e["reason"]) for e in evaluations],
             )
+            if trajectory is not None:
+                self.db.execute("INSERT INTO trajectories VALUES (?, ?)",
+                                (row["id"], np.asarray(trajectory, dtype="<f4").tobytes()))
             self.db.execute("INSERT INTO timings VALUES (?, ?, ?, ?)",
                             (row["generation"], row["id"], seconds, simulation_seconds))
 
@@ -265,10 +275,22 @@ class ResultsStore:
 
     def evaluations(self, individual_id: int) -> list[dict]:
         cursor = self.db.execute(
-            "SELECT idx, kind, params, fitness, failed FROM evaluations WHERE individual = ? ORDER BY idx",
+            "SELECT idx, kind, params, fitness, failed, reason FROM evaluations WHERE individual = ? ORDER BY idx",
             (individual_id,))
-        return [{"idx": idx, "kind": kind, "params": json.loads(params), "fitness": fitness, "failed": bool(failed)}
-                for idx, kind, params, fitness, failed in cursor]
+        return [{"idx": idx, "kind": kind, "params": json.loads(params), "fitness": fitness, "failed": bool(failed),
+                 "reason": reason} for idx, kind, params, fitness, failed, reason in cursor]
+
+    def trajectory(self, individual_id: int) -> np.ndarray | None:
+        """(samples, 3) core trajectory of the robot's best own evaluation; None without hinges."""
+        row = self.db.execute("SELECT xyz FROM trajectories WHERE individual = ?", (individual_id,)).fetchone()
+        return None if row is None else np.frombuffer(row[0], dtype="<f4").reshape(-1, 3).astype(float)
+
+    def reason_counts(self, up_to: int) -> dict[str, int]:
+        """reason -> how many own evaluations (inherited priors are not run) of the individuals born up to
+        generation `up_to` scored for that reason."""
+        return dict(self.db.execute(
+            "SELECT reason, COUNT(*) FROM evaluations JOIN individuals ON individual = id"
+            " WHERE kind != ? AND generation <= ? GROUP BY reason", (INHERITED_KIND, up_to)))
 
     # ### Reading: summaries
 
@@ -360,7 +382,7 @@ def one_generation_files(patterns: list[str]) -> list[str]:
 # ### One run's study file (SPEC §11: learning delta, longer budget)
 
 STUDY_APPLICATION_ID = 0x52424F53  # "RBOS": marks a file as a study file of this package
-STUDY_SCHEMA_VERSION = 2  # 2: parent_distance_authors
+STUDY_SCHEMA_VERSION = 2  # 2: parent_distance_authors, evaluations.reason, trajectories
 
 STUDY_SCHEMA = """
 CREATE TABLE meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);   -- run_config; each study's parameters

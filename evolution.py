@@ -26,7 +26,7 @@ from database import ResultsStore, StoreError
 from genotype import (Genotype, develop, from_json, gene_ids, mutate, params_vector, random_genotype, to_json,
                       top_down_distance, tree_edit_distance)
 from gp import ACQUISITIONS, INHERITED_NOISE, BayesianOptimizer
-from simulation import PHYSICS, SAMPLE_PERIOD, Episode, compile_robot, run_episode, valid_duration
+from simulation import OK, PHYSICS, SAMPLE_PERIOD, UNSTABLE, Episode, compile_robot, run_episode, valid_duration
 from terrains import TERRAINS
 
 CONTROLLERS = ("sine", "cpg")
@@ -125,7 +125,11 @@ class Sample:
     x: np.ndarray  # (3·hinges,) controller parameters in [0, 1], in gene_ids order
     fitness: float
     kind: str      # OWN, REEVALUATED or INHERITED
-    failed: bool = False
+    reason: str = OK  # why the episode scored what it scored (simulation.REASONS)
+
+    @property
+    def failed(self) -> bool:
+        return self.reason == UNSTABLE
 
 
 @dataclass(frozen=True)
@@ -165,6 +169,7 @@ class Learned:
     individual: Individual
     seconds: float             # wall time of the whole learning task
     simulation_seconds: float  # of which inside run_episode
+    trajectory: np.ndarray | None = None  # (samples, 3) 5 Hz core trajectory of the best own evaluation
 
 
 # ### Learning one robot's controller (SPEC §7–8): runs in a worker
@@ -174,7 +179,7 @@ def learn(task: LearningTask) -> Learned:
     start = time.perf_counter()
     config, genotype = task.config, task.genotype
     evaluate = body_evaluator(genotype, config)
-    samples, simulation_seconds = [], 0.0
+    samples, simulation_seconds, best = [], 0.0, None
     if evaluate is not None:  # a body without hinges scores 0 and spends nothing (SPEC §3)
         samples = list(task.prior)
         bo = BayesianOptimizer(3 * len(gene_ids(genotype)), stream(config, task.generation, task.index, LEARNING),
@@ -188,11 +193,14 @@ def learn(task: LearningTask) -> Learned:
             episode = evaluate(x)
             simulation_seconds += time.perf_counter() - tick
             bo.tell(x, episode.fitness)
-            samples.append(Sample(x, episode.fitness, task.first_kind if given else OWN, episode.failed))
+            samples.append(Sample(x, episode.fitness, task.first_kind if given else OWN, episode.reason))
+            if best is None or episode.fitness > best.fitness:  # the earliest among equals
+                best = episode
     own = [s.fitness for s in samples if s.kind != INHERITED]  # inherited values never count (SPEC §7)
     individual = Individual(task.id, task.generation, task.parent, genotype, max(own, default=0.0),
                             tuple(samples), task.parent_distance, task.parent_distance_authors)
-    return Learned(individual, time.perf_counter() - start, simulation_seconds)
+    return Learned(individual, time.perf_counter() - start, simulation_seconds,
+                   None if best is None else best.trajectory)
 
 
 def body_evaluator(genotype: Genotype, config: Config) -> Callable[[np.ndarray], Episode] | None:
@@ -244,7 +252,7 @@ def offspring_task(parent: Individual, genotype: Genotype, method: str, config: 
     if not own:  # the parent had no hinges, so nothing to inherit: learn from scratch
         return task
     if method == "inherit":
-        prior = tuple(Sample(remap(s.x, parent.genotype, genotype), s.fitness, INHERITED, s.failed) for s in own)
+        prior = tuple(Sample(remap(s.x, parent.genotype, genotype), s.fitness, INHERITED, s.reason) for s in own)
         return dataclasses.replace(task, prior=prior, first=())
     if method == "reevaluate":
         best = sorted(own, key=lambda s: -s.fitness)[:config.reevaluated]  # stable: earlier sample wins ties
@@ -378,16 +386,16 @@ def save_individual(store: ResultsStore, learned: Learned) -> None:
            "genotype": to_json(individual.genotype), "fitness": individual.fitness,
            "hinges": len(gene_ids(individual.genotype)), "parent_distance": individual.parent_distance,
            "parent_distance_authors": individual.parent_distance_authors}
-    evaluations = [{"idx": i, "kind": s.kind, "params": s.x.tolist(), "fitness": s.fitness, "failed": s.failed}
+    evaluations = [{"idx": i, "kind": s.kind, "params": s.x.tolist(), "fitness": s.fitness, "reason": s.reason}
                    for i, s in enumerate(individual.samples)]
-    store.add_individual(row, evaluations, learned.seconds, learned.simulation_seconds)
+    store.add_individual(row, evaluations, learned.seconds, learned.simulation_seconds, learned.trajectory)
 
 
 def load_individual(store: ResultsStore, individual_id: int) -> Individual | None:
     row = store.individual(individual_id)
     if row is None:
         return None
-    samples = tuple(Sample(np.array(e["params"], dtype=float), e["fitness"], e["kind"], e["failed"])
+    samples = tuple(Sample(np.array(e["params"], dtype=float), e["fitness"], e["kind"], e["reason"])
                     for e in store.evaluations(individual_id))
     return Individual(row["id"], row["generation"], row["parent"], from_json(row["genotype"]), row["fitness"],
                       samples, row["parent_distance"], row["parent_distance_authors"])

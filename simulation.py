@@ -14,7 +14,7 @@ and "hinge<i>_velocity"; free joint "root".
 
     robot = compile_robot(tree, "flat")            # once per body
     episode = run_episode(robot, targets)          # reset, simulate 30 s, score
-    episode.fitness, episode.failed, episode.trajectory
+    episode.fitness, episode.reason, episode.trajectory
 """
 
 import math
@@ -308,12 +308,21 @@ def compile_robot(tree: dict, terrain: "str | Terrain", physics: str = "paper") 
 
 ### Episode and fitness (SPEC §3)
 
+OK, FELL, OUTLIER, UNSTABLE = "ok", "fell", "outlier", "unstable"  # why an episode scored what it scored
+REASONS = (OK, FELL, OUTLIER, UNSTABLE)
+
+
 @dataclass(frozen=True)
 class Episode:
     fitness: float  # m; forward displacement of the core, 0 when a rule voids it
-    failed: bool  # the simulation went unstable (NaN/inf state or a MuJoCo warning)
+    reason: str  # OK (scored), FELL (fell off: 0), OUTLIER (> 1 outlier step: 0), UNSTABLE (physics failed: 0)
     trajectory: np.ndarray  # (n_samples, 3) core position at 5 Hz from t = 0, read as and when Revolve2
     # reads it (episode_schedule, data.xpos); NaN after a failure
+
+    @property
+    def failed(self) -> bool:
+        """The simulation went unstable (NaN/inf state or a MuJoCo warning)."""
+        return self.reason == UNSTABLE
 
 
 def _unstable(data: mujoco.MjData, position: np.ndarray) -> bool:
@@ -330,11 +339,19 @@ def outlier_count(trajectory: np.ndarray) -> int:
     return int(((steps < q1 - OUTLIER_IQR_FACTOR * iqr) | (steps > q3 + OUTLIER_IQR_FACTOR * iqr)).sum())
 
 
+def judge(trajectory: np.ndarray) -> tuple[float, str]:
+    """(fitness, reason) of a finished trajectory: x(end) − x(0) of the core and OK, or 0 and FELL if it
+    fell off, or 0 and OUTLIER if the trajectory has more than MAX_OUTLIERS outlier steps."""
+    if trajectory[-1, 2] < FELL_OFF_Z:
+        return 0.0, FELL
+    if outlier_count(trajectory) > MAX_OUTLIERS:
+        return 0.0, OUTLIER
+    return float(trajectory[-1, 0] - trajectory[0, 0]), OK
+
+
 def fitness(trajectory: np.ndarray) -> float:
-    """x(end) − x(0) of the core, or 0 if it fell off or the trajectory has > 1 outlier step."""
-    if trajectory[-1, 2] < FELL_OFF_Z or outlier_count(trajectory) > MAX_OUTLIERS:
-        return 0.0
-    return float(trajectory[-1, 0] - trajectory[0, 0])
+    """x(end) − x(0) of the core, or 0 if it fell off or the trajectory has > 1 outlier step (judge)."""
+    return judge(trajectory)[0]
 
 
 def valid_duration(duration_s: float) -> bool:
@@ -378,7 +395,7 @@ def run_episode(robot: Robot, targets: np.ndarray, duration_s: float = 30.0,
     joint range; call k writes row k at step episode_schedule(…).control_steps[k] (targets 0
     before), t ≈ 0.05·(k+1) s. The trajectory holds data.xpos of the core, as Revolve2 samples it
     (after an RK4 step that is the kinematics of its last stage, not of qpos). Never raises on
-    physics trouble: an unstable run returns fitness 0 with failed=True. `on_period(period, data)`,
+    physics trouble: an unstable run returns fitness 0 with reason UNSTABLE. `on_period(period, data)`,
     if given, is called after each control period's steps, before the next call (period 0 ends at
     the first call; render.py films the episode this way)."""
     model, data = robot.model, robot.data
@@ -405,5 +422,5 @@ def run_episode(robot: Robot, targets: np.ndarray, duration_s: float = 30.0,
         if sample >= 0:
             trajectory[sample] = xpos
             if _unstable(data, trajectory[sample]):
-                return Episode(0.0, True, trajectory)
-    return Episode(fitness(trajectory), False, trajectory)
+                return Episode(0.0, UNSTABLE, trajectory)
+    return Episode(*judge(trajectory), trajectory)

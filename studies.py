@@ -44,6 +44,7 @@ from evolution import (BIRTH, CHOICE, METHODS, PAPER, RANDOM_CONTROLLERS, RULES_
                        Individual, LearningTask, Sample, batch_progress, body_evaluator, config_json, initial_task, learn,
                        offspring_task, run_jobs, stream)
 from genotype import Genotype, from_json, gene_ids, mutate, to_json
+from simulation import OK, UNSTABLE
 
 # ### The studies' parameters (their command-line flags) with the paper's values
 
@@ -281,7 +282,7 @@ def one_generation(config: Config, bodies: int, store: OneGenerationStore, execu
 
     def stored(key, result) -> None:
         if key[1] == RANDOM_BASELINE:
-            samples = tuple(Sample(x, f, RANDOM_BASELINE, failed) for x, f, failed in result)
+            samples = tuple(Sample(x, f, RANDOM_BASELINE, UNSTABLE if failed else OK) for x, f, failed in result)
             result = Individual(bodies + key[0], 1, key[0], offspring[key[0]],
                                 max((s.fitness for s in samples), default=0.0), samples)
         else:
@@ -304,6 +305,6 @@ def robot_row(key: tuple[int, str], individual: Individual) -> tuple[dict, list[
 
 def stored_parent(store: OneGenerationStore, body: int) -> Individual:
     row = store.robot(body, PARENT)
-    samples = tuple(Sample(np.array(s["params"], dtype=float), s["fitness"], s["kind"], s["failed"])
+    samples = tuple(Sample(np.array(s["params"], dtype=float), s["fitness"], s["kind"], UNSTABLE if s["failed"] else OK)
                     for s in store.samples(body, PARENT))
     return Individual(body, 0, None, from_json(row["genotype"]), row["fitness"], samples)

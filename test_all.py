@@ -45,6 +45,7 @@ import evolution
 import genotype
 import gp
 import render
+import simulation
 import studies
 from analysis import a12, holm, magnitude, mann_whitney, stars
 from bench import episode_summary, read_rows
@@ -478,7 +479,7 @@ def test_robot_pushed_off_the_strip_scores_zero():
     duration = 1.6
     episode = run_episode(robot, np.zeros((n_control_calls(duration), robot.n_hinges)), duration)
     assert episode.trajectory[-1, 2] < -1.0 and episode.trajectory[-1, 0] > 1.0
-    assert episode.fitness == 0.0 and not episode.failed
+    assert episode.fitness == 0.0 and not episode.failed and episode.reason == simulation.FELL
 
 
 def test_unstable_model_is_flagged_not_raised(tmp_path, monkeypatch):
@@ -489,9 +490,9 @@ def test_unstable_model_is_flagged_not_raised(tmp_path, monkeypatch):
     duration = 2.0
     targets = penguin_fixture_targets(robot.n_hinges, n_control_calls(duration))
     episode = run_episode(robot, targets, duration)
-    assert episode.failed and episode.fitness == 0.0
+    assert episode.failed and episode.fitness == 0.0 and episode.reason == simulation.UNSTABLE
     nan = run_episode(compile_robot(PENGUIN["body"], "flat"), np.full_like(targets, np.nan), duration)
-    assert nan.failed and nan.fitness == 0.0
+    assert nan.failed and nan.fitness == 0.0 and nan.reason == simulation.UNSTABLE
     assert not (tmp_path / "MUJOCO_LOG.TXT").exists()  # flagged in the episode, not littered into the folder
 
 
@@ -510,6 +511,9 @@ def test_fitness_rules():
     fell[-1, 2] = -1.01
     assert fitness(fell) == 0.0
     assert fitness(-walk * [1, 1, -1]) == pytest.approx(-1.0)  # signed
+    judged = [simulation.judge(t) for t in (walk, one_jump, two_jumps, fell, np.concatenate([two_jumps[:-1], fell[-1:]]))]
+    assert [reason for _, reason in judged] == ["ok", "ok", "outlier", "fell", "fell"]  # falling off is said first
+    assert [f for f, _ in judged] == [fitness(t) for t in (walk, one_jump, two_jumps, fell, fell)]
 
 
 ### Controllers
@@ -1314,6 +1318,9 @@ def test_tiny_run_invariants(tmp_path, controller):
     assert len(paths) == 3
     for path in paths:
         config, individuals, evaluations, populations = read_run(path)
+        store = ResultsStore.open(path)
+        trajectories = {i: store.trajectory(i) for i in individuals}
+        store.close()
         method = config["method"]
         assert config["controller"] == controller
         for i, row in individuals.items():
@@ -1325,6 +1332,14 @@ def test_tiny_run_invariants(tmp_path, controller):
             assert row["fitness"] == max((e["fitness"] for e in own), default=0.0)
             assert all(len(e["params"]) == 3 * row["hinges"] for e in evaluations[i])
             assert all(0.0 <= p <= 1.0 for e in evaluations[i] for p in e["params"])
+            # why each evaluation scored what it did; the best one's trajectory is stored
+            assert all(e["reason"] in simulation.REASONS and e["failed"] == (e["reason"] == "unstable")
+                       and (e["reason"] == "ok" or e["fitness"] == 0.0) for e in evaluations[i])
+            assert (trajectories[i] is None) == (not own)
+            if own:
+                best = next(e for e in own if e["fitness"] == row["fitness"])
+                replayed = body_evaluator(from_json(row["genotype"]), Config(**config))(np.array(best["params"]))
+                np.testing.assert_array_equal(trajectories[i], replayed.trajectory.astype(np.float32))
             if method != "inherit":
                 assert not inherited
             parent = row["parent"]
@@ -1428,7 +1443,7 @@ def run_digest(out) -> str:
         contents = dump(os.path.join(out, name))
         contents["meta"] = [row for row in contents["meta"] if row[0] != "versions"]
         digest.update(name.encode())
-        digest.update(json.dumps(contents, sort_keys=True).encode())
+        digest.update(json.dumps(contents, sort_keys=True, default=bytes.hex).encode())
     return digest.hexdigest()
 
 
@@ -1791,6 +1806,28 @@ def test_parent_distance_counts_match_the_stored_individuals(experiment):
         assert [int(row[c]) for c in ("offspring", "fitter", "offspring_authors", "fitter_authors")] == \
             expected[row["method"]][row["distance"]]
     assert sum(int(r["offspring"]) for r in rows) == sum(int(r["offspring_authors"]) for r in rows) == 6 * 2 * 2
+
+
+@pytest.mark.slow
+def test_reasons_match_the_stored_evaluations(experiment):
+    runs, out = experiment
+    _, rows = read_csv(out / "reasons.csv")
+    expected = {}
+    for path in run_files(runs):
+        store = ResultsStore.open(path)
+        method = store.config()["method"]
+        for i in store.individual_ids():
+            for e in store.evaluations(i):
+                if e["kind"] != evolution.INHERITED:
+                    expected.setdefault(method, Counter())[e["reason"]] += 1
+        store.close()
+    assert {r["method"] for r in rows} == set(expected)
+    for row in rows:
+        counts = expected[row["method"]]
+        assert int(row["evaluations"]) == sum(counts.values())
+        for reason in simulation.REASONS:
+            assert float(row[reason]) == pytest.approx(counts[reason] / sum(counts.values()))
+        assert sum(float(row[r]) for r in simulation.REASONS) == pytest.approx(1.0)
 
 
 @pytest.mark.slow
