@@ -1,0 +1,300 @@
+"""Gait features and a rule-based gait classifier: the automatic version of the paper's hand-labelled
+figure of locomotion types (rolling, swimming, walking, worm) of each run's best robot.
+
+Start reading at `gait_features` (one episode, recorded through simulation.run_episode's on_period hook:
+the same simulation as the stored evaluation) -> `features` (a dict of a few interpretable numbers)
+-> `classify` (the rules below, first match wins). `validate` compares the rules with hand labels.
+
+    python locomotion.py --validate data/locomotion            # confusion table: hand label × rule label
+    python locomotion.py --features data/locomotion/robots.jsonl --out gaits.csv   # one CSV row per robot
+    python locomotion.py --strips data/locomotion              # re-render the labelled strips (needs OpenGL)
+
+Features (per episode; the travel direction d is the core's net planar displacement):
+    speed_m_s          net planar displacement of the core / duration                       m/s
+    core_rev           net rotation of the core about horizontal axes (the integrated
+                       horizontal part of its angular displacement), in revolutions         rev
+    core_ground        share of control periods in which the core touches the ground        0..1
+    ground_modules     mean number of modules (core, bricks, hinges) touching the ground    count
+    contact_switch_hz  ground contacts made or broken per second, summed over modules        1/s
+    elongation         body extent along d / extent across d (module centres, median)        ratio
+    lateral_sway_m     RMS lateral (across d) oscillation of the modules about the core,
+                       slower drift (a 2 s moving mean) removed                              m
+
+Rules (thresholds are the constants below; first match wins):
+    other     speed_m_s < MIN_SPEED (it does not go anywhere)
+    rolling   core_rev ≥ ROLL_REV_PER_10S per 10 s of episode (the core turns over and over)
+    walking   core_ground < WALK_CORE_GROUND (the core is carried clear of the ground by limbs)
+    worm      elongation ≥ WORM_ELONGATION (a long body moving along its own length)
+    swimming  otherwise: the core lies on the ground and limbs paddle it along
+"""
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import os
+import re
+import sys
+from collections import Counter
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from controllers import episode_targets, n_control_calls
+from evolution import Config, controller_targets
+from genotype import develop, from_json
+from simulation import CONTROL_PERIOD, CORE_SIZE, Episode, Robot, compile_robot, run_episode
+
+### Thresholds of the rules (see the module docstring)
+
+MIN_SPEED = 0.01  # m/s; slower than 0.1 m per 10 s is not locomotion
+ROLL_REV_PER_10S = 1.0  # rev per 10 s of episode; the core turning over at least once every 10 s
+WALK_CORE_GROUND = 0.25  # share of periods; a walker's core touches the ground less than a quarter of the time
+WORM_ELONGATION = 2.0  # ratio; a worm's body is at least twice as long along travel as across it
+LABELS = ("rolling", "swimming", "walking", "worm", "other")
+
+### Feature settings
+
+SWAY_WINDOW = 2.0  # s; moving mean removed from lateral offsets (longer than a 1.57 s sine period)
+MODULE_NAME = re.compile(r"^(core|brick\d+|hinge\d+)")  # simulation.py's geom names -> module
+FEATURES = ("speed_m_s", "core_rev", "core_ground", "ground_modules", "contact_switch_hz", "elongation",
+            "lateral_sway_m")
+
+
+### Recording one episode
+
+@dataclass(frozen=True)
+class GaitRecord:
+    """What the features are computed from: the state after every control period (n periods, M modules)."""
+    duration_s: float
+    modules: tuple[str, ...]  # (M,) "core", "brick<b>", "hinge<i>"
+    core_R: np.ndarray  # (n, 3, 3) core orientation (columns: its axes in the world)
+    core_xyz: np.ndarray  # (n, 3) m
+    module_xyz: np.ndarray  # (n, M, 3) m; module centres (a hinge: its servo)
+    contact: np.ndarray  # (n, M) bool; the module touches the ground (a geom of the world body)
+    qpos: np.ndarray  # (n, nq) for filming
+
+
+def record_gait(robot: Robot, targets: np.ndarray, duration_s: float) -> tuple[Episode, GaitRecord]:
+    """run_episode with an on_period hook that keeps the core's pose, the module centres and the
+    modules touching the ground after every control period."""
+    model = robot.model
+    names = [model.geom(g).name for g in range(model.ngeom)]
+    module_of_geom = np.full(model.ngeom, -1)  # -1: terrain
+    modules: list[str] = []
+    for g, name in enumerate(names):
+        match = MODULE_NAME.match(name) if model.geom_bodyid[g] > 0 else None
+        if match:
+            if match.group(1) not in modules:
+                modules.append(match.group(1))
+            module_of_geom[g] = modules.index(match.group(1))
+    centre_geom = [names.index(m if not m.startswith("hinge") else f"{m}_servo1") for m in modules]
+    ground = model.geom_bodyid == 0
+    core = model.body("core").id
+    rows = {"R": [], "xyz": [], "modules": [], "contact": [], "qpos": []}
+
+    def keep(period: int, data: mujoco.MjData) -> None:
+        rows["R"].append(data.xmat[core].reshape(3, 3).copy())
+        rows["xyz"].append(data.xpos[core].copy())
+        rows["modules"].append(data.geom_xpos[centre_geom].copy())
+        touching = np.zeros(len(modules), dtype=bool)
+        pairs = data.contact.geom[:data.ncon]  # (ncon, 2)
+        for a, b in pairs:
+            if ground[a] != ground[b]:
+                touching[module_of_geom[b if ground[a] else a]] = True
+        rows["contact"].append(touching)
+        rows["qpos"].append(data.qpos.copy())
+
+    episode = run_episode(robot, targets, duration_s, keep)
+    n = len(rows["R"])  # fewer than the episode's periods when it went unstable
+    return episode, GaitRecord(duration_s, tuple(modules), np.array(rows["R"]).reshape(n, 3, 3),
+                               np.array(rows["xyz"]).reshape(n, 3),
+                               np.array(rows["modules"]).reshape(n, len(modules), 3),
+                               np.array(rows["contact"]).reshape(n, len(modules)),
+                               np.array(rows["qpos"]).reshape(n, model.nq))
+
+
+### Features (pure functions of a record)
+
+def travel_frame(core_xyz: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Unit vectors (d, n): along the core's net planar displacement and across it (z × d); +x if it stayed put."""
+    step = core_xyz[-1, :2] - core_xyz[0, :2]
+    d = step / np.linalg.norm(step) if np.linalg.norm(step) > 1e-9 else np.array([1.0, 0.0])
+    return np.array([d[0], d[1], 0.0]), np.array([-d[1], d[0], 0.0])
+
+
+def core_revolutions(core_R: np.ndarray) -> float:
+    """Net rotation about horizontal axes: the sum of the world-frame rotation vectors between
+    successive periods, horizontal part, in revolutions. Rocking back and forth cancels."""
+    steps = Rotation.from_matrix(core_R[1:] @ np.transpose(core_R[:-1], (0, 2, 1))).as_rotvec()  # (n-1, 3)
+    return float(np.linalg.norm(steps[:, :2].sum(axis=0)) / (2 * np.pi))
+
+
+def moving_mean(x: np.ndarray, window: int) -> np.ndarray:
+    """Centred moving mean along axis 0 over `window` samples (shorter at the ends)."""
+    kernel = np.ones(window)
+    counts = np.convolve(np.ones(len(x)), kernel, mode="same")
+    return np.apply_along_axis(lambda column: np.convolve(column, kernel, mode="same"), 0, x) / counts.reshape(
+        -1, *([1] * (x.ndim - 1)))
+
+
+def features(record: GaitRecord) -> dict:
+    """The FEATURES of one recorded episode (see the module docstring for units)."""
+    n = len(record.core_xyz)
+    d, across = travel_frame(record.core_xyz)
+    offsets = record.module_xyz - record.core_xyz[:, None, :]  # (n, M, 3)
+    along, lateral = offsets @ d, offsets @ across  # (n, M)
+    extent = lambda values: values.max(axis=1) - values.min(axis=1) + CORE_SIZE  # (n,) m, modules' own size
+    sway = lateral - moving_mean(lateral, max(1, round(SWAY_WINDOW / CONTROL_PERIOD)))
+    switches = np.abs(np.diff(record.contact.astype(int), axis=0)).sum()
+    return {
+        "duration_s": record.duration_s,
+        "speed_m_s": float(np.linalg.norm(record.core_xyz[-1, :2] - record.core_xyz[0, :2]) / record.duration_s),
+        "core_rev": core_revolutions(record.core_R),
+        "core_ground": float(record.contact[:, record.modules.index("core")].mean()),
+        "ground_modules": float(record.contact.sum(axis=1).mean()),
+        "contact_switch_hz": float(switches / (n * CONTROL_PERIOD)),
+        "elongation": float(np.median(extent(along) / extent(lateral))),
+        "lateral_sway_m": float(np.sqrt(np.mean(sway ** 2))),
+    }
+
+
+def gait_features(robot: Robot, targets: np.ndarray, duration_s: float) -> dict:
+    """Features of the episode of `targets` (n_control_calls(duration_s), H) on a compiled robot."""
+    return features(record_gait(robot, targets, duration_s)[1])
+
+
+### Rules
+
+def classify(f: dict) -> str:
+    """The gait label of a features dict: the rules of the module docstring, first match wins."""
+    if f["speed_m_s"] < MIN_SPEED:
+        return "other"
+    if f["core_rev"] >= ROLL_REV_PER_10S * f["duration_s"] / 10.0:
+        return "rolling"
+    if f["core_ground"] < WALK_CORE_GROUND:
+        return "walking"
+    if f["elongation"] >= WORM_ELONGATION:
+        return "worm"
+    return "swimming"
+
+
+### The labelled robots: one JSON object per line of robots.jsonl
+# {"name", "source", "controller", "terrain", "duration", and either "genotype" (genotype.to_json as an
+#  object) + "x" (3·hinges parameters, gene_ids order), or "tree" (a body tree) + "params" ((H, 3) rows in
+#  hinge order) + "alternating"}
+
+def robot_inputs(row: dict) -> tuple[dict, np.ndarray, Config]:
+    """(body tree, targets, config) of a robots.jsonl row: the targets every learning evaluation uses."""
+    config = Config(controller=row["controller"], terrain=row["terrain"], duration=float(row["duration"]))
+    if "genotype" in row:
+        genotype = from_json(json.dumps(row["genotype"]))
+        body = develop(genotype)
+        return body.tree, controller_targets(genotype, body, np.array(row["x"], dtype=float), config), config
+    from render import tree_body  # render needs no OpenGL to import; only filming does
+    body = tree_body(row["tree"])
+    params = np.array(row["params"], dtype=float).reshape(len(body.hinges), 3)
+    targets = episode_targets(config.controller, params, body, bool(row.get("alternating", False)),
+                              n_control_calls(config.duration))
+    return row["tree"], targets, config
+
+
+def record_row(row: dict) -> tuple[Episode, GaitRecord]:
+    tree, targets, config = robot_inputs(row)
+    return record_gait(compile_robot(tree, config.terrain, config.physics), targets, config.duration)
+
+
+def read_robots(path: str) -> list[dict]:
+    with open(path) as file:
+        return [json.loads(line) for line in file if line.strip()]
+
+
+def stored_row(path: str, individual: int, name: str) -> dict:
+    """A robots.jsonl row for an individual of a results file, with its best own controller (as render.py
+    replays it)."""
+    from database import ResultsStore
+    from evolution import load_individual
+    from genotype import params_vector, to_json
+    from render import best_own_sample
+    store = ResultsStore.open(path)
+    try:
+        config, stored = store.config(), load_individual(store, individual)
+    finally:
+        store.close()
+    samples = stored.samples
+    x = samples[best_own_sample(samples)].x if stored.own_samples else params_vector(stored.genotype)
+    return {"name": name, "source": f"{os.path.basename(path)} id {individual} (fitness {stored.fitness:.3f})",
+            "controller": config["controller"], "terrain": config["terrain"], "duration": config["duration"],
+            "genotype": json.loads(to_json(stored.genotype)), "x": [float(v) for v in x]}
+
+
+def feature_rows(robots: list[dict], log=None) -> list[dict]:
+    """One CSV row per robot: its name, features, fitness and the rule label."""
+    rows = []
+    for i, row in enumerate(robots):
+        episode, record = record_row(row)
+        f = features(record)
+        rows.append({"name": row["name"], **{k: round(v, 6) for k, v in f.items()},
+                     "fitness": round(episode.fitness, 6), "failed": int(episode.failed), "rule": classify(f)})
+        if log:
+            log(f"{i + 1}/{len(robots)} {row['name']}: {rows[-1]['rule']}")
+    return rows
+
+
+def write_csv(path: str, rows: list[dict]) -> None:
+    with open(path, "w", newline="") as file:
+        writer = csv.DictWriter(file, fieldnames=list(rows[0]))
+        writer.writeheader()
+        writer.writerows(rows)
+
+
+### Strips of frames to label by eye
+
+STRIP_FRAMES = 8  # frames per row
+FRAME_PX = 100  # px; each frame is square
+CYCLE_START, CYCLE_STEP = 0.5, 0.2  # row 2 starts at this share of the episode, frames this many s apart
+MARKERS = ('<geom name="mark_top" type="box" size="0.03 0.03 0.004" pos="0 0 0.0445" rgba="0.1 0.1 0.1 1" '
+           'contype="0" conaffinity="0" group="2"/>'
+           '<geom name="mark_front" type="box" size="0.004 0.03 0.03" pos="0.0445 0 0" rgba="0.9 0.1 0.9 1" '
+           'contype="0" conaffinity="0" group="2"/>')  # visual only: a dark top face and a magenta front face
+SIDE, TOP = (90.0, -15.0), (90.0, -89.0)  # (azimuth, elevation) deg; side: +x (the fitness direction) to the right
+
+
+def strip(tree: dict, config: Config, record: GaitRecord, frames: int = STRIP_FRAMES,
+          px: int = FRAME_PX) -> np.ndarray:
+    """(3·px, frames·px, 3) image of an episode, three rows of `frames` frames: (1) from the side by a fixed
+    camera that sees the whole path, moments spread over the episode; (2) from the side, close, following
+    the robot over CYCLE_STEP-spaced moments from mid-episode (about one sine period); (3) from above,
+    following the robot, moments as in row 1. The core (yellow) has a dark top and a magenta front face."""
+    import xml.etree.ElementTree as ET
+    from render import scene_mjcf
+    mjcf = ET.fromstring(scene_mjcf(tree, config.terrain, config.physics, px, px))
+    core = next(b for b in mjcf.iter("body") if b.get("name") == "core")
+    core.extend(ET.fromstring(f"<body>{MARKERS}</body>"))
+    model = mujoco.MjModel.from_xml_string(ET.tostring(mjcf, encoding="unicode"))
+    data = mujoco.MjData(model)
+    reach = np.linalg.norm(record.module_xyz - record.core_xyz[:, None, :], axis=2).max()  # m
+    n = len(record.qpos)
+    spread = np.linspace(0, n - 1, frames).round().astype(int)
+    cycle = np.minimum(round(CYCLE_START * n) + np.arange(frames) * round(CYCLE_STEP / CONTROL_PERIOD), n - 1)
+    path = record.core_xyz
+    fixed = mujoco.MjvCamera()
+    fixed.lookat[:] = (path.min(axis=0) + path.max(axis=0)) / 2
+    fixed.distance = max(0.6, 1.8 * reach + 1.2 * np.ptp(path[:, :2], axis=0).max())
+    tracking = mujoco.MjvCamera()
+    tracking.type = mujoco.mjtCamera.mjCAMERA_TRACKING
+    tracking.trackbodyid = model.body("core").id
+    tracking.distance = max(0.45, 1.7 * reach)
+    image = np.zeros((3 * px, frames * px, 3), dtype=np.uint8)
+    with mujoco.Renderer(model, px, px) as renderer:
+        for row, (camera, view, picks) in enumerate(((fixed, SIDE, spread), (tracking, SIDE, cycle),
+                                                      (tracking, TOP, spread))):
+            camera.azimuth, camera.elevation = view
+            for column, k in enumerate(picks):
+                data.qpos[:] = record.qpos[k]
+                mujoco.mj_forward(model, data)
+                renderer.update_scene(data, camera)
+                image[row * px:(row + 1) * px, column * px:(column + 1) * px] = renderer.render()
+    return image
