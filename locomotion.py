@@ -253,7 +253,7 @@ def write_csv(path: str, rows: list[dict]) -> None:
 ### Strips of frames to label by eye
 
 STRIP_FRAMES = 8  # frames per row
-FRAME_PX = 100  # px; each frame is square
+FRAME_PX = 120  # px; each frame is square
 CYCLE_START, CYCLE_STEP = 0.5, 0.2  # row 2 starts at this share of the episode, frames this many s apart
 MARKERS = ('<geom name="mark_top" type="box" size="0.03 0.03 0.004" pos="0 0 0.0445" rgba="0.1 0.1 0.1 1" '
            'contype="0" conaffinity="0" group="2"/>'
@@ -282,11 +282,11 @@ def strip(tree: dict, config: Config, record: GaitRecord, frames: int = STRIP_FR
     path = record.core_xyz
     fixed = mujoco.MjvCamera()
     fixed.lookat[:] = (path.min(axis=0) + path.max(axis=0)) / 2
-    fixed.distance = max(0.6, 1.8 * reach + 1.2 * np.ptp(path[:, :2], axis=0).max())
+    fixed.distance = 0.6 + 1.6 * reach + 1.2 * np.ptp(path[:, :2], axis=0).max()  # m: the whole path in view
     tracking = mujoco.MjvCamera()
     tracking.type = mujoco.mjtCamera.mjCAMERA_TRACKING
     tracking.trackbodyid = model.body("core").id
-    tracking.distance = max(0.45, 1.7 * reach)
+    tracking.distance = 0.4 + 1.6 * reach  # m: the whole body in view
     image = np.zeros((3 * px, frames * px, 3), dtype=np.uint8)
     with mujoco.Renderer(model, px, px) as renderer:
         for row, (camera, view, picks) in enumerate(((fixed, SIDE, spread), (tracking, SIDE, cycle),
@@ -298,3 +298,100 @@ def strip(tree: dict, config: Config, record: GaitRecord, frames: int = STRIP_FR
                 renderer.update_scene(data, camera)
                 image[row * px:(row + 1) * px, column * px:(column + 1) * px] = renderer.render()
     return image
+
+
+### Validation against hand labels (data/locomotion: robots.jsonl, labels.csv, strips/)
+
+def read_labels(path: str) -> dict[str, dict]:
+    """name -> {"label", "split", "notes"} of labels.csv; split is "tune" or "held-out"."""
+    with open(path, newline="") as file:
+        labels = {row["name"]: row for row in csv.DictReader(file)}
+    for name, row in labels.items():
+        if row["label"] not in LABELS:
+            raise ValueError(f"{path}: {name}: label {row['label']!r} is not one of {', '.join(LABELS)}")
+    return labels
+
+
+def confusion(pairs: list[tuple[str, str]]) -> str:
+    """Markdown table of (hand label, rule label) pairs: rows hand, columns rule; agreement below."""
+    counts = Counter(pairs)
+    lines = ["| hand \\ rule | " + " | ".join(LABELS) + " | total |", "|---" * (len(LABELS) + 2) + "|"]
+    for hand in LABELS:
+        row = [counts[(hand, rule)] for rule in LABELS]
+        lines.append(f"| {hand} | " + " | ".join(str(c) for c in row) + f" | {sum(row)} |")
+    agree = sum(counts[(label, label)] for label in LABELS)
+    lines.append(f"\nagreement {agree}/{len(pairs)}" + (f" = {agree / len(pairs):.0%}" if pairs else ""))
+    return "\n".join(lines)
+
+
+def validate(folder: str, log=None) -> tuple[list[dict], str]:
+    """Simulate every robot of FOLDER/robots.jsonl, classify it and compare with FOLDER/labels.csv:
+    (feature rows with the hand label and split added, Markdown confusion tables: all, tune, held-out)."""
+    robots, labels = read_robots(os.path.join(folder, "robots.jsonl")), read_labels(os.path.join(folder, "labels.csv"))
+    missing = [row["name"] for row in robots if row["name"] not in labels]
+    if missing:
+        raise ValueError(f"{folder}/labels.csv has no label for {', '.join(missing)}")
+    rows = [{**row, "hand": labels[row["name"]]["label"], "split": labels[row["name"]]["split"]}
+            for row in feature_rows(robots, log)]
+    tables = []
+    for title, chosen in (("all", rows), ("tune", [r for r in rows if r["split"] == "tune"]),
+                          ("held-out", [r for r in rows if r["split"] == "held-out"])):
+        tables.append(f"### {title} ({len(chosen)} robots)\n\n" + confusion([(r["hand"], r["rule"]) for r in chosen]))
+    return rows, "\n\n".join(tables)
+
+
+### Command line
+
+class UsageError(Exception):
+    """Bad input: one line on stderr, exit code 2."""
+
+
+class Parser(argparse.ArgumentParser):
+    def error(self, message):
+        raise UsageError(message)
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = Parser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter, allow_abbrev=False)
+    mode = p.add_mutually_exclusive_group(required=True)
+    mode.add_argument("--validate", metavar="DIR", help="robots.jsonl + labels.csv in DIR: features, rule labels "
+                      "and the confusion tables (writes DIR/features.csv)")
+    mode.add_argument("--features", metavar="ROBOTS", help="a robots.jsonl file: one CSV row of features per robot")
+    mode.add_argument("--strips", metavar="DIR", help="render DIR/strips/NAME.png for every robot of "
+                      "DIR/robots.jsonl (needs OpenGL: MUJOCO_GL=egl or osmesa)")
+    p.add_argument("--out", metavar="CSV", help="--features: output file (default: stdout)")
+    p.add_argument("--quiet", action="store_true", help="no progress lines")
+    try:
+        args = p.parse_args(sys.argv[1:] if argv is None else argv)
+        log = None if args.quiet else (lambda line: print(line, file=sys.stderr, flush=True))
+        if args.validate:
+            rows, tables = validate(args.validate, log)
+            write_csv(os.path.join(args.validate, "features.csv"), rows)
+            print(tables)
+        elif args.features:
+            rows = feature_rows(read_robots(args.features), log)
+            if args.out:
+                write_csv(args.out, rows)
+            else:
+                writer = csv.DictWriter(sys.stdout, fieldnames=list(rows[0]))
+                writer.writeheader()
+                writer.writerows(rows)
+        else:
+            from render import write_png
+            os.makedirs(os.path.join(args.strips, "strips"), exist_ok=True)
+            for row in read_robots(os.path.join(args.strips, "robots.jsonl")):
+                tree, _, config = robot_inputs(row)
+                _, record = record_row(row)
+                write_png(os.path.join(args.strips, "strips", f"{row['name']}.png"), strip(tree, config, record))
+                if log:
+                    log(f"strips/{row['name']}.png")
+        return 0
+    except (UsageError, OSError, ValueError, KeyError, json.JSONDecodeError) as error:
+        message = f"{error.filename}: {error.strerror}" if isinstance(error, OSError) and error.filename else error
+        print(f"locomotion.py: error: {type(error).__name__ + ': ' if isinstance(error, KeyError) else ''}{message}",
+              file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())
