@@ -1,31 +1,41 @@
 """Gait features and a rule-based gait classifier: the automatic version of the paper's hand-labelled
-figure of locomotion types (rolling, swimming, walking, worm) of each run's best robot.
+figure of locomotion types (rolling, swimming, walking, worm) of each run's best robot (paper: Results).
 
-Start reading at `gait_features` (one episode, recorded through simulation.run_episode's on_period hook:
-the same simulation as the stored evaluation) -> `features` (a dict of a few interpretable numbers)
--> `classify` (the rules below, first match wins). `validate` compares the rules with hand labels.
+Start reading at `gait_features` (one episode, recorded through simulation.run_episode's on_period hook,
+so it is the same simulation as the stored evaluation) -> `features` (a dict of a few interpretable
+numbers) -> `classify` (the rules below, first match wins). `validate` compares the rules with the hand
+labels of data/locomotion (robots.jsonl: how to rebuild each robot; labels.csv: labels made by eye from
+strips/NAME.png before the rules were run).
 
-    python locomotion.py --validate data/locomotion            # confusion table: hand label × rule label
+    python locomotion.py --validate data/locomotion            # confusion tables: hand label × rule label
     python locomotion.py --features data/locomotion/robots.jsonl --out gaits.csv   # one CSV row per robot
-    python locomotion.py --strips data/locomotion              # re-render the labelled strips (needs OpenGL)
+    python locomotion.py --strips data/locomotion              # re-render the strips (needs OpenGL)
 
-Features (per episode; the travel direction d is the core's net planar displacement):
-    speed_m_s          net planar displacement of the core / duration                       m/s
-    core_rev           net rotation of the core about horizontal axes (the integrated
-                       horizontal part of its angular displacement), in revolutions         rev
-    core_ground        share of control periods in which the core touches the ground        0..1
-    ground_modules     mean number of modules (core, bricks, hinges) touching the ground    count
-    contact_switch_hz  ground contacts made or broken per second, summed over modules        1/s
-    elongation         body extent along d / extent across d (module centres, median)        ratio
+Features, over the episode after its first SETTLE_S (the drop from the spawn height); d is the direction
+of the core's net planar displacement:
+    analysed_s         seconds analysed                                                      s
+    speed_m_s          net planar displacement of the core / analysed_s                      m/s
+    core_rev           times the core turned over: winding of the world vertical seen from
+                       the core about its most-wound axis (yaw-free; rocking cancels)        rev
+    core_ground        share of control periods in which the core touches the ground         0..1
+    ground_modules     mean number of modules (core, bricks, hinges) touching the ground     count
+    contact_switch_hz  ground contacts made or broken per second, summed over modules         1/s
+    elongation         body extent along d / extent across d (module centres, median)         ratio
     lateral_sway_m     RMS lateral (across d) oscillation of the modules about the core,
-                       slower drift (a 2 s moving mean) removed                              m
+                       drift slower than SWAY_WINDOW removed                                  m
+    fell_off           1 if the core ends below simulation.FELL_OFF_Z (left the terrain)      0/1
 
 Rules (thresholds are the constants below; first match wins):
-    other     speed_m_s < MIN_SPEED (it does not go anywhere)
-    rolling   core_rev ≥ ROLL_REV_PER_10S per 10 s of episode (the core turns over and over)
-    walking   core_ground < WALK_CORE_GROUND (the core is carried clear of the ground by limbs)
+    other     speed_m_s < MIN_SPEED, or fell_off (no gait on the terrain)
+    rolling   core_rev ≥ ROLL_REV_PER_10S per 10 s analysed (the core turns over and over)
+    walking   core_ground < WALK_CORE_GROUND (the core is carried clear of the ground)
     worm      elongation ≥ WORM_ELONGATION (a long body moving along its own length)
-    swimming  otherwise: the core lies on the ground and limbs paddle it along
+    swimming  otherwise: the core lies on the ground and the limbs or the body push it along
+The thresholds were set before any robot was labelled and were not changed by tuning; three feature
+definitions (core_rev, SETTLE_S, fell_off) were revised after looking at the tune half of the labels
+only. lateral_sway_m, ground_modules and contact_switch_hz are reported but no rule uses them: on the
+tune half they added nothing to the rules (worms are already told apart by elongation; swimmers and
+walkers overlap on all three).
 """
 from __future__ import annotations
 
@@ -36,7 +46,7 @@ import os
 import re
 import sys
 from collections import Counter
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import mujoco
 import numpy as np
@@ -45,22 +55,24 @@ from scipy.spatial.transform import Rotation
 from controllers import episode_targets, n_control_calls
 from evolution import Config, controller_targets
 from genotype import develop, from_json
-from simulation import CONTROL_PERIOD, CORE_SIZE, Episode, Robot, compile_robot, run_episode
+from simulation import CONTROL_PERIOD, CORE_SIZE, FELL_OFF_Z, Episode, Robot, compile_robot, run_episode
 
 ### Thresholds of the rules (see the module docstring)
 
 MIN_SPEED = 0.01  # m/s; slower than 0.1 m per 10 s is not locomotion
-ROLL_REV_PER_10S = 1.0  # rev per 10 s of episode; the core turning over at least once every 10 s
+ROLL_REV_PER_10S = 1.0  # rev per 10 s analysed; the core turns over at least once every 10 s
 WALK_CORE_GROUND = 0.25  # share of periods; a walker's core touches the ground less than a quarter of the time
 WORM_ELONGATION = 2.0  # ratio; a worm's body is at least twice as long along travel as across it
 LABELS = ("rolling", "swimming", "walking", "worm", "other")
 
 ### Feature settings
 
+SETTLE_S = 1.0  # s; the drop from the spawn height and the first settling are not part of the gait
+ROLL_MIN_TILT = np.pi / 6  # rad; core_revolutions ignores steps where the vertical is within 30° of an axis
 SWAY_WINDOW = 2.0  # s; moving mean removed from lateral offsets (longer than a 1.57 s sine period)
 MODULE_NAME = re.compile(r"^(core|brick\d+|hinge\d+)")  # simulation.py's geom names -> module
-FEATURES = ("speed_m_s", "core_rev", "core_ground", "ground_modules", "contact_switch_hz", "elongation",
-            "lateral_sway_m")
+FEATURES = ("analysed_s", "speed_m_s", "core_rev", "core_ground", "ground_modules", "contact_switch_hz", "elongation",
+            "lateral_sway_m", "fell_off")
 
 
 ### Recording one episode
@@ -126,15 +138,23 @@ def travel_frame(core_xyz: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def core_revolutions(core_R: np.ndarray) -> float:
-    """Net rotation about horizontal axes: the sum of the world-frame rotation vectors between
-    successive periods, horizontal part, in revolutions. Rocking back and forth cancels."""
-    steps = Rotation.from_matrix(core_R[1:] @ np.transpose(core_R[:-1], (0, 2, 1))).as_rotvec()  # (n-1, 3)
-    return float(np.linalg.norm(steps[:, :2].sum(axis=0)) / (2 * np.pi))
+    """How many times the core turned over: the world vertical seen from the core, g = Rᵀ·z (a yaw leaves
+    it unchanged), winds about one of the core's axes once per revolution. Per axis, the signed angle of g
+    about it is summed over the steps where g is at least ROLL_MIN_TILT from that axis (near the axis the
+    angle is meaningless); rocking back and forth cancels. Returns the largest |sum| / 2π."""
+    g = core_R[:, 2, :]  # (n, 3): row 2 of R = world z in core coordinates
+    turns = []
+    for axis in range(3):
+        u, v = g[:, (axis + 1) % 3], g[:, (axis + 2) % 3]  # (n,) components across the axis
+        clear = np.hypot(u, v) >= np.sin(ROLL_MIN_TILT)
+        step = np.angle(np.exp(1j * np.diff(np.arctan2(v, u))))  # (n-1,) wrapped to (−π, π]
+        turns.append(abs(step[clear[1:] & clear[:-1]].sum()) / (2 * np.pi))
+    return float(max(turns))
 
 
 def moving_mean(x: np.ndarray, window: int) -> np.ndarray:
-    """Centred moving mean along axis 0 over `window` samples (shorter at the ends)."""
-    kernel = np.ones(window)
+    """Centred moving mean along axis 0 over `window` samples (fewer at the ends; at most len(x))."""
+    kernel = np.ones(min(window, len(x)))
     counts = np.convolve(np.ones(len(x)), kernel, mode="same")
     return np.apply_along_axis(lambda column: np.convolve(column, kernel, mode="same"), 0, x) / counts.reshape(
         -1, *([1] * (x.ndim - 1)))
@@ -142,7 +162,12 @@ def moving_mean(x: np.ndarray, window: int) -> np.ndarray:
 
 def features(record: GaitRecord) -> dict:
     """The FEATURES of one recorded episode (see the module docstring for units)."""
+    fell_off = bool(record.core_xyz[-1, 2] < FELL_OFF_Z)
+    start = max(0, min(round(SETTLE_S / CONTROL_PERIOD), len(record.core_xyz) - 2))  # first period after settling
+    record = replace(record, **{k: getattr(record, k)[start:] for k in ("core_R", "core_xyz", "module_xyz",
+                                                                          "contact", "qpos")})
     n = len(record.core_xyz)
+    span_s = (n - 1) * CONTROL_PERIOD  # s analysed
     d, across = travel_frame(record.core_xyz)
     offsets = record.module_xyz - record.core_xyz[:, None, :]  # (n, M, 3)
     along, lateral = offsets @ d, offsets @ across  # (n, M)
@@ -150,14 +175,15 @@ def features(record: GaitRecord) -> dict:
     sway = lateral - moving_mean(lateral, max(1, round(SWAY_WINDOW / CONTROL_PERIOD)))
     switches = np.abs(np.diff(record.contact.astype(int), axis=0)).sum()
     return {
-        "duration_s": record.duration_s,
-        "speed_m_s": float(np.linalg.norm(record.core_xyz[-1, :2] - record.core_xyz[0, :2]) / record.duration_s),
+        "analysed_s": span_s,
+        "speed_m_s": float(np.linalg.norm(record.core_xyz[-1, :2] - record.core_xyz[0, :2]) / span_s),
         "core_rev": core_revolutions(record.core_R),
         "core_ground": float(record.contact[:, record.modules.index("core")].mean()),
         "ground_modules": float(record.contact.sum(axis=1).mean()),
-        "contact_switch_hz": float(switches / (n * CONTROL_PERIOD)),
+        "contact_switch_hz": float(switches / span_s),
         "elongation": float(np.median(extent(along) / extent(lateral))),
         "lateral_sway_m": float(np.sqrt(np.mean(sway ** 2))),
+        "fell_off": int(fell_off),
     }
 
 
@@ -170,9 +196,9 @@ def gait_features(robot: Robot, targets: np.ndarray, duration_s: float) -> dict:
 
 def classify(f: dict) -> str:
     """The gait label of a features dict: the rules of the module docstring, first match wins."""
-    if f["speed_m_s"] < MIN_SPEED:
+    if f["speed_m_s"] < MIN_SPEED or f["fell_off"]:
         return "other"
-    if f["core_rev"] >= ROLL_REV_PER_10S * f["duration_s"] / 10.0:
+    if f["core_rev"] >= ROLL_REV_PER_10S * f["analysed_s"] / 10.0:
         return "rolling"
     if f["core_ground"] < WALK_CORE_GROUND:
         return "walking"
@@ -208,7 +234,10 @@ def record_row(row: dict) -> tuple[Episode, GaitRecord]:
 
 def read_robots(path: str) -> list[dict]:
     with open(path) as file:
-        return [json.loads(line) for line in file if line.strip()]
+        robots = [json.loads(line) for line in file if line.strip()]
+    if not robots:
+        raise ValueError(f"{path} holds no robot")
+    return robots
 
 
 def stored_row(path: str, individual: int, name: str) -> dict:

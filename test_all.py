@@ -1873,3 +1873,113 @@ def test_study_runs_end_to_end_on_a_tiny_sample(tmp_path, capsys):
     assert learned["budget"] == 3 and learned["controller"] == "sine"
     assert bench.main_physics(["--from", out]) == 0
     assert "learning, 1 bodies" in capsys.readouterr().out
+
+
+# ==================================================================================================
+# Gait features and classification (locomotion.py): hand-made cases, regression on the labelled robots
+# ==================================================================================================
+
+import locomotion  # noqa: E402  (this section's module; the imports above serve the others)
+from scipy.spatial.transform import Rotation  # noqa: E402
+from simulation import CORE_SIZE  # noqa: E402
+
+LOCOMOTION = DATA / "locomotion"
+
+
+def one_module_record(R, xyz, core_on_ground=True):
+    """A GaitRecord of a bare core with orientations R (n, 3, 3) and positions xyz (n, 3), one per period."""
+    n = len(R)
+    return locomotion.GaitRecord(n * CONTROL_PERIOD, ("core",), R, xyz, xyz[:, None, :],
+                                 np.full((n, 1), core_on_ground), np.zeros((n, 7)))
+
+
+PERIODS_10S = np.arange(201) * CONTROL_PERIOD  # s; 10 s of control periods
+TURN = 2 * np.pi * 0.5  # rad/s: half a revolution per second
+
+
+def test_a_cube_rolling_along_x_is_rolling():
+    angle = TURN * PERIODS_10S  # about +y: rolls towards +x without slipping
+    R = Rotation.from_rotvec(np.outer(angle, [0, 1, 0])).as_matrix()
+    xyz = np.column_stack([CORE_SIZE / 2 * angle, 0 * angle, 0 * angle + CORE_SIZE / 2])
+    f = locomotion.features(one_module_record(R, xyz))
+    assert f["core_rev"] == pytest.approx(0.5 * f["analysed_s"], abs=0.02)  # 4.5 rev after settling
+    assert f["speed_m_s"] == pytest.approx(CORE_SIZE / 2 * TURN, rel=1e-6)
+    assert locomotion.classify(f) == "rolling"
+
+
+def test_rocking_and_yaw_wobble_are_not_rolling():
+    """Rocking ±57° while sliding forward, and a yaw wobble with an out-of-phase roll (its naively
+    integrated horizontal angular velocity reaches a whole revolution in 9 s), do not turn the core over."""
+    slide = np.column_stack([0.05 * PERIODS_10S, 0 * PERIODS_10S, 0 * PERIODS_10S + 0.05])
+    rocking = Rotation.from_rotvec(np.outer(np.sin(TURN * PERIODS_10S), [0, 1, 0])).as_matrix()
+    wobble = (Rotation.from_rotvec(np.outer(1.0 * np.sin(TURN * PERIODS_10S), [0, 0, 1]))
+              * Rotation.from_rotvec(np.outer(0.5 * np.cos(TURN * PERIODS_10S), [1, 0, 0]))).as_matrix()
+    for R in (rocking, wobble):
+        f = locomotion.features(one_module_record(R, slide))
+        assert f["core_rev"] < 0.2  # at most the net tilt between the first and last period
+        assert locomotion.classify(f) == "swimming"  # moving, core on the ground, not elongated
+
+
+def test_a_body_holding_still_is_other():
+    tree = {"type": "core", "rotation": 0.0, "children": {"front": {"type": "hinge", "rotation": 0.0,
+            "children": {"attachment": {"type": "brick", "rotation": 0.0}}}}}
+    robot = compile_robot(tree, "flat")
+    f = locomotion.gait_features(robot, np.zeros((n_control_calls(2.0), 1)), 2.0)
+    assert f["speed_m_s"] < 1e-3 and f["core_rev"] < 0.01 and f["core_ground"] == 1.0
+    assert locomotion.classify(f) == "other"
+
+
+def test_rules_take_the_first_match():
+    walker = {"analysed_s": 9.0, "speed_m_s": 0.1, "core_rev": 0.0, "core_ground": 0.0, "elongation": 3.0,
+              "fell_off": 0}
+    assert locomotion.classify(walker) == "walking"  # before worm
+    assert locomotion.classify({**walker, "core_ground": 1.0}) == "worm"
+    assert locomotion.classify({**walker, "core_rev": 0.9}) == "rolling"  # ≥ 1 rev per 10 s of 9 s analysed
+    assert locomotion.classify({**walker, "core_rev": 0.9, "speed_m_s": 0.005}) == "other"
+    assert locomotion.classify({**walker, "fell_off": 1}) == "other"
+
+
+def committed_features():
+    with open(LOCOMOTION / "features.csv", newline="") as file:
+        return {row["name"]: row for row in csv.DictReader(file)}
+
+
+def check_against_committed(names):
+    committed = committed_features()
+    robots = [r for r in locomotion.read_robots(str(LOCOMOTION / "robots.jsonl")) if r["name"] in names]
+    assert len(robots) == len(names)
+    for row in locomotion.feature_rows(robots):
+        stored = committed[row["name"]]
+        assert row["rule"] == stored["rule"], row["name"]
+        for key in (*locomotion.FEATURES, "fitness"):
+            assert row[key] == pytest.approx(float(stored[key]), abs=2e-6), (row["name"], key)
+
+
+def test_labelled_robots_keep_their_features_and_rule_labels():
+    """One robot of every rule label, the runs' best among them: recomputed = data/locomotion/features.csv."""
+    check_against_committed(["sine-run00-best-id17", "cpg-run00-best-id32", "sine-run01-best-id31",
+                             "cpg-run01-best-id31", "hand-snake-pitch10-sine", "hand-flippers-cpg"])
+
+
+@pytest.mark.slow
+def test_every_labelled_robot_keeps_its_rule_label():
+    check_against_committed(list(committed_features()))
+
+
+def test_confusion_table_counts_pairs():
+    table = locomotion.confusion([("rolling", "rolling"), ("worm", "swimming"), ("worm", "worm")])
+    assert "| worm | 0 | 1 | 0 | 1 | 0 | 2 |" in table and "agreement 2/3 = 67%" in table
+
+
+def test_locomotion_command_line_errors_are_one_line(tmp_path, capsys):
+    assert locomotion.main(["--validate", str(tmp_path)]) == 2  # no robots.jsonl
+    (tmp_path / "robots.jsonl").write_text((LOCOMOTION / "robots.jsonl").read_text().splitlines()[0] + "\n")
+    (tmp_path / "labels.csv").write_text("name,label,split,notes\nhand-snake-pitch-sine,slithering,tune,\n")
+    assert locomotion.main(["--validate", str(tmp_path)]) == 2  # a label that is not one of the five
+    assert locomotion.main(["--features"]) == 2
+    errors = capsys.readouterr().err.splitlines()
+    assert len(errors) == 3 and all(e.startswith("locomotion.py: error: ") for e in errors)
+    assert "slithering" in errors[1]
+    with pytest.raises(SystemExit) as done:
+        locomotion.main(["--help"])
+    assert done.value.code == 0
