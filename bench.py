@@ -1,7 +1,7 @@
 """Benchmarks: every speed target of the package, measured side by side in one run, medians.
 
     python bench.py sim          # episode time per terrain, ratio to a bare mj_step loop, height fields vs boxes
-    python bench.py gp           # one ask() at 60 points in D = 30; BO's share of a robot's learning
+    python bench.py gp           # ask() cost and share of learning, exact vs authors; UCB and BO vs bayes_opt 2.0.4
     python bench.py experiment   # --workers 2 vs 1, time outside the simulator, core-hours of a paper run
     python bench.py physics      # fast vs paper physics: the fidelity study (long; see --help)
     python bench.py all          # sim, gp and experiment
@@ -29,7 +29,6 @@ from pathlib import Path
 
 import mujoco
 import numpy as np
-from scipy.optimize import Bounds, minimize
 from scipy.stats import spearmanr
 
 import gp
@@ -109,12 +108,15 @@ def bench_sim(repeats: int = 5, out=print) -> dict:
 
 
 # ==================================================================================================
-# Gaussian process and acquisition (issue 4)
+# Gaussian process and acquisition (issues 4, 12)
 # ==================================================================================================
-# Benchmark of gp.py (issue 4; SPEC.md §7): the cost of ask() in the paper's largest case, its share
-# of one robot's learning, and the acquisition maximiser against the authors' setting.
+# Benchmark of gp.py (SPEC.md §7), both acquisition settings side by side: the cost of ask() in the
+# paper's largest case and the share of one robot's learning it takes; (a) the exact maximiser's UCB
+# against bayes_opt 2.0.4's procedure on the same posteriors; (b) BO with each maximiser on standard
+# test functions (median best of 30 evaluations), next to random search.
 #
-#     python bench.py gp
+#     python bench.py gp                                         # everything: about 7 min
+#     python bench.py gp --seeds 5 --functions branin,hartmann6 --per-cell 5   # a smaller run
 #
 # Figures are medians (the machine is shared).
 # BLAS threads: OpenBLAS's default of one thread per core makes these small matrix products up to
@@ -126,7 +128,14 @@ BUDGET = 30                   # evaluations per robot (SPEC.md §8)
 EPISODE_STEPS = 30_000        # 30 s at 0.001 s (SPEC.md §3)
 CONTROL_EVERY = 50            # steps between control calls (20 Hz)
 REFERENCE_XML = Path(__file__).parent / "data" / "penguin_revolve2.xml"  # 12 hinges
+SHORTFALL_DIMS = (2, 6, 10, 30)   # (a): search-space dimensions D ...
+SHORTFALL_SIZES = (5, 30, 60)     # ... and numbers of registered points n of the random posteriors
+SHORTFALL_TOLERANCE = 1e-9        # (a): UCB below bayes_opt 2.0.4's by more than this counts, standardised units
+MAXIMISERS = {"exact": gp.exact_maximise_ucb, "authors": gp.authors_maximise_ucb,
+              "bayes_opt 2.0.4": gp.bayes_opt_204_maximise_ucb}
 
+
+### Test functions, maximised on [0, 1]^D (negated minimisation problems, rescaled domains)
 
 def ackley(x):
     """Negated Ackley function on [0, 1]^D rescaled from [−5, 5]^D (maximum 0 at x = 0.5)."""
@@ -135,9 +144,54 @@ def ackley(x):
              + 20.0 + np.e)
 
 
-def parent_samples(rng, dim=DIM, objective=ackley):
+def branin(u):
+    """Negated Branin on [0, 1]² rescaled from [−5, 10] × [0, 15] (maximum −0.397887)."""
+    x1, x2 = 15 * u[0] - 5, 15 * u[1]
+    b, c, t = 5.1 / (4 * np.pi ** 2), 5 / np.pi, 1 / (8 * np.pi)
+    return -((x2 - b * x1 ** 2 + c * x1 - 6) ** 2 + 10 * (1 - t) * np.cos(x1) + 10)
+
+
+HARTMANN6_A = np.array([[10, 3, 17, 3.5, 1.7, 8], [0.05, 10, 17, 0.1, 8, 14],
+                        [3, 3.5, 1.7, 10, 17, 8], [17, 8, 0.05, 10, 0.1, 14]])
+HARTMANN6_P = 1e-4 * np.array([[1312, 1696, 5569, 124, 8283, 5886], [2329, 4135, 8307, 3736, 1004, 9991],
+                               [2348, 1451, 3522, 2883, 3047, 6650], [4047, 8828, 8732, 5743, 1091, 381]])
+
+
+def hartmann6(u):
+    """Negated Hartmann-6 on [0, 1]^6 (maximum 3.32237)."""
+    alpha = np.array([1.0, 1.2, 3.0, 3.2])
+    return float(alpha @ np.exp(-(HARTMANN6_A * (u - HARTMANN6_P) ** 2).sum(1)))
+
+
+def levy(u):
+    """Negated Levy function on [0, 1]^D rescaled from [−10, 10]^D (maximum 0 at x = 0.55)."""
+    w = 1.0 + (20.0 * u - 11.0) / 4.0
+    return -(np.sin(np.pi * w[0]) ** 2 + np.sum((w[:-1] - 1) ** 2 * (1 + 10 * np.sin(np.pi * w[:-1] + 1) ** 2))
+             + (w[-1] - 1) ** 2 * (1 + np.sin(2 * np.pi * w[-1]) ** 2))
+
+
+def rosenbrock(u):
+    """Negated Rosenbrock function on [0, 1]^D rescaled from [−5, 10]^D (maximum 0 at x = 0.4)."""
+    x = 15.0 * u - 5.0
+    return -np.sum(100.0 * (x[1:] - x[:-1] ** 2) ** 2 + (1.0 - x[:-1]) ** 2)
+
+
+def styblinski_tang(u):
+    """Negated Styblinski–Tang function on [0, 1]^D rescaled from [−5, 5]^D (maximum 39.166·D)."""
+    x = 10.0 * u - 5.0
+    return -0.5 * np.sum(x ** 4 - 16.0 * x ** 2 + 5.0 * x)
+
+
+TEST_FUNCTIONS = {"branin": (branin, 2), "hartmann6": (hartmann6, 6), "ackley5": (ackley, 5),
+                  "levy5": (levy, 5), "rosenbrock5": (rosenbrock, 5), "styblinski_tang5": (styblinski_tang, 5),
+                  "levy10": (levy, 10)}  # name: (function, D), from the Virtual Library of Simulation Experiments
+
+
+### The cost of asking, at paper scale
+
+def parent_samples(rng, dim=DIM, objective=ackley, acquisition="exact"):
     """The 30 own samples of a parent that learned from scratch: its (x, y) pairs."""
-    parent = gp.BayesianOptimizer(dim, rng)
+    parent = gp.BayesianOptimizer(dim, rng, acquisition)
     samples = []
     for _ in range(BUDGET):
         x = parent.ask()
@@ -146,18 +200,18 @@ def parent_samples(rng, dim=DIM, objective=ackley):
     return samples
 
 
-def inheriting_learner(samples, rng, dim=DIM):
+def inheriting_learner(samples, rng, dim=DIM, acquisition="exact"):
     """An offspring optimiser holding the parent's samples as inherited points (noise 2)."""
-    bo = gp.BayesianOptimizer(dim, rng)
+    bo = gp.BayesianOptimizer(dim, rng, acquisition)
     for x, y in samples:
         bo.tell(x, y, gp.INHERITED_NOISE)
     return bo
 
 
-def time_learning(samples, seed, objective=ackley):
+def time_learning(samples, seed, objective=ackley, acquisition="exact"):
     """Wall time of the 30 asks of one inheriting robot (30 → 59 registered points), and the
     optimiser holding all 60 points at the end."""
-    bo = inheriting_learner(samples, np.random.default_rng(seed))
+    bo = inheriting_learner(samples, np.random.default_rng(seed), acquisition=acquisition)
     spent = 0.0
     for _ in range(BUDGET):
         start = time.perf_counter()
@@ -169,11 +223,11 @@ def time_learning(samples, seed, objective=ackley):
 
 def time_ask_at_60(bo60, repeats=30):
     """Median wall time of one ask() with 60 registered points, including the factorisation
-    (a fresh optimiser per repeat, so nothing is cached)."""
+    (a fresh optimiser per repeat, so nothing is cached), in bo60's acquisition setting."""
     X, y, noise = bo60._X, bo60._y, bo60._noise
     times = []
     for r in range(repeats):
-        bo = gp.BayesianOptimizer(DIM, np.random.default_rng(r))
+        bo = gp.BayesianOptimizer(DIM, np.random.default_rng(r), bo60.acquisition)
         for x_i, y_i, noise_i in zip(X, y, noise):
             bo.tell(x_i, y_i, noise_i)
         start = time.perf_counter()
@@ -198,57 +252,102 @@ def time_episode(steps=EPISODE_STEPS):
     return time.perf_counter() - start
 
 
-def authors_maximise_ucb(post, rng, n_warmup=10_000, n_iter=10):
-    """The authors' acquisition maximiser (bayesian-optimization's acq_max): best of n_warmup
-    uniform random points and of n_iter L-BFGS-B runs from uniform random starts (here with our
-    analytic gradient, which only helps it)."""
-    dim = post.X.shape[1]
-    warmup = rng.random((n_warmup, dim))
-    values = gp.ucb(post, warmup)
-    best_x, best_value = warmup[np.argmax(values)], values.max()
-    for x0 in rng.random((n_iter, dim)):
-        result = minimize(lambda x: tuple(-v[0] for v in gp.ucb_with_gradient(post, x[None, :])),
-                          x0, jac=True, method="L-BFGS-B", bounds=Bounds(0.0, 1.0))
-        if -result.fun > best_value:
-            best_x, best_value = np.clip(result.x, 0.0, 1.0), -result.fun
-    return best_x
+### (a) The exact maximiser against bayes_opt 2.0.4's procedure, on the same posteriors
+
+def random_posterior(rng, dim, n, clustered):
+    """The GP on n points in [0, 1]^dim, uniform or (clustered) around three centres as BO leaves
+    them; targets a random sine sum times a scale of 0.1, 1 or 10 (bayes_opt's L-BFGS-B works in
+    fitness units); each point own (noise 1e-10) or inherited (noise 2) at random."""
+    if clustered:
+        centres = rng.random((3, dim))
+        X = np.clip(centres[rng.integers(0, 3, n)] + rng.normal(0.0, 0.08, (n, dim)), 0.0, 1.0)
+    else:
+        X = rng.random((n, dim))
+    y = rng.choice([0.1, 1.0, 10.0]) * (np.sin(3.0 * X + 6.0 * rng.random(dim)).sum(1) + rng.normal(0.0, 0.3, n))
+    return gp.fit_posterior(X, y, rng.choice([gp.OWN_NOISE, gp.INHERITED_NOISE], size=n))
 
 
-def compare_maximisers(per_dim=7, seed=0, dims=(3, 12, 30)):
-    """UCB(ours) − UCB(authors') on posteriors met along inheriting learners' runs: {D: gaps}."""
-    rng = np.random.default_rng(seed)
-    gaps = {}
+def ucb_shortfalls(per_cell, seed=0, dims=SHORTFALL_DIMS, sizes=SHORTFALL_SIZES):
+    """{(D, n): (per_cell,) UCB at bayes_opt 2.0.4's point − UCB at the exact maximiser's}, standardised
+    units, over per_cell random posteriors per cell (half uniform, half clustered); > 0: exact fell short."""
+    shortfalls = {}
     for dim in dims:
-        for _ in range(per_dim):
-            bo = inheriting_learner(parent_samples(rng, dim), rng, dim)
-            for _ in range(int(rng.integers(0, 10))):
-                x = bo.ask()
-                bo.tell(x, ackley(x))
-            post = bo.posterior()
-            ours = gp.ucb(post, gp.maximise_ucb(post, rng)[None, :])[0]
-            theirs = gp.ucb(post, authors_maximise_ucb(post, rng)[None, :])[0]
-            gaps.setdefault(dim, []).append(ours - theirs)
-    return {dim: np.array(g) for dim, g in gaps.items()}
+        for n in sizes:
+            gaps = []
+            for i in range(per_cell):
+                post = random_posterior(np.random.default_rng([seed, dim, n, i]), dim, n, clustered=i % 2 == 1)
+                reference = gp.bayes_opt_204_maximise_ucb(post, np.random.default_rng([seed, dim, n, i, 0]))
+                exact = gp.exact_maximise_ucb(post, np.random.default_rng([seed, dim, n, i, 1]))
+                gaps.append(gp.ucb(post, reference[None, :])[0] - gp.ucb(post, exact[None, :])[0])
+            shortfalls[dim, n] = np.array(gaps)
+    return shortfalls
 
 
-def bench_gp():
-    samples = parent_samples(np.random.default_rng(0))
-    learning = [time_learning(samples, seed) for seed in range(5)]
-    learning_s = float(np.median([spent for spent, _ in learning]))
-    ask_s = time_ask_at_60(learning[0][1])
+### (b) BO on test functions with each maximiser
+
+def bo_best(objective, dim, seed, maximise, budget=BUDGET):
+    """Best of `budget` evaluations of BO that asks maximise(posterior, rng) (gp's
+    BayesianOptimizer.ask for its two settings; the first point uniform random, as ask does)."""
+    rng = np.random.default_rng(seed)
+    bo = gp.BayesianOptimizer(dim, rng)                              # for tell() and posterior()
+    best = -np.inf
+    for i in range(budget):
+        x = rng.random(dim) if i == 0 else maximise(bo.posterior(), rng)
+        y = objective(x)
+        bo.tell(x, y)
+        best = max(best, y)
+    return best
+
+
+def random_search_best(objective, dim, seed, budget=BUDGET):
+    """Best of `budget` uniform random points (the first one is BO's first point)."""
+    return max(objective(x) for x in np.random.default_rng(seed).random((budget, dim)))
+
+
+def bench_gp(seeds=20, functions=tuple(TEST_FUNCTIONS), per_cell=25, repeats=30, out=print):
     episode_s = float(np.median([time_episode() for _ in range(3)]))
-    share = learning_s / (BUDGET * episode_s)
-    print(f"gp ask D={DIM} n=60: median {ask_s * 1e3:.1f} ms (target <= 20 ms)")
-    print(f"gp learning: 30 asks (inherit case, 30->59 points, D={DIM}) median {learning_s:.3f} s; "
-          f"30 episodes of the 12-hinge reference robot {BUDGET * episode_s:.1f} s "
-          f"({episode_s:.2f} s each, bare mj_step loop); asks/episodes = {100 * share:.2f} % "
-          f"(target <= 2 %)")
-    gaps = compare_maximisers()
-    print("gp maximiser vs authors' setting (10 000 random + 10 L-BFGS-B), UCB(ours) - UCB(authors'), "
-          "standardised units: " + "; ".join(
-              f"D={dim}: median {np.median(g):+.2g} min {g.min():+.2g} (n={len(g)})"
-              for dim, g in gaps.items()))
-    print(f"gp OPENBLAS_NUM_THREADS={os.environ.get('OPENBLAS_NUM_THREADS')}")
+    for acquisition in gp.ACQUISITIONS:
+        samples = parent_samples(np.random.default_rng(0), acquisition=acquisition)
+        learning = [time_learning(samples, seed, acquisition=acquisition) for seed in range(5)]
+        learning_s = float(np.median([spent for spent, _ in learning]))
+        ask_s = time_ask_at_60(learning[0][1], repeats)
+        target = "<= 25 ms" if acquisition == "exact" else "none"
+        out(f"gp {acquisition}: one ask D={DIM} n=60 median {ask_s * 1e3:.1f} ms (target {target}); "
+            f"30 asks (inherit case, 30->59 points) median {learning_s:.3f} s = "
+            f"{100 * learning_s / (BUDGET * episode_s):.2f} % of 30 episodes of the 12-hinge reference robot "
+            f"({episode_s:.2f} s each, bare mj_step loop) (target <= {2 if acquisition == 'exact' else 10} %)",
+            flush=True)
+    shortfalls = ucb_shortfalls(per_cell)
+    every = np.concatenate(list(shortfalls.values()))
+    short = every > SHORTFALL_TOLERANCE
+    out(f"gp (a) exact vs bayes_opt 2.0.4 on the same posteriors: UCB short by > {SHORTFALL_TOLERANCE:g} in "
+        f"{short.sum()}/{len(every)} asks = {100 * short.mean():.1f} % (target <= 1 %); largest shortfall "
+        f"{every.max():+.2g}; median UCB(exact) - UCB(2.0.4) {-np.median(every):+.2g}; per (D, n): " + " ".join(
+            f"{dim},{n}:{(gaps > SHORTFALL_TOLERANCE).sum()}/{len(gaps)}" for (dim, n), gaps in shortfalls.items()),
+        flush=True)
+    out(f"gp (b) median best of {BUDGET} evaluations over {seeds} seeds (maximised; higher is better):")
+    out(f"  {'function':<17} {'D':>2} " + " ".join(f"{name:>15}" for name in MAXIMISERS) + f" {'random search':>15}")
+    for name in functions:
+        objective, dim = TEST_FUNCTIONS[name]
+        medians = [np.median([bo_best(objective, dim, seed, maximise) for seed in range(seeds)])
+                   for maximise in MAXIMISERS.values()]
+        medians.append(np.median([random_search_best(objective, dim, seed) for seed in range(seeds)]))
+        out(f"  {name:<17} {dim:>2} " + " ".join(f"{m:>15.4g}" for m in medians), flush=True)
+    out(f"gp OPENBLAS_NUM_THREADS={os.environ.get('OPENBLAS_NUM_THREADS')}")
+
+
+def main_gp(argv=None):
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--seeds", type=int, default=20, help="BO runs per test function and maximiser, (b)")
+    p.add_argument("--functions", default=",".join(TEST_FUNCTIONS), help="comma list of test functions, (b)")
+    p.add_argument("--per-cell", type=int, default=25, help="random posteriors per (D, n), (a)")
+    p.add_argument("--repeats", type=int, default=30, help="timed asks at n = 60")
+    args = p.parse_args(argv)
+    functions = tuple(f.strip() for f in args.functions.split(","))
+    for name in functions:
+        if name not in TEST_FUNCTIONS:
+            p.error(f"--functions {name!r}: choose from {', '.join(TEST_FUNCTIONS)}")
+    bench_gp(args.seeds, functions, args.per_cell, args.repeats)
 
 
 # ==================================================================================================
@@ -596,7 +695,7 @@ def main_physics(argv: list[str] | None = None) -> int:
 def main(argv=None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     which, rest = (argv[0], argv[1:]) if argv and not argv[0].startswith("-") else ("all", argv)
-    benches = {"sim": lambda: bench_sim(), "gp": lambda: bench_gp(), "experiment": lambda: main_experiment(rest),
+    benches = {"sim": lambda: bench_sim(), "gp": lambda: main_gp(rest), "experiment": lambda: main_experiment(rest),
                "physics": lambda: main_physics(rest)}
     if which == "all":
         for name in ("sim", "gp", "experiment"):

@@ -1009,23 +1009,7 @@ def test_maximiser_beats_best_of_10000_random_points():
 
 ### Optimisation on standard test functions rescaled to [0, 1]^D
 
-def branin(u):
-    """Negated Branin on [0, 1]² rescaled from [−5, 10] × [0, 15] (maximum −0.397887)."""
-    x1, x2 = 15 * u[0] - 5, 15 * u[1]
-    b, c, t = 5.1 / (4 * np.pi ** 2), 5 / np.pi, 1 / (8 * np.pi)
-    return -((x2 - b * x1 ** 2 + c * x1 - 6) ** 2 + 10 * (1 - t) * np.cos(x1) + 10)
-
-
-HARTMANN6_A = np.array([[10, 3, 17, 3.5, 1.7, 8], [0.05, 10, 17, 0.1, 8, 14],
-                        [3, 3.5, 1.7, 10, 17, 8], [17, 8, 0.05, 10, 0.1, 14]])
-HARTMANN6_P = 1e-4 * np.array([[1312, 1696, 5569, 124, 8283, 5886], [2329, 4135, 8307, 3736, 1004, 9991],
-                               [2348, 1451, 3522, 2883, 3047, 6650], [4047, 8828, 8732, 5743, 1091, 381]])
-
-
-def hartmann6(u):
-    """Negated Hartmann-6 on [0, 1]^6 (maximum 3.32237)."""
-    alpha = np.array([1.0, 1.2, 3.0, 3.2])
-    return float(alpha @ np.exp(-(HARTMANN6_A * (u - HARTMANN6_P) ** 2).sum(1)))
+branin, hartmann6 = bench.branin, bench.hartmann6  # negated, on [0, 1]^D
 
 
 def bo_best(objective, dim, seed, budget=30):
