@@ -137,9 +137,10 @@ MAXIMISERS = {"exact": gp.exact_maximise_ucb, "authors": gp.authors_maximise_ucb
 
 ### Test functions, maximised on [0, 1]^D (negated minimisation problems, rescaled domains)
 
-def ackley(x):
-    """Negated Ackley function on [0, 1]^D rescaled from [−5, 5]^D (maximum 0 at x = 0.5)."""
-    z = 10.0 * x - 5.0
+def ackley(x, half_width=5.0):
+    """Negated Ackley function on [0, 1]^D rescaled from [−half_width, half_width]^D (maximum 0 at
+    x = 0.5); the literature's domain is half_width = 32.768."""
+    z = half_width * (2.0 * x - 1.0)
     return -(-20.0 * np.exp(-0.2 * np.sqrt(np.mean(z * z))) - np.exp(np.mean(np.cos(2 * np.pi * z)))
              + 20.0 + np.e)
 
@@ -182,7 +183,7 @@ def styblinski_tang(u):
     return -0.5 * np.sum(x ** 4 - 16.0 * x ** 2 + 5.0 * x)
 
 
-TEST_FUNCTIONS = {"branin": (branin, 2), "hartmann6": (hartmann6, 6), "ackley5": (ackley, 5),
+TEST_FUNCTIONS = {"branin": (branin, 2), "hartmann6": (hartmann6, 6), "ackley5": (lambda x: ackley(x, 32.768), 5),
                   "levy5": (levy, 5), "rosenbrock5": (rosenbrock, 5), "styblinski_tang5": (styblinski_tang, 5),
                   "levy10": (levy, 10)}  # name: (function, D), from the Virtual Library of Simulation Experiments
 

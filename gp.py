@@ -31,7 +31,8 @@ N_RANDOM_CANDIDATES = 10_000  # uniform random candidates per ask (as the author
 N_LOCAL_CANDIDATES = 1_000    # candidates scattered around the registered points of highest mean
 N_CENTRES = 5                 # registered points of highest mean that the local candidates surround
 N_STARTS = 6                  # screened candidates refined by L-BFGS-B, each in its own run ...
-START_SEPARATION = 0.2        # ... at least this far apart (= ℓ), parameter units
+START_SEPARATION = 0.2        # ... at least this far apart (= ℓ), parameter units, ...
+START_POOL = 1_000            # ... chosen from this many best screened candidates
 LBFGSB_ITER_EACH = 30         # L-BFGS-B iterations per start
 LBFGSB_ITER_POLISH = 500      # further iterations from the best point found
 LBFGSB_FTOL = 1e-12           # a run stops when an iteration gains less than this fraction of UCB ...
@@ -183,6 +184,8 @@ def ucb_with_gradient(post, Xs, kappa=KAPPA):
     return value, gradient
 
 
+### Maximiser "exact": screening, diverse starts, one L-BFGS-B run per start
+
 def local_candidates(post, rng, n):
     """n points scattered around the N_CENTRES registered points of highest posterior mean, at
     distances 0.1ℓ…2ℓ (where UCB rises above its far-field value κ), clipped to [0, 1]^D."""
@@ -194,11 +197,13 @@ def local_candidates(post, rng, n):
     return np.clip(centres + radius * direction, 0.0, 1.0)
 
 
-def diverse_starts(candidates, values, n_starts, separation):
-    """Up to n_starts candidates (m, D), best value first, each at least `separation` from the
-    ones chosen before it (greedy): one start per promising region instead of n_starts from the
-    slope of the same peak. Returns (k, D) in double precision, k ≤ n_starts."""
-    pool = candidates[np.argsort(values)[::-1]].astype(float)       # (m, D) best first
+def diverse_starts(candidates, values, n_starts, separation, pool_size=START_POOL):
+    """Up to n_starts of the pool_size best candidates (m, D), best value first, each at least
+    `separation` from the ones chosen before it (greedy): one start per promising region instead
+    of n_starts from the slope of the same peak. Returns (k, D) in double precision, k ≤ n_starts."""
+    rest = max(len(values) - pool_size, 0)
+    best = np.argpartition(values, rest)[rest:]                      # the pool, unordered
+    pool = candidates[best[np.argsort(values[best])[::-1]]].astype(float)  # (pool_size, D) best first
     free = np.ones(len(pool), dtype=bool)
     chosen = []
     while len(chosen) < n_starts and free.any():
@@ -325,12 +330,12 @@ def bayes_opt_maximise_ucb(post, rng, keep, n_random=BAYES_OPT_N_RANDOM,
                            n_l_bfgs_b=BAYES_OPT_N_L_BFGS_B, kappa=KAPPA):
     """bayes_opt's _acq_min with rng for its RandomState: the best of n_random uniform points,
     then bayes_opt_local_search from n_l_bfgs_b uniform starts; the random point if its -UCB is
-    lower, else the L-BFGS-B point. The random points are screened in the fast blocked
-    prediction; the best one's -UCB is then recomputed as the L-BFGS-B values are."""
+    lower, else the L-BFGS-B point. The random points are screened by the fast blocked ucb()
+    (standardised UCB: the same argmin of -UCB); the best one's -UCB is then computed as the
+    L-BFGS-B values are."""
     dim = post.X.shape[1]
     x_tries = rng.random((n_random, dim))                            # (n_random, D)
-    mu, sigma = standardised_predict(post, x_tries)
-    x_min_r = x_tries[np.argmin(-((post.y_scale * mu + post.y_mean) + kappa * (sigma * post.y_scale)))]
+    x_min_r = x_tries[np.argmax(ucb(post, x_tries, kappa))]
     min_acq_r = negative_ucb_fitness_units(post, x_min_r[None, :], kappa)[0]
     x_min_l, min_acq_l = bayes_opt_local_search(post, rng.random((n_l_bfgs_b, dim)), keep, kappa)
     return x_min_r if min_acq_r < min_acq_l else x_min_l
