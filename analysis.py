@@ -47,6 +47,11 @@ parent_distance.csv: one row per cell and distance, summed over runs (offspring 
     fitter_authors at that distance of the authors' top-down measure (a deleted or inserted subtree costs its
     size; the paper's figure)
 
+locomotion.csv: one row per run (--locomotion: replays each run's best robot, one episode per run)
+    controller, terrain, method, run, individual (the fittest born up to `generation`, lowest id among equals),
+    fitness, label (locomotion.classify: rolling, swimming, walking, worm or other), and the features it is
+    made from (analysed_s, speed_m_s, core_rev, core_ground, ground_modules, contact_switch_hz, elongation,
+    lateral_sway_m, fell_off: locomotion.py's docstring defines each)
 reasons.csv: one row per cell, over the own evaluations of the individuals born up to `generation` in its runs
     controller, terrain, method, evaluations (how many), ok, fell, outlier, unstable (the share of evaluations
     that scored for that reason: ok = a displacement was scored; fell = the core fell off the terrain, 0;
@@ -89,6 +94,7 @@ from scipy.stats import mannwhitneyu, wilcoxon
 from database import (OneGenerationStore, ResultsStore, StoreError, StudyStore, one_generation_files, results_files,
                       study_path)
 from evolution import CONTROLLERS, METHODS
+from locomotion import FEATURES, LABELS
 from simulation import REASONS
 from reproduce import Parser, UsageError, one_line_error
 from studies import BO, PARENT, RANDOM, RANDOM_BASELINE
@@ -117,6 +123,7 @@ ONE_GENERATION_SPLITS = ("all", "0", "1", "2", "3+")  # Zhang-Shasha distance to
 METHOD_PAIRS = (("none", "inherit"), ("none", "reevaluate"), ("inherit", "reevaluate"))
 BOOTSTRAP_RESAMPLES = 10_000
 BOOTSTRAP_SEED = 0
+LOCOMOTION_COLUMNS = ("controller", "terrain", "method", "run", "individual", "fitness", "label", *FEATURES)
 REASON_COLUMNS = ("controller", "terrain", "method", "evaluations", *REASONS)
 DISTANCE_COLUMNS = ("controller", "terrain", "method", "distance", "offspring", "fitter", "offspring_authors",
                     "fitter_authors")
@@ -526,6 +533,25 @@ def no_study(study: str, without: list[Run], n_runs: int) -> list[str]:
             f"python reproduce.py --study {study} --from DIR"]
 
 
+def locomotion_table(runs: list[Run], log=None) -> list[dict]:
+    """locomotion.csv: each run's best robot replayed with its best own controller, and its gait label."""
+    import locomotion  # simulates: only with --locomotion
+    rows = []
+    for cell, cell_runs in by_cell(runs).items():
+        for run in cell_runs:
+            store = ResultsStore.open(run.path)
+            best = store.best_individual(run.generation)
+            store.close()
+            robot = locomotion.stored_row(run.path, best, run.name)
+            episode, record = locomotion.record_row(robot)
+            features = locomotion.features(record)
+            rows.append({**dict(zip(CELL_FIELDS, cell)), "run": run.config["run"], "individual": best,
+                         "fitness": episode.fitness, "label": locomotion.classify(features), **features})
+            if log:
+                log(f"locomotion: {run.name}: {rows[-1]['label']}")
+    return rows
+
+
 def reasons_table(runs: list[Run]) -> list[dict]:
     """reasons.csv: per cell, the share of own evaluations that scored for each reason."""
     rows = []
@@ -682,6 +708,21 @@ def plot_one_generation(plt, rows: list[dict], summary: list[dict]):
     return figure
 
 
+def plot_locomotion(plt, rows: list[dict]):
+    """The paper's figure of locomotion types: how many runs' best robots have each gait, per method, one
+    panel per (controller, terrain)."""
+    figure, panels = panel_grid(plt, rows, "runs")
+    for ax, c, t, methods in panels:
+        bottom = np.zeros(len(methods))
+        for k, label in enumerate(LABELS):
+            counts = np.array([sum(1 for r in rows_of(rows, (c, t, m)) if r["label"] == label) for m in methods])
+            ax.bar(range(len(methods)), counts, bottom=bottom, color=f"C{k}", label=label)
+            bottom += counts
+        ax.set_xticks(range(len(methods)), methods, fontsize=8)
+        ax.legend(fontsize=6)
+    return figure
+
+
 COLOURS = {m: f"C{k}" for k, m in enumerate(METHODS)}
 FIGURES = {  # file -> (table it draws, function)
     "performance.png": ("runs", lambda plt, tables: plot_performance(plt, tables["runs"], tables["comparisons"])),
@@ -689,6 +730,7 @@ FIGURES = {  # file -> (table it draws, function)
     "longer_budget.png": ("longer_budget", lambda plt, tables: plot_longer_budget(plt, tables["longer_budget"])),
     "parent_distance.png": ("parent_distance",
                             lambda plt, tables: plot_parent_distance(plt, tables["parent_distance"])),
+    "locomotion.png": ("locomotion", lambda plt, tables: plot_locomotion(plt, tables["locomotion"])),
     "one_generation.png": ("one_generation", lambda plt, tables: plot_one_generation(
         plt, tables["one_generation"], tables["one_generation_summary"])),
 }
@@ -720,6 +762,7 @@ TABLES = {  # name -> columns, in the order they are written
     "learning_delta_runs": DELTA_RUN_COLUMNS, "learning_delta": DELTA_COLUMNS,
     "longer_budget": LONGER_COLUMNS, "parent_distance": DISTANCE_COLUMNS, "reasons": REASON_COLUMNS,
 }
+LOCOMOTION_TABLES = {"locomotion": LOCOMOTION_COLUMNS}
 ONE_GENERATION_TABLES = {"one_generation": ONE_GENERATION_COLUMNS,
                          "one_generation_summary": ONE_GENERATION_SUMMARY_COLUMNS}
 
@@ -741,6 +784,8 @@ def parser() -> Parser:
     p.add_argument("--generation", type=int, default=None, metavar="N",
                    help="analyse every run up to generation N (default: its configured generations, paper 500)")
     p.add_argument("--plots", action="store_true", help="also write the figures as PNG (needs matplotlib)")
+    p.add_argument("--locomotion", action="store_true", help="also classify each run's best robot's gait "
+                   "(locomotion.csv; replays one episode per run)")
     return p
 
 
@@ -756,11 +801,14 @@ def main(argv: list[str] | None = None) -> int:
         runs = analysable(runs)
         if not runs and not study_files:
             raise AnalysisError("no run has a complete generation yet: nothing to analyse")
-        tables, notes, written = {name: [] for name in (*TABLES, *ONE_GENERATION_TABLES)}, [], {}
+        tables, notes, written = {name: [] for name in (*TABLES, *LOCOMOTION_TABLES, *ONE_GENERATION_TABLES)}, [], {}
         if runs:
             analysed, notes = analyse(runs)
             tables.update(analysed)
             written.update(TABLES)
+        if runs and args.locomotion:
+            tables["locomotion"] = locomotion_table(runs, log=lambda line: print(line, flush=True))
+            written.update(LOCOMOTION_TABLES)
         if study_files:
             tables["one_generation"], study_notes = one_generation_rows(study_files)
             tables["one_generation_summary"] = one_generation_summary(tables["one_generation"])

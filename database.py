@@ -263,9 +263,11 @@ class ResultsStore:
     def fitness_by_id(self) -> dict[int, float]:
         return dict(self.db.execute("SELECT id, fitness FROM individuals"))
 
-    def best_individual(self) -> int | None:
-        """The fittest individual's id (the lowest among equals), None in an empty run."""
-        row = self.db.execute("SELECT id FROM individuals ORDER BY fitness DESC, id LIMIT 1").fetchone()
+    def best_individual(self, up_to: int | None = None) -> int | None:
+        """The fittest individual's id (the lowest among equals) of those born up to generation `up_to` (None:
+        all), None in an empty run."""
+        row = self.db.execute("SELECT id FROM individuals WHERE generation <= ? ORDER BY fitness DESC, id LIMIT 1",
+                              (2**62 if up_to is None else up_to,)).fetchone()
         return None if row is None else row[0]
 
     def learned_individuals(self) -> set[int]:

@@ -36,6 +36,7 @@ import pytest
 from scipy.integrate import solve_ivp
 from scipy.optimize import minimize
 from scipy.spatial.distance import cdist
+from scipy.spatial.transform import Rotation
 from scipy.stats import mannwhitneyu
 
 import analysis
@@ -44,6 +45,7 @@ import database
 import evolution
 import genotype
 import gp
+import locomotion
 import render
 import simulation
 import studies
@@ -57,7 +59,7 @@ from genotype import (Genotype, MAX_EDITS, MAX_MODULES, MIRROR, MUTATION_SIZE_BI
     drifting_pool, from_json, gene_ids, genotype_size, module_poses, modules_changed, mutate, mutation_kind,
     mutation_size_table, params_of, params_vector, random_genotype, random_walk_add, remove_node, to_json,
     top_down_distance, tree_edit_distance)
-from simulation import PHYSICS, Robot, compile_robot, fitness, lowest_point, revolve2_number, run_episode
+from simulation import CORE_SIZE, PHYSICS, Robot, compile_robot, fitness, lowest_point, revolve2_number, run_episode
 from terrains import TERRAINS, ridge_peaks, rugged_heights, terrain_mjcf
 
 HERE = os.path.dirname(os.path.abspath(__file__))
@@ -1793,6 +1795,25 @@ def test_parent_distance_counts_match_the_stored_individuals(experiment):
 
 
 @pytest.mark.slow
+def test_locomotion_table_replays_each_runs_best_robot(experiment, tmp_path):
+    runs, _ = experiment
+    assert analysis.main([str(runs), "--out", str(tmp_path), "--locomotion"]) == 0
+    header, rows = read_csv(tmp_path / "locomotion.csv")
+    assert tuple(header) == analysis.LOCOMOTION_COLUMNS and len(rows) == len(run_files(runs))
+    for row in rows:
+        path = next(p for p in run_files(runs) if os.path.basename(p).startswith(
+            f"{row['controller']}-{row['terrain']}-{row['method']}-run{int(row['run']):02d}"))
+        store = ResultsStore.open(path)
+        fitness = store.fitness_by_id()
+        store.close()
+        best = max(fitness.values())
+        assert int(row["individual"]) == min(i for i, f in fitness.items() if f == best)
+        assert float(row["fitness"]) == best  # the replay is the stored evaluation
+        features = {k: float(row[k]) for k in analysis.FEATURES}
+        assert row["label"] == locomotion.classify(features)
+
+
+@pytest.mark.slow
 def test_reasons_match_the_stored_evaluations(experiment):
     runs, out = experiment
     _, rows = read_csv(out / "reasons.csv")
@@ -2612,9 +2633,6 @@ def test_chunked_episode_is_revolve2s_loop_bit_for_bit(penguin_on_flat):
 # Gait features and classification (locomotion.py): hand-made cases, regression on the labelled robots
 # ==================================================================================================
 
-import locomotion  # noqa: E402  (this section's module; the imports above serve the others)
-from scipy.spatial.transform import Rotation  # noqa: E402
-from simulation import CORE_SIZE  # noqa: E402
 
 LOCOMOTION = DATA / "locomotion"
 
