@@ -65,8 +65,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.stats import mannwhitneyu
 
-from database import ResultsStore, StoreError, StudyStore, results_files, study_path
-from evolution import CONTROLLERS, METHODS
+from database import InterruptedCommit, ResultsStore, StoreError, StudyStore, results_files, study_path
+from evolution import CONTROLLERS, METHODS, check_stored_config
 from reproduce import Parser, UsageError, one_line_error
 from studies import BO, RANDOM
 from terrains import TERRAINS
@@ -164,20 +164,31 @@ class Run:
         return f"{'-'.join(self.cell)} run {self.config['run']}"
 
 
-def read_runs(patterns: list[str], generation: int | None) -> list[Run]:
-    """Every run named by `patterns`, checked to be comparable."""
+def read_runs(patterns: list[str], generation: int | None) -> tuple[list[Run], list[str]]:
+    """Every run named by `patterns`, checked to be comparable, and a line for each run left out because its
+    writer was killed in a commit (a hot journal: only its --resume may roll that back, this reads only)."""
     paths = results_files(patterns)
     if not paths:
         raise AnalysisError(f"no results files in {' '.join(patterns)}")
-    runs = []
+    runs, interrupted = [], []
     for path in paths:
-        store = ResultsStore.open(path)
-        config, rules, last = store.config(), store.rules(), store.last_generation()
-        store.close()
+        try:
+            store = ResultsStore.open(path)
+        except InterruptedCommit:
+            interrupted.append(f"interrupted during a commit: {path}: run --resume on it, then analyse it")
+            continue
+        try:
+            config, rules, last = store.config(), store.rules(), store.last_generation()
+        finally:
+            store.close()
+        try:
+            check_stored_config(config, FREE_FIELDS + ("physics",))
+        except ValueError as error:
+            raise AnalysisError(f"{path}: {error}: damaged") from None
         target = config["generations"] if generation is None else generation
         runs.append(Run(path, config, rules, last, None if last is None else min(target, last)))
     check_comparable(runs)
-    return runs
+    return runs, interrupted
 
 
 def analysable(runs: list[Run]) -> list[Run]:
@@ -280,11 +291,16 @@ def parent_distances(run: Run) -> np.ndarray:
 
 
 def open_study(run: Run) -> StudyStore | None:
+    """The run's study file, None without one. InterruptedCommit: a study killed in a commit (rerun it)."""
     path = study_path(run.path)
     if not os.path.exists(path):
         return None
     study = StudyStore.open(path)
-    study.check(run.config)
+    try:
+        study.check(run.config)
+    except BaseException:
+        study.close()
+        raise
     return study
 
 
@@ -292,7 +308,10 @@ def learning_delta(run: Run) -> tuple[list[tuple[int, int, float]] | None, str |
     """(generation, robots, population mean of fitness - best random) for each generation whose members all
     have their random controllers evaluated (None without a study), a note when the study is unfinished,
     and the number of random controllers per genotype the study used."""
-    study = open_study(run)
+    try:
+        study = open_study(run)
+    except InterruptedCommit as error:
+        return None, f"learning-delta study left out: {error}", None
     if study is None or "learning-delta" not in study.meta():
         return None, None, None
     best_random, random = study.random_best(), json.loads(study.meta()["learning-delta"])["random"]
@@ -313,7 +332,10 @@ def learning_delta(run: Run) -> tuple[list[tuple[int, int, float]] | None, str |
 def scaled_improvements(run: Run) -> tuple[list[np.ndarray] | None, str | None]:
     """Per finished longer-budget robot: (iterations,) scaled improvement (None without a study), and a note
     on what is left out."""
-    study = open_study(run)
+    try:
+        study = open_study(run)
+    except InterruptedCommit as error:
+        return None, f"longer-budget study left out: {error}"
     if study is None or "longer-budget" not in study.meta():
         return None, None
     robots, curves = study.longer_robots(), study.longer_fitness()
@@ -597,8 +619,8 @@ def main(argv: list[str] | None = None) -> int:
         args = parser().parse_args(argv)
         if args.generation is not None and args.generation < 0:
             raise AnalysisError(f"--generation must not be negative, not {args.generation}")
-        runs = read_runs(args.paths, args.generation)
-        for line in status_lines(runs, args.generation):
+        runs, interrupted = read_runs(args.paths, args.generation)
+        for line in interrupted + status_lines(runs, args.generation):
             print(line)
         runs = analysable(runs)
         if not runs:

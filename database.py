@@ -21,7 +21,14 @@ import glob
 import json
 import os
 import pathlib
+import re
 import sqlite3
+from dataclasses import dataclass
+
+try:
+    import fcntl  # POSIX: the write lock (see _lock)
+except ImportError:  # Windows: no lock
+    fcntl = None
 
 import numpy as np
 
@@ -68,66 +75,276 @@ CREATE TABLE timings (               -- wall-clock figures: not part of the dete
 );
 """
 
+
+@dataclass(frozen=True)
+class _Kind:
+    """A kind of file of this package: its schema and how it is marked, named, and repaired."""
+    schema: str
+    application_id: int
+    version: int  # PRAGMA user_version
+    what: str     # for messages: "results file", "study file"
+    repair: str   # who may roll back its hot journal (InterruptedCommit's message)
+
+    @property
+    def tables(self) -> set[str]:
+        return set(re.findall(r"CREATE TABLE (\w+)", self.schema))
+
+
+RESULTS = _Kind(SCHEMA, APPLICATION_ID, SCHEMA_VERSION, "results file", "rerunning its command with --resume")
+
 NONDETERMINISTIC_TABLES = ("timings",)
-NONDETERMINISTIC_META = ("started", "command", "resumed")
+NONDETERMINISTIC_META = ("started", "command", "resumed", "version_changes")
 INHERITED_KIND = "inherited"  # evaluations.kind of a prior that was not run (evolution.INHERITED)
+
+PART_SUFFIX = ".part"  # RUN.sqlite.part: a file being created; renamed to RUN.sqlite once complete
+LOCK_SUFFIX = ".lock"  # RUN.sqlite.lock: locked (flock) by the one process writing RUN.sqlite
+JOURNAL_SUFFIX = "-journal"  # SQLite's rollback journal beside a file (hot when its writer died in a commit)
 
 
 class StoreError(Exception):
-    """A results or study file that cannot be used: unreadable, foreign, or not matching the request."""
+    """A results or study file that cannot be used: unreadable, foreign, damaged, being written by another
+    process, or not matching the request. Its message is one line naming the file."""
+
+
+class NotStarted(StoreError):
+    """A file whose creation was interrupted (by code older than the atomic creation): empty, or its
+    schema without any meta row or data. `--resume` (and a study) start it afresh; everything else refuses."""
+
+
+class InterruptedCommit(StoreError):
+    """A file whose writer died in the middle of a commit: its hot journal must be rolled back, which a
+    read-only reader cannot do; the file's own writer (--resume, or the study) does it on opening."""
 
 
 def already_exists(path: str) -> str:
     return f"{path} already exists: pass --resume to continue it, or choose another --out"
 
 
-# ### Connections
+def never_created(path: str) -> str:
+    return (f"{path} was never completely created (its creation was interrupted): pass --resume to start it "
+            f"afresh, or delete it")
+
+
+# ### Connections: every SQLite error becomes one StoreError line naming the file
 
 def _uri(path: str, mode: str) -> str:
     """An SQLite URI for `path`: characters such as #, ? and % in folder names are percent-escaped."""
     return f"{pathlib.Path(os.path.abspath(path)).as_uri()}?mode={mode}"
 
 
-def _create(path: str, schema: str, application_id: int, version: int, meta: dict[str, str]) -> sqlite3.Connection:
-    """A new file with its schema and meta rows; refuses to touch an existing one."""
-    if os.path.exists(path):
-        raise StoreError(already_exists(path))
-    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+def _problem(db: "_Connection", error: sqlite3.Error) -> StoreError:
+    """The StoreError for an SQLite error on `db`'s file: what is wrong in words, then SQLite's own."""
+    name, path = getattr(error, "sqlite_errorname", ""), db.path
+    if name == "SQLITE_READONLY_ROLLBACK":
+        return InterruptedCommit(f"{path} was interrupted during a commit (hot journal {path}{JOURNAL_SUFFIX}): "
+                                 f"{db.repair} rolls it back; this reader only reads")
+    if name.startswith(("SQLITE_CORRUPT", "SQLITE_NOTADB")):
+        return StoreError(f"{path}: damaged, or not a {db.what} ({error})")
+    if name.startswith(("SQLITE_FULL", "SQLITE_READONLY", "SQLITE_IOERR", "SQLITE_CANTOPEN")):
+        return StoreError(f"{path}: cannot read or write it ({error}); the last commit is kept")
+    return StoreError(f"{path}: {error}")
+
+
+class _Cursor(sqlite3.Cursor):
+    """Rows are read lazily: a damaged page can surface while iterating, so fetching is guarded too."""
+
+    def __next__(self):
+        try:
+            return super().__next__()
+        except sqlite3.Error as error:
+            raise _problem(self.connection, error) from None
+
+    def fetchone(self):
+        try:
+            return super().fetchone()
+        except sqlite3.Error as error:
+            raise _problem(self.connection, error) from None
+
+    def fetchall(self):
+        try:
+            return super().fetchall()
+        except sqlite3.Error as error:
+            raise _problem(self.connection, error) from None
+
+
+class _Connection(sqlite3.Connection):
+    """An SQLite connection that knows its file: each error (a damaged page, a full disk, a read-only file,
+    a hot journal) is raised as a StoreError naming it, never as a traceback."""
+    path: str = ""
+    what: str = "file of this package"
+    repair: str = "its writer"
+
+    def execute(self, sql: str, parameters=()) -> _Cursor:
+        try:
+            return self.cursor(_Cursor).execute(sql, parameters)
+        except sqlite3.Error as error:
+            raise _problem(self, error) from None
+
+    def executemany(self, sql: str, rows) -> _Cursor:
+        try:
+            return self.cursor(_Cursor).executemany(sql, rows)
+        except sqlite3.Error as error:
+            raise _problem(self, error) from None
+
+    def executescript(self, script: str) -> _Cursor:
+        try:
+            return self.cursor(_Cursor).executescript(script)
+        except sqlite3.Error as error:
+            raise _problem(self, error) from None
+
+
+def _connect(path: str, mode: str, kind: "_Kind") -> _Connection:
+    """A connection in explicit-transaction mode (BEGIN ... COMMIT in `transaction` only)."""
     try:
-        db = sqlite3.connect(_uri(path, "rwc"), uri=True, isolation_level=None)  # explicit transactions only
-        db.execute("PRAGMA foreign_keys = ON")
-        db.executescript(f"BEGIN; {schema} PRAGMA application_id = {application_id};"
-                         f" PRAGMA user_version = {version}; COMMIT;")
-        with transaction(db):
-            db.executemany("INSERT INTO meta VALUES (?, ?)", sorted(meta.items()))
+        db = sqlite3.connect(_uri(path, mode), uri=True, isolation_level=None, factory=_Connection)
     except sqlite3.Error as error:
-        raise StoreError(f"{path}: cannot create ({error})") from None
+        raise StoreError(f"{path}: cannot open it ({error})") from None
+    db.path, db.what, db.repair = path, kind.what, kind.repair
     return db
 
 
-def _open(path: str, application_id: int, version: int, writable: bool, what: str) -> sqlite3.Connection:
-    """An existing file, checked to be one of ours of this schema version."""
-    if not os.path.isfile(path):
-        raise StoreError(f"{path}: no such {what}")
+# ### One writer per file: an exclusive lock held while the file is open for writing
+# SQLite's own locks last one transaction only, so two processes could otherwise interleave robots of the
+# same run. flock on a separate FILE.lock (not on the database) never interferes with SQLite's fcntl locks;
+# the kernel releases it when its process dies (SIGKILL included), so a lock file left behind blocks nobody.
+
+def _lock(path: str) -> int | None:
+    """Lock PATH.lock for this process (its descriptor), or StoreError "PATH is being written by another
+    process". None where the platform has no flock."""
+    if fcntl is None:
+        return None
+    lock_path = path + LOCK_SUFFIX
+    while True:
+        try:
+            fd = os.open(lock_path, os.O_RDWR | os.O_CREAT, 0o644)
+        except OSError as error:
+            raise StoreError(f"{path}: cannot write in its folder ({error.strerror})") from None
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            os.close(fd)
+            raise StoreError(f"{path} is being written by another process") from None
+        except OSError as error:
+            os.close(fd)
+            raise StoreError(f"{path}: cannot lock {lock_path} ({error.strerror})") from None
+        try:
+            current = os.stat(lock_path).st_ino == os.fstat(fd).st_ino
+        except FileNotFoundError:
+            current = False
+        if current:
+            return fd
+        os.close(fd)  # its holder removed it between our open and our lock: lock the new one
+
+
+def _unlock(path: str, fd: int | None) -> None:
+    """Release a lock of `_lock`, removing its file first (a waiting process then sees a new file and retries)."""
+    if fd is None:
+        return
     try:
-        db = sqlite3.connect(_uri(path, "rw" if writable else "ro"), uri=True, isolation_level=None)
+        os.unlink(path + LOCK_SUFFIX)
+    except OSError:
+        pass
+    os.close(fd)
+
+
+def check_not_being_written(path: str) -> None:
+    """StoreError if another process holds PATH's write lock now (a check before any work; nothing is kept)."""
+    _unlock(path, _lock(path))
+
+
+# ### Creating and opening files
+
+def _create(path: str, kind: _Kind, meta: dict[str, str], afresh: bool = False) -> tuple[_Connection, int | None]:
+    """A new file with its schema and meta rows, and its write lock. It is built as PATH.part in the same
+    folder and renamed to PATH only once complete, so PATH never exists half-made (a kill during the creation
+    leaves PATH.part, which the next creation removes). Refuses an existing PATH, unless `afresh` and PATH
+    is a file whose own creation was interrupted (NotStarted)."""
+    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+    lock = _lock(path)
+    try:
+        if os.path.exists(path):
+            if not afresh:
+                raise StoreError(already_exists(path))
+            try:
+                _open(path, kind, False).close()
+            except NotStarted:
+                pass
+            else:
+                raise StoreError(already_exists(path))
+        part = path + PART_SUFFIX
+        for leftover in (part, part + JOURNAL_SUFFIX):
+            if os.path.exists(leftover):
+                os.remove(leftover)
+        db = _connect(part, "rwc", kind)
+        try:
+            db.executescript(f"BEGIN; {kind.schema} PRAGMA application_id = {kind.application_id};"
+                             f" PRAGMA user_version = {kind.version}; COMMIT;")
+            with transaction(db):
+                db.executemany("INSERT INTO meta VALUES (?, ?)", sorted(meta.items()))
+        finally:
+            db.close()
+        os.replace(part, path)  # atomic: PATH appears complete (or, with afresh, replaces the unfinished one)
+        _sync_folder(path)
+        return _connect(path, "rw", kind), lock
+    except BaseException as error:
+        _unlock(path, lock)
+        if isinstance(error, OSError):
+            raise StoreError(f"{path}: cannot create it ({error.strerror or error})") from None
+        raise
+
+
+def _sync_folder(path: str) -> None:
+    """Make a rename durable (POSIX: fsync the folder); best effort where folders cannot be opened."""
+    try:
+        fd = os.open(os.path.dirname(os.path.abspath(path)), os.O_RDONLY)
+    except OSError:
+        return
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass
+    finally:
+        os.close(fd)
+
+
+def _open(path: str, kind: _Kind, writable: bool) -> _Connection:
+    """An existing file, checked to be one of ours of this schema version with all its tables. NotStarted for
+    a file whose creation was interrupted; InterruptedCommit for a hot journal when not `writable` (opened
+    writable, SQLite rolls it back)."""
+    if not os.path.isfile(path):
+        raise StoreError(f"{path}: no such {kind.what}")
+    db = _connect(path, "rw" if writable else "ro", kind)
+    try:
+        if db.execute("PRAGMA page_count").fetchone()[0] == 0:  # empty, or a creation rolled back
+            raise NotStarted(never_created(path))
         found_id = db.execute("PRAGMA application_id").fetchone()[0]
         found_version = db.execute("PRAGMA user_version").fetchone()[0]
-    except sqlite3.Error as error:
-        raise StoreError(f"{path}: not a readable {what} ({error})") from None
-    if found_id != application_id:
+        if found_id != kind.application_id:
+            raise StoreError(f"{path}: not a {kind.what} of this package")
+        if found_version != kind.version:
+            raise StoreError(f"{path}: {kind.what} schema {found_version}, this code reads {kind.version}")
+        tables = {name for (name,) in db.execute("SELECT name FROM sqlite_master WHERE type = 'table'")}
+        missing = sorted(kind.tables - tables)
+        if missing:
+            raise StoreError(f"{path}: a {kind.what} of this package without its table(s) {', '.join(missing)}: "
+                             f"damaged")
+        if db.execute("SELECT COUNT(*) FROM meta").fetchone()[0] == 0:
+            data = [t for t in sorted(kind.tables - {"meta"})
+                    if db.execute(f"SELECT EXISTS (SELECT 1 FROM {t})").fetchone()[0]]
+            if not data:
+                raise NotStarted(never_created(path))
+            raise StoreError(f"{path}: no meta rows (configuration) beside data in {data[0]}: damaged")
+    except BaseException:
         db.close()
-        raise StoreError(f"{path}: not a {what} of this package")
-    if found_version != version:
-        db.close()
-        raise StoreError(f"{path}: {what} schema {found_version}, this code reads {version}")
+        raise
     if writable:
         db.execute("PRAGMA foreign_keys = ON")
     return db
 
 
 class transaction:
-    """`with transaction(db):` BEGIN … COMMIT, or ROLLBACK on error."""
+    """`with transaction(db):` BEGIN … COMMIT, or ROLLBACK on error (also when the COMMIT itself fails, e.g.
+    on a full disk): the file keeps its last commit."""
 
     def __init__(self, db: sqlite3.Connection):
         self.db = db
@@ -136,35 +353,79 @@ class transaction:
         self.db.execute("BEGIN IMMEDIATE")
 
     def __exit__(self, kind, value, traceback):
-        self.db.execute("COMMIT" if kind is None else "ROLLBACK")
+        if kind is None:
+            try:
+                self.db.execute("COMMIT")
+            except StoreError:
+                self._rollback()
+                raise
+        else:
+            self._rollback()
         return False
+
+    def _rollback(self) -> None:
+        if self.db.in_transaction:
+            try:
+                self.db.execute("ROLLBACK")
+            except StoreError:
+                pass  # the error being raised is the one to report; closing the connection rolls back too
 
 
 def _meta(db: sqlite3.Connection) -> dict[str, str]:
     return dict(db.execute("SELECT key, value FROM meta"))
 
 
+def _reject_constant(name: str):
+    raise ValueError(f"{name} is not a number JSON allows")
+
+
+def parse_json(path: str, text, what: str):
+    """A stored JSON value, or StoreError naming the file and `what` (NaN and Infinity are refused)."""
+    try:
+        return json.loads(text, parse_constant=_reject_constant)
+    except (TypeError, ValueError, RecursionError) as error:
+        raise StoreError(f"{path}: {what} is not valid JSON ({error})") from None
+
+
 # ### One run's results file
 
 class ResultsStore:
-    """One run's results file. Open with `create` (new file) or `open` (existing one)."""
+    """One run's results file. Open with `create` (new file) or `open` (existing one). A store opened for
+    writing holds the run's write lock until `close`."""
 
-    def __init__(self, path: str, connection: sqlite3.Connection):
+    def __init__(self, path: str, connection: sqlite3.Connection, lock: int | None = None):
         self.path = path
         self.db = connection
+        self.lock = lock
+        self.pending_meta: dict[str, str] = {}  # meta rows written with the next write (see add_meta_on_write)
 
     @classmethod
-    def create(cls, path: str, meta: dict[str, str]) -> "ResultsStore":
-        """Make a new results file; refuses to touch an existing one."""
-        return cls(path, _create(path, SCHEMA, APPLICATION_ID, SCHEMA_VERSION, meta))
+    def create(cls, path: str, meta: dict[str, str], afresh: bool = False) -> "ResultsStore":
+        """Make a new results file (it appears complete, with `meta`, or not at all); refuses to touch an
+        existing one, except with `afresh` one whose creation was interrupted (NotStarted)."""
+        return cls(path, *_create(path, RESULTS, meta, afresh))
 
     @classmethod
     def open(cls, path: str, writable: bool = False) -> "ResultsStore":
-        """Open an existing results file, checking that it is one of ours."""
-        return cls(path, _open(path, APPLICATION_ID, SCHEMA_VERSION, writable, "results file"))
+        """Open an existing results file, checking that it is one of ours with a configuration (StoreError,
+        NotStarted, InterruptedCommit). Writable: under the run's write lock, a hot journal rolled back."""
+        lock = _lock(path) if writable else None
+        try:
+            store = cls(path, _open(path, RESULTS, writable), lock)
+        except BaseException:
+            _unlock(path, lock)
+            raise
+        try:
+            store.config()
+        except BaseException:
+            store.close()
+            raise
+        return store
 
     def close(self) -> None:
         self.db.close()
+        _unlock(self.path, self.lock)
+        self.lock = None
 
     # ### Metadata: configuration, versions, command line
 
@@ -172,21 +433,46 @@ class ResultsStore:
         return _meta(self.db)
 
     def config(self) -> dict:
-        return json.loads(self.meta()["config"])
+        """The run's configuration (evolution.Config's fields) as a dict; StoreError unless a JSON object."""
+        meta = self.meta()
+        if "config" not in meta:
+            raise StoreError(f"{self.path}: no configuration stored (meta row 'config'): damaged")
+        config = parse_json(self.path, meta["config"], "its configuration")
+        if not isinstance(config, dict):
+            raise StoreError(f"{self.path}: its configuration is not a JSON object: damaged")
+        return config
 
     def rules(self) -> int:
         """The version of the rules the run was made under (evolution.RULES_VERSION; 1 before it was recorded)."""
-        return int(self.meta().get("rules", "1"))
+        rules = str(self.meta().get("rules", "1"))
+        if not rules.isdigit():
+            raise StoreError(f"{self.path}: its rules version {rules!r} is not a number: damaged")
+        return int(rules)
 
     def set_meta(self, key: str, value: str) -> None:
         with transaction(self.db):
             self.db.execute("INSERT OR REPLACE INTO meta VALUES (?, ?)", (key, value))
+
+    def add_meta_on_write(self, rows: dict[str, str]) -> None:
+        """Meta rows (e.g. 'resumed') written in the same transaction as the next robot or generation, so a
+        command refused or stopped before storing anything leaves the file exactly as it was."""
+        self.pending_meta.update(rows)
+
+    def _write_pending_meta(self) -> None:
+        self.db.executemany("INSERT OR REPLACE INTO meta VALUES (?, ?)", sorted(self.pending_meta.items()))
+
+    def check_integrity(self) -> None:
+        """StoreError unless SQLite's quick_check finds every page sound (reads the whole file)."""
+        problems = [row[0] for row in self.db.execute("PRAGMA quick_check")]
+        if problems != ["ok"]:
+            raise StoreError(f"{self.path}: damaged ({problems[0]})")
 
     # ### Writing
 
     def add_individual(self, row: dict, evaluations: list[dict], seconds: float, simulation_seconds: float) -> None:
         """One learned robot with all its evaluations, in one transaction."""
         with transaction(self.db):
+            self._write_pending_meta()
             self.db.execute(
                 "INSERT INTO individuals VALUES (:id, :generation, :parent, :genotype, :fitness, :hinges, :parent_distance,"
                 " :parent_distance_authors)",
@@ -199,14 +485,17 @@ class ResultsStore:
             )
             self.db.execute("INSERT INTO timings VALUES (?, ?, ?, ?)",
                             (row["generation"], row["id"], seconds, simulation_seconds))
+        self.pending_meta = {}
 
     def complete_generation(self, generation: int, population: list[int], evaluations: int,
                             best: float, mean: float, seconds: float, simulation_seconds: float) -> None:
         """The population at the end of a generation and its summary, in one transaction."""
         with transaction(self.db):
+            self._write_pending_meta()
             self.db.executemany("INSERT INTO populations VALUES (?, ?)", [(generation, i) for i in population])
             self.db.execute("INSERT INTO generations VALUES (?, ?, ?, ?)", (generation, evaluations, best, mean))
             self.db.execute("INSERT INTO timings VALUES (?, NULL, ?, ?)", (generation, seconds, simulation_seconds))
+        self.pending_meta = {}
 
     # ### Reading: individuals and populations
 
@@ -267,8 +556,8 @@ class ResultsStore:
         cursor = self.db.execute(
             "SELECT idx, kind, params, fitness, failed FROM evaluations WHERE individual = ? ORDER BY idx",
             (individual_id,))
-        return [{"idx": idx, "kind": kind, "params": json.loads(params), "fitness": fitness, "failed": bool(failed)}
-                for idx, kind, params, fitness, failed in cursor]
+        return [{"idx": idx, "kind": kind, "params": parse_json(self.path, params, f"individual {individual_id}'s params"),
+                 "fitness": fitness, "failed": bool(failed)} for idx, kind, params, fitness, failed in cursor]
 
     # ### Reading: summaries
 
@@ -379,36 +668,58 @@ CREATE TABLE longer_samples (          -- one search of one robot is committed i
 """
 
 
-class StudyStore:
-    """One run's study file. `open_for(run_path, run_config)` creates it or checks it belongs to the run;
-    `open(path)` reads it."""
 
-    def __init__(self, path: str, db: sqlite3.Connection):
-        self.path, self.db = path, db
+
+STUDY = _Kind(STUDY_SCHEMA, STUDY_APPLICATION_ID, STUDY_SCHEMA_VERSION, "study file", "rerunning the study")
+
+
+class StudyStore:
+    """One run's study file. `open_for(run_path, run_config)` creates it or checks it belongs to the run, and
+    holds its write lock until `close`; `open(path)` reads it."""
+
+    def __init__(self, path: str, db: sqlite3.Connection, lock: int | None = None):
+        self.path, self.db, self.lock = path, db, lock
 
     @classmethod
     def open_for(cls, run_path: str, run_config: dict) -> "StudyStore":
         path = study_path(run_path)
-        if os.path.exists(path):
-            store = cls(path, _open(path, STUDY_APPLICATION_ID, STUDY_SCHEMA_VERSION, True, "study file"))
+        meta = {"run_config": json.dumps(run_config, sort_keys=True)}
+        if not os.path.exists(path):
+            store = cls(path, *_create(path, STUDY, meta))
         else:
-            meta = {"run_config": json.dumps(run_config, sort_keys=True)}
-            store = cls(path, _create(path, STUDY_SCHEMA, STUDY_APPLICATION_ID, STUDY_SCHEMA_VERSION, meta))
-        store.check(run_config)
+            lock = _lock(path)
+            try:
+                store = cls(path, _open(path, STUDY, True), lock)
+            except NotStarted:
+                _unlock(path, lock)
+                store = cls(path, *_create(path, STUDY, meta, afresh=True))
+            except BaseException:
+                _unlock(path, lock)
+                raise
+        try:
+            store.check(run_config)
+        except BaseException:
+            store.close()
+            raise
         return store
 
     @classmethod
     def open(cls, path: str) -> "StudyStore":
         """Read-only."""
-        return cls(path, _open(path, STUDY_APPLICATION_ID, STUDY_SCHEMA_VERSION, False, "study file"))
+        return cls(path, _open(path, STUDY, False))
 
     def check(self, run_config: dict) -> None:
-        if json.loads(self.meta()["run_config"]) != run_config:
+        meta = self.meta()
+        if "run_config" not in meta:
+            raise StoreError(f"{self.path}: no run configuration stored (meta row 'run_config'): damaged")
+        if parse_json(self.path, meta["run_config"], "its run configuration") != run_config:
             raise StoreError(f"{self.path} belongs to another run than the run file beside it: "
                              f"move it away to start the study afresh")
 
     def close(self) -> None:
         self.db.close()
+        _unlock(self.path, self.lock)
+        self.lock = None
 
     def meta(self) -> dict[str, str]:
         return _meta(self.db)
@@ -419,8 +730,10 @@ class StudyStore:
         stored = self.meta().get(study)
         if stored is None:
             return None
-        stored = json.loads(stored)
-        differ = [f"--{k} {stored[k]} (asked {v})" for k, v in asked.items() if stored.get(k) != v]
+        stored = parse_json(self.path, stored, f"its {study} parameters")
+        if not isinstance(stored, dict):
+            raise StoreError(f"{self.path}: its {study} parameters are not a JSON object: damaged")
+        differ = [f"--{k} {stored.get(k)} (asked {v})" for k, v in asked.items() if stored.get(k) != v]
         if differ:
             raise StoreError(f"{self.path}: {study} was started with {', '.join(differ)}: repeat those flags, "
                              f"or delete the file to start afresh")
@@ -479,6 +792,7 @@ class StudyStore:
 
     def longer_samples(self, robot: int, search: str) -> list[tuple[list[float], float]]:
         """(params, fitness) of one search of one robot, in evaluation order."""
-        return [(json.loads(params), fitness) for params, fitness in self.db.execute(
+        return [(parse_json(self.path, params, f"longer-budget robot {robot}'s params"), fitness)
+                for params, fitness in self.db.execute(
             "SELECT params, fitness FROM longer_samples WHERE robot = ? AND search = ? ORDER BY idx",
             (robot, search))]

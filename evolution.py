@@ -14,6 +14,10 @@ import dataclasses
 import json
 import math
 import multiprocessing
+import os
+import re
+import signal
+import threading
 import time
 from concurrent.futures import Executor, ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
@@ -40,6 +44,22 @@ INHERITED = "inherited"      # the parent's sample with the parent's value, a no
 
 # ### Configuration
 
+# Bounds of the numbers a run takes: Config refuses anything outside (before any file is made), and
+# reproduce.py --help states them. Beyond them a run cannot work (a negative seed has no numpy SeedSequence)
+# or would not end on any machine (the GP's cost grows with the cube of its points: up to 2 x budget).
+MAX_SEED = 2**63 - 1       # seed and run: 0..MAX_SEED (SeedSequence needs non-negative; SQLite's INTEGER)
+MAX_POPULATION = 100_000   # population, offspring (≤ population) and tournament (paper: 200, 20, 5)
+MAX_GENERATIONS = 100_000  # paper: 500
+MAX_BUDGET = 2_000         # evaluations per robot (paper: 30); also a study's --iterations and --random
+MAX_DURATION = 3600.0      # s simulated per evaluation (paper: 30)
+MAX_WORKERS = 1024         # learning processes of one machine (--workers)
+LIMITS = {  # field: (lowest, highest) allowed
+    "seed": (0, MAX_SEED), "run": (0, MAX_SEED), "population": (1, MAX_POPULATION),
+    "offspring": (1, MAX_POPULATION), "generations": (0, MAX_GENERATIONS), "budget": (1, MAX_BUDGET),
+    "tournament": (1, MAX_POPULATION), "reevaluated": (1, MAX_BUDGET),
+}
+
+
 @dataclass(frozen=True)
 class Config:
     """One run of the experiment. Every field is a command-line flag of reproduce.py."""
@@ -63,14 +83,12 @@ class Config:
         for name, allowed in choices.items():
             if getattr(self, name) not in allowed:
                 raise ValueError(f"--{name} {getattr(self, name)!r}: choose from {', '.join(allowed)}")
-        for name in ("population", "offspring", "budget", "tournament", "reevaluated"):
-            if getattr(self, name) < 1:
-                raise ValueError(f"--{name} must be at least 1, not {getattr(self, name)}")
-        if self.generations < 0 or self.run < 0:
-            raise ValueError("--generations and --run must not be negative")
-        if not valid_duration(self.duration):
+        for name, (lowest, highest) in LIMITS.items():
+            if not lowest <= getattr(self, name) <= highest:
+                raise ValueError(f"--{name} must be in {lowest}..{highest}, not {getattr(self, name)}")
+        if not valid_duration(self.duration) or self.duration > MAX_DURATION:
             raise ValueError(f"--duration must be a positive multiple of {SAMPLE_PERIOD} s (the 5 Hz trajectory "
-                             f"samples of the fitness), not {self.duration}")
+                             f"samples of the fitness) up to {MAX_DURATION:g} s, not {self.duration}")
         if self.offspring > self.population:
             raise ValueError(f"--offspring {self.offspring} exceeds --population {self.population}")
         if self.method == "reevaluate" and self.budget < self.reevaluated:
@@ -88,6 +106,33 @@ class Config:
 # authors' remove rule, add/remove only under CPG, Revolve2's inertias and control schedule, the authors'
 # acquisition maximiser.
 RULES_VERSION = 2
+
+FIELD_TYPES = {"int": (int,), "float": (int, float), "str": (str,)}  # Config's annotations (strings here)
+
+
+def check_stored_config(stored: dict, needed: tuple[str, ...] = ()) -> None:
+    """ValueError unless every Config field in `stored` (a results file's configuration, parsed) has
+    Config's type and the fields `needed` are there. The values themselves are Config's to judge:
+    analysis.py compares runs' settings rather than running them."""
+    for f in dataclasses.fields(Config):
+        if f.name not in stored:
+            if f.name in needed:
+                raise ValueError(f"its configuration has no {f.name}")
+            continue
+        value = stored[f.name]
+        if isinstance(value, bool) or not isinstance(value, FIELD_TYPES[f.type]):
+            raise ValueError(f"its configuration's {f.name} is {value!r}, not of type {f.type}")
+
+
+def stored_config(stored: dict) -> Config:
+    """The Config a results file's configuration describes (a field it lacks takes Config's default):
+    ValueError for a field that is unknown, of the wrong type or out of range."""
+    check_stored_config(stored)
+    unknown = sorted(set(stored) - {f.name for f in dataclasses.fields(Config)})
+    if unknown:
+        raise ValueError(f"its configuration has fields this code does not know: {', '.join(unknown)}")
+    return Config(**stored)
+
 
 PAPER = Config()
 PRESETS = {
@@ -301,35 +346,84 @@ def learn_all(tasks: list[LearningTask], executor: Executor | None, store: Resul
 
 # ### Running tasks: in this process, on a process pool or on a Dask cluster
 
+SCHEDULER_ADDRESS = re.compile(r"((tcp|tls|ws|wss|ucx)://)?(\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9._-]+):([0-9]{1,5})")
+SCHEDULER_TIMEOUT = 30.0  # s to reach a --scheduler before giving up (Dask's own default)
+PARENT_CHECK = 1.0  # s between a pool worker's checks that the process that started it is still there
+WORKER_STOP_WAIT = 10.0  # s to wait for stopped pool workers to be gone
+
+
 def executor_for(workers: int, scheduler: str | None = None):
     """A context manager giving None (in-process), a process pool of `workers`, or a Dask scheduler's
     executor: run_jobs sees no difference, and results do not depend on which. ValueError for a request
-    that cannot be met, before anything starts."""
+    that cannot be met, before anything starts (a scheduler that cannot be reached: OSError on entering)."""
     if scheduler:
+        match = SCHEDULER_ADDRESS.fullmatch(scheduler)
+        if not match or not 1 <= int(match.group(4)) <= 65535:
+            raise ValueError(f"--scheduler {scheduler!r}: expected tcp://HOST:PORT (or tls://, ws://, wss://, "
+                             f"ucx://; PORT 1..65535)")
         try:
             from distributed import Client
         except ImportError:
             raise ValueError("--scheduler needs the optional extra: pip install distributed") from None
         return _dask_executor(Client, scheduler)
-    if workers < 1:
-        raise ValueError(f"--workers must be at least 1, not {workers}")
+    if not 1 <= workers <= MAX_WORKERS:
+        raise ValueError(f"--workers must be in 1..{MAX_WORKERS}, not {workers}")
     if workers == 1:
         return contextlib.nullcontext(None)
-    return ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"))
+    return _process_pool(workers)
 
 
 @contextlib.contextmanager
 def _dask_executor(Client, scheduler: str):
-    with Client(scheduler) as client:
+    try:
+        client = Client(scheduler, timeout=SCHEDULER_TIMEOUT)
+    except OSError as error:  # also TimeoutError
+        raise ConnectionError(f"--scheduler {scheduler}: cannot reach the scheduler ({error})") from None
+    with client:
         yield client.get_executor(pure=False)
+
+
+@contextlib.contextmanager
+def _process_pool(workers: int):
+    """A spawn process pool whose workers never outlive the run: on an error or an interruption (Ctrl-C,
+    SIGTERM, SIGHUP) they are killed at once (their unfinished robots are learned again by the rerun), and
+    each exits by itself when the main process is gone (SIGKILL included)."""
+    pool = ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"),
+                               initializer=_worker_start, initargs=(os.getpid(),))
+    try:
+        yield pool
+    except BaseException:
+        processes = list((getattr(pool, "_processes", None) or {}).values())  # CPython's pool keeps them here
+        pool.shutdown(wait=False, cancel_futures=True)
+        for process in processes:
+            process.kill()
+        for process in processes:
+            process.join(WORKER_STOP_WAIT)
+        raise
+    pool.shutdown()
+
+
+def _worker_start(parent: int) -> None:
+    """In each pool worker: the stop signals are the main process's to handle (it kills the workers), and a
+    thread ends the worker when its parent is gone."""
+    for name in ("SIGINT", "SIGTERM", "SIGHUP"):
+        if hasattr(signal, name):
+            signal.signal(getattr(signal, name), signal.SIG_IGN)
+
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(PARENT_CHECK)
+        os._exit(1)
+    threading.Thread(target=watch, daemon=True).start()
 
 
 def run_jobs(jobs: list[tuple[object, Callable, object]], executor: Executor | None,
              on_result: Callable[[object, object], None], progress: Callable[[int, int], None] | None = None) -> None:
     """Run every (key, function, task) job, in the executor when there is one, and hand each result to
     `on_result(key, result)` as it comes (in completion order). On an error or an interruption the jobs
-    not yet started are cancelled at once: what was handed over stays, a rerun does the rest."""
-    futures = {}
+    not yet started are cancelled at once: what was handed over stays, and on an interruption the jobs that
+    had finished are handed over too; a rerun does the rest."""
+    futures, handed = {}, set()
     try:
         if executor is None:
             results = ((key, function(task)) for key, function, task in jobs)
@@ -338,8 +432,19 @@ def run_jobs(jobs: list[tuple[object, Callable, object]], executor: Executor | N
             results = ((futures[future], future.result()) for future in as_completed(futures))
         for n, (key, result) in enumerate(results, 1):
             on_result(key, result)
+            handed.add(key)
             if progress:
                 progress(n, len(jobs))
+    except KeyboardInterrupt:  # Ctrl-C or a stop signal (reproduce.py): keep every finished job
+        for future in futures:
+            future.cancel()
+        for future, key in futures.items():
+            if key not in handed and future.done() and not future.cancelled() and future.exception() is None:
+                try:
+                    on_result(key, future.result())
+                except Exception:  # noqa: BLE001 (stopping: a job that cannot be kept is done again by the rerun)
+                    pass
+        raise
     except BaseException:
         for future in futures:
             future.cancel()
@@ -374,13 +479,26 @@ def save_individual(store: ResultsStore, learned: Learned) -> None:
 
 
 def load_individual(store: ResultsStore, individual_id: int) -> Individual | None:
+    """A stored individual with its samples, its genotype checked (StoreError naming the file if damaged)."""
     row = store.individual(individual_id)
     if row is None:
         return None
-    samples = tuple(Sample(np.array(e["params"], dtype=float), e["fitness"], e["kind"], e["failed"])
-                    for e in store.evaluations(individual_id))
-    return Individual(row["id"], row["generation"], row["parent"], from_json(row["genotype"]), row["fitness"],
+    genotype = stored_genotype(store, individual_id, row["genotype"])
+    try:
+        samples = tuple(Sample(np.array(e["params"], dtype=float), e["fitness"], e["kind"], e["failed"])
+                        for e in store.evaluations(individual_id))
+    except (TypeError, ValueError) as error:
+        raise StoreError(f"{store.path}: individual {individual_id}'s evaluations are damaged ({error})") from None
+    return Individual(row["id"], row["generation"], row["parent"], genotype, row["fitness"],
                       samples, row["parent_distance"], row["parent_distance_authors"])
+
+
+def stored_genotype(store: ResultsStore, individual_id: int, text: str) -> Genotype:
+    """genotype.from_json of a stored genotype (which checks it): StoreError naming the file and individual."""
+    try:
+        return from_json(text)
+    except (TypeError, ValueError) as error:
+        raise StoreError(f"{store.path}: individual {individual_id}'s genotype is damaged ({error})") from None
 
 
 def resume(store: ResultsStore) -> tuple[list[Individual] | None, int]:

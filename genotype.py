@@ -426,8 +426,139 @@ def to_json(genotype: Genotype) -> str:
 
 
 def from_json(text: str) -> Genotype:
-    data = json.loads(text)
-    return Genotype(_node_from_dict(data["body"]), data["alternating"], data["next_gene"])
+    """The genotype of a `to_json` text, checked by `check_genotype`: ValueError naming what is wrong (bad
+    JSON, NaN or Infinity, nesting beyond MAX_MODULES nodes, an invalid body)."""
+    data = parse_json(text, "genotype")
+    if not isinstance(data, dict) or not {"alternating", "next_gene", "body"} <= data.keys():
+        raise ValueError("genotype: not a JSON object with alternating, next_gene and body")
+    _check_node_dicts(data["body"], NODE_KEYS, "genotype")
+    genotype = Genotype(_node_from_dict(data["body"]), data["alternating"], data["next_gene"])
+    check_genotype(genotype)
+    return genotype
+
+
+### Validation: genotypes and body trees from files (SPEC §1, §5)
+
+NODE_KEYS = ("type", "rotation", "gene", "params", "children")  # a genotype node's JSON keys (_node_to_dict)
+ROTATION_TOLERANCE = 1e-6  # rad: a body tree's rotation may be written rounded (penguin.json: 1.570796327)
+
+
+def parse_json(text: str, what: str):
+    """json.loads refusing NaN and Infinity, with a ValueError (not a RecursionError) for deep nesting."""
+    def reject(constant):
+        raise ValueError(f"{what}: {constant} is not a number JSON allows")
+    try:
+        return json.loads(text, parse_constant=reject)
+    except RecursionError:
+        raise ValueError(f"{what}: JSON nested too deeply") from None
+    except json.JSONDecodeError as error:
+        raise ValueError(f"{what}: not valid JSON ({error})") from None
+
+
+def _number(value) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+
+
+def _check_node_dicts(root, keys: tuple[str, ...] | None, what: str) -> None:
+    """Iteratively (no recursion on untrusted depth): every node a dict (with only `keys`, if given) whose
+    "children" is a dict of nodes, at most MAX_MODULES nodes in all (so depth < MAX_MODULES)."""
+    stack, count = [(root, "body")], 0
+    while stack:
+        node, where = stack.pop()
+        count += 1
+        if count > MAX_MODULES:
+            raise ValueError(f"{what}: more than {MAX_MODULES} modules")
+        if not isinstance(node, dict):
+            raise ValueError(f"{what}: {where} is not a JSON object")
+        unknown = sorted(set(node) - set(keys)) if keys is not None else []
+        if unknown:
+            raise ValueError(f"{what}: {where} has unknown key(s) {', '.join(map(repr, unknown))}")
+        children = node.get("children", {})
+        if not isinstance(children, dict):
+            raise ValueError(f"{what}: {where}'s children are not a JSON object")
+        if "params" in node and not isinstance(node["params"], list):
+            raise ValueError(f"{what}: {where}'s params are not a list")
+        stack += [(child, f"{where}/{slot}") for slot, child in children.items()]
+
+
+def check_genotype(genotype: Genotype) -> None:
+    """ValueError (naming the node, e.g. body/front/sides) unless `genotype` is one the operators could have
+    made: a core root, bricks and hinges below it in their slots (slots(), in SLOT_ORDER, each once), hinge
+    rotations 0 or π/2 and the others' 0, every hinge with a unique integer gene below next_gene and
+    N_PARAMS finite parameters in [0, 1], no gene or parameters elsewhere, and at most MAX_MODULES modules
+    (so depth below MAX_MODULES)."""
+    if not isinstance(genotype, Genotype) or not isinstance(genotype.body, Node):
+        raise ValueError("genotype: not a Genotype")
+    if not isinstance(genotype.alternating, bool):
+        raise ValueError(f"genotype: alternating is {genotype.alternating!r}, not true or false")
+    next_gene = genotype.next_gene
+    if isinstance(next_gene, bool) or not isinstance(next_gene, int) or next_gene < 0:
+        raise ValueError(f"genotype: next_gene is {next_gene!r}, not a non-negative integer")
+    genes, stack, count = set(), [(genotype.body, True, "body", True)], 0
+    while stack:
+        node, central, where, root = stack.pop()
+        count += 1 if central else 2
+        if count > MAX_MODULES:
+            raise ValueError(f"genotype: more than {MAX_MODULES} modules")
+        if not isinstance(node, Node) or node.type not in (("core",) if root else ("brick", "hinge")):
+            kind = node.type if isinstance(node, Node) else type(node).__name__
+            raise ValueError(f"genotype: {where} is a {kind!r}, not {'the core' if root else 'a brick or hinge'}")
+        allowed = HINGE_ROTATIONS if node.type == "hinge" else (0.0,)
+        if not _number(node.rotation) or node.rotation not in allowed:
+            raise ValueError(f"genotype: {where}'s rotation {node.rotation!r} is not "
+                             f"{' or '.join(f'{r!r}' for r in allowed)}")
+        if node.type == "hinge":
+            gene, params = node.gene, node.params
+            if isinstance(gene, bool) or not isinstance(gene, int) or not 0 <= gene < next_gene:
+                raise ValueError(f"genotype: {where}'s gene {gene!r} is not an integer in 0..next_gene-1")
+            if gene in genes:
+                raise ValueError(f"genotype: {where}'s gene {gene} is used twice")
+            genes.add(gene)
+            if (not isinstance(params, tuple) or len(params) != N_PARAMS
+                    or not all(_number(p) and 0.0 <= p <= 1.0 for p in params)):
+                raise ValueError(f"genotype: {where}'s params {params!r} are not {N_PARAMS} numbers in [0, 1]")
+        elif node.gene is not None or node.params is not None:
+            raise ValueError(f"genotype: {where} is a {node.type} with a gene or params")
+        options = slots(node.type, central)
+        slot_names = [slot for slot, _ in node.children] if isinstance(node.children, tuple) else None
+        if slot_names is None or any(not isinstance(c, tuple) or len(c) != 2 for c in node.children):
+            raise ValueError(f"genotype: {where}'s children are not (slot, node) pairs")
+        for slot in slot_names:
+            if slot not in options:
+                raise ValueError(f"genotype: {where} (a {node.type}) has no slot {slot!r}: "
+                                 f"{', '.join(options)}")
+        if len(set(slot_names)) < len(slot_names) or slot_names != sorted(slot_names, key=SLOT_ORDER.index):
+            raise ValueError(f"genotype: {where}'s slots {slot_names} are repeated or not in SLOT_ORDER")
+        stack += [(child, central and slot != PAIR, f"{where}/{slot}", False) for slot, child in node.children]
+
+
+def check_tree(tree) -> None:
+    """ValueError (naming the node, e.g. body/right/left) unless `tree` is a body tree simulation.py can
+    build faithfully (penguin.json vocabulary): a core root, bricks and hinges below it on faces their
+    parent has (FACES), rotations (required below the core) multiples of π/2, at most MAX_MODULES modules (so depth below
+    MAX_MODULES) in distinct grid cells. Keys other than type, rotation and children are ignored."""
+    _check_node_dicts(tree, None, "body tree")
+    stack = [(tree, "body", True)]
+    while stack:
+        node, where, root = stack.pop()
+        if node.get("type") not in (("core",) if root else ("brick", "hinge")):
+            raise ValueError(f"body tree: {where} is a {node.get('type')!r}, not "
+                             f"{'a core' if root else 'a brick or hinge'}")
+        if not root and "rotation" not in node:
+            raise ValueError(f"body tree: {where} has no rotation")
+        rotation = node.get("rotation", 0.0)
+        turns = rotation / (math.pi / 2) if _number(rotation) else math.nan
+        if not (math.isfinite(turns) and abs(turns - round(turns)) <= ROTATION_TOLERANCE):
+            raise ValueError(f"body tree: {where}'s rotation {rotation!r} is not a multiple of π/2")
+        for face in node.get("children", {}):
+            if face not in FACES[node["type"]]:
+                raise ValueError(f"body tree: {where} (a {node['type']}) has no face {face!r}: "
+                                 f"{', '.join(FACES[node['type']])}")
+        stack += [(child, f"{where}/{face}", False) for face, child in node.get("children", {}).items()]
+    cells = [cell for _, cell, _ in module_poses(tree)]
+    if len(set(cells)) < len(cells):
+        twice = next(cell for cell in cells if cells.count(cell) > 1)
+        raise ValueError(f"body tree: two modules in grid cell {twice}")
 
 
 ### Tree edit distance (SPEC §11): Zhang & Shasha (1989), unit costs, label = module type.

@@ -42,14 +42,16 @@ import numpy as np
 
 from controllers import episode_targets, n_control_calls
 from database import ResultsStore, StoreError
-from evolution import INHERITED, Config, controller_targets, load_individual
-from genotype import Body, Genotype, Hinge, develop, from_json, gene_ids, module_poses, params_vector
+from evolution import INHERITED, MAX_DURATION, MAX_SEED, Config, controller_targets, load_individual, stored_config
+from genotype import (Body, Genotype, Hinge, check_tree, develop, from_json, gene_ids, module_poses, params_vector,
+                      parse_json)
 from simulation import CONTROL_PERIOD, SAMPLE_PERIOD, Episode, Robot, compile_robot, robot_mjcf, run_episode, valid_duration
 
 ### Settings
 
 FPS = 20  # frames per simulated second by default: one per control period (the finest a frame can be)
 WIDTH, HEIGHT = 640, 480  # px
+MAX_FRAME = 4096  # px: the largest --width and --height (an offscreen buffer beyond it rarely exists)
 CAMERA_DISTANCE = 1.2  # m from the robot's centre of mass (tracking camera)
 CAMERA_AZIMUTH = 60.0  # deg; 90 = side view with +x (the fitness direction) to the right
 CAMERA_ELEVATION = -25.0  # deg; looking down
@@ -132,7 +134,7 @@ def stored_subject(path: str, individual: int | None, duration: float | None) ->
     """Individual `individual` (None: the fittest, lowest id among equals) of a results file."""
     store = ResultsStore.open(path)
     try:
-        config = Config(**store.config())
+        config = stored_config(store.config())
         if individual is None:
             individual = store.best_individual()
             if individual is None:
@@ -172,8 +174,8 @@ def json_subject(path: str, config: Config, mode: str | None, seed: int) -> Subj
     """A genotype.to_json file or a body tree (bare, or under "body" as in data/penguin.json)."""
     try:
         with open(path) as file:
-            data = json.load(file)
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as error:
+            data = parse_json(file.read(), "JSON file")
+    except (OSError, UnicodeDecodeError, ValueError) as error:
         raise ShowError(f"{path}: not a JSON file ({error})") from None
     rng = np.random.default_rng(seed)
     name = f"{os.path.splitext(os.path.basename(path))[0]}-{config.terrain}-{config.controller}"
@@ -185,6 +187,7 @@ def json_subject(path: str, config: Config, mode: str | None, seed: int) -> Subj
         tree = data.get("body", data) if isinstance(data, dict) else None
         if not (isinstance(tree, dict) and tree.get("type") == "core"):
             raise ShowError(f"{path}: neither a genotype (genotype.to_json) nor a body tree (a 'core' node)")
+        check_tree(tree)
         body = tree_body(tree)
         params = controller_params(mode or "random", len(body.hinges), None, rng)
         targets = episode_targets(config.controller, params, body, False, n_control_calls(config.duration))
@@ -375,10 +378,13 @@ class Shown:
 def show(args: ShowRequest, log=print) -> Shown:
     """Evaluate, replay and film the subject of `args`, and write the files."""
     every = periods_per_frame(args.fps)
-    if args.width < 1 or args.height < 1:
-        raise ShowError("--width and --height must be positive")
-    if args.duration is not None and not valid_duration(args.duration):
-        raise ShowError(f"--duration {args.duration}: a positive multiple of {SAMPLE_PERIOD} s (the fitness samples)")
+    if not (1 <= args.width <= MAX_FRAME and 1 <= args.height <= MAX_FRAME):
+        raise ShowError(f"--width and --height must be in 1..{MAX_FRAME} px")
+    if args.duration is not None and not (valid_duration(args.duration) and args.duration <= MAX_DURATION):
+        raise ShowError(f"--duration {args.duration}: a positive multiple of {SAMPLE_PERIOD} s (the fitness samples) "
+                        f"up to {MAX_DURATION:g} s")
+    if not 0 <= args.seed <= MAX_SEED:
+        raise ShowError(f"--seed must be in 0..{MAX_SEED}, not {args.seed}")
     subject = load_subject(args)
     backend = choose_gl_backend()
     stem = os.path.join(args.out, subject.name)

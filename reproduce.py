@@ -16,13 +16,17 @@ experiment itself is evolution.evolve.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import dataclasses
 import datetime
 import json
 import os
 import platform
+import signal
 import sys
+import threading
 import time
+from concurrent.futures import BrokenExecutor
 
 # One BLAS thread per process: parallelism is across robots (--workers), and the GP's matrices are small
 # (OpenBLAS's per-core default made the GP up to 10x slower with the other core busy). Set before numpy is
@@ -33,11 +37,15 @@ for variable, value in BLAS_THREADS.items():
 
 import render  # noqa: E402  (after the BLAS setting)
 import studies  # noqa: E402
-from database import ResultsStore, StoreError, already_exists, results_files  # noqa: E402
-from evolution import CONTROLLERS, METHODS, PRESETS, RULES_VERSION, Config, config_json, evolve, executor_for  # noqa: E402
+from database import (InterruptedCommit, NotStarted, ResultsStore, StoreError, already_exists,  # noqa: E402
+                      check_not_being_written, never_created, parse_json, results_files)
+from evolution import (CONTROLLERS, LIMITS, MAX_BUDGET, MAX_DURATION, MAX_SEED, MAX_WORKERS, METHODS, PRESETS, RULES_VERSION,  # noqa: E402
+                       Config, config_json, evolve, executor_for, stored_config, stored_genotype)
+from simulation import SAMPLE_PERIOD  # noqa: E402
 from terrains import TERRAINS  # noqa: E402
 
 GRID_AXES = {"controller": CONTROLLERS, "terrain": TERRAINS, "method": METHODS}  # accept "a,b" or "all"
+MAX_RUNS = 10_000  # --runs: repetitions of each cell in one command (paper: 20)
 
 
 class UsageError(Exception):
@@ -46,9 +54,51 @@ class UsageError(Exception):
 
 def one_line_error(program: str, error: Exception) -> int:
     """Report misuse or an unusable file as `PROGRAM: error: ...` on one line; the exit code (2)."""
-    message = f"{error.filename or ''}: {error.strerror or error}" if isinstance(error, OSError) else str(error)
-    print(f"{program}: error: {message}", file=sys.stderr)
+    named = isinstance(error, OSError) and error.filename
+    message = f"{error.filename}: {error.strerror or error}" if named else str(error)
+    print(f"{program}: error: {' '.join(message.split())}", file=sys.stderr)
     return 2
+
+
+# ### Stopping: Ctrl-C, and what a cluster scheduler sends at a time limit
+
+STOP_SIGNALS = tuple(getattr(signal, name) for name in ("SIGTERM", "SIGHUP") if hasattr(signal, name))
+
+
+class Stopped(KeyboardInterrupt):
+    """SIGTERM or SIGHUP, raised in the main thread: handled exactly as Ctrl-C is."""
+
+    def __init__(self, signum: int):
+        super().__init__(signum)
+        self.signum = signum
+
+
+@contextlib.contextmanager
+def stop_signals():
+    """Inside, SIGTERM and SIGHUP raise Stopped (the first one; more during the clean-up are ignored); the
+    previous handlers come back on leaving. Pool workers ignore them: the main process stops them."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def stop(signum, frame):
+        for s in STOP_SIGNALS:
+            signal.signal(s, signal.SIG_IGN)
+        raise Stopped(signum)
+    previous = {s: signal.signal(s, stop) for s in STOP_SIGNALS}
+    try:
+        yield
+    finally:
+        for s, handler in previous.items():
+            signal.signal(s, handler)
+
+
+def stopped(program: str, interrupt: KeyboardInterrupt, kept: str) -> int:
+    """Report a stop on one line; the exit code: 128 + the signal's number (Ctrl-C 130, SIGTERM 143, SIGHUP 129)."""
+    signum = interrupt.signum if isinstance(interrupt, Stopped) else signal.SIGINT
+    name = "Ctrl-C" if signum == signal.SIGINT else signal.Signals(signum).name
+    print(f"{program}: stopped by {name}; {kept}", file=sys.stderr)
+    return 128 + signum
 
 
 # ### Command line, built from the Config fields
@@ -71,15 +121,22 @@ def parser() -> argparse.ArgumentParser:
             continue  # --run and --runs below
         else:
             kind = {"int": int, "float": float, "str": str}[f.type]  # annotations are strings here
+            bounds = (f"; {LIMITS[f.name][0]}..{'2**63-1' if LIMITS[f.name][1] == MAX_SEED else LIMITS[f.name][1]}"
+                      if f.name in LIMITS else
+                      f"; a multiple of {SAMPLE_PERIOD} up to {MAX_DURATION:g}" if f.name == "duration" else "")
             p.add_argument(f"--{f.name}", type=kind, default=None, metavar=kind.__name__.upper(),
-                           help=f"{f.metadata['help']} (preset quick: {getattr(PRESETS['quick'], f.name)})")
+                           help=f"{f.metadata['help']} (preset quick: {getattr(PRESETS['quick'], f.name)}{bounds})")
     runs = p.add_mutually_exclusive_group()
-    runs.add_argument("--runs", type=int, default=1, metavar="N", help="repetitions 0..N-1 (paper: 20; default 1)")
+    runs.add_argument("--runs", type=int, default=1, metavar="N",
+                      help=f"repetitions 0..N-1, N in 1..{MAX_RUNS} (paper: 20; default 1)")
     runs.add_argument("--run", type=int, default=None, metavar="I", help="only repetition I (for job arrays)")
     add_execution_flags(p)
     add_out_flag(p, None, "results folder (default: runs/PRESET)")
     p.add_argument("--resume", action="store_true",
                    help="continue existing results files from their last complete generation")
+    p.add_argument("--allow-version-change", action="store_true",
+                   help="--resume a run made with other versions of python, numpy, scipy or mujoco (recorded in "
+                        "its file as meta 'version_changes'; results may then differ from an uninterrupted run)")
     other = p.add_argument_group("other modes (each has its own --help)")
     other.add_argument("--study", metavar="NAME", help="learning-delta or longer-budget: studies on stored "
                        "runs (python reproduce.py --study NAME --help)")
@@ -91,9 +148,11 @@ def parser() -> argparse.ArgumentParser:
 def add_execution_flags(p: argparse.ArgumentParser) -> None:
     """--workers, --scheduler and --quiet: where learning tasks run, and whether progress is printed."""
     p.add_argument("--workers", type=int, default=os.cpu_count(), metavar="N",
-                   help=f"learning processes (default: all {os.cpu_count()} cores); results do not depend on it")
+                   help=f"learning processes, 1..{MAX_WORKERS} (default: all {os.cpu_count()} cores); results do "
+                        f"not depend on it")
     p.add_argument("--scheduler", default=None, metavar="ADDRESS",
-                   help="run learning tasks on this Dask scheduler instead (needs the extra 'distributed')")
+                   help="run learning tasks on this Dask scheduler instead, tcp://HOST:PORT (needs the extra "
+                        "'distributed')")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
 
 
@@ -150,8 +209,8 @@ def grid(args) -> list[Config]:
     overrides = {f.name: getattr(args, f.name) for f in dataclasses.fields(Config)
                  if f.name not in GRID_AXES and f.name != "run" and getattr(args, f.name) is not None}
     axes = [choices(args, name, allowed) for name, allowed in GRID_AXES.items()]
-    if args.run is not None and args.run < 0 or args.runs < 1:
-        raise UsageError("--run must be ≥ 0 and --runs ≥ 1")
+    if args.run is not None and not 0 <= args.run <= MAX_SEED or not 1 <= args.runs <= MAX_RUNS:
+        raise UsageError(f"--run must be in 0..2**63-1 and --runs in 1..{MAX_RUNS}")
     runs = [args.run] if args.run is not None else range(args.runs)
     try:
         return [dataclasses.replace(preset, controller=c, terrain=t, method=m, run=r, **overrides)
@@ -176,32 +235,119 @@ def results_path(out: str, config: Config) -> str:
 
 
 # ### Opening results files: refuse anything that could lose stored results
+# check_store reads (and writes nothing) for every file of the command first; open_store then takes each
+# run's write lock when its turn comes. A resume's own meta rows go in with its first robot.
 
-def open_store(path: str, config: Config, resume: bool, command: str) -> ResultsStore | None:
-    """A store to run `config` in; None when it is complete already."""
+def check_store(path: str, config: Config, resume: bool, allow_version_change: bool) -> bool:
+    """Refuse a results file this command must not touch or cannot continue (StoreError), reading only,
+    before anything is created or written. False when the file could not be read yet (creation or a commit
+    interrupted) and open_store has to check it once it has repaired it."""
     if not os.path.exists(path):
-        meta = {"config": config_json(config), "rules": str(RULES_VERSION), "versions": json.dumps(versions()),
-                "command": command,
-                "started": datetime.datetime.now().isoformat(timespec="seconds")}
-        return ResultsStore.create(path, meta)
+        return True
     if not resume:
-        raise StoreError(already_exists(path))
-    store = ResultsStore.open(path, writable=True)
-    stored = store.config()
-    if store.rules() != RULES_VERSION:
+        raise StoreError(existing(path))
+    check_not_being_written(path)
+    folder = os.path.dirname(os.path.abspath(path))
+    if not (os.access(path, os.W_OK) and os.access(folder, os.W_OK)):
+        raise StoreError(f"{path} is read-only (or its folder is): it cannot be resumed there")
+    try:
+        store = ResultsStore.open(path)
+    except (NotStarted, InterruptedCommit):
+        return False
+    try:
+        resume_meta(store, config, allow_version_change, thorough=True)
+    finally:
         store.close()
+    return True
+
+
+def open_store(path: str, config: Config, resume: bool, command: str, allow_version_change: bool = False,
+               checked: bool = False) -> ResultsStore | None:
+    """A store to run `config` in, holding the run's write lock; None when it is complete already. `checked`:
+    check_store has read the whole file already (else it is read through here)."""
+    if not os.path.exists(path):
+        return ResultsStore.create(path, new_meta(config, command))
+    if not resume:
+        raise StoreError(existing(path))
+    try:
+        store = ResultsStore.open(path, writable=True)  # a hot journal is rolled back here
+    except NotStarted:  # its creation was interrupted: start it afresh
+        return ResultsStore.create(path, new_meta(config, command), afresh=True)
+    try:
+        meta = resume_meta(store, config, allow_version_change, thorough=not checked)
+    except BaseException:
+        store.close()
+        raise
+    if meta is None:
+        store.close()
+        return None
+    store.add_meta_on_write(meta)
+    return store
+
+
+def new_meta(config: Config, command: str) -> dict[str, str]:
+    return {"config": config_json(config), "rules": str(RULES_VERSION), "versions": json.dumps(versions()),
+            "command": command, "started": now()}
+
+
+def existing(path: str) -> str:
+    """Why a run without --resume refuses an existing file."""
+    try:
+        ResultsStore.open(path).close()
+    except NotStarted:
+        return never_created(path)
+    except StoreError:
+        pass
+    return already_exists(path)
+
+
+def resume_meta(store: ResultsStore, config: Config, allow_version_change: bool, thorough: bool) -> dict | None:
+    """Check that `store` can be continued as `config` (StoreError otherwise): the same rules, configuration
+    and package versions (or --allow-version-change); `thorough`: every page and stored genotype sound too.
+    The meta rows the resume adds with its first write; None when the run is complete."""
+    path = store.path
+    if store.rules() != RULES_VERSION:
         raise StoreError(f"{path} was made under rules version {store.rules()}, this code runs {RULES_VERSION} "
                          f"(evolution.RULES_VERSION): it cannot be continued")
+    stored = store.config()
+    try:
+        stored_config(stored)
+    except ValueError as error:
+        raise StoreError(f"{path}: {error}: damaged") from None
     if stored != json.loads(config_json(config)):
         differ = ", ".join(f"--{k} {stored.get(k)} (asked {v})" for k, v in dataclasses.asdict(config).items()
                            if stored.get(k) != v)
-        store.close()
         raise StoreError(f"{path} was made with {differ}: repeat the flags it was made with to resume it")
     if store.last_generation() == config.generations:
-        store.close()
         return None
-    store.set_meta("resumed", datetime.datetime.now().isoformat(timespec="seconds"))
-    return store
+    if thorough:
+        store.check_integrity()
+        for individual, text in store.genotypes_born(config.generations):
+            stored_genotype(store, individual, text)
+    meta = {"resumed": now()}
+    made, current = made_with(store), versions()
+    if made != current:
+        changed = ", ".join(f"{name} {made.get(name)} (now {version})" for name, version in current.items()
+                            if made.get(name) != version)
+        if not allow_version_change:
+            raise StoreError(f"{path} was made with {changed}: resuming could change its results; pass "
+                             f"--allow-version-change to continue it anyway (recorded in the file)")
+        changes = parse_json(path, store.meta().get("version_changes", "[]"), "its meta version_changes")
+        meta["version_changes"] = json.dumps([*changes, {"at": meta["resumed"], "from": made, "to": current}])
+    return meta
+
+
+def made_with(store: ResultsStore) -> dict:
+    """The package versions the run was last continued with: meta "versions", or its last version change."""
+    meta = store.meta()
+    changes = parse_json(store.path, meta.get("version_changes", "[]"), "its meta version_changes")
+    made = changes[-1].get("to") if isinstance(changes, list) and changes and isinstance(changes[-1], dict) else \
+        parse_json(store.path, meta.get("versions", "{}"), "its meta versions")
+    return made if isinstance(made, dict) else {}
+
+
+def now() -> str:
+    return datetime.datetime.now().isoformat(timespec="seconds")
 
 
 def versions() -> dict[str, str]:
@@ -245,50 +391,60 @@ def main(argv: list[str] | None = None) -> int:
         return study_main(argv)
     if any(a.split("=")[0] == "--show" for a in argv):  # replay and render a stored robot
         return show_main(argv)
-    try:
-        args = parser().parse_args(argv)
-        configs = grid(args)
-        out = args.out or os.path.join("runs", args.preset)
-        command = " ".join(["python reproduce.py", *argv])
-        paths = [results_path(out, c) for c in configs]
-        if not args.resume:
-            taken = [p for p in paths if os.path.exists(p)]
-            if taken:
-                raise StoreError(already_exists(taken[0]))
-        log = None if args.quiet else (lambda line: print(line, flush=True))
-        with executor(args) as pool:
-            for config, path in zip(configs, paths):
-                store = open_store(path, config, args.resume, command)
-                if store is None:
-                    print(f"{path}: complete already", flush=True)
-                    continue
-                if log:
-                    log(f"run {path}: {config.controller} {config.terrain} {config.method} run {config.run}, "
-                        f"{config.evaluations} evaluations")
-                started = time.perf_counter()
-                evolve(config, store, pool, log)
-                store.close()
-                if log:
-                    log(f"done in {time.perf_counter() - started:.0f} s")
-        print(summary(list(zip(configs, paths))))
-        print(f"next: python analysis.py {out} --out {os.path.join(out, 'stats')} --plots   "
-              f"(statistics as CSV); python reproduce.py --show FILE --best   (a video of the best robot)")
-        return 0
-    except (UsageError, StoreError, OSError) as error:  # OSError: e.g. an --out that cannot be created
-        return one_line_error("reproduce.py", error)
-    except KeyboardInterrupt:
-        print("reproduce.py: interrupted; every complete generation is stored: rerun with --resume", file=sys.stderr)
-        return 130
+    with stop_signals():
+        try:
+            args = parser().parse_args(argv)
+            configs = grid(args)
+            out = args.out or os.path.join("runs", args.preset)
+            command = " ".join(["python reproduce.py", *argv])
+            paths = [results_path(out, c) for c in configs]
+            checked = [check_store(path, config, args.resume, args.allow_version_change)  # every file first
+                       for config, path in zip(configs, paths)]
+            log = None if args.quiet else (lambda line: print(line, flush=True))
+            with executor(args) as pool:
+                for config, path, read in zip(configs, paths, checked):
+                    store = open_store(path, config, args.resume, command, args.allow_version_change, read)
+                    if store is None:
+                        print(f"{path}: complete already", flush=True)
+                        continue
+                    if log:
+                        log(f"run {path}: {config.controller} {config.terrain} {config.method} run {config.run}, "
+                            f"{config.evaluations} evaluations")
+                    started = time.perf_counter()
+                    try:
+                        evolve(config, store, pool, log)
+                    finally:
+                        store.close()
+                    if log:
+                        log(f"done in {time.perf_counter() - started:.0f} s")
+            print(summary(list(zip(configs, paths))))
+            print(f"next: python analysis.py {out} --out {os.path.join(out, 'stats')} --plots   "
+                  f"(statistics as CSV); python reproduce.py --show FILE --best   (a video of the best robot)")
+            return 0
+        except (UsageError, StoreError, OSError) as error:  # OSError: e.g. an --out that cannot be created
+            return one_line_error("reproduce.py", error)
+        except BrokenExecutor:
+            print("reproduce.py: error: a learning process died (out of memory? killed?); every robot learned so "
+                  "far is stored: rerun with --resume", file=sys.stderr)
+            return 1
+        except KeyboardInterrupt as interrupt:
+            return stopped("reproduce.py", interrupt, "every robot learned so far is stored: rerun the same command "
+                           "with --resume")
 
 
 def study_main(argv: list[str]) -> int:
+    with stop_signals():
+        return _study_main(argv)
+
+
+def _study_main(argv: list[str]) -> int:
     try:
         args = study_parser().parse_args(argv)
         asked = {}
         for name, default in studies.PARAMETERS[args.study].items():
             value = default if getattr(args, name) is None else getattr(args, name)
-            if value is not None and value < 1:
-                raise UsageError(f"--{name} must be at least 1, not {value}")
+            if value is not None and not 1 <= value <= MAX_BUDGET:
+                raise UsageError(f"--{name} must be in 1..{MAX_BUDGET}, not {value}")
             asked[name] = value
         for name in {n for parameters in studies.PARAMETERS.values() for n in parameters} - asked.keys():
             if getattr(args, name) is not None:
@@ -297,20 +453,27 @@ def study_main(argv: list[str]) -> int:
         if not paths:
             raise UsageError(f"no results files in {' '.join(args.paths)}")
         log = None if args.quiet else (lambda line: print(line, flush=True))
+        ready = []
         for path in paths:  # every file, before any work
-            studies.check_run(path, args.study, asked)
+            try:
+                studies.check_run(path, args.study, asked)
+                ready.append(path)
+            except InterruptedCommit as error:  # its run is for --resume to repair; study the others
+                print(f"skipped: {error}", flush=True)
         with executor(args) as pool:
-            studies.run_study(args.study, paths, asked, pool, log,
+            studies.run_study(args.study, ready, asked, pool, log,
                               args.controller or studies.CONTROLLERS[args.study])
         return 0
     except ValueError as error:  # a parameter the run's configuration refuses
         return one_line_error("reproduce.py --study", UsageError(str(error)))
     except (UsageError, StoreError, OSError) as error:  # OSError: e.g. a run folder that is not writable
         return one_line_error("reproduce.py --study", error)
-    except KeyboardInterrupt:
-        print("reproduce.py --study: interrupted; every finished robot is stored: rerun the same command",
-              file=sys.stderr)
-        return 130
+    except BrokenExecutor:
+        print("reproduce.py --study: error: a worker process died (out of memory? killed?); every finished robot "
+              "is stored: rerun the same command", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt as interrupt:
+        return stopped("reproduce.py --study", interrupt, "every finished robot is stored: rerun the same command")
 
 
 def show_main(argv: list[str]) -> int:

@@ -38,10 +38,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from database import ResultsStore, StoreError, StudyStore, study_path
+from database import InterruptedCommit, ResultsStore, StoreError, StudyStore, check_not_being_written, study_path
 from evolution import (CHOICE, RANDOM_CONTROLLERS, RULES_VERSION, STUDY_GENERATION, Config, LearningTask, batch_progress,
-                       body_evaluator, learn, run_jobs, stream)
-from genotype import Genotype, from_json, gene_ids
+                       body_evaluator, learn, run_jobs, stored_config, stored_genotype, stream)
+from genotype import Genotype, gene_ids
 
 # ### The studies' parameters (their command-line flags) with the paper's values
 
@@ -111,7 +111,7 @@ def learning_delta(config: Config, run: ResultsStore, study: StudyStore, asked: 
     for i, _ in first_seen:
         if i not in done:
             row = run.individual(i)
-            task = RandomSearch(config, row["generation"], i, from_json(row["genotype"]), asked["random"])
+            task = RandomSearch(config, row["generation"], i, stored_genotype(run, i, row["genotype"]), asked["random"])
             jobs.append((i, random_search, task))
 
     def store(i, samples):
@@ -132,7 +132,7 @@ def longer_budget(config: Config, run: ResultsStore, study: StudyStore, asked: d
     chosen, done, iterations = study.longer_robots(), study.longer_done(), parameters["iterations"]
     jobs = []
     for robot, i in chosen.items():
-        genotype = from_json(run.individual(i)["genotype"])
+        genotype = stored_genotype(run, i, run.individual(i)["genotype"])
         if (robot, BO) not in done:
             jobs.append(((robot, BO), learn, bo_search(config, robot, genotype, iterations)))
         if (robot, RANDOM) not in done:
@@ -202,16 +202,20 @@ def check_run(path: str, study: str, asked: dict) -> Config:
         raise StoreError(f"{path} was made under rules version {rules}, this code simulates version "
                          f"{RULES_VERSION} (evolution.RULES_VERSION): a study would mix the two")
     try:
-        config = Config(**stored)
-    except (TypeError, ValueError) as error:
+        config = stored_config(stored)
+    except ValueError as error:
         raise StoreError(f"{path}: its config is not one this code can run ({error})") from None
     if "iterations" in asked:
         try:
             dataclasses.replace(config, budget=asked["iterations"])
         except ValueError as error:
             raise ValueError(f"{path}: {error}") from None
+    check_not_being_written(study_path(path))  # by another study process
     if os.path.exists(study_path(path)):
-        store = StudyStore.open(study_path(path))
+        try:
+            store = StudyStore.open(study_path(path))
+        except InterruptedCommit:  # a study killed in a commit: this command is its writer, so it rolls it back
+            store = StudyStore.open_for(path, stored)
         try:
             store.check(stored)
             store.parameters(study, parameters_for(asked, config))
