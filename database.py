@@ -11,9 +11,22 @@ holds every complete individual and every complete generation, and nothing half-
 - `individuals` row and its `evaluations` rows are committed together as soon as a robot has learned;
 - a generation's `population` and its `generations` summary are committed together when it ends.
 
-Everything except the `timings` table and the `meta` rows `started`, `command` and `resumed` is a
-deterministic function of the run's configuration, so a resumed run and an uninterrupted one hold
-identical data (`deterministic_dump` is what the tests compare).
+Everything except the `timings` table and the `meta` rows `started`, `command`, `resumed` and
+`version_changes` is a deterministic function of the run's configuration, so a resumed run and an
+uninterrupted one hold identical data (`deterministic_dump` is what the tests compare).
+
+Nothing lost, nothing crashes:
+
+- a file appears only complete: `_create` builds FILE.part in the same folder and renames it;
+- one writer per file: `_lock` holds an exclusive flock on FILE.lock while a store is open for writing
+  (SQLite's own locks last one transaction); a second writer gets "FILE is being written by another process";
+- every SQLite error (a damaged page, a full disk, a read-only file) is a StoreError naming the file
+  (`_Connection`), and `_open` checks a file's marks, tables and meta before anything reads it;
+- a hot journal (a writer killed in a commit) is rolled back only by the file's writer (--resume, or the
+  study), which SQLite does when it opens the file for writing. Readers open read-only and cannot: they
+  raise InterruptedCommit, which analysis.py and the studies list and skip. Rolling back from a reader
+  would mean writing to the run from analysis.py (on a copy from a cluster, a read-only share, or a run
+  whose files must stay byte-identical to what the run wrote), so readers never do it.
 """
 from __future__ import annotations
 

@@ -41,7 +41,7 @@ import mujoco
 import numpy as np
 
 from controllers import episode_targets, n_control_calls
-from database import ResultsStore, StoreError
+from database import RESULTS_SUFFIX, ResultsStore, StoreError
 from evolution import INHERITED, MAX_DURATION, MAX_SEED, Config, controller_targets, load_individual, stored_config
 from genotype import (Body, Genotype, Hinge, check_tree, develop, from_json, gene_ids, module_poses, params_vector,
                       parse_json)
@@ -199,8 +199,8 @@ def json_subject(path: str, config: Config, mode: str | None, seed: int) -> Subj
 def load_subject(args: "ShowRequest") -> Subject:
     if not os.path.isfile(args.source):
         raise ShowError(f"{args.source}: no such file")
-    with open(args.source, "rb") as file:
-        is_sqlite = file.read(16) == b"SQLite format 3\x00"
+    with open(args.source, "rb") as file:  # a results file, even an empty one (its creation interrupted)
+        is_sqlite = file.read(16) == b"SQLite format 3\x00" or args.source.endswith(RESULTS_SUFFIX)
     if is_sqlite:
         if args.terrain or args.controller or args.params:
             raise ShowError("--terrain, --controller and --params are for JSON files: a stored robot uses its run's")

@@ -398,10 +398,11 @@ def main(argv: list[str] | None = None) -> int:
             out = args.out or os.path.join("runs", args.preset)
             command = " ".join(["python reproduce.py", *argv])
             paths = [results_path(out, c) for c in configs]
+            pool_context = executor(args)  # --workers and --scheduler checked (it connects when entered)
             checked = [check_store(path, config, args.resume, args.allow_version_change)  # every file first
                        for config, path in zip(configs, paths)]
             log = None if args.quiet else (lambda line: print(line, flush=True))
-            with executor(args) as pool:
+            with pool_context as pool:
                 for config, path, read in zip(configs, paths, checked):
                     store = open_store(path, config, args.resume, command, args.allow_version_change, read)
                     if store is None:
@@ -452,6 +453,7 @@ def _study_main(argv: list[str]) -> int:
         paths = results_files(args.paths)
         if not paths:
             raise UsageError(f"no results files in {' '.join(args.paths)}")
+        pool_context = executor(args)  # --workers and --scheduler checked (it connects when entered)
         log = None if args.quiet else (lambda line: print(line, flush=True))
         ready = []
         for path in paths:  # every file, before any work
@@ -460,7 +462,7 @@ def _study_main(argv: list[str]) -> int:
                 ready.append(path)
             except InterruptedCommit as error:  # its run is for --resume to repair; study the others
                 print(f"skipped: {error}", flush=True)
-        with executor(args) as pool:
+        with pool_context as pool:
             studies.run_study(args.study, ready, asked, pool, log,
                               args.controller or studies.CONTROLLERS[args.study])
         return 0

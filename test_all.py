@@ -2277,3 +2277,624 @@ def test_top_down_distance_matches_the_brute_force_alignment():
         for _ in range(rng.integers(0, 8)):
             b = random_walk_add(b, rng)
         assert top_down_distance(a, b) == _top_down_oracle(_as_tree(a.body), _as_tree(b.body))
+
+
+# ==================================================================================================
+# Nothing lost, nothing crashes (issue 13): creation, hot journals, damaged files, bounds, one writer,
+# stop signals, odd folder names, package versions. Every refusal: one line, exit 2, files byte-identical.
+# ==================================================================================================
+
+REPRODUCE = [sys.executable, os.path.join(HERE, "reproduce.py")]
+RUN_NAME = "sine-flat-{}-run00.sqlite"  # TINY's file of a method
+
+
+@pytest.fixture(scope="module")
+def tiny_runs(tmp_path_factory):
+    """Complete TINY runs of methods none and inherit: (folder, {method: deterministic dump})."""
+    folder = tmp_path_factory.mktemp("tiny")
+    run_tiny(folder, "--method", "none,inherit")
+    return folder, {m: dump(folder / RUN_NAME.format(m)) for m in ("none", "inherit")}
+
+
+def snapshot(folder) -> dict[str, bytes]:
+    """Every file below `folder` with its bytes."""
+    return {str(p.relative_to(folder)): p.read_bytes() for p in sorted(pathlib.Path(folder).rglob("*")) if p.is_file()}
+
+
+def assert_one_line(err: str, *words: str) -> None:
+    assert err.count("\n") == 1 and "Traceback" not in err, err
+    for word in words:
+        assert word in err, (word, err)
+
+
+def truncate(path, generation: int) -> None:
+    """Make `path` what a run stopped after `generation` holds: later robots and generations not stored."""
+    db = sqlite3.connect(path)
+    db.execute("DELETE FROM evaluations WHERE individual IN (SELECT id FROM individuals WHERE generation > ?)",
+               (generation,))
+    for table in ("individuals", "populations", "generations", "timings"):
+        db.execute(f"DELETE FROM {table} WHERE generation > ?", (generation,))
+    db.commit()
+    db.close()
+
+
+def stopped_copy(tiny_runs, folder, method="none", generation=1) -> pathlib.Path:
+    """A copy of the complete TINY run of `method`, stopped after `generation`, in `folder`."""
+    os.makedirs(folder, exist_ok=True)
+    path = pathlib.Path(folder) / RUN_NAME.format(method)
+    shutil.copy(tiny_runs[0] / RUN_NAME.format(method), path)
+    truncate(path, generation)
+    return path
+
+
+def resume_tiny(folder, method="none", *flags) -> int:
+    return reproduce.main([*TINY, "--method", method, "--workers", "1", "--out", str(folder), "--resume", *flags])
+
+
+# ### A results file appears only complete: kills in the creation window
+
+KILL_AT = {  # where a subprocess creating a results file kills itself (database._create's steps)
+    "rename": "os.replace = kill  # the moment the complete file would appear under its name",
+    "meta": "database.transaction.__enter__ = kill  # schema built, meta rows not yet",
+}
+
+
+@pytest.mark.slow
+def test_kills_in_the_creation_window_leave_nothing_and_resume_starts_afresh(tiny_runs, tmp_path, capsys):
+    path = tmp_path / RUN_NAME.format("none")
+    for step, patch in KILL_AT.items():
+        code = (f"import os, signal, sys, database\ndef kill(*args): os.kill(os.getpid(), signal.SIGKILL)\n{patch}\n"
+                f"database.ResultsStore.create(sys.argv[1], {{'config': '{{}}'}})")
+        assert subprocess.run([sys.executable, "-c", code, str(path)], cwd=HERE).returncode == -signal.SIGKILL
+        assert not path.exists() and os.path.exists(str(path) + database.PART_SUFFIX), step
+    assert resume_tiny(tmp_path) == 0  # the leftover PATH.part is removed, the run made from scratch
+    assert dump(path) == tiny_runs[1]["none"] and sorted(os.listdir(tmp_path)) == [path.name]
+    # what code before atomic creation could leave: an empty file, or the schema without meta rows
+    schema_only = (f"BEGIN; {database.SCHEMA} PRAGMA application_id = {database.APPLICATION_ID};"
+                   f" PRAGMA user_version = {database.SCHEMA_VERSION}; COMMIT;")
+    for make in (lambda: path.write_bytes(b""), lambda: sqlite3.connect(path).executescript(schema_only).close()):
+        path.unlink()
+        make()
+        before = snapshot(tmp_path)
+        capsys.readouterr()
+        assert reproduce.main([*TINY, "--method", "none", "--out", str(tmp_path)]) == 2  # without --resume
+        assert_one_line(capsys.readouterr().err, str(path), "never completely created", "--resume")
+        assert snapshot(tmp_path) == before
+        assert resume_tiny(tmp_path) == 0
+        assert dump(path) == tiny_runs[1]["none"]
+
+
+# ### A hot journal in a folder with healthy runs
+
+HOT_JOURNAL = """
+import os, signal, sqlite3, sys
+db = sqlite3.connect(sys.argv[1], isolation_level=None)  # SQLite's default rollback journal
+db.execute("PRAGMA cache_size = 1")  # pages spill into the file before the commit: killed mid-write
+db.execute("BEGIN IMMEDIATE")
+db.executemany("INSERT INTO timings VALUES (99, NULL, ?, 0)", [(float(i),) for i in range(20000)])
+db.execute("DELETE FROM evaluations")
+os.kill(os.getpid(), signal.SIGKILL)
+"""
+
+
+@pytest.mark.slow
+def test_a_hot_journal_is_listed_by_readers_and_rolled_back_by_resume(tiny_runs, tmp_path, capsys):
+    folder = tmp_path / "runs"
+    healthy = stopped_copy(tiny_runs, folder, "inherit", generation=2)  # complete
+    hot = stopped_copy(tiny_runs, folder, "none", generation=1)
+    committed = dump(hot)
+    assert subprocess.run([sys.executable, "-c", HOT_JOURNAL, str(hot)]).returncode == -signal.SIGKILL
+    assert os.path.exists(f"{hot}-journal")
+    with pytest.raises(database.InterruptedCommit):
+        ResultsStore.open(str(hot))
+    before = snapshot(folder)
+    # analysis: the run is listed, the rest analysed; nothing in the folder changes (readers only read)
+    assert analysis.main([str(folder), "--out", str(tmp_path / "stats")]) == 0
+    printed = capsys.readouterr().out
+    assert f"interrupted during a commit: {hot}: run --resume" in printed
+    _, rows = read_csv(tmp_path / "stats" / "runs.csv")
+    assert [r["path"] for r in rows] == [str(healthy)]
+    # a study skips it and studies the others
+    assert reproduce.main(["--study", "longer-budget", "--robots", "1", "--iterations", "1", "--controller", "all",
+                           "--from", str(folder), "--workers", "1", "--quiet"]) == 0
+    assert f"skipped: {hot} was interrupted during a commit" in capsys.readouterr().out
+    assert os.path.exists(database.study_path(str(healthy))) and not os.path.exists(database.study_path(str(hot)))
+    # --show cannot replay it
+    assert reproduce.main(["--show", str(hot), "--out", str(tmp_path / "show")]) == 2
+    assert_one_line(capsys.readouterr().err, str(hot), "interrupted during a commit")
+    after = snapshot(folder)
+    assert {name: after[name] for name in before} == before
+    # its --resume rolls the commit back and finishes the run as if nothing had happened
+    assert resume_tiny(folder) == 0
+    assert not os.path.exists(f"{hot}-journal") and dump(hot) == tiny_runs[1]["none"] != committed
+
+
+# ### Damaged files: one line naming the file in --resume, analysis.py, --study and --show
+
+def damage_page(path, table="individuals"):
+    """Overwrite `table`'s root page with garbage."""
+    db = sqlite3.connect(path)
+    (root,) = db.execute("SELECT rootpage FROM sqlite_master WHERE name = ?", (table,)).fetchone()
+    (size,) = db.execute("PRAGMA page_size").fetchone()
+    db.close()
+    with open(path, "r+b") as file:
+        file.seek((root - 1) * size)
+        file.write(bytes(range(256)) * (size // 256))
+
+
+def set_meta(path, key, value):
+    db = sqlite3.connect(path)
+    if value is None:
+        db.execute("DELETE FROM meta WHERE key = ?", (key,))
+    else:
+        db.execute("INSERT OR REPLACE INTO meta VALUES (?, ?)", (key, value))
+    db.commit()
+    db.close()
+
+
+def sql(path, statement, *parameters):
+    db = sqlite3.connect(path)
+    db.execute(statement, parameters)
+    db.commit()
+    db.close()
+
+
+def config_with(path, **fields) -> str:
+    db = sqlite3.connect(path)
+    (config,) = db.execute("SELECT value FROM meta WHERE key = 'config'").fetchone()
+    db.close()
+    return json.dumps({**json.loads(config), **fields})
+
+
+BAD_GENOTYPE = json.dumps({"alternating": False, "next_gene": 1, "body": {"type": "core", "rotation": 0.0, "children": {
+    "front": {"type": "hinge", "rotation": 0.3, "gene": 0, "params": [0.5, 0.5, 0.5]}}}})
+DAMAGES = {  # name: (what it does to a stopped copy, what the message says)
+    "damaged page": (damage_page, "damaged"),
+    "our application_id, no tables": (
+        lambda p: (p.unlink(), sqlite3.connect(p).executescript(
+            f"PRAGMA application_id = {database.APPLICATION_ID}; PRAGMA user_version = {database.SCHEMA_VERSION};"
+        ).close()), "without its table(s)"),
+    "no config row": (lambda p: set_meta(p, "config", None), "no configuration"),
+    "config not a JSON object": (lambda p: set_meta(p, "config", "[1, 2]"), "not a JSON object"),
+    "config not JSON": (lambda p: set_meta(p, "config", '{"seed": NaN}'), "not valid JSON"),
+    "config field of the wrong type": (lambda p: set_meta(p, "config", config_with(p, population="4")), "population"),
+    "config field out of range": (lambda p: set_meta(p, "config", config_with(p, seed=-1)), "seed"),
+    "invalid stored genotype": (lambda p: sql(p, "UPDATE individuals SET genotype = ?", BAD_GENOTYPE), "rotation"),
+    "stored params not JSON": (lambda p: sql(p, "UPDATE evaluations SET params = '[0.1,'"), "params"),
+}
+NOT_READ_BY = {  # analysis reads neither genotypes nor parameters, and compares settings; a study no parameters
+    "analysis": ("invalid stored genotype", "stored params not JSON", "config field out of range"),
+    "study": ("stored params not JSON",),
+}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("damage", DAMAGES)
+def test_damaged_files_are_one_line_naming_the_file_everywhere(damage, tiny_runs, tmp_path, capsys):
+    folder = tmp_path / "runs"
+    path = stopped_copy(tiny_runs, folder)
+    make, words = DAMAGES[damage]
+    make(path)
+    out = str(tmp_path / "out")
+    commands = {
+        "resume": lambda: resume_tiny(folder),
+        "analysis": lambda: analysis.main([str(folder), "--out", out]),
+        "study": lambda: reproduce.main(["--study", "learning-delta", "--random", "1", "--from", str(folder),
+                                         "--workers", "1", "--quiet"]),
+        "show": lambda: reproduce.main(["--show", str(path), "--individual", "0", "--out", out]),
+    }
+    before = snapshot(folder)
+    for name, command in commands.items():
+        if damage in NOT_READ_BY.get(name, ()):
+            continue
+        capsys.readouterr()
+        assert command() == 2, (damage, name)
+        assert_one_line(capsys.readouterr().err, path.name, words)
+        after = snapshot(folder)
+        assert {f: after[f] for f in before} == before, (damage, name)
+        assert set(after) - set(before) <= {os.path.basename(database.study_path(str(path)))}, (damage, name)
+    assert not os.path.exists(out)
+
+
+def test_half_created_files_are_refused_by_readers(tmp_path, capsys):
+    path = tmp_path / RUN_NAME.format("none")
+    path.write_bytes(b"")
+    for command in (lambda: analysis.main([str(tmp_path), "--out", str(tmp_path / "out")]),
+                    lambda: reproduce.main(["--study", "learning-delta", "--from", str(tmp_path), "--quiet"]),
+                    lambda: reproduce.main(["--show", str(path), "--out", str(tmp_path / "out")])):
+        assert command() == 2
+        assert_one_line(capsys.readouterr().err, str(path), "never completely created")
+    assert os.listdir(tmp_path) == [path.name] and path.read_bytes() == b""
+
+
+# ### Validate before creating anything: bounds, scheduler address
+
+OUT_OF_RANGE = [
+    (["--seed", "-1"], "seed"), (["--seed", str(2**63)], "seed"), (["--duration", "3600.2"], "duration"),
+    (["--population", "100001"], "population"), (["--offspring", "0"], "offspring"),
+    (["--budget", "2001"], "budget"), (["--generations", "100001"], "generations"), (["--run", "-1"], "run"),
+    (["--runs", "10001"], "runs"), (["--workers", "0"], "workers"), (["--workers", "1025"], "workers"),
+    (["--tournament", "0"], "tournament"), (["--scheduler", "localhost"], "tcp://HOST:PORT"),
+    (["--scheduler", "tcp://10.0.0.1:99999"], "PORT"), (["--scheduler", "inproc://x"], "tcp://HOST:PORT"),
+]
+
+
+@pytest.mark.parametrize("flags, word", OUT_OF_RANGE)
+def test_out_of_range_values_are_refused_before_anything_is_made(flags, word, tmp_path, capsys):
+    stored = tmp_path / RUN_NAME.format("none")
+    stored.write_bytes(b"somebody's results")
+    before = snapshot(tmp_path)
+    assert reproduce.main([*TINY, "--method", "none", "--out", str(tmp_path), "--resume", *flags]) == 2
+    assert_one_line(capsys.readouterr().err, word)
+    assert snapshot(tmp_path) == before
+
+
+@pytest.mark.parametrize("argv, word", [
+    (["--study", "learning-delta", "--random", "0"], "random"), (["--study", "learning-delta", "--random", "2001"],
+                                                                  "random"),
+    (["--study", "longer-budget", "--iterations", "2001"], "iterations"),
+    (["--study", "learning-delta", "--workers", "0"], "workers"),
+    (["--show", str(DATA / "penguin.json"), "--seed", "-1"], "seed"),
+    (["--show", str(DATA / "penguin.json"), "--width", "5000"], "width"),
+    (["--show", str(DATA / "penguin.json"), "--duration", "3600.2"], "duration"),
+])
+def test_out_of_range_study_and_show_flags(argv, word, tmp_path, capsys):
+    run = tmp_path / "runs"
+    run.mkdir()
+    ResultsStore.create(str(run / RUN_NAME.format("none")), {"config": config_json(Config())}).close()
+    before = snapshot(tmp_path)
+    flags = ["--from", str(run)] if argv[0] == "--study" else ["--out", str(tmp_path / "show")]
+    assert reproduce.main([*argv, *flags]) == 2
+    assert_one_line(capsys.readouterr().err, word)
+    assert snapshot(tmp_path) == before
+
+
+def test_help_states_the_bounds():
+    text = " ".join(reproduce.parser().format_help().split())
+    for bound in ("0..2**63-1", f"1..{evolution.MAX_POPULATION}", f"1..{evolution.MAX_BUDGET}",
+                  f"0..{evolution.MAX_GENERATIONS}", f"up to {evolution.MAX_DURATION:g}",
+                  f"1..{evolution.MAX_WORKERS}", "tcp://HOST:PORT"):
+        assert bound in text, bound
+
+
+def test_a_scheduler_that_cannot_be_reached_is_one_line(tmp_path, capsys, monkeypatch):
+    pytest.importorskip("distributed", reason="the optional extra 'distributed' is not installed")
+    monkeypatch.setattr(evolution, "SCHEDULER_TIMEOUT", 1.0)
+    assert reproduce.main([*TINY, "--out", str(tmp_path), "--scheduler", "tcp://127.0.0.1:1"]) == 2
+    assert_one_line(capsys.readouterr().err, "tcp://127.0.0.1:1", "cannot reach")
+    assert not os.listdir(tmp_path)
+
+
+# ### Check everything before the first write; a write that fails leaves the file as it was
+
+def test_a_refused_resume_writes_nothing(tiny_runs, tmp_path, capsys):
+    path = stopped_copy(tiny_runs, tmp_path)
+    before = snapshot(tmp_path)
+    assert resume_tiny(tmp_path, "none", "--budget", "7") == 2  # other flags: refused after reading
+    assert_one_line(capsys.readouterr().err, "--budget 6 (asked 7)")
+    assert snapshot(tmp_path) == before
+    set_meta(path, "rules", "1")
+    before = snapshot(tmp_path)
+    assert resume_tiny(tmp_path) == 2
+    assert_one_line(capsys.readouterr().err, "rules version 1")
+    assert snapshot(tmp_path) == before
+    set_meta(path, "rules", str(evolution.RULES_VERSION))
+    before = snapshot(tmp_path)
+    reader = ResultsStore.open(str(path))
+    config = evolution.stored_config(reader.config())
+    reader.close()
+    store = reproduce.open_store(str(path), config, True, "test")  # opened for resuming, nothing stored yet
+    store.close()
+    assert snapshot(tmp_path) == before  # its meta 'resumed' waits for the first robot
+
+
+@pytest.mark.slow
+def test_a_write_that_fails_leaves_the_file_as_it_was(tiny_runs, tmp_path, capsys, monkeypatch):
+    path = stopped_copy(tiny_runs, tmp_path)
+    before = snapshot(tmp_path)
+    # a full disk: no byte may be written to any file (RLIMIT_FSIZE; Python ignores SIGXFSZ)
+    resource = pytest.importorskip("resource")
+    command = [*REPRODUCE, *TINY, "--method", "none", "--workers", "1", "--out", str(tmp_path), "--resume"]
+    result = subprocess.run(command, cwd=HERE, capture_output=True, text=True,
+                            preexec_fn=lambda: resource.setrlimit(resource.RLIMIT_FSIZE, (100, 100)))
+    assert result.returncode == 2
+    assert_one_line(result.stderr, str(path), "cannot read or write")
+    assert snapshot(tmp_path) == before
+    # a file that turns read-only under the run (SQLite refuses to write)
+    monkeypatch.setattr(database, "_uri", lambda p, mode, uri=database._uri: uri(p, "ro" if mode == "rw" else mode))
+    assert resume_tiny(tmp_path) == 2
+    assert_one_line(capsys.readouterr().err, str(path), "readonly")
+    assert snapshot(tmp_path) == before
+    monkeypatch.undo()
+    # a read-only file or folder is refused before anything is opened for writing
+    monkeypatch.setattr(os, "access", lambda p, mode, access=os.access: mode != os.W_OK and access(p, mode))
+    assert resume_tiny(tmp_path) == 2
+    assert_one_line(capsys.readouterr().err, str(path), "read-only")
+    monkeypatch.undo()
+    if os.geteuid() != 0:  # root writes to read-only files anyway
+        os.chmod(path, 0o444)
+        assert resume_tiny(tmp_path) == 2
+        assert_one_line(capsys.readouterr().err, "read-only")
+        os.chmod(path, 0o644)
+    assert snapshot(tmp_path) == before
+    assert resume_tiny(tmp_path) == 0 and dump(path) == tiny_runs[1]["none"]
+
+
+# ### One writer per run
+
+HOLD = ("import sys, time, database\nstore = database.ResultsStore.open(sys.argv[1], writable=True)\n"
+        "print('holding', flush=True)\ntime.sleep(120)")
+
+
+@pytest.mark.slow
+def test_a_second_writer_is_refused_while_the_first_holds_the_run(tiny_runs, tmp_path, capsys):
+    path = stopped_copy(tiny_runs, tmp_path)
+    holder = subprocess.Popen([sys.executable, "-c", HOLD, str(path)], cwd=HERE, stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout.readline() == "holding\n"
+        before = snapshot(tmp_path)
+        assert resume_tiny(tmp_path) == 2  # another process
+        assert_one_line(capsys.readouterr().err, f"{path} is being written by another process")
+        second = subprocess.run([*REPRODUCE, *TINY, "--method", "none", "--workers", "1", "--out", str(tmp_path),
+                                 "--resume"], cwd=HERE, capture_output=True, text=True)
+        assert second.returncode == 2
+        assert_one_line(second.stderr, "is being written by another process")
+        assert snapshot(tmp_path) == before
+    finally:
+        holder.kill()  # SIGKILL: the kernel releases its lock; the lock file it leaves blocks nobody
+        holder.wait()
+    assert os.path.exists(str(path) + database.LOCK_SUFFIX)
+    assert resume_tiny(tmp_path) == 0 and dump(path) == tiny_runs[1]["none"]
+    assert not os.path.exists(str(path) + database.LOCK_SUFFIX)  # released and removed at the end
+
+
+# ### SIGTERM and SIGHUP stop a run as Ctrl-C does; pool workers never outlive it
+
+def children(pid: int) -> list[int]:
+    """Processes whose parent is `pid` (Linux /proc)."""
+    found = []
+    for entry in filter(str.isdigit, os.listdir("/proc")):
+        try:
+            fields = pathlib.Path(f"/proc/{entry}/stat").read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        if int(fields[1]) == pid:
+            found.append(int(entry))
+    return found
+
+
+def running(pid: int) -> bool:
+    try:
+        return pathlib.Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        return False
+
+
+def start_run(folder, workers: int):
+    """A TINY inherit run in a subprocess, returned once it has stored 2 robots (and started its workers)."""
+    process = subprocess.Popen([*REPRODUCE, *TINY, "--method", "inherit", "--workers", str(workers), "--out",
+                                str(folder)], cwd=HERE, stderr=subprocess.PIPE, text=True)
+    path = os.path.join(folder, RUN_NAME.format("inherit"))
+    deadline = time.time() + 120
+    need = workers if workers > 1 else 0  # the pool's workers (and multiprocessing's resource tracker)
+    while (stored_individuals(path) < 2 or len(children(process.pid)) < need) \
+            and process.poll() is None and time.time() < deadline:
+        time.sleep(0.01)
+    return process, path
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not os.path.isdir("/proc"), reason="finds worker processes in /proc")
+@pytest.mark.parametrize("stop, workers", [(signal.SIGTERM, 2), (signal.SIGHUP, 1)])
+def test_stop_signals_end_the_run_resumably_and_no_worker_remains(stop, workers, tiny_runs, tmp_path):
+    process, path = start_run(tmp_path, workers)
+    pool = children(process.pid)
+    assert len(pool) >= (workers if workers > 1 else 0) and process.poll() is None, "the run ended before the signal"
+    process.send_signal(stop)
+    _, err = process.communicate(timeout=30)
+    assert process.returncode == 128 + stop
+    assert_one_line(err, f"stopped by {signal.Signals(stop).name}", "--resume")
+    deadline = time.time() + 10
+    while any(map(running, pool)) and time.time() < deadline:
+        time.sleep(0.05)
+    assert not any(map(running, pool)), "a worker outlived its run"
+    store = ResultsStore.open(path)
+    stored, last = len(store.individual_ids()), store.last_generation()
+    store.close()
+    assert 2 <= stored < 8 and (last is None or last < 2), "the signal did not land mid-run"
+    assert subprocess.run([*REPRODUCE, *TINY, "--method", "inherit", "--workers", str(workers), "--out",
+                           str(tmp_path), "--resume"], cwd=HERE, capture_output=True).returncode == 0
+    assert dump(path) == tiny_runs[1]["inherit"]
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not os.path.isdir("/proc"), reason="finds worker processes in /proc")
+def test_pool_workers_exit_when_the_main_process_is_killed(tmp_path):
+    process, _ = start_run(tmp_path, 2)
+    pool = children(process.pid)
+    assert len(pool) >= 2 and process.poll() is None
+    process.kill()
+    process.communicate()
+    deadline = time.time() + evolution.PARENT_CHECK + 15
+    while any(map(running, pool)) and time.time() < deadline:
+        time.sleep(0.05)
+    assert not any(map(running, pool)), "a worker outlived its killed main process"
+
+
+def test_an_interruption_cancels_queued_jobs_and_keeps_finished_ones():
+    from concurrent.futures import ThreadPoolExecutor
+    handed = []
+
+    def interrupt(n, total):  # Ctrl-C right after the first result was handed over
+        time.sleep(0.3)  # meanwhile b finishes, c and d start, e waits in the queue
+        raise KeyboardInterrupt
+    jobs = [("a", time.sleep, 0.0), ("b", time.sleep, 0.05), ("c", time.sleep, 1.0), ("d", time.sleep, 1.0),
+            ("e", time.sleep, 0.0)]
+    with ThreadPoolExecutor(2) as pool:
+        started = time.perf_counter()
+        with pytest.raises(KeyboardInterrupt):
+            evolution.run_jobs(jobs, pool, lambda key, result: handed.append(key), interrupt)
+        assert time.perf_counter() - started < 0.9  # c and d, still running, are not waited for
+    assert handed == ["a", "b"]  # b had finished: kept; e never started: cancelled
+
+
+# ### Folder names with #, ? and %; study files named after their run file
+
+@pytest.mark.slow
+def test_a_folder_named_with_uri_characters_works_end_to_end(tmp_path, capsys):
+    folder = tmp_path / "runs #1?a=b%20c&d"
+    assert reproduce.main([*TINY, "--method", "none", "--workers", "1", "--out", str(folder)]) == 0
+    path = str(folder / RUN_NAME.format("none"))
+    complete = dump(path)
+    truncate(path, 1)
+    assert resume_tiny(folder) == 0 and dump(path) == complete
+    assert database.results_files([str(folder)]) == [path]
+    assert reproduce.main(["--study", "longer-budget", "--robots", "1", "--iterations", "1", "--from", str(folder),
+                           "--workers", "1", "--quiet"]) == 0
+    assert database.study_path(path) == str(folder / "sine-flat-none-run00.study.sqlite")
+    assert os.path.exists(database.study_path(path))
+    assert analysis.main([str(folder), "--out", str(folder / "stats")]) == 0
+    _, rows = read_csv(folder / "stats" / "runs.csv")
+    assert [r["path"] for r in rows] == [path]
+    assert "no longer-budget study" not in capsys.readouterr().out  # analysis found the study file
+    study = database.StudyStore.open(database.study_path(path))
+    assert study.longer_done() == {(0, studies.BO), (0, studies.RANDOM)}
+    study.close()
+    subject = render.stored_subject(path, None, None)  # what --show loads (filming needs OpenGL)
+    assert render.evaluate(subject).fitness == subject.stored_fitness
+
+
+def test_study_files_are_named_after_the_run_file_with_its_extension():
+    for run, study in [("a#b?c%d/x.sqlite", "a#b?c%d/x.study.sqlite"), ("v1.2/x.sqlite", "v1.2/x.study.sqlite"),
+                       ("x.db", "x.db.study.sqlite"), ("x.sqlite.bak", "x.sqlite.bak.study.sqlite")]:
+        assert database.study_path(run) == study
+    assert database._uri("/a#b?c%d/x.sqlite", "ro") == "file:///a%23b%3Fc%25d/x.sqlite?mode=ro"
+
+
+# ### --resume under other package versions
+
+@pytest.mark.slow
+def test_resume_under_other_package_versions_needs_allowing_and_is_recorded(tiny_runs, tmp_path, capsys):
+    path = stopped_copy(tiny_runs, tmp_path)
+    made = {**reproduce.versions(), "numpy": "0.0.1"}
+    set_meta(path, "versions", json.dumps(made))
+    before = snapshot(tmp_path)
+    assert resume_tiny(tmp_path) == 2
+    assert_one_line(capsys.readouterr().err, str(path), "numpy 0.0.1 (now", "--allow-version-change")
+    assert snapshot(tmp_path) == before
+    assert resume_tiny(tmp_path, "none", "--allow-version-change") == 0
+    store = ResultsStore.open(str(path))
+    changes = json.loads(store.meta()["version_changes"])
+    assert reproduce.made_with(store) == reproduce.versions()  # the next resume needs no flag
+    store.close()
+    assert [(c["from"], c["to"]) for c in changes] == [(made, reproduce.versions())]
+    without_versions = {**dump(path), "meta": [r for r in dump(path)["meta"] if r[0] != "versions"]}
+    assert without_versions == {**tiny_runs[1]["none"],
+                                "meta": [r for r in tiny_runs[1]["none"]["meta"] if r[0] != "versions"]}
+
+
+# ### Genotypes and body trees: check_genotype, check_tree, and every loader
+
+def genotype_text(**body_changes) -> str:
+    body = {"type": "core", "rotation": 0.0, "children": {
+        "front": {"type": "hinge", "rotation": 0.0, "gene": 0, "params": [0.1, 0.2, 0.3]},
+        "back": {"type": "brick", "rotation": 0.0}}}
+    body["children"].update(body_changes)
+    return json.dumps({"alternating": False, "next_gene": 2, "body": body})
+
+
+def hinge(gene=1, rotation=0.0, params=(0.5, 0.5, 0.5), **children):
+    return {"type": "hinge", "rotation": rotation, "gene": gene, "params": list(params),
+            **({"children": children} if children else {})}
+
+
+def chain(n: int) -> dict:
+    """A body tree of a core and n bricks in a row."""
+    tree = node = {"type": "core", "rotation": 0.0}
+    for _ in range(n):
+        node["children"] = {"front": {"type": "brick", "rotation": 0.0}}
+        node = node["children"]["front"]
+    return tree
+
+
+BAD_GENOTYPES = [
+    (genotype_text(sides=hinge(rotation=math.pi)), "rotation"),
+    (genotype_text(sides=hinge(rotation=0.3)), "rotation"),
+    (genotype_text(sides=hinge(params=(0.5, 1.5, 0.5))), "params"),
+    (genotype_text(sides=hinge(params=(0.5, 0.5))), "params"),
+    (genotype_text(sides=hinge(gene=0)), "used twice"),
+    (genotype_text(sides=hinge(gene=2)), "next_gene"),
+    (genotype_text(sides=hinge(gene=True)), "gene"),
+    (genotype_text(sides={"type": "wheel", "rotation": 0.0}), "wheel"),
+    (genotype_text(sides={"type": "core", "rotation": 0.0}), "core"),
+    (genotype_text(up={"type": "brick", "rotation": 0.0}), "no slot 'up'"),
+    (genotype_text(sides={"type": "brick", "rotation": 0.0, "gene": 3}), "gene"),
+    (genotype_text(sides={"type": "brick", "rotation": 0.0, "colour": "red"}), "unknown key"),
+    (genotype_text(sides={"type": "brick", "rotation": 0.0, "children": []}), "children"),
+    (genotype_text(sides={"type": "brick", "rotation": 0.0, "children": {
+        "sides": {"type": "brick", "rotation": 0.0}}}), "no slot 'sides'"),  # a pair below a pair
+    (genotype_text().replace('"params": [0.1', '"params": [NaN'), "NaN"),
+    (genotype_text().replace('"params": [0.1', '"params": [1e999'), "params"),
+    (genotype_text().replace('"next_gene": 2', '"next_gene": -1'), "next_gene"),
+    (genotype_text().replace('"alternating": false', '"alternating": 0'), "alternating"),
+    (json.dumps({"alternating": False, "next_gene": 0, "body": chain(MAX_MODULES)}), "more than"),
+    ('{"alternating": false, "next_gene": 0, "body": ' + '{"children": {"front": ' * 5000 + "{}" + "}}" * 5000 + "}",
+     "nested"),
+    ("[1, 2]", "not a JSON object"),
+]
+
+
+@pytest.mark.parametrize("text, word", BAD_GENOTYPES)
+def test_invalid_genotypes_are_refused_with_a_message(text, word):
+    with pytest.raises(ValueError, match=re.escape(word)):
+        from_json(text)
+
+
+def test_valid_genotypes_and_trees_pass_the_checks():
+    from_json(genotype_text(sides=hinge(rotation=math.pi / 2, attachment={"type": "brick", "rotation": 0.0})))
+    rng = np.random.default_rng(13)
+    for k in range(40):
+        g = random_genotype(rng)
+        for _ in range(4):
+            g = genotype.mutate(g, rng, ("sine", "cpg")[k % 2])
+        genotype.check_genotype(g)
+        assert from_json(to_json(g)) == g
+        genotype.check_tree(develop(g).tree)
+    genotype.check_tree(PENGUIN["body"])
+    genotype.check_tree(chain(MAX_MODULES - 1))
+
+
+LOOP = {"type": "core", "rotation": 0.0, "children": {"front": {"type": "brick", "rotation": 0.0, "children": {
+    "left": {"type": "brick", "rotation": 0.0, "children": {"left": {"type": "brick", "rotation": 0.0, "children": {
+        "left": {"type": "brick", "rotation": 0.0}}}}}}}}}  # the fourth brick comes back to the core's cell
+BAD_TREES = [
+    (LOOP, "grid cell"), (chain(MAX_MODULES), "more than"),
+    ({"type": "core", "children": {"front": {"type": "hinge", "rotation": 0.3}}}, "rotation"),
+    ({"type": "core", "children": {"front": {"type": "hinge", "rotation": float("inf")}}}, "rotation"),
+    ({"type": "core", "children": {"front": {"type": "hinge"}}}, "no rotation"),
+    ({"type": "core", "children": {"attachment": {"type": "brick", "rotation": 0.0}}}, "no face"),
+    ({"type": "core", "children": {"front": {"type": "core", "rotation": 0.0}}}, "core"),
+    ({"type": "core", "children": {"front": {"type": "hinge", "rotation": 0.0, "children": {
+        "front": {"type": "brick", "rotation": 0.0}}}}}, "no face"),
+    ({"type": "core", "children": {"front": "brick"}}, "not a JSON object"),
+]
+
+
+@pytest.mark.parametrize("tree, word", BAD_TREES)
+def test_invalid_body_trees_are_refused_by_check_tree_and_show(tree, word, tmp_path, capsys):
+    with pytest.raises(ValueError, match=re.escape(word)):
+        genotype.check_tree(tree)
+    file = tmp_path / "tree.json"
+    file.write_text(json.dumps({"body": tree}).replace("Infinity", "1e999"))  # JSON has no inf: a number too large
+    assert reproduce.main(["--show", str(file), "--out", str(tmp_path / "out")]) == 2
+    assert_one_line(capsys.readouterr().err, str(file), word)
+    assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.parametrize("text, word", [BAD_GENOTYPES[0], BAD_GENOTYPES[14], BAD_GENOTYPES[-2]])
+def test_invalid_genotype_files_are_one_line_in_show(text, word, tmp_path, capsys):
+    file = tmp_path / "genotype.json"
+    file.write_text(text)
+    assert reproduce.main(["--show", str(file), "--out", str(tmp_path / "out")]) == 2
+    assert_one_line(capsys.readouterr().err, str(file))
+    assert not (tmp_path / "out").exists()
