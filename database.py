@@ -158,26 +158,25 @@ def _problem(db: "_Connection", error: sqlite3.Error) -> StoreError:
     return StoreError(f"{path}: {error}")
 
 
+def _guarded(db: "_Connection", call, *args):
+    """call(*args), with an SQLite error raised as the StoreError of `_problem`."""
+    try:
+        return call(*args)
+    except sqlite3.Error as error:
+        raise _problem(db, error) from None
+
+
 class _Cursor(sqlite3.Cursor):
     """Rows are read lazily: a damaged page can surface while iterating, so fetching is guarded too."""
 
     def __next__(self):
-        try:
-            return super().__next__()
-        except sqlite3.Error as error:
-            raise _problem(self.connection, error) from None
+        return _guarded(self.connection, super().__next__)
 
     def fetchone(self):
-        try:
-            return super().fetchone()
-        except sqlite3.Error as error:
-            raise _problem(self.connection, error) from None
+        return _guarded(self.connection, super().fetchone)
 
     def fetchall(self):
-        try:
-            return super().fetchall()
-        except sqlite3.Error as error:
-            raise _problem(self.connection, error) from None
+        return _guarded(self.connection, super().fetchall)
 
 
 class _Connection(sqlite3.Connection):
@@ -188,22 +187,13 @@ class _Connection(sqlite3.Connection):
     repair: str = "its writer"
 
     def execute(self, sql: str, parameters=()) -> _Cursor:
-        try:
-            return self.cursor(_Cursor).execute(sql, parameters)
-        except sqlite3.Error as error:
-            raise _problem(self, error) from None
+        return _guarded(self, lambda: self.cursor(_Cursor).execute(sql, parameters))
 
     def executemany(self, sql: str, rows) -> _Cursor:
-        try:
-            return self.cursor(_Cursor).executemany(sql, rows)
-        except sqlite3.Error as error:
-            raise _problem(self, error) from None
+        return _guarded(self, lambda: self.cursor(_Cursor).executemany(sql, rows))
 
     def executescript(self, script: str) -> _Cursor:
-        try:
-            return self.cursor(_Cursor).executescript(script)
-        except sqlite3.Error as error:
-            raise _problem(self, error) from None
+        return _guarded(self, lambda: self.cursor(_Cursor).executescript(script))
 
 
 def _connect(path: str, mode: str, kind: "_Kind") -> _Connection:
@@ -569,8 +559,9 @@ class ResultsStore:
         cursor = self.db.execute(
             "SELECT idx, kind, params, fitness, failed FROM evaluations WHERE individual = ? ORDER BY idx",
             (individual_id,))
-        return [{"idx": idx, "kind": kind, "params": parse_json(self.path, params, f"individual {individual_id}'s params"),
-                 "fitness": fitness, "failed": bool(failed)} for idx, kind, params, fitness, failed in cursor]
+        what = f"individual {individual_id}'s params"
+        return [{"idx": idx, "kind": kind, "params": parse_json(self.path, params, what), "fitness": fitness,
+                 "failed": bool(failed)} for idx, kind, params, fitness, failed in cursor]
 
     # ### Reading: summaries
 

@@ -6,7 +6,8 @@ Start reading at `develop`: it walks the genotype breadth-first, gives every mod
 (a rotation matrix on the integer grid, core frame = robot frame) and a grid cell, builds the
 second copy of every mirrored-pair node as the reflection y -> -y of the first, and only then
 names the physical face and roll (`attach`) that realise each frame in the body-tree vocabulary
-of data/penguin.json. `mutate` and `random_genotype` are the evolutionary operators.
+of data/penguin.json. `mutate` and `random_genotype` are the evolutionary operators. `check_genotype`
+and `check_tree` refuse bodies no operator makes (from_json checks every genotype it reads).
 
     rng = np.random.default_rng(1)
     parent = random_genotype(rng)
@@ -460,8 +461,9 @@ def _number(value) -> bool:
 
 
 def _check_node_dicts(root, keys: tuple[str, ...] | None, what: str) -> None:
-    """Iteratively (no recursion on untrusted depth): every node a dict (with only `keys`, if given) whose
-    "children" is a dict of nodes, at most MAX_MODULES nodes in all (so depth < MAX_MODULES)."""
+    """Iteratively (no recursion on untrusted depth): every node a dict (with only `keys`, type and rotation
+    among them, if given) whose "children" is a dict of nodes, at most MAX_MODULES nodes in all (so depth
+    below MAX_MODULES)."""
     stack, count = [(root, "body")], 0
     while stack:
         node, where = stack.pop()
@@ -473,6 +475,8 @@ def _check_node_dicts(root, keys: tuple[str, ...] | None, what: str) -> None:
         unknown = sorted(set(node) - set(keys)) if keys is not None else []
         if unknown:
             raise ValueError(f"{what}: {where} has unknown key(s) {', '.join(map(repr, unknown))}")
+        if keys is not None and not {"type", "rotation"} <= node.keys():
+            raise ValueError(f"{what}: {where} lacks its type or rotation")
         children = node.get("children", {})
         if not isinstance(children, dict):
             raise ValueError(f"{what}: {where}'s children are not a JSON object")
@@ -535,8 +539,8 @@ def check_genotype(genotype: Genotype) -> None:
 def check_tree(tree) -> None:
     """ValueError (naming the node, e.g. body/right/left) unless `tree` is a body tree simulation.py can
     build faithfully (penguin.json vocabulary): a core root, bricks and hinges below it on faces their
-    parent has (FACES), rotations (required below the core) multiples of π/2, at most MAX_MODULES modules (so depth below
-    MAX_MODULES) in distinct grid cells. Keys other than type, rotation and children are ignored."""
+    parent has (FACES), rotations (required below the core) multiples of π/2, at most MAX_MODULES
+    modules (so depth below MAX_MODULES) in distinct grid cells. Other keys are ignored."""
     _check_node_dicts(tree, None, "body tree")
     stack = [(tree, "body", True)]
     while stack:

@@ -39,8 +39,9 @@ import render  # noqa: E402  (after the BLAS setting)
 import studies  # noqa: E402
 from database import (InterruptedCommit, NotStarted, ResultsStore, StoreError, already_exists,  # noqa: E402
                       check_not_being_written, never_created, parse_json, results_files)
-from evolution import (CONTROLLERS, LIMITS, MAX_BUDGET, MAX_DURATION, MAX_SEED, MAX_WORKERS, METHODS, PRESETS, RULES_VERSION,  # noqa: E402
-                       Config, config_json, evolve, executor_for, stored_config, stored_genotype)
+from evolution import (CONTROLLERS, LIMITS, MAX_BUDGET, MAX_DURATION, MAX_SEED, MAX_WORKERS,  # noqa: E402
+                       METHODS, PRESETS, RULES_VERSION, Config, config_json, evolve, executor_for, stored_config,
+                       stored_genotype)
 from simulation import SAMPLE_PERIOD  # noqa: E402
 from terrains import TERRAINS  # noqa: E402
 
@@ -93,9 +94,13 @@ def stop_signals():
             signal.signal(s, handler)
 
 
-def stopped(program: str, interrupt: KeyboardInterrupt, kept: str) -> int:
-    """Report a stop on one line; the exit code: 128 + the signal's number (Ctrl-C 130, SIGTERM 143, SIGHUP 129)."""
-    signum = interrupt.signum if isinstance(interrupt, Stopped) else signal.SIGINT
+def stopped(program: str, interruption: BaseException, kept: str) -> int:
+    """Report a stop on one line; the exit code: 128 + the signal's number (Ctrl-C 130, SIGTERM 143, SIGHUP 129),
+    or 1 when a pool worker died (BrokenExecutor: killed on its own, or out of memory)."""
+    if isinstance(interruption, BrokenExecutor):
+        print(f"{program}: error: a learning process died (out of memory? killed?); {kept}", file=sys.stderr)
+        return 1
+    signum = interruption.signum if isinstance(interruption, Stopped) else signal.SIGINT
     name = "Ctrl-C" if signum == signal.SIGINT else signal.Signals(signum).name
     print(f"{program}: stopped by {name}; {kept}", file=sys.stderr)
     return 128 + signum
@@ -121,11 +126,9 @@ def parser() -> argparse.ArgumentParser:
             continue  # --run and --runs below
         else:
             kind = {"int": int, "float": float, "str": str}[f.type]  # annotations are strings here
-            bounds = (f"; {LIMITS[f.name][0]}..{'2**63-1' if LIMITS[f.name][1] == MAX_SEED else LIMITS[f.name][1]}"
-                      if f.name in LIMITS else
-                      f"; a multiple of {SAMPLE_PERIOD} up to {MAX_DURATION:g}" if f.name == "duration" else "")
             p.add_argument(f"--{f.name}", type=kind, default=None, metavar=kind.__name__.upper(),
-                           help=f"{f.metadata['help']} (preset quick: {getattr(PRESETS['quick'], f.name)}{bounds})")
+                           help=f"{f.metadata['help']} (preset quick: {getattr(PRESETS['quick'], f.name)}"
+                                f"{bounds(f.name)})")
     runs = p.add_mutually_exclusive_group()
     runs.add_argument("--runs", type=int, default=1, metavar="N",
                       help=f"repetitions 0..N-1, N in 1..{MAX_RUNS} (paper: 20; default 1)")
@@ -143,6 +146,16 @@ def parser() -> argparse.ArgumentParser:
     other.add_argument("--show", metavar="FILE", help="render a stored robot, a body tree or a genotype JSON "
                        "(python reproduce.py --show FILE --help)")
     return p
+
+
+def bounds(name: str) -> str:
+    """What a Config field allows, for --help (evolution.LIMITS and MAX_DURATION)."""
+    if name == "duration":
+        return f"; a multiple of {SAMPLE_PERIOD} up to {MAX_DURATION:g}"
+    if name not in LIMITS:
+        return ""
+    lowest, highest = LIMITS[name]
+    return f"; {lowest}..{'2**63-1' if highest == MAX_SEED else highest}"
 
 
 def add_execution_flags(p: argparse.ArgumentParser) -> None:
@@ -424,13 +437,9 @@ def main(argv: list[str] | None = None) -> int:
             return 0
         except (UsageError, StoreError, OSError) as error:  # OSError: e.g. an --out that cannot be created
             return one_line_error("reproduce.py", error)
-        except BrokenExecutor:
-            print("reproduce.py: error: a learning process died (out of memory? killed?); every robot learned so "
-                  "far is stored: rerun with --resume", file=sys.stderr)
-            return 1
-        except KeyboardInterrupt as interrupt:
-            return stopped("reproduce.py", interrupt, "every robot learned so far is stored: rerun the same command "
-                           "with --resume")
+        except (KeyboardInterrupt, BrokenExecutor) as interruption:
+            return stopped("reproduce.py", interruption, "every robot learned so far is stored: rerun the same "
+                           "command with --resume")
 
 
 def study_main(argv: list[str]) -> int:
@@ -470,12 +479,8 @@ def _study_main(argv: list[str]) -> int:
         return one_line_error("reproduce.py --study", UsageError(str(error)))
     except (UsageError, StoreError, OSError) as error:  # OSError: e.g. a run folder that is not writable
         return one_line_error("reproduce.py --study", error)
-    except BrokenExecutor:
-        print("reproduce.py --study: error: a worker process died (out of memory? killed?); every finished robot "
-              "is stored: rerun the same command", file=sys.stderr)
-        return 1
-    except KeyboardInterrupt as interrupt:
-        return stopped("reproduce.py --study", interrupt, "every finished robot is stored: rerun the same command")
+    except (KeyboardInterrupt, BrokenExecutor) as interruption:
+        return stopped("reproduce.py --study", interruption, "every finished robot is stored: rerun the same command")
 
 
 def show_main(argv: list[str]) -> int:

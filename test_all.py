@@ -2830,6 +2830,7 @@ BAD_GENOTYPES = [
     (genotype_text(up={"type": "brick", "rotation": 0.0}), "no slot 'up'"),
     (genotype_text(sides={"type": "brick", "rotation": 0.0, "gene": 3}), "gene"),
     (genotype_text(sides={"type": "brick", "rotation": 0.0, "colour": "red"}), "unknown key"),
+    (genotype_text(sides={"type": "brick"}), "lacks its type or rotation"),
     (genotype_text(sides={"type": "brick", "rotation": 0.0, "children": []}), "children"),
     (genotype_text(sides={"type": "brick", "rotation": 0.0, "children": {
         "sides": {"type": "brick", "rotation": 0.0}}}), "no slot 'sides'"),  # a pair below a pair
@@ -2891,7 +2892,7 @@ def test_invalid_body_trees_are_refused_by_check_tree_and_show(tree, word, tmp_p
     assert not (tmp_path / "out").exists()
 
 
-@pytest.mark.parametrize("text, word", [BAD_GENOTYPES[0], BAD_GENOTYPES[14], BAD_GENOTYPES[-2]])
+@pytest.mark.parametrize("text, word", [case for case in BAD_GENOTYPES if case[1] in ("gene", "NaN", "nested")])
 def test_invalid_genotype_files_are_one_line_in_show(text, word, tmp_path, capsys):
     file = tmp_path / "genotype.json"
     file.write_text(text)
