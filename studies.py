@@ -19,6 +19,8 @@ run's own file is only ever opened read-only, so a study never changes a run's r
 `deterministic_dump`), works on run files that are still being written or are read-only (in a writable folder), and is
 removed by deleting one file. Every robot's samples are committed in one transaction, so an interrupted
 study resumes where it stopped (rerun the same command) and gives the same numbers as an uninterrupted one.
+One process at a time writes a study file (database's write lock); a run file left with a hot journal (its
+run killed in a commit) is skipped with a line until its --resume has rolled it back.
 
 Random numbers (SPEC §10): a study task draws from `evolution.stream` with keys no run uses:
 learning delta of individual i born in generation g: stream(config, g, i, RANDOM_CONTROLLERS);

@@ -2803,7 +2803,7 @@ def genotype_text(**body_changes) -> str:
     return json.dumps({"alternating": False, "next_gene": 2, "body": body})
 
 
-def hinge(gene=1, rotation=0.0, params=(0.5, 0.5, 0.5), **children):
+def hinge_json(gene=1, rotation=0.0, params=(0.5, 0.5, 0.5), **children):
     return {"type": "hinge", "rotation": rotation, "gene": gene, "params": list(params),
             **({"children": children} if children else {})}
 
@@ -2818,13 +2818,13 @@ def chain(n: int) -> dict:
 
 
 BAD_GENOTYPES = [
-    (genotype_text(sides=hinge(rotation=math.pi)), "rotation"),
-    (genotype_text(sides=hinge(rotation=0.3)), "rotation"),
-    (genotype_text(sides=hinge(params=(0.5, 1.5, 0.5))), "params"),
-    (genotype_text(sides=hinge(params=(0.5, 0.5))), "params"),
-    (genotype_text(sides=hinge(gene=0)), "used twice"),
-    (genotype_text(sides=hinge(gene=2)), "next_gene"),
-    (genotype_text(sides=hinge(gene=True)), "gene"),
+    (genotype_text(sides=hinge_json(rotation=math.pi)), "rotation"),
+    (genotype_text(sides=hinge_json(rotation=0.3)), "rotation"),
+    (genotype_text(sides=hinge_json(params=(0.5, 1.5, 0.5))), "params"),
+    (genotype_text(sides=hinge_json(params=(0.5, 0.5))), "params"),
+    (genotype_text(sides=hinge_json(gene=0)), "used twice"),
+    (genotype_text(sides=hinge_json(gene=2)), "next_gene"),
+    (genotype_text(sides=hinge_json(gene=True)), "gene"),
     (genotype_text(sides={"type": "wheel", "rotation": 0.0}), "wheel"),
     (genotype_text(sides={"type": "core", "rotation": 0.0}), "core"),
     (genotype_text(up={"type": "brick", "rotation": 0.0}), "no slot 'up'"),
@@ -2852,7 +2852,7 @@ def test_invalid_genotypes_are_refused_with_a_message(text, word):
 
 
 def test_valid_genotypes_and_trees_pass_the_checks():
-    from_json(genotype_text(sides=hinge(rotation=math.pi / 2, attachment={"type": "brick", "rotation": 0.0})))
+    from_json(genotype_text(sides=hinge_json(rotation=math.pi / 2, attachment={"type": "brick", "rotation": 0.0})))
     rng = np.random.default_rng(13)
     for k in range(40):
         g = random_genotype(rng)
