@@ -30,11 +30,14 @@ LENGTH_SCALE = 0.2      # Matérn length scale ℓ, fixed, in units of the [0, 1
 N_RANDOM_CANDIDATES = 10_000  # uniform random candidates per ask (as the authors' warm-up)
 N_LOCAL_CANDIDATES = 1_000    # candidates scattered around the registered points of highest mean
 N_CENTRES = 5                 # registered points of highest mean that the local candidates surround
-N_STARTS = 6                  # screened candidates refined by L-BFGS-B, each in its own run ...
+N_STARTS = 20                 # diverse screened candidates climbed ...
 START_SEPARATION = 0.2        # ... at least this far apart (= ℓ), parameter units, ...
-START_POOL = 1_000            # ... chosen from this many best screened candidates
-LBFGSB_ITER_EACH = 30         # L-BFGS-B iterations per start
-LBFGSB_ITER_POLISH = 500      # further iterations from the best point found
+START_POOL = 1_000            # ... chosen from this many best screened candidates, ...
+N_RANDOM_STARTS = 10          # ... together with this many uniform random starts (bayes_opt's 10)
+LBFGSB_ITER_JOINT = 30        # iterations of the joint climb of all starts (to find the basins)
+N_POLISHED = 2                # best distinct points then climbed each in its own run ...
+POLISH_SEPARATION = 0.05      # ... at least this far apart, parameter units ...
+LBFGSB_ITER_POLISH = 200      # ... for up to this many iterations
 LBFGSB_FTOL = 1e-12           # a run stops when an iteration gains less than this fraction of UCB ...
 LBFGSB_GTOL = 1e-9            # ... or the projected gradient is below this, standardised UCB per unit
 SCREEN_DTYPE = np.float32     # precision of the candidate screening (refinement is in float64)
@@ -184,7 +187,7 @@ def ucb_with_gradient(post, Xs, kappa=KAPPA):
     return value, gradient
 
 
-### Maximiser "exact": screening, diverse starts, one L-BFGS-B run per start
+### Maximiser "exact": screening, diverse and random starts, a joint climb, separate polishes
 
 def local_candidates(post, rng, n):
     """n points scattered around the N_CENTRES registered points of highest posterior mean, at
@@ -197,33 +200,36 @@ def local_candidates(post, rng, n):
     return np.clip(centres + radius * direction, 0.0, 1.0)
 
 
-def diverse_starts(candidates, values, n_starts, separation, pool_size=START_POOL):
-    """Up to n_starts of the pool_size best candidates (m, D), best value first, each at least
-    `separation` from the ones chosen before it (greedy): one start per promising region instead
-    of n_starts from the slope of the same peak. Returns (k, D) in double precision, k ≤ n_starts."""
+def diverse_best(points, values, k, separation, pool_size=START_POOL):
+    """Up to k of the pool_size best points (m, D), best value first, each at least `separation`
+    from the ones chosen before it (greedy): one per promising region instead of k from the slope
+    of the same peak. Returns (≤ k, D) in double precision."""
     rest = max(len(values) - pool_size, 0)
     best = np.argpartition(values, rest)[rest:]                      # the pool, unordered
-    pool = candidates[best[np.argsort(values[best])[::-1]]].astype(float)  # (pool_size, D) best first
+    pool = points[best[np.argsort(values[best])[::-1]]].astype(float)  # (pool_size, D) best first
     free = np.ones(len(pool), dtype=bool)
     chosen = []
-    while len(chosen) < n_starts and free.any():
-        i = int(np.argmax(free))                                     # best candidate still free
+    while len(chosen) < k and free.any():
+        i = int(np.argmax(free))                                     # best point still free
         chosen.append(i)
         free &= ((pool - pool[i]) ** 2).sum(1) >= separation ** 2
     return pool[chosen]
 
 
-def climb(post, x0, kappa, max_iter):
-    """One L-BFGS-B run of UCB from x0 (D,) in [0, 1]^D with the analytic gradient, run until an
-    iteration gains less than LBFGSB_FTOL (relative) or the projected gradient falls below
-    LBFGSB_GTOL, or max_iter; returns the end point clipped to [0, 1]^D."""
-    def negative_ucb(x):
-        value, gradient = ucb_with_gradient(post, x[None, :], kappa)
-        return -value[0], -gradient[0]
+def climb(post, starts, kappa, max_iter):
+    """L-BFGS-B on the sum of UCB over starts (k, D), analytic gradient, bounds [0, 1]: k
+    independent climbs in one run (its optimum is each start's optimum; the optimiser's overhead
+    is paid once per iteration, as in BoTorch's gen_candidates_scipy, but the step length and the
+    stopping test are shared, so k = 1 for precision). Stops after max_iter iterations, or when an
+    iteration gains less than LBFGSB_FTOL (relative), or the projected gradient is below
+    LBFGSB_GTOL. Returns the end points (k, D), clipped to [0, 1]^D."""
+    def negative_ucb_sum(flat):
+        value, gradient = ucb_with_gradient(post, flat.reshape(starts.shape), kappa)
+        return -value.sum(), -gradient.ravel()
 
-    result = minimize(negative_ucb, x0, jac=True, method="L-BFGS-B", bounds=Bounds(0.0, 1.0),
+    result = minimize(negative_ucb_sum, starts.ravel(), jac=True, method="L-BFGS-B", bounds=Bounds(0.0, 1.0),
                       options={"maxiter": max_iter, "ftol": LBFGSB_FTOL, "gtol": LBFGSB_GTOL})
-    return np.clip(result.x, 0.0, 1.0)
+    return np.clip(result.x.reshape(starts.shape), 0.0, 1.0)
 
 
 def exact_maximise_ucb(post, rng, kappa=KAPPA):
@@ -232,21 +238,23 @@ def exact_maximise_ucb(post, rng, kappa=KAPPA):
     1. Screen N_RANDOM_CANDIDATES uniform random points (as many as bayes_opt's) and
        N_LOCAL_CANDIDATES points near the registered points of highest mean (in D = 30 uniform
        points all lie ≫ ℓ from the data, where UCB ≈ κ is flat), vectorised, in single precision.
-    2. Take N_STARTS of them, best first, START_SEPARATION apart (diverse_starts), and climb from
-       each in its own L-BFGS-B run of up to LBFGSB_ITER_EACH iterations (one run per start:
-       each stops on its own criterion; a joint run stops all together).
-    3. Continue from the best point found for up to LBFGSB_ITER_POLISH iterations, to a gain per
-       iteration below LBFGSB_FTOL, and return the best point, compared in double precision.
+    2. Starts: the N_STARTS best screened points START_SEPARATION apart (diverse_best), and
+       N_RANDOM_STARTS uniform points (a narrow peak can hide between the screened ones; bayes_opt
+       finds such peaks from its random starts). Climb all of them together for
+       LBFGSB_ITER_JOINT iterations: enough to tell which basin each start is in.
+    3. Polish the N_POLISHED best distinct points so far (POLISH_SEPARATION apart), each in its
+       own L-BFGS-B run to a gain per iteration below LBFGSB_FTOL, and return the best point,
+       compared in double precision.
     """
     dim = post.X.shape[1]
     candidates = np.concatenate([rng.random((N_RANDOM_CANDIDATES, dim), dtype=SCREEN_DTYPE),
                                  local_candidates(post, rng, N_LOCAL_CANDIDATES).astype(SCREEN_DTYPE)])
     screened = ucb(post, candidates, kappa)                          # (m,) single precision
-    starts = diverse_starts(candidates, screened, N_STARTS, START_SEPARATION)  # (k, D)
-    ends = np.array([climb(post, x0, kappa, LBFGSB_ITER_EACH) for x0 in starts])
-    points = np.concatenate([starts, ends])                          # (2k, D)
-    best = points[np.argmax(ucb(post, points, kappa))]
-    points = np.stack([best, climb(post, best, kappa, LBFGSB_ITER_POLISH)])
+    starts = np.concatenate([diverse_best(candidates, screened, N_STARTS, START_SEPARATION),
+                             rng.random((N_RANDOM_STARTS, dim))])    # (k, D)
+    points = np.concatenate([starts, climb(post, starts, kappa, LBFGSB_ITER_JOINT)])  # (2k, D)
+    best = diverse_best(points, ucb(post, points, kappa), N_POLISHED, POLISH_SEPARATION)
+    points = np.concatenate([points] + [climb(post, x[None, :], kappa, LBFGSB_ITER_POLISH) for x in best])
     return points[np.argmax(ucb(post, points, kappa))]
 
 
