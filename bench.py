@@ -117,6 +117,7 @@ def bench_sim(repeats: int = 5, out=print) -> dict:
 #
 #     python bench.py gp                                         # everything: about 7 min
 #     python bench.py gp --seeds 5 --functions branin,hartmann6 --per-cell 5   # a smaller run
+#     python bench.py gp --seeds 0 --per-cell 0                  # the timings only: about 1 min
 #
 # Figures are medians (the machine is shared).
 # BLAS threads: OpenBLAS's default of one thread per core makes these small matrix products up to
@@ -318,30 +319,32 @@ def bench_gp(seeds=20, functions=tuple(TEST_FUNCTIONS), per_cell=25, repeats=30,
             f"{100 * learning_s / (BUDGET * episode_s):.2f} % of 30 episodes of the 12-hinge reference robot "
             f"({episode_s:.2f} s each, bare mj_step loop) (target <= {2 if acquisition == 'exact' else 10} %)",
             flush=True)
-    shortfalls = ucb_shortfalls(per_cell)
-    every = np.concatenate(list(shortfalls.values()))
-    short = every > SHORTFALL_TOLERANCE
-    out(f"gp (a) exact vs bayes_opt 2.0.4 on the same posteriors: UCB short by > {SHORTFALL_TOLERANCE:g} in "
-        f"{short.sum()}/{len(every)} asks = {100 * short.mean():.1f} % (target <= 1 %); largest shortfall "
-        f"{every.max():+.2g}; median UCB(exact) - UCB(2.0.4) {-np.median(every):+.2g}; per (D, n): " + " ".join(
-            f"{dim},{n}:{(gaps > SHORTFALL_TOLERANCE).sum()}/{len(gaps)}" for (dim, n), gaps in shortfalls.items()),
-        flush=True)
-    out(f"gp (b) median best of {BUDGET} evaluations over {seeds} seeds (maximised; higher is better):")
-    out(f"  {'function':<17} {'D':>2} " + " ".join(f"{name:>15}" for name in MAXIMISERS) + f" {'random search':>15}")
-    for name in functions:
-        objective, dim = TEST_FUNCTIONS[name]
-        medians = [np.median([bo_best(objective, dim, seed, maximise) for seed in range(seeds)])
-                   for maximise in MAXIMISERS.values()]
-        medians.append(np.median([random_search_best(objective, dim, seed) for seed in range(seeds)]))
-        out(f"  {name:<17} {dim:>2} " + " ".join(f"{m:>15.4g}" for m in medians), flush=True)
+    if per_cell > 0:
+        shortfalls = ucb_shortfalls(per_cell)
+        every = np.concatenate(list(shortfalls.values()))
+        short = every > SHORTFALL_TOLERANCE
+        out(f"gp (a) exact vs bayes_opt 2.0.4 on the same posteriors: UCB short by > {SHORTFALL_TOLERANCE:g} in "
+            f"{short.sum()}/{len(every)} asks = {100 * short.mean():.1f} % (target <= 1 %); largest shortfall "
+            f"{every.max():+.2g}; median UCB(exact) - UCB(2.0.4) {-np.median(every):+.2g}; per (D, n): " + " ".join(
+                f"{dim},{n}:{(gaps > SHORTFALL_TOLERANCE).sum()}/{len(gaps)}" for (dim, n), gaps in shortfalls.items()),
+            flush=True)
+    if seeds > 0:
+        out(f"gp (b) median best of {BUDGET} evaluations over {seeds} seeds (maximised; higher is better):")
+        out(f"  {'function':<17} {'D':>2} " + " ".join(f"{name:>15}" for name in MAXIMISERS) + f" {'random search':>15}")
+        for name in functions:
+            objective, dim = TEST_FUNCTIONS[name]
+            medians = [np.median([bo_best(objective, dim, seed, maximise) for seed in range(seeds)])
+                       for maximise in MAXIMISERS.values()]
+            medians.append(np.median([random_search_best(objective, dim, seed) for seed in range(seeds)]))
+            out(f"  {name:<17} {dim:>2} " + " ".join(f"{m:>15.4g}" for m in medians), flush=True)
     out(f"gp OPENBLAS_NUM_THREADS={os.environ.get('OPENBLAS_NUM_THREADS')}")
 
 
 def main_gp(argv=None):
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--seeds", type=int, default=20, help="BO runs per test function and maximiser, (b)")
+    p.add_argument("--seeds", type=int, default=20, help="BO runs per test function and maximiser, (b); 0: skip (b)")
     p.add_argument("--functions", default=",".join(TEST_FUNCTIONS), help="comma list of test functions, (b)")
-    p.add_argument("--per-cell", type=int, default=25, help="random posteriors per (D, n), (a)")
+    p.add_argument("--per-cell", type=int, default=25, help="random posteriors per (D, n), (a); 0: skip (a)")
     p.add_argument("--repeats", type=int, default=30, help="timed asks at n = 60")
     args = p.parse_args(argv)
     functions = tuple(f.strip() for f in args.functions.split(","))
