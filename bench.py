@@ -29,7 +29,7 @@ from pathlib import Path
 
 import mujoco
 import numpy as np
-from scipy.stats import spearmanr
+from scipy.stats import spearmanr, wilcoxon
 
 import gp
 from controllers import JOINT_LIMIT, n_control_calls
@@ -329,14 +329,19 @@ def bench_gp(seeds=20, functions=tuple(TEST_FUNCTIONS), per_cell=25, repeats=30,
                 f"{dim},{n}:{(gaps > SHORTFALL_TOLERANCE).sum()}/{len(gaps)}" for (dim, n), gaps in shortfalls.items()),
             flush=True)
     if seeds > 0:
-        out(f"gp (b) median best of {BUDGET} evaluations over {seeds} seeds (maximised; higher is better):")
-        out(f"  {'function':<17} {'D':>2} " + " ".join(f"{name:>15}" for name in MAXIMISERS) + f" {'random search':>15}")
+        out(f"gp (b) median best of {BUDGET} evaluations over {seeds} seeds (maximised; higher is better), and "
+            f"exact against bayes_opt 2.0.4 seed by seed (same first point):")
+        out(f"  {'function':<17} {'D':>2} " + " ".join(f"{name:>15}" for name in MAXIMISERS)
+            + f" {'random search':>15}  exact vs 2.0.4")
         for name in functions:
             objective, dim = TEST_FUNCTIONS[name]
-            medians = [np.median([bo_best(objective, dim, seed, maximise) for seed in range(seeds)])
-                       for maximise in MAXIMISERS.values()]
-            medians.append(np.median([random_search_best(objective, dim, seed) for seed in range(seeds)]))
-            out(f"  {name:<17} {dim:>2} " + " ".join(f"{m:>15.4g}" for m in medians), flush=True)
+            best = {label: np.array([bo_best(objective, dim, seed, maximise) for seed in range(seeds)])
+                    for label, maximise in MAXIMISERS.items()}
+            best["random search"] = np.array([random_search_best(objective, dim, seed) for seed in range(seeds)])
+            exact, reference = best["exact"], best["bayes_opt 2.0.4"]
+            p_value = wilcoxon(exact, reference).pvalue if np.any(exact != reference) else 1.0
+            out(f"  {name:<17} {dim:>2} " + " ".join(f"{np.median(b):>15.4g}" for b in best.values())
+                + f"  higher in {np.sum(exact > reference)}/{seeds}, Wilcoxon p = {p_value:.2f}", flush=True)
     out(f"gp OPENBLAS_NUM_THREADS={os.environ.get('OPENBLAS_NUM_THREADS')}")
 
 
