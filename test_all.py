@@ -1813,6 +1813,81 @@ def test_locomotion_table_replays_each_runs_best_robot(experiment, tmp_path):
         assert row["label"] == locomotion.classify(features)
 
 
+ONE_GENERATION = ["--study", "one-generation", "--duration", "0.4", "--workers", "1", "--quiet"]
+
+
+def one_generation_dump(folder):
+    (path,) = database.one_generation_files([str(folder)])
+    store = database.OneGenerationStore.open(path)
+    try:
+        return path, store.dump()
+    finally:
+        store.close()
+
+
+@pytest.mark.slow
+def test_one_generation_study_pairs_the_three_methods_on_one_offspring(tmp_path, capsys):
+    assert reproduce.main([*ONE_GENERATION, "--bodies", "1", "--out", str(tmp_path / "grown")]) == 0
+    assert reproduce.main([*ONE_GENERATION, "--bodies", "2", "--out", str(tmp_path / "grown")]) == 0  # extends
+    assert reproduce.main([*ONE_GENERATION, "--bodies", "2", "--out", str(tmp_path / "direct")]) == 0
+    path, grown = one_generation_dump(tmp_path / "grown")
+    assert grown == one_generation_dump(tmp_path / "direct")[1]  # resumed and extended = made at once
+    # the parents are generation 0 of a run of the same settings, learned by evolution.evolve
+    assert reproduce.main(["--preset", "paper", "--population", "2", "--offspring", "1", "--generations", "0",
+                           "--duration", "0.4",
+                           "--method", "none", "--workers", "1", "--quiet", "--out", str(tmp_path / "run")]) == 0
+    run = ResultsStore.open(str(tmp_path / "run" / "sine-flat-none-run00.sqlite"))
+    store = database.OneGenerationStore.open(path)
+    try:
+        for body in range(2):
+            parent, stored = store.robot(body, "parent"), run.individual(body)
+            assert (parent["genotype"], parent["fitness"]) == (stored["genotype"], stored["fitness"])
+            assert [s["params"] for s in store.samples(body, "parent")] == [e["params"] for e in run.evaluations(body)]
+            learners = {learner: store.robot(body, learner) for learner in ("none", "inherit", "reevaluate", "random")}
+            assert len({r["genotype"] for r in learners.values()}) == 1  # one offspring, four searches
+            child = from_json(learners["none"]["genotype"])
+            assert learners["none"]["parent_distance"] == tree_edit_distance(from_json(parent["genotype"]), child)
+            parent_own = store.samples(body, "parent")
+            kinds = {learner: [s["kind"] for s in store.samples(body, learner)] for learner in learners}
+            if child.body.children and gene_ids(child) and gene_ids(from_json(parent["genotype"])):
+                assert kinds["inherit"][:len(parent_own)] == ["inherited"] * len(parent_own)
+                assert kinds["reevaluate"][:5] == ["reevaluated"] * 5
+            assert set(kinds["random"]) <= {"random"} and set(kinds["none"]) <= {"own"}
+            assert learners["random"]["fitness"] == max((s["fitness"] for s in store.samples(body, "random")),
+                                                        default=0.0)
+    finally:
+        store.close()
+        run.close()
+    assert analysis.main([str(tmp_path / "grown"), "--out", str(tmp_path / "stats")]) == 0
+    header, rows = read_csv(tmp_path / "stats" / "one_generation.csv")
+    assert tuple(header) == analysis.ONE_GENERATION_COLUMNS and len(rows) == 2
+    _, summary = read_csv(tmp_path / "stats" / "one_generation_summary.csv")
+    pair = next(r for r in summary if r["distance"] == "all" and r["a"] == "none" and r["b"] == "reevaluate")
+    differences = [float(r["reevaluate"]) - float(r["none"]) for r in rows]
+    assert float(pair["median"]) == pytest.approx(np.median(differences)) and int(pair["n"]) == 2
+    assert float(pair["ci_low"]) <= float(pair["median"]) <= float(pair["ci_high"])
+
+
+def test_one_generation_flags_are_checked(tmp_path, capsys):
+    assert reproduce.main(["--study", "one-generation", "--from", str(tmp_path)]) == 2
+    assert reproduce.main(["--study", "one-generation", "--controller", "all"]) == 2
+    assert reproduce.main(["--study", "learning-delta", "--from", str(tmp_path), "--bodies", "3"]) == 2
+    assert reproduce.main(["--study", "one-generation", "--bodies", "0"]) == 2
+    errors = capsys.readouterr().err.strip().splitlines()
+    assert len(errors) == 4 and all(e.startswith("reproduce.py --study: error: ") for e in errors)
+    assert not os.listdir(tmp_path)
+
+
+def test_median_interval_and_signed_rank_p():
+    values = np.array([0.1, 0.3, 0.2, 0.5, 0.4])
+    median, low, high = analysis.median_interval(values)
+    assert median == 0.3 and 0.1 <= low <= median <= high <= 0.5
+    assert analysis.median_interval(values) == (median, low, high)  # seeded
+    assert math.isnan(analysis.signed_rank_p(np.zeros(4))) and math.isnan(analysis.signed_rank_p(np.ones(1)))
+    assert analysis.signed_rank_p(np.arange(1.0, 9.0)) == pytest.approx(2 / 2**8)  # all 8 positive: exact test
+    assert [analysis.distance_split(d) for d in (0, 1, 2, 3, 9)] == ["0", "1", "2", "3+", "3+"]
+
+
 @pytest.mark.slow
 def test_reasons_match_the_stored_evaluations(experiment):
     runs, out = experiment
