@@ -2,6 +2,7 @@
 
     python analysis.py runs/paper --out results/paper                           # every table below
     python analysis.py 'cluster/*/sine-*.sqlite' --out results/sine --generation 250 --plots
+    python analysis.py runs/quick --out runs/quick/stats --plots --format pdf    # figures as PDF
 
 Reads results files (database.py) named by folders, files or quoted globs, read-only, and the study files
 that `python reproduce.py --study ...` (studies.py) wrote beside them. A run is analysed up to generation
@@ -20,7 +21,8 @@ runs.csv: one row per run
     last_generation = generations); best_fitness (max fitness of the individuals born up to `generation`),
     individuals (how many were born up to it), evaluations (own evaluations spent up to it); path
 summary.csv: one row per cell, statistics of best_fitness over its runs
-    controller, terrain, method, n, median, q1, q3 (25th and 75th percentiles, linear), min, max
+    controller, terrain, method, n, median, q1, q3 (25th and 75th percentiles, linear), min, max, mean, std
+    (sample standard deviation, ddof 1; nan for one run)
 comparisons.csv: one row per pair of methods in a panel (method_a before method_b in evolution.METHODS)
     controller, terrain, method_a, method_b, n_a, n_b, median_a, median_b;
     U (Mann-Whitney U statistic of method_a), p (two-sided, scipy.stats.mannwhitneyu's default: exact when a
@@ -30,7 +32,15 @@ comparisons.csv: one row per pair of methods in a panel (method_a before method_
     (controller, terrain), fewer when a method is missing), stars_holm (the same thresholds on p_holm);
     A12 (Vargha-Delaney effect size: P(a > b) + P(a = b) / 2 for a run a of method_a and b of method_b),
     magnitude (of |A12 - 0.5|, symmetric: negligible for A12 in (0.44, 0.56), small within (0.36, 0.64),
-    medium within (0.29, 0.71), large beyond)
+    medium within (0.29, 0.71), large beyond);
+    note ("fewer than 5 runs per method: effect sizes unreliable" when n_a or n_b < 5, else empty)
+fitness_runs.csv: one row per run and generation 0..`generation`, of its population's fitness
+    controller, terrain, method, run, generation, robots (population members), best, mean, median (of the
+    members' fitness)
+fitness.csv: one row per cell and generation, over its runs that have that generation
+    controller, terrain, method, generation, runs; best_mean, best_q1, best_q3 (mean across runs of
+    fitness_runs.csv's best, and its 25th and 75th percentiles across runs, linear); mean_mean, mean_q1,
+    mean_q3 (the same of mean); median_mean, median_q1, median_q3 (the same of median)
 learning_delta_runs.csv: one row per run and generation (needs --study learning-delta)
     controller, terrain, method, run, generation, robots (population members), delta (population mean of
     fitness - best of the study's random controllers on the same body)
@@ -63,8 +73,9 @@ one_generation_summary.csv: per study (controller, terrain, acquisition, duratio
     (two-sided Wilcoxon signed-rank test of b - a, scipy.stats.wilcoxon's default; nan when every difference
     is 0 or n < 2)
 
-Figures (--plots, needs matplotlib): performance.png (boxplots per panel with the paper's stars),
-learning_delta.png (mean +- std across runs per generation), longer_budget.png (pooled scaled improvement,
+Figures (--plots, needs matplotlib; --format png, pdf or svg): performance.png (boxplots per panel with the
+paper's stars), fitness.png (mean across runs of the population's best fitness per generation, with the band
+between its 25th and 75th percentiles across runs), learning_delta.png (mean +- std across runs per generation), longer_budget.png (pooled scaled improvement,
 mean and 25-75 % band), parent_distance.png (bars per distance of the authors' measure: all offspring pale,
 the fitter ones dark), one_generation.png (per study: learning delta per method; median paired differences
 with their 95 % intervals by parent distance).
@@ -97,9 +108,16 @@ FREE_FIELDS = CELL_FIELDS + ("run", "seed", "generations")  # may differ between
 
 RUNS_COLUMNS = ("controller", "terrain", "method", "run", "seed", "physics", "generations", "last_generation",
                 "generation", "complete", "best_fitness", "individuals", "evaluations", "path")
-SUMMARY_COLUMNS = ("controller", "terrain", "method", "n", "median", "q1", "q3", "min", "max")
+SUMMARY_COLUMNS = ("controller", "terrain", "method", "n", "median", "q1", "q3", "min", "max", "mean", "std")
 COMPARISON_COLUMNS = ("controller", "terrain", "method_a", "method_b", "n_a", "n_b", "median_a", "median_b",
-                      "U", "p", "stars", "p_holm", "stars_holm", "A12", "magnitude")
+                      "U", "p", "stars", "p_holm", "stars_holm", "A12", "magnitude", "note")
+MIN_RUNS = 5  # runs per method below which comparisons.csv notes that effect sizes are unreliable
+FEW_RUNS = f"fewer than {MIN_RUNS} runs per method: effect sizes unreliable"
+POPULATION_STATISTICS = ("best", "mean", "median")  # of a population's fitness, per generation
+FITNESS_RUN_COLUMNS = ("controller", "terrain", "method", "run", "generation", "robots", *POPULATION_STATISTICS)
+FITNESS_COLUMNS = ("controller", "terrain", "method", "generation", "runs",
+                   *(f"{s}_{q}" for s in POPULATION_STATISTICS for q in ("mean", "q1", "q3")))
+FORMATS = ("png", "pdf", "svg")  # --format of the figures
 DELTA_RUN_COLUMNS = ("controller", "terrain", "method", "run", "generation", "robots", "delta")
 DELTA_COLUMNS = ("controller", "terrain", "method", "generation", "runs", "mean", "std")
 LONGER_COLUMNS = ("controller", "terrain", "method", "iteration", "robots", "mean", "q25", "q75")
@@ -165,11 +183,18 @@ def magnitude(A12: float) -> str:
     return "large"
 
 
+def small_sample_note(n_a: int, n_b: int) -> str:
+    """comparisons.csv's note: a warning when either method has fewer than MIN_RUNS runs."""
+    return FEW_RUNS if min(n_a, n_b) < MIN_RUNS else ""
+
+
 def quartiles(values) -> dict:
+    """summary.csv's statistics of one cell's values."""
     values = np.asarray(values, dtype=float)
     q1, median, q3 = np.percentile(values, [25, 50, 75])
     return {"n": len(values), "median": float(median), "q1": float(q1), "q3": float(q3),
-            "min": float(values.min()), "max": float(values.max())}
+            "min": float(values.min()), "max": float(values.max()), "mean": float(values.mean()),
+            "std": float(np.std(values, ddof=1)) if len(values) > 1 else nan}
 
 
 # ### Reading the runs
@@ -304,6 +329,18 @@ def parent_distances(run: Run) -> np.ndarray:
             counts[row, k] += 1
             counts[row + 1, k] += better
     return counts
+
+
+def population_fitness(run: Run) -> list[tuple[int, int, float, float, float]]:
+    """(generation, members, best, mean, median of the members' fitness) for generations 0..run.generation."""
+    store = ResultsStore.open(run.path)
+    fitness, populations = store.fitness_by_id(), store.populations(run.generation)
+    store.close()
+    rows = []
+    for g in range(run.generation + 1):
+        values = np.array([fitness[i] for i in populations[g]])  # (members,)
+        rows.append((g, len(values), float(values.max()), float(values.mean()), float(np.median(values))))
+    return rows
 
 
 def open_study(run: Run) -> StudyStore | None:
@@ -455,11 +492,36 @@ def performance_tables(runs: list[Run]) -> tuple[list[dict], list[dict], list[di
             A = a12(a, b)
             panel.append({"controller": c, "terrain": t, "method_a": m_a, "method_b": m_b, "n_a": len(a),
                           "n_b": len(b), "median_a": float(np.median(a)), "median_b": float(np.median(b)),
-                          "U": U, "p": p, "stars": stars(p), "A12": A, "magnitude": magnitude(A)})
+                          "U": U, "p": p, "stars": stars(p), "A12": A, "magnitude": magnitude(A),
+                          "note": small_sample_note(len(a), len(b))})
         for row, p_holm in zip(panel, holm([row["p"] for row in panel])):
             row.update(p_holm=float(p_holm), stars_holm=stars(p_holm))
         comparisons += panel
     return rows, summary, comparisons
+
+
+def fitness_tables(runs: list[Run]) -> tuple[list[dict], list[dict]]:
+    """fitness_runs.csv and fitness.csv rows: the population's fitness per run and generation, and per cell
+    and generation its mean and interquartile band across runs."""
+    per_run = []
+    per_cell: dict[tuple, dict[int, list[tuple[float, ...]]]] = {}
+    for cell, cell_runs in by_cell(runs).items():
+        for run in cell_runs:
+            for g, robots, *values in population_fitness(run):
+                per_run.append({**dict(zip(CELL_FIELDS, cell)), "run": run.config["run"], "generation": g,
+                                "robots": robots, **dict(zip(POPULATION_STATISTICS, values))})
+                per_cell.setdefault(cell, {}).setdefault(g, []).append(values)
+    aggregated = []
+    for cell, generations in per_cell.items():
+        for g, values in sorted(generations.items()):
+            values = np.array(values)  # (runs, statistics)
+            q1, q3 = np.percentile(values, [25, 75], axis=0)
+            row = {**dict(zip(CELL_FIELDS, cell)), "generation": g, "runs": len(values)}
+            for k, statistic in enumerate(POPULATION_STATISTICS):
+                row.update({f"{statistic}_mean": float(values[:, k].mean()), f"{statistic}_q1": float(q1[k]),
+                            f"{statistic}_q3": float(q3[k])})
+            aggregated.append(row)
+    return per_run, aggregated
 
 
 def learning_delta_tables(runs: list[Run]) -> tuple[list[dict], list[dict], list[str]]:
@@ -581,6 +643,22 @@ def plot_performance(plt, runs: list[dict], comparisons: list[dict]):
     return figure
 
 
+def plot_fitness(plt, rows: list[dict]):
+    """The population's best fitness per generation: mean across runs, and the band between its 25th and 75th
+    percentiles across runs, per method."""
+    figure, panels = panel_grid(plt, rows, "best fitness (m)")
+    for ax, c, t, methods in panels:
+        for m in methods:
+            cell = rows_of(rows, (c, t, m))
+            g = [row["generation"] for row in cell]
+            ax.plot(g, [row["best_mean"] for row in cell], color=COLOURS[m], label=m)
+            ax.fill_between(g, [row["best_q1"] for row in cell], [row["best_q3"] for row in cell],
+                            color=COLOURS[m], alpha=0.2)
+        ax.set_xlabel("generation")
+        ax.legend(fontsize=7, title="mean, 25-75 % of runs", title_fontsize=7)
+    return figure
+
+
 def plot_learning_delta(plt, rows: list[dict]):
     """Mean learning delta per generation with a ± std band across runs, per method."""
     figure, panels = panel_grid(plt, rows, "learning delta (m)")
@@ -661,8 +739,9 @@ def plot_one_generation(plt, rows: list[dict], summary: list[dict]):
 
 
 COLOURS = {m: f"C{k}" for k, m in enumerate(METHODS)}
-FIGURES = {  # file -> (table it draws, function)
+FIGURES = {  # file (as --format png names it) -> (table it draws, function)
     "performance.png": ("runs", lambda plt, tables: plot_performance(plt, tables["runs"], tables["comparisons"])),
+    "fitness.png": ("fitness", lambda plt, tables: plot_fitness(plt, tables["fitness"])),
     "learning_delta.png": ("learning_delta", lambda plt, tables: plot_learning_delta(plt, tables["learning_delta"])),
     "longer_budget.png": ("longer_budget", lambda plt, tables: plot_longer_budget(plt, tables["longer_budget"])),
     "parent_distance.png": ("parent_distance",
@@ -672,8 +751,13 @@ FIGURES = {  # file -> (table it draws, function)
 }
 
 
-def plot(out: str, tables: dict[str, list[dict]]) -> list[str]:
-    """The figures whose tables have rows, as PNG files in `out`; returns their paths."""
+def figure_path(out: str, name: str, format: str) -> str:
+    """Where figure `name` (a FIGURES key) goes in `format` (FORMATS)."""
+    return os.path.join(out, f"{os.path.splitext(name)[0]}.{format}")
+
+
+def plot(out: str, tables: dict[str, list[dict]], format: str = "png") -> list[str]:
+    """The figures whose tables have rows, as `format` files (FORMATS) in `out`; returns their paths."""
     try:
         import matplotlib
     except ImportError:
@@ -685,9 +769,10 @@ def plot(out: str, tables: dict[str, list[dict]]) -> list[str]:
         if tables[table]:
             figure = draw(plt, tables)
             figure.tight_layout()
-            figure.savefig(os.path.join(out, name), dpi=120)
+            path = figure_path(out, name, format)
+            figure.savefig(path, dpi=120)
             plt.close(figure)
-            written.append(os.path.join(out, name))
+            written.append(path)
     return written
 
 
@@ -695,6 +780,7 @@ def plot(out: str, tables: dict[str, list[dict]]) -> list[str]:
 
 TABLES = {  # name -> columns, in the order they are written
     "runs": RUNS_COLUMNS, "summary": SUMMARY_COLUMNS, "comparisons": COMPARISON_COLUMNS,
+    "fitness_runs": FITNESS_RUN_COLUMNS, "fitness": FITNESS_COLUMNS,
     "learning_delta_runs": DELTA_RUN_COLUMNS, "learning_delta": DELTA_COLUMNS,
     "longer_budget": LONGER_COLUMNS, "parent_distance": DISTANCE_COLUMNS,
 }
@@ -705,6 +791,7 @@ ONE_GENERATION_TABLES = {"one_generation": ONE_GENERATION_COLUMNS,
 def analyse(runs: list[Run]) -> tuple[dict[str, list[dict]], list[str]]:
     """Every table, and the notes about unfinished studies."""
     tables = dict(zip(("runs", "summary", "comparisons"), performance_tables(runs)))
+    tables["fitness_runs"], tables["fitness"] = fitness_tables(runs)
     tables["learning_delta_runs"], tables["learning_delta"], delta_notes = learning_delta_tables(runs)
     tables["longer_budget"], longer_notes = longer_budget_table(runs)
     tables["parent_distance"] = parent_distance_table(runs)
@@ -717,7 +804,9 @@ def parser() -> Parser:
     p.add_argument("--out", required=True, metavar="DIR", help="folder for the CSV tables (and figures)")
     p.add_argument("--generation", type=int, default=None, metavar="N",
                    help="analyse every run up to generation N (default: its configured generations, paper 500)")
-    p.add_argument("--plots", action="store_true", help="also write the figures as PNG (needs matplotlib)")
+    p.add_argument("--plots", action="store_true", help="also write the figures (needs matplotlib)")
+    p.add_argument("--format", choices=FORMATS, default=None, help="the figures' file format (default png; "
+                   "needs --plots)")
     return p
 
 
@@ -726,6 +815,8 @@ def main(argv: list[str] | None = None) -> int:
         args = parser().parse_args(argv)
         if args.generation is not None and args.generation < 0:
             raise AnalysisError(f"--generation must not be negative, not {args.generation}")
+        if args.format and not args.plots:
+            raise AnalysisError("--format is for the figures: add --plots")
         study_files = one_generation_files(args.paths)
         runs = read_runs(args.paths, args.generation, allow_none=bool(study_files))
         for line in status_lines(runs, args.generation):
@@ -748,7 +839,7 @@ def main(argv: list[str] | None = None) -> int:
         os.makedirs(args.out, exist_ok=True)
         for name, columns in written.items():
             write_csv(os.path.join(args.out, f"{name}.csv"), columns, tables[name])
-        figures = plot(args.out, tables) if args.plots else []
+        figures = plot(args.out, tables, args.format or FORMATS[0]) if args.plots else []
         what = [f"{len(runs)} runs in {len(tables['summary'])} cells"] if runs else []
         what += [f"{len(tables['one_generation'])} one-generation offspring"] if study_files else []
         print(f"analysed {' and '.join(what)}; wrote {len(written)} tables"

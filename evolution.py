@@ -14,6 +14,7 @@ import dataclasses
 import json
 import math
 import multiprocessing
+import os
 import time
 from concurrent.futures import Executor, ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
@@ -320,7 +321,7 @@ def executor_for(workers: int, scheduler: str | None = None):
             from distributed import Client
         except ImportError:
             raise ValueError("--scheduler needs the optional extra: pip install distributed") from None
-        return _dask_executor(Client, scheduler)
+        return _dask_executor(_dask_client(Client, scheduler))
     if workers < 1:
         raise ValueError(f"--workers must be at least 1, not {workers}")
     if workers == 1:
@@ -328,9 +329,25 @@ def executor_for(workers: int, scheduler: str | None = None):
     return ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"))
 
 
+def _dask_client(Client, scheduler: str):
+    """A client of the scheduler once it and the workers connected so far can import this package (tasks are
+    pickled by reference to its modules): ValueError otherwise. A worker that joins later without it leaves
+    the cluster at its first task (its log says ModuleNotFoundError)."""
+    client = Client(scheduler)
+    for where, probe in (("scheduler", client.run_on_scheduler), ("workers", client.run)):
+        try:
+            probe(exec, f"import {__name__}")
+        except ImportError as error:
+            client.close()
+            raise ValueError(f"the Dask {where} at {scheduler} cannot import this package ({error}): start the "
+                             f"scheduler and the workers with PYTHONPATH={os.path.dirname(os.path.abspath(__file__))}"
+                             ) from None
+    return client
+
+
 @contextlib.contextmanager
-def _dask_executor(Client, scheduler: str):
-    with Client(scheduler) as client:
+def _dask_executor(client):
+    with client:
         yield client.get_executor(pure=False)
 
 

@@ -1,11 +1,15 @@
 """See the robots: replay a stored robot, a genotype or a body tree in MuJoCo and write a PNG
-snapshot and a video, filmed offscreen (mujoco.Renderer) by a camera that follows the core.
+snapshot and a video, filmed offscreen (mujoco.Renderer) by a camera that follows the core; or, for a
+paper, pictures of bodies at spawn.
 
     python reproduce.py --show runs/quick/sine-flat-none-run00.sqlite             # the run's best robot
     python reproduce.py --show RESULTS.sqlite --individual 12 --out renders       # one stored robot
     python reproduce.py --show RESULTS.sqlite --duration 10 --fps 10 --width 320 --height 240
     python reproduce.py --show data/penguin.json --terrain hills --controller cpg  # a body tree, random controller
     python reproduce.py --show genotype.json --terrain rugged                     # a genotype.to_json file, its own controller
+    python reproduce.py --show runs/quick/sine-flat-none-run00.sqlite --pose      # PNG of the best body at spawn
+    python reproduce.py --show data/penguin.json --montage --width 320 --height 240   # the four terrains
+    python reproduce.py --show 'runs/quick/*.sqlite' --grid --format pdf          # each run's best, one tile each
 
 A stored robot is replayed with its best own controller (its highest-fitness own or reevaluated
 evaluation, the earliest among equals) on its run's terrain, controller, physics and duration,
@@ -21,13 +25,27 @@ imageio-ffmpeg of requirements-extras.txt). Headless machines need an OpenGL bac
 MUJOCO_GL=egl (a GPU driver or Mesa's EGL) or MUJOCO_GL=osmesa PYOPENGL_PLATFORM=osmesa (CPU; Debian:
 apt-get install libosmesa6). With MUJOCO_GL unset and no display, egl then osmesa is tried.
 
-Start reading at `show`: load_subject -> record (the episode, with a pose every frame) -> film -> files.
-The command line (reproduce.py --show) fills a `ShowRequest`; `report` turns what was shown into its lines.
+Pictures (no episode is run; --width and --height are per tile): --pose writes NAME-pose.png, the body at
+spawn (compile_robot's pose, the first of every episode) seen by a fixed camera that frames the whole
+body (at the video camera's angles); --montage writes NAME-montage.png, that pose on flat, hills, steps and
+rugged, one labelled tile each (a camera at least MONTAGE_DISTANCE away, so the terrain shows); --grid
+takes results files (a folder, or a quoted glob) and writes DIR-grid.png, the pose of each run's best
+robot, one tile per run labelled with its cell, run, id and fitness (runs with no robot yet are skipped).
+Tiles go in rows of --columns (montage: 4; grid: a square). --format pdf or svg writes the picture as a
+PDF or SVG file instead (needs matplotlib, as the labels do: without it a PNG has no labels).
+
+Start reading at `show`: load_subject -> record (the episode, with a pose every frame) -> film -> files;
+pictures start at `picture`: subjects -> pose_image -> tiles -> write_picture.
+The command line (reproduce.py --show) fills a `ShowRequest`; `report` (and `picture_report`) turns what
+was shown into its lines.
 """
 from __future__ import annotations
 
 import importlib
+import importlib.util
+import itertools
 import json
+import math
 import os
 import struct
 import subprocess
@@ -43,8 +61,10 @@ import numpy as np
 from controllers import episode_targets, n_control_calls
 from database import ResultsStore, StoreError
 from evolution import INHERITED, Config, controller_targets, load_individual
+from database import results_files
 from genotype import Body, Genotype, Hinge, develop, from_json, gene_ids, module_poses, params_vector
 from simulation import CONTROL_PERIOD, SAMPLE_PERIOD, Episode, Robot, compile_robot, robot_mjcf, run_episode, valid_duration
+from terrains import TERRAINS
 
 ### Settings
 
@@ -56,6 +76,15 @@ CAMERA_ELEVATION = -25.0  # deg; looking down
 SHADOW_MAP = 2048  # px; MuJoCo's 4096 costs 4x the frame time in CPU rendering
 MULTISAMPLES = 0  # no anti-aliasing: CPU (osmesa / Mesa EGL) frames 3x faster; the video encoder smooths anyway
 ROBOT_GEOM_GROUP = 2  # MuJoCo geom group of the robot's boxes (hide it to see the empty scene)
+FRAME_MARGIN = 1.05  # pictures: the robot's bounding sphere spans 1/1.05 of the narrower field of view
+MONTAGE_DISTANCE = 2.5  # m; --montage: the camera at least this far from the body, so the terrain shows
+TILE_GAP = 4  # px of white between the tiles of a montage or grid
+LABEL_HEIGHT = 1 / 16  # tile labels: text height as a fraction of the tile's height
+LABEL_MIN = 9  # px; the smallest label text
+PICTURE_DPI = 100  # dots per inch written into the picture files (the pixel size does not depend on it)
+FORMATS = ("png", "pdf", "svg")  # --format of the pictures
+PICTURES = ("pose", "montage", "grid")  # the picture flags
+MONTAGE_COLUMNS = 4  # one row of the four terrains
 MODULE_COLOURS = {  # geom name prefix: rgba (simulation.py's geom names)
     "core": "0.95 0.75 0.2 1", "brick": "0.2 0.45 0.85 1",
     "hinge": "0.85 0.3 0.25 1",  # frame and servo boxes
@@ -253,13 +282,35 @@ def tracking_camera(model: mujoco.MjModel) -> mujoco.MjvCamera:
     return camera
 
 
+def framing_camera(model: mujoco.MjModel, data: mujoco.MjData, min_distance: float) -> mujoco.MjvCamera:
+    """A fixed camera, at the tracking camera's angles, aimed at the centre of the bounding box of the robot's
+    boxes at the current pose and just far enough that the box's sphere fits the narrower field of view
+    (FRAME_MARGIN); at least `min_distance` (m) away."""
+    robot = np.flatnonzero(model.geom_group == ROBOT_GEOM_GROUP)
+    signs = np.array(list(itertools.product((-1, 1), repeat=3)))  # (8, 3) corners of a unit box
+    offsets = signs[None] * model.geom_size[robot, None, :]  # (geoms, 8, 3) half-extents, box frame
+    rotations = data.geom_xmat[robot].reshape(-1, 3, 3)  # (geoms, 3, 3) box frame -> world
+    corners = (data.geom_xpos[robot, None, :] + np.einsum("gij,gcj->gci", rotations, offsets)).reshape(-1, 3)  # m
+    low, high = corners.min(axis=0), corners.max(axis=0)  # (3,)
+    half_fovy = np.radians(model.vis.global_.fovy) / 2
+    aspect = model.vis.global_.offwidth / model.vis.global_.offheight
+    half_angle = min(half_fovy, np.arctan(np.tan(half_fovy) * aspect))  # the narrower of vertical, horizontal
+    camera = mujoco.MjvCamera()
+    camera.type = mujoco.mjtCamera.mjCAMERA_FREE
+    camera.lookat[:] = (low + high) / 2
+    camera.distance = max(min_distance, FRAME_MARGIN * np.linalg.norm(high - low) / 2 / np.sin(half_angle))
+    camera.azimuth, camera.elevation = CAMERA_AZIMUTH, CAMERA_ELEVATION
+    return camera
+
+
 def film(subject: Subject, poses: Iterator[np.ndarray], width: int, height: int,
-         scene_option: mujoco.MjvOption | None = None) -> Iterator[np.ndarray]:
-    """(height, width, 3) uint8 images of the poses, rendered in the decorated scene."""
+         scene_option: mujoco.MjvOption | None = None, framing: float | None = None) -> Iterator[np.ndarray]:
+    """(height, width, 3) uint8 images of the poses, rendered in the decorated scene by the tracking camera,
+    or (`framing` a distance in m) by framing_camera fitted to the first pose, at least that far away."""
     model = mujoco.MjModel.from_xml_string(scene_mjcf(subject.tree, subject.config.terrain, subject.config.physics,
                                                       width, height))
     data = mujoco.MjData(model)
-    camera = tracking_camera(model)
+    camera = tracking_camera(model) if framing is None else None
     try:
         renderer = mujoco.Renderer(model, height, width)
     except Exception as error:  # FatalError, ImportError, AttributeError...: whatever the backend raises
@@ -268,6 +319,8 @@ def film(subject: Subject, poses: Iterator[np.ndarray], width: int, height: int,
         for qpos in poses:
             data.qpos[:] = qpos
             mujoco.mj_forward(model, data)
+            if camera is None:
+                camera = framing_camera(model, data, framing)
             renderer.update_scene(data, camera, scene_option)
             yield renderer.render()
 
@@ -358,6 +411,16 @@ class ShowRequest:
     controller: str | None = None   # JSON file: controller (default sine)
     params: str | None = None       # JSON file: own | random | zero (default: a genotype's own; a body tree: random)
     seed: int = 0                   # --params random: generator seed
+    pose: bool = False              # picture: the body at spawn, framed whole
+    montage: bool = False           # picture: the body at spawn on each terrain, one tile each
+    grid: bool = False              # picture: each run's best body at spawn, one tile per results file
+    columns: int | None = None      # tiles per row (default: montage 4, grid a square)
+    format: str | None = None       # picture file format: png (default), pdf or svg
+
+    @property
+    def picture(self) -> str | None:
+        """The picture asked for (one of PICTURES), None for the video."""
+        return next((kind for kind in PICTURES if getattr(self, kind)), None)
 
 
 @dataclass(frozen=True)
@@ -372,11 +435,17 @@ class Shown:
     size: tuple[int, int]  # (width, height) px
 
 
-def show(args: ShowRequest, log=print) -> Shown:
-    """Evaluate, replay and film the subject of `args`, and write the files."""
-    every = periods_per_frame(args.fps)
+def check_size(args: ShowRequest) -> None:
     if args.width < 1 or args.height < 1:
         raise ShowError("--width and --height must be positive")
+
+
+def show(args: ShowRequest, log=print) -> Shown:
+    """Evaluate, replay and film the subject of `args`, and write the files."""
+    if args.columns is not None or args.format is not None:
+        raise ShowError("--columns and --format are for the pictures: --pose, --montage or --grid")
+    every = periods_per_frame(args.fps)
+    check_size(args)
     if args.duration is not None and not valid_duration(args.duration):
         raise ShowError(f"--duration {args.duration}: a positive multiple of {SAMPLE_PERIOD} s (the fitness samples)")
     subject = load_subject(args)
@@ -413,3 +482,150 @@ def report(shown: Shown, fps: int) -> tuple[list[str], int]:
     written = (f"wrote {shown.png} and {shown.video} ({shown.frames} frames at {fps} fps, "
                f"{width}x{height}, MUJOCO_GL={shown.backend})")
     return [line, written], 1 if comparable and fitness != stored else 0
+
+
+### Pictures: bodies at spawn, framed whole (--pose, --montage, --grid)
+
+@dataclass(frozen=True)
+class Picture:
+    """What picture() wrote."""
+    path: str
+    kind: str  # one of PICTURES
+    tiles: list[str]  # the subject of each tile
+    size: tuple[int, int]  # (width, height) px of the whole picture
+    backend: str  # MUJOCO_GL used
+    skipped: list[str]  # --grid: results files without a robot yet
+
+
+def pose_image(subject: Subject, width: int, height: int, min_distance: float = 0.0,
+               scene_option: mujoco.MjvOption | None = None) -> np.ndarray:
+    """(height, width, 3) uint8: the body at spawn (compile_robot's pose, where every episode starts), seen by
+    framing_camera at least `min_distance` (m) away."""
+    (image,) = film(subject, iter([compiled(subject).model.qpos0]), width, height, scene_option, framing=min_distance)
+    return image
+
+
+def tiles(images: list[np.ndarray], columns: int) -> tuple[np.ndarray, list[tuple[int, int]]]:
+    """The images (all of one size) in rows of `columns`, TILE_GAP px of white between them, and each tile's
+    top-left corner (x, y) px."""
+    height, width, _ = images[0].shape
+    columns = min(columns, len(images))
+    rows = -(-len(images) // columns)
+    canvas = np.full((rows * height + (rows - 1) * TILE_GAP, columns * width + (columns - 1) * TILE_GAP, 3), 255,
+                     dtype=np.uint8)
+    corners = []
+    for k, image in enumerate(images):
+        x, y = (k % columns) * (width + TILE_GAP), (k // columns) * (height + TILE_GAP)
+        canvas[y:y + height, x:x + width] = image
+        corners.append((x, y))
+    return canvas, corners
+
+
+def write_picture(stem: str, image: np.ndarray, labels: list[tuple[int, int, str]], text_px: float, format: str,
+                  log=print) -> str:
+    """STEM.FORMAT of `image`, with each label (x px, y px, text) written from that top-left corner in text
+    `text_px` high; returns the path. An unlabelled PNG is write_png's; labels and PDF/SVG need matplotlib
+    (a PNG without it loses its labels, said in the log)."""
+    path = f"{stem}.{format}"
+    try:
+        from matplotlib.figure import Figure
+    except ImportError:
+        if format != "png":
+            raise ShowError(f"--format {format} needs the optional extra: pip install matplotlib") from None
+        if labels:
+            log("render: no matplotlib (pip install matplotlib): writing the picture without its labels")
+        labels = []
+    if format == "png" and not labels:
+        write_png(path, image)
+        return path
+    height, width, _ = image.shape
+    figure = Figure(figsize=(width / PICTURE_DPI, height / PICTURE_DPI), dpi=PICTURE_DPI)
+    figure.figimage(image, origin="upper")
+    pad = text_px / 4
+    for x, y, text in labels:
+        figure.text((x + pad) / width, 1 - (y + pad) / height, text, ha="left", va="top",
+                    fontsize=text_px * 72 / PICTURE_DPI,
+                    bbox={"facecolor": "white", "alpha": 0.8, "edgecolor": "none", "pad": pad * 72 / PICTURE_DPI})
+    figure.savefig(path, format=format, dpi=PICTURE_DPI)
+    return path
+
+
+def run_bests(source: str) -> tuple[str, list[tuple[Subject, str]], list[str]]:
+    """The name of the folder that holds the results files named by `source` (a folder, a file or a glob),
+    (subject, label) of each one's fittest robot, and the files that hold no robot yet."""
+    paths = results_files([source])
+    subjects, skipped = [], []
+    for path in paths:
+        try:
+            store = ResultsStore.open(path)
+            best = store.best_individual()
+            store.close()
+        except StoreError as error:
+            raise ShowError(str(error)) from None
+        if best is None:
+            skipped.append(path)
+            continue
+        subject = stored_subject(path, best, None)
+        c = subject.config
+        subjects.append((subject, f"{c.controller}, {c.terrain}, {c.method}, run {c.run}\n"
+                                  f"id {best}: fitness {subject.stored_fitness:.3f} m"))
+    if not subjects:
+        raise ShowError(f"--grid: no results file with a robot in {source}")
+    folder = os.path.commonpath([os.path.dirname(os.path.abspath(path)) for path in paths])
+    return os.path.basename(folder), subjects, skipped
+
+
+def picture_subjects(args: ShowRequest) -> tuple[str, list[tuple[Subject, str]], list[str]]:
+    """The picture's file stem (without folder), its (subject, label) tiles, and the results files skipped."""
+    if args.picture == "grid":
+        folder, subjects, skipped = run_bests(args.source)
+        return f"{folder}-grid", subjects, skipped
+    subject = load_subject(args)
+    if args.picture == "montage":
+        return (f"{subject.name}-montage",
+                [(replace(subject, config=replace(subject.config, terrain=t)), t) for t in TERRAINS], [])
+    return f"{subject.name}-pose", [(subject, "")], []
+
+
+def check_picture(args: ShowRequest) -> None:
+    """Refuse the flags a picture has no use for (one line, before anything is rendered)."""
+    check_size(args)
+    kind = args.picture
+    if args.duration is not None:
+        raise ShowError(f"--duration is for the video: --{kind} shows the body at spawn")
+    if kind == "grid" and (args.individual is not None or args.terrain or args.controller or args.params):
+        raise ShowError("--grid shows each run's best robot on its run's terrain: no --individual, --terrain, "
+                        "--controller or --params")
+    if kind == "montage" and args.terrain:
+        raise ShowError("--montage shows every terrain: no --terrain")
+    if args.columns is not None and (kind == "pose" or args.columns < 1):
+        raise ShowError("--columns must be at least 1, for --montage or --grid")
+    if args.format not in (None, *FORMATS):
+        raise ShowError(f"--format {args.format}: choose from {', '.join(FORMATS)}")
+    if args.format in ("pdf", "svg") and importlib.util.find_spec("matplotlib") is None:
+        raise ShowError(f"--format {args.format} needs the optional extra: pip install matplotlib")
+
+
+def picture(args: ShowRequest, log=print) -> Picture:
+    """--pose, --montage or --grid: render the bodies at spawn and write one picture file."""
+    check_picture(args)
+    stem, subjects, skipped = picture_subjects(args)
+    backend = choose_gl_backend()
+    distance = MONTAGE_DISTANCE if args.picture == "montage" else 0.0
+    images = [pose_image(subject, args.width, args.height, distance) for subject, _ in subjects]
+    columns = args.columns or (MONTAGE_COLUMNS if args.picture == "montage" else math.ceil(math.sqrt(len(images))))
+    image, corners = tiles(images, columns)
+    labels = [(x, y, label) for (x, y), (_, label) in zip(corners, subjects) if label]
+    os.makedirs(args.out, exist_ok=True)
+    path = write_picture(os.path.join(args.out, stem), image, labels, max(LABEL_MIN, LABEL_HEIGHT * args.height),
+                         args.format or FORMATS[0], log)
+    return Picture(path, args.picture, [subject.name for subject, _ in subjects], (image.shape[1], image.shape[0]),
+                   backend, skipped)
+
+
+def picture_report(shown: Picture) -> list[str]:
+    """The lines that say what picture() wrote."""
+    lines = [f"skipped {path}: no robot yet" for path in shown.skipped]
+    width, height = shown.size
+    tiles = f"{len(shown.tiles)} tiles" if len(shown.tiles) > 1 else shown.tiles[0]
+    return lines + [f"wrote {shown.path} (--{shown.kind}: {tiles}, {width}x{height} px, MUJOCO_GL={shown.backend})"]

@@ -153,6 +153,17 @@ def show_parser() -> argparse.ArgumentParser:
     p.add_argument("--params", choices=("own", "random", "zero"), help="JSON file: controller parameters "
                    "(default: a genotype's own; a body tree: random)")
     p.add_argument("--seed", type=int, default=0, help="--params random: generator seed (default 0)")
+    pictures = p.add_argument_group("pictures: bodies at spawn, no episode (--width and --height per tile)")
+    kind = pictures.add_mutually_exclusive_group()
+    kind.add_argument("--pose", action="store_true", help="FILE-pose.png: the body at spawn, framed whole")
+    kind.add_argument("--montage", action="store_true", help="FILE-montage.png: the body at spawn on "
+                      f"{', '.join(TERRAINS)}, one labelled tile each")
+    kind.add_argument("--grid", action="store_true", help="DIR-grid.png: each run's best body at spawn, one "
+                      "labelled tile per results file (FILE: a folder or a quoted glob of results files)")
+    pictures.add_argument("--columns", type=int, metavar="N", help="tiles per row (default: montage "
+                          f"{render.MONTAGE_COLUMNS}, grid a square)")
+    pictures.add_argument("--format", choices=render.FORMATS, help="the picture's file format (default png; "
+                          "pdf and svg need matplotlib)")
     return p
 
 
@@ -372,10 +383,14 @@ def one_generation_main(args, command: str) -> int:
 def show_main(argv: list[str]) -> int:
     try:
         args = show_parser().parse_args(argv)
-        shown = render.show(render.ShowRequest(**vars(args)), log=lambda line: print(line, file=sys.stderr))
+        request = render.ShowRequest(**vars(args))
+        log = lambda line: print(line, file=sys.stderr)  # noqa: E731
+        if request.picture:
+            lines, code = render.picture_report(render.picture(request, log)), 0
+        else:
+            lines, code = render.report(render.show(request, log), args.fps)
     except (render.ShowError, UsageError, OSError) as error:  # OSError: e.g. an --out that cannot be created
         return one_line_error("reproduce.py --show", error)
-    lines, code = render.report(shown, args.fps)
     print("\n".join(lines))
     return code
 
