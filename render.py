@@ -42,7 +42,6 @@ was shown into its lines.
 from __future__ import annotations
 
 import importlib
-import importlib.util
 import itertools
 import json
 import math
@@ -59,9 +58,8 @@ import mujoco
 import numpy as np
 
 from controllers import episode_targets, n_control_calls
-from database import ResultsStore, StoreError
-from evolution import INHERITED, Config, controller_targets, load_individual
-from database import results_files
+from database import ResultsStore, StoreError, results_files
+from evolution import CONTROLLERS, INHERITED, METHODS, Config, controller_targets, load_individual
 from genotype import Body, Genotype, Hinge, develop, from_json, gene_ids, module_poses, params_vector
 from simulation import CONTROL_PERIOD, SAMPLE_PERIOD, Episode, Robot, compile_robot, robot_mjcf, run_episode, valid_duration
 from terrains import TERRAINS
@@ -77,6 +75,7 @@ SHADOW_MAP = 2048  # px; MuJoCo's 4096 costs 4x the frame time in CPU rendering
 MULTISAMPLES = 0  # no anti-aliasing: CPU (osmesa / Mesa EGL) frames 3x faster; the video encoder smooths anyway
 ROBOT_GEOM_GROUP = 2  # MuJoCo geom group of the robot's boxes (hide it to see the empty scene)
 FRAME_MARGIN = 1.05  # pictures: the robot's bounding sphere spans 1/1.05 of the narrower field of view
+NEAR_PLANE = 0.1  # pictures: the near clipping plane at most this fraction of the camera's distance
 MONTAGE_DISTANCE = 2.5  # m; --montage: the camera at least this far from the body, so the terrain shows
 TILE_GAP = 4  # px of white between the tiles of a montage or grid
 LABEL_HEIGHT = 1 / 16  # tile labels: text height as a fraction of the tile's height
@@ -321,6 +320,8 @@ def film(subject: Subject, poses: Iterator[np.ndarray], width: int, height: int,
             mujoco.mj_forward(model, data)
             if camera is None:
                 camera = framing_camera(model, data, framing)
+                # the near clipping plane (a fraction of the terrain-sized extent) must not cut a close body
+                model.vis.map.znear = min(model.vis.map.znear, NEAR_PLANE * camera.distance / model.stat.extent)
             renderer.update_scene(data, camera, scene_option)
             yield renderer.render()
 
@@ -571,8 +572,15 @@ def run_bests(source: str) -> tuple[str, list[tuple[Subject, str]], list[str]]:
                                   f"id {best}: fitness {subject.stored_fitness:.3f} m"))
     if not subjects:
         raise ShowError(f"--grid: no results file with a robot in {source}")
+    subjects.sort(key=lambda tile: paper_order(tile[0].config))
     folder = os.path.commonpath([os.path.dirname(os.path.abspath(path)) for path in paths])
     return os.path.basename(folder), subjects, skipped
+
+
+def paper_order(config: Config) -> tuple:
+    """Runs in the paper's order: controllers, terrains, methods as evolution and terrains list them, then run."""
+    return (CONTROLLERS.index(config.controller), TERRAINS.index(config.terrain), METHODS.index(config.method),
+            config.run, config.seed)
 
 
 def picture_subjects(args: ShowRequest) -> tuple[str, list[tuple[Subject, str]], list[str]]:
@@ -602,8 +610,11 @@ def check_picture(args: ShowRequest) -> None:
         raise ShowError("--columns must be at least 1, for --montage or --grid")
     if args.format not in (None, *FORMATS):
         raise ShowError(f"--format {args.format}: choose from {', '.join(FORMATS)}")
-    if args.format in ("pdf", "svg") and importlib.util.find_spec("matplotlib") is None:
-        raise ShowError(f"--format {args.format} needs the optional extra: pip install matplotlib")
+    if args.format in ("pdf", "svg"):
+        try:
+            import matplotlib  # noqa: F401
+        except ImportError:
+            raise ShowError(f"--format {args.format} needs the optional extra: pip install matplotlib") from None
 
 
 def picture(args: ShowRequest, log=print) -> Picture:

@@ -2585,3 +2585,284 @@ def test_chunked_episode_is_revolve2s_loop_bit_for_bit(penguin_on_flat):
     np.testing.assert_array_equal(episode.trajectory, xpos)
     assert [period for period, _ in periods] == list(range(len(calls) + 1))
     assert [t for _, t in periods] == [times[step] for step in calls] + [robot.data.time]
+
+
+# ==================================================================================================
+# Figures for a paper (issue 14): population fitness per generation, summary and comparison notes, figure
+# formats, pictures of bodies at spawn (--pose, --montage, --grid), a Dask cluster that lacks the package
+# ==================================================================================================
+
+import dataclasses  # noqa: E402
+
+PICTURE_SIZE = (80, 60)  # px per tile: small, fast
+TERRAIN_GEOM_GROUP = 0  # MuJoCo's default group: the terrain's geoms
+DASK_CLI = (sys.executable, "-m")  # + distributed.cli.dask_scheduler or dask_worker
+
+
+def picture_args(*argv):
+    width, height = PICTURE_SIZE
+    return show_args(*argv, "--width", width, "--height", height)
+
+
+def decoded(path):
+    """(height, width, 3) uint8 of a PNG, through an independent decoder."""
+    imageio = pytest.importorskip("imageio.v2")
+    return imageio.imread(path)[:, :, :3]
+
+
+def chain_tree(bricks: int) -> dict:
+    """A core with a straight chain of `bricks` bricks in front: longer than the video camera frames."""
+    node = {"type": "brick", "rotation": 0.0}
+    for _ in range(bricks - 1):
+        node = {"type": "brick", "rotation": 0.0, "children": {"front": node}}
+    return {"type": "core", "rotation": 0.0, "children": {"front": node}}
+
+
+def compiled_spawn(subject):
+    """The spawn pose: compile_robot's qpos0, where every episode starts."""
+    return compile_robot(subject.tree, subject.config.terrain, subject.config.physics).model.qpos0
+
+
+def robot_pixels(subject, framing: float | None = 0.0):
+    """(height, width) bool: the robot's pixels in the picture of its spawn pose by the framing camera (None:
+    the video's tracking camera), the terrain hidden so that no shadow counts."""
+    no_terrain, empty = mujoco.MjvOption(), mujoco.MjvOption()
+    no_terrain.geomgroup[TERRAIN_GEOM_GROUP] = empty.geomgroup[TERRAIN_GEOM_GROUP] = 0
+    empty.geomgroup[render.ROBOT_GEOM_GROUP] = 0
+    spawn = compiled_spawn(subject)
+    (with_robot,) = render.film(subject, iter([spawn]), *PICTURE_SIZE, no_terrain, framing)
+    (without,) = render.film(subject, iter([spawn]), *PICTURE_SIZE, empty, framing)
+    return np.abs(with_robot.astype(int) - without.astype(int)).sum(axis=2) > 30
+
+
+def touches_the_edge(pixels) -> bool:
+    return bool(pixels[0].any() or pixels[-1].any() or pixels[:, 0].any() or pixels[:, -1].any())
+
+
+@pytest.mark.slow
+def test_fitness_tables_recompute_from_the_stored_populations(experiment):
+    runs, out = experiment
+    _, run_rows = read_csv(out / "runs.csv")
+    _, per_run = read_csv(out / "fitness_runs.csv")
+    assert len(per_run) == 6 * 3  # 6 runs, generations 0..2
+    by_run = {}
+    for row in run_rows:
+        store = ResultsStore.open(row["path"])
+        for g in range(3):
+            members = store.population(g)
+            fitness = np.array([store.individual(i)["fitness"] for i in members])
+            stored = store.generation_summary(g)  # written by the EA as the generation ended
+            (mine,) = [r for r in per_run if (cell(r), r["run"], r["generation"]) == (cell(row), row["run"], str(g))]
+            assert int(mine["robots"]) == len(members) == 4
+            assert float(mine["best"]) == fitness.max() == stored["best"]
+            assert float(mine["mean"]) == pytest.approx(fitness.mean()) == pytest.approx(stored["mean"])
+            assert float(mine["median"]) == np.median(fitness)
+            by_run.setdefault((cell(row), g), []).append([fitness.max(), fitness.mean(), np.median(fitness)])
+        store.close()
+    _, per_cell = read_csv(out / "fitness.csv")
+    assert len(per_cell) == 3 * 3
+    for row in per_cell:
+        values = np.array(by_run[cell(row), int(row["generation"])])  # (runs, 3)
+        assert int(row["runs"]) == len(values) == 2
+        for k, statistic in enumerate(("best", "mean", "median")):
+            assert float(row[f"{statistic}_mean"]) == pytest.approx(values[:, k].mean())
+            assert float(row[f"{statistic}_q1"]) == pytest.approx(np.percentile(values[:, k], 25))
+            assert float(row[f"{statistic}_q3"]) == pytest.approx(np.percentile(values[:, k], 75))
+        assert float(row["best_q1"]) <= float(row["best_mean"]) <= float(row["best_q3"])
+
+
+@pytest.mark.slow
+def test_summary_mean_and_std_and_the_small_sample_note(experiment):
+    _, out = experiment
+    _, run_rows = read_csv(out / "runs.csv")
+    _, summary = read_csv(out / "summary.csv")
+    for row in summary:
+        best = [float(r["best_fitness"]) for r in run_rows if cell(r) == cell(row)]
+        assert float(row["mean"]) == pytest.approx(np.mean(best))
+        assert float(row["std"]) == pytest.approx(np.std(best, ddof=1))  # 2 runs: |a - b| / sqrt(2)
+        assert float(row["std"]) == pytest.approx(abs(best[0] - best[1]) / math.sqrt(2))
+    _, comparisons = read_csv(out / "comparisons.csv")
+    assert len(comparisons) == 3 and all(row["note"] == analysis.FEW_RUNS for row in comparisons)  # 2 runs each
+
+
+def test_small_sample_note_from_five_runs_on():
+    assert analysis.small_sample_note(5, 5) == "" and analysis.small_sample_note(20, 5) == ""
+    assert analysis.small_sample_note(4, 20) == analysis.small_sample_note(5, 1) == analysis.FEW_RUNS
+    assert "fewer than 5 runs" in analysis.FEW_RUNS
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("format, magic", [("pdf", b"%PDF"), ("svg", b"<?xml")])
+def test_figures_in_pdf_and_svg(experiment, tmp_path, format, magic):
+    pytest.importorskip("matplotlib", reason="the optional extra 'matplotlib' is not installed")
+    runs, _ = experiment
+    assert analysis.main([str(runs), "--out", str(tmp_path), "--plots", "--format", format]) == 0
+    written = sorted(p.name for p in tmp_path.iterdir() if not p.name.endswith(".csv"))
+    assert written == sorted(f"{os.path.splitext(name)[0]}.{format}" for name in analysis.FIGURES)
+    for name in written:
+        assert (tmp_path / name).read_bytes().startswith(magic), name
+
+
+def test_analysis_format_without_plots_is_a_one_line_error(tmp_path, capsys):
+    assert analysis.main([str(tmp_path), "--out", str(tmp_path / "out"), "--format", "pdf"]) == 2
+    err = capsys.readouterr().err
+    assert err == "analysis.py: error: --format is for the figures: add --plots\n"
+    assert analysis.main([str(tmp_path), "--out", str(tmp_path / "out"), "--plots", "--format", "gif"]) == 2
+    assert "gif" in capsys.readouterr().err and not (tmp_path / "out").exists()
+
+
+def test_pose_is_the_spawn_pose_framed_whole_and_repeatable(gl_backend, tmp_path, capsys):
+    width, height = PICTURE_SIZE
+    argv = ["--show", str(DATA / "penguin.json"), "--pose", "--width", str(width), "--height", str(height)]
+    for out in ("a", "b"):
+        assert reproduce.main([*argv, "--out", str(tmp_path / out)]) == 0
+    assert "penguin-flat-sine-pose.png" in capsys.readouterr().out
+    first, second = (tmp_path / out / "penguin-flat-sine-pose.png" for out in ("a", "b"))
+    assert first.read_bytes() == second.read_bytes()
+    subject = render.load_subject(picture_args(DATA / "penguin.json"))
+    (expected,) = render.film(subject, iter([compiled_spawn(subject)]), width, height, framing=0.0)
+    assert np.array_equal(decoded(first), expected)  # the spawn pose, not a frame of the episode
+    _, poses = render.record(render.load_subject(picture_args(DATA / "penguin.json", "--duration", 1.0)), 20)
+    (moved,) = render.film(subject, iter([poses[-1]]), width, height, framing=0.0)
+    assert not np.array_equal(moved, expected)  # after 1 s the penguin has moved
+    robot = robot_pixels(subject)
+    assert robot.mean() > 0.05, f"the robot covers only {robot.mean():.0%} of the picture"
+
+
+@pytest.mark.parametrize("bricks", [1, 18])
+def test_pose_frames_small_and_long_bodies_whole(gl_backend, tmp_path, bricks):
+    path = tmp_path / "chain.json"
+    path.write_text(json.dumps(chain_tree(bricks)))
+    subject = render.load_subject(picture_args(path))
+    robot = robot_pixels(subject)
+    assert not touches_the_edge(robot), "the picture cuts the body"
+    assert extent(robot) > 0.5, "framed, not just inside"
+    if bricks == 1:  # the video's camera, at a fixed distance, shows a small body small
+        assert extent(robot) > 2 * extent(robot_pixels(subject, framing=None))
+
+
+def extent(pixels) -> float:
+    """The larger of the height and the width of the pixels' bounding box, as a fraction of the picture's."""
+    rows, cols = np.nonzero(pixels)
+    return max(np.ptp(rows) / pixels.shape[0], np.ptp(cols) / pixels.shape[1])
+
+
+def tile_of(image, k, columns):
+    width, height = PICTURE_SIZE
+    x, y = (k % columns) * (width + render.TILE_GAP), (k // columns) * (height + render.TILE_GAP)
+    return image[y:y + height, x:x + width]
+
+
+def test_montage_is_the_pose_on_each_terrain_in_four_labelled_tiles(gl_backend, tmp_path):
+    pytest.importorskip("matplotlib", reason="the labels need the optional extra 'matplotlib'")
+    width, height = PICTURE_SIZE
+    gap = render.TILE_GAP
+    for columns, shape in ((None, (height, 4 * width + 3 * gap)), (2, (2 * height + gap, 2 * width + gap))):
+        flags = ["--columns", columns] if columns else []
+        shown = render.picture(picture_args(DATA / "penguin.json", "--montage", "--out", tmp_path, *flags), log=print)
+        image = decoded(shown.path)
+        assert image.shape == (*shape, 3) and shown.size == (shape[1], shape[0])
+        subject = render.load_subject(picture_args(DATA / "penguin.json"))
+        for k, terrain in enumerate(TERRAINS):
+            on_terrain = dataclasses.replace(subject, config=dataclasses.replace(subject.config, terrain=terrain))
+            alone = render.pose_image(on_terrain, width, height, render.MONTAGE_DISTANCE)
+            tile = tile_of(image, k, columns or 4)
+            label = np.abs(tile.astype(int) - alone.astype(int)).sum(axis=2) > 30  # (height, width)
+            assert label[:height // 4, :width // 2].mean() > 0.05, f"no label on the {terrain} tile"
+            assert label[height // 2:].mean() < 0.01, f"the {terrain} tile is not its pose picture"
+        tiles = [tile_of(image, k, columns or 4)[height // 2:] for k in range(4)]
+        assert all(not np.array_equal(a, b) for a, b in itertools.combinations(tiles, 2))  # four terrains
+
+
+@pytest.mark.slow
+def test_grid_has_one_labelled_tile_per_run_best_in_the_papers_order(experiment, gl_backend, tmp_path, capsys):
+    pytest.importorskip("matplotlib", reason="the labels need the optional extra 'matplotlib'")
+    runs, _ = experiment
+    folder = tmp_path / "some"
+    folder.mkdir()
+    for path in run_files(runs)[:4]:
+        shutil.copy(path, folder)
+    ResultsStore.create(str(folder / "cpg-flat-none-run00.sqlite"), {"config": config_json(Config())}).close()
+    width, height = PICTURE_SIZE
+    assert reproduce.main(["--show", str(folder / "*.sqlite"), "--grid", "--width", str(width), "--height",
+                           str(height), "--out", str(tmp_path / "out")]) == 0
+    out = capsys.readouterr().out
+    assert "skipped" in out and "cpg-flat-none-run00" in out and "4 tiles" in out
+    image = decoded(tmp_path / "out" / "some-grid.png")
+    assert image.shape == (2 * height + render.TILE_GAP, 2 * width + render.TILE_GAP, 3)  # 4 runs: 2 x 2
+    configs = []
+    for path in run_files(runs)[:4]:
+        store = ResultsStore.open(path)
+        configs.append((Config(**store.config()), path))
+        store.close()
+    configs.sort(key=lambda c: render.paper_order(c[0]))
+    for k, (_, path) in enumerate(configs):
+        alone = render.pose_image(render.stored_subject(path, None, None), width, height)
+        label = np.abs(tile_of(image, k, 2).astype(int) - alone.astype(int)).sum(axis=2) > 30
+        assert label[:height // 4, :width // 2].mean() > 0.05 and label[height // 2:].mean() < 0.01, path
+
+
+def test_picture_misuse_is_one_line_and_exit_2(tmp_path, capsys):
+    penguin = str(DATA / "penguin.json")
+    cases = [[penguin, "--pose", "--montage"], [penguin, "--pose", "--duration", "1"],
+             [penguin, "--montage", "--terrain", "hills"], [penguin, "--grid"], [penguin, "--grid", "--individual", "1"],
+             [penguin, "--montage", "--columns", "0"], [penguin, "--pose", "--columns", "2"],
+             [penguin, "--format", "pdf"], [penguin, "--columns", "2"], [penguin, "--pose", "--format", "gif"],
+             [str(tmp_path / "none-*.sqlite"), "--grid"], [penguin, "--pose", "--width", "0"]]
+    for case in cases:
+        assert reproduce.main(["--show", *case, "--out", str(tmp_path / "out")]) == 2, case
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and err.startswith("reproduce.py --show: error: "), (case, err)
+    assert not (tmp_path / "out").exists()
+
+
+def test_pdf_picture_without_matplotlib_is_refused_before_rendering(tmp_path, monkeypatch, capsys):
+    monkeypatch.setitem(sys.modules, "matplotlib", None)  # import raises ImportError
+    assert reproduce.main(["--show", str(DATA / "penguin.json"), "--pose", "--format", "pdf",
+                           "--out", str(tmp_path / "out")]) == 2
+    assert "pip install matplotlib" in capsys.readouterr().err and not (tmp_path / "out").exists()
+
+
+def test_pose_in_pdf_and_svg(gl_backend, tmp_path):
+    pytest.importorskip("matplotlib", reason="the optional extra 'matplotlib' is not installed")
+    for format, magic in (("pdf", b"%PDF"), ("svg", b"<?xml")):
+        shown = render.picture(picture_args(DATA / "penguin.json", "--pose", "--format", format, "--out", tmp_path))
+        assert shown.path.endswith(f"-pose.{format}") and open(shown.path, "rb").read().startswith(magic)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("lacking", ["scheduler", "workers"])
+def test_dask_scheduler_or_worker_without_the_package_is_a_one_line_error(tmp_path, lacking):
+    distributed = pytest.importorskip("distributed", reason="the optional extra 'distributed' is not installed")
+    bare = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+    with_package = dict(bare, PYTHONPATH=HERE)
+    file = tmp_path / "scheduler.json"
+    started = []
+    try:
+        started.append(subprocess.Popen([*DASK_CLI, "distributed.cli.dask_scheduler", "--host", "127.0.0.1", "--port", "0", "--no-dashboard",
+                                         "--scheduler-file", str(file)], cwd=tmp_path,
+                                        env=bare if lacking == "scheduler" else with_package,
+                                        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
+        for _ in range(600):
+            if file.exists() and file.stat().st_size:
+                break
+            time.sleep(0.1)
+        started.append(subprocess.Popen([*DASK_CLI, "distributed.cli.dask_worker", "--scheduler-file", str(file), "--nthreads", "1",
+                                         "--no-dashboard"], cwd=tmp_path,
+                                        env=bare if lacking == "workers" else with_package,
+                                        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
+        address = json.loads(file.read_text())["address"]
+        with distributed.Client(address) as client:
+            client.wait_for_workers(1, timeout=120)
+        shown = subprocess.run([sys.executable, "reproduce.py", "--population", "4", "--offspring", "2",
+                                "--generations", "1", "--budget", "4", "--duration", "0.4", "--method", "none",
+                                "--quiet", "--out", str(tmp_path / "runs"), "--scheduler", address],
+                               cwd=HERE, env=with_package, capture_output=True, text=True, timeout=300)
+    finally:
+        for process in started:
+            process.terminate()
+            process.wait(timeout=60)
+    assert shown.returncode == 2, shown.stderr
+    assert shown.stderr == (f"reproduce.py: error: the Dask {lacking} at {address} cannot import this package "
+                            f"(No module named 'evolution'): start the scheduler and the workers with "
+                            f"PYTHONPATH={HERE}\n")
