@@ -2698,7 +2698,8 @@ def test_figures_in_pdf_and_svg(experiment, tmp_path, format, magic):
     runs, _ = experiment
     assert analysis.main([str(runs), "--out", str(tmp_path), "--plots", "--format", format]) == 0
     written = sorted(p.name for p in tmp_path.iterdir() if not p.name.endswith(".csv"))
-    assert written == sorted(f"{os.path.splitext(name)[0]}.{format}" for name in analysis.FIGURES)
+    drawn = [name for name in analysis.FIGURES if name != "one_generation.png"]  # no one-generation study here
+    assert written == sorted(f"{os.path.splitext(name)[0]}.{format}" for name in drawn)
     for name in written:
         assert (tmp_path / name).read_bytes().startswith(magic), name
 
