@@ -36,6 +36,7 @@ import pytest
 from scipy.integrate import solve_ivp
 from scipy.optimize import minimize
 from scipy.spatial.distance import cdist
+from scipy.spatial.transform import Rotation
 from scipy.stats import mannwhitneyu
 
 import analysis
@@ -44,7 +45,9 @@ import database
 import evolution
 import genotype
 import gp
+import locomotion
 import render
+import simulation
 import studies
 from analysis import a12, holm, magnitude, mann_whitney, stars
 from bench import episode_summary, read_rows
@@ -56,7 +59,7 @@ from genotype import (Genotype, MAX_EDITS, MAX_MODULES, MIRROR, MUTATION_SIZE_BI
     drifting_pool, from_json, gene_ids, genotype_size, module_poses, modules_changed, mutate, mutation_kind,
     mutation_size_table, params_of, params_vector, random_genotype, random_walk_add, remove_node, to_json,
     top_down_distance, tree_edit_distance)
-from simulation import PHYSICS, Robot, compile_robot, fitness, lowest_point, revolve2_number, run_episode
+from simulation import CORE_SIZE, PHYSICS, Robot, compile_robot, fitness, lowest_point, revolve2_number, run_episode
 from terrains import TERRAINS, ridge_peaks, rugged_heights, terrain_mjcf
 
 HERE = os.path.dirname(os.path.abspath(__file__))
@@ -478,7 +481,7 @@ def test_robot_pushed_off_the_strip_scores_zero():
     duration = 1.6
     episode = run_episode(robot, np.zeros((n_control_calls(duration), robot.n_hinges)), duration)
     assert episode.trajectory[-1, 2] < -1.0 and episode.trajectory[-1, 0] > 1.0
-    assert episode.fitness == 0.0 and not episode.failed
+    assert episode.fitness == 0.0 and not episode.failed and episode.reason == simulation.FELL
 
 
 def test_unstable_model_is_flagged_not_raised(tmp_path, monkeypatch):
@@ -489,9 +492,9 @@ def test_unstable_model_is_flagged_not_raised(tmp_path, monkeypatch):
     duration = 2.0
     targets = penguin_fixture_targets(robot.n_hinges, n_control_calls(duration))
     episode = run_episode(robot, targets, duration)
-    assert episode.failed and episode.fitness == 0.0
+    assert episode.failed and episode.fitness == 0.0 and episode.reason == simulation.UNSTABLE
     nan = run_episode(compile_robot(PENGUIN["body"], "flat"), np.full_like(targets, np.nan), duration)
-    assert nan.failed and nan.fitness == 0.0
+    assert nan.failed and nan.fitness == 0.0 and nan.reason == simulation.UNSTABLE
     assert not (tmp_path / "MUJOCO_LOG.TXT").exists()  # flagged in the episode, not littered into the folder
 
 
@@ -510,6 +513,9 @@ def test_fitness_rules():
     fell[-1, 2] = -1.01
     assert fitness(fell) == 0.0
     assert fitness(-walk * [1, 1, -1]) == pytest.approx(-1.0)  # signed
+    judged = [simulation.judge(t) for t in (walk, one_jump, two_jumps, fell, np.concatenate([two_jumps[:-1], fell[-1:]]))]
+    assert [reason for _, reason in judged] == ["ok", "ok", "outlier", "fell", "fell"]  # falling off is said first
+    assert [f for f, _ in judged] == [fitness(t) for t in (walk, one_jump, two_jumps, fell, fell)]
 
 
 ### Controllers
@@ -1219,23 +1225,7 @@ def test_maximiser_beats_best_of_10000_random_points():
 
 ### Optimisation on standard test functions rescaled to [0, 1]^D
 
-def branin(u):
-    """Negated Branin on [0, 1]² rescaled from [−5, 10] × [0, 15] (maximum −0.397887)."""
-    x1, x2 = 15 * u[0] - 5, 15 * u[1]
-    b, c, t = 5.1 / (4 * np.pi ** 2), 5 / np.pi, 1 / (8 * np.pi)
-    return -((x2 - b * x1 ** 2 + c * x1 - 6) ** 2 + 10 * (1 - t) * np.cos(x1) + 10)
-
-
-HARTMANN6_A = np.array([[10, 3, 17, 3.5, 1.7, 8], [0.05, 10, 17, 0.1, 8, 14],
-                        [3, 3.5, 1.7, 10, 17, 8], [17, 8, 0.05, 10, 0.1, 14]])
-HARTMANN6_P = 1e-4 * np.array([[1312, 1696, 5569, 124, 8283, 5886], [2329, 4135, 8307, 3736, 1004, 9991],
-                               [2348, 1451, 3522, 2883, 3047, 6650], [4047, 8828, 8732, 5743, 1091, 381]])
-
-
-def hartmann6(u):
-    """Negated Hartmann-6 on [0, 1]^6 (maximum 3.32237)."""
-    alpha = np.array([1.0, 1.2, 3.0, 3.2])
-    return float(alpha @ np.exp(-(HARTMANN6_A * (u - HARTMANN6_P) ** 2).sum(1)))
+branin, hartmann6 = bench.branin, bench.hartmann6  # negated, on [0, 1]^D
 
 
 def bo_best(objective, dim, seed, budget=30):
@@ -1314,6 +1304,9 @@ def test_tiny_run_invariants(tmp_path, controller):
     assert len(paths) == 3
     for path in paths:
         config, individuals, evaluations, populations = read_run(path)
+        store = ResultsStore.open(path)
+        trajectories = {i: store.trajectory(i) for i in individuals}
+        store.close()
         method = config["method"]
         assert config["controller"] == controller
         for i, row in individuals.items():
@@ -1325,6 +1318,14 @@ def test_tiny_run_invariants(tmp_path, controller):
             assert row["fitness"] == max((e["fitness"] for e in own), default=0.0)
             assert all(len(e["params"]) == 3 * row["hinges"] for e in evaluations[i])
             assert all(0.0 <= p <= 1.0 for e in evaluations[i] for p in e["params"])
+            # why each evaluation scored what it did; the best one's trajectory is stored
+            assert all(e["reason"] in simulation.REASONS and e["failed"] == (e["reason"] == "unstable")
+                       and (e["reason"] == "ok" or e["fitness"] == 0.0) for e in evaluations[i])
+            assert (trajectories[i] is None) == (not own)
+            if own:
+                best = next(e for e in own if e["fitness"] == row["fitness"])
+                replayed = body_evaluator(from_json(row["genotype"]), Config(**config))(np.array(best["params"]))
+                np.testing.assert_array_equal(trajectories[i], replayed.trajectory.astype(np.float32))
             if method != "inherit":
                 assert not inherited
             parent = row["parent"]
@@ -1418,7 +1419,7 @@ def test_killed_run_resumes_identically(tmp_path):
 # streams, the genotype's operators, the learner or the physics changes it: that is its purpose. When a
 # change of results is intended, recompute it (run this test: it prints the new digest on failure),
 # paste it here, and say in the commit message what changed and why.
-PINNED_DIGEST = "3f18236684827e964be873e4d9368c34aef8e6f3207d24fff48cd20928dc8041"
+PINNED_DIGEST = "c12f8c27f9ea962c16deb9dc170b0b535f33d234ea6cd8abfe97401d6d2dcc0d"
 
 
 def run_digest(out) -> str:
@@ -1428,7 +1429,7 @@ def run_digest(out) -> str:
         contents = dump(os.path.join(out, name))
         contents["meta"] = [row for row in contents["meta"] if row[0] != "versions"]
         digest.update(name.encode())
-        digest.update(json.dumps(contents, sort_keys=True).encode())
+        digest.update(json.dumps(contents, sort_keys=True, default=bytes.hex).encode())
     return digest.hexdigest()
 
 
@@ -1791,6 +1792,47 @@ def test_parent_distance_counts_match_the_stored_individuals(experiment):
         assert [int(row[c]) for c in ("offspring", "fitter", "offspring_authors", "fitter_authors")] == \
             expected[row["method"]][row["distance"]]
     assert sum(int(r["offspring"]) for r in rows) == sum(int(r["offspring_authors"]) for r in rows) == 6 * 2 * 2
+
+
+@pytest.mark.slow
+def test_locomotion_table_replays_each_runs_best_robot(experiment, tmp_path):
+    runs, _ = experiment
+    assert analysis.main([str(runs), "--out", str(tmp_path), "--locomotion"]) == 0
+    header, rows = read_csv(tmp_path / "locomotion.csv")
+    assert tuple(header) == analysis.LOCOMOTION_COLUMNS and len(rows) == len(run_files(runs))
+    for row in rows:
+        path = next(p for p in run_files(runs) if os.path.basename(p).startswith(
+            f"{row['controller']}-{row['terrain']}-{row['method']}-run{int(row['run']):02d}"))
+        store = ResultsStore.open(path)
+        fitness = store.fitness_by_id()
+        store.close()
+        best = max(fitness.values())
+        assert int(row["individual"]) == min(i for i, f in fitness.items() if f == best)
+        assert float(row["fitness"]) == best  # the replay is the stored evaluation
+        features = {k: float(row[k]) for k in analysis.FEATURES}
+        assert row["label"] == locomotion.classify(features)
+
+
+@pytest.mark.slow
+def test_reasons_match_the_stored_evaluations(experiment):
+    runs, out = experiment
+    _, rows = read_csv(out / "reasons.csv")
+    expected = {}
+    for path in run_files(runs):
+        store = ResultsStore.open(path)
+        method = store.config()["method"]
+        for i in store.individual_ids():
+            for e in store.evaluations(i):
+                if e["kind"] != evolution.INHERITED:
+                    expected.setdefault(method, Counter())[e["reason"]] += 1
+        store.close()
+    assert {r["method"] for r in rows} == set(expected)
+    for row in rows:
+        counts = expected[row["method"]]
+        assert int(row["evaluations"]) == sum(counts.values())
+        for reason in simulation.REASONS:
+            assert float(row[reason]) == pytest.approx(counts[reason] / sum(counts.values()))
+        assert sum(float(row[r]) for r in simulation.REASONS) == pytest.approx(1.0)
 
 
 @pytest.mark.slow
@@ -2588,6 +2630,113 @@ def test_chunked_episode_is_revolve2s_loop_bit_for_bit(penguin_on_flat):
 
 
 # ==================================================================================================
+# Gait features and classification (locomotion.py): hand-made cases, regression on the labelled robots
+# ==================================================================================================
+
+
+LOCOMOTION = DATA / "locomotion"
+
+
+def one_module_record(R, xyz, core_on_ground=True):
+    """A GaitRecord of a bare core with orientations R (n, 3, 3) and positions xyz (n, 3), one per period."""
+    n = len(R)
+    return locomotion.GaitRecord(n * CONTROL_PERIOD, ("core",), R, xyz, xyz[:, None, :],
+                                 np.full((n, 1), core_on_ground), np.zeros((n, 7)))
+
+
+PERIODS_10S = np.arange(201) * CONTROL_PERIOD  # s; 10 s of control periods
+TURN = 2 * np.pi * 0.5  # rad/s: half a revolution per second
+
+
+def test_a_cube_rolling_along_x_is_rolling():
+    angle = TURN * PERIODS_10S  # about +y: rolls towards +x without slipping
+    R = Rotation.from_rotvec(np.outer(angle, [0, 1, 0])).as_matrix()
+    xyz = np.column_stack([CORE_SIZE / 2 * angle, 0 * angle, 0 * angle + CORE_SIZE / 2])
+    f = locomotion.features(one_module_record(R, xyz))
+    assert f["core_rev"] == pytest.approx(0.5 * f["analysed_s"], abs=0.02)  # 4.5 rev after settling
+    assert f["speed_m_s"] == pytest.approx(CORE_SIZE / 2 * TURN, rel=1e-6)
+    assert locomotion.classify(f) == "rolling"
+
+
+def test_rocking_and_yaw_wobble_are_not_rolling():
+    """Rocking ±57° while sliding forward, and a yaw wobble with an out-of-phase roll (its naively
+    integrated horizontal angular velocity reaches a whole revolution in 9 s), do not turn the core over."""
+    slide = np.column_stack([0.05 * PERIODS_10S, 0 * PERIODS_10S, 0 * PERIODS_10S + 0.05])
+    rocking = Rotation.from_rotvec(np.outer(np.sin(TURN * PERIODS_10S), [0, 1, 0])).as_matrix()
+    wobble = (Rotation.from_rotvec(np.outer(1.0 * np.sin(TURN * PERIODS_10S), [0, 0, 1]))
+              * Rotation.from_rotvec(np.outer(0.5 * np.cos(TURN * PERIODS_10S), [1, 0, 0]))).as_matrix()
+    for R in (rocking, wobble):
+        f = locomotion.features(one_module_record(R, slide))
+        assert f["core_rev"] < 0.2  # at most the net tilt between the first and last period
+        assert locomotion.classify(f) == "swimming"  # moving, core on the ground, not elongated
+
+
+def test_a_body_holding_still_is_other():
+    tree = {"type": "core", "rotation": 0.0, "children": {"front": {"type": "hinge", "rotation": 0.0,
+            "children": {"attachment": {"type": "brick", "rotation": 0.0}}}}}
+    robot = compile_robot(tree, "flat")
+    f = locomotion.gait_features(robot, np.zeros((n_control_calls(2.0), 1)), 2.0)
+    assert f["speed_m_s"] < 1e-3 and f["core_rev"] < 0.01 and f["core_ground"] == 1.0
+    assert locomotion.classify(f) == "other"
+
+
+def test_rules_take_the_first_match():
+    walker = {"analysed_s": 9.0, "speed_m_s": 0.1, "core_rev": 0.0, "core_ground": 0.0, "elongation": 3.0,
+              "fell_off": 0}
+    assert locomotion.classify(walker) == "walking"  # before worm
+    assert locomotion.classify({**walker, "core_ground": 1.0}) == "worm"
+    assert locomotion.classify({**walker, "core_rev": 0.9}) == "rolling"  # ≥ 1 rev per 10 s of 9 s analysed
+    assert locomotion.classify({**walker, "core_rev": 0.9, "speed_m_s": 0.005}) == "other"
+    assert locomotion.classify({**walker, "fell_off": 1}) == "other"
+
+
+def committed_features():
+    with open(LOCOMOTION / "features.csv", newline="") as file:
+        return {row["name"]: row for row in csv.DictReader(file)}
+
+
+def check_against_committed(names):
+    committed = committed_features()
+    robots = [r for r in locomotion.read_robots(str(LOCOMOTION / "robots.jsonl")) if r["name"] in names]
+    assert len(robots) == len(names)
+    for row in locomotion.feature_rows(robots):
+        stored = committed[row["name"]]
+        assert row["rule"] == stored["rule"], row["name"]
+        for key in (*locomotion.FEATURES, "fitness"):
+            assert row[key] == pytest.approx(float(stored[key]), abs=2e-6), (row["name"], key)
+
+
+def test_labelled_robots_keep_their_features_and_rule_labels():
+    """One robot of every rule label, the runs' best among them: recomputed = data/locomotion/features.csv."""
+    check_against_committed(["sine-run00-best-id17", "cpg-run00-best-id32", "sine-run01-best-id31",
+                             "cpg-run01-best-id31", "hand-snake-pitch10-sine", "hand-flippers-cpg"])
+
+
+@pytest.mark.slow
+def test_every_labelled_robot_keeps_its_rule_label():
+    check_against_committed(list(committed_features()))
+
+
+def test_confusion_table_counts_pairs():
+    table = locomotion.confusion([("rolling", "rolling"), ("worm", "swimming"), ("worm", "worm")])
+    assert "| worm | 0 | 1 | 0 | 1 | 0 | 2 |" in table and "agreement 2/3 = 67%" in table
+
+
+def test_locomotion_command_line_errors_are_one_line(tmp_path, capsys):
+    assert locomotion.main(["--validate", str(tmp_path)]) == 2  # no robots.jsonl
+    (tmp_path / "robots.jsonl").write_text((LOCOMOTION / "robots.jsonl").read_text().splitlines()[0] + "\n")
+    (tmp_path / "labels.csv").write_text("name,label,split,notes\nhand-snake-pitch-sine,slithering,tune,\n")
+    assert locomotion.main(["--validate", str(tmp_path)]) == 2  # a label that is not one of the five
+    assert locomotion.main(["--features"]) == 2
+    errors = capsys.readouterr().err.splitlines()
+    assert len(errors) == 3 and all(e.startswith("locomotion.py: error: ") for e in errors)
+    assert "slithering" in errors[1]
+    with pytest.raises(SystemExit) as done:
+        locomotion.main(["--help"])
+    assert done.value.code == 0
+
+
+# ==================================================================================================
 # Figures for a paper (issue 14): population fitness per generation, summary and comparison notes, figure
 # formats, pictures of bodies at spawn (--pose, --montage, --grid), a Dask cluster that lacks the package
 # ==================================================================================================
@@ -2698,7 +2847,8 @@ def test_figures_in_pdf_and_svg(experiment, tmp_path, format, magic):
     runs, _ = experiment
     assert analysis.main([str(runs), "--out", str(tmp_path), "--plots", "--format", format]) == 0
     written = sorted(p.name for p in tmp_path.iterdir() if not p.name.endswith(".csv"))
-    drawn = [name for name in analysis.FIGURES if name != "one_generation.png"]  # no one-generation study here
+    drawn = [name for name in analysis.FIGURES  # no one-generation study here, no --locomotion
+             if name not in ("one_generation.png", "locomotion.png")]
     assert written == sorted(f"{os.path.splitext(name)[0]}.{format}" for name in drawn)
     for name in written:
         assert (tmp_path / name).read_bytes().startswith(magic), name
