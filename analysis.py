@@ -8,7 +8,8 @@ Reads results files (database.py) named by folders, files or quoted globs, read-
 that `python reproduce.py --study ...` (studies.py) wrote beside them. A run is analysed up to generation
 `--generation` (default: the generations it was configured with, 500 in the paper) or its last complete
 generation if it has not got that far; incomplete runs, missing runs (a cell without a run index that other
-cells have) and unfinished studies are listed on stdout. Empty or foreign input, the same run twice, or runs
+cells have), runs interrupted during a commit (a hot journal: their --resume repairs them; this only reads) and
+unfinished studies are listed on stdout. Empty, foreign or damaged input, the same run twice, or runs
 made with different settings (`physics`, budget, population, ...: anything but controller, terrain, method,
 run, seed, generations) stop with a one-line error, exit code 2. Start reading at `main`.
 
@@ -102,9 +103,9 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.stats import mannwhitneyu, wilcoxon
 
-from database import (OneGenerationStore, ResultsStore, StoreError, StudyStore, one_generation_files, results_files,
-                      study_path)
-from evolution import CONTROLLERS, METHODS
+from database import (InterruptedCommit, OneGenerationStore, ResultsStore, StoreError, StudyStore,
+                      one_generation_files, results_files, study_path)
+from evolution import CONTROLLERS, METHODS, check_stored_config
 from locomotion import FEATURES, LABELS
 from simulation import REASONS
 from reproduce import Parser, UsageError, one_line_error
@@ -229,20 +230,33 @@ class Run:
         return f"{'-'.join(self.cell)} run {self.config['run']}"
 
 
-def read_runs(patterns: list[str], generation: int | None, allow_none: bool = False) -> list[Run]:
-    """Every run named by `patterns`, checked to be comparable (none at all is an error unless allowed)."""
+def read_runs(patterns: list[str], generation: int | None, allow_none: bool = False
+              ) -> tuple[list[Run], list[str]]:
+    """Every run named by `patterns`, checked to be comparable (none at all is an error unless allowed), and a
+    line for each run left out because its writer was killed in a commit (a hot journal: only its --resume
+    may roll that back, this reads only)."""
     paths = [p for p in results_files(patterns) if not (allow_none and not os.path.exists(p))]
     if not paths and not allow_none:
         raise AnalysisError(f"no results files in {' '.join(patterns)}")
-    runs = []
+    runs, interrupted = [], []
     for path in paths:
-        store = ResultsStore.open(path)
-        config, rules, last = store.config(), store.rules(), store.last_generation()
-        store.close()
+        try:
+            store = ResultsStore.open(path)
+        except InterruptedCommit:
+            interrupted.append(f"interrupted during a commit: {path}: run --resume on it, then analyse it")
+            continue
+        try:
+            config, rules, last = store.config(), store.rules(), store.last_generation()
+        finally:
+            store.close()
+        try:
+            check_stored_config(config, FREE_FIELDS + ("physics",))
+        except ValueError as error:
+            raise AnalysisError(f"{path}: {error}: damaged") from None
         target = config["generations"] if generation is None else generation
         runs.append(Run(path, config, rules, last, None if last is None else min(target, last)))
     check_comparable(runs)
-    return runs
+    return runs, interrupted
 
 
 def analysable(runs: list[Run]) -> list[Run]:
@@ -357,11 +371,16 @@ def population_fitness(run: Run) -> list[tuple[int, int, float, float, float]]:
 
 
 def open_study(run: Run) -> StudyStore | None:
+    """The run's study file, None without one. InterruptedCommit: a study killed in a commit (rerun it)."""
     path = study_path(run.path)
     if not os.path.exists(path):
         return None
     study = StudyStore.open(path)
-    study.check(run.config)
+    try:
+        study.check(run.config)
+    except BaseException:
+        study.close()
+        raise
     return study
 
 
@@ -369,7 +388,10 @@ def learning_delta(run: Run) -> tuple[list[tuple[int, int, float]] | None, str |
     """(generation, robots, population mean of fitness - best random) for each generation whose members all
     have their random controllers evaluated (None without a study), a note when the study is unfinished,
     and the number of random controllers per genotype the study used."""
-    study = open_study(run)
+    try:
+        study = open_study(run)
+    except InterruptedCommit as error:
+        return None, f"learning-delta study left out: {error}", None
     if study is None or "learning-delta" not in study.meta():
         return None, None, None
     best_random, random = study.random_best(), json.loads(study.meta()["learning-delta"])["random"]
@@ -390,7 +412,10 @@ def learning_delta(run: Run) -> tuple[list[tuple[int, int, float]] | None, str |
 def scaled_improvements(run: Run) -> tuple[list[np.ndarray] | None, str | None]:
     """Per finished longer-budget robot: (iterations,) scaled improvement (None without a study), and a note
     on what is left out."""
-    study = open_study(run)
+    try:
+        study = open_study(run)
+    except InterruptedCommit as error:
+        return None, f"longer-budget study left out: {error}"
     if study is None or "longer-budget" not in study.meta():
         return None, None
     robots, curves = study.longer_robots(), study.longer_fitness()
@@ -886,8 +911,8 @@ def main(argv: list[str] | None = None) -> int:
         if args.format and not args.plots:
             raise AnalysisError("--format is for the figures: add --plots")
         study_files = one_generation_files(args.paths)
-        runs = read_runs(args.paths, args.generation, allow_none=bool(study_files))
-        for line in status_lines(runs, args.generation):
+        runs, interrupted = read_runs(args.paths, args.generation, allow_none=bool(study_files))
+        for line in interrupted + status_lines(runs, args.generation):
             print(line)
         runs = analysable(runs)
         if not runs and not study_files:

@@ -19,6 +19,8 @@ run's own file is only ever opened read-only, so a study never changes a run's r
 `deterministic_dump`), works on run files that are still being written or are read-only (in a writable folder), and is
 removed by deleting one file. Every robot's samples are committed in one transaction, so an interrupted
 study resumes where it stopped (rerun the same command) and gives the same numbers as an uninterrupted one.
+One process at a time writes a study file (database's write lock); a run file left with a hot journal (its
+run killed in a commit) is skipped with a line until its --resume has rolled it back.
 
 Random numbers (SPEC §10): a study task draws from `evolution.stream` with keys no run uses:
 learning delta of individual i born in generation g: stream(config, g, i, RANDOM_CONTROLLERS);
@@ -39,10 +41,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from database import ONE_GENERATION_SUFFIX, OneGenerationStore, ResultsStore, StoreError, StudyStore, study_path
+from database import (ONE_GENERATION_SUFFIX, InterruptedCommit, NotStarted, OneGenerationStore, ResultsStore, StoreError,
+                      StudyStore, check_not_being_written, study_path)
 from evolution import (BIRTH, CHOICE, METHODS, PAPER, RANDOM_CONTROLLERS, RULES_VERSION, STUDY_GENERATION, Config,
                        Individual, LearningTask, Sample, batch_progress, body_evaluator, config_json, initial_task, learn,
-                       offspring_task, run_jobs, stream)
+                       offspring_task, run_jobs, stored_config, stored_genotype, stream)
 from genotype import Genotype, from_json, gene_ids, mutate, to_json
 from simulation import OK, UNSTABLE
 
@@ -114,7 +117,7 @@ def learning_delta(config: Config, run: ResultsStore, study: StudyStore, asked: 
     for i, _ in first_seen:
         if i not in done:
             row = run.individual(i)
-            task = RandomSearch(config, row["generation"], i, from_json(row["genotype"]), asked["random"])
+            task = RandomSearch(config, row["generation"], i, stored_genotype(run, i, row["genotype"]), asked["random"])
             jobs.append((i, random_search, task))
 
     def store(i, samples):
@@ -135,7 +138,7 @@ def longer_budget(config: Config, run: ResultsStore, study: StudyStore, asked: d
     chosen, done, iterations = study.longer_robots(), study.longer_done(), parameters["iterations"]
     jobs = []
     for robot, i in chosen.items():
-        genotype = from_json(run.individual(i)["genotype"])
+        genotype = stored_genotype(run, i, run.individual(i)["genotype"])
         if (robot, BO) not in done:
             jobs.append(((robot, BO), learn, bo_search(config, robot, genotype, iterations)))
         if (robot, RANDOM) not in done:
@@ -205,16 +208,20 @@ def check_run(path: str, study: str, asked: dict) -> Config:
         raise StoreError(f"{path} was made under rules version {rules}, this code simulates version "
                          f"{RULES_VERSION} (evolution.RULES_VERSION): a study would mix the two")
     try:
-        config = Config(**stored)
-    except (TypeError, ValueError) as error:
+        config = stored_config(stored)
+    except ValueError as error:
         raise StoreError(f"{path}: its config is not one this code can run ({error})") from None
     if "iterations" in asked:
         try:
             dataclasses.replace(config, budget=asked["iterations"])
         except ValueError as error:
             raise ValueError(f"{path}: {error}") from None
+    check_not_being_written(study_path(path))  # by another study process
     if os.path.exists(study_path(path)):
-        store = StudyStore.open(study_path(path))
+        try:
+            store = StudyStore.open(study_path(path))
+        except InterruptedCommit:  # a study killed in a commit: this command is its writer, so it rolls it back
+            store = StudyStore.open_for(path, stored)
         try:
             store.check(stored)
             store.parameters(study, parameters_for(asked, config))
@@ -256,7 +263,10 @@ def open_one_generation(path: str, config: Config, meta: dict[str, str]) -> OneG
     """The study's file: created with `meta`, or reopened when it was made with the same Config and rules."""
     if not os.path.exists(path):
         return OneGenerationStore.create(path, meta)
-    store = OneGenerationStore.open(path, writable=True)
+    try:
+        store = OneGenerationStore.open(path, writable=True)
+    except NotStarted:  # its creation was interrupted: nothing in it
+        return OneGenerationStore.create(path, meta, afresh=True)
     stored, rules = store.config(), int(store.meta().get("rules", "1"))
     if stored != json.loads(config_json(config)) or rules != RULES_VERSION:
         store.close()
