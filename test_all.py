@@ -1916,7 +1916,8 @@ def test_plots_are_non_empty_pngs(experiment, tmp_path):
     runs, _ = experiment
     out = tmp_path / "figures"
     assert analysis.main([str(runs), "--out", str(out), "--plots"]) == 0
-    for name in analysis.FIGURES:
+    # the figures of every table this analysis writes (locomotion needs --locomotion, one_generation its study)
+    for name in (n for n in analysis.FIGURES if n not in ("one_generation.png", "locomotion.png")):
         with open(out / name, "rb") as file:
             data = file.read()
         assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 5000
