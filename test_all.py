@@ -2843,8 +2843,9 @@ def assert_one_line(err: str, *words: str) -> None:
 def truncate(path, generation: int) -> None:
     """Make `path` what a run stopped after `generation` holds: later robots and generations not stored."""
     db = sqlite3.connect(path)
-    db.execute("DELETE FROM evaluations WHERE individual IN (SELECT id FROM individuals WHERE generation > ?)",
-               (generation,))
+    for table in ("evaluations", "trajectories"):
+        db.execute(f"DELETE FROM {table} WHERE individual IN (SELECT id FROM individuals WHERE generation > ?)",
+                   (generation,))
     for table in ("individuals", "populations", "generations", "timings"):
         db.execute(f"DELETE FROM {table} WHERE generation > ?", (generation,))
     db.commit()
