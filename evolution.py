@@ -1,11 +1,12 @@
 """Evolution with learning: the experiment of the paper (SPEC §8 inheritance, §9 evolution, §10 seeds).
 
-Start reading at `evolve`, the steady-state loop: select parents by tournament, make one offspring
-each, let every offspring learn its controller, remove the oldest. Then `make_offspring`, where the
-three inheritance methods differ, and `learn`, the per-robot Bayesian-optimisation loop that workers
-run. `Config` holds the numbers of the experiment's loop (the robot's, the GP's and the genotype's
-constants live in their own modules); `PRESETS` has the paper's and a quick one. `stream` is the one
-place random generators come from, and `run_jobs` the one loop that hands tasks to workers.
+Start reading at `evolution`, one run's steady-state loop: select parents by tournament, make one
+offspring each, let every offspring learn its controller, remove the oldest. Then `make_offspring`, where
+the three inheritance methods differ, and `learn`, the per-robot Bayesian-optimisation loop that workers
+run. `evolve` runs one run; `evolve_grid` runs many on one pool, their generations interleaved, with the
+same results. `Config` holds the numbers of the experiment's loop (the robot's, the GP's and the
+genotype's constants live in their own modules); `PRESETS` has the paper's and a quick one. `stream` is
+the one place random generators come from, and `keep_busy` the one loop that hands tasks to workers.
 """
 from __future__ import annotations
 
@@ -19,9 +20,9 @@ import re
 import signal
 import threading
 import time
-from concurrent.futures import Executor, ProcessPoolExecutor, as_completed
+from concurrent.futures import FIRST_COMPLETED, Executor, Future, ProcessPoolExecutor, wait
 from dataclasses import dataclass, field
-from typing import Callable
+from typing import Callable, Generator
 
 import numpy as np
 
@@ -98,9 +99,14 @@ class Config:
             raise ValueError(f"--budget {self.budget} is smaller than the {self.reevaluated} reevaluations")
 
     @property
+    def robots(self) -> int:
+        """Robots a whole run learns: population + generations · offspring."""
+        return self.population + self.generations * self.offspring
+
+    @property
     def evaluations(self) -> int:
-        """Own evaluations of a whole run: (population + generations · offspring) · budget."""
-        return (self.population + self.generations * self.offspring) * self.budget
+        """Own evaluations of a whole run: robots · budget."""
+        return self.robots * self.budget
 
 
 # The version of the rules that turn a Config into results (mutation, physics, learner, ...), recorded in
@@ -322,27 +328,43 @@ def survivors(individuals: list[Individual], n_removed: int) -> list[Individual]
 
 # ### The experiment
 
-def evolve(config: Config, store: ResultsStore, executor: Executor | None = None, log=print) -> list[Individual]:
-    """Run (or resume) one run of the experiment, committing to `store` as it goes; returns the last population."""
+def evolution(config: Config, store: ResultsStore, log=print) -> Generator[Batch, dict, list[Individual]]:
+    """One run (or its resumption), generation by generation: yields the robots each generation has to learn
+    (a Batch), is sent back the learned individuals, commits the generation; returns the last population.
+    `evolve` drives one run, `evolve_grid` many at once on one pool: the loop is the same."""
     population, start = resume(store)
     progress = Progress(config, store, log)
     if population is None:  # generation 0: the initial random population, each robot learning
-        population = learn_all([initial_task(config, i) for i in range(config.population)], executor, store, log)
+        population = yield from learned([initial_task(config, i) for i in range(config.population)], store)
         progress.generation_done(0, population)
     for generation in range(start, config.generations + 1):
         rng = stream(config, generation, 0, SELECTION)
         parents = [tournament(population, rng, config.tournament) for _ in range(config.offspring)]
         first_id = config.population + (generation - 1) * config.offspring
         tasks = [make_offspring(p, config, generation, j, first_id + j) for j, p in enumerate(parents)]
-        offspring = learn_all(tasks, executor, store, log)
+        offspring = yield from learned(tasks, store)
         population = survivors(population + offspring, config.offspring)
         progress.generation_done(generation, population)
     return population
 
 
-def learn_all(tasks: list[LearningTask], executor: Executor | None, store: ResultsStore, log=None) -> list[Individual]:
-    """Learn every task (in parallel when an executor is given), storing each robot as soon as it is done.
-    Robots already in the store (from an interrupted run) are read back instead of learned again."""
+def evolve(config: Config, store: ResultsStore, executor: Executor | None = None, log=print) -> list[Individual]:
+    """Run (or resume) one run of the experiment, committing to `store` as it goes; returns the last population."""
+    return evolve_grid([(config, evolution(config, store, log))], executor, log)[0]
+
+
+@dataclass(frozen=True)
+class Batch:
+    """What one generation of one run still has to learn, and where its robots are stored."""
+    store: ResultsStore
+    generation: int
+    tasks: tuple[LearningTask, ...]  # largest bodies first, so that the last tasks to finish are short ones
+    stored: int                      # robots the run had stored before these (a resumed run's included)
+
+
+def learned(tasks: list[LearningTask], store: ResultsStore) -> Generator[Batch, dict, list[Individual]]:
+    """The individuals of `tasks`, in their order: those already in the store (from an interrupted run) are
+    read back, the others yielded as one Batch to whoever learns them, who sends back {id: Individual}."""
     done = {}
     for task in tasks:
         stored = load_individual(store, task.id)
@@ -351,15 +373,122 @@ def learn_all(tasks: list[LearningTask], executor: Executor | None, store: Resul
                 raise StoreError(f"{store.path}: stored individual {task.id} is not the one this code makes "
                                  f"(made by another version?): cannot resume it")
             done[task.id] = stored
-    # largest bodies first, so that the last tasks to finish are short ones
     pending = sorted((t for t in tasks if t.id not in done), key=lambda t: -develop(t.genotype).n_modules)
-
-    def stored(key, learned: Learned) -> None:
-        save_individual(store, learned)
-        done[key] = learned.individual
-    label = f"gen {tasks[0].generation}: robots learned" if tasks else ""
-    run_jobs([(t.id, learn, t) for t in pending], executor, stored, batch_progress(log, label))
+    if pending:
+        done.update((yield Batch(store, pending[0].generation, tuple(pending), len(store.individual_ids()))))
     return [done[task.id] for task in tasks]
+
+
+# ### The grid on one pool: every run's generations interleaved
+
+IN_FLIGHT = 2  # learning tasks kept in flight per worker, so that one is queued whenever a worker frees up
+GRID_PROGRESS_PERIOD = 120.0  # s between grid progress lines (one is also printed whenever a run ends)
+
+
+@dataclass
+class Running:
+    """A started run of the grid: its generator, and its current generation's tasks."""
+    index: int                      # in the grid
+    steps: Generator                # evolution(...)
+    batch: Batch
+    queue: list[LearningTask]       # not handed to the executor yet
+    learned: dict[int, Individual]  # of the batch, by id
+
+
+def evolve_grid(runs: list[tuple[Config, Generator]], executor: Executor | None = None,
+                log=print) -> list[list[Individual] | None]:
+    """Run the grid's runs (each an `evolution` generator, not started, with its Config) sharing one executor:
+    up to IN_FLIGHT tasks per worker in flight, the earliest started run's first; a run is started only when
+    the started ones have nothing left to hand out, and a run's next generation is made as soon as its last
+    robot is learned. Each robot is stored as it comes and each generation committed as it ends, so results
+    are those of running the runs one after another. Returns each run's last population (None: none ran)."""
+    populations = [None] * len(runs)
+    waiting, running = iter(range(len(runs))), []
+    grid = GridProgress([config for config, _ in runs], log)
+
+    def advance(index: int, steps: Generator, sent: dict | None = None) -> Batch | None:
+        """The run's next batch (sending it the last one's individuals); None when the run has ended."""
+        try:
+            batch = steps.send(sent)
+        except StopIteration as end:
+            populations[index] = end.value
+            grid.run_done(index)
+            return None
+        grid.batch(index, batch)
+        return batch
+
+    def ready(free: int) -> list[tuple[object, Callable, object]]:
+        """Up to `free` tasks to hand out: the earliest started run's first; the next run is started when none has any."""
+        jobs = []
+        while len(jobs) < free:
+            run = next((r for r in running if r.queue), None)
+            if run is None:
+                index = next(waiting, None)
+                if index is None:
+                    break
+                batch = advance(index, runs[index][1])
+                if batch is not None:
+                    running.append(Running(index, runs[index][1], batch, list(batch.tasks), {}))
+                continue
+            task = run.queue.pop(0)
+            jobs.append(((run, task.id), learn, task))
+        return jobs
+
+    def stored(key: tuple[Running, int], result: Learned) -> None:
+        run, id = key
+        save_individual(run.batch.store, result)
+        run.learned[id] = result.individual
+        grid.robot_done(run.index)
+        if len(run.learned) == len(run.batch.tasks):  # the generation is learned: commit it, make the next one
+            batch = advance(run.index, run.steps, run.learned)
+            if batch is None:
+                running.remove(run)
+            else:
+                run.batch, run.queue, run.learned = batch, list(batch.tasks), {}
+    try:
+        keep_busy(ready, executor, stored, IN_FLIGHT)
+    finally:  # a stop or an error: every started run's generator is closed (its file too, if it opened it)
+        for run in running:
+            run.steps.close()
+    return populations
+
+
+class GridProgress:
+    """One line about the whole grid every GRID_PROGRESS_PERIOD and whenever a run ends:
+    `grid 3/12 runs done  gen 40.0/500 (mean)  robots 1234/5000  7.1 robots/min  eta 2h10m`."""
+
+    def __init__(self, configs: list[Config], log):
+        self.configs, self.log = configs, log
+        self.robots = [0] * len(configs)       # stored, per run (known once the run has started)
+        self.generations = [0] * len(configs)  # complete, per run
+        self.finished = self.learned = 0       # runs ended; robots learned by this command
+        self.started = self.printed = time.perf_counter()
+
+    def batch(self, index: int, batch: Batch) -> None:
+        self.robots[index], self.generations[index] = batch.stored, max(batch.generation - 1, 0)
+
+    def robot_done(self, index: int) -> None:
+        self.robots[index] += 1
+        self.learned += 1
+        if time.perf_counter() - self.printed >= GRID_PROGRESS_PERIOD:
+            self.line()
+
+    def run_done(self, index: int) -> None:
+        config = self.configs[index]
+        self.robots[index], self.generations[index] = config.robots, config.generations
+        self.finished += 1
+        self.line()
+
+    def line(self) -> None:
+        self.printed = now = time.perf_counter()
+        if not self.log:
+            return
+        total, done = sum(c.robots for c in self.configs), sum(self.robots)
+        rate = self.learned / (now - self.started) * 60  # robots/min
+        eta = (total - done) / rate * 60 if rate else float("nan")
+        self.log(f"grid {self.finished}/{len(self.configs)} runs done  gen {np.mean(self.generations):.1f}/"
+                 f"{max(c.generations for c in self.configs)} (mean)  robots {done}/{total}  {rate:.1f} robots/min"
+                 f"  eta {format_duration(eta)}")
 
 
 # ### Running tasks: in this process, on a process pool or on a Dask cluster
@@ -368,6 +497,7 @@ SCHEDULER_ADDRESS = re.compile(r"((tcp|tls|ws|wss|ucx)://)?(\[[0-9A-Fa-f:.]+\]|[
 SCHEDULER_TIMEOUT = 30.0  # s to reach a --scheduler before giving up (Dask's own default)
 PARENT_CHECK = 1.0  # s between a pool worker's checks that the process that started it is still there
 WORKER_STOP_WAIT = 10.0  # s to wait for stopped pool workers to be gone
+CAPACITY_CHECK = 10.0  # s between looks at how many workers a Dask cluster has, when no task ends
 
 
 def executor_for(workers: int, scheduler: str | None = None):
@@ -437,36 +567,71 @@ def _worker_start(parent: int) -> None:
 
 def run_jobs(jobs: list[tuple[object, Callable, object]], executor: Executor | None,
              on_result: Callable[[object, object], None], progress: Callable[[int, int], None] | None = None) -> None:
-    """Run every (key, function, task) job, in the executor when there is one, and hand each result to
-    `on_result(key, result)` as it comes (in completion order). On an error or an interruption the jobs
-    not yet started are cancelled at once: what was handed over stays, and on an interruption the jobs that
-    had finished are handed over too; a rerun does the rest."""
-    futures, handed = {}, set()
+    """Run every (key, function, task) job, all handed to the executor at once (in this process: one after
+    another), and hand each result to `on_result(key, result)` as it comes; `progress(n, total)` after each."""
+    queue, handed = list(reversed(jobs)), []
+
+    def result(key, value) -> None:
+        on_result(key, value)
+        handed.append(key)
+        if progress:
+            progress(len(handed), len(jobs))
+    keep_busy(lambda free: [queue.pop() for _ in range(min(free, len(queue)))], executor, result)
+
+
+def keep_busy(ready: Callable[[int], list[tuple[object, Callable, object]]], executor: Executor | None,
+              on_result: Callable[[object, object], None], per_worker: int | None = None) -> None:
+    """The one loop that hands tasks to workers. Whenever fewer than `per_worker` x the executor's workers
+    are in flight (None: no limit; in this process: one at a time), ask `ready(free)` for up to `free` more
+    (key, function, task) jobs; hand each result to `on_result(key, result)` as it comes (in completion order),
+    which may make more jobs ready; end when none is in flight and none is ready. On an error or an
+    interruption the jobs not yet started are cancelled at once: what was handed over stays, and on an
+    interruption the jobs that had finished are handed over too; a rerun does the rest."""
+    in_flight: dict[Future, object] = {}
     try:
-        if executor is None:
-            results = ((key, function(task)) for key, function, task in jobs)
-        else:
-            futures = {executor.submit(function, task): key for key, function, task in jobs}
-            results = ((futures[future], future.result()) for future in as_completed(futures))
-        for n, (key, result) in enumerate(results, 1):
-            on_result(key, result)
-            handed.add(key)
-            if progress:
-                progress(n, len(jobs))
+        while True:
+            limit = 1 if executor is None else math.inf if per_worker is None else per_worker * capacity(executor)
+            if len(in_flight) < limit:
+                for key, function, task in ready(limit - len(in_flight)):
+                    in_flight[submit(executor, function, task)] = key
+            if not in_flight:
+                return
+            finished, _ = wait(in_flight, timeout=CAPACITY_CHECK, return_when=FIRST_COMPLETED)
+            for future in finished:
+                on_result(in_flight[future], future.result())
+                del in_flight[future]  # only now: a result whose handing-over was interrupted is handed again
     except KeyboardInterrupt:  # Ctrl-C or a stop signal (reproduce.py): keep every finished job
-        for future in futures:
+        for future in in_flight:
             future.cancel()
-        for future, key in futures.items():
-            if key not in handed and future.done() and not future.cancelled() and future.exception() is None:
+        for future, key in in_flight.items():
+            if future.done() and not future.cancelled() and future.exception() is None:
                 try:
                     on_result(key, future.result())
                 except Exception:  # noqa: BLE001 (stopping: a job that cannot be kept is done again by the rerun)
                     pass
         raise
     except BaseException:
-        for future in futures:
+        for future in in_flight:
             future.cancel()
         raise
+
+
+def submit(executor: Executor | None, function: Callable, task) -> Future:
+    """executor.submit(function, task); without an executor, function(task) in this process, now."""
+    if executor is not None:
+        return executor.submit(function, task)
+    future = Future()
+    future.set_result(function(task))
+    return future
+
+
+def capacity(executor: Executor) -> int:
+    """How many tasks `executor` runs at once: a pool's workers, or a Dask cluster's threads at the moment
+    (its workers may come and go)."""
+    client = getattr(executor, "_client", None)  # distributed's ClientExecutor keeps its Client here
+    if client is not None:
+        return max(1, sum(client.nthreads().values()))
+    return getattr(executor, "_max_workers", None) or os.cpu_count() or 1  # concurrent.futures' pools
 
 
 def batch_progress(log, label: str) -> Callable[[int, int], None] | None:

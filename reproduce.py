@@ -11,7 +11,7 @@
 Each run writes one SQLite file, OUT/CONTROLLER-TERRAIN-METHOD-runII.sqlite (see database.py), and
 prints one line per generation. This file is the package's one command line: the experiment, the
 studies (--study) and rendering (--show) are libraries that it calls. Start reading at `main`; the
-experiment itself is evolution.evolve.
+experiment itself is evolution.evolution, and the runs of a grid share one pool (evolution.evolve_grid).
 """
 from __future__ import annotations
 
@@ -40,8 +40,8 @@ import studies  # noqa: E402
 from database import (InterruptedCommit, NotStarted, ResultsStore, StoreError, already_exists,  # noqa: E402
                       check_not_being_written, never_created, parse_json, results_files)
 from evolution import (CONTROLLERS, LIMITS, MAX_BUDGET, MAX_DURATION, MAX_SEED, MAX_WORKERS,  # noqa: E402
-                       METHODS, PAPER, PRESETS, RULES_VERSION, Config, config_json, evolve, executor_for, stored_config,
-                       stored_genotype)
+                       METHODS, PAPER, PRESETS, RULES_VERSION, Config, config_json, evolution, evolve_grid,
+                       executor_for, stored_config, stored_genotype)
 from gp import ACQUISITIONS  # noqa: E402
 from simulation import SAMPLE_PERIOD  # noqa: E402
 from terrains import TERRAINS  # noqa: E402
@@ -408,6 +408,31 @@ def summary(rows: list[tuple[Config, str]]) -> str:
     return "\n".join(lines)
 
 
+# ### One run of the grid in its file
+
+def run_in_file(config: Config, path: str, checked: bool, args, command: str, log, named: bool):
+    """evolution.evolution of `config` in its results file, which is opened (its write lock taken) only when
+    the grid starts the run, and closed when the run ends or stops. `named`: the run's lines carry its name
+    (several runs interleave)."""
+    store = open_store(path, config, args.resume, command, args.allow_version_change, checked)
+    if store is None:
+        print(f"{path}: complete already", flush=True)
+        return None
+    name = os.path.basename(path)[:-len(".sqlite")]
+    if log:
+        log(f"run {path}: {config.controller} {config.terrain} {config.method} run {config.run}, "
+            f"{config.evaluations} evaluations")
+    run_log = (lambda line: log(f"{name} {line}")) if log and named else log
+    started = time.perf_counter()
+    try:
+        population = yield from evolution(config, store, run_log)
+    finally:
+        store.close()
+    if log:
+        log(f"{name + ' ' if named else ''}done in {time.perf_counter() - started:.0f} s")
+    return population
+
+
 # ### Main
 
 def main(argv: list[str] | None = None) -> int:
@@ -427,22 +452,10 @@ def main(argv: list[str] | None = None) -> int:
             checked = [check_store(path, config, args.resume, args.allow_version_change)  # every file first
                        for config, path in zip(configs, paths)]
             log = None if args.quiet else (lambda line: print(line, flush=True))
+            runs = [(config, run_in_file(config, path, read, args, command, log, named=len(configs) > 1))
+                    for config, path, read in zip(configs, paths, checked)]
             with pool_context as pool:
-                for config, path, read in zip(configs, paths, checked):
-                    store = open_store(path, config, args.resume, command, args.allow_version_change, read)
-                    if store is None:
-                        print(f"{path}: complete already", flush=True)
-                        continue
-                    if log:
-                        log(f"run {path}: {config.controller} {config.terrain} {config.method} run {config.run}, "
-                            f"{config.evaluations} evaluations")
-                    started = time.perf_counter()
-                    try:
-                        evolve(config, store, pool, log)
-                    finally:
-                        store.close()
-                    if log:
-                        log(f"done in {time.perf_counter() - started:.0f} s")
+                evolve_grid(runs, pool, log)  # one pool for the whole grid; each run in its own file
             print(summary(list(zip(configs, paths))))
             print(f"next: python analysis.py {out} --out {os.path.join(out, 'stats')} --plots   "
                   f"(statistics as CSV); python reproduce.py --show FILE --best   (a video of the best robot)")
