@@ -3,6 +3,7 @@
     python bench.py sim          # episode time per terrain, ratio to a bare mj_step loop, height fields vs boxes
     python bench.py gp           # ask() cost and share of learning, exact vs authors; UCB and BO vs bayes_opt 2.0.4
     python bench.py experiment   # --workers 2 vs 1, time outside the simulator, core-hours of a paper run
+    python bench.py grid         # busy fraction of the workers: a grid run by run vs on one pool
     python bench.py physics --from data/physics-study/*.csv   # the physics-fidelity study's figures
     python bench.py all          # sim, gp and experiment (the default)
     python bench.py experiment --help                          # a benchmark's own flags
@@ -16,12 +17,14 @@ import argparse
 import csv
 import dataclasses
 import json
+import multiprocessing
 import os
 import pathlib
 import statistics
 import sys
 import tempfile
 import time
+from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import mujoco
@@ -31,7 +34,7 @@ from scipy.stats import spearmanr
 import gp
 from controllers import JOINT_LIMIT, n_control_calls
 from database import ResultsStore
-from evolution import PAPER, config_json, evolve, executor_for
+from evolution import PAPER, config_json, evolution, evolve, evolve_grid, executor_for
 from simulation import compile_robot, episode_schedule, run_episode
 from terrains import TERRAINS, terrain_mjcf
 
@@ -411,6 +414,85 @@ def main_experiment(argv: list[str]) -> None:
     bench_experiment(args.offspring, args.budget, args.duration, args.method)
 
 
+# The grid on one machine: how busy the workers are, one run at a time against one pool for all runs.
+#
+#     python bench.py grid [--runs 3] [--population 6] [--offspring 3] [--generations 2] [--budget 6]
+#                          [--duration 1] [--workers 2] [--repeats 3]
+#
+# Runs the same small grid (RUNS repetitions of sine, flat, inherit) twice per repeat on one warm process
+# pool, alternately: run after run with evolve (each generation a barrier: 3 offspring on 2 workers leave
+# one idle for the second round), and all runs at once with evolve_grid. Busy fraction = the seconds the
+# learning tasks took in the workers / (workers x the grid's wall time); medians of the repeats. Both
+# ways must store identical results.
+
+class CountingPool(ProcessPoolExecutor):
+    """A spawn process pool that adds up the seconds its learning tasks took in the workers (Learned.seconds)."""
+
+    def __init__(self, workers: int):
+        super().__init__(workers, mp_context=multiprocessing.get_context("spawn"))
+        self.task_seconds = 0.0
+
+    def submit(self, function, *args, **kwargs):
+        future = super().submit(function, *args, **kwargs)
+        future.add_done_callback(self._count)
+        return future
+
+    def _count(self, future) -> None:
+        if not future.cancelled() and future.exception() is None:
+            self.task_seconds += getattr(future.result(), "seconds", 0.0)  # the warm-up's sleeps: none
+
+
+def timed_grid(configs: list, pool: CountingPool, workers: int, folder: str, shared: bool) -> dict:
+    """Run `configs` in fresh files in `folder`, one at a time or on one pool: wall s, busy fraction, dumps."""
+    stores = [ResultsStore.create(os.path.join(folder, f"run{c.run}.sqlite"), {"config": config_json(c)})
+              for c in configs]
+    before, started = pool.task_seconds, time.perf_counter()
+    if shared:
+        evolve_grid([(c, evolution(c, s, log=None)) for c, s in zip(configs, stores)], pool, log=None)
+    else:
+        for config, store in zip(configs, stores):
+            evolve(config, store, pool, log=None)
+    wall = time.perf_counter() - started
+    dumps = [store.deterministic_dump() for store in stores]
+    for store in stores:
+        store.close()
+    return {"wall": wall, "busy": (pool.task_seconds - before) / (workers * wall), "dumps": dumps}
+
+
+def bench_grid(runs: int = 3, population: int = 6, offspring: int = 3, generations: int = 2, budget: int = 6,
+               duration: float = 1.0, workers: int = 2, repeats: int = 3, out=print) -> dict:
+    configs = [dataclasses.replace(PAPER, population=population, offspring=offspring, generations=generations,
+                                   budget=budget, duration=duration, method="inherit", run=r) for r in range(runs)]
+    results = {False: [], True: []}
+    with CountingPool(workers) as pool, tempfile.TemporaryDirectory() as folder:
+        list(pool.map(time.sleep, [1.0] * workers))  # start the workers (and their imports) before any timing
+        for repeat in range(repeats):
+            for shared in (False, True) if repeat % 2 == 0 else (True, False):
+                os.makedirs(target := os.path.join(folder, f"{repeat}-{shared}"))
+                results[shared].append(timed_grid(configs, pool, workers, target, shared))
+    identical = all(r["dumps"] == results[False][0]["dumps"] for r in results[False] + results[True])
+    wall = {shared: statistics.median(r["wall"] for r in rs) for shared, rs in results.items()}
+    busy = {shared: statistics.median(r["busy"] for r in rs) for shared, rs in results.items()}
+    out(f"grid {runs} runs (population {population}, offspring {offspring}, {generations} generations, budget "
+        f"{budget}, {duration:g} s episodes) on {workers} workers, median of {repeats}: one run at a time "
+        f"wall {wall[False]:.1f} s busy {100 * busy[False]:.1f} %  |  one pool for the grid wall {wall[True]:.1f} s "
+        f"busy {100 * busy[True]:.1f} % (target >= 90 %)  |  identical results: {'yes' if identical else 'NO'}",
+        flush=True)
+    return {"wall": wall, "busy": busy, "identical": identical}
+
+
+def main_grid(argv: list[str]) -> None:
+    p = argparse.ArgumentParser(prog="bench.py grid", description="busy fraction of the workers on a small grid: "
+                                "one run at a time vs one pool for all runs")
+    defaults = {"runs": 3, "population": 6, "offspring": 3, "generations": 2, "budget": 6, "workers": 2, "repeats": 3}
+    for name, default in defaults.items():
+        p.add_argument(f"--{name}", type=int, default=default, help=f"default {default}")
+    p.add_argument("--duration", type=float, default=1.0, help="simulated seconds per evaluation (default 1)")
+    args = p.parse_args(argv)
+    bench_grid(args.runs, args.population, args.offspring, args.generations, args.budget, args.duration,
+               args.workers, args.repeats)
+
+
 # ==================================================================================================
 # Fast physics: the fidelity study's figures, recomputed from its committed rows
 # ==================================================================================================
@@ -545,11 +627,11 @@ def main_physics(argv: list[str]) -> int:
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="bench.py", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("benchmark", choices=("sim", "gp", "experiment", "physics", "all"), nargs="?", default="all",
+    p.add_argument("benchmark", choices=("sim", "gp", "experiment", "grid", "physics", "all"), nargs="?", default="all",
                    help="which benchmark (default: all = sim, gp and experiment); BENCHMARK --help for its flags")
     p.add_argument("rest", nargs=argparse.REMAINDER, help=argparse.SUPPRESS)
     args = p.parse_args(argv)
-    benches = {"sim": lambda rest: bench_sim(), "gp": main_gp, "experiment": main_experiment,
+    benches = {"sim": lambda rest: bench_sim(), "gp": main_gp, "experiment": main_experiment, "grid": main_grid,
                "physics": main_physics}
     for name in (("sim", "gp", "experiment") if args.benchmark == "all" else (args.benchmark,)):
         benches[name](args.rest)
