@@ -598,8 +598,7 @@ def keep_busy(ready: Callable[[int], list[tuple[object, Callable, object]]], exe
                 return
             finished, _ = wait(in_flight, timeout=CAPACITY_CHECK, return_when=FIRST_COMPLETED)
             for future in finished:
-                on_result(in_flight[future], future.result())
-                del in_flight[future]  # only now: a result whose handing-over was interrupted is handed again
+                on_result(in_flight.pop(future), future.result())  # once: one cut short by a stop is redone by the rerun
     except KeyboardInterrupt:  # Ctrl-C or a stop signal (reproduce.py): keep every finished job
         for future in in_flight:
             future.cancel()

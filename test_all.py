@@ -3356,3 +3356,113 @@ def test_invalid_genotype_files_are_one_line_in_show(text, word, tmp_path, capsy
     assert reproduce.main(["--show", str(file), "--out", str(tmp_path / "out")]) == 2
     assert_one_line(capsys.readouterr().err, str(file))
     assert not (tmp_path / "out").exists()
+
+
+# ==================================================================================================
+# The grid on one pool (issue 14): runs interleave on shared workers, results as one run at a time
+# ==================================================================================================
+
+LOUD_TINY = [flag for flag in TINY if flag != "--quiet"]
+
+
+@pytest.mark.slow
+def test_a_grid_on_one_pool_equals_its_runs_one_at_a_time(tiny_runs, tmp_path, capsys):
+    """The tiny_runs were made one after another (workers 1); on 2 workers the second run starts while the
+    first is still learning its initial population, and every file comes out the same."""
+    assert reproduce.main([*LOUD_TINY, "--method", "none,inherit", "--workers", "2", "--out", str(tmp_path)]) == 0
+    for method in ("none", "inherit"):
+        assert dump(tmp_path / RUN_NAME.format(method)) == tiny_runs[1][method]
+    lines = capsys.readouterr().out.splitlines()
+    second_started = next(i for i, line in enumerate(lines) if line.startswith("run ") and "inherit" in line)
+    first_done = lines.index(next(line for line in lines if line.startswith("sine-flat-none-run00 done in")))
+    assert second_started < first_done, "the runs did not interleave"
+    assert any(line.startswith("sine-flat-inherit-run00 gen 2/2  evals") for line in lines)  # per-run lines, named
+    grid_lines = [line for line in lines if line.startswith("grid ")]
+    assert re.fullmatch(r"grid 1/2 runs done  gen [0-9.]+/2 \(mean\)  robots \d+/16  [0-9.]+ robots/min  eta \S+",
+                        grid_lines[0]), grid_lines
+    assert grid_lines[-1].startswith("grid 2/2 runs done  gen 2.0/2 (mean)  robots 16/16")
+
+
+def test_evolve_grid_equals_evolve_run_by_run(tmp_path):
+    """evolve_grid on a thread pool against evolve without one, on three very small runs (their initial
+    populations of 3 on 2 workers' 4 slots: the runs interleave)."""
+    from concurrent.futures import ThreadPoolExecutor
+    configs = [Config(population=3, offspring=2, generations=2, budget=1, reevaluated=1, duration=0.2, method=m,
+                      run=r) for m, r in [("none", 0), ("inherit", 0), ("reevaluate", 1)]]
+
+    def stores(folder):
+        return [ResultsStore.create(str(tmp_path / folder / f"{i}.sqlite"), {"config": config_json(c)})
+                for i, c in enumerate(configs)]
+    os.makedirs(tmp_path / "one")
+    os.makedirs(tmp_path / "grid")
+    one, grid, lines = stores("one"), stores("grid"), []
+    alone = [evolution.evolve(c, s, None, log=None) for c, s in zip(configs, one)]
+    with ThreadPoolExecutor(2) as pool:
+        together = evolution.evolve_grid([(c, evolution.evolution(c, s, None)) for c, s in zip(configs, grid)],
+                                         pool, lines.append)
+    assert [[i.id for i in p] for p in together] == [[i.id for i in p] for p in alone]
+    assert [s.deterministic_dump() for s in grid] == [s.deterministic_dump() for s in one]
+    assert [line.split("  ")[0] for line in lines] == ["grid 1/3 runs done", "grid 2/3 runs done", "grid 3/3 runs done"]
+    for store in one + grid:
+        store.close()
+
+
+def test_keep_busy_fills_every_slot_and_pulls_jobs_as_results_come():
+    from concurrent.futures import ThreadPoolExecutor
+    in_flight, most, handed = [0], [0], []
+    more = iter(range(10))
+
+    def job(n):
+        time.sleep(0.02)
+        return n
+
+    def ready(free):
+        jobs = [(n, job, n) for n in itertools.islice(more, free)]
+        in_flight[0] += len(jobs)
+        most[0] = max(most[0], in_flight[0])
+        return jobs
+
+    def on_result(key, result):
+        in_flight[0] -= 1
+        handed.append(result)
+    with ThreadPoolExecutor(2) as pool:
+        evolution.keep_busy(ready, pool, on_result, per_worker=2)
+    assert sorted(handed) == list(range(10)) and most[0] == 4
+    handed.clear()
+    more = iter(range(3))
+    evolution.keep_busy(ready, None, on_result, per_worker=2)  # in this process: one at a time, in order
+    assert handed == [0, 1, 2] and most[0] == 4
+
+
+def start_grid(folder, workers: int = 2):
+    """A TINY grid of methods none and inherit in a subprocess, returned once both runs have stored robots."""
+    process = subprocess.Popen([*REPRODUCE, *TINY, "--method", "none,inherit", "--workers", str(workers), "--out",
+                                str(folder)], cwd=HERE, stderr=subprocess.PIPE, text=True)
+    deadline = time.time() + 180
+    while stored_individuals(os.path.join(folder, RUN_NAME.format("inherit"))) < 2 \
+            and process.poll() is None and time.time() < deadline:
+        time.sleep(0.01)
+    return process
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("stop", [signal.SIGKILL, signal.SIGTERM])
+def test_a_grid_stopped_mid_way_resumes_to_the_uninterrupted_grid(stop, tiny_runs, tmp_path):
+    process = start_grid(tmp_path)
+    assert process.poll() is None, "the grid ended before the signal"
+    process.send_signal(stop)
+    _, err = process.communicate(timeout=60)
+    if stop == signal.SIGTERM:
+        assert process.returncode == 128 + stop
+        assert_one_line(err, "stopped by SIGTERM", "--resume")
+    paths = [tmp_path / RUN_NAME.format(m) for m in ("none", "inherit")]
+    lasts = []
+    for path in paths:
+        store = ResultsStore.open(str(path))
+        lasts.append(store.last_generation())
+        store.close()
+    assert stored_individuals(paths[1]) >= 2 and lasts[1] != 2, "the signal did not land mid-grid"
+    assert subprocess.run([*REPRODUCE, *TINY, "--method", "none,inherit", "--workers", "2", "--out", str(tmp_path),
+                           "--resume"], cwd=HERE, capture_output=True).returncode == 0
+    for method, path in zip(("none", "inherit"), paths):
+        assert dump(path) == tiny_runs[1][method]
