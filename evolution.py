@@ -418,7 +418,7 @@ def evolve_grid(runs: list[tuple[Config, Generator]], executor: Executor | None 
         return batch
 
     def ready(free: int) -> list[tuple[object, Callable, object]]:
-        """Up to `free` tasks to hand out: the earliest started run's first; the next run is started when none has any."""
+        """Up to `free` tasks to hand out, the earliest started run's first; a run starts when no started one has any."""
         jobs = []
         while len(jobs) < free:
             run = next((r for r in running if r.queue), None)
@@ -434,19 +434,20 @@ def evolve_grid(runs: list[tuple[Config, Generator]], executor: Executor | None 
             jobs.append(((run, task.id), learn, task))
         return jobs
 
-    def stored(key: tuple[Running, int], result: Learned) -> None:
+    def keep(key: tuple[Running, int], result: Learned) -> None:
+        """Store a learned robot; the last of its generation commits the generation and makes the next."""
         run, id = key
         save_individual(run.batch.store, result)
         run.learned[id] = result.individual
         grid.robot_done(run.index)
-        if len(run.learned) == len(run.batch.tasks):  # the generation is learned: commit it, make the next one
+        if len(run.learned) == len(run.batch.tasks):
             batch = advance(run.index, run.steps, run.learned)
             if batch is None:
                 running.remove(run)
             else:
                 run.batch, run.queue, run.learned = batch, list(batch.tasks), {}
     try:
-        keep_busy(ready, executor, stored, IN_FLIGHT)
+        keep_busy(ready, executor, keep, IN_FLIGHT)
     finally:  # a stop or an error: every started run's generator is closed (its file too, if it opened it)
         for run in running:
             run.steps.close()
