@@ -514,7 +514,7 @@ def executor_for(workers: int, scheduler: str | None = None):
             from distributed import Client
         except ImportError:
             raise ValueError("--scheduler needs the optional extra: pip install distributed") from None
-        return _dask_executor(Client, scheduler)
+        return _dask_executor(_dask_client(Client, scheduler))
     if not 1 <= workers <= MAX_WORKERS:
         raise ValueError(f"--workers must be in 1..{MAX_WORKERS}, not {workers}")
     if workers == 1:
@@ -522,12 +522,27 @@ def executor_for(workers: int, scheduler: str | None = None):
     return _process_pool(workers)
 
 
-@contextlib.contextmanager
-def _dask_executor(Client, scheduler: str):
+def _dask_client(Client, scheduler: str):
+    """A client of the scheduler once it and the workers connected so far can import this package (tasks are
+    pickled by reference to its modules): ValueError otherwise. A worker that joins later without it leaves
+    the cluster at its first task (its log says ModuleNotFoundError)."""
     try:
         client = Client(scheduler, timeout=SCHEDULER_TIMEOUT)
     except OSError as error:  # also TimeoutError
         raise ConnectionError(f"--scheduler {scheduler}: cannot reach the scheduler ({error})") from None
+    for where, probe in (("scheduler", client.run_on_scheduler), ("workers", client.run)):
+        try:
+            probe(exec, f"import {__name__}")
+        except ImportError as error:
+            client.close()
+            raise ValueError(f"the Dask {where} at {scheduler} cannot import this package ({error}): start the "
+                             f"scheduler and the workers with PYTHONPATH={os.path.dirname(os.path.abspath(__file__))}"
+                             ) from None
+    return client
+
+
+@contextlib.contextmanager
+def _dask_executor(client):
     with client:
         yield client.get_executor(pure=False)
 
