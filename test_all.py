@@ -3718,7 +3718,7 @@ def test_dask_scheduler_or_worker_without_the_package_is_a_one_line_error(tmp_pa
 
 
 # ==================================================================================================
-# The grid on one pool (issue 14): runs interleave on shared workers, results as one run at a time
+# The grid on one pool: runs interleave on shared workers, results as one run at a time
 # ==================================================================================================
 
 LOUD_TINY = [flag for flag in TINY if flag != "--quiet"]
