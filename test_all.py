@@ -3436,7 +3436,7 @@ def test_invalid_genotype_files_are_one_line_in_show(text, word, tmp_path, capsy
 
 
 # ==================================================================================================
-# Figures for a paper (issue 14): population fitness per generation, summary and comparison notes, figure
+# Figures for a paper: population fitness per generation, summary and comparison notes, figure
 # formats, pictures of bodies at spawn (--pose, --montage, --grid), a Dask cluster that lacks the package
 # ==================================================================================================
 
