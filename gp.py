@@ -279,8 +279,9 @@ SCIPY_MAXFUN = 15_000         # L-BFGS-B's default maxfun, counting the finite-d
 
 
 def negative_ucb_fitness_units(post, Xs, kappa=KAPPA):
-    """bayes_opt's acq(x) = -(mean + κ·std) at Xs (m, D), with mean = y_mean + y_scale·μ and
-    std = y_scale·σ as sklearn de-standardises (the operations in sklearn's order).
+    """bayes_opt's acq(x) = -(mean + κ·std) at Xs (m, D), with mean = y_scale·μ + y_mean and
+    std = √(max(σ², 0)·y_scale²) = y_scale·σ, as sklearn's predict(return_std=True) de-standardises
+    (sklearn/gaussian_process/_gpr.py, the operations in its order).
 
     Each row is computed on its own (einsum, no BLAS blocking across rows), so a point's value
     does not depend on the other rows of Xs: the vectorised finite differences of
@@ -292,8 +293,8 @@ def negative_ucb_fitness_units(post, Xs, kappa=KAPPA):
     k = (1.0 + s + s2 / 3.0) * np.exp(-s)                            # (m, n) k(x*, X)
     mu = np.einsum("ij,j->i", k, post.alpha)                         # R&W 2.1 line 4
     V = np.einsum("ij,kj->ik", k, post.L_inv)                        # R&W 2.1 line 5: v = L\k*
-    sigma = np.sqrt(np.maximum(1.0 - np.einsum("ij,ij->i", V, V), 0.0))  # R&W 2.1 line 6
-    mean, std = post.y_scale * mu + post.y_mean, sigma * post.y_scale
+    var = np.maximum(1.0 - np.einsum("ij,ij->i", V, V), 0.0)         # R&W 2.1 line 6
+    mean, std = post.y_scale * mu + post.y_mean, np.sqrt(var * post.y_scale ** 2)
     return -(mean + kappa * std)
 
 
