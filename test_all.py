@@ -1901,8 +1901,9 @@ def test_authors_keeps_the_worst_local_optimum():
     high, low = (gp.bayes_opt_local_search(post, np.array([[x0]]), keep="worst") for x0 in (0.2, 0.8))
     assert abs(high[0][0] - 0.275) < 0.005 and abs(low[0][0] - 0.725) < 0.005 and low[1] > high[1] + 0.3
     both = np.array([[0.2], [0.8]])
-    assert gp.bayes_opt_local_search(post, both, keep="worst") == low      # 2.0.3: largest −UCB
-    assert gp.bayes_opt_local_search(post, both, keep="best") == high      # 2.0.4: smallest
+    for keep, expected in (("worst", low), ("best", high)):                # 2.0.3: largest −UCB; 2.0.4
+        x, value = gp.bayes_opt_local_search(post, both, keep=keep)
+        assert np.array_equal(x, expected[0]) and value == expected[1]
     # The whole procedure, with one random point (worse than both optima) and 10 random starts
     # (reaching both): the authors' setting returns the lower maximum, 2.0.4's the higher one.
     seed = 3
