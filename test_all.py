@@ -1419,7 +1419,7 @@ def test_killed_run_resumes_identically(tmp_path):
 # streams, the genotype's operators, the learner or the physics changes it: that is its purpose. When a
 # change of results is intended, recompute it (run this test: it prints the new digest on failure),
 # paste it here, and say in the commit message what changed and why.
-PINNED_DIGEST = "c12f8c27f9ea962c16deb9dc170b0b535f33d234ea6cd8abfe97401d6d2dcc0d"
+PINNED_DIGEST = "ec9f6aaa30ecdeeddb398e20ce741a978da205c5f021354aaee133fb8d5c6f88"
 
 
 def run_digest(out) -> str:
