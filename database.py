@@ -398,6 +398,33 @@ def parse_json(path: str, text, what: str):
 
 # ### One run's results file
 
+def _stored_config(path: str, meta: dict[str, str]) -> dict:
+    """The meta row 'config' of a file, parsed: StoreError unless it is there and a JSON object."""
+    if "config" not in meta:
+        raise StoreError(f"{path}: no configuration stored (meta row 'config'): damaged")
+    config = parse_json(path, meta["config"], "its configuration")
+    if not isinstance(config, dict):
+        raise StoreError(f"{path}: its configuration is not a JSON object: damaged")
+    return config
+
+
+def _open_with_config(cls, path: str, kind: _Kind, writable: bool):
+    """cls(path, connection, lock) on an existing file of `kind` with a readable configuration; writable:
+    under the file's write lock, which a failure releases."""
+    lock = _lock(path) if writable else None
+    try:
+        store = cls(path, _open(path, kind, writable), lock)
+    except BaseException:
+        _unlock(path, lock)
+        raise
+    try:
+        store.config()
+    except BaseException:
+        store.close()
+        raise
+    return store
+
+
 class ResultsStore:
     """One run's results file. Open with `create` (new file) or `open` (existing one). A store opened for
     writing holds the run's write lock until `close`."""
@@ -418,18 +445,7 @@ class ResultsStore:
     def open(cls, path: str, writable: bool = False) -> "ResultsStore":
         """Open an existing results file, checking that it is one of ours with a configuration (StoreError,
         NotStarted, InterruptedCommit). Writable: under the run's write lock, a hot journal rolled back."""
-        lock = _lock(path) if writable else None
-        try:
-            store = cls(path, _open(path, RESULTS, writable), lock)
-        except BaseException:
-            _unlock(path, lock)
-            raise
-        try:
-            store.config()
-        except BaseException:
-            store.close()
-            raise
-        return store
+        return _open_with_config(cls, path, RESULTS, writable)
 
     def close(self) -> None:
         self.db.close()
@@ -443,13 +459,7 @@ class ResultsStore:
 
     def config(self) -> dict:
         """The run's configuration (evolution.Config's fields) as a dict; StoreError unless a JSON object."""
-        meta = self.meta()
-        if "config" not in meta:
-            raise StoreError(f"{self.path}: no configuration stored (meta row 'config'): damaged")
-        config = parse_json(self.path, meta["config"], "its configuration")
-        if not isinstance(config, dict):
-            raise StoreError(f"{self.path}: its configuration is not a JSON object: damaged")
-        return config
+        return _stored_config(self.path, self.meta())
 
     def rules(self) -> int:
         """The version of the rules the run was made under (evolution.RULES_VERSION; 1 before it was recorded)."""
@@ -886,14 +896,7 @@ class OneGenerationStore:
 
     @classmethod
     def open(cls, path: str, writable: bool = False) -> "OneGenerationStore":
-        lock = _lock(path) if writable else None
-        try:
-            store = cls(path, _open(path, ONE_GENERATION, writable), lock)
-            store.config()
-        except BaseException:
-            _unlock(path, lock)
-            raise
-        return store
+        return _open_with_config(cls, path, ONE_GENERATION, writable)
 
     def close(self) -> None:
         self.db.close()
@@ -904,13 +907,8 @@ class OneGenerationStore:
         return _meta(self.db)
 
     def config(self) -> dict:
-        meta = self.meta()
-        if "config" not in meta:
-            raise StoreError(f"{self.path}: no configuration stored (meta row 'config'): damaged")
-        config = parse_json(self.path, meta["config"], "its configuration")
-        if not isinstance(config, dict):
-            raise StoreError(f"{self.path}: its configuration is not a JSON object: damaged")
-        return config
+        """The study's Config (its robots' settings) as a dict; StoreError unless a JSON object."""
+        return _stored_config(self.path, self.meta())
 
     def set_meta(self, key: str, value: str) -> None:
         with transaction(self.db):
