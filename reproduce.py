@@ -3,7 +3,8 @@
     python reproduce.py                      # quick preset: sine, flat, the three methods; minutes on 2 cores
     python reproduce.py --preset paper --controller all --terrain all --method all --runs 20   # the paper's grid
     python reproduce.py --preset paper --controller cpg --terrain rugged --method inherit --run 7   # one array job
-    python reproduce.py --preset paper --run 7 --resume            # continue after a crash or a time limit
+    python reproduce.py --preset paper --controller cpg --terrain rugged --method inherit --run 7 --resume
+                                       # the same flags again plus --resume: continue after a crash or a time limit
     python reproduce.py --scheduler tcp://10.0.0.1:8786 --preset paper ...   # learning tasks on a Dask cluster
     python reproduce.py --study learning-delta --from runs/paper    # a study on stored runs (studies.py)
     python reproduce.py --show runs/quick/sine-flat-none-run00.sqlite --best   # film a stored robot (render.py)
@@ -463,6 +464,9 @@ def main(argv: list[str] | None = None) -> int:
             checked = [check_store(path, config, args.resume, args.allow_version_change)  # every file first
                        for config, path in zip(configs, paths)]
             log = None if args.quiet else (lambda line: print(line, flush=True))
+            if args.resume:
+                for path in (p for p in paths if not os.path.exists(p)):
+                    print(f"{path}: no such results file yet: --resume starts it as a new run", flush=True)
             runs = [(config, run_in_file(config, path, read, args, command, log, named=len(configs) > 1))
                     for config, path, read in zip(configs, paths, checked)]
             with pool_context as pool:

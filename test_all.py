@@ -1536,6 +1536,12 @@ def test_resume_refuses_other_flags_and_skips_complete_runs(tmp_path):
     assert dump(path) == before
 
 
+def test_resume_of_a_missing_file_says_it_starts_a_new_run(tmp_path, capsys):
+    assert reproduce.main([*TINY, "--method", "none", "--generations", "0", "--out", str(tmp_path), "--resume"]) == 0
+    assert "no such results file yet: --resume starts it as a new run" in capsys.readouterr().out
+    assert os.path.exists(tmp_path / "sine-flat-none-run00.sqlite")
+
+
 # ==================================================================================================
 # Analysis and studies (SPEC §11): statistics, CSVs, resume
 # ==================================================================================================
