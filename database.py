@@ -408,6 +408,14 @@ def _stored_config(path: str, meta: dict[str, str]) -> dict:
     return config
 
 
+def _stored_rules(path: str, meta: dict[str, str]) -> int:
+    """The meta row 'rules' of a file (evolution.RULES_VERSION; 1 before it was recorded)."""
+    rules = str(meta.get("rules", "1"))
+    if not rules.isdigit():
+        raise StoreError(f"{path}: its rules version {rules!r} is not a number: damaged")
+    return int(rules)
+
+
 def _open_with_config(cls, path: str, kind: _Kind, writable: bool):
     """cls(path, connection, lock) on an existing file of `kind` with a readable configuration; writable:
     under the file's write lock, which a failure releases."""
@@ -463,14 +471,7 @@ class ResultsStore:
 
     def rules(self) -> int:
         """The version of the rules the run was made under (evolution.RULES_VERSION; 1 before it was recorded)."""
-        rules = str(self.meta().get("rules", "1"))
-        if not rules.isdigit():
-            raise StoreError(f"{self.path}: its rules version {rules!r} is not a number: damaged")
-        return int(rules)
-
-    def set_meta(self, key: str, value: str) -> None:
-        with transaction(self.db):
-            self.db.execute("INSERT OR REPLACE INTO meta VALUES (?, ?)", (key, value))
+        return _stored_rules(self.path, self.meta())
 
     def add_meta_on_write(self, rows: dict[str, str]) -> None:
         """Meta rows (e.g. 'resumed') written in the same transaction as the next robot or generation, so a
@@ -910,9 +911,9 @@ class OneGenerationStore:
         """The study's Config (its robots' settings) as a dict; StoreError unless a JSON object."""
         return _stored_config(self.path, self.meta())
 
-    def set_meta(self, key: str, value: str) -> None:
-        with transaction(self.db):
-            self.db.execute("INSERT OR REPLACE INTO meta VALUES (?, ?)", (key, value))
+    def rules(self) -> int:
+        """The version of the rules the study was made under (evolution.RULES_VERSION)."""
+        return _stored_rules(self.path, self.meta())
 
     def done(self) -> set[tuple[int, str]]:
         return set(self.db.execute("SELECT body, learner FROM robots"))

@@ -585,13 +585,14 @@ def run_jobs(jobs: list[tuple[object, Callable, object]], executor: Executor | N
              on_result: Callable[[object, object], None], progress: Callable[[int, int], None] | None = None) -> None:
     """Run every (key, function, task) job, all handed to the executor at once (in this process: one after
     another), and hand each result to `on_result(key, result)` as it comes; `progress(n, total)` after each."""
-    queue, handed = list(reversed(jobs)), []
+    queue, handed = list(reversed(jobs)), 0
 
     def result(key, value) -> None:
+        nonlocal handed
         on_result(key, value)
-        handed.append(key)
+        handed += 1
         if progress:
-            progress(len(handed), len(jobs))
+            progress(handed, len(jobs))
     keep_busy(lambda free: [queue.pop() for _ in range(min(free, len(queue)))], executor, result)
 
 

@@ -80,28 +80,20 @@ class RandomSearch:
     n: int
 
 
-def random_search(task: RandomSearch) -> list[tuple[np.ndarray, float, bool]]:
-    """(x, fitness, failed) per random controller; nothing for a body without hinges (SPEC §3)."""
+def random_search(task: RandomSearch) -> list[Sample]:
+    """One Sample (kind RANDOM) per random controller; nothing for a body without hinges (SPEC §3)."""
     evaluate = body_evaluator(task.genotype, task.config)
     if evaluate is None:
         return []
     rng = stream(task.config, task.generation, task.index, RANDOM_CONTROLLERS)
     X = rng.random((task.n, 3 * len(gene_ids(task.genotype))))  # (n, D) uniform in [0, 1]
-    results = []
-    for x in X:
-        episode = evaluate(x)
-        results.append((x, episode.fitness, episode.failed))
-    return results
+    return [Sample(x, episode.fitness, RANDOM, episode.reason) for x, episode in ((x, evaluate(x)) for x in X)]
 
 
 def bo_search(config: Config, robot: int, genotype: Genotype, iterations: int) -> LearningTask:
     """BO from scratch with `iterations` evaluations: evolution.learn's loop with no first evaluation."""
     return LearningTask(dataclasses.replace(config, budget=iterations), robot, STUDY_GENERATION, robot, None,
                         genotype, first=())
-
-
-def learned_samples(learned) -> list[tuple[np.ndarray, float, bool]]:
-    return [(s.x, s.fitness, s.failed) for s in learned.individual.samples]
 
 
 # ### The studies: one function per study, each over one run
@@ -121,7 +113,7 @@ def learning_delta(config: Config, run: ResultsStore, study: StudyStore, asked: 
             jobs.append((i, random_search, task))
 
     def store(i, samples):
-        study.add_random(i, [(fitness, failed) for _, fitness, failed in samples])
+        study.add_random(i, [(s.fitness, s.failed) for s in samples])
     run_jobs(jobs, executor, store, batch_progress(log, "genotypes done"))
     return f"{len(first_seen)} genotypes up to generation {run.last_generation()} ({len(done)} stored before)"
 
@@ -148,7 +140,8 @@ def longer_budget(config: Config, run: ResultsStore, study: StudyStore, asked: d
 
     def store(key, result):
         robot, search = key
-        study.add_longer(robot, search, result if search == RANDOM else learned_samples(result))
+        samples = result if search == RANDOM else result.individual.samples
+        study.add_longer(robot, search, [(s.x, s.fitness, s.failed) for s in samples])
     run_jobs(jobs, executor, store, batch_progress(log, "searches done"))
     return (f"{len(chosen)} robots born up to generation {parameters['generation']}, {iterations} random + {iterations} BO "
             f"evaluations each ({len(done)} of {2 * len(chosen)} searches stored before)")
@@ -267,8 +260,7 @@ def open_one_generation(path: str, config: Config, meta: dict[str, str]) -> OneG
         store = OneGenerationStore.open(path, writable=True)
     except NotStarted:  # its creation was interrupted: nothing in it
         return OneGenerationStore.create(path, meta, afresh=True)
-    stored, rules = store.config(), int(store.meta().get("rules", "1"))
-    if stored != json.loads(config_json(config)) or rules != RULES_VERSION:
+    if store.config() != json.loads(config_json(config)) or store.rules() != RULES_VERSION:
         store.close()
         raise StoreError(f"{path} was made with other settings or rules: move it away to start afresh")
     return store
@@ -292,9 +284,8 @@ def one_generation(config: Config, bodies: int, store: OneGenerationStore, execu
 
     def stored(key, result) -> None:
         if key[1] == RANDOM_BASELINE:
-            samples = tuple(Sample(x, f, RANDOM_BASELINE, UNSTABLE if failed else OK) for x, f, failed in result)
             result = Individual(bodies + key[0], 1, key[0], offspring[key[0]],
-                                max((s.fitness for s in samples), default=0.0), samples)
+                                max((s.fitness for s in result), default=0.0), tuple(result))
         else:
             result = result.individual
         store.add_robot(*robot_row(key, result))
