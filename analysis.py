@@ -92,18 +92,26 @@ with their 95 % intervals by parent distance).
 """
 from __future__ import annotations
 
+import os
+import signal
+import sys
+
+import numeric_platform  # noqa: F401  first of the package: pins the numeric platform before numpy is loaded
+
+if __name__ == "__main__":  # Ctrl-C while the modules below load: one line and exit code 130, no traceback
+    signal.signal(signal.SIGINT, lambda signum, frame: (print("analysis.py: stopped by Ctrl-C while starting; "
+                                                              "nothing was written", file=sys.stderr), os._exit(130)))
+
 import argparse
 import csv
 import itertools
 import json
-import os
-import sys
 from dataclasses import dataclass
 
 import numpy as np
 from scipy.stats import mannwhitneyu, wilcoxon
 
-from database import (InterruptedCommit, OneGenerationStore, ResultsStore, StoreError, StudyStore,
+from database import (InterruptedCommit, NotStarted, OneGenerationStore, ResultsStore, StoreError, StudyStore,
                       one_generation_files, results_files, study_path)
 from evolution import CONTROLLERS, METHODS, check_stored_config
 from locomotion import FEATURES, LABELS
@@ -233,8 +241,8 @@ class Run:
 def read_runs(patterns: list[str], generation: int | None, allow_none: bool = False
               ) -> tuple[list[Run], list[str]]:
     """Every run named by `patterns`, checked to be comparable (none at all is an error unless allowed), and a
-    line for each run left out because its writer was killed in a commit (a hot journal: only its --resume
-    may roll that back, this reads only)."""
+    line for each file left out: its writer was killed in a commit (a hot journal: only its --resume may roll
+    that back, this reads only), or it holds no run (empty: its creation was interrupted)."""
     paths = [p for p in results_files(patterns) if not (allow_none and not os.path.exists(p))]
     if not paths and not allow_none:
         raise AnalysisError(f"no results files in {' '.join(patterns)}")
@@ -244,6 +252,10 @@ def read_runs(patterns: list[str], generation: int | None, allow_none: bool = Fa
             store = ResultsStore.open(path)
         except InterruptedCommit:
             interrupted.append(f"interrupted during a commit: {path}: run --resume on it, then analyse it")
+            continue
+        except NotStarted:
+            interrupted.append(f"holds no run: {path} is empty or its creation was interrupted (left out; "
+                               f"reproduce.py --resume starts it afresh)")
             continue
         try:
             config, rules, last = store.config(), store.rules(), store.last_generation()
@@ -946,4 +958,5 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
+    signal.signal(signal.SIGINT, signal.default_int_handler)  # loaded: a Ctrl-C is main's to report
     sys.exit(main())

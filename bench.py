@@ -5,23 +5,31 @@
     python bench.py experiment   # --workers 2 vs 1, time outside the simulator, core-hours of a paper run
     python bench.py grid         # busy fraction of the workers: a grid run by run vs on one pool
     python bench.py physics --from data/physics-study/*.csv   # the physics-fidelity study's figures
+    python bench.py platform     # the pinned numeric platform's cost: its kernels vs this machine's own
     python bench.py all          # sim, gp and experiment (the default)
     python bench.py experiment --help                          # a benchmark's own flags
 
 The machine these figures are quoted for (README) is shared and noisy: every figure is a median or a
 ratio of runs made alternately in the same process.
 """
-import reproduce  # noqa: F401  first: it sets one BLAS thread per process before numpy is imported
+import os
+import signal
+import sys
+
+import numeric_platform  # first of the package: pins the numeric platform before numpy is loaded
+
+if __name__ == "__main__":  # Ctrl-C while the modules below load: one line and exit code 130, no traceback
+    signal.signal(signal.SIGINT, lambda signum, frame: (print("bench.py: stopped by Ctrl-C while starting; "
+                                                              "nothing was written", file=sys.stderr), os._exit(130)))
 
 import argparse
 import csv
 import dataclasses
 import json
 import multiprocessing
-import os
 import pathlib
 import statistics
-import sys
+import subprocess
 import tempfile
 import time
 from concurrent.futures import ProcessPoolExecutor
@@ -629,22 +637,76 @@ def main_physics(argv: list[str]) -> int:
 
 
 # ==================================================================================================
+# The numeric platform (numeric_platform.py): what pinning the kernels costs
+# ==================================================================================================
+# The pinned kernels (OpenBLAS Haswell, numpy's dispatch up to AVX2) against the machine's own, in fresh
+# processes (the platform is fixed when numpy loads), started alternately so that drifts hit both alike:
+#
+#     python bench.py platform [--repeats 5]
+#
+# Each process times one inheriting robot's 30 asks (30 -> 59 points, D = 30, the paper's authors
+# acquisition) and one 30 s sine episode of the penguin on flat ground (CPU seconds). On a machine whose
+# own platform is the pinned one (an AVX2 CPU without AVX-512) both columns run the same code.
+
+def platform_times() -> dict:
+    """CPU seconds of one robot's asks and of one episode, in this process's numeric platform."""
+    samples = parent_samples(np.random.default_rng(0), acquisition="authors")
+    robot = compile_robot(json.loads(PENGUIN.read_text())["body"], "flat")
+    targets = penguin_targets(robot.n_hinges, n_control_calls(DURATION))
+    start = time.process_time()
+    time_learning(samples, 1, acquisition="authors")
+    asks = time.process_time() - start
+    return {"asks": asks, "episode": _cpu_time(lambda: run_episode(robot, targets, DURATION)),
+            "platform": numeric_platform.describe()}
+
+
+def bench_platform(repeats: int = 5, out=print) -> dict:
+    script = f"import sys; sys.path.insert(0, {str(Path(__file__).parent)!r}); import json, bench; " \
+             "print(json.dumps(bench.platform_times()))"
+    times = {"pinned": [], "native": []}
+    for _ in range(repeats):
+        for name in times:
+            environ = {**os.environ, numeric_platform.SWITCH: "pinned" if name == "pinned" else "native"}
+            result = subprocess.run([sys.executable, "-c", script], env=environ, capture_output=True, text=True,
+                                    check=True)
+            times[name].append(json.loads(result.stdout.splitlines()[-1]))
+    medians = {name: {part: statistics.median(t[part] for t in runs) for part in ("asks", "episode")}
+               for name, runs in times.items()}
+    for name, runs in times.items():
+        described = runs[0]["platform"]
+        out(f"platform {name:6s} numpy {described['numpy_simd']:8s} {described['numpy_blas']}, scipy "
+            f"{described['scipy_blas']}: 30 asks {medians[name]['asks']:6.2f} s  30 s episode "
+            f"{medians[name]['episode']:6.2f} s  (CPU, median of {repeats})")
+    for part in ("asks", "episode"):
+        out(f"platform pinned / native, {part}: {medians['pinned'][part] / medians['native'][part]:.3f}")
+    return medians
+
+
+def main_platform(argv: list[str]) -> None:
+    p = argparse.ArgumentParser(prog="bench.py platform", description="pinned numeric platform vs this machine's own")
+    p.add_argument("--repeats", type=int, default=5, help="processes per platform, started alternately")
+    bench_platform(p.parse_args(argv).repeats)
+
+
+# ==================================================================================================
 # Command line
 # ==================================================================================================
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="bench.py", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("benchmark", choices=("sim", "gp", "experiment", "grid", "physics", "all"), nargs="?", default="all",
+    p.add_argument("benchmark", choices=("sim", "gp", "experiment", "grid", "physics", "platform", "all"), nargs="?",
+                   default="all",
                    help="which benchmark (default: all = sim, gp and experiment); BENCHMARK --help for its flags")
     p.add_argument("rest", nargs=argparse.REMAINDER, help=argparse.SUPPRESS)
     args = p.parse_args(argv)
     benches = {"sim": lambda rest: bench_sim(), "gp": main_gp, "experiment": main_experiment, "grid": main_grid,
-               "physics": main_physics}
+               "physics": main_physics, "platform": main_platform}
     for name in (("sim", "gp", "experiment") if args.benchmark == "all" else (args.benchmark,)):
         benches[name](args.rest)
     return 0
 
 
 if __name__ == "__main__":
+    signal.signal(signal.SIGINT, signal.default_int_handler)  # loaded: a Ctrl-C is main's to report
     sys.exit(main())

@@ -10,6 +10,8 @@ the one place random generators come from, and `keep_busy` the one loop that han
 """
 from __future__ import annotations
 
+import numeric_platform  # noqa: F401  before numpy: pins the numeric platform (a no-op once numpy is loaded)
+
 import contextlib
 import dataclasses
 import json
@@ -538,6 +540,12 @@ def _dask_client(Client, scheduler: str):
             raise ValueError(f"the Dask {where} at {scheduler} cannot import this package ({error}): start the "
                              f"scheduler and the workers with PYTHONPATH={os.path.dirname(os.path.abspath(__file__))}"
                              ) from None
+    try:  # a worker loads numpy before it imports this package, so only its environment can pin it
+        for worker, described in client.run(numeric_platform.describe).items():
+            numeric_platform.check_same(f"the Dask worker {worker}", described)
+    except ValueError:
+        client.close()
+        raise
     return client
 
 

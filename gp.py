@@ -16,6 +16,9 @@ keep-the-worst-local-optimum slip; bayes_opt_204_maximise_ucb is the corrected 2
 Start reading at BayesianOptimizer.ask, then exact_maximise_ucb and bayes_opt_maximise_ucb, then
 fit_posterior.
 """
+
+import numeric_platform  # noqa: F401  before numpy: pins the numeric platform (a no-op once numpy is loaded)
+
 from dataclasses import dataclass
 
 import numpy as np

@@ -39,12 +39,20 @@ walkers overlap on all three).
 """
 from __future__ import annotations
 
+import os
+import signal
+import sys
+
+import numeric_platform  # noqa: F401  first of the package: pins the numeric platform before numpy is loaded
+
+if __name__ == "__main__":  # Ctrl-C while the modules below load: one line and exit code 130, no traceback
+    signal.signal(signal.SIGINT, lambda signum, frame: (print("locomotion.py: stopped by Ctrl-C while starting; "
+                                                              "nothing was written", file=sys.stderr), os._exit(130)))
+
 import argparse
 import csv
 import json
-import os
 import re
-import sys
 from collections import Counter
 from dataclasses import dataclass, replace
 
@@ -413,4 +421,5 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
+    signal.signal(signal.SIGINT, signal.default_int_handler)  # loaded: a Ctrl-C is main's to report
     sys.exit(main())

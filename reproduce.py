@@ -29,14 +29,13 @@ import threading
 import time
 from concurrent.futures import BrokenExecutor
 
-# One BLAS thread per process: parallelism is across robots (--workers), and the GP's matrices are small
-# (OpenBLAS's per-core default made the GP up to 10x slower with the other core busy). Set before numpy is
-# imported, so that worker processes inherit it too; bench.py and test_all.py import this module first for it.
-BLAS_THREADS = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
-for variable, value in BLAS_THREADS.items():
-    os.environ.setdefault(variable, value)
+import numeric_platform  # noqa: F401, E402  first: pins the numeric platform before numpy is loaded
 
-import render  # noqa: E402  (after the BLAS setting)
+if __name__ == "__main__":  # Ctrl-C while the modules below load: one line and exit code 130, no traceback
+    signal.signal(signal.SIGINT, lambda signum, frame: (print("reproduce.py: stopped by Ctrl-C while starting; "
+                                                              "nothing was written", file=sys.stderr), os._exit(130)))
+
+import render  # noqa: E402  (after the numeric platform)
 import studies  # noqa: E402
 from database import (InterruptedCommit, NotStarted, ResultsStore, StoreError, already_exists,  # noqa: E402
                       check_not_being_written, never_created, parse_json, results_files)
@@ -275,27 +274,41 @@ def results_path(out: str, config: Config) -> str:
 # check_store reads (and writes nothing) for every file of the command first; open_store then takes each
 # run's write lock when its turn comes. A resume's own meta rows go in with its first robot.
 
-def check_store(path: str, config: Config, resume: bool, allow_version_change: bool) -> bool:
+COMPLETE = "complete"  # check_store: a run with nothing left to do (it needs no writes, so read-only is fine)
+
+
+def check_store(path: str, config: Config, resume: bool, allow_version_change: bool) -> bool | str:
     """Refuse a results file this command must not touch or cannot continue (StoreError), reading only,
-    before anything is created or written. False when the file could not be read yet (creation or a commit
-    interrupted) and open_store has to check it once it has repaired it."""
+    before anything is created or written. COMPLETE for a run with nothing left to do; False when the file
+    could not be read yet (creation or a commit interrupted) and open_store has to check it once it has
+    repaired it."""
     if not os.path.exists(path):
         return True
     if not resume:
         raise StoreError(existing(path))
-    check_not_being_written(path)
+    try:
+        store = ResultsStore.open(path)
+    except (NotStarted, InterruptedCommit) as interrupted:
+        check_writable(path)
+        if isinstance(interrupted, NotStarted):
+            print(f"{path} was never completely created: --resume starts it afresh", flush=True)
+        return False
+    try:
+        if resume_meta(store, config, allow_version_change, thorough=True) is None:
+            return COMPLETE
+    finally:
+        store.close()
+    check_writable(path)
+    return True
+
+
+def check_writable(path: str) -> None:
+    """StoreError unless this process may write PATH now: writable, in a writable folder, and not being
+    written by another process."""
     folder = os.path.dirname(os.path.abspath(path))
     if not (os.access(path, os.W_OK) and os.access(folder, os.W_OK)):
         raise StoreError(f"{path} is read-only (or its folder is): it cannot be resumed there")
-    try:
-        store = ResultsStore.open(path)
-    except (NotStarted, InterruptedCommit):
-        return False
-    try:
-        resume_meta(store, config, allow_version_change, thorough=True)
-    finally:
-        store.close()
-    return True
+    check_not_being_written(path)
 
 
 def open_store(path: str, config: Config, resume: bool, command: str, allow_version_change: bool = False,
@@ -383,16 +396,24 @@ def made_with(store: ResultsStore) -> dict:
     return made if isinstance(made, dict) else {}
 
 
+def print_platform_warning() -> None:
+    """One line when this machine's numbers are not the pinned platform's (numeric_platform.py)."""
+    warning = numeric_platform.warning()
+    if warning:
+        print(warning, flush=True)
+
+
 def now() -> str:
     return datetime.datetime.now().isoformat(timespec="seconds")
 
 
 def versions() -> dict[str, str]:
+    """What a run's numbers depend on besides its Config: package versions and the numeric platform."""
     import mujoco
     import numpy
     import scipy
     return {"python": platform.python_version(), "numpy": numpy.__version__, "scipy": scipy.__version__,
-            "mujoco": mujoco.__version__}
+            "mujoco": mujoco.__version__, **numeric_platform.describe()}
 
 
 def executor(args):
@@ -422,11 +443,12 @@ def summary(rows: list[tuple[Config, str]]) -> str:
 
 # ### One run of the grid in its file
 
-def run_in_file(config: Config, path: str, checked: bool, args, command: str, log, named: bool):
+def run_in_file(config: Config, path: str, checked: bool | str, args, command: str, log, named: bool):
     """evolution.evolution of `config` in its results file, which is opened (its write lock taken) only when
     the grid starts the run, and closed when the run ends or stops. `named`: the run's lines carry its name
     (several runs interleave)."""
-    store = open_store(path, config, args.resume, command, args.allow_version_change, checked)
+    store = None if checked == COMPLETE else open_store(path, config, args.resume, command,
+                                                         args.allow_version_change, checked)
     if store is None:
         print(f"{path}: complete already", flush=True)
         return None
@@ -464,6 +486,7 @@ def main(argv: list[str] | None = None) -> int:
             checked = [check_store(path, config, args.resume, args.allow_version_change)  # every file first
                        for config, path in zip(configs, paths)]
             log = None if args.quiet else (lambda line: print(line, flush=True))
+            print_platform_warning()
             if args.resume:
                 for path in (p for p in paths if not os.path.exists(p)):
                     print(f"{path}: no such results file yet: --resume starts it as a new run", flush=True)
@@ -521,6 +544,7 @@ def _study_main(argv: list[str]) -> int:
                 ready.append(path)
             except InterruptedCommit as error:  # its run is for --resume to repair; study the others
                 print(f"skipped: {error}", flush=True)
+        print_platform_warning()
         with pool_context as pool:
             studies.run_study(args.study, ready, asked, pool, log,
                               args.controller or studies.CONTROLLERS[args.study])
@@ -554,6 +578,7 @@ def one_generation_main(args, command: str) -> int:
     meta = {"config": config_json(config), "rules": str(RULES_VERSION), "versions": json.dumps(versions()),
             "command": command}
     log = None if args.quiet else (lambda line: print(line, flush=True))
+    print_platform_warning()
     with executor(args) as pool:
         store = studies.open_one_generation(path, config, meta)
         try:
@@ -583,4 +608,5 @@ def show_main(argv: list[str]) -> int:
 
 
 if __name__ == "__main__":
+    signal.signal(signal.SIGINT, signal.default_int_handler)  # loaded: a Ctrl-C is main's to report
     sys.exit(main())

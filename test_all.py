@@ -8,7 +8,8 @@ depend on the number of workers) and smoke tests (tiny configurations end to end
 
 Sections follow the modules: simulation, genotype, gp, the experiment, analysis, rendering, physics.
 """
-import reproduce  # noqa: F401  first: it sets one BLAS thread per process before numpy is imported
+import numeric_platform  # noqa: F401  first: pins the numeric platform before numpy is loaded
+import reproduce  # noqa: E402
 
 import ast
 import csv
@@ -20,6 +21,7 @@ import json
 import math
 import os
 import pathlib
+import platform
 import re
 import shutil
 import signal
@@ -28,6 +30,7 @@ import subprocess
 import sys
 import time
 from collections import Counter
+from concurrent.futures import ThreadPoolExecutor
 from functools import lru_cache
 
 import mujoco
@@ -1439,6 +1442,76 @@ def test_pinned_digest_of_a_tiny_whole_run(tmp_path):
         run_tiny(tmp_path, "--controller", controller, "--method", "all")
     digest = run_digest(tmp_path)
     assert digest == PINNED_DIGEST, f"the results changed: the new digest is {digest}"
+
+
+# ### Same seed, same numbers on every machine (numeric_platform.py)
+
+CPU_RUNS = numeric_platform.pinnable(platform.machine(), numeric_platform.cpu_flags())  # None: pinnable here
+needs_pinnable = pytest.mark.skipif(CPU_RUNS is not None, reason=f"this machine is not pinnable: {CPU_RUNS}")
+V3_FLAGS = set(numeric_platform.LEVEL_FLAGS) | {"sse4_2", "popcnt"}
+FORCED = {  # what a user or another CPU could make the kernels be, each in a fresh process
+    "OpenBLAS Prescott kernels": {"OPENBLAS_CORETYPE": "Prescott"},
+    "OpenBLAS Sandybridge kernels": {"OPENBLAS_CORETYPE": "Sandybridge"},
+    "numpy dispatch at SSE4.2": {"NPY_DISABLE_CPU_FEATURES": "X86_V3 X86_V4 AVX512_ICL AVX512_SPR"},
+}
+FORCED_AVX512 = {  # only where the CPU runs AVX-512
+    "OpenBLAS SkylakeX kernels": {"OPENBLAS_CORETYPE": "SkylakeX"},
+    "numpy dispatch up to AVX-512, 2 BLAS threads": {"NPY_ENABLE_CPU_FEATURES": "X86_V3 X86_V4",
+                                                     "OPENBLAS_NUM_THREADS": "2"},
+}
+
+
+def test_the_pin_follows_the_cpu_and_the_switch():
+    assert numeric_platform.pinnable("x86_64", V3_FLAGS) is None
+    assert "lacks avx2, fma" in numeric_platform.pinnable("x86_64", V3_FLAGS - {"avx2", "fma"})
+    assert "aarch64" in numeric_platform.pinnable("aarch64", None)
+    assert "does not say" in numeric_platform.pinnable("AMD64", None)
+    environ = {"NPY_DISABLE_CPU_FEATURES": "X86_V4", "OPENBLAS_CORETYPE": "Sandybridge", "OPENBLAS_NUM_THREADS": "4"}
+    assert numeric_platform.pin(environ, "x86_64", V3_FLAGS) is None
+    assert environ == {**numeric_platform.PINNED_ENVIRONMENT, "OPENBLAS_NUM_THREADS": "4", "OMP_NUM_THREADS": "1",
+                       "MKL_NUM_THREADS": "1"}  # a user's thread count stays; the kernels are pinned
+    for environ, machine, flags, reason in [({}, "x86_64", V3_FLAGS - {"avx2"}, "lacks avx2"),
+                                            ({"NUMERIC_PLATFORM": "native"}, "x86_64", V3_FLAGS, "native"),
+                                            ({}, "arm64", None, "arm64")]:
+        assert reason in numeric_platform.pin(environ, machine, flags)
+        assert not set(numeric_platform.PINNED_ENVIRONMENT) & set(environ)  # below the level: nothing forced
+    unpinned = {"cpu": "x86_64", "numpy_simd": "X86_V4", "numpy_blas": "OpenBLAS 0.3.31 SkylakeX",
+                "scipy_blas": "OpenBLAS 0.3.30 Haswell", "libc": "glibc 2.36"}
+    assert not numeric_platform.pinned(unpinned)
+    assert numeric_platform.pinned({**unpinned, "numpy_simd": "X86_V3", "numpy_blas": "OpenBLAS 0.3.31 Haswell"})
+
+
+@needs_pinnable
+def test_this_process_and_its_pool_workers_compute_on_the_pinned_platform():
+    here = numeric_platform.describe()
+    assert numeric_platform.pinned(here) and numeric_platform.warning() is None, here
+    with evolution.executor_for(2) as pool:
+        assert [pool.submit(numeric_platform.describe).result() for _ in range(2)] == [here, here]
+    assert reproduce.versions().items() >= here.items()  # recorded in every results file
+    with pytest.raises(ValueError, match="numpy_blas OpenBLAS 0.3.31 SkylakeX.*OPENBLAS_CORETYPE=Haswell"):
+        numeric_platform.check_same("the Dask worker tcp://w", {**here, "numpy_blas": "OpenBLAS 0.3.31 SkylakeX"})
+
+
+def forced_digest(settings: dict[str, str], out) -> str:
+    """The tiny whole run's digest computed in a fresh process started with `settings` in its environment."""
+    script = (f"import sys; sys.path.insert(0, {HERE!r}); import test_all\n"
+              f"for controller in ('sine', 'cpg'):\n"
+              f"    test_all.run_tiny({str(out)!r}, '--controller', controller, '--method', 'all')\n"
+              f"print(test_all.run_digest({str(out)!r}))")
+    result = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, cwd=HERE,
+                            env={**os.environ, **settings})
+    assert result.returncode == 0, result.stderr
+    return result.stdout.split()[-1]
+
+
+@pytest.mark.slow
+@needs_pinnable
+def test_the_pinned_digest_is_the_same_under_every_forced_kernel_and_dispatch(tmp_path):
+    runnable = {**FORCED, **(FORCED_AVX512 if "avx512f" in numeric_platform.cpu_flags() else {})}
+    with ThreadPoolExecutor(2) as threads:  # two processes at a time: the machine's two cores
+        digests = dict(zip(runnable, threads.map(lambda item: forced_digest(item[1], tmp_path / item[0]),
+                                                 runnable.items())))
+    assert digests == {name: PINNED_DIGEST for name in runnable}
 
 
 # ### Selection and replacement on hand-made populations (SPEC §9)
@@ -3161,6 +3234,63 @@ def test_a_write_that_fails_leaves_the_file_as_it_was(tiny_runs, tmp_path, capsy
     assert resume_tiny(tmp_path) == 0 and dump(path) == tiny_runs[1]["none"]
 
 
+@pytest.mark.slow
+def test_a_complete_run_resumes_from_a_read_only_place_with_exit_0(tiny_runs, tmp_path, capsys, monkeypatch):
+    path = tmp_path / RUN_NAME.format("none")  # e.g. a job array resubmitted after its finished runs were archived
+    shutil.copy(tiny_runs[0] / RUN_NAME.format("none"), path)
+    before = snapshot(tmp_path)
+    monkeypatch.setattr(os, "access", lambda p, mode, access=os.access: mode != os.W_OK and access(p, mode))
+    monkeypatch.setattr(database, "_lock", lambda p: (_ for _ in ()).throw(PermissionError(13, "read-only", p)))
+    assert resume_tiny(tmp_path) == 0
+    assert f"{path}: complete already" in capsys.readouterr().out
+    assert snapshot(tmp_path) == before
+
+
+def test_resume_of_an_empty_file_says_it_starts_it_afresh(tmp_path, capsys):
+    path = tmp_path / RUN_NAME.format("none")
+    path.write_bytes(b"")
+    flags = [*TINY, "--method", "none", "--generations", "0", "--workers", "1"]
+    assert reproduce.main([*flags, "--out", str(tmp_path), "--resume"]) == 0
+    assert f"{path} was never completely created: --resume starts it afresh" in capsys.readouterr().out
+    assert reproduce.main([*flags, "--out", str(tmp_path / "fresh")]) == 0
+    assert dump(path) == dump(tmp_path / "fresh" / RUN_NAME.format("none"))
+
+
+@pytest.mark.slow
+def test_analysis_of_an_empty_results_file_says_it_holds_no_run(tiny_runs, tmp_path, capsys):
+    folder = tmp_path / "runs"
+    os.makedirs(folder)
+    (folder / "RUN.sqlite").write_bytes(b"")
+    before = snapshot(folder)
+    assert analysis.main([str(folder / "RUN.sqlite"), "--out", str(tmp_path / "stats")]) == 2  # the only input
+    captured = capsys.readouterr()
+    assert f"holds no run: {folder / 'RUN.sqlite'} is empty" in captured.out
+    assert_one_line(captured.err, "nothing to analyse")
+    assert not os.path.exists(tmp_path / "stats") and snapshot(folder) == before
+    shutil.copy(tiny_runs[0] / RUN_NAME.format("none"), folder)  # beside a run: the run is analysed
+    before = snapshot(folder)
+    assert analysis.main([str(folder), "--out", str(tmp_path / "stats")]) == 0
+    assert "holds no run" in capsys.readouterr().out
+    assert snapshot(folder) == before and os.path.exists(tmp_path / "stats" / "runs.csv")
+
+
+@pytest.mark.parametrize("program", ["reproduce.py", "analysis.py", "bench.py", "locomotion.py"])
+def test_ctrl_c_while_the_program_is_still_importing_gives_one_line_and_130(program, tmp_path):
+    process = subprocess.Popen([sys.executable, "-X", "importtime", os.path.join(HERE, program), "--help"],
+                               cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    lines = []
+    for line in process.stderr:  # -X importtime: a line as each module has loaded
+        lines.append(line)
+        if re.search(r"\|\s+numpy$", line):  # numpy is in; scipy and MuJoCo are still loading
+            process.send_signal(signal.SIGINT)
+            break
+    _, rest = process.communicate(timeout=60)
+    err = "".join(line for line in lines + rest.splitlines(keepends=True) if not line.startswith("import time:"))
+    assert process.returncode == 130
+    assert_one_line(err, f"{program}: stopped by Ctrl-C while starting")
+    assert not os.listdir(tmp_path)
+
+
 # ### One writer per run
 
 HOLD = ("import sys, time, database\nstore = database.ResultsStore.open(sys.argv[1], writable=True)\n"
@@ -3263,7 +3393,6 @@ def test_pool_workers_exit_when_the_main_process_is_killed(tmp_path):
 
 
 def test_an_interruption_cancels_queued_jobs_and_keeps_finished_ones():
-    from concurrent.futures import ThreadPoolExecutor
     handed = []
 
     def interrupt(n, total):  # Ctrl-C right after the first result was handed over
@@ -3753,7 +3882,6 @@ def test_a_grid_on_one_pool_equals_its_runs_one_at_a_time(tiny_runs, tmp_path, c
 def test_evolve_grid_equals_evolve_run_by_run(tmp_path):
     """evolve_grid on a thread pool against evolve without one, on three very small runs (their initial
     populations of 3 on 2 workers' 4 slots: the runs interleave)."""
-    from concurrent.futures import ThreadPoolExecutor
     configs = [Config(population=3, offspring=2, generations=2, budget=1, reevaluated=1, duration=0.2, method=m,
                       run=r) for m, r in [("none", 0), ("inherit", 0), ("reevaluate", 1)]]
 
@@ -3775,7 +3903,6 @@ def test_evolve_grid_equals_evolve_run_by_run(tmp_path):
 
 
 def test_keep_busy_fills_every_slot_and_pulls_jobs_as_results_come():
-    from concurrent.futures import ThreadPoolExecutor
     in_flight, most, handed = [0], [0], []
     more = iter(range(10))
 
