@@ -1422,7 +1422,7 @@ def test_killed_run_resumes_identically(tmp_path):
 # streams, the genotype's operators, the learner or the physics changes it: that is its purpose. When a
 # change of results is intended, recompute it (run this test: it prints the new digest on failure),
 # paste it here, and say in the commit message what changed and why.
-PINNED_DIGEST = "ec9f6aaa30ecdeeddb398e20ce741a978da205c5f021354aaee133fb8d5c6f88"
+PINNED_DIGEST = "b77c599fdbf6dcf1c5e506a19ab858916511de97c2d8d37d0fd916e30a929c9b"
 
 
 def run_digest(out) -> str:
@@ -1565,6 +1565,20 @@ def test_dask_cluster_gives_identical_results(tmp_path):
                                   processes=True) as cluster:
         dask = run_tiny(tmp_path / "dask", "--method", "reevaluate", "--scheduler", cluster.scheduler_address)[0]
     assert dump(local) == dump(dask)
+
+
+@pytest.mark.slow
+def test_dask_workers_on_another_numeric_platform_are_refused_before_anything_is_written(tmp_path, capsys):
+    distributed = pytest.importorskip("distributed", reason="the optional extra 'distributed' is not installed")
+    elsewhere = {numeric_platform.SWITCH: "native", "OPENBLAS_CORETYPE": "Sandybridge"}  # an older node's kernels
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=1, host="127.0.0.1", dashboard_address=None,
+                                  processes=True, env=elsewhere) as cluster:
+        code = reproduce.main([*TINY, "--method", "none", "--out", str(tmp_path), "--scheduler",
+                               cluster.scheduler_address])
+    assert code == 2
+    assert_one_line(capsys.readouterr().err, "computes on another numeric platform", "Sandybridge",
+                    "OPENBLAS_CORETYPE=Haswell")
+    assert not os.listdir(tmp_path)
 
 
 @pytest.mark.parametrize("flags, message", [
