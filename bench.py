@@ -666,7 +666,9 @@ def bench_platform(repeats: int = 5, out=print) -> dict:
     times = {"pinned": [], "native": []}
     for _ in range(repeats):
         for name in times:
-            environ = {**os.environ, numeric_platform.SWITCH: "pinned" if name == "pinned" else "native"}
+            environ = {key: value for key, value in os.environ.items()  # this process's pin left out
+                       if name == "pinned" or key not in numeric_platform.PINNED_ENVIRONMENT}
+            environ[numeric_platform.SWITCH] = name
             result = subprocess.run([sys.executable, "-c", script], env=environ, capture_output=True, text=True,
                                     check=True)
             times[name].append(json.loads(result.stdout.splitlines()[-1]))

@@ -5,17 +5,21 @@ time (numpy and scipy each ship a copy: numpy's matrix products and einsum, scip
 solves and the L-BFGS-B acquisition maximiser's vector operations), and numpy dispatches its SIMD loops
 (exp, sin, sqrt, reductions) to the widest instruction set it finds. Kernels of different widths sum in
 other orders, so the last bit of a GP posterior differs, Bayesian optimisation asks for another point,
-and the whole run diverges (README: Same seed, same numbers, measured). This module pins both to the
-x86-64-v3 level (AVX2 + FMA: Intel Haswell 2013 and later, AMD Zen 2017 and later) BEFORE numpy is loaded:
+and the whole run diverges. This module pins both to the x86-64-v3 level (AVX2 + FMA: Intel Haswell 2013
+and later, AMD Zen 2017 and later) BEFORE numpy is loaded:
 
-    import numeric_platform  # first line of every entry point: reproduce.py, analysis.py, bench.py, ...
-    numeric_platform.describe()   # what this process computes with, recorded in every results file
+    import numeric_platform  # first of the package in every entry point: reproduce.py, analysis.py, ...
+    numeric_platform.versions()   # packages and platform, recorded in every results file
 
-It sets OPENBLAS_CORETYPE=Haswell (both copies read it when they load) and NPY_ENABLE_CPU_FEATURES=X86_V3
-(numpy's dispatch stops at AVX2 also on AVX-512 machines); pool workers inherit the environment, and a
-Dask worker that loaded numpy before it could be pinned is refused by `check_same` with one line. A CPU
-below that level, or not x86-64, or NUMERIC_PLATFORM=native in the environment, runs its own kernels:
-`warning()` says so in one line, and the file records it, so that a resume elsewhere is refused.
+Start reading at `pin`, which runs on import: it sets OPENBLAS_CORETYPE=Haswell (both copies read it when
+they load) and NPY_ENABLE_CPU_FEATURES=X86_V3 (numpy's dispatch stops at AVX2, also on AVX-512 machines).
+Pool workers inherit the environment; a Dask worker has loaded numpy before any of this package runs, so
+`check_same` refuses, in one line, one that computes on another platform. A CPU below that level, one
+that is not x86-64, or NUMERIC_PLATFORM=native in the environment runs its own kernels: `warning()` says
+so in one line, and `describe()` records it, so that a resume on another platform is refused.
+Measured (README: Same seed, same numbers): numpy's dispatch and scipy's OpenBLAS kernel changed the
+numbers; numpy's OpenBLAS kernel, thread counts and AVX-512 in glibc did not; glibc's libm without FMA
+(below the pinned level) changed MuJoCo's.
 """
 import ctypes
 import os
@@ -128,6 +132,16 @@ def describe() -> dict[str, str]:
     return {"cpu": platform.machine(), "numpy_simd": in_use[-1] if in_use else "baseline",
             "numpy_blas": _openblas("libscipy_openblas64_"), "scipy_blas": _openblas("libscipy_openblas-"),
             "libc": " ".join(platform.libc_ver()).strip() or "unknown"}
+
+
+def versions() -> dict[str, str]:
+    """What a run's numbers depend on besides its Config: the package versions and the numeric platform
+    (recorded in every results file; --resume refuses a change unless --allow-version-change)."""
+    import mujoco
+    import numpy
+    import scipy
+    return {"python": platform.python_version(), "numpy": numpy.__version__, "scipy": scipy.__version__,
+            "mujoco": mujoco.__version__, **describe()}
 
 
 def check_same(where: str, theirs: dict[str, str]) -> None:

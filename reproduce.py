@@ -22,14 +22,13 @@ import dataclasses
 import datetime
 import json
 import os
-import platform
 import signal
 import sys
 import threading
 import time
 from concurrent.futures import BrokenExecutor
 
-import numeric_platform  # noqa: F401, E402  first: pins the numeric platform before numpy is loaded
+import numeric_platform  # noqa: E402  first: pins the numeric platform before numpy is loaded
 
 if __name__ == "__main__":  # Ctrl-C while the modules below load: one line and exit code 130, no traceback
     signal.signal(signal.SIGINT, lambda signum, frame: (print("reproduce.py: stopped by Ctrl-C while starting; "
@@ -45,6 +44,8 @@ from evolution import (CONTROLLERS, LIMITS, MAX_BUDGET, MAX_DURATION, MAX_SEED, 
 from gp import ACQUISITIONS  # noqa: E402
 from simulation import SAMPLE_PERIOD  # noqa: E402
 from terrains import TERRAINS  # noqa: E402
+
+versions = numeric_platform.versions
 
 GRID_AXES = {"controller": CONTROLLERS, "terrain": TERRAINS, "method": METHODS}  # accept "a,b" or "all"
 MAX_RUNS = 10_000  # --runs: repetitions of each cell in one command (paper: 20)
@@ -405,15 +406,6 @@ def print_platform_warning() -> None:
 
 def now() -> str:
     return datetime.datetime.now().isoformat(timespec="seconds")
-
-
-def versions() -> dict[str, str]:
-    """What a run's numbers depend on besides its Config: package versions and the numeric platform."""
-    import mujoco
-    import numpy
-    import scipy
-    return {"python": platform.python_version(), "numpy": numpy.__version__, "scipy": scipy.__version__,
-            "mujoco": mujoco.__version__, **numeric_platform.describe()}
 
 
 def executor(args):

@@ -3127,11 +3127,12 @@ def test_damaged_files_are_one_line_naming_the_file_everywhere(damage, tiny_runs
 def test_half_created_files_are_refused_by_readers(tmp_path, capsys):
     path = tmp_path / RUN_NAME.format("none")
     path.write_bytes(b"")
-    for command in (lambda: analysis.main([str(tmp_path), "--out", str(tmp_path / "out")]),
-                    lambda: reproduce.main(["--study", "learning-delta", "--from", str(tmp_path), "--quiet"]),
+    for command in (lambda: reproduce.main(["--study", "learning-delta", "--from", str(tmp_path), "--quiet"]),
                     lambda: reproduce.main(["--show", str(path), "--out", str(tmp_path / "out")])):
         assert command() == 2
         assert_one_line(capsys.readouterr().err, str(path), "never completely created")
+    assert analysis.main([str(tmp_path), "--out", str(tmp_path / "out")]) == 2  # left out, and nothing else
+    assert f"holds no run: {path}" in capsys.readouterr().out
     assert os.listdir(tmp_path) == [path.name] and path.read_bytes() == b""
 
 
