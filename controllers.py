@@ -3,7 +3,8 @@ episode's joint targets.
 
 Both controllers are open loop, so the (control calls × hinges) target array is computed before
 the episode is simulated. Start at episode_targets; sine_targets and cpg_targets implement the
-two formulas of SPEC §6; control_steps says when the calls happen (SPEC §3, Revolve2's loop).
+two formulas of SPEC §6 (cpg_pairs: which hinges the CPG couples, as Revolve2's CPG network did);
+control_steps says when the calls happen (SPEC §3, Revolve2's loop).
 Rows are control calls k = 0, 1, … (call k happens at t ≈ 0.05·(k+1) s),
 columns are physical hinges in depth-first pre-order of the body tree (the actuator order of
 simulation.py). Parameters are 3 per physical hinge, in [0, 1]; the two copies of a mirrored
@@ -24,8 +25,8 @@ PAPER_TIMESTEP = 0.001  # s; the MuJoCo step of the paper's runs (SPEC §2): con
 SINE_FREQUENCY = 4.0  # rad/s; F, so the phase advances 0.2 rad per control call
 JOINT_LIMIT = 1.047197551  # rad; targets are clipped to ±JOINT_LIMIT
 CPG_WEIGHT_RANGE = 4.0  # w = 8p − 4 ∈ [−4, 4]
-CPG_INITIAL_STATE = 0.5 * math.sqrt(2.0)  # x_i = y_i = ½√2 at the start (paper)
-CPG_NEIGHBOUR_DISTANCES = (1, 2)  # grid Manhattan distances that couple two hinges
+CPG_INITIAL_X = 0.5 * math.sqrt(2.0)  # x_i = +½√2 at the start (Revolve2's make_uniform_state(½√2) …
+CPG_INITIAL_Y = -0.5 * math.sqrt(2.0)  # … masks the y half with −1; the paper says both start at ½√2)
 
 
 ### When the controller is called (SPEC §3)
@@ -99,31 +100,51 @@ def sine_targets(params: np.ndarray, mirrored: np.ndarray, alternating: bool,
     return np.clip(theta, -JOINT_LIMIT, JOINT_LIMIT)
 
 
-### CPG
+### CPG (SPEC §6: as the authors' code and Revolve2's CPG network ran it)
+# Revolve2's active_hinges_to_cpg_network_structure_neighbor connects every hinge with the hinges among
+# Module.neighbours(within_range=2); that routine's second hop looks up the children of the hinge it
+# started from, not of the module it reached, so it finds the hinge's children, parent and grandparent
+# only. Hence the rule below: parent/child and grandparent/grandchild in the physical module tree,
+# bricks and the core being tree nodes, siblings and cousins never. The authors' cpg_brain.py gives a
+# pair the weight of its lower-numbered hinge (the ancestor: hinges are numbered in pre-order), its
+# first-neighbour weight if one is the other's parent, its second-neighbour weight otherwise.
 
-def neighbours(cells) -> list[tuple[int, int, int]]:
-    """Pairs (i, j, d), i < j, of hinges whose grid cells are at Manhattan distance d ∈ {1, 2}."""
-    cells = np.asarray(cells, dtype=int).reshape(-1, 3)
-    pairs = []
-    for i in range(len(cells)):
-        for j in range(i + 1, len(cells)):
-            d = int(np.abs(cells[i] - cells[j]).sum())
-            if d in CPG_NEIGHBOUR_DISTANCES:
-                pairs.append((i, j, d))
-    return pairs
+def cpg_pairs(tree: dict) -> list[tuple[int, int, int]]:
+    """Connected pairs (i, j, c) of a body tree's physical hinges, numbered in depth-first pre-order
+    (children in dict order, simulation.py's actuator order): hinge i is hinge j's parent (c = 1) or
+    grandparent (c = 2) in the module tree. Sorted; i < j always (an ancestor comes first).
+
+    >>> leaf = {"type": "hinge"}
+    >>> brick = {"type": "brick", "children": {"left": leaf, "right": {"type": "hinge", "children": {"attachment": leaf}}}}
+    >>> core = {"type": "core", "children": {"front": {"type": "hinge", "children": {"attachment": brick}}, "back": leaf}}
+    >>> cpg_pairs(core)  # hinge 0 on the core's front, 1 and 2 on its brick, 3 on 2, 4 on the core's back
+    [(0, 1, 2), (0, 2, 2), (2, 3, 1)]
+    """
+    pairs, n_hinges = [], 0
+    stack = [(tree, ())]  # (node, hinge numbers of its parent and grandparent, None for a brick or the core)
+    while stack:
+        node, ancestors = stack.pop()
+        number = None
+        if node["type"] == "hinge":
+            number, n_hinges = n_hinges, n_hinges + 1
+            pairs += [(i, number, c) for c, i in enumerate(ancestors, start=1) if i is not None]
+        children = list(node.get("children", {}).values())
+        stack += [(child, (number, *ancestors[:1])) for child in reversed(children)]  # first child on top
+    return sorted(pairs)
 
 
-def cpg_weights(params: np.ndarray, cells) -> np.ndarray:
-    """The (2H, 2H) matrix W of ds/dt = W·s, s = (x_0 … x_{H−1}, y_0 … y_{H−1})."""
+def cpg_weights(params: np.ndarray, pairs) -> np.ndarray:
+    """The (2H, 2H) matrix W of ds/dt = W·s, s = (x_0 … x_{H−1}, y_0 … y_{H−1}), for the connected
+    pairs (i, j, c) of cpg_pairs."""
     w = 2.0 * CPG_WEIGHT_RANGE * np.asarray(params, dtype=float).reshape(-1, 3) - CPG_WEIGHT_RANGE  # (H, 3)
     H = len(w)
     W = np.zeros((2 * H, 2 * H))
     x, y = np.arange(H), H + np.arange(H)
     W[x, y] = w[:, 0]  # internal oscillator: x_i driven by y_i …
     W[y, x] = -w[:, 0]  # … and y_i by −x_i
-    for i, j, d in neighbours(cells):  # coupling uses the earlier hinge's weight w_i^d
-        W[x[i], x[j]] = w[i, d]
-        W[x[j], x[i]] = -w[i, d]
+    for i, j, c in pairs:  # the ancestor i's first- (c = 1) or second-neighbour (c = 2) weight
+        W[x[i], x[j]] = w[i, c]
+        W[x[j], x[i]] = -w[i, c]
     return W
 
 
@@ -138,7 +159,8 @@ def rk4_step(W: np.ndarray, s: np.ndarray, h: float) -> np.ndarray:
 
 def cpg_states(W: np.ndarray, n_calls: int, clip: bool = True) -> np.ndarray:
     """States after each control call's RK4 step (clipped to [−1, 1]): (n_calls, 2H)."""
-    s = np.full(len(W), CPG_INITIAL_STATE)
+    H = len(W) // 2
+    s = np.concatenate([np.full(H, CPG_INITIAL_X), np.full(H, CPG_INITIAL_Y)])
     states = np.empty((n_calls, len(W)))
     for k in range(n_calls):
         s = rk4_step(W, s, CONTROL_PERIOD)
@@ -148,21 +170,21 @@ def cpg_states(W: np.ndarray, n_calls: int, clip: bool = True) -> np.ndarray:
     return states
 
 
-def cpg_targets(params: np.ndarray, cells, n_calls: int) -> np.ndarray:
-    """Target_i = x_i · JOINT_LIMIT at every control call. Returns (n_calls, H)."""
+def cpg_targets(params: np.ndarray, pairs, n_calls: int) -> np.ndarray:
+    """Target_i = x_i · JOINT_LIMIT at every control call, x after the call's step. Returns (n_calls, H)."""
     H = len(np.asarray(params).reshape(-1, 3))
-    return cpg_states(cpg_weights(params, cells), n_calls)[:, :H] * JOINT_LIMIT
+    return cpg_states(cpg_weights(params, pairs), n_calls)[:, :H] * JOINT_LIMIT
 
 
 ### Both
 
 def episode_targets(controller: str, params: np.ndarray, body, alternating: bool,
                     n_calls: int) -> np.ndarray:
-    """The whole episode's (n_calls, H) targets for `body` (uses .hinges[i].mirrored / .cell)."""
+    """The whole episode's (n_calls, H) targets for `body`: the sine uses .hinges[i].mirrored, the CPG
+    the physical tree .tree (its hinges in the order of .hinges)."""
     if controller == "sine":
         mirrored = np.array([hinge.mirrored for hinge in body.hinges], dtype=bool)
         return sine_targets(params, mirrored, alternating, n_calls)
     if controller == "cpg":
-        cells = np.array([hinge.cell for hinge in body.hinges], dtype=int).reshape(-1, 3)
-        return cpg_targets(params, cells, n_calls)
+        return cpg_targets(params, cpg_pairs(body.tree), n_calls)
     raise ValueError(f"unknown controller {controller!r} (expected 'sine' or 'cpg')")

@@ -28,6 +28,7 @@ import subprocess
 import sys
 import time
 from collections import Counter
+from dataclasses import replace
 from functools import lru_cache
 
 import mujoco
@@ -51,8 +52,8 @@ import simulation
 import studies
 from analysis import a12, holm, magnitude, mann_whitney, stars
 from bench import episode_summary, read_rows
-from controllers import (CONTROL_PERIOD, JOINT_LIMIT, cpg_states, cpg_targets, cpg_weights, episode_targets,
-    hinge_params, n_control_calls, neighbours, sine_targets)
+from controllers import (CONTROL_PERIOD, JOINT_LIMIT, cpg_pairs, cpg_states, cpg_targets, cpg_weights,
+    episode_targets, hinge_params, n_control_calls, sine_targets)
 from database import ResultsStore
 from evolution import Config, INHERITED, body_evaluator, config_json, learn, load_individual, stream
 from genotype import (Genotype, MAX_EDITS, MAX_MODULES, MIRROR, MUTATION_SIZE_BINS, Node, child_frame, develop,
@@ -534,15 +535,109 @@ def test_sine_targets_mirrored_pair():
     assert clipped[0, 0] == JOINT_LIMIT
 
 
-def test_neighbours_by_manhattan_distance():
-    cells = [(0, 0, 0), (1, 0, 0), (0, 2, 0), (3, 0, 0), (1, 1, 0), (0, 0, 1)]
-    assert neighbours(cells) == [(0, 1, 1), (0, 2, 2), (0, 4, 2), (0, 5, 1), (1, 3, 2), (1, 4, 1),
-                                 (1, 5, 2), (2, 4, 2)]  # (0,3), (1,2), (4,5) … are 3 or more apart
+CPG_PAIRS = json.loads((DATA / "cpg_pairs.json").read_text())  # Revolve2 1.2.4's connected pairs, 5 bodies
+CPG_RELATION = {1: "parent", 2: "grandparent"}  # cpg_pairs' class -> the oracle's word
+
+
+def face_paths(tree, kind="hinge"):
+    """'right/left/attachment'-style paths of a body tree's `kind` modules, depth-first pre-order."""
+    paths = []
+
+    def visit(node, path):
+        if node["type"] == kind:
+            paths.append("/".join(path))
+        for face, child in node.get("children", {}).items():
+            visit(child, path + [face])
+
+    visit(tree, [])
+    return paths
+
+
+@pytest.mark.parametrize("name", sorted(CPG_PAIRS))
+def test_cpg_pairs_are_the_pairs_revolve2s_cpg_network_connects(name):
+    """Oracle: every pair Revolve2's active_hinges_to_cpg_network_structure_neighbor connects, no other,
+    ancestor first, with the relation that picks the weight; hinges numbered in Revolve2's order."""
+    reference = CPG_PAIRS[name]
+    tree = reference["body"]
+    genotype.check_tree(tree)  # a body tree this package builds
+    paths = face_paths(tree)
+    assert paths == reference["hinges"]
+    ours = {(paths[i], paths[j], CPG_RELATION[c]) for i, j, c in cpg_pairs(tree)}
+    assert ours == {tuple(pair) for pair in reference["pairs"]}
+    assert len(cpg_pairs(tree)) == len(reference["pairs"])  # each pair once
+
+
+def test_cpg_oracle_siblings_are_grid_neighbours_but_not_connected():
+    """The oracle bodies tell the two rules apart: siblings at grid distance 2 are not connected."""
+    tree = CPG_PAIRS["siblings"]["body"]
+    poses = [(node, cell) for node, cell, _ in module_poses(tree) if node["type"] == "hinge"]
+    near = {(i, j) for i, j in itertools.combinations(range(len(poses)), 2)
+            if sum(abs(a - b) for a, b in zip(poses[i][1], poses[j][1])) <= 2}
+    connected = {(i, j) for i, j, _ in cpg_pairs(tree)}
+    assert connected < near  # every tree relative is near on the grid, not every grid neighbour is related
+
+
+def _cpg_hinge(gene, params, **children):
+    return replace(hinge(gene, **children), params=params)
+
+
+def test_cpg_siblings_on_one_brick_are_not_coupled():
+    """Four hinges on one central brick (front, up, the two copies of its sides): siblings, 1–2 cells
+    apart on the grid, never coupled; the core's front hinge two levels up is their grandparent."""
+    g = core(front=hinge(0, attachment=brick(front=hinge(1), up=hinge(2), sides=hinge(3))))
+    body = check_body(g)
+    assert [h.gene for h in body.hinges] == [0, 1, 2, 3, 3]
+    assert cpg_pairs(body.tree) == [(0, 1, 2), (0, 2, 2), (0, 3, 2), (0, 4, 2)]
+    g = core(front=brick(front=hinge(1), up=hinge(2), sides=hinge(3)))  # the same siblings, no hinge above
+    assert cpg_pairs(check_body(g).tree) == []
+
+
+def test_cpg_hinge_brick_hinge_chain():
+    """core -> hinge 0 -> brick -> hinge 1 -> hinge 2: 0–1 grandparent through the brick (0's
+    second-neighbour weight), 1–2 parent (1's first-neighbour weight), 0–2 three levels apart: none."""
+    g = core(front=_cpg_hinge(0, (0.5, 0.25, 1.0), attachment=brick(
+        front=_cpg_hinge(1, (0.5, 0.875, 0.0), attachment=_cpg_hinge(2, (0.5, 0.0, 0.0))))))
+    body = check_body(g)
+    pairs = cpg_pairs(body.tree)
+    assert pairs == [(0, 1, 2), (1, 2, 1)]
+    params = hinge_params(params_vector(g), gene_ids(g), [h.gene for h in body.hinges])
+    W, (x0, x1, x2) = cpg_weights(params, pairs), range(3)
+    assert (W[x0, x1], W[x1, x0]) == (4.0, -4.0)  # the ancestor's p₂ = 1.0, not its p₁ or hinge 1's
+    assert (W[x1, x2], W[x2, x1]) == (3.0, -3.0)  # hinge 1's p₁ = 0.875
+    assert W[x0, x2] == W[x2, x0] == 0.0
+
+
+def test_cpg_mirrored_pair_couples_each_copy_with_its_own_child_with_the_shared_key():
+    """core sides -> hinge 0 (both copies) -> hinge 1: each copy drives its own child with gene 0's
+    first-neighbour weight; the copies (siblings on the core, 2 cells apart) are not coupled, so
+    equal parameters give equal trajectories."""
+    g = core(sides=_cpg_hinge(0, (0.9, 0.75, 0.1), attachment=_cpg_hinge(1, (0.2, 0.3, 0.6))))
+    body = check_body(g)
+    assert [(h.gene, h.mirrored) for h in body.hinges] == [(0, False), (1, False), (0, True), (1, True)]
+    pairs = cpg_pairs(body.tree)
+    assert pairs == [(0, 1, 1), (2, 3, 1)]
+    params = hinge_params(params_vector(g), gene_ids(g), [h.gene for h in body.hinges])
+    W = cpg_weights(params, pairs)
+    assert W[0, 1] == W[2, 3] == 2.0 and W[1, 0] == W[3, 2] == -2.0  # 8 · 0.75 − 4, gene 0's key
+    targets = episode_targets("cpg", params, body, False, 60)
+    np.testing.assert_array_equal(targets[:, 0], targets[:, 2])
+    np.testing.assert_array_equal(targets[:, 1], targets[:, 3])
+    assert np.ptp(targets[:, 1]) > 0.1
+
+
+def test_cpg_pairs_number_only_the_placed_hinges():
+    """A subtree skipped by a collision holds hinge 1: the physical hinges are genes 0 and 2, and the
+    pair is numbered (0, 1) among them."""
+    g = core(front=hinge(0, attachment=brick(front=hinge(2))), sides=brick(right=brick(right=brick(front=hinge(1)))))
+    body = check_body(g)
+    assert [h.gene for h in body.hinges] == [0, 2] and gene_ids(g) == (0, 1, 2)
+    assert cpg_pairs(body.tree) == [(0, 1, 2)]
 
 
 def test_cpg_weight_matrix():
     params = np.array([[1.0, 0.5, 0.0], [0.75, 0.25, 1.0], [0.0, 1.0, 0.5]])
-    W = cpg_weights(params, [(0, 0, 0), (1, 0, 0), (2, 0, 0)])  # pairs (0,1,1), (0,2,2), (1,2,1)
+    chain = core(front=hinge(0, attachment=hinge(1, attachment=hinge(2))))  # pairs (0,1,1), (0,2,2), (1,2,1)
+    W = cpg_weights(params, cpg_pairs(develop(chain).tree))
     x, y = [0, 1, 2], [3, 4, 5]
     np.testing.assert_array_equal(W[x, y], [4.0, 2.0, -4.0])
     np.testing.assert_array_equal(W[y, x], [-4.0, -2.0, 4.0])
@@ -552,41 +647,40 @@ def test_cpg_weight_matrix():
     assert not W[3:, 3:].any()  # y neurons are not coupled to each other
 
 
-def test_cpg_rk4_matches_solve_ivp():
+def test_cpg_rk4_from_the_authors_initial_state_matches_solve_ivp():
     rng = np.random.default_rng(3)
     params = rng.uniform(0.3, 0.7, size=(4, 3))  # moderate weights
-    cells = [(0, 0, 0), (1, 0, 0), (1, 1, 0), (3, 1, 0)]
-    W = cpg_weights(params, cells)
+    pairs = cpg_pairs(develop(core(front=hinge(0, attachment=brick(front=hinge(1, attachment=hinge(2)),
+                                                                     up=hinge(3))))).tree)
+    assert pairs == [(0, 1, 2), (0, 3, 2), (1, 2, 1)]
+    W = cpg_weights(params, pairs)
     n_calls = 40
     states = cpg_states(W, n_calls, clip=False)
     times = CONTROL_PERIOD * np.arange(1, n_calls + 1)
-    exact = solve_ivp(lambda t, s: W @ s, (0, times[-1]), np.full(8, 0.5 * math.sqrt(2)),
+    start = 0.5 * math.sqrt(2) * np.repeat([1.0, -1.0], 4)  # x = +½√2, y = −½√2 (Revolve2's make_uniform_state)
+    exact = solve_ivp(lambda t, s: W @ s, (0, times[-1]), start,
                       t_eval=times, rtol=1e-12, atol=1e-12, method="DOP853").y.T
     np.testing.assert_allclose(states, exact, atol=1e-4)
     assert np.abs(exact).max() > 0.1
-    targets = cpg_targets(params, cells, n_calls)
+    targets = cpg_targets(params, pairs, n_calls)
     clipped = cpg_states(W, n_calls)
     assert np.abs(clipped).max() <= 1.0
     np.testing.assert_allclose(targets, clipped[:, :4] * JOINT_LIMIT)
 
 
 def test_episode_targets_and_hinge_params():
-    class Hinge:
-        def __init__(self, gene, mirrored, cell):
-            self.gene, self.mirrored, self.cell = gene, mirrored, cell
-
-    class Body:
-        hinges = (Hinge(4, False, (1, 0, 0)), Hinge(9, False, (0, 1, 0)), Hinge(9, True, (0, -1, 0)))
-
+    g = core(front=hinge(4, attachment=brick(sides=hinge(9))))
+    body = develop(g)
+    assert [(h.gene, h.mirrored) for h in body.hinges] == [(4, False), (9, False), (9, True)]
     vector = np.array([0.1, 0.2, 0.3, 0.5, 0.0, 0.5])  # gene_ids (4, 9)
-    params = hinge_params(vector, (4, 9), [h.gene for h in Body.hinges])
+    params = hinge_params(vector, (4, 9), [h.gene for h in body.hinges])
     np.testing.assert_array_equal(params, [[0.1, 0.2, 0.3], [0.5, 0.0, 0.5], [0.5, 0.0, 0.5]])
-    sine = episode_targets("sine", params, Body, True, 10)
+    sine = episode_targets("sine", params, body, True, 10)
     np.testing.assert_allclose(sine[:, 1], -sine[:, 2], atol=1e-12)  # mirrored copy in anti-phase
-    cpg = episode_targets("cpg", params, Body, True, 10)
-    np.testing.assert_array_equal(cpg, cpg_targets(params, [h.cell for h in Body.hinges], 10))
+    cpg = episode_targets("cpg", params, body, True, 10)
+    np.testing.assert_array_equal(cpg, cpg_targets(params, [(0, 1, 2), (0, 2, 2)], 10))
     with pytest.raises(ValueError):
-        episode_targets("ann", params, Body, True, 10)
+        episode_targets("ann", params, body, True, 10)
 
 
 # ==================================================================================================
