@@ -50,13 +50,17 @@ learning_delta.csv: one row per cell and generation, over runs
 longer_budget.csv: one row per cell and iteration t (needs --study longer-budget), and rows with controller
     and terrain `all` pooling every robot of a method
     controller, terrain, method, iteration (1..iterations), robots, mean, q25, q75 of the scaled improvement
-    (BO best-so-far(t) - random best-so-far(t)) / best of all 2 x iterations evaluations (robots whose best
-    is not positive are left out and counted on stdout)
+    (BO best-so-far(t) - random best-so-far(t)) / best of all 2 x iterations evaluations, divided as the
+    authors divide also when that best is negative (robots whose best is exactly 0 are left out and counted
+    on stdout)
 parent_distance.csv: one row per cell and distance, summed over runs (offspring born up to `generation`)
     controller, terrain, method, distance (to the parent: 0, 1, 2, 3, 4, 5+); offspring and fitter (offspring
     with fitness > their parent's) at that Zhang-Shasha tree edit distance (unit costs); offspring_authors and
     fitter_authors at that distance of the authors' top-down measure (a deleted or inserted subtree costs its
-    size; the paper's figure)
+    size; the paper's figure); offspring_alive, fitter_alive, offspring_authors_alive, fitter_authors_alive:
+    the same four counts weighted as the authors' figure counts, an offspring once per generation 0..`generation`
+    it is a population member in, when its parent is among the population members of that generation or of
+    the 10 before it (AUTHORS_WINDOW)
 
 locomotion.csv: one row per run (--locomotion: replays each run's best robot, one episode per run)
     controller, terrain, method, run, individual (the fittest born up to `generation`, lowest id among equals),
@@ -144,8 +148,11 @@ BOOTSTRAP_RESAMPLES = 10_000
 BOOTSTRAP_SEED = 0
 LOCOMOTION_COLUMNS = ("controller", "terrain", "method", "run", "individual", "fitness", "label", *FEATURES)
 REASON_COLUMNS = ("controller", "terrain", "method", "evaluations", *REASONS)
-DISTANCE_COLUMNS = ("controller", "terrain", "method", "distance", "offspring", "fitter", "offspring_authors",
-                    "fitter_authors")
+DISTANCE_COUNTS = ("offspring", "fitter", "offspring_authors", "fitter_authors")  # once per offspring
+DISTANCE_COLUMNS = ("controller", "terrain", "method", "distance", *DISTANCE_COUNTS,
+                    *(f"{count}_alive" for count in DISTANCE_COUNTS))  # once per generation alive (the authors')
+AUTHORS_WINDOW = 11  # generations: the authors' figure (plot_fitness_tree_edit.py) looks up the parent of a
+                     # member of generation g among the population rows of generations g − 10 … g
 
 
 nan = float("nan")
@@ -343,18 +350,34 @@ def performance_row(run: Run) -> dict:
             "individuals": born, "evaluations": evaluations, "path": run.path}
 
 
+def generations_alive(parents: dict[int, int], populations: dict[int, list[int]]) -> dict[int, int]:
+    """Offspring id -> how many generations the authors' figure counts it in: the generations it is a
+    population member in whose AUTHORS_WINDOW population rows (that generation and the 10 before it) hold
+    its parent. `parents`: offspring id -> parent id; `populations`: generation -> member ids."""
+    counted = dict.fromkeys(parents, 0)
+    for g, members in populations.items():
+        window = {i for h in range(g - AUTHORS_WINDOW + 1, g + 1) for i in populations.get(h, ())}
+        for i in members:
+            if i in parents and parents[i] in window:
+                counted[i] += 1
+    return counted
+
+
 def parent_distances(run: Run) -> np.ndarray:
-    """(4, bins) offspring counts per distance bin (DISTANCES): all and those fitter than their parent, at
-    the Zhang-Shasha distance (rows 0, 1) and at the authors' (rows 2, 3)."""
+    """(8, bins) offspring counts per distance bin (DISTANCES), in DISTANCE_COLUMNS order: all and those
+    fitter than their parent, at the Zhang-Shasha distance (rows 0, 1) and at the authors' (rows 2, 3), each
+    offspring once; then the same with each offspring counted once per generation alive (rows 4-7)."""
     store = ResultsStore.open(run.path)
-    rows = store.offspring_distances(run.generation)
+    rows, populations = store.offspring_distances(run.generation), store.populations(run.generation)
     store.close()
-    counts = np.zeros((4, len(DISTANCES)), int)
-    for distance, authors, better in rows:
-        for row, d in ((0, distance), (2, authors)):
-            k = min(d, len(DISTANCES) - 1)
-            counts[row, k] += 1
-            counts[row + 1, k] += better
+    alive = generations_alive({child: parent for child, parent, *_ in rows}, populations)
+    counts = np.zeros((8, len(DISTANCES)), int)
+    for child, _, distance, authors, better in rows:
+        for block, weight in ((0, 1), (4, alive[child])):
+            for row, d in ((block, distance), (block + 2, authors)):
+                k = min(d, len(DISTANCES) - 1)
+                counts[row, k] += weight
+                counts[row + 1, k] += weight * better
     return counts
 
 
@@ -409,6 +432,15 @@ def learning_delta(run: Run) -> tuple[list[tuple[int, int, float]] | None, str |
     return rows, None, random
 
 
+def scaled_improvement(bo: np.ndarray, random: np.ndarray) -> np.ndarray | None:
+    """(BO best-so-far − random best-so-far) / best of both searches, per iteration (SPEC §11), divided as
+    the authors divide also when that best is negative (then a BO lead comes out negative); None when the
+    best is exactly 0 (no scale)."""
+    bo_best, random_best = np.maximum.accumulate(bo), np.maximum.accumulate(random)  # (iterations,)
+    best = max(bo_best[-1], random_best[-1])
+    return None if best == 0 else (bo_best - random_best) / best
+
+
 def scaled_improvements(run: Run) -> tuple[list[np.ndarray] | None, str | None]:
     """Per finished longer-budget robot: (iterations,) scaled improvement (None without a study), and a note
     on what is left out."""
@@ -424,18 +456,16 @@ def scaled_improvements(run: Run) -> tuple[list[np.ndarray] | None, str | None]:
     for robot in robots:
         if (robot, RANDOM) not in curves or (robot, BO) not in curves:
             continue
-        random_best = np.maximum.accumulate(curves[robot, RANDOM])  # (iterations,)
-        bo_best = np.maximum.accumulate(curves[robot, BO])
-        best = max(random_best[-1], bo_best[-1])
-        if not best > 0:
+        improvement = scaled_improvement(curves[robot, BO], curves[robot, RANDOM])
+        if improvement is None:
             left_out += 1
             continue
-        out.append((bo_best - random_best) / best)
+        out.append(improvement)
     notes = []
     if len(out) + left_out < len(robots):
         notes.append(f"{len(robots) - len(out) - left_out} of {len(robots)} robots unfinished: rerun the study")
     if left_out:
-        notes.append(f"{left_out} robots left out (best fitness not positive)")
+        notes.append(f"{left_out} robots left out (best fitness exactly 0: no scale)")
     return out, (f"longer-budget study: {run.name}: {', '.join(notes)}" if notes else None)
 
 
@@ -658,9 +688,9 @@ def reasons_table(runs: list[Run]) -> list[dict]:
 def parent_distance_table(runs: list[Run]) -> list[dict]:
     rows = []
     for cell, cell_runs in by_cell(runs).items():
-        counts = sum(parent_distances(run) for run in cell_runs)  # (4, bins)
+        counts = sum(parent_distances(run) for run in cell_runs)  # (8, bins)
         rows += [{**dict(zip(CELL_FIELDS, cell)), "distance": d,
-                  **dict(zip(DISTANCE_COLUMNS[-4:], (int(n) for n in counts[:, k])))}
+                  **dict(zip(DISTANCE_COLUMNS[len(CELL_FIELDS) + 1:], (int(n) for n in counts[:, k])))}
                  for k, d in enumerate(DISTANCES)]
     return rows
 

@@ -611,13 +611,15 @@ class ResultsStore:
                               (generation,)).fetchone()
         return None if row is None else dict(zip(("evaluations", "best", "mean"), row))
 
-    def offspring_distances(self, up_to: int) -> list[tuple[int, int, bool]]:
-        """(Zhang-Shasha distance, the authors' distance, fitter than the parent) of every offspring born up
-        to generation `up_to`."""
-        return [(distance, authors, bool(fitter)) for distance, authors, fitter in self.db.execute(
-            "SELECT child.parent_distance, child.parent_distance_authors, child.fitness > parent.fitness"
-            " FROM individuals AS child JOIN individuals AS parent ON child.parent = parent.id"
-            " WHERE child.generation <= ?", (up_to,))]
+    def offspring_distances(self, up_to: int) -> list[tuple[int, int, int, int, bool]]:
+        """(id, parent id, Zhang-Shasha distance, the authors' distance, fitter than the parent) of every
+        offspring born up to generation `up_to`, by id."""
+        return [(child, parent, distance, authors, bool(fitter)) for child, parent, distance, authors, fitter
+                in self.db.execute(
+                    "SELECT child.id, child.parent, child.parent_distance, child.parent_distance_authors,"
+                    " child.fitness > parent.fitness"
+                    " FROM individuals AS child JOIN individuals AS parent ON child.parent = parent.id"
+                    " WHERE child.generation <= ? ORDER BY child.id", (up_to,))]
 
     def simulation_seconds(self) -> float:
         """Time spent inside the simulator by every stored robot."""

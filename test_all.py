@@ -1688,6 +1688,26 @@ def test_paper_stars():
         ["***", "**", "**", "*", "*", "ns", "ns"]
 
 
+def test_scaled_improvement_divides_by_the_best_whatever_its_sign():
+    bo, random = np.array([0.2, 0.5, 0.4]), np.array([0.1, 0.3, 1.0])
+    np.testing.assert_allclose(analysis.scaled_improvement(bo, random), [0.1, 0.2, -0.5])  # best 1.0
+    negative = analysis.scaled_improvement(np.array([-2.0, -0.5]), np.array([-1.0, -1.0]))
+    np.testing.assert_allclose(negative, [2.0, -1.0])  # best −0.5: BO behind by 1 gives +2, ahead by 0.5 gives −1
+    assert analysis.scaled_improvement(np.array([0.0, -1.0]), np.array([-3.0, 0.0])) is None  # best exactly 0
+
+
+def test_generations_alive_counts_each_generation_whose_window_holds_the_parent():
+    """Offspring 5 (parent 0) lives in generations 1..14, its parent only in 0..1: the authors' window of
+    11 generations (g − 10 … g) finds the parent for g = 1..11, not after. Offspring 6's parent 5 is alive
+    beside it (the window includes generation g itself). The initial robots have no parent: not counted."""
+    populations = {0: [0, 1, 2], 1: [0, 1, 5]}
+    populations.update({g: [1, 2, 5] for g in range(2, 13)})
+    populations.update({g: [5, 6] for g in (13, 14)})
+    counted = analysis.generations_alive({5: 0, 6: 5}, populations)
+    assert counted == {5: 11, 6: 2}
+    assert analysis.AUTHORS_WINDOW == 11
+
+
 # ### A tiny real experiment, its studies and its analysis (once per module)
 
 @pytest.fixture(scope="module")
@@ -1827,7 +1847,7 @@ def test_longer_budget_matches_the_stored_samples(experiment):
                 "SELECT fitness FROM longer_samples WHERE robot = ? AND search = 'bo' ORDER BY idx", (robot,))]
             assert len(random) == len(bo) == ITERATIONS
             best = max(random + bo)
-            if best > 0:
+            if best != 0:  # divided whatever the sign of the best (SPEC §11)
                 curves.setdefault(method, []).append(
                     [(max(bo[:t]) - max(random[:t])) / best for t in range(1, ITERATIONS + 1)])
         study.close()
@@ -1878,20 +1898,27 @@ def test_parent_distance_counts_match_the_stored_individuals(experiment):
         method = store.config()["method"]
         individuals = {i["id"]: i for i in (store.individual(i) for i in store.individual_ids())}
         store.close()
-        counts = expected.setdefault(method, {d: [0, 0, 0, 0] for d in analysis.DISTANCES})
+        with sqlite3.connect(path) as db:  # the authors' rows: (generation, member) of the population table
+            members = db.execute("SELECT generation, individual FROM populations").fetchall()
+        counts = expected.setdefault(method, {d: [0] * 8 for d in analysis.DISTANCES})
         for child in individuals.values():
             if child["parent"] is not None:
                 parent = individuals[child["parent"]]
                 genotypes = from_json(parent["genotype"]), from_json(child["genotype"])
                 assert child["parent_distance"] == tree_edit_distance(*genotypes)
                 assert child["parent_distance_authors"] == top_down_distance(*genotypes)
+                alive = sum(1 for g, i in members if i == child["id"] and any(  # parent among rows g − 10 … g
+                    h == child["parent"] and g - 10 <= gh <= g for gh, h in members))
+                assert alive >= 1  # born into the population, its parent alive the generation before
                 for k, d in enumerate((child["parent_distance"], child["parent_distance_authors"])):
-                    counts[analysis.DISTANCES[min(d, 5)]][2 * k] += 1
-                    counts[analysis.DISTANCES[min(d, 5)]][2 * k + 1] += child["fitness"] > parent["fitness"]
+                    for block, weight in ((0, 1), (4, alive)):
+                        counts[analysis.DISTANCES[min(d, 5)]][block + 2 * k] += weight
+                        counts[analysis.DISTANCES[min(d, 5)]][block + 2 * k + 1] += \
+                            weight * (child["fitness"] > parent["fitness"])
     for row in rows:
-        assert [int(row[c]) for c in ("offspring", "fitter", "offspring_authors", "fitter_authors")] == \
-            expected[row["method"]][row["distance"]]
+        assert [int(row[c]) for c in analysis.DISTANCE_COLUMNS[4:]] == expected[row["method"]][row["distance"]]
     assert sum(int(r["offspring"]) for r in rows) == sum(int(r["offspring_authors"]) for r in rows) == 6 * 2 * 2
+    assert sum(int(r["offspring_alive"]) for r in rows) > sum(int(r["offspring"]) for r in rows)  # some live on
 
 
 @pytest.mark.slow
