@@ -5,6 +5,7 @@
     python bench.py experiment   # --workers 2 vs 1, time outside the simulator, core-hours of a paper run
     python bench.py grid         # busy fraction of the workers: a grid run by run vs on one pool
     python bench.py physics --from data/physics-study/*.csv   # the physics-fidelity study's figures
+    python bench.py bodies       # random bodies, mutation sizes, parent distances, moved nodes (SPEC §5, §11)
     python bench.py all          # sim, gp and experiment (the default)
     python bench.py experiment --help                          # a benchmark's own flags
 
@@ -22,8 +23,10 @@ import os
 import pathlib
 import statistics
 import sys
+import math
 import tempfile
 import time
+from collections import Counter, deque
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
@@ -35,6 +38,8 @@ import gp
 from controllers import JOINT_LIMIT, n_control_calls
 from database import ResultsStore
 from evolution import PAPER, config_json, evolution, evolve, evolve_grid, executor_for
+from genotype import (Genotype, Node, authors_keys, child_frame, develop, gene_ids, genotype_size, module_poses,
+                      mutation, random_genotype, top_down_distance, walk)
 from simulation import compile_robot, episode_schedule, run_episode
 from terrains import TERRAINS, terrain_mjcf
 
@@ -629,18 +634,215 @@ def main_physics(argv: list[str]) -> int:
 
 
 # ==================================================================================================
+# Body rules (SPEC §5, §11): random bodies, mutation sizes, parent distances, moved nodes
+# ==================================================================================================
+# The figures of the body rules, beside the authors' (README, "Body rules measured"):
+#
+#     python bench.py bodies [--bodies 500] [--pool 50] [--generations 20] [--seed 0]
+#
+# Random bodies: developed modules, physical hinges and controller keys (genotype hinges: the BO search
+# space) of --bodies random initial bodies. Drifting pool: --pool random genotypes, each replaced by its
+# offspring every generation for --generations generations without selection (pool x generations
+# offspring per controller): the modules one body mutation puts in or takes out of the genotype
+# (|Δ module count|, mirrored copies counted twice), the authors' top-down distance of every offspring to
+# its parent, and the offspring whose removes moved a node across the mirror plane (SPEC §5: flags are
+# never updated). For those, `authors_development` transcribes the authors' BodyDeveloper
+# (body_genotype_direct.py, branch alife2025) onto this package's genotype and frames: it places each
+# copy of a mirrored pair on its own (so one copy can be placed without its twin) and reads a mirrored
+# copy's slots through the authors' face tables. Where it builds a body that is not mirror-symmetric
+# although both copies of every pair were placed and no off-plane node sits on a single slot, the body
+# is one that this package's development (second copy = reflection of the first) cannot express.
+
+MUTATION_SIZE_BINS = 7  # offspring with 0, 1, …, 5 and 6 or more modules changed
+DISTANCE_BINS = 6  # top-down distance 0, 1, …, 4 and 5 or more
+AUTHORS_MAX_GRID = 20  # the authors' developer stops placing once its cell list holds more than 20 cells
+AUTHORS_CORE_FACES = {"right": "front", "left": "back", "front": "left", "back": "right"}  # SPEC §5's table
+AUTHORS_NOT_STRAIGHT = {"left": "up", "up": "left", "right": "down", "down": "right"}  # a central module rolled 90°
+AUTHORS_MIRROR_ROLLED = {"up": "down", "down": "up"}  # a mirrored copy below a rolled spine
+AUTHORS_MIRROR = {"left": "right", "right": "left"}  # a mirrored copy
+
+
+def drifting_pool(rng: np.random.Generator, controller: str, pool_size: int,
+                  generations: int) -> list[tuple[Genotype, Genotype, str]]:
+    """(parent, offspring, kind of body mutation) of a pool of random genotypes evolving without
+    selection: every generation each member is replaced by its offspring."""
+    pool, triples = [random_genotype(rng) for _ in range(pool_size)], []
+    for _ in range(generations):
+        offspring = [mutation(parent, rng, controller) for parent in pool]
+        triples += [(parent, child, kind) for parent, (child, kind) in zip(pool, offspring)]
+        pool = [child for child, _ in offspring]
+    return triples
+
+
+def modules_changed(parent: Genotype, child: Genotype) -> int:
+    """Modules a body mutation put into or took out of the genotype: |genotype_size(child) −
+    genotype_size(parent)|, mirrored copies counted twice."""
+    return abs(genotype_size(child) - genotype_size(parent))
+
+
+def binned(values, bins: int) -> tuple[int, ...]:
+    """Counts of 0, 1, …, bins − 2 and bins − 1 or more."""
+    row = [0] * bins
+    for value in values:
+        row[min(value, bins - 1)] += 1
+    return tuple(row)
+
+
+def mutation_size_table(triples) -> dict[str, tuple[int, ...]]:
+    """Per body-mutation kind, the number of offspring with 0, 1, …, 5 and 6 or more modules changed."""
+    kinds = sorted({kind for _, _, kind in triples})
+    return {kind: binned([modules_changed(a, b) for a, b, k in triples if k == kind], MUTATION_SIZE_BINS)
+            for kind in kinds}
+
+
+def _slot_sorted(node: Node) -> Node:
+    """`node` with every node's children sorted by slot name (the order before RULES_VERSION 3)."""
+    return dataclasses.replace(node, children=tuple(sorted((slot, _slot_sorted(child)) for slot, child in node.children)))
+
+
+def moved_nodes(genotype: Genotype) -> dict[str, bool]:
+    """Whether a remove moved a node across the mirror plane (its flag is not its place's): an off-plane
+    node on a single-copy place (built once, with its own faces), a central node below the core's pair
+    (built twice, as reflections)."""
+    places = [(node.central, copies == 1) for _, node, copies in walk(genotype.body)]
+    return {"off-plane on the plane": any(single and not central for central, single in places),
+            "central in the pair": any(central and not single for central, single in places)}
+
+
+def authors_development(genotype: Genotype) -> tuple[dict[tuple[int, int, int], str], int]:
+    """The authors' BodyDeveloper on our genotype: {grid cell: module type} and the number of mirrored
+    pairs of which one copy only was placed. Breadth-first in insertion order; each copy is placed on its
+    own (cell free, fewer than 21 cells placed); a mirrored copy has its rotation reversed (π/2 -> 3π/2)
+    and reads its slots through the authors' tables: a central module below an odd number of rolled
+    central hinges through AUTHORS_NOT_STRAIGHT (mirrored or not), a mirrored copy through
+    AUTHORS_MIRROR_ROLLED below such hinges, else AUTHORS_MIRROR; when a pair's first copy is not placed
+    the second is built unmirrored (their loop skips the toggle). Their robot is ours turned 90° about z."""
+    cells = {(0, 0, 0): "core"}
+    half_placed = 0
+    queue = deque([(genotype.body, np.eye(3, dtype=int), (0, 0, 0), False, True)])  # node, frame, cell, mirror, straight
+    while queue:
+        node, frame, cell, mirror, straight = queue.popleft()
+        keys = authors_keys(node)
+        for slot, child in node.children:
+            directions = keys[slot].split(",")
+            direction_mirror, placed = mirror, 0
+            for direction in directions:
+                rotation = (3 * math.pi / 2 if child.rotation else 0.0) if direction_mirror else child.rotation
+                if node.central and not straight:
+                    face = AUTHORS_NOT_STRAIGHT.get(direction, direction)
+                else:
+                    face = (AUTHORS_MIRROR_ROLLED if not straight else AUTHORS_MIRROR).get(direction, direction) if mirror else direction
+                face = AUTHORS_CORE_FACES[face] if node.type == "core" else face
+                child_frame_ = child_frame(frame, face, rotation)
+                child_cell = tuple(int(v) for v in np.add(cell, child_frame_[:, 0]))
+                if child_cell in cells or len(cells) > AUTHORS_MAX_GRID:
+                    continue
+                cells[child_cell] = child.type
+                placed += 1
+                rolled = child.central and child.rotation != 0.0
+                queue.append((child, child_frame_, child_cell, direction_mirror, straight != rolled))
+                direction_mirror = not direction_mirror
+            half_placed += 0 < placed < len(directions)
+    return cells, half_placed
+
+
+def mirror_symmetric(cells: dict[tuple[int, int, int], str]) -> bool:
+    return all(cells.get((x, -y, z)) == kind for (x, y, z), kind in cells.items())
+
+
+def random_body_figures(rng: np.random.Generator, n: int) -> dict:
+    """Developed modules, physical hinges and controller keys of n random bodies (and the modules and
+    hinges the authors' developer places for the same genotypes)."""
+    rows = []
+    for _ in range(n):
+        genotype = random_genotype(rng)
+        body, (theirs, _) = develop(genotype), authors_development(genotype)
+        rows.append((genotype_size(genotype), body.n_modules, len(body.hinges), len(gene_ids(genotype)),
+                     len(theirs), sum(kind == "hinge" for kind in theirs.values())))
+    size, modules, hinges, keys, their_modules, their_hinges = np.array(rows).T
+    return {"genotype": (int(size.min()), int(size.max())), "modules": (int(modules.min()), int(modules.max())),
+            "mean_modules": modules.mean(), "mean_hinges": hinges.mean(), "mean_keys": keys.mean(),
+            "authors_modules": (int(their_modules.min()), int(their_modules.max())),
+            "authors_mean_modules": their_modules.mean(), "authors_mean_hinges": their_hinges.mean()}
+
+
+def pool_figures(triples) -> dict:
+    """Mutation sizes, top-down distances (all offspring, per kind; single removes also with children
+    sorted by slot), and moved nodes of a drifting pool's (parent, offspring, kind) triples."""
+    distances = [top_down_distance(a, b) for a, b, _ in triples]
+    removes = [(a, b) for a, b, kind in triples if kind == "remove"]
+    sorted_distances = [top_down_distance(Genotype(_slot_sorted(a.body), a.alternating, a.next_gene),
+                                          Genotype(_slot_sorted(b.body), b.alternating, b.next_gene)) for a, b in removes]
+    moved = Counter()
+    for _, child, _ in triples:
+        where = moved_nodes(child)
+        theirs, half_placed = authors_development(child)
+        ours = {cell: node["type"] for node, cell, _ in module_poses(develop(child).tree)}
+        moved["any"] += any(where.values())
+        moved.update(key for key, value in where.items() if value)
+        moved["authors: a pair copy placed alone"] += half_placed > 0
+        moved["authors: asymmetric, not expressible"] += (not half_placed and not where["off-plane on the plane"]
+                                                           and not mirror_symmetric(theirs))
+        moved["authors: the same cells as ours"] += theirs == ours
+    return {"sizes": mutation_size_table(triples), "distances": binned(distances, DISTANCE_BINS),
+            "distances_by_kind": {kind: binned([d for d, (_, _, k) in zip(distances, triples) if k == kind], DISTANCE_BINS)
+                                  for kind in sorted({k for _, _, k in triples})},
+            "remove_distances": binned([d for d, (_, _, k) in zip(distances, triples) if k == "remove"], DISTANCE_BINS),
+            "remove_distances_sorted": binned(sorted_distances, DISTANCE_BINS),
+            "removes_changed_by_order": sum(top_down_distance(a, b) != d for (a, b), d in zip(removes, sorted_distances)),
+            "moved": dict(moved), "n": len(triples)}
+
+
+def bench_bodies(bodies: int = 500, pool: int = 50, generations: int = 20, seed: int = 0, out=print) -> dict:
+    random_bodies = random_body_figures(np.random.default_rng(seed), bodies)
+    f = random_bodies
+    out(f"bodies {bodies} random: genotype {f['genotype'][0]}-{f['genotype'][1]} modules; developed "
+        f"{f['modules'][0]}-{f['modules'][1]}, mean {f['mean_modules']:.2f}; physical hinges {f['mean_hinges']:.2f}; "
+        f"controller keys {f['mean_keys']:.2f}  |  the authors' developer: {f['authors_modules'][0]}-"
+        f"{f['authors_modules'][1]}, mean {f['authors_mean_modules']:.2f}, hinges {f['authors_mean_hinges']:.2f}  "
+        f"(authors' code: 10-20, 4.6 hinges, 3.25 keys)")
+    figures = {"random": random_bodies}
+    for controller in ("sine", "cpg"):
+        pooled = pool_figures(drifting_pool(np.random.default_rng(seed), controller, pool, generations))
+        figures[controller] = pooled
+        n = pooled["n"]
+        out(f"pool {controller} ({pool} x {generations} = {n} offspring): modules changed 0, 1, ..., 5, 6+ "
+            + "  ".join(f"{kind} {row}" for kind, row in pooled["sizes"].items()))
+        d = pooled["distances"]
+        out(f"pool {controller} top-down distance 0, 1, ..., 4, 5+: {d}  distance 1: {100 * d[1] / n:.0f} %  "
+            f">= 3: {100 * sum(d[3:]) / n:.0f} %  by kind "
+            + "  ".join(f"{kind} {row}" for kind, row in pooled["distances_by_kind"].items()))
+        out(f"pool {controller} removes' top-down distance, children in insertion order {pooled['remove_distances']} "
+            f"/ sorted by slot {pooled['remove_distances_sorted']}: {pooled['removes_changed_by_order']} of "
+            f"{sum(pooled['remove_distances'])} differ")
+        out(f"pool {controller} offspring with moved nodes: "
+            + "  ".join(f"{key} {value}" for key, value in pooled["moved"].items()) + f"  (of {n})", flush=True)
+    return figures
+
+
+def main_bodies(argv: list[str]) -> None:
+    p = argparse.ArgumentParser(prog="bench.py bodies", description="the body rules' figures: random bodies, "
+                                "mutation sizes, top-down distances and moved nodes on a drifting pool")
+    for name, default in {"bodies": 500, "pool": 50, "generations": 20, "seed": 0}.items():
+        p.add_argument(f"--{name}", type=int, default=default, help=f"default {default}")
+    args = p.parse_args(argv)
+    bench_bodies(args.bodies, args.pool, args.generations, args.seed)
+
+
+# ==================================================================================================
 # Command line
 # ==================================================================================================
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="bench.py", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("benchmark", choices=("sim", "gp", "experiment", "grid", "physics", "all"), nargs="?", default="all",
+    p.add_argument("benchmark", choices=("sim", "gp", "experiment", "grid", "physics", "bodies", "all"), nargs="?",
+                   default="all",
                    help="which benchmark (default: all = sim, gp and experiment); BENCHMARK --help for its flags")
     p.add_argument("rest", nargs=argparse.REMAINDER, help=argparse.SUPPRESS)
     args = p.parse_args(argv)
     benches = {"sim": lambda rest: bench_sim(), "gp": main_gp, "experiment": main_experiment, "grid": main_grid,
-               "physics": main_physics}
+               "physics": main_physics, "bodies": main_bodies}
     for name in (("sim", "gp", "experiment") if args.benchmark == "all" else (args.benchmark,)):
         benches[name](args.rest)
     return 0

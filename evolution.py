@@ -113,8 +113,11 @@ class Config:
 # every results file (meta "rules"): bump it with every change that alters results, so that resume, the
 # studies and analysis.py never mix runs made under different rules. 1: until December 2026; 2: the
 # authors' remove rule, add/remove only under CPG, Revolve2's inertias and control schedule, the authors'
-# acquisition maximiser.
-RULES_VERSION = 2
+# acquisition maximiser; 3: the body rules of the authors' code (SPEC §5: initial bodies of N₀ ∈ 15..19
+# without rejection, k ∈ {1, 2} edits, adds kept up to 21 modules and 21 placed, the four re-attachment
+# rules without a side check, `central` flags never updated, children in insertion order, a bare core's
+# remove kept) and their CPG (SPEC §6).
+RULES_VERSION = 3
 
 FIELD_TYPES = {"int": (int,), "float": (int, float), "str": (str,)}  # Config's annotations (strings here)
 

@@ -1,6 +1,7 @@
 """Body genotype: a direct tree encoding with enforced left/right symmetry (SPEC §5), its
-mutations, its development into the body tree that simulation.py builds (SPEC §1-2), and the
-tree edit distance and the authors' top-down distance between genotypes (SPEC §11).
+mutations as the authors' code makes them, its development into the body tree that simulation.py
+builds (SPEC §1-2), and the tree edit distance and the authors' top-down distance between genotypes
+(SPEC §11).
 
 Start reading at `develop`: it walks the genotype breadth-first, gives every module a frame
 (a rotation matrix on the integer grid, core frame = robot frame) and a grid cell, builds the
@@ -14,6 +15,12 @@ and `check_tree` refuse bodies no operator makes (from_json checks every genotyp
     child = mutate(parent, rng, "sine")  # the body mutations depend on the controller
     body = develop(child)            # body.tree -> simulation.compile_robot, body.hinges -> controllers
     tree_edit_distance(parent, child)
+
+Every node stores `central`, set when it is created (on the mirror plane, i.e. not below a mirrored
+pair) and never updated: it decides the node's slots and how development builds it. A remove can
+move a node to the other side without changing it (SPEC §5), as in the authors' code. A node's
+children are kept in insertion order (a new or re-attached child goes at the end), and every walk
+over them (development, pre-order numbering, the distances, JSON) uses that order.
 
 Gene identities: every genotype hinge carries `gene`, an int that never changes once drawn.
 A genotype also carries `next_gene`, a counter that only grows along a lineage: a new hinge
@@ -30,14 +37,15 @@ import numpy as np
 
 ### Numbers of SPEC §5
 
-MAX_MODULES = 20  # modules placed, core included (paper); also the genotype size limit of a mutation
-INITIAL_SIZE = (15, 20)  # random initial body: target size drawn uniformly from 15..20 modules
+MAX_MODULES = 21  # modules development places, core included (authors' code; the paper says 20)
+MAX_GENOTYPE_SIZE = 21  # an add is kept only if the module count is at most this (authors: < 20 × 1.1)
+INITIAL_SIZE = (15, 19)  # random initial body: N₀ uniform in 15..19 (authors: rng.integers(15, 20)), adds until ≥ N₀
 P_BRICK = 0.7  # random-walk add: brick with p = 0.7, else hinge
 HINGE_ROTATIONS = (0.0, math.pi / 2)  # rad; 0: the child pitches up and down, π/2: it swings sideways
 SINE_BODY_MUTATION_P = {"add": 0.45, "remove": 0.45, "phase": 0.10}
 CPG_BODY_MUTATION_P = {"add": 0.5, "remove": 0.5}  # the phase flag has no effect on a CPG: no clones
 BODY_MUTATION_P = {"sine": SINE_BODY_MUTATION_P, "cpg": CPG_BODY_MUTATION_P}  # by controller
-MAX_EDITS = 3  # add / remove: k ∈ {1, 2, 3} (paper: "up to 3")
+MAX_EDITS = 2  # add / remove: k ∈ {1, 2} (authors' MAX_ADD_MODULES = MAX_DELETE_MODULES = 2; paper: "up to 3")
 PARAM_SIGMA = 0.1  # controller mutation: Gaussian noise on every parameter, clipped to [0, 1]
 N_PARAMS = 3  # controller parameters per genotype hinge
 
@@ -48,18 +56,23 @@ CORE_SLOTS = ("front", "back", PAIR)
 CENTRAL_BRICK_SLOTS = ("front", "up", "down", PAIR)
 BRICK_SLOTS = ("front", "left", "right", "up", "down")  # brick off the mirror plane
 HINGE_SLOTS = ("attachment",)
-SLOT_ORDER = ("front", "back", "left", "right", "up", "down", PAIR, "attachment")  # canonical child order
+# The authors' keys of our slots (SPEC §5's table), for the remove's re-attachment rules: their core's
+# (right) is our front (world +x), its (left) our back, its pair (front, back) our sides; a central
+# brick's pair (left, right) is our sides; other slots have the same name.
+CORE_KEYS = {"front": "right", "back": "left", PAIR: "front,back"}
+CENTRAL_BRICK_KEYS = {"front": "front", "up": "up", "down": "down", PAIR: "left,right"}
 
 
 @dataclass(frozen=True)
 class Node:
-    """One genotype module. Children are (slot, node) pairs in SLOT_ORDER."""
+    """One genotype module. Children are (slot, node) pairs in insertion order."""
 
     type: str  # "core" | "brick" | "hinge"
     rotation: float = 0.0  # rad; hinges 0 or π/2, bricks and core 0
     gene: int | None = None  # hinges: stable identity of the controller parameters
     params: tuple[float, ...] | None = None  # hinges: N_PARAMS values in [0, 1]
     children: tuple[tuple[str, "Node"], ...] = ()
+    central: bool = True  # created on the mirror plane (the core: True); never updated
 
     def child(self, slot: str) -> "Node | None":
         return dict(self.children).get(slot)
@@ -73,7 +86,7 @@ class Genotype:
 
 
 def slots(node_type: str, central: bool) -> tuple[str, ...]:
-    """Genotype slots of a node; `central` = on the mirror plane (not below a mirrored pair)."""
+    """Genotype slots of a node of this type and `central` flag."""
     if node_type == "core":
         return CORE_SLOTS
     if node_type == "hinge":
@@ -81,11 +94,21 @@ def slots(node_type: str, central: bool) -> tuple[str, ...]:
     return CENTRAL_BRICK_SLOTS if central else BRICK_SLOTS
 
 
-def _walk(node: Node, central: bool = True, path: tuple[str, ...] = ()):
-    """Yield (path, node, central) for every node in depth-first pre-order."""
-    yield path, node, central
+def authors_keys(node: Node) -> dict[str, str]:
+    """Our slot -> the authors' key, for the node's type and flag (SPEC §5's table)."""
+    if node.type == "core":
+        return CORE_KEYS
+    if node.type == "brick" and node.central:
+        return CENTRAL_BRICK_KEYS
+    return {slot: slot for slot in slots(node.type, node.central)}
+
+
+def walk(node: Node, copies: int = 1, path: tuple[str, ...] = ()):
+    """Yield (path, node, copies) for every node in depth-first pre-order, children in insertion order;
+    `copies` = the modules the node stands for, doubled by every mirrored pair slot on its path."""
+    yield path, node, copies
     for slot, child in node.children:
-        yield from _walk(child, central and slot != PAIR, path + (slot,))
+        yield from walk(child, copies * (2 if slot == PAIR else 1), path + (slot,))
 
 
 def _subtree(node: Node, path: tuple[str, ...]) -> Node:
@@ -94,13 +117,9 @@ def _subtree(node: Node, path: tuple[str, ...]) -> Node:
     return node
 
 
-def _ordered(children: dict) -> tuple[tuple[str, Node], ...]:
-    """(slot, node) pairs in SLOT_ORDER."""
-    return tuple(sorted(children.items(), key=lambda item: SLOT_ORDER.index(item[0])))
-
-
 def _replace(node: Node, path: tuple[str, ...], subtree: Node | None) -> Node:
-    """Copy of `node` with the subtree at `path` replaced (None: removed)."""
+    """Copy of `node` with the subtree at `path` replaced (None: removed); a child in a new slot goes at
+    the end of its parent's children, a replaced one keeps its place."""
     if not path:
         return subtree
     slot, rest = path[0], path[1:]
@@ -110,17 +129,18 @@ def _replace(node: Node, path: tuple[str, ...], subtree: Node | None) -> Node:
         children.pop(slot, None)
     else:
         children[slot] = new_child
-    return replace(node, children=_ordered(children))
+    return replace(node, children=tuple(children.items()))
 
 
 def genotype_size(genotype: Genotype) -> int:
-    """Modules the genotype describes: core 1, central nodes 1, nodes below a mirrored pair 2."""
-    return sum(1 if central else 2 for _, _, central in _walk(genotype.body))
+    """The module count of every size rule (SPEC §5): the core 1, every other node 1, doubled by each
+    mirrored pair slot on its path (by where the node is, whatever its flag)."""
+    return sum(copies for _, _, copies in walk(genotype.body))
 
 
 def params_of(genotype: Genotype) -> dict[int, tuple[float, ...]]:
     """The genotype's own controller parameters, keyed by gene identity."""
-    return {node.gene: node.params for _, node, _ in _walk(genotype.body) if node.type == "hinge"}
+    return {node.gene: node.params for _, node, _ in walk(genotype.body) if node.type == "hinge"}
 
 
 def gene_ids(genotype: Genotype) -> tuple[int, ...]:
@@ -139,69 +159,82 @@ def params_vector(genotype: Genotype) -> np.ndarray:
 
 def random_walk_add(genotype: Genotype, rng: np.random.Generator) -> Genotype:
     """Walk down from the core through uniformly drawn slots until one is empty; put a new
-    brick (P_BRICK) or hinge (random rotation, fresh gene, uniform parameters) there."""
-    node, central, path = genotype.body, True, ()
+    brick (P_BRICK) or hinge (random rotation, fresh gene, uniform parameters) there, at the end of
+    its parent's children, central iff its parent is central and the slot is a single slot."""
+    node, path = genotype.body, ()
     while True:
-        options = slots(node.type, central)
+        options = slots(node.type, node.central)
         slot = options[rng.integers(len(options))]
         child = node.child(slot)
         if child is None:
             break
-        node, central, path = child, central and slot != PAIR, path + (slot,)
+        node, path = child, path + (slot,)
+    central = node.central and slot != PAIR
     if rng.random() < P_BRICK:
-        leaf, next_gene = Node("brick"), genotype.next_gene
+        leaf, next_gene = Node("brick", central=central), genotype.next_gene
     else:
         rotation = HINGE_ROTATIONS[rng.integers(len(HINGE_ROTATIONS))]
         params = tuple(float(value) for value in rng.random(N_PARAMS))
-        leaf = Node("hinge", rotation, gene=genotype.next_gene, params=params)
+        leaf = Node("hinge", rotation, gene=genotype.next_gene, params=params, central=central)
         next_gene = genotype.next_gene + 1
     return replace(genotype, body=_replace(genotype.body, path + (slot,), leaf), next_gene=next_gene)
 
 
 def remove_node(genotype: Genotype, path: tuple[str, ...]) -> Genotype:
-    """Detach the node R at `path` from its slot s on its parent P and re-attach R's children to P
-    as the authors' remove does (SPEC §5), in slot order: (i) if R is a hinge, its child goes to s;
-    (ii) if P is a hinge, the child in R's front goes to s; (iii) otherwise a child goes to P's slot
-    of its own name. A child is re-attached only if that slot exists on P, is free and keeps the
-    child on its side of the mirror plane; a child that finds no slot is dropped with its subtree."""
+    """Detach the node R at `path` from its slot s on its parent P and re-attach R's children C (in
+    R's order, C in R's slot c) to P by the authors' rules, in the authors' keys (SPEC §5):
+    (i) P a hinge and c = front -> P's attachment; (ii) else P the core or a brick and c = attachment
+    (R a hinge) -> s; (iii) else P the core and c ∈ {front, back} -> the core's pair; (iv) otherwise
+    the key c itself. C goes to the end of P's children if that key is a slot of P (for P's type and
+    flag) and is free; otherwise it is dropped with its subtree. No side check; flags are kept, so a
+    node can land on the other side of the mirror plane. The parameters of the hinges that leave the
+    tree leave with them."""
     parent_path, s = path[:-1], path[-1]
     parent = _subtree(genotype.body, parent_path)
     removed = parent.child(s)
-    parent_central = PAIR not in parent_path
-    removed_central = parent_central and s != PAIR
+    parent_keys, removed_keys = authors_keys(parent), authors_keys(removed)
+    slot_of = {key: slot for slot, key in parent_keys.items()}  # the authors' key -> P's slot
     children = {slot: child for slot, child in parent.children if slot != s}
-    for slot, child in removed.children:
-        if removed.type == "hinge" or (parent.type == "hinge" and slot == "front"):  # (i), (ii)
-            target = s
-        else:  # (iii)
-            target = slot
-        stays_on_its_side = (parent_central and target != PAIR) == (removed_central and slot != PAIR)
-        if target in slots(parent.type, parent_central) and target not in children and stays_on_its_side:
+    for c_slot, child in removed.children:
+        c = removed_keys[c_slot]
+        if parent.type == "hinge" and c == "front":  # (i)
+            key = "attachment"
+        elif parent.type in ("core", "brick") and c == "attachment":  # (ii)
+            key = parent_keys[s]
+        elif parent.type == "core" and c in ("front", "back"):  # (iii)
+            key = parent_keys[PAIR]
+        else:  # (iv)
+            key = c
+        target = slot_of.get(key)
+        if target is not None and target not in children:
             children[target] = child
-    new_parent = replace(parent, children=_ordered(children))
+    new_parent = replace(parent, children=tuple(children.items()))
     return replace(genotype, body=_replace(genotype.body, parent_path, new_parent))
 
 
-def _mutate_body(genotype: Genotype, rng: np.random.Generator, controller: str) -> Genotype | None:
-    """One body mutation, drawn with the controller's BODY_MUTATION_P: add (k random-walk adds),
-    remove (k nodes, each uniform among the non-core nodes) or phase switch; None when a remove is
-    drawn for a body that is only the core (nothing to remove: draw again)."""
-    kinds, p = zip(*BODY_MUTATION_P[controller].items())
-    kind = kinds[rng.choice(len(kinds), p=p)]
-    if kind == "phase":
-        return replace(genotype, alternating=not genotype.alternating)
-    if kind == "remove" and not genotype.body.children:
-        return None
-    k = int(rng.integers(1, MAX_EDITS + 1))
-    for _ in range(k):
-        if kind == "add":
-            genotype = random_walk_add(genotype, rng)
-            continue
-        paths = [path for path, _, _ in _walk(genotype.body) if path]  # every node but the core, pre-order
-        if not paths:
-            break
-        genotype = remove_node(genotype, paths[rng.integers(len(paths))])
-    return genotype
+def body_mutation(genotype: Genotype, rng: np.random.Generator, controller: str) -> tuple[Genotype, str]:
+    """One body mutation as the authors' mutate_body_start makes it, and its kind: draw r ~ U[0, 1) and
+    the kind from the controller's BODY_MUTATION_P (add, remove, then phase); add = k ∈ {1, …, MAX_EDITS}
+    random-walk adds, kept only if the module count is at most MAX_GENOTYPE_SIZE (else start again from
+    `genotype` with a fresh r); remove = k times a node uniform among the non-core nodes in pre-order
+    (stop early at a bare core), always kept (a bare core's remove changes nothing); phase = toggle the
+    flag."""
+    p = BODY_MUTATION_P[controller]
+    while True:
+        r = rng.random()
+        if r >= p["add"] + p["remove"]:
+            return replace(genotype, alternating=not genotype.alternating), "phase"
+        kind, offspring = "add" if r < p["add"] else "remove", genotype
+        for _ in range(int(rng.integers(1, MAX_EDITS + 1))):
+            if kind == "add":
+                offspring = random_walk_add(offspring, rng)
+                continue
+            paths = [path for path, _, _ in walk(offspring.body) if path]  # every node but the core, pre-order
+            if not paths:
+                break
+            offspring = remove_node(offspring, paths[rng.integers(len(paths))])
+        if kind == "remove" or genotype_size(offspring) <= MAX_GENOTYPE_SIZE:
+            return offspring, kind
 
 
 def _mutate_params(node: Node, rng: np.random.Generator) -> Node:
@@ -214,30 +247,25 @@ def _mutate_params(node: Node, rng: np.random.Generator) -> Node:
     return replace(node, params=params, children=children)
 
 
+def mutation(parent: Genotype, rng: np.random.Generator, controller: str) -> tuple[Genotype, str]:
+    """The offspring (controller mutation, then exactly one body_mutation drawn for `controller`, "sine"
+    or "cpg") and the kind of its body mutation: "add", "remove" or "phase"."""
+    return body_mutation(replace(parent, body=_mutate_params(parent.body, rng)), rng, controller)
+
+
 def mutate(parent: Genotype, rng: np.random.Generator, controller: str) -> Genotype:
-    """Offspring = controller mutation, then exactly one body mutation drawn for `controller`
-    ("sine" or "cpg", see BODY_MUTATION_P); a body mutation whose result describes more than
-    MAX_MODULES modules (or a remove from a bare core) is discarded and drawn afresh. So a CPG
-    offspring's body tree always differs from its parent's: an add adds nodes, a remove deletes."""
-    mutated = replace(parent, body=_mutate_params(parent.body, rng))
-    while True:
-        offspring = _mutate_body(mutated, rng, controller)
-        if offspring is not None and genotype_size(offspring) <= MAX_MODULES:
-            return offspring
+    """The offspring of `parent` (see `mutation`)."""
+    return mutation(parent, rng, controller)[0]
 
 
 def random_genotype(rng: np.random.Generator) -> Genotype:
-    """Random initial body: random-walk adds until a target size drawn uniformly from
-    INITIAL_SIZE is reached. An add is kept only if it does not overshoot the target and every
-    module of the result is placed by `develop` (no cell collision), so the developed body has
-    exactly the target size."""
-    target = int(rng.integers(INITIAL_SIZE[0], INITIAL_SIZE[1] + 1))
+    """Random initial body as the authors' initialize_body: N₀ uniform in INITIAL_SIZE, then random-walk
+    adds from a bare core until the module count is at least N₀ (so 15..20: a mirrored add counts 2).
+    No add is rejected, so collisions make developed bodies smaller than the genotype."""
+    n_0 = int(rng.integers(INITIAL_SIZE[0], INITIAL_SIZE[1] + 1))
     genotype = Genotype(Node("core"), alternating=bool(rng.random() < 0.5), next_gene=0)
-    while genotype_size(genotype) < target:
-        candidate = random_walk_add(genotype, rng)
-        size = genotype_size(candidate)
-        if size <= target and develop(candidate).n_modules == size:
-            genotype = candidate
+    while genotype_size(genotype) < n_0:
+        genotype = random_walk_add(genotype, rng)
     return genotype
 
 
@@ -289,13 +317,6 @@ def child_frame(frame: np.ndarray, face: str, rotation: float) -> np.ndarray:
     return frame @ FACE_FRAMES[face] @ _roll(rotation)
 
 
-def mirror_frame(frame: np.ndarray) -> np.ndarray:
-    """Frame of the reflected copy: the reflection M·R of the frame with its local y flipped
-    (R' = M R M), a proper rotation. A hinge's joint axis (local y) reverses, so equal joint
-    targets give mirror-image motions."""
-    return MIRROR @ frame @ MIRROR
-
-
 def attach(parent_type: str, parent_frame: np.ndarray, frame: np.ndarray) -> tuple[str, float]:
     """The physical face and roll (body-tree vocabulary) that give a child `frame`: the face
     pointing along the child's +x, and the roll from that face's frame to the child's."""
@@ -327,7 +348,7 @@ def module_poses(tree: dict) -> list[tuple[dict, tuple[int, int, int], np.ndarra
 
 @dataclass(frozen=True)
 class Hinge:
-    """One physical hinge: its genotype hinge, whether it is the mirrored copy, its grid cell."""
+    """One physical hinge: its genotype hinge, whether it is a mirrored copy, its grid cell."""
 
     gene: int
     mirrored: bool
@@ -348,56 +369,73 @@ class _Placed:
     node: dict  # its body-tree node
     frame: np.ndarray  # (3, 3)
     cell: tuple[int, int, int]
+    names: np.ndarray  # (3, 3) the frame its genotype slots are named in: a central node's spine, else `frame`
+    mirrored: bool  # reflected an odd number of times: its slots name the mirror images of their faces
 
 
-def _child_frames(spine, parent: _Placed, central: bool, slot: str, rotation: float) -> list:
-    """Frames of the copies of the child in `slot`: [frame] for a central child, [first copy,
-    mirrored copy] below a pair. Central slots name directions of the parent's `spine` frame
-    (its frame without the rolls of spine hinges; local y = ±world y): front = onward, up/down
-    = ±local z, sides = ±world y. Below a pair the first copy uses the genotype faces as its own
-    faces and the second copy is its reflection."""
-    if central and slot != PAIR:
-        return [child_frame(spine, slot, rotation)]
-    if central:  # the first copy goes to the robot's left (+y), whichever way the spine faces
-        first = child_frame(spine, "left" if spine[1, 1] > 0 else "right", rotation)
+def _reflected(local: np.ndarray, mirrored: bool) -> np.ndarray:
+    """A face-and-roll transform in a module's frame, or on a mirrored copy its mirror image M L M (local y
+    flipped). The reflected copy of a frame R through any plane is a proper rotation (y -> -y: R' = M R M),
+    and the transforms below it are the reflected ones: a hinge's joint axis (local y) reverses, so equal
+    joint targets give mirror-image motions."""
+    return MIRROR @ local @ MIRROR if mirrored else local
+
+
+def _child_copies(parent: _Placed, parent_central: bool, slot: str, child: Node) -> list:
+    """(frame, names, mirrored) of the copies of `child` in `slot` on one copy of its parent: one, or
+    two below a mirrored pair (first copy, then its reflection). A central parent's slots name
+    directions of its spine (its frame without the rolls of spine hinges; local y = ±world y on the
+    plane): front = onward, up/down = ±local z, sides = the lateral pair, first copy on the robot's
+    left (+y) whichever way the spine faces. An off-plane parent's slots are its own faces. On a
+    mirrored parent copy every transform is reflected, so the copy's subtree is the reflection of
+    its twin's."""
+    if parent_central and slot == PAIR:
+        side = "right" if parent.names[1, 1] < 0 else "left"
+        faces = ((side, False), (side, True))  # (face, reflected once more)
     else:
-        first = child_frame(parent.frame, slot, rotation)
-    return [first, mirror_frame(first)]
+        faces = ((slot, False),)
+    copies = []
+    for face, flip in faces:
+        mirrored = parent.mirrored != flip
+        frame = parent.names @ _reflected(FACE_FRAMES[face] @ _roll(child.rotation), mirrored)
+        names = parent.names @ _reflected(FACE_FRAMES[face], mirrored) if child.central else frame
+        copies.append((frame, names, mirrored))
+    return copies
 
 
 def develop(genotype: Genotype) -> Body:
-    """Breadth-first placement on the integer grid, one cell per module. A genotype node is
-    placed (both copies of a pair node, or neither) only if its cells are free and distinct (a
-    copy on y = 0 would meet its twin) and the body stays within MAX_MODULES; otherwise it and
-    its subtree are skipped. So the occupied cells stay mirror-symmetric, and an off-plane
-    subtree never crosses y = 0: first copies lie at y > 0, mirrored copies at y < 0."""
+    """Breadth-first placement on the integer grid, children in insertion order, one cell per module.
+    A genotype node is placed (every copy, or none) only if its cells are free and distinct (a copy
+    on y = 0 would meet its twin) and the body stays within MAX_MODULES; otherwise it and its
+    subtree are skipped. A node's flag, not its place, says how its slots are read (SPEC §5): an
+    off-plane node that a remove moved onto a single slot is built once with its own faces (so the
+    body is asymmetric); a central node moved into the core's pair is built twice, the second copy
+    the reflection of the first. Without moved nodes the occupied cells are mirror-symmetric, first
+    copies at y > 0, mirrored copies at y < 0."""
+    eye = np.eye(3, dtype=int)
     root = {"type": "core", "rotation": 0.0}
-    core = _Placed(root, np.eye(3, dtype=int), (0, 0, 0))
-    occupied = {core.cell}
+    occupied = {(0, 0, 0)}
     hinge_of = {}  # id(body-tree node) -> Hinge
-    queue = deque([(genotype.body, True, core.frame, [core])])  # (node, central, spine, copies)
+    queue = deque([(genotype.body, [_Placed(root, eye, (0, 0, 0), eye, False)])])  # (node, its copies)
     while queue:
-        node, central, spine, copies = queue.popleft()
+        node, copies = queue.popleft()
         for slot, child in node.children:
-            frames = _child_frames(spine, copies[0], central, slot, child.rotation)
-            parents = copies * (len(frames) // len(copies))  # a pair under a central node: both copies on it
-            cells = [tuple(int(v) for v in np.add(p.cell, f[:, 0])) for p, f in zip(parents, frames)]
+            placements = [(parent, *copy) for parent in copies for copy in _child_copies(parent, node.central, slot, child)]
+            cells = [tuple(int(v) for v in np.add(parent.cell, frame[:, 0])) for parent, frame, _, _ in placements]
             if (occupied.intersection(cells) or len(set(cells)) < len(cells)
                     or len(occupied) + len(cells) > MAX_MODULES):
                 continue
             placed = []
-            for mirrored, (parent, frame, cell) in enumerate(zip(parents, frames, cells)):
+            for (parent, frame, names, mirrored), cell in zip(placements, cells):
                 face, rotation = attach(parent.node["type"], parent.frame, frame)
                 tree_node = {"type": child.type, "rotation": rotation}
                 if child.type == "hinge":
                     tree_node["gene"] = child.gene
-                    hinge_of[id(tree_node)] = Hinge(child.gene, bool(mirrored), cell)
+                    hinge_of[id(tree_node)] = Hinge(child.gene, mirrored, cell)
                 parent.node.setdefault("children", {})[face] = tree_node
-                placed.append(_Placed(tree_node, frame, cell))
+                placed.append(_Placed(tree_node, frame, cell, names, mirrored))
             occupied.update(cells)
-            child_central = central and slot != PAIR
-            child_spine = child_frame(spine, slot, 0.0) if child_central else None
-            queue.append((child, child_central, child_spine, placed))
+            queue.append((child, placed))
     hinges = tuple(hinge_of[id(n)] for n, _, _ in module_poses(root) if n["type"] == "hinge")
     return Body(root, hinges, len(occupied))
 
@@ -406,7 +444,7 @@ def develop(genotype: Genotype) -> Body:
 
 
 def _node_to_dict(node: Node) -> dict:
-    data = {"type": node.type, "rotation": node.rotation}
+    data = {"type": node.type, "rotation": node.rotation, "central": node.central}
     if node.type == "hinge":
         data["gene"] = node.gene
         data["params"] = list(node.params)
@@ -415,10 +453,14 @@ def _node_to_dict(node: Node) -> dict:
     return data
 
 
-def _node_from_dict(data: dict) -> Node:
-    children = tuple((slot, _node_from_dict(child)) for slot, child in data.get("children", {}).items())
+def _node_from_dict(data: dict, parent_central: bool | None = None, slot: str | None = None) -> Node:
+    """A node and its subtree, children in the JSON's order. A node without "central" (genotypes stored
+    before RULES_VERSION 3, whose removes never moved a node across the mirror plane) gets the flag it
+    was created with: the core True, any other node iff its parent is central and `slot` is not PAIR."""
+    central = data.get("central", True if parent_central is None else parent_central is True and slot != PAIR)
+    children = tuple((s, _node_from_dict(child, central, s)) for s, child in data.get("children", {}).items())
     params = tuple(data["params"]) if "params" in data else None
-    return Node(data["type"], data["rotation"], data.get("gene"), params, children)
+    return Node(data["type"], data["rotation"], data.get("gene"), params, children, central)
 
 
 def to_json(genotype: Genotype) -> str:
@@ -428,11 +470,11 @@ def to_json(genotype: Genotype) -> str:
 
 def from_json(text: str) -> Genotype:
     """The genotype of a `to_json` text, checked by `check_genotype`: ValueError naming what is wrong (bad
-    JSON, NaN or Infinity, nesting beyond MAX_MODULES nodes, an invalid body)."""
+    JSON, NaN or Infinity, more than MAX_GENOTYPE_SIZE nodes, an invalid body)."""
     data = parse_json(text, "genotype")
     if not isinstance(data, dict) or not {"alternating", "next_gene", "body"} <= data.keys():
         raise ValueError("genotype: not a JSON object with alternating, next_gene and body")
-    _check_node_dicts(data["body"], NODE_KEYS, "genotype")
+    _check_node_dicts(data["body"], NODE_KEYS, "genotype", MAX_GENOTYPE_SIZE, "nodes")
     genotype = Genotype(_node_from_dict(data["body"]), data["alternating"], data["next_gene"])
     check_genotype(genotype)
     return genotype
@@ -440,7 +482,7 @@ def from_json(text: str) -> Genotype:
 
 ### Validation: genotypes and body trees from files (SPEC §1, §5)
 
-NODE_KEYS = ("type", "rotation", "gene", "params", "children")  # a genotype node's JSON keys (_node_to_dict)
+NODE_KEYS = ("type", "rotation", "central", "gene", "params", "children")  # a genotype node's JSON keys (_node_to_dict)
 ROTATION_TOLERANCE = 1e-6  # rad: a body tree's rotation may be written rounded (penguin.json: 1.570796327)
 
 
@@ -460,16 +502,16 @@ def _number(value) -> bool:
     return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
 
 
-def _check_node_dicts(root, keys: tuple[str, ...] | None, what: str) -> None:
+def _check_node_dicts(root, keys: tuple[str, ...] | None, what: str, limit: int, unit: str) -> None:
     """Iteratively (no recursion on untrusted depth): every node a dict (with only `keys`, type and rotation
-    among them, if given) whose "children" is a dict of nodes, at most MAX_MODULES nodes in all (so depth
-    below MAX_MODULES)."""
+    among them, if given) whose "children" is a dict of nodes, at most `limit` nodes in all (so depth
+    below `limit`)."""
     stack, count = [(root, "body")], 0
     while stack:
         node, where = stack.pop()
         count += 1
-        if count > MAX_MODULES:
-            raise ValueError(f"{what}: more than {MAX_MODULES} modules")
+        if count > limit:
+            raise ValueError(f"{what}: more than {limit} {unit}")
         if not isinstance(node, dict):
             raise ValueError(f"{what}: {where} is not a JSON object")
         unknown = sorted(set(node) - set(keys)) if keys is not None else []
@@ -487,10 +529,16 @@ def _check_node_dicts(root, keys: tuple[str, ...] | None, what: str) -> None:
 
 def check_genotype(genotype: Genotype) -> None:
     """ValueError (naming the node, e.g. body/front/sides) unless `genotype` is one the operators could have
-    made: a core root, bricks and hinges below it in their slots (slots(), in SLOT_ORDER, each once), hinge
-    rotations 0 or π/2 and the others' 0, every hinge with a unique integer gene below next_gene and
-    N_PARAMS finite parameters in [0, 1], no gene or parameters elsewhere, and at most MAX_MODULES modules
-    (so depth below MAX_MODULES)."""
+    made: a core root, bricks and hinges below it in the slots of their type and flag (slots(), each once,
+    in any order), hinge rotations 0 or π/2 and the others' 0, every hinge with a unique integer gene below
+    next_gene and N_PARAMS finite parameters in [0, 1], no gene or parameters elsewhere, at most
+    MAX_GENOTYPE_SIZE nodes (an add keeps at most that many modules, a remove deletes nodes; so depth
+    below it), and `central` flags that adds and removes can leave: the core central, no central node
+    below an off-plane one (a node is created off the plane below one, and a remove moves a node only
+    up its own branch), and none in a brick's mirrored pair (only the core's pair can receive a moved
+    central node: a spine brick's front child, SPEC §5 rule iii). A moved node's stale flag is accepted,
+    and so is a module count above MAX_GENOTYPE_SIZE (a remove that moves a central node into the
+    core's pair doubles its subtree)."""
     if not isinstance(genotype, Genotype) or not isinstance(genotype.body, Node):
         raise ValueError("genotype: not a Genotype")
     if not isinstance(genotype.alternating, bool):
@@ -498,15 +546,24 @@ def check_genotype(genotype: Genotype) -> None:
     next_gene = genotype.next_gene
     if isinstance(next_gene, bool) or not isinstance(next_gene, int) or next_gene < 0:
         raise ValueError(f"genotype: next_gene is {next_gene!r}, not a non-negative integer")
-    genes, stack, count = set(), [(genotype.body, True, "body", True)], 0
+    genes, stack, count = set(), [(genotype.body, None, None, "body")], 0  # (node, parent, its slot, where)
     while stack:
-        node, central, where, root = stack.pop()
-        count += 1 if central else 2
-        if count > MAX_MODULES:
-            raise ValueError(f"genotype: more than {MAX_MODULES} modules")
+        node, parent, slot, where = stack.pop()
+        count += 1
+        if count > MAX_GENOTYPE_SIZE:
+            raise ValueError(f"genotype: more than {MAX_GENOTYPE_SIZE} nodes")
+        root = parent is None
         if not isinstance(node, Node) or node.type not in (("core",) if root else ("brick", "hinge")):
             kind = node.type if isinstance(node, Node) else type(node).__name__
             raise ValueError(f"genotype: {where} is a {kind!r}, not {'the core' if root else 'a brick or hinge'}")
+        if not isinstance(node.central, bool):
+            raise ValueError(f"genotype: {where}'s central flag is {node.central!r}, not true or false")
+        if root and not node.central:
+            raise ValueError("genotype: the core is not central")
+        if node.central and not root and not parent.central:
+            raise ValueError(f"genotype: {where} is central below an off-plane node")
+        if node.central and slot == PAIR and parent.type != "core":
+            raise ValueError(f"genotype: {where} is central in a brick's mirrored pair")
         allowed = HINGE_ROTATIONS if node.type == "hinge" else (0.0,)
         if not _number(node.rotation) or node.rotation not in allowed:
             raise ValueError(f"genotype: {where}'s rotation {node.rotation!r} is not "
@@ -523,17 +580,17 @@ def check_genotype(genotype: Genotype) -> None:
                 raise ValueError(f"genotype: {where}'s params {params!r} are not {N_PARAMS} numbers in [0, 1]")
         elif node.gene is not None or node.params is not None:
             raise ValueError(f"genotype: {where} is a {node.type} with a gene or params")
-        options = slots(node.type, central)
-        slot_names = [slot for slot, _ in node.children] if isinstance(node.children, tuple) else None
+        options = slots(node.type, node.central)
+        slot_names = [s for s, _ in node.children] if isinstance(node.children, tuple) else None
         if slot_names is None or any(not isinstance(c, tuple) or len(c) != 2 for c in node.children):
             raise ValueError(f"genotype: {where}'s children are not (slot, node) pairs")
-        for slot in slot_names:
-            if slot not in options:
-                raise ValueError(f"genotype: {where} (a {node.type}) has no slot {slot!r}: "
-                                 f"{', '.join(options)}")
-        if len(set(slot_names)) < len(slot_names) or slot_names != sorted(slot_names, key=SLOT_ORDER.index):
-            raise ValueError(f"genotype: {where}'s slots {slot_names} are repeated or not in SLOT_ORDER")
-        stack += [(child, central and slot != PAIR, f"{where}/{slot}", False) for slot, child in node.children]
+        for s in slot_names:
+            if s not in options:
+                raise ValueError(f"genotype: {where} (a{' central' if node.central else 'n off-plane'} "
+                                 f"{node.type}) has no slot {s!r}: {', '.join(options)}")
+        if len(set(slot_names)) < len(slot_names):
+            raise ValueError(f"genotype: {where}'s slots {slot_names} are repeated")
+        stack += [(child, node, s, f"{where}/{s}") for s, child in node.children]
 
 
 def check_tree(tree) -> None:
@@ -541,7 +598,7 @@ def check_tree(tree) -> None:
     build faithfully (penguin.json vocabulary): a core root, bricks and hinges below it on faces their
     parent has (FACES), rotations (required below the core) multiples of π/2, at most MAX_MODULES
     modules (so depth below MAX_MODULES) in distinct grid cells. Other keys are ignored."""
-    _check_node_dicts(tree, None, "body tree")
+    _check_node_dicts(tree, None, "body tree", MAX_MODULES, "modules")
     stack = [(tree, "body", True)]
     while stack:
         node, where, root = stack.pop()
@@ -566,7 +623,7 @@ def check_tree(tree) -> None:
 
 
 ### Tree edit distance (SPEC §11): Zhang & Shasha (1989), unit costs, label = module type.
-# Ordered trees, children in SLOT_ORDER; a mirrored pair is one genotype node; phase flag ignored.
+# Ordered trees, children in insertion order; a mirrored pair is one genotype node; flags and phase ignored.
 
 
 def _postorder(root: Node) -> tuple[list[str], list[int]]:
@@ -617,7 +674,7 @@ def tree_edit_distance(a: Genotype, b: Genotype) -> int:
 ### Top-down distance (SPEC §11): the authors' measure for the parent-distance figure.
 # Selkow's (1977) top-down edit distance: an edit mapping that maps a node only if it maps its
 # parent, so a deleted node takes its subtree with it. Same trees as tree_edit_distance (label =
-# module type, children in SLOT_ORDER, a mirrored pair is one node); it is never below it.
+# module type, children in insertion order, a mirrored pair is one node); it is never below it.
 
 
 def _n_nodes(node: Node) -> int:
@@ -647,44 +704,3 @@ def top_down_distance(a: Genotype, b: Genotype) -> int:
     delete a child subtree (cost = its node count), insert one (its node count) or match two
     children (their distance, recursively)."""
     return _top_down(a.body, b.body)
-
-
-### Mutation sizes: how many modules one body mutation changes
-
-
-MUTATION_SIZE_BINS = 7  # offspring with 0, 1, …, 5 and 6 or more modules changed
-
-
-def mutation_kind(parent: Genotype, child: Genotype) -> str:
-    """The body mutation that made `child`: an add always grows the genotype, a remove always
-    shrinks it, a phase switch keeps its size."""
-    change = genotype_size(child) - genotype_size(parent)
-    return "add" if change > 0 else "remove" if change < 0 else "phase"
-
-
-def modules_changed(parent: Genotype, child: Genotype) -> int:
-    """Modules the body mutation put into or took out of the genotype: |genotype_size(child) −
-    genotype_size(parent)|, mirrored copies counted twice (an add only adds, a remove only deletes)."""
-    return abs(genotype_size(child) - genotype_size(parent))
-
-
-def mutation_size_table(pairs) -> dict[str, tuple[int, ...]]:
-    """Per body-mutation kind, the number of (parent, child) pairs with 0, 1, …, 5 and 6 or more
-    modules changed (MUTATION_SIZE_BINS columns)."""
-    table = {}
-    for parent, child in pairs:
-        row = table.setdefault(mutation_kind(parent, child), [0] * MUTATION_SIZE_BINS)
-        row[min(modules_changed(parent, child), MUTATION_SIZE_BINS - 1)] += 1
-    return {kind: tuple(row) for kind, row in sorted(table.items())}
-
-
-def drifting_pool(rng: np.random.Generator, controller: str, pool_size: int,
-                  generations: int) -> list[tuple[Genotype, Genotype]]:
-    """(parent, child) pairs of a pool of random genotypes evolving without selection: every
-    generation each member is replaced by its offspring. Input for mutation_size_table."""
-    pool, pairs = [random_genotype(rng) for _ in range(pool_size)], []
-    for _ in range(generations):
-        children = [mutate(parent, rng, controller) for parent in pool]
-        pairs += zip(pool, children)
-        pool = children
-    return pairs

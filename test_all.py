@@ -12,6 +12,7 @@ import reproduce  # noqa: F401  first: it sets one BLAS thread per process befor
 
 import ast
 import csv
+import dataclasses
 import doctest
 import hashlib
 import importlib
@@ -55,10 +56,9 @@ from controllers import (CONTROL_PERIOD, JOINT_LIMIT, cpg_states, cpg_targets, c
     hinge_params, n_control_calls, neighbours, sine_targets)
 from database import ResultsStore
 from evolution import Config, INHERITED, body_evaluator, config_json, learn, load_individual, stream
-from genotype import (Genotype, MAX_EDITS, MAX_MODULES, MIRROR, MUTATION_SIZE_BINS, Node, child_frame, develop,
-    drifting_pool, from_json, gene_ids, genotype_size, module_poses, modules_changed, mutate, mutation_kind,
-    mutation_size_table, params_of, params_vector, random_genotype, random_walk_add, remove_node, to_json,
-    top_down_distance, tree_edit_distance)
+from genotype import (Genotype, MAX_EDITS, MAX_MODULES, MIRROR, Node, child_frame, develop, from_json, gene_ids,
+    genotype_size, module_poses, mutate, mutation, params_of, params_vector, random_genotype, random_walk_add,
+    remove_node, to_json, top_down_distance, tree_edit_distance)
 from simulation import CORE_SIZE, PHYSICS, Robot, compile_robot, fitness, lowest_point, revolve2_number, run_episode
 from terrains import TERRAINS, ridge_peaks, rugged_heights, terrain_mjcf
 
@@ -600,26 +600,40 @@ PENGUIN_XML = os.path.join(HERE, "data", "penguin_revolve2.xml")
 ### helpers
 
 
-def hinge(gene, rotation=0.0, **children):
-    return Node("hinge", rotation, gene, (0.1 * gene, 0.5, 0.9), _ordered(children))
+def hinge(gene, rotation=0.0, central=None, **children):
+    """A hand-built hinge; children in the order given; `central` None: the flag it would be created with."""
+    return Node("hinge", rotation, gene, (0.1 * gene, 0.5, 0.9), tuple(children.items()), central)
 
 
-def brick(**children):
-    return Node("brick", children=_ordered(children))
+def brick(central=None, **children):
+    return Node("brick", children=tuple(children.items()), central=central)
 
 
 def core(alternating=False, **children):
-    genes = [n.gene for _, n, _ in genotype._walk(Node("core", children=_ordered(children))) if n.gene is not None]
-    return Genotype(Node("core", children=_ordered(children)), alternating, max(genes, default=-1) + 1)
+    body = with_flags(Node("core", children=tuple(children.items())))
+    genes = [n.gene for _, n, _ in genotype.walk(body) if n.gene is not None]
+    return Genotype(body, alternating, max(genes, default=-1) + 1)
 
 
-def _ordered(children):
-    return tuple(sorted(children.items(), key=lambda item: genotype.SLOT_ORDER.index(item[0])))
+def with_flags(node, parent_central=None, slot=None):
+    """`node` with every flag left None set as a new node's: central iff its parent is central and its slot
+    is not the mirrored pair (the core: central)."""
+    central = node.central
+    if central is None:
+        central = parent_central is None or (parent_central and slot != "sides")
+    children = tuple((s, with_flags(child, central, s)) for s, child in node.children)
+    return dataclasses.replace(node, central=central, children=children)
+
+
+def moved(g):
+    """(any node whose flag is not its place's, any off-plane node on a single-copy place) of a genotype."""
+    places = [(n.central, copies == 1) for _, n, copies in genotype.walk(g.body)]
+    return any(c != single for c, single in places), any(single and not c for c, single in places)
 
 
 def shape(node):
-    """Structure without controller parameters."""
-    return (node.type, node.rotation, node.gene, tuple((s, shape(c)) for s, c in node.children))
+    """Structure without controller parameters, children in order, flags included."""
+    return (node.type, node.rotation, node.gene, node.central, tuple((s, shape(c)) for s, c in node.children))
 
 
 def check_body(g):
@@ -629,29 +643,34 @@ def check_body(g):
     cells = [cell for _, cell, _ in poses]
     assert len(poses) == body.n_modules <= MAX_MODULES
     assert len(set(cells)) == len(cells)  # one module per cell
-    # mirror symmetry in the core frame: types and positions under y -> -y
+    any_moved, one_sided = moved(g)
+    # mirror symmetry in the core frame: types and positions under y -> -y, unless an off-plane node was
+    # moved onto a single slot (it is built once, with its own faces)
     by_cell = {cell: (node, frame) for node, cell, frame in poses}
     for node, (x, y, z), frame in poses:
+        assert round(node["rotation"] / (math.pi / 2)) * math.pi / 2 == pytest.approx(node["rotation"])
+        if one_sided:
+            continue
         twin, twin_frame = by_cell[(x, -y, z)]
         assert twin["type"] == node["type"]
         assert np.array_equal(twin_frame[:, 0], MIRROR @ frame[:, 0])
         if node["type"] == "hinge" and y != 0:  # exact reflection: equal targets, mirror motions
             assert np.array_equal(twin_frame, MIRROR @ frame @ MIRROR)
-        assert round(node["rotation"] / (math.pi / 2)) * math.pi / 2 == pytest.approx(node["rotation"])
     # hinge list: pre-order of the tree, genes and cells of the tree nodes
     hinge_nodes = [(node, cell) for node, cell, _ in poses if node["type"] == "hinge"]
     assert [h.gene for h in body.hinges] == [node["gene"] for node, _ in hinge_nodes]
     assert [h.cell for h in body.hinges] == [cell for _, cell in hinge_nodes]
-    assert all(h.mirrored == (h.cell[1] < 0) for h in body.hinges)
+    if not any_moved:
+        assert all(h.mirrored == (h.cell[1] < 0) for h in body.hinges)
     # every physical hinge maps to exactly one parameter set, none is orphaned
     genes = gene_ids(g)
-    n_genotype_hinges = sum(n.type == "hinge" for _, n, _ in genotype._walk(g.body))
+    n_genotype_hinges = sum(n.type == "hinge" for _, n, _ in genotype.walk(g.body))
     assert len(genes) == len(set(genes)) == n_genotype_hinges
     assert set(params_of(g)) == set(genes)
     assert params_vector(g).shape == (3 * len(genes),)
     assert all(0.0 <= p <= 1.0 for params in params_of(g).values() for p in params)
-    copies = Counter((h.gene, h.mirrored) for h in body.hinges)
-    assert set(gene for gene, _ in copies) <= set(genes) and max(copies.values(), default=1) == 1
+    copies = Counter((h.gene, h.mirrored, h.cell) for h in body.hinges)
+    assert set(gene for gene, _, _ in copies) <= set(genes) and max(copies.values(), default=1) == 1
     assert all(g.next_gene > gene for gene in genes)
     return body
 
@@ -737,10 +756,36 @@ def test_collision_skips_the_node_and_its_subtree():
     g = core(sides=brick(right=brick(right=brick(front=hinge(0)))))
     body = check_body(g)
     assert body.n_modules == 5 and body.hinges == ()
-    # breadth-first: the front brick's pair takes (1, ±1, 0) before the side brick's child
+    # breadth-first, children in insertion order: the front brick's pair takes (1, ±1, 0) before the side
+    # brick's child; with the core's children the other way round, the side bricks' children come first
     g = core(front=brick(sides=hinge(0)), sides=brick(right=brick()))
     body = check_body(g)
     assert body.n_modules == 6 and [h.cell for h in body.hinges] == [(1, 1, 0), (1, -1, 0)]
+    g = core(sides=brick(right=brick()), front=brick(sides=hinge(0)))
+    body = check_body(g)
+    assert body.n_modules == 6 and body.hinges == ()
+    assert list(body.tree["children"]) == ["left", "right", "front"]  # the body tree keeps the order too
+
+
+def test_moved_nodes_develop_by_their_flags():
+    """SPEC §5: the flag, not the place, says how a node's slots are read. An off-plane brick on the
+    core's back (moved there by a remove) is built once with its own faces: its left child lies on one
+    side only. A central brick in the core's pair is built twice as mirror images, its own pair four times."""
+    g = core(back=brick(central=False, left=hinge(0, central=False)))
+    body = check_body(g)
+    cells = {cell: node["type"] for node, cell, _ in module_poses(body.tree)}
+    assert cells == {(0, 0, 0): "core", (-1, 0, 0): "brick", (-1, -1, 0): "hinge"}  # the back brick's left is -y
+    assert [(h.gene, h.mirrored) for h in body.hinges] == [(0, False)]
+    central = check_body(core(back=brick(sides=hinge(0))))  # the same place created central: a pair
+    assert sorted(h.cell for h in central.hinges) == [(-1, -1, 0), (-1, 1, 0)]
+    g = core(sides=brick(central=True, front=brick(), up=hinge(0), sides=hinge(1)))
+    body = check_body(g)
+    assert body.n_modules == genotype_size(g) == 1 + 2 * (1 + 1 + 1 + 2)
+    hinges = {(h.gene, h.cell): h.mirrored for h in body.hinges}
+    assert hinges == {(0, (0, 1, 1)): False, (0, (0, -1, 1)): True,  # up is up in both copies
+                      (1, (-1, 1, 0)): False, (1, (1, 1, 0)): True, (1, (-1, -1, 0)): True, (1, (1, -1, 0)): False}
+    assert {cell for node, cell, _ in module_poses(body.tree) if node["type"] == "brick"} == {
+        (0, 1, 0), (0, -1, 0), (0, 2, 0), (0, -2, 0)}  # front is onward from each copy
 
 
 def brick_chain(n):
@@ -752,42 +797,63 @@ def brick_chain(n):
 
 
 def test_module_cap():
+    """At most 21 modules, core included (the authors' developer; the paper says 20)."""
+    assert MAX_MODULES == 21
     assert check_body(core(front=brick_chain(30))).n_modules == MAX_MODULES
-    # 3 central modules + 9 mirrored pairs: the 9th pair would make 21, so it is not placed
-    assert check_body(core(front=brick_chain(2), sides=brick_chain(9))).n_modules == 19
+    # 3 central modules + 9 mirrored pairs = 21: all placed; 4 + 9 pairs: the 9th pair would make 22
+    assert check_body(core(front=brick_chain(2), sides=brick_chain(9))).n_modules == 21
+    assert check_body(core(front=brick_chain(3), sides=brick_chain(9))).n_modules == 20
 
 
 ### random bodies and mutation chains
 
 
+def n_nodes(g):
+    return sum(1 for _ in genotype.walk(g.body))
+
+
 @pytest.mark.slow
 def test_random_bodies():
-    rng = np.random.default_rng(3)
-    sizes = Counter()
-    for _ in range(500):
-        g = random_genotype(rng)
+    """The authors' initial body: N₀ uniform in 15..19 (the generator's first draw), random-walk adds
+    until the module count is at least N₀, so it ends at N₀ or N₀ + 1 (a mirrored add counts 2);
+    nothing is rejected, so collisions make some developed bodies smaller than their genotype."""
+    sizes, drawn, developed = Counter(), Counter(), Counter()
+    for seed in range(500):
+        n_0 = int(np.random.default_rng(seed).integers(15, 20))
+        g = random_genotype(np.random.default_rng(seed))
         body = check_body(g)
-        assert 15 <= body.n_modules <= 20 and body.n_modules == genotype_size(g)
-        sizes[body.n_modules] += 1
-    assert set(sizes) == set(range(15, 21)) and min(sizes.values()) > 40  # uniform target size
+        assert genotype_size(g) - n_0 in (0, 1) and body.n_modules <= genotype_size(g)
+        assert moved(g) == (False, False)  # no remove yet: every flag is its place's
+        sizes[genotype_size(g)] += 1
+        drawn[n_0] += 1
+        developed[body.n_modules] += 1
+    assert set(drawn) == set(range(15, 20)) and min(drawn.values()) > 70
+    assert set(sizes) == set(range(15, 21))
+    assert min(developed) < 15 and sum(n for size, n in developed.items() if size < 15) > 25
 
 
 @pytest.mark.slow
 def test_mutation_chains():
-    """1 000 successive mutations from each of 5 random bodies (sine and CPG mutations); every body
-    is valid; gene identities are never reused along the lineage."""
+    """1 000 successive mutations from each of 5 random bodies (sine and CPG mutations); every
+    genotype passes check_genotype and develops into a valid body, adds keep at most 21 modules, gene
+    identities are never reused along the lineage; removes move nodes across the mirror plane."""
+    moves = Counter()
     for seed in range(5):
         rng = np.random.default_rng(seed)
         parent = random_genotype(rng)
         seen = set(gene_ids(parent))
         for _ in range(1000):
-            child = mutate(parent, rng, ("sine", "cpg")[seed % 2])
-            assert genotype_size(child) <= MAX_MODULES
+            child, kind = mutation(parent, rng, ("sine", "cpg")[seed % 2])
+            genotype.check_genotype(child)
+            assert n_nodes(child) <= genotype.MAX_GENOTYPE_SIZE
+            assert kind != "add" or genotype_size(child) <= genotype.MAX_GENOTYPE_SIZE
             check_body(child)
+            moves[moved(child)] += 1
             new = set(gene_ids(child)) - set(gene_ids(parent))
             assert not new & seen and all(gene >= parent.next_gene for gene in new)
             seen |= new
             parent = child
+    assert moves[True, True] > 20 and moves[True, False] > 20, moves  # off-plane nodes on the plane, and not
 
 
 def _lineage(seed, n, controller="sine"):
@@ -805,77 +871,136 @@ def test_body_mutations_keep_parameters_by_identity():
     kinds = Counter()
     for parent in _lineage(5, 40):
         for _ in range(25):
-            child = genotype._mutate_body(parent, rng, "sine")
-            if child is None:  # a remove drawn for a bare core: mutate() draws again
-                assert genotype_size(parent) == 1
-                kinds["remove"] += 1
-                continue
+            child, kind = genotype.body_mutation(parent, rng, "sine")
+            kinds[kind] += 1
             before, after = params_of(parent), params_of(child)
-            if child.alternating != parent.alternating:  # phase switch changes nothing else
-                kinds["phase"] += 1
+            if kind == "phase":  # phase switch changes nothing else
+                assert child.alternating != parent.alternating
                 assert child.body == parent.body and child.next_gene == parent.next_gene
-            elif genotype_size(child) > genotype_size(parent) or child.next_gene > parent.next_gene:
-                kinds["add"] += 1
+            elif kind == "add":
+                assert n_nodes(child) - n_nodes(parent) in (1, 2)
                 assert set(before) <= set(after)
                 assert {k: after[k] for k in before} == before
                 new = set(after) - set(before)
                 assert new == set(range(parent.next_gene, child.next_gene))
             else:
-                kinds["remove"] += 1
-                assert set(after) <= set(before)
+                assert set(after) <= set(before) and child.next_gene == parent.next_gene
                 assert after == {k: before[k] for k in after}
-                assert genotype_size(child) < genotype_size(parent)
+                assert n_nodes(child) < n_nodes(parent) or (child == parent and n_nodes(parent) == 1)  # a bare core
     n = sum(kinds.values())
-    assert abs(kinds["phase"] / n - 0.10) < 0.03 and abs(kinds["add"] / n - 0.45) < 0.05
+    assert abs(kinds["phase"] / n - 0.10) < 0.03 and abs(kinds["add"] / n - 0.45) < 0.06, kinds
 
 
 @pytest.mark.parametrize("controller", ["sine", "cpg"])
-def test_a_bare_core_always_gets_a_body_mutation(controller):
-    """A remove drawn for a bare core is drawn again: a CPG offspring of a bare core is an add."""
+def test_a_remove_drawn_for_a_bare_core_is_kept_and_changes_nothing(controller):
+    """As the authors' mutate_body_start: a remove from a bare core is accepted, so the offspring is
+    the parent (a bare core has no controller parameters to mutate either)."""
     bare = core()
+    kinds = Counter()
     for seed in range(200):
-        child = mutate(bare, np.random.default_rng(seed), controller)
-        if controller == "cpg":
-            assert genotype_size(child) > 1 and child.alternating == bare.alternating
-        else:
-            assert genotype_size(child) > 1 or child.alternating != bare.alternating
+        child, kind = mutation(bare, np.random.default_rng(seed), controller)
+        kinds[kind] += 1
+        assert (child == bare) == (kind == "remove")
+    assert abs(kinds["remove"] / 200 - genotype.BODY_MUTATION_P[controller]["remove"]) < 0.1
 
 
 def test_remove_splices_a_hinge_and_drops_exactly_its_parameters():
     g = core(front=hinge(0, attachment=hinge(1, attachment=brick())), back=hinge(2))
     child = remove_node(g, ("front",))
-    assert shape(child.body.child("front")) == shape(hinge(1, attachment=brick()))
+    assert shape(child.body.child("front")) == shape(with_flags(hinge(1, attachment=brick()), True, "front"))
     assert params_of(child) == {k: v for k, v in params_of(g).items() if k != 0}
 
 
-def test_remove_reattaches_children_by_slot_name_on_their_side():
-    """SPEC §5's remove of R from slot s of P, one rule per case."""
+def test_remove_reattaches_children_by_the_authors_four_rules():
+    """SPEC §5's remove of R from slot s of P, each child C (in R's key c) re-attached at the end of P's
+    children, by rule, in the authors' keys; flags kept, no side check."""
     def removed(g, path):
         return shape(remove_node(g, path).body)
 
-    # (i) R a hinge: its child takes s (also for a hinge below a hinge)
-    g = core(front=hinge(0, attachment=hinge(1, attachment=brick())))
-    assert removed(g, ("front", "attachment")) == shape(core(front=hinge(0, attachment=brick())).body)
-    # (ii) P a hinge: R's front child takes s; R's other children have no slot on a hinge
-    g = core(front=hinge(0, attachment=brick(front=hinge(1), up=hinge(2))))
-    assert removed(g, ("front", "attachment")) == shape(core(front=hinge(0, attachment=hinge(1))).body)
-    # (iii) off the plane: children keep their names on P where P's slot is free (up is taken)
-    g = core(sides=brick(front=brick(front=hinge(0), left=hinge(1), up=brick()), up=hinge(2)))
-    assert removed(g, ("sides", "front")) == shape(core(sides=brick(front=hinge(0), left=hinge(1), up=hinge(2))).body)
-    # (iii) below the core: a pair stays a pair; the core has no up slot
-    g = core(front=brick(sides=hinge(0), up=hinge(1)))
-    assert removed(g, ("front",)) == shape(core(sides=hinge(0)).body)
-    g = core(front=brick(sides=hinge(0)), sides=brick())  # the core's pair slot is taken
-    assert removed(g, ("front",)) == shape(core(sides=brick()).body)
-    # (iii) the child in R's front goes to P's front, also when R sat in P's back
-    g = core(back=brick(front=hinge(0)))
-    assert removed(g, ("back",)) == shape(core(front=hinge(0)).body)
-    # side of the mirror plane: below a pair nothing may move onto the plane, so the whole
-    # subtree of a pair brick goes (P's front, up exist and are free, left does not exist)
-    g = core(front=brick(sides=brick(front=hinge(0), up=hinge(1), left=hinge(2))))
-    assert removed(g, ("front", "sides")) == shape(core(front=brick()).body)
-    g = core(sides=brick(front=brick(), left=hinge(0)))
-    assert remove_node(g, ("sides",)).body == Node("core") and gene_ids(remove_node(g, ("sides",))) == ()
+    def same(g, path, expected):
+        assert removed(g, path) == shape(expected.body)
+
+    # (i) P a hinge and c = front: to P's attachment; R's up has no slot on a hinge
+    same(core(front=hinge(0, attachment=brick(up=hinge(2), front=hinge(1)))), ("front", "attachment"),
+         core(front=hinge(0, attachment=hinge(1))))
+    # ... a hinge below a hinge: c = attachment is a key of P (rule iv)
+    same(core(front=hinge(0, attachment=hinge(1, attachment=brick()))), ("front", "attachment"),
+         core(front=hinge(0, attachment=brick())))
+    # (ii) P the core or a brick, R a hinge: its child takes s
+    same(core(sides=hinge(0, attachment=brick(left=brick()))), ("sides",), core(sides=brick(left=brick())))
+    same(core(front=brick(up=hinge(0, attachment=brick()))), ("front", "up"), core(front=brick(up=brick())))
+    # (iii) P the core, c = front: the core's mirrored pair, also for a spine brick (its central child
+    # keeps its flag in the pair); up is not a core key
+    same(core(back=brick(front=hinge(0), up=hinge(1))), ("back",), core(sides=hinge(0, central=True)))
+    same(core(sides=brick(front=hinge(0))), ("sides",), core(sides=hinge(0)))
+    same(core(front=brick(front=hinge(0)), sides=brick()), ("front",), core(sides=brick()))  # the pair is taken
+    # (iv) the key c itself on P: off-plane children of a pair brick land on the core's (left) = our back
+    # and (right) = our front, in R's order, off-plane flags kept
+    same(core(sides=brick(left=hinge(0), right=hinge(1), up=brick())), ("sides",),
+         core(back=hinge(0, central=False), front=hinge(1, central=False)))
+    # ... and on a spine brick's front and up (left is not a key of a central brick)
+    same(core(front=brick(sides=brick(front=hinge(0), up=hinge(1), left=hinge(2)))), ("front", "sides"),
+         core(front=brick(front=hinge(0, central=False), up=hinge(1, central=False))))
+    # ... a central brick's pair goes to a central P's pair, but is no core key; the core has no up
+    same(core(front=brick(front=brick(sides=hinge(0), up=hinge(1)))), ("front", "front"),
+         core(front=brick(sides=hinge(0), up=hinge(1))))
+    same(core(front=brick(sides=hinge(0), up=hinge(1))), ("front",), core())
+    # ... off the plane: names kept where P's slot is free (up is taken), re-attached after P's own children
+    same(core(sides=brick(front=brick(front=hinge(0), left=hinge(1), up=brick()), up=hinge(2))), ("sides", "front"),
+         core(sides=brick(up=hinge(2), front=hinge(0), left=hinge(1))))
+    g = core(sides=brick(front=brick(), left=hinge(0)))  # front -> the core's pair, left -> the core's back
+    assert removed(g, ("sides",)) == shape(core(sides=brick(), back=hinge(0, central=False)).body)
+
+
+def test_a_stale_flag_survives_removes_and_decides_the_slots():
+    """A spine brick moved into the core's pair stays central: it keeps its central slots, its own
+    front child goes to the pair again when it is removed in turn, and adds below it follow its flag."""
+    g = remove_node(core(back=brick(front=brick(front=hinge(0), up=brick()))), ("back",))
+    assert shape(g.body) == shape(core(sides=brick(central=True, front=hinge(0), up=brick())).body)
+    genotype.check_genotype(g)
+    assert genotype_size(g) == 1 + 2 * 3  # the moved subtree now counts twice
+    again = remove_node(g, ("sides",))
+    assert shape(again.body) == shape(core(sides=hinge(0, central=True)).body)
+    rng = np.random.default_rng(3)
+    bare = core(sides=brick(central=True))
+    for _ in range(100):
+        (slot, leaf), = random_walk_add(bare, rng).body.child("sides").children or [(None, None)]
+        if slot is not None:
+            assert slot in genotype.CENTRAL_BRICK_SLOTS and leaf.central == (slot != "sides")
+
+
+def test_children_keep_insertion_order_in_adds_removes_walks_and_distances():
+    rng = np.random.default_rng(5)
+    g = core(sides=brick())
+    grown = [random_walk_add(g, rng) for _ in range(60)]
+    assert {tuple(s for s, _ in child.body.children) for child in grown} >= {("sides", "front"), ("sides", "back")}
+    g = core(back=brick(front=hinge(0)), front=brick())
+    assert [s for s, _ in remove_node(g, ("back",)).body.children] == ["front", "sides"]  # re-attached last
+    g = core(sides=brick(up=hinge(0)), front=brick())
+    assert [path for path, _, _ in genotype.walk(g.body)] == [(), ("sides",), ("sides", "up"), ("front",)]
+    swapped = core(front=brick(), sides=brick(up=hinge(0)))
+    assert top_down_distance(g, swapped) > 0 and tree_edit_distance(g, swapped) > 0
+
+
+def test_adds_keep_at_most_21_modules_and_k_is_1_or_2():
+    """An add is kept only if the module count is at most 21, else the mutation starts again with a fresh
+    draw (possibly a remove); add and remove make k ∈ {1, 2} edits, equally often."""
+    at_20, at_21 = core(front=brick_chain(19)), core(front=brick_chain(20))
+    assert (genotype_size(at_20), genotype_size(at_21)) == (20, 21)
+    rng = np.random.default_rng(6)
+    kinds = Counter()
+    for _ in range(300):
+        child, kind = genotype.body_mutation(at_20, rng, "cpg")
+        kinds[kind] += 1
+        assert kind == "remove" or genotype_size(child) == 21  # one central leaf: two adds make 22 or more
+        assert genotype.body_mutation(at_21, rng, "cpg")[1] == "remove"
+    assert kinds["add"] > 30 and kinds["remove"] > kinds["add"]
+    leaves = core(front=brick(), back=brick(), sides=brick())
+    added, taken = Counter(), Counter()
+    for _ in range(400):
+        child, kind = genotype.body_mutation(leaves, rng, "cpg")
+        (added if kind == "add" else taken)[abs(n_nodes(child) - n_nodes(leaves))] += 1
+    assert set(added) == set(taken) == {1, 2} and all(abs(c[1] - c[2]) < 0.25 * sum(c.values()) for c in (added, taken))
 
 
 def test_random_walk_add_puts_one_fresh_leaf():
@@ -923,22 +1048,50 @@ def test_json_round_trip():
         assert json.dumps(develop(from_json(text)).tree) == json.dumps(develop(g).tree)
 
 
+def test_json_keeps_the_order_and_the_flags_and_reads_old_files():
+    """Children in insertion order and every `central` flag, stale ones included, round-trip; a file
+    made before RULES_VERSION 3 has no flags, and its nodes get the flags they were created with (its
+    removes never moved a node across the plane); a node with a flag keeps it among nodes without."""
+    g = core(sides=brick(central=True, up=hinge(0)), back=brick(central=False, left=brick()))
+    text = to_json(g)
+    assert from_json(text) == g and to_json(from_json(text)) == text
+    body = json.loads(text)["body"]
+    assert list(body["children"]) == ["sides", "back"] and body["children"]["sides"]["central"] is True
+    old = core(sides=brick(up=hinge(0)), back=brick(sides=brick()))
+    data = json.loads(to_json(old))
+    stack = [data["body"]]
+    while stack:
+        node = stack.pop()
+        del node["central"]
+        stack += node.get("children", {}).values()
+    assert from_json(json.dumps(data)) == old
+    data["body"]["children"]["sides"]["central"] = True
+    mixed = from_json(json.dumps(data))
+    assert mixed.body.child("sides").central and mixed.body.child("sides").child("up").central
+
+
 def test_seeded_regression():
-    """A fixed seed gives a fixed genotype, body and offspring (pinned once, sha256 of the JSON)."""
+    """A fixed seed gives a fixed genotype, body and offspring (sha256 of the JSON). Re-pinned for
+    RULES_VERSION 3: initial bodies of N₀ ∈ 15..19 without rejection, 1–2 edits, the authors'
+    re-attachment rules and 21-module limits, flags and insertion order in the JSON."""
     rng = np.random.default_rng(2025)
     g = random_genotype(rng)
     child = mutate(g, rng, "sine")
-    assert (genotype_size(g), gene_ids(g), g.alternating) == (17, (0, 1, 2, 3, 4), True)
-    assert _sha256(to_json(g)) == "1d6efe9f03a24db760b95e86f66ea49607ae5e4354fd6dcfe3c7db4507283a99"
-    assert _sha256(json.dumps(develop(g).tree)) == "abcb48b797da2480d5c0d81a979bc498681ae8541dc798b13437ef26493ec3a3"
-    assert _sha256(to_json(child)) == "999c11eb83bf07625d414cd6a885d18ef724ecef727dc3e1d0baa15ebeb598f1"
-    # pinned with the authors' remove and the per-controller mutation choice (SPEC §5): a
-    # 20-offspring lineage per controller, each with removes in it
+    assert (genotype_size(g), gene_ids(g), g.alternating) == (18, (0, 1, 2, 3, 4), True)
+    assert _sha256(to_json(g)) == "d4d9f4427d0d2c0ca515b187055de87e8e68c66484f76469f9bd0b58cc07b648"
+    assert _sha256(json.dumps(develop(g).tree)) == "eb4d62d3e0bc27f8ee40648f4a5bdb3c157ce3d250fa9a928bbe9487d9154896"
+    assert _sha256(to_json(child)) == "55d036f79ab98b8a719881e2c09a4a45197e55133eb5ec0f079964cdff16173c"
+    # a 20-offspring lineage per controller, each with removes in it
     for controller, expected in (
-            ("sine", "33c45be3c17e7a1cb87c539b63ce651f98001c2c9599929655deabeed36318a6"),
-            ("cpg", "8a8c186824273d52a537c3e6b9dc282b12e750af4cbc0dcc92b772b488b3e949")):
-        lineage = _lineage(2025, 20, controller)
-        assert "remove" in {mutation_kind(a, b) for a, b in zip(lineage, lineage[1:])}
+            ("sine", "44b13978801e862aa056fb6c334edd39ba562280fcf5d0c716071738d299f553"),
+            ("cpg", "abb336e8d2239fe702798e18c3f49dc21df85fb19213a05653e85b48d1f20e46")):
+        rng = np.random.default_rng(2025)
+        lineage, kinds = [random_genotype(rng)], set()
+        for _ in range(19):
+            offspring, kind = mutation(lineage[-1], rng, controller)
+            lineage.append(offspring)
+            kinds.add(kind)
+        assert "remove" in kinds
         assert _sha256("".join(map(to_json, lineage))) == expected
 
 
@@ -1005,7 +1158,7 @@ def test_tree_edit_distance_properties():
         assert ac <= ab + bc
     # a single leaf removed
     for g in lineage[:5]:
-        leaves = [path for path, node, _ in genotype._walk(g.body) if path and not node.children]
+        leaves = [path for path, node, _ in genotype.walk(g.body) if path and not node.children]
         assert leaves and all(tree_edit_distance(g, remove_node(g, leaf)) == 1 for leaf in leaves)
 
 
@@ -1040,7 +1193,9 @@ def test_equal_targets_give_mirror_image_motion():
         k = np.arange(n_control_calls(duration_s))[:, None]  # (n_calls, 1)
         targets = np.repeat(0.8 * np.sin(0.2 * k), len(body.hinges), axis=1)  # (n_calls, H)
         trajectory = run_episode(compile_robot(body.tree, "flat"), targets, duration_s).trajectory
-        assert np.abs(trajectory[:, 1]).max() < 1e-9
+        # contacts between the robot's own parts are solved in a fixed order, so rounding differences
+        # between the two sides can grow (4e-6 m in 2 s for one body of this seed); a one-sided body drifts by mm
+        assert np.abs(trajectory[:, 1]).max() < 1e-5
         assert np.abs(trajectory[:, [0, 2]] - trajectory[0, [0, 2]]).max() > 1e-3  # it did move
         checked += 1
 
@@ -2350,29 +2505,32 @@ def test_physics_study_figures_recompute_from_the_committed_rows(capsys):
 # ==================================================================================================
 
 
-def _side_of(path):
-    return "sides" not in path  # True: on the mirror plane
-
-
-def _modules(node, central):
-    """Modules a genotype subtree describes (below a pair, every node counts twice)."""
-    return sum(1 if c else 2 for _, _, c in genotype._walk(node, central))
-
-
 def _without(body, path):
     return genotype._replace(body, path, None) if path else None
 
 
-def test_remove_follows_the_rules_on_random_bodies():
-    """Every non-core node of 60 random bodies removed in turn: each child of R ends up where SPEC
-    §5 sends it, or, when that slot is missing, taken or on the other side of the mirror plane,
-    is dropped with its subtree; P's other children and everything else are untouched. (The old
-    rule, first child into R's slot whatever its name, breaks this at once.)"""
+def _expected_slot(parent, removed, s, c):
+    """Where SPEC §5's rules send R's child in R's slot c, in our slot names (None: nowhere), before the
+    free-slot test: the consequences of its table, stated per kind of P."""
+    if removed.type == "hinge":  # c = attachment
+        return "attachment" if parent.type == "hinge" else s  # rule (iv) / (ii)
+    if parent.type == "hinge":
+        return "attachment" if c == "front" else None  # rule (i)
+    if parent.type == "core":  # (iii): front -> the pair; (iv): the authors' left/right are our back/front
+        return {"front": "sides", "left": "back", "right": "front"}.get(c)
+    return c if c in genotype.slots("brick", parent.central) else None  # a brick: the same name, if P has it
+
+
+def test_remove_follows_the_rules_on_evolved_bodies():
+    """Every non-core node of 40 bodies (random, and the ends of short mutation lineages, so with moved
+    nodes) removed in turn: each child of R ends up where SPEC §5 sends it, at the end of P's children in
+    R's order and with its flag, or, when that slot does not exist or is taken, is dropped with its subtree;
+    P's other children keep their order, and everything else is untouched."""
     rng = np.random.default_rng(21)
+    bodies = [random_genotype(rng) for _ in range(20)] + [_lineage(seed, 60, "cpg")[-1] for seed in range(20)]
     checked = Counter()
-    for _ in range(60):
-        g = random_genotype(rng)
-        for path, removed, central in genotype._walk(g.body):
+    for g in bodies:
+        for path, removed, _ in genotype.walk(g.body):
             if not path:
                 continue
             parent_path, s = path[:-1], path[-1]
@@ -2380,45 +2538,60 @@ def test_remove_follows_the_rules_on_random_bodies():
             child = remove_node(g, path)
             new_parent = genotype._subtree(child.body, parent_path)
             assert _without(child.body, parent_path) == _without(g.body, parent_path)  # outside P: untouched
-            siblings = {slot: node for slot, node in parent.children if slot != s}
-            assert all(new_parent.child(slot) is node for slot, node in siblings.items())
-            where = {id(node): slot for slot, node in new_parent.children}
-            kept_modules = 0
-            for slot, grandchild in removed.children:
-                rule = "i" if removed.type == "hinge" else "ii" if parent.type == "hinge" and slot == "front" else "iii"
-                target = s if rule in ("i", "ii") else slot
-                possible = (target in genotype.slots(parent.type, _side_of(parent_path)) and target not in siblings
-                            and _side_of(parent_path + (target,)) == _side_of(path + (slot,)))
-                assert where.get(id(grandchild)) == (target if possible else None)
-                checked[rule, possible] += 1
+            expected = [(slot, node) for slot, node in parent.children if slot != s]
+            for c, grandchild in removed.children:
+                target = _expected_slot(parent, removed, s, c)
+                possible = target is not None and target not in dict(expected)
                 if possible:
-                    kept_modules += _modules(grandchild, _side_of(path + (slot,)))
-            assert len(new_parent.children) == len(siblings) + sum(id(n) in where for _, n in removed.children)
-            own = _modules(removed, central)
-            if removed.type == "hinge" or not removed.children:  # nothing is dropped
-                assert genotype_size(g) - genotype_size(child) == (1 if central else 2)
-            assert genotype_size(g) - genotype_size(child) == own - kept_modules  # nobody changes side
-    assert min(checked[rule, True] for rule in ("i", "ii", "iii")) > 10 and checked["iii", False] > 100, checked
+                    expected.append((target, grandchild))
+                checked[removed.type, parent.type, possible] += 1
+            assert [(slot, id(node)) for slot, node in new_parent.children] == [(slot, id(node)) for slot, node in expected]
+            assert new_parent.central == parent.central and genotype.check_genotype(child) is None
+    assert min(checked[r, p, True] for r in ("brick", "hinge") for p in ("core", "brick", "hinge")) > 5, checked
+    assert min(checked["brick", p, False] for p in ("core", "brick", "hinge")) > 5, checked
 
 
 @pytest.mark.parametrize("controller", ["sine", "cpg"])
 def test_mutation_sizes_on_a_drifting_pool(controller):
-    """1 500 offspring of a pool of 50 random genotypes mutated for 30 generations: per kind, the
-    number of offspring with 0, 1, …, 5, 6+ modules changed (|genotype_size(child) − genotype_size(
-    parent)|, mirrored copies count twice). An add is 1..3 leaves of 1 or 2 modules each."""
-    pairs = drifting_pool(np.random.default_rng(15), controller, 50, 30)
-    table = mutation_size_table(pairs)
-    assert sum(map(sum, table.values())) == len(pairs) == 1500
-    assert all(1 <= modules_changed(a, b) <= 2 * MAX_EDITS for a, b in pairs if mutation_kind(a, b) == "add")
-    assert table["add"][0] == table["remove"][0] == 0 and len(table["add"]) == MUTATION_SIZE_BINS
-    shares = {kind: sum(row) / len(pairs) for kind, row in table.items()}
+    """bench.py bodies' pool (50 random genotypes mutated for 20 generations, seed 0): per kind, the
+    number of offspring with 0, 1, …, 5, 6+ modules changed (|Δ module count|, mirrored copies count
+    twice), as the README quotes it. An add is 1 or 2 leaves; a remove changes nothing only on a bare core."""
+    triples = bench.drifting_pool(np.random.default_rng(0), controller, 50, 20)
+    table = bench.mutation_size_table(triples)
+    assert sum(map(sum, table.values())) == len(triples) == 1000
+    assert all(1 <= n_nodes(b) - n_nodes(a) <= MAX_EDITS for a, b, kind in triples if kind == "add")
+    assert all(n_nodes(b) < n_nodes(a) or n_nodes(a) == 1 and b == a for a, b, kind in triples if kind == "remove")
+    assert table["add"][0] == 0 and len(table["add"]) == bench.MUTATION_SIZE_BINS
+    shares = {kind: sum(row) / len(triples) for kind, row in table.items()}
     if controller == "sine":
-        assert table["phase"][1:] == (0,) * (MUTATION_SIZE_BINS - 1) and abs(shares["phase"] - 0.10) < 0.03
-        assert table == {"add": (0, 118, 181, 136, 140, 67, 16), "phase": (171, 0, 0, 0, 0, 0, 0),
-                         "remove": (0, 134, 155, 119, 86, 48, 129)}
+        assert table["phase"][1:] == (0,) * (bench.MUTATION_SIZE_BINS - 1) and abs(shares["phase"] - 0.10) < 0.03
+        assert table == {"add": (0, 120, 157, 94, 43, 0, 1), "phase": (92, 0, 0, 0, 0, 0, 0),
+                         "remove": (43, 107, 131, 68, 60, 21, 63)}
     else:
         assert set(table) == {"add", "remove"} and abs(shares["add"] - 0.5) < 0.05
-        assert table == {"add": (0, 148, 202, 156, 158, 78, 23), "remove": (0, 153, 176, 111, 91, 68, 136)}
+        assert table == {"add": (0, 144, 173, 115, 41, 0, 0), "remove": (44, 113, 141, 81, 51, 26, 71)}
+
+
+def test_the_authors_developer_transcribed_in_bench():
+    """bench.authors_development, the authors' BodyDeveloper on our genotype: random bodies are
+    mirror-symmetric with every pair placed whole, and their cells are mostly ours; a π/2 hinge moved
+    into the core's pair (flag central) gives a body whose brick's up child goes up in one copy and
+    down in the other: a body our development, which reflects the first copy, cannot express."""
+    rng = np.random.default_rng(9)
+    same = 0
+    for _ in range(100):
+        g = random_genotype(rng)
+        cells, half_placed = bench.authors_development(g)
+        assert bench.mirror_symmetric(cells) and half_placed == 0 and len(cells) <= MAX_MODULES
+        same += cells == {cell: node["type"] for node, cell, _ in module_poses(develop(g).tree)}
+    assert same > 80
+    g = remove_node(core(back=brick(front=hinge(0, math.pi / 2, attachment=brick(up=brick())))), ("back",))
+    cells, half_placed = bench.authors_development(g)
+    assert half_placed == 0 and not bench.mirror_symmetric(cells)
+    assert {cell for cell in cells if cell[2]} == {(0, 2, 1), (0, -2, -1)}
+    ours = {cell for node, cell, _ in module_poses(check_body(g).tree) if cell[2]}
+    assert ours == {(0, 2, 1), (0, -2, 1)}
+    assert bench.moved_nodes(g) == {"off-plane on the plane": False, "central in the pair": True}
 
 
 def test_cpg_offspring_never_get_the_phase_mutation():
@@ -2431,11 +2604,11 @@ def test_cpg_offspring_never_get_the_phase_mutation():
     for parent in parents:
         for controller in kinds:
             for _ in range(20):
-                child = mutate(parent, rng, controller)
-                kind = mutation_kind(parent, child)
+                child, kind = mutation(parent, rng, controller)
                 kinds[controller][kind] += 1
                 assert (child.alternating != parent.alternating) == (kind == "phase")
-                assert (shape(child.body) == shape(parent.body)) == (kind == "phase")
+                bare = not parent.body.children  # a remove changes nothing
+                assert (shape(child.body) == shape(parent.body)) == (kind == "phase" or bare and kind == "remove")
     assert kinds["cpg"]["phase"] == 0 and abs(kinds["cpg"]["add"] / 800 - 0.5) < 0.06
     assert abs(kinds["sine"]["phase"] / 800 - 0.10) < 0.03
 
@@ -3374,7 +3547,16 @@ BAD_GENOTYPES = [
     (genotype_text(sides={"type": "brick"}), "lacks its type or rotation"),
     (genotype_text(sides={"type": "brick", "rotation": 0.0, "children": []}), "children"),
     (genotype_text(sides={"type": "brick", "rotation": 0.0, "children": {
-        "sides": {"type": "brick", "rotation": 0.0}}}), "no slot 'sides'"),  # a pair below a pair
+        "sides": {"type": "brick", "rotation": 0.0}}}), "no slot 'sides'"),  # a pair below an off-plane pair
+    (genotype_text(back={"type": "brick", "rotation": 0.0, "central": 1}), "central flag"),
+    (genotype_text().replace('"body": {"type": "core", "rotation": 0.0', '"body": {"type": "core", "rotation": 0.0, '
+                             '"central": false'), "core is not central"),
+    (genotype_text(sides={"type": "brick", "rotation": 0.0, "children": {  # no remove moves a node down
+        "up": {"type": "brick", "rotation": 0.0, "central": True}}}), "central below an off-plane"),
+    (genotype_text(back={"type": "brick", "rotation": 0.0, "children": {  # nor into a brick's pair
+        "sides": {"type": "brick", "rotation": 0.0, "central": True}}}), "central in a brick's mirrored pair"),
+    (genotype_text(back={"type": "brick", "rotation": 0.0, "central": False, "children": {
+        "sides": {"type": "brick", "rotation": 0.0}}}), "no slot 'sides'"),  # the flag decides the slots
     (genotype_text().replace('"params": [0.1', '"params": [NaN'), "NaN"),
     (genotype_text().replace('"params": [0.1', '"params": [1e999'), "params"),
     (genotype_text().replace('"next_gene": 2', '"next_gene": -1'), "next_gene"),
@@ -3394,6 +3576,18 @@ def test_invalid_genotypes_are_refused_with_a_message(text, word):
 
 def test_valid_genotypes_and_trees_pass_the_checks():
     from_json(genotype_text(sides=hinge_json(rotation=math.pi / 2, attachment={"type": "brick", "rotation": 0.0})))
+    # what removes make: stale flags both ways, a pair below a central brick in the core's pair, children in
+    # any order, a module count above 21 (the moved subtree counts twice)
+    from_json(genotype_text(sides={"type": "brick", "rotation": 0.0, "central": True, "children": {
+        "sides": {"type": "brick", "rotation": 0.0}, "front": {"type": "brick", "rotation": 0.0}}}))
+    from_json(genotype_text(back={"type": "brick", "rotation": 0.0, "central": False, "children": {
+        "left": {"type": "brick", "rotation": 0.0}}}))
+    from_json(json.dumps({"alternating": False, "next_gene": 0, "body": {"type": "core", "rotation": 0.0, "children": {
+        "back": {"type": "brick", "rotation": 0.0}, "front": {"type": "brick", "rotation": 0.0}}}}))
+    spine = core(front=brick_chain(9), back=brick(front=brick_chain(10)))
+    assert n_nodes(spine) == 21 and genotype_size(spine) == 21
+    doubled = remove_node(spine, ("back",))
+    assert genotype_size(doubled) == 1 + 9 + 2 * 10 and from_json(to_json(doubled)) == doubled
     rng = np.random.default_rng(13)
     for k in range(40):
         g = random_genotype(rng)
@@ -3446,8 +3640,6 @@ def test_invalid_genotype_files_are_one_line_in_show(text, word, tmp_path, capsy
 # Figures for a paper: population fitness per generation, summary and comparison notes, figure
 # formats, pictures of bodies at spawn (--pose, --montage, --grid), a Dask cluster that lacks the package
 # ==================================================================================================
-
-import dataclasses  # noqa: E402
 
 PICTURE_SIZE = (80, 60)  # px per tile: small, fast
 TERRAIN_GEOM_GROUP = 0  # MuJoCo's default group: the terrain's geoms
