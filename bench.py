@@ -648,7 +648,7 @@ def main_physics(argv: list[str]) -> int:
 # its parent, and the offspring whose removes moved a node across the mirror plane (SPEC §5: flags are
 # never updated). For those, `authors_development` transcribes the authors' BodyDeveloper
 # (body_genotype_direct.py, branch alife2025) onto this package's genotype and frames: it places each
-# copy of a mirrored pair on its own (so one copy can be placed without its twin) and reads a mirrored
+# copy of a mirrored node on its own (so one copy can be placed without its twin) and reads a mirrored
 # copy's slots through the authors' face tables. Where it builds a body that is not mirror-symmetric
 # although both copies of every pair were placed and no off-plane node sits on a single slot, the body
 # is one that this package's development (second copy = reflection of the first) cannot express.
@@ -710,23 +710,24 @@ def moved_nodes(genotype: Genotype) -> dict[str, bool]:
 
 
 def authors_development(genotype: Genotype) -> tuple[dict[tuple[int, int, int], str], int]:
-    """The authors' BodyDeveloper on our genotype: {grid cell: module type} and the number of mirrored
-    pairs of which one copy only was placed. Breadth-first in insertion order; each copy is placed on its
-    own (cell free, fewer than 21 cells placed); a mirrored copy has its rotation reversed (π/2 -> 3π/2)
-    and reads its slots through the authors' tables: a central module below an odd number of rolled
-    central hinges through AUTHORS_NOT_STRAIGHT (mirrored or not), a mirrored copy through
-    AUTHORS_MIRROR_ROLLED below such hinges, else AUTHORS_MIRROR; when a pair's first copy is not placed
-    the second is built unmirrored (their loop skips the toggle). Their robot is ours turned 90° about z."""
+    """The authors' BodyDeveloper on our genotype: {grid cell: module type}, and the number of genotype
+    nodes of which some copies but not all were placed (our development places all or none). Breadth-
+    first in insertion order; each copy is placed on its own (cell free, fewer than 21 cells placed);
+    a mirrored copy has its rotation reversed (π/2 -> 3π/2) and reads its slots through the authors'
+    tables: a central module below an odd number of rolled central hinges through AUTHORS_NOT_STRAIGHT
+    (mirrored or not), a mirrored copy through AUTHORS_MIRROR_ROLLED below such hinges, else
+    AUTHORS_MIRROR; when a pair's first copy is not placed the second is built unmirrored (their loop
+    skips the toggle). Their robot is ours turned 90° about z."""
     cells = {(0, 0, 0): "core"}
-    half_placed = 0
-    queue = deque([(genotype.body, np.eye(3, dtype=int), (0, 0, 0), False, True)])  # node, frame, cell, mirror, straight
+    tried, placed = Counter(), Counter()  # genotype path -> copies tried, copies placed
+    queue = deque([(genotype.body, (), np.eye(3, dtype=int), (0, 0, 0), False, True)])  # ..., mirror, straight
     while queue:
-        node, frame, cell, mirror, straight = queue.popleft()
+        node, path, frame, cell, mirror, straight = queue.popleft()
         keys = authors_keys(node)
         for slot, child in node.children:
-            directions = keys[slot].split(",")
-            direction_mirror, placed = mirror, 0
-            for direction in directions:
+            direction_mirror = mirror
+            for direction in keys[slot].split(","):
+                tried[path + (slot,)] += 1
                 rotation = (3 * math.pi / 2 if child.rotation else 0.0) if direction_mirror else child.rotation
                 if node.central and not straight:
                     face = AUTHORS_NOT_STRAIGHT.get(direction, direction)
@@ -738,12 +739,11 @@ def authors_development(genotype: Genotype) -> tuple[dict[tuple[int, int, int], 
                 if child_cell in cells or len(cells) > AUTHORS_MAX_GRID:
                     continue
                 cells[child_cell] = child.type
-                placed += 1
+                placed[path + (slot,)] += 1
                 rolled = child.central and child.rotation != 0.0
-                queue.append((child, child_frame_, child_cell, direction_mirror, straight != rolled))
+                queue.append((child, path + (slot,), child_frame_, child_cell, direction_mirror, straight != rolled))
                 direction_mirror = not direction_mirror
-            half_placed += 0 < placed < len(directions)
-    return cells, half_placed
+    return cells, sum(0 < placed[path] < n for path, n in tried.items())
 
 
 def mirror_symmetric(cells: dict[tuple[int, int, int], str]) -> bool:
@@ -757,13 +757,15 @@ def random_body_figures(rng: np.random.Generator, n: int) -> dict:
     for _ in range(n):
         genotype = random_genotype(rng)
         body, (theirs, _) = develop(genotype), authors_development(genotype)
+        ours = {cell: node["type"] for node, cell, _ in module_poses(body.tree)}
         rows.append((genotype_size(genotype), body.n_modules, len(body.hinges), len(gene_ids(genotype)),
-                     len(theirs), sum(kind == "hinge" for kind in theirs.values())))
-    size, modules, hinges, keys, their_modules, their_hinges = np.array(rows).T
+                     len(theirs), sum(kind == "hinge" for kind in theirs.values()), theirs == ours))
+    size, modules, hinges, keys, their_modules, their_hinges, same = np.array(rows).T
     return {"genotype": (int(size.min()), int(size.max())), "modules": (int(modules.min()), int(modules.max())),
             "mean_modules": modules.mean(), "mean_hinges": hinges.mean(), "mean_keys": keys.mean(),
             "authors_modules": (int(their_modules.min()), int(their_modules.max())),
-            "authors_mean_modules": their_modules.mean(), "authors_mean_hinges": their_hinges.mean()}
+            "authors_mean_modules": their_modules.mean(), "authors_mean_hinges": their_hinges.mean(),
+            "authors_same_cells": int(same.sum())}
 
 
 def pool_figures(triples) -> dict:
@@ -773,17 +775,17 @@ def pool_figures(triples) -> dict:
     removes = [(a, b) for a, b, kind in triples if kind == "remove"]
     sorted_distances = [top_down_distance(Genotype(_slot_sorted(a.body), a.alternating, a.next_gene),
                                           Genotype(_slot_sorted(b.body), b.alternating, b.next_gene)) for a, b in removes]
-    moved = Counter()
+    moved = Counter(dict.fromkeys(("moved", "off-plane on the plane", "central in the pair"), 0))
     for _, child, _ in triples:
         where = moved_nodes(child)
         theirs, half_placed = authors_development(child)
         ours = {cell: node["type"] for node, cell, _ in module_poses(develop(child).tree)}
-        moved["any"] += any(where.values())
+        moved["moved"] += any(where.values())
         moved.update(key for key, value in where.items() if value)
-        moved["authors: a pair copy placed alone"] += half_placed > 0
-        moved["authors: asymmetric, not expressible"] += (not half_placed and not where["off-plane on the plane"]
-                                                           and not mirror_symmetric(theirs))
         moved["authors: the same cells as ours"] += theirs == ours
+        moved["authors: a copy placed without its twin"] += half_placed > 0
+        moved["authors: asymmetric, every copy with its twin, no off-plane node on the plane (ours cannot express)"] += (
+            not half_placed and not where["off-plane on the plane"] and not mirror_symmetric(theirs))
     return {"sizes": mutation_size_table(triples), "distances": binned(distances, DISTANCE_BINS),
             "distances_by_kind": {kind: binned([d for d, (_, _, k) in zip(distances, triples) if k == kind], DISTANCE_BINS)
                                   for kind in sorted({k for _, _, k in triples})},
@@ -799,7 +801,8 @@ def bench_bodies(bodies: int = 500, pool: int = 50, generations: int = 20, seed:
     out(f"bodies {bodies} random: genotype {f['genotype'][0]}-{f['genotype'][1]} modules; developed "
         f"{f['modules'][0]}-{f['modules'][1]}, mean {f['mean_modules']:.2f}; physical hinges {f['mean_hinges']:.2f}; "
         f"controller keys {f['mean_keys']:.2f}  |  the authors' developer: {f['authors_modules'][0]}-"
-        f"{f['authors_modules'][1]}, mean {f['authors_mean_modules']:.2f}, hinges {f['authors_mean_hinges']:.2f}  "
+        f"{f['authors_modules'][1]}, mean {f['authors_mean_modules']:.2f}, hinges {f['authors_mean_hinges']:.2f}, "
+        f"the same cells as ours {f['authors_same_cells']}  "
         f"(authors' code: 10-20, 4.6 hinges, 3.25 keys)")
     figures = {"random": random_bodies}
     for controller in ("sine", "cpg"):
@@ -815,8 +818,8 @@ def bench_bodies(bodies: int = 500, pool: int = 50, generations: int = 20, seed:
         out(f"pool {controller} removes' top-down distance, children in insertion order {pooled['remove_distances']} "
             f"/ sorted by slot {pooled['remove_distances_sorted']}: {pooled['removes_changed_by_order']} of "
             f"{sum(pooled['remove_distances'])} differ")
-        out(f"pool {controller} offspring with moved nodes: "
-            + "  ".join(f"{key} {value}" for key, value in pooled["moved"].items()) + f"  (of {n})", flush=True)
+        out(f"pool {controller} offspring (of {n}) with "
+            + ",  ".join(f"{key} {value}" for key, value in pooled["moved"].items()), flush=True)
     return figures
 
 
@@ -826,6 +829,9 @@ def main_bodies(argv: list[str]) -> None:
     for name, default in {"bodies": 500, "pool": 50, "generations": 20, "seed": 0}.items():
         p.add_argument(f"--{name}", type=int, default=default, help=f"default {default}")
     args = p.parse_args(argv)
+    if min(args.bodies, args.pool, args.generations) < 1:
+        print("bench.py bodies: --bodies, --pool and --generations must be at least 1", file=sys.stderr)
+        sys.exit(2)
     bench_bodies(args.bodies, args.pool, args.generations, args.seed)
 
 

@@ -2574,17 +2574,21 @@ def test_mutation_sizes_on_a_drifting_pool(controller):
 
 def test_the_authors_developer_transcribed_in_bench():
     """bench.authors_development, the authors' BodyDeveloper on our genotype: random bodies are
-    mirror-symmetric with every pair placed whole, and their cells are mostly ours; a π/2 hinge moved
+    mirror-symmetric unless a copy was placed without its twin, and their cells are mostly ours (without
+    rolled spine hinges, pairs on the back spine or copies placed alone: always); a π/2 hinge moved
     into the core's pair (flag central) gives a body whose brick's up child goes up in one copy and
     down in the other: a body our development, which reflects the first copy, cannot express."""
     rng = np.random.default_rng(9)
-    same = 0
-    for _ in range(100):
+    same = Counter()
+    for _ in range(200):
         g = random_genotype(rng)
         cells, half_placed = bench.authors_development(g)
-        assert bench.mirror_symmetric(cells) and half_placed == 0 and len(cells) <= MAX_MODULES
-        same += cells == {cell: node["type"] for node, cell, _ in module_poses(develop(g).tree)}
-    assert same > 80
+        assert (bench.mirror_symmetric(cells) or half_placed) and len(cells) <= MAX_MODULES
+        conventions = half_placed or any(n.central and (n.type == "hinge" and n.rotation or  # spine rolls, or the
+                                                        path[:1] == ("back",) and n.child("sides"))  # first copy's side
+                                         for path, n, _ in genotype.walk(g.body))
+        same[conventions, cells == {cell: node["type"] for node, cell, _ in module_poses(develop(g).tree)}] += 1
+    assert same[False, False] == 0 and same[False, True] > 10 and same[True, True] > 100, same
     g = remove_node(core(back=brick(front=hinge(0, math.pi / 2, attachment=brick(up=brick())))), ("back",))
     cells, half_placed = bench.authors_development(g)
     assert half_placed == 0 and not bench.mirror_symmetric(cells)
