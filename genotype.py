@@ -1,4 +1,4 @@
-"""Body genotype: a direct tree encoding with enforced left/right symmetry (SPEC §5), its
+"""Body genotype: a direct tree encoding with left/right symmetry (SPEC §5), its
 mutations as the authors' code makes them, its development into the body tree that simulation.py
 builds (SPEC §1-2), and the tree edit distance and the authors' top-down distance between genotypes
 (SPEC §11).
