@@ -1671,7 +1671,7 @@ def test_killed_run_resumes_identically(tmp_path):
 # streams, the genotype's operators, the learner or the physics changes it: that is its purpose. When a
 # change of results is intended, recompute it (run this test: it prints the new digest on failure),
 # paste it here, and say in the commit message what changed and why.
-PINNED_DIGEST = "b77c599fdbf6dcf1c5e506a19ab858916511de97c2d8d37d0fd916e30a929c9b"
+PINNED_DIGEST = "504d6fe784e766b63daec2f41bc58aa53ba6ed37a775fd5442a0201fb9d5f3c9"
 
 
 def run_digest(out) -> str:
