@@ -96,6 +96,7 @@ import argparse
 import csv
 import itertools
 import json
+import math
 import os
 import sys
 from dataclasses import dataclass
@@ -103,7 +104,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.stats import mannwhitneyu, wilcoxon
 
-from database import (InterruptedCommit, OneGenerationStore, ResultsStore, StoreError, StudyStore,
+from database import (TOURNAMENT, InterruptedCommit, OneGenerationStore, ResultsStore, StoreError, StudyStore,
                       one_generation_files, results_files, study_path)
 from evolution import CONTROLLERS, METHODS, check_stored_config
 from locomotion import FEATURES, LABELS
@@ -133,13 +134,26 @@ FORMATS = ("png", "pdf", "svg")  # --format of the figures
 DELTA_RUN_COLUMNS = ("controller", "terrain", "method", "run", "generation", "robots", "delta")
 DELTA_COLUMNS = ("controller", "terrain", "method", "generation", "runs", "mean", "std")
 LONGER_COLUMNS = ("controller", "terrain", "method", "iteration", "robots", "mean", "q25", "q75")
-ONE_GENERATION_COLUMNS = ("controller", "terrain", "acquisition", "duration", "seed", "body", "parent_fitness",
-                          "distance", "distance_authors", "parent_hinges", "offspring_hinges", *METHODS, "random")
-ONE_GENERATION_SUMMARY_COLUMNS = ("controller", "terrain", "acquisition", "duration", "distance", "comparison", "a",
-                                  "b", "n", "median", "ci_low", "ci_high", "p")
-STUDY_FIELDS = ("controller", "terrain", "acquisition", "duration")  # a one-generation study, in the summary
-ONE_GENERATION_SPLITS = ("all", "0", "1", "2", "3+")  # Zhang-Shasha distance to the parent
+STUDY_FIELDS = ("controller", "terrain", "acquisition", "duration", "budget", "pool", "design")  # one study
+ONE_GENERATION_COLUMNS = (*STUDY_FIELDS, "seed", "rules", "offspring", "parent", "parent_fitness", "distance",
+                          "distance_authors", "parent_hinges", "offspring_hinges", *METHODS, "random", "coincides")
+ONE_GENERATION_SUMMARY_COLUMNS = (*STUDY_FIELDS, "split_by", "split", "comparison", "a", "b", "n", "nonzero",
+                                  "median", "ci_low", "ci_high", "p")
+ARM_COLUMNS = (*STUDY_FIELDS, "arm", "n", "zero", "share_zero", "hingeless", "median", "mean")
+ENDPOINT_COLUMNS = (*STUDY_FIELDS, "endpoint", "hypothesis", "test", "n", "nonzero", "n_near", "n_far", "estimate",
+                    "ci_low", "ci_high", "p", "p_holm", "verdict")
+POWER_COLUMNS = (*STUDY_FIELDS, "endpoint", "a", "b", "rows", "zero_share", "offspring", "alpha", "power", "shift",
+                 "median_detected", "target", "shift_target", "power_at_target", "offspring_needed")
+DISTANCE_SPLITS = ("0", "1", "2", "3+")  # the authors' top-down distance to the parent (distance_split)
+PARENT_SPLITS = ("zero", "non-zero")     # the parent's fitness (parent_split)
 METHOD_PAIRS = (("none", "inherit"), ("none", "reevaluate"), ("inherit", "reevaluate"))
+PRIMARY_ENDPOINTS = (("E1", "none", "reevaluate"), ("E2", "none", "inherit"))  # b - a > 0, Holm together
+DISTANCE_ENDPOINTS = (("E4a", "none", "reevaluate"), ("E4b", "none", "inherit"))  # larger at distance 1 than 3+
+ALPHA = 0.05  # the endpoints' level (after Holm)
+POWER, POWER_TARGET = 0.8, 0.1  # --power: 80 % power; the effect to detect: 10 % of a tournament winner's median fitness
+POWER_ALPHA = ALPHA / 2  # Holm's first step over E1 and E2 (a lower bound of each endpoint's power)
+POWER_RESAMPLES, POWER_SEED = 2_000, 0  # simulated studies per power estimate, their generator's seed
+MAX_POWER_OFFSPRING = 2_000  # the largest M --power looks for (each offspring: 4 x budget episodes)
 BOOTSTRAP_RESAMPLES = 10_000
 BOOTSTRAP_SEED = 0
 LOCOMOTION_COLUMNS = ("controller", "terrain", "method", "run", "individual", "fitness", "label", *FEATURES)
@@ -441,29 +455,104 @@ def scaled_improvements(run: Run) -> tuple[list[np.ndarray] | None, str | None]:
 
 # ### The one-generation study
 
-def one_generation_rows(paths: list[str]) -> tuple[list[dict], list[str]]:
-    """one_generation.csv rows of every study file, and a note per file with unfinished bodies."""
-    rows, notes = [], []
+@dataclass(frozen=True)
+class OneGenerationStudy:
+    """One study file as it is analysed."""
+    path: str
+    config: dict
+    rules: int                      # evolution.RULES_VERSION it was made under
+    fields: dict                    # its STUDY_FIELDS values (offspring of studies with equal fields are pooled)
+    pool: list[tuple[float, int]]   # (fitness, hinges) of each pool body, by index
+    offspring: list[dict]           # one_generation.csv rows (but `coincides`) of the offspring with all four searches
+    genotypes: dict[int, str]       # offspring index -> genotype JSON, of those rows
+    unfinished: int                 # offspring with some of their four searches missing
+
+    @property
+    def counterpart(self) -> str:
+        """What a study of the other learner with the same pool and draws has in common with this one."""
+        return json.dumps([{k: v for k, v in self.config.items() if k != "acquisition"}, self.fields["design"]],
+                          sort_keys=True)
+
+
+def read_one_generation(paths: list[str]) -> tuple[list[OneGenerationStudy], list[str]]:
+    """Every study file, and a line for each left out (its writer killed in a commit) or unfinished."""
+    studies, notes = [], []
     for path in paths:
-        store = OneGenerationStore.open(path)
-        config, robots = store.config(), store.robots()
-        store.close()
-        by_body: dict[int, dict[str, dict]] = {}
+        try:
+            store = OneGenerationStore.open(path)
+        except InterruptedCommit as error:
+            notes.append(f"one-generation study left out: {error}")
+            continue
+        try:
+            config, rules, design, robots = store.config(), store.rules(), store.design, store.robots()
+        finally:
+            store.close()
+        pool, by_offspring = {}, {}
         for robot in robots:
-            by_body.setdefault(robot["body"], {})[robot["learner"]] = robot
-        complete = [b for b, learners in sorted(by_body.items()) if len(learners) == 2 + len(METHODS)]
-        if len(complete) < len(by_body):
-            notes.append(f"one-generation study unfinished: {path}: {len(complete)} of {len(by_body)} bodies "
-                         f"complete: rerun the study")
-        for b in complete:
-            learners, parent = by_body[b], by_body[b][PARENT]
-            child = learners[METHODS[0]]
-            rows.append({**{f: config[f] for f in ("controller", "terrain", "acquisition", "duration", "seed")},
-                         "body": b, "parent_fitness": parent["fitness"], "distance": child["parent_distance"],
-                         "distance_authors": child["parent_distance_authors"], "parent_hinges": parent["hinges"],
+            if robot["learner"] == PARENT:
+                pool[robot["body"]] = (robot["fitness"], robot["hinges"])
+            else:
+                by_offspring.setdefault(robot["body"], {})[robot["learner"]] = robot
+        fields = {"controller": config["controller"], "terrain": config["terrain"],
+                  "acquisition": config["acquisition"], "duration": config["duration"], "budget": config["budget"],
+                  "pool": config["population"] if design == TOURNAMENT else len(pool), "design": design}
+        complete = [j for j, learners in sorted(by_offspring.items()) if len(learners) == 1 + len(METHODS)]
+        rows = []
+        for j in complete:
+            learners = by_offspring[j]
+            child, parent = learners[METHODS[0]], pool[learners[METHODS[0]]["parent"]]
+            rows.append({**fields, "seed": config["seed"], "rules": rules, "offspring": j, "parent": child["parent"],
+                         "parent_fitness": parent[0], "distance": child["parent_distance"],
+                         "distance_authors": child["parent_distance_authors"], "parent_hinges": parent[1],
                          "offspring_hinges": child["hinges"], **{m: learners[m]["fitness"] for m in METHODS},
                          "random": learners[RANDOM_BASELINE]["fitness"]})
-    return rows, notes
+        if len(complete) < len(by_offspring):
+            notes.append(f"one-generation study unfinished: {path}: {len(complete)} of {len(by_offspring)} offspring "
+                         f"complete: rerun the study")
+        studies.append(OneGenerationStudy(path, config, rules, fields, [pool[k] for k in sorted(pool)], rows,
+                                          {j: by_offspring[j][METHODS[0]]["genotype"] for j in complete},
+                                          len(by_offspring) - len(complete)))
+    return studies, notes
+
+
+def check_same_rules(studies: list[OneGenerationStudy], runs: list[Run]) -> None:
+    """Refuse studies (and runs) made under different rules: their numbers must not meet in one table."""
+    found = {}
+    for rules, path in [(s.rules, s.path) for s in studies] + [(r.rules, r.path) for r in runs]:
+        found.setdefault(rules, path)
+    if len(found) > 1:
+        listed = ", ".join(f"version {version} in {path}" for version, path in found.items())
+        raise AnalysisError(f"one-generation studies and runs made under different rules (evolution.RULES_VERSION) "
+                            f"must not be analysed together ({listed}): analyse them separately")
+
+
+def one_generation_rows(studies: list[OneGenerationStudy]) -> tuple[list[dict], list[str]]:
+    """one_generation.csv: every study's offspring, `coincides` set against the study of the other learner with
+    the same settings, pool and draws when it is among `studies`; and a line per such pair of studies."""
+    rows, lines = [], []
+    for study in studies:
+        others = [s for s in studies if s is not study and s.counterpart == study.counterpart]
+        mine = []
+        for row in study.offspring:
+            j = row["offspring"]
+            match = [(o.genotypes[j], next(r["parent"] for r in o.offspring if r["offspring"] == j))
+                     for o in others if j in o.genotypes]
+            mine.append({**row, "coincides": int(match[0] == (study.genotypes[j], row["parent"])) if match else nan})
+        for other in (o for o in others if study.fields["acquisition"] < o.fields["acquisition"]):
+            shared = [r for r in mine if r["offspring"] in other.genotypes]
+            lines.append(f"one-generation: {study.fields['acquisition']} and {other.fields['acquisition']} learners: "
+                         f"{sum(r['coincides'] for r in shared)} of {len(shared)} offspring coincide (same parent, "
+                         f"same genotype): {os.path.basename(study.path)}, {os.path.basename(other.path)}")
+        rows += mine
+    return rows, lines
+
+
+def by_study(rows: list[dict]) -> dict[tuple, list[dict]]:
+    """Rows grouped by STUDY_FIELDS (studies that differ only in seed are pooled)."""
+    groups = {}
+    for row in rows:
+        groups.setdefault(tuple(row[f] for f in STUDY_FIELDS), []).append(row)
+    return groups
 
 
 def median_interval(values: np.ndarray) -> tuple[float, float, float]:
@@ -476,36 +565,241 @@ def median_interval(values: np.ndarray) -> tuple[float, float, float]:
     return float(np.median(values)), float(low), float(high)
 
 
-def signed_rank_p(differences: np.ndarray) -> float:
-    """Two-sided Wilcoxon signed-rank p of paired differences; nan when undefined (n < 2 or all zero)."""
-    if len(differences) < 2 or not np.any(differences != 0):
-        return nan
-    return float(wilcoxon(differences).pvalue)
+def median_difference_interval(a: np.ndarray, b: np.ndarray) -> tuple[float, float, float]:
+    """median(a) - median(b) and its bootstrap 95 % interval (each group resampled on its own, seeded)."""
+    if len(a) == 0 or len(b) == 0:
+        return nan, nan, nan
+    rng = np.random.default_rng(BOOTSTRAP_SEED)
+    differences = (np.median(a[rng.integers(len(a), size=(BOOTSTRAP_RESAMPLES, len(a)))], axis=1)
+                   - np.median(b[rng.integers(len(b), size=(BOOTSTRAP_RESAMPLES, len(b)))], axis=1))
+    low, high = np.percentile(differences, [2.5, 97.5])
+    return float(np.median(a) - np.median(b)), float(low), float(high)
+
+
+def signed_rank(differences: np.ndarray, alternative: str = "two-sided") -> tuple[float, int]:
+    """(p, non-zero pairs) of the Wilcoxon signed-rank test of paired differences with zero_method "zsplit" (zero
+    differences count, half their ranks on each side): scipy's exact test without zeros or ties up to 50 pairs,
+    else the normal approximation with tie correction (scipy's own choice, except that up to 13 pairs with zeros
+    or ties it would run a permutation test taking seconds per call); p is nan when undefined (fewer than 2
+    pairs, or every difference 0)."""
+    differences = np.asarray(differences, dtype=float)
+    nonzero = int(np.count_nonzero(differences))
+    if len(differences) < 2 or nonzero == 0:
+        return nan, nonzero
+    tied = nonzero < len(differences) or len(np.unique(np.abs(differences))) < len(differences)
+    return float(wilcoxon(differences, zero_method="zsplit", alternative=alternative,
+                          method="asymptotic" if tied else "auto").pvalue), nonzero
 
 
 def distance_split(distance: int) -> str:
     return str(distance) if distance < 3 else "3+"
 
 
+def parent_split(fitness: float) -> str:
+    return "zero" if fitness == 0 else "non-zero"
+
+
+def splits(rows: list[dict]) -> list[tuple[str, str, list[dict]]]:
+    """(split_by, split, rows): all; by the authors' top-down distance to the parent; by the parent's fitness."""
+    out = [("all", "all", rows)]
+    for split_by, split_of, names in (("distance_authors", distance_split, DISTANCE_SPLITS),
+                                      ("parent_fitness", parent_split, PARENT_SPLITS)):
+        for name in names:
+            chosen = [r for r in rows if split_of(r[split_by]) == name]
+            if chosen:
+                out.append((split_by, name, chosen))
+    return out
+
+
+def paired(rows: list[dict], a: str, b: str) -> np.ndarray:
+    """(n,) fitness under b minus fitness under a, offspring by offspring."""
+    return np.array([r[b] - r[a] for r in rows], dtype=float)
+
+
 def one_generation_summary(rows: list[dict]) -> list[dict]:
-    """one_generation_summary.csv: per study and distance split, the paired differences and learning deltas."""
-    studies = {}
-    for row in rows:
-        studies.setdefault(tuple(row[f] for f in STUDY_FIELDS), []).append(row)
+    """one_generation_summary.csv: per study and split, the paired differences and learning deltas."""
     out = []
-    for study, study_rows in studies.items():
-        for split in ONE_GENERATION_SPLITS:
-            chosen = [r for r in study_rows if split == "all" or distance_split(r["distance"]) == split]
-            if not chosen:
-                continue
+    for study, study_rows in by_study(rows).items():
+        for split_by, split, chosen in splits(study_rows):
             comparisons = [("paired difference", a, b) for a, b in METHOD_PAIRS]
             comparisons += [("learning delta", "random", m) for m in METHODS]
             for comparison, a, b in comparisons:
-                d = np.array([r[b] - r[a] for r in chosen])  # (n,) paired
+                d = paired(chosen, a, b)
                 median, low, high = median_interval(d)
-                out.append({**dict(zip(STUDY_FIELDS, study)), "distance": split, "comparison": comparison,
-                            "a": a, "b": b, "n": len(d), "median": median, "ci_low": low, "ci_high": high,
-                            "p": signed_rank_p(d)})
+                p, nonzero = signed_rank(d)
+                out.append({**dict(zip(STUDY_FIELDS, study)), "split_by": split_by, "split": split,
+                            "comparison": comparison, "a": a, "b": b, "n": len(d), "nonzero": nonzero,
+                            "median": median, "ci_low": low, "ci_high": high, "p": p})
+    return out
+
+
+def one_generation_arms(rows: list[dict], studies: list[OneGenerationStudy]) -> list[dict]:
+    """one_generation_arms.csv: per study, the pool, the offspring's parents and each arm: how many score 0."""
+    out = []
+    for study, study_rows in by_study(rows).items():
+        pool = [body for s in studies if tuple(s.fields[f] for f in STUDY_FIELDS) == study for body in s.pool]
+        arms = [("pool", [f for f, _ in pool], [h for _, h in pool]),
+                ("parent", [r["parent_fitness"] for r in study_rows], [r["parent_hinges"] for r in study_rows])]
+        arms += [(arm, [r[arm] for r in study_rows], [r["offspring_hinges"] for r in study_rows])
+                 for arm in (*METHODS, "random")]
+        for arm, fitness, hinges in arms:
+            fitness = np.array(fitness, dtype=float)
+            zero = int(np.sum(fitness == 0))
+            out.append({**dict(zip(STUDY_FIELDS, study)), "arm": arm, "n": len(fitness), "zero": zero,
+                        "share_zero": zero / len(fitness), "hingeless": sum(1 for h in hinges if h == 0),
+                        "median": float(np.median(fitness)), "mean": float(np.mean(fitness))})
+    return out
+
+
+def verdict(p: float) -> str:
+    return "too few offspring" if math.isnan(p) else "holds" if p < ALPHA else "not shown"
+
+
+def one_generation_endpoints(rows: list[dict]) -> list[dict]:
+    """one_generation_endpoints.csv: the README's pre-registered endpoints E1-E4 of each study."""
+    out = []
+    for study, study_rows in by_study(rows).items():
+        fields = {**dict(zip(STUDY_FIELDS, study)), "n_near": nan, "n_far": nan}
+        primary = []
+        for endpoint, a, b in PRIMARY_ENDPOINTS:
+            d = paired(study_rows, a, b)
+            median, low, high = median_interval(d)
+            p, nonzero = signed_rank(d, "greater")
+            primary.append({**fields, "endpoint": endpoint, "hypothesis": f"{b} - {a} > 0",
+                            "test": "one-sided Wilcoxon signed-rank, zsplit; Holm over E1, E2", "n": len(d),
+                            "nonzero": nonzero, "estimate": median, "ci_low": low, "ci_high": high, "p": p})
+        adjust(primary)
+        d = paired(study_rows, "random", "none")
+        median, low, high = median_interval(d)
+        p, nonzero = signed_rank(d)
+        e3 = {**fields, "endpoint": "E3", "hypothesis": "none - random (the paper: about 0)",
+              "test": "median with bootstrap 95 % interval; two-sided Wilcoxon signed-rank, zsplit", "n": len(d),
+              "nonzero": nonzero, "estimate": median, "ci_low": low, "ci_high": high, "p": p, "p_holm": nan,
+              "verdict": ("too few offspring" if math.isnan(low) else "interval includes 0" if low <= 0 <= high
+                          else "interval excludes 0")}
+        near_far = []
+        for endpoint, a, b in DISTANCE_ENDPOINTS:
+            near = paired([r for r in study_rows if r["distance_authors"] == 1], a, b)
+            far = paired([r for r in study_rows if r["distance_authors"] >= 3], a, b)
+            estimate, low, high = median_difference_interval(near, far)
+            p = (float(mannwhitneyu(near, far, alternative="greater").pvalue) if len(near) and len(far) else nan)
+            near_far.append({**fields, "endpoint": endpoint, "hypothesis": f"{b} - {a} larger at the authors' "
+                             f"distance 1 than at 3+", "test": "one-sided Mann-Whitney U of the paired differences "
+                             "of the two groups; Holm over E4a, E4b", "n": len(near) + len(far), "nonzero": nan,
+                             "n_near": len(near), "n_far": len(far), "estimate": estimate, "ci_low": low,
+                             "ci_high": high, "p": p})
+        adjust(near_far)
+        out += [*primary, e3, *near_far]
+    return out
+
+
+def adjust(family: list[dict]) -> None:
+    """Holm-adjusted p and the verdict of each endpoint of one family (an undefined p counts as 1)."""
+    for row, p_holm in zip(family, holm([1.0 if math.isnan(row["p"]) else row["p"] for row in family])):
+        row["p_holm"] = nan if math.isnan(row["p"]) else float(p_holm)
+        row["verdict"] = verdict(row["p_holm"])
+
+
+# ### Power of the one-generation study (analysis.py --power M): from stored paired differences, by simulation
+# Model: a difference that is exactly 0 (both arms scored the same, mostly two zeros) stays 0; the non-zero
+# differences are made symmetric about 0 (each d_i - m and m - d_i, m their median: the null) and shifted by s.
+# A study of M offspring draws M differences from that population with replacement; E1 and E2 are one-sided
+# Wilcoxon zsplit tests, Holm-adjusted together, so an endpoint whose p is below alpha/2 is rejected whatever
+# the other's p: the power at alpha/2 (computed) is a lower bound of its power. The smallest median paired
+# difference M detects is the population's median at the smallest s with 80 % power.
+
+def shifted_population(d: np.ndarray, shift: float) -> np.ndarray:
+    """(2n,) the model's population of paired differences at `shift` (each stored difference counted twice)."""
+    zero = d[d == 0]
+    nonzero = d[d != 0]
+    m = np.median(nonzero) if len(nonzero) else 0.0
+    return np.concatenate([zero, zero, nonzero - m + shift, m - nonzero + shift])
+
+
+def signed_rank_power(population: np.ndarray, m: int, alpha: float = POWER_ALPHA) -> float:
+    """Share of POWER_RESAMPLES studies of m differences drawn from `population` whose one-sided Wilcoxon
+    signed-rank test (zsplit, normal approximation: scipy's default beyond 50 pairs, and with zeros beyond 13)
+    has p < alpha. The draws are seeded and the same for every population of the same size, and a study of m + 1
+    is the study of m with one more offspring (common random numbers: power grows smoothly with shift and m)."""
+    rng = np.random.default_rng(POWER_SEED)
+    draws = rng.integers(len(population), size=(POWER_RESAMPLES, MAX_POWER_OFFSPRING))[:, :m]
+    with np.errstate(invalid="ignore", divide="ignore"):  # an all-zero resample: p nan, not rejected
+        p = wilcoxon(population[draws], zero_method="zsplit", alternative="greater", method="asymptotic",
+                     axis=1).pvalue
+    return float(np.mean(p < alpha))
+
+
+def smallest(holds, low: float, high: float, integer: bool = False) -> float:
+    """The smallest x in (low, high] for which the non-decreasing predicate `holds` is true, by bisection
+    (holds(high) must be true, holds(low) false); integers if `integer`, else to a relative 1e-4."""
+    while (high - low > 1) if integer else (high - low > 1e-4 * high):
+        middle = (low + high) // 2 if integer else (low + high) / 2
+        low, high = (low, middle) if holds(middle) else (middle, high)
+    return high
+
+
+def first_true(holds, start: float) -> float | None:
+    """The first of start, 2 start, 4 start, ... (at most 2**60 start) for which `holds`, None if none."""
+    x = start
+    for _ in range(61):
+        if holds(x):
+            return x
+        x *= 2
+    return None
+
+
+def detectable_shift(d: np.ndarray, m: int) -> float:
+    """The smallest shift s at which m offspring reach POWER of detecting E1/E2 (nan: none does)."""
+    holds = lambda s: signed_rank_power(shifted_population(d, s), m) >= POWER  # noqa: E731
+    scale = float(np.max(np.abs(d))) if np.any(d) else 0.0
+    high = first_true(holds, scale / 64) if scale > 0 else None
+    return nan if high is None else smallest(holds, 0.0, high)
+
+
+def shift_for_median(d: np.ndarray, target: float) -> float:
+    """The smallest shift whose population median reaches `target` (nan: never, e.g. half the differences 0)."""
+    holds = lambda s: np.median(shifted_population(d, s)) >= target  # noqa: E731
+    if holds(0.0):
+        return 0.0
+    high = first_true(holds, max(target, 1e-12))
+    return nan if high is None or not np.any(d) else smallest(holds, 0.0, high)
+
+
+def offspring_needed(d: np.ndarray, shift: float) -> float:
+    """The smallest M (up to MAX_POWER_OFFSPRING) with POWER at `shift` (nan: more are needed)."""
+    if math.isnan(shift):
+        return nan
+    holds = lambda m: signed_rank_power(shifted_population(d, shift), int(m)) >= POWER  # noqa: E731
+    return float(smallest(holds, 1, MAX_POWER_OFFSPRING, integer=True)) if holds(MAX_POWER_OFFSPRING) else nan
+
+
+def tournament_median(fitness, size: int) -> float:
+    """The median fitness of a tournament's winner (`size` drawn with replacement from `fitness`)."""
+    values = np.sort(np.asarray(fitness, dtype=float))
+    below = np.searchsorted(values, values, side="right") / len(values)  # F(v): share <= v
+    return float(values[np.argmax(below ** size >= 0.5)])
+
+
+def one_generation_power(rows: list[dict], studies: list[OneGenerationStudy], m: int) -> list[dict]:
+    """one_generation_power.csv: per study and primary endpoint, what m offspring detect, and the M that
+    detects POWER_TARGET of the median fitness of a tournament's winner over the study's pool."""
+    out = []
+    for study, study_rows in by_study(rows).items():
+        mine = [s for s in studies if tuple(s.fields[f] for f in STUDY_FIELDS) == study]
+        pool = [f for s in mine for f, _ in s.pool]
+        target = POWER_TARGET * tournament_median(pool, mine[0].config["tournament"])
+        used = [r for r in study_rows if r["parent_fitness"] != 0]  # a tournament picks a zero parent ~0.2 %
+        for endpoint, a, b in PRIMARY_ENDPOINTS:
+            d = paired(used, a, b)
+            shift, at_target = detectable_shift(d, m), shift_for_median(d, target)
+            out.append({**dict(zip(STUDY_FIELDS, study)), "endpoint": endpoint, "a": a, "b": b, "rows": len(d),
+                        "zero_share": float(np.mean(d == 0)) if len(d) else nan, "offspring": m,
+                        "alpha": POWER_ALPHA, "power": POWER, "shift": shift,
+                        "median_detected": nan if math.isnan(shift) else float(np.median(shifted_population(d, shift))),
+                        "target": target, "shift_target": at_target,
+                        "power_at_target": nan if math.isnan(at_target) else
+                        signed_rank_power(shifted_population(d, at_target), m),
+                        "offspring_needed": offspring_needed(d, at_target)})
     return out
 
 
@@ -785,27 +1079,31 @@ def plot_longer_budget(plt, rows: list[dict]):
 
 def plot_one_generation(plt, rows: list[dict], summary: list[dict]):
     """Per study (a row of panels): the learning delta of each method on the same offspring (boxes), and the
-    median paired difference against none by parent distance, with its 95 % interval."""
-    studies = sorted({tuple(r[f] for f in STUDY_FIELDS) for r in rows})
+    median paired difference against none, for all offspring and by the authors' top-down distance to the
+    parent, with its 95 % interval."""
+    studies = list(by_study(rows))
     figure, axes = plt.subplots(len(studies), 2, squeeze=False, figsize=(8, 3 * len(studies)))
     for (left, right), study in zip(axes, studies):
-        mine = [r for r in rows if tuple(r[f] for f in STUDY_FIELDS) == study]
-        title = f"{study[0]}, {study[1]}, acquisition {study[2]}, {study[3]:g} s: {len(mine)} offspring"
+        fields = dict(zip(STUDY_FIELDS, study))
+        mine = by_study(rows)[study]
         left.boxplot([[r[m] - r["random"] for r in mine] for m in METHODS], showfliers=False)
         left.set_xticks(range(1, len(METHODS) + 1), METHODS)
         left.axhline(0.0, color="grey", linewidth=0.8)
         left.set_ylabel("fitness − best random (m)")
-        left.set_title(title, fontsize=8)
+        left.set_title(f"{fields['controller']}, {fields['terrain']}, acquisition {fields['acquisition']}, "
+                       f"{fields['duration']:g} s, pool {fields['pool']} ({fields['design']}): {len(mine)} offspring",
+                       fontsize=8)
         for k, (a, b) in enumerate(pair for pair in METHOD_PAIRS if pair[0] == "none"):
             cells = [s for s in summary if tuple(s[f] for f in STUDY_FIELDS) == study and s["a"] == a
-                     and s["b"] == b and s["comparison"] == "paired difference"]
+                     and s["b"] == b and s["comparison"] == "paired difference"
+                     and s["split_by"] in ("all", "distance_authors")]
             x = np.arange(len(cells)) + (k - 0.5) * 0.3
             median = np.array([c["median"] for c in cells])
             error = np.array([[c["median"] - c["ci_low"] for c in cells], [c["ci_high"] - c["median"] for c in cells]])
             right.errorbar(x, median, yerr=error, fmt="o", color=COLOURS[b], label=f"{b} − {a}", capsize=3)
-            right.set_xticks(range(len(cells)), [f"{c['distance']}\n(n={c['n']})" for c in cells], fontsize=7)
+            right.set_xticks(range(len(cells)), [f"{c['split']}\n(n={c['n']})" for c in cells], fontsize=7)
         right.axhline(0.0, color="grey", linewidth=0.8)
-        right.set_xlabel("tree edit distance to the parent")
+        right.set_xlabel("authors' top-down distance to the parent")
         right.set_ylabel("median paired difference (m)")
         right.legend(fontsize=7)
     return figure
@@ -875,7 +1173,9 @@ TABLES = {  # name -> columns, in the order they are written
 }
 LOCOMOTION_TABLES = {"locomotion": LOCOMOTION_COLUMNS}
 ONE_GENERATION_TABLES = {"one_generation": ONE_GENERATION_COLUMNS,
-                         "one_generation_summary": ONE_GENERATION_SUMMARY_COLUMNS}
+                         "one_generation_summary": ONE_GENERATION_SUMMARY_COLUMNS,
+                         "one_generation_arms": ARM_COLUMNS, "one_generation_endpoints": ENDPOINT_COLUMNS}
+POWER_TABLES = {"one_generation_power": POWER_COLUMNS}
 
 
 def analyse(runs: list[Run]) -> tuple[dict[str, list[dict]], list[str]]:
@@ -900,6 +1200,8 @@ def parser() -> Parser:
                    "needs --plots)")
     p.add_argument("--locomotion", action="store_true", help="also classify each run's best robot's gait "
                    "(locomotion.csv; replays one episode per run)")
+    p.add_argument("--power", type=int, default=None, metavar="M", help="one-generation studies: what M offspring "
+                   "detect, and the M needed (one_generation_power.csv; simulates from the stored differences)")
     return p
 
 
@@ -910,14 +1212,21 @@ def main(argv: list[str] | None = None) -> int:
             raise AnalysisError(f"--generation must not be negative, not {args.generation}")
         if args.format and not args.plots:
             raise AnalysisError("--format is for the figures: add --plots")
+        if args.power is not None and not 2 <= args.power <= MAX_POWER_OFFSPRING:
+            raise AnalysisError(f"--power must be in 2..{MAX_POWER_OFFSPRING}, not {args.power}")
         study_files = one_generation_files(args.paths)
+        if args.power is not None and not study_files:
+            raise AnalysisError(f"--power is for one-generation studies: no *.onegen.sqlite in {' '.join(args.paths)}")
         runs, interrupted = read_runs(args.paths, args.generation, allow_none=bool(study_files))
+        studies, study_notes = read_one_generation(study_files)
+        check_same_rules(studies, runs)
         for line in interrupted + status_lines(runs, args.generation):
             print(line)
         runs = analysable(runs)
-        if not runs and not study_files:
+        if not runs and not studies:
             raise AnalysisError("no run has a complete generation yet: nothing to analyse")
-        tables, notes, written = {name: [] for name in (*TABLES, *LOCOMOTION_TABLES, *ONE_GENERATION_TABLES)}, [], {}
+        tables, notes, written = {name: [] for name in (*TABLES, *LOCOMOTION_TABLES, *ONE_GENERATION_TABLES,
+                                                        *POWER_TABLES)}, [], {}
         if runs:
             analysed, notes = analyse(runs)
             tables.update(analysed)
@@ -925,11 +1234,16 @@ def main(argv: list[str] | None = None) -> int:
         if runs and args.locomotion:
             tables["locomotion"] = locomotion_table(runs, log=lambda line: print(line, flush=True))
             written.update(LOCOMOTION_TABLES)
-        if study_files:
-            tables["one_generation"], study_notes = one_generation_rows(study_files)
-            tables["one_generation_summary"] = one_generation_summary(tables["one_generation"])
-            notes += study_notes
+        if studies:
+            rows, coinciding = one_generation_rows(studies)
+            tables.update(one_generation=rows, one_generation_summary=one_generation_summary(rows),
+                          one_generation_arms=one_generation_arms(rows, studies),
+                          one_generation_endpoints=one_generation_endpoints(rows))
+            notes += study_notes + coinciding
             written.update(ONE_GENERATION_TABLES)
+        if studies and args.power is not None:
+            tables["one_generation_power"] = one_generation_power(tables["one_generation"], studies, args.power)
+            written.update(POWER_TABLES)
         for line in notes:
             print(line)
         os.makedirs(args.out, exist_ok=True)

@@ -853,17 +853,19 @@ class StudyStore:
 
 ONE_GENERATION_SUFFIX = ".onegen.sqlite"
 ONE_GENERATION_APPLICATION_ID = 0x52424F47  # "RBOG"
-ONE_GENERATION_SCHEMA_VERSION = 1
+ONE_GENERATION_SCHEMA_VERSION = 2  # 2: a pool of parents drawn by tournament (robots.parent); 1: the pilot's
+PILOT_SCHEMA_VERSION = 1           # design, every random body bred once (read only: data/one-generation)
 
 ONE_GENERATION_SCHEMA = """
 CREATE TABLE meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);   -- config, rules, versions, command
-CREATE TABLE robots (                  -- one learner of one body, committed with its samples
-    body INTEGER NOT NULL,             -- 0..bodies-1: random initial body `body` and its one offspring
-    learner TEXT NOT NULL,             -- parent | none | inherit | reevaluate (the offspring) | random
-    genotype TEXT NOT NULL,            -- genotype.to_json: the parent's, or the offspring's (all but parent)
+CREATE TABLE robots (                  -- one learner of one robot, committed with its samples
+    body INTEGER NOT NULL,             -- learner parent: pool index 0..P-1; the others: offspring index 0..M-1
+    learner TEXT NOT NULL,             -- parent (a pool body) | none | inherit | reevaluate | random (offspring)
+    parent INTEGER,                    -- offspring: pool index of its parent (tournament winner); NULL for the pool
+    genotype TEXT NOT NULL,            -- genotype.to_json: the pool body's, or the offspring's
     fitness REAL NOT NULL,             -- best own evaluation (random: best random controller; 0 without hinges)
     hinges INTEGER NOT NULL,
-    parent_distance INTEGER,           -- offspring: Zhang-Shasha distance to the parent (NULL for the parent)
+    parent_distance INTEGER,           -- offspring: Zhang-Shasha distance to the parent (NULL for the pool)
     parent_distance_authors INTEGER,   -- offspring: the authors' top-down distance to the parent
     PRIMARY KEY (body, learner)
 );
@@ -878,10 +880,26 @@ CREATE TABLE samples (
     PRIMARY KEY (body, learner, idx)
 );
 """
-
+# Schema 1 (the pilot) had the same tables without robots.parent: offspring `body` was the child of pool body
+# `body`. Such files are read (robots() gives parent = body), never written.
 
 ONE_GENERATION = _Kind(ONE_GENERATION_SCHEMA, ONE_GENERATION_APPLICATION_ID, ONE_GENERATION_SCHEMA_VERSION,
                        "one-generation study file", "rerunning the study")
+ONE_GENERATION_PILOT = _Kind(ONE_GENERATION_SCHEMA, ONE_GENERATION_APPLICATION_ID, PILOT_SCHEMA_VERSION,
+                             "one-generation study file", "rerunning the study")
+PILOT, TOURNAMENT = "pilot", "tournament"  # OneGenerationStore.design of schema 1 and 2
+
+
+def _user_version(path: str) -> int | None:
+    """PRAGMA user_version of an SQLite file, None if it cannot be read (`_open` then says why)."""
+    try:
+        db = sqlite3.connect(_uri(path, "ro"), uri=True)
+        try:
+            return db.execute("PRAGMA user_version").fetchone()[0]
+        finally:
+            db.close()
+    except sqlite3.Error:
+        return None
 
 
 class OneGenerationStore:
@@ -897,7 +915,18 @@ class OneGenerationStore:
 
     @classmethod
     def open(cls, path: str, writable: bool = False) -> "OneGenerationStore":
+        """An existing study; a pilot's file (schema 1) read-only only."""
+        if os.path.isfile(path) and _user_version(path) == PILOT_SCHEMA_VERSION:
+            if writable:
+                raise StoreError(f"{path}: a study of the pilot's design (schema 1: every random body bred once, "
+                                 f"no tournament): it can be analysed, not extended; move it away to start afresh")
+            return _open_with_config(cls, path, ONE_GENERATION_PILOT, False)
         return _open_with_config(cls, path, ONE_GENERATION, writable)
+
+    @property
+    def design(self) -> str:
+        """TOURNAMENT (parents drawn from a pool by the EA's tournament) or PILOT (schema 1)."""
+        return PILOT if self.db.execute("PRAGMA user_version").fetchone()[0] == PILOT_SCHEMA_VERSION else TOURNAMENT
 
     def close(self) -> None:
         self.db.close()
@@ -921,22 +950,28 @@ class OneGenerationStore:
     def add_robot(self, row: dict, samples: list[dict]) -> None:
         """One learner of one body with all its samples, in one transaction."""
         with transaction(self.db):
-            self.db.execute("INSERT INTO robots VALUES (:body, :learner, :genotype, :fitness, :hinges,"
+            self.db.execute("INSERT INTO robots VALUES (:body, :learner, :parent, :genotype, :fitness, :hinges,"
                             " :parent_distance, :parent_distance_authors)", row)
             self.db.executemany("INSERT INTO samples VALUES (?, ?, ?, ?, ?, ?, ?)",
                                 [(row["body"], row["learner"], s["idx"], s["kind"], json.dumps(s["params"]),
                                   s["fitness"], int(s["failed"])) for s in samples])
 
+    def _robots(self, where: str = "", parameters=()) -> list[dict]:
+        """robots rows as dicts; a pilot's file gets parent = body for its offspring (schema 1's design)."""
+        parent = "parent" if self.design == TOURNAMENT else "CASE WHEN learner = 'parent' THEN NULL ELSE body END"
+        cursor = self.db.execute(f"SELECT body, learner, {parent} AS parent, genotype, fitness, hinges,"
+                                 f" parent_distance, parent_distance_authors FROM robots {where}"
+                                 f" ORDER BY body, learner", parameters)
+        names = [c[0] for c in cursor.description]
+        return [dict(zip(names, row)) for row in cursor]
+
     def robot(self, body: int, learner: str) -> dict | None:
-        cursor = self.db.execute("SELECT * FROM robots WHERE body = ? AND learner = ?", (body, learner))
-        row = cursor.fetchone()
-        return None if row is None else dict(zip([c[0] for c in cursor.description], row))
+        rows = self._robots("WHERE body = ? AND learner = ?", (body, learner))
+        return rows[0] if rows else None
 
     def robots(self) -> list[dict]:
         """Every stored learner of every body, by body then learner."""
-        cursor = self.db.execute("SELECT * FROM robots ORDER BY body, learner")
-        names = [c[0] for c in cursor.description]
-        return [dict(zip(names, row)) for row in cursor]
+        return self._robots()
 
     def samples(self, body: int, learner: str) -> list[dict]:
         cursor = self.db.execute("SELECT idx, kind, params, fitness, failed FROM samples WHERE body = ? AND"

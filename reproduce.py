@@ -40,7 +40,7 @@ import render  # noqa: E402  (after the BLAS setting)
 import studies  # noqa: E402
 from database import (InterruptedCommit, NotStarted, ResultsStore, StoreError, already_exists,  # noqa: E402
                       check_not_being_written, never_created, parse_json, results_files)
-from evolution import (CONTROLLERS, LIMITS, MAX_BUDGET, MAX_DURATION, MAX_SEED, MAX_WORKERS,  # noqa: E402
+from evolution import (CONTROLLERS, LIMITS, MAX_BUDGET, MAX_DURATION, MAX_POPULATION, MAX_SEED, MAX_WORKERS,  # noqa: E402
                        METHODS, PAPER, PRESETS, RULES_VERSION, Config, config_json, evolution, evolve_grid,
                        executor_for, stored_config, stored_genotype)
 from gp import ACQUISITIONS  # noqa: E402
@@ -191,9 +191,14 @@ def study_parser() -> argparse.ArgumentParser:
                    help="only the runs of this controller (default: " +
                         "; ".join(f"{s}: {c}" for s, c in studies.CONTROLLERS.items()) +
                         "); one-generation: the robots' controller (default sine)")
-    one = p.add_argument_group("one-generation: N random bodies, one offspring each, learned under each method")
-    one.add_argument("--bodies", type=int, default=None, metavar="N", help="random initial bodies (default 20; "
-                     "a larger N later extends the same study file)")
+    one = p.add_argument_group("one-generation: a pool of P random bodies, M offspring drawn by the EA's tournament, "
+                               "each learned under each method")
+    one.add_argument("--pool", type=int, default=None, metavar="P", help=f"random initial bodies the parents are "
+                     f"drawn from (default {studies.POOL}; another P is another study file)")
+    one.add_argument("--offspring", type=int, default=None, metavar="M", help=f"offspring (default "
+                     f"{studies.OFFSPRING}; a larger M later extends the same study, its first offspring unchanged)")
+    one.add_argument("--budget", type=int, default=None, metavar="N",
+                     help=f"evaluations per search (default {PAPER.budget}, the paper's)")
     one.add_argument("--terrain", choices=TERRAINS, default=None, help="default flat")
     one.add_argument("--acquisition", choices=ACQUISITIONS, default=None,
                      help=f"the learner's acquisition maximiser (default {PAPER.acquisition})")
@@ -482,7 +487,7 @@ def main(argv: list[str] | None = None) -> int:
                            "command with --resume")
 
 
-ONE_GENERATION_FLAGS = ("bodies", "terrain", "acquisition", "duration", "seed", "out")
+ONE_GENERATION_FLAGS = ("pool", "offspring", "budget", "terrain", "acquisition", "duration", "seed", "out")
 
 
 def study_main(argv: list[str]) -> int:
@@ -540,25 +545,28 @@ def one_generation_main(args, command: str) -> int:
             raise UsageError(f"--{'from' if name == 'paths' else name} does not apply to --study {args.study}")
     if args.controller == "all":
         raise UsageError(f"--study {args.study} takes one --controller: {' or '.join(CONTROLLERS)}")
-    bodies = 20 if args.bodies is None else args.bodies
-    if bodies < 1:
-        raise UsageError(f"--bodies must be at least 1, not {bodies}")
+    pool = studies.POOL if args.pool is None else args.pool
+    offspring = studies.OFFSPRING if args.offspring is None else args.offspring
+    for name, value in (("pool", pool), ("offspring", offspring)):
+        if not 1 <= value <= MAX_POPULATION:
+            raise UsageError(f"--{name} must be in 1..{MAX_POPULATION}, not {value}")
     try:
         config = studies.one_generation_config(args.controller or "sine", args.terrain or "flat",
                                                args.acquisition or PAPER.acquisition,
                                                PAPER.duration if args.duration is None else args.duration,
-                                               0 if args.seed is None else args.seed)
+                                               0 if args.seed is None else args.seed, pool,
+                                               PAPER.budget if args.budget is None else args.budget)
     except ValueError as error:
         raise UsageError(str(error)) from None
     path = studies.one_generation_path(args.out or os.path.join("runs", studies.ONE_GENERATION), config)
     meta = {"config": config_json(config), "rules": str(RULES_VERSION), "versions": json.dumps(versions()),
             "command": command}
     log = None if args.quiet else (lambda line: print(line, flush=True))
-    with executor(args) as pool:
+    with executor(args) as workers:
         store = studies.open_one_generation(path, config, meta)
         try:
             started = time.perf_counter()
-            line = studies.one_generation(config, bodies, store, pool, log)
+            line = studies.one_generation(config, offspring, store, workers, log)
         finally:
             store.close()
     if log:

@@ -43,10 +43,11 @@ import numpy as np
 
 from database import (ONE_GENERATION_SUFFIX, InterruptedCommit, NotStarted, OneGenerationStore, ResultsStore, StoreError,
                       StudyStore, check_not_being_written, study_path)
-from evolution import (BIRTH, CHOICE, METHODS, PAPER, RANDOM_CONTROLLERS, RULES_VERSION, STUDY_GENERATION, Config,
-                       Individual, LearningTask, Sample, batch_progress, body_evaluator, config_json, initial_task, learn,
-                       offspring_task, run_jobs, stored_config, stored_genotype, stream)
-from genotype import Genotype, from_json, gene_ids, mutate, to_json
+from evolution import (BIRTH, CHOICE, METHODS, PAPER, RANDOM_CONTROLLERS, RULES_VERSION, SELECTION, STUDY_GENERATION,
+                       Config, Individual, LearningTask, Sample, batch_progress, body_evaluator, config_json,
+                       initial_task, learn, offspring_task, run_jobs, stored_config, stored_genotype, stream, tournament)
+from genotype import Genotype, from_json, gene_ids, mutate, to_json, top_down_distance, tree_edit_distance
+from gp import ACQUISITIONS
 from simulation import OK, UNSTABLE
 
 # ### The studies' parameters (their command-line flags) with the paper's values
@@ -228,27 +229,44 @@ def parameters_for(asked: dict, config: Config) -> dict:
     return {name: (config.budget if name == "random" and value is None else value) for name, value in asked.items()}
 
 
-# ### One generation (SPEC §8, §11): the paper's mechanism on one machine, paired by offspring
-# N random initial bodies learn from scratch exactly as generation 0 of a run does (evolution.initial_task:
-# the birth and learning streams of generation 0, index k); each gets one offspring by the paper's mutation
-# (stream(config, 1, k, BIRTH)); the same offspring genotype then learns three times, under none, inherit
-# and reevaluate (evolution.offspring_task), all three with the learning stream of (generation 1, index k),
-# so that the method is the only difference; and the best of `budget` uniformly random controllers on it
-# (stream(config, 1, k, RANDOM_CONTROLLERS)) is the learning delta's baseline. The study's Config has
-# method "none": learn() never reads the method (inheritance is in the task), and the streams key on it.
+# ### One generation (SPEC §8, §9, §11): the EA's first offspring generation, each offspring learned four ways
+# A pool of P random initial bodies learns from scratch exactly as generation 0 of a run with population P
+# does (evolution.initial_task: the birth and learning streams of generation 0, index k). Offspring j draws its
+# parent by the EA's tournament over the pool (size 5, with replacement, SPEC §9): the j-th tournament drawn
+# from stream(config, 1, 0, SELECTION), so that the first M parents do not depend on M; it gets one mutation
+# from stream(config, 1, j, BIRTH). For j < P that is offspring j of generation 1 of a run with population P
+# (method none). The same offspring genotype then learns three times, under none, inherit and reevaluate
+# (evolution.offspring_task), all three with the learning stream of (generation 1, index j), so that the method
+# is the only difference; and the best of `budget` uniformly random controllers on it
+# (stream(config, 1, j, RANDOM_CONTROLLERS)) is the learning delta's baseline. The study's Config is the run's
+# (method "none": learn() never reads the method, inheritance is in the task, and the streams key on it), with
+# population = P, generations = 1 and offspring = 1 (a placeholder: M is not a setting, so that a larger
+# --offspring extends the same study; M may exceed P). No stream keys on the acquisition, so the studies of the
+# two learners (same other settings) have the same pool bodies and the same tournament and mutation draws; their
+# parents differ only where the pool's fitness ranks differently, and where offspring j has the same parent
+# under both its random baseline is the same (copied from the other learner's file when it is there).
 
 ONE_GENERATION = "one-generation"
-PARENT, RANDOM_BASELINE = "parent", "random"  # robots.learner besides the three METHODS
+PARENT, RANDOM_BASELINE = "parent", "random"  # robots.learner besides the three METHODS: a pool body, a baseline
+POOL, OFFSPRING = 50, 100  # --pool and --offspring defaults (paper's population 200: tournament pressure does not
+                           # depend on the pool's size; M = 100 as README's power analysis decided)
 
 
-def one_generation_config(controller: str, terrain: str, acquisition: str, duration: float, seed: int) -> Config:
-    """The paper's Config for the study's robots (ValueError for values it refuses)."""
-    return dataclasses.replace(PAPER, controller=controller, terrain=terrain, method="none", seed=seed,
-                               duration=duration, acquisition=acquisition)
+def one_generation_config(controller: str, terrain: str, acquisition: str, duration: float, seed: int, pool: int,
+                          budget: int) -> Config:
+    """The study's Config (ValueError for values it refuses)."""
+    config = dataclasses.replace(PAPER, controller=controller, terrain=terrain, method="none", seed=seed,
+                                 duration=duration, acquisition=acquisition, population=pool, generations=1,
+                                 offspring=1, budget=budget)
+    if budget < config.reevaluated:
+        raise ValueError(f"--budget {budget} is smaller than the {config.reevaluated} reevaluations")
+    return config
 
 
 def one_generation_path(out: str, config: Config) -> str:
-    name = f"{config.controller}-{config.terrain}-{config.acquisition}-{config.duration:g}s-seed{config.seed}"
+    """OUT/CONTROLLER-TERRAIN-ACQUISITION-DURs-budgetB-poolP-seedS.onegen.sqlite: another P is another study."""
+    name = (f"{config.controller}-{config.terrain}-{config.acquisition}-{config.duration:g}s-budget{config.budget}"
+            f"-pool{config.population}-seed{config.seed}")
     return os.path.join(out, name + ONE_GENERATION_SUFFIX)
 
 
@@ -266,38 +284,109 @@ def open_one_generation(path: str, config: Config, meta: dict[str, str]) -> OneG
     return store
 
 
-def one_generation(config: Config, bodies: int, store: OneGenerationStore, executor=None, log=None) -> str:
-    """Learn what is missing of bodies 0..bodies-1: parents first, then each offspring's four searches."""
-    done = store.done()
-    parents = [((k, PARENT), learn, initial_task(config, k)) for k in range(bodies) if (k, PARENT) not in done]
-    run_jobs(parents, executor, lambda key, learned: store.add_robot(*robot_row(key, learned.individual)),
-             batch_progress(log, "parents learned"))
-    jobs, offspring = [], {}
-    for k in range(bodies):
-        parent = stored_parent(store, k)
-        genotype = offspring[k] = mutate(parent.genotype, stream(config, 1, k, BIRTH), config.controller)
+@dataclass(frozen=True)
+class Offspring:
+    """Offspring j of the study: its parent (a pool body, the j-th tournament's winner) and its genotype."""
+    index: int
+    parent: Individual
+    genotype: Genotype
+
+
+def draw_offspring(config: Config, pool: list[Individual], n: int) -> list[Offspring]:
+    """The first `n` offspring: tournament j (the EA's, evolution.tournament) picks the parent, one mutation."""
+    rng = stream(config, 1, 0, SELECTION)
+    parents = [tournament(pool, rng, config.tournament) for _ in range(n)]
+    return [Offspring(j, parent, mutate(parent.genotype, stream(config, 1, j, BIRTH), config.controller))
+            for j, parent in enumerate(parents)]
+
+
+def one_generation(config: Config, offspring: int, store: OneGenerationStore, executor=None, log=None) -> str:
+    """Learn what is missing: the pool first (the tournaments need its fitness), then each offspring's four
+    searches (a random baseline already made by the other learner's study beside it is copied)."""
+    pool_size, done = config.population, store.done()
+    jobs = [((k, PARENT), learn, initial_task(config, k)) for k in range(pool_size) if (k, PARENT) not in done]
+    run_jobs(jobs, executor, lambda key, learned: store.add_robot(*robot_row(key, learned.individual)),
+             batch_progress(log, "pool bodies learned"))
+    children = draw_offspring(config, [stored_parent(store, k) for k in range(pool_size)], offspring)
+    for child in children:
+        check_stored_offspring(store, child)
+    copied = copy_baselines(config, store, [c for c in children if (c.index, RANDOM_BASELINE) not in done])
+    jobs = []
+    for child in children:
+        j, id = child.index, pool_size + child.index
         for method in METHODS:
-            if (k, method) not in done:
-                jobs.append(((k, method), learn, offspring_task(parent, genotype, method, config, 1, k, bodies + k)))
-        if (k, RANDOM_BASELINE) not in done:
-            jobs.append(((k, RANDOM_BASELINE), random_search, RandomSearch(config, 1, k, genotype, config.budget)))
+            if (j, method) not in done:
+                jobs.append(((j, method), learn, offspring_task(child.parent, child.genotype, method, config, 1, j, id)))
+        if (j, RANDOM_BASELINE) not in done | copied:
+            jobs.append(((j, RANDOM_BASELINE), random_search, RandomSearch(config, 1, j, child.genotype, config.budget)))
 
     def stored(key, result) -> None:
+        child = children[key[0]]
         if key[1] == RANDOM_BASELINE:
-            result = Individual(bodies + key[0], 1, key[0], offspring[key[0]],
-                                max((s.fitness for s in result), default=0.0), tuple(result))
+            result = baseline_individual(config, child, result)
         else:
             result = result.individual
         store.add_robot(*robot_row(key, result))
     run_jobs(jobs, executor, stored, batch_progress(log, "offspring searches done"))
-    return f"{bodies} bodies ({len(done)} of {5 * bodies} searches stored before)"
+    hingeless = sum(1 for c in children if not gene_ids(c.genotype))
+    return (f"pool {pool_size}, {offspring} offspring ({hingeless} without hinges: fitness 0 in every arm); "
+            f"{len(done)} of {pool_size + 4 * offspring} searches stored before"
+            + (f", {len(copied)} random baselines copied from the other learner's study" if copied else ""))
+
+
+def baseline_individual(config: Config, child: Offspring, samples: list[Sample]) -> Individual:
+    """The random baseline of `child` as an Individual: fitness = the best random controller (0 without any)."""
+    return Individual(config.population + child.index, 1, child.parent.id, child.genotype,
+                      max((s.fitness for s in samples), default=0.0), tuple(samples),
+                      tree_edit_distance(child.parent.genotype, child.genotype),
+                      top_down_distance(child.parent.genotype, child.genotype))
+
+
+def check_stored_offspring(store: OneGenerationStore, child: Offspring) -> None:
+    """StoreError if offspring j is stored with another parent or genotype than this code draws."""
+    for learner in (*METHODS, RANDOM_BASELINE):
+        row = store.robot(child.index, learner)
+        if row is not None and (row["parent"], row["genotype"]) != (child.parent.id, to_json(child.genotype)):
+            raise StoreError(f"{store.path}: stored offspring {child.index} ({learner}) is not the one this code "
+                             f"makes (made by another version?): cannot extend it")
+
+
+def copy_baselines(config: Config, store: OneGenerationStore, children: list[Offspring]) -> set[tuple[int, str]]:
+    """Copy into `store` the random baselines that a study of another learner (same other settings, beside it)
+    holds for the same offspring (same parent, same genotype): the same stream on the same body gives the same
+    episodes (a test checks). Returns the (offspring, RANDOM_BASELINE) keys copied."""
+    copied = set()
+    for acquisition in ACQUISITIONS:
+        other = dataclasses.replace(config, acquisition=acquisition)
+        path = one_generation_path(os.path.dirname(store.path), other)
+        if acquisition == config.acquisition or not os.path.exists(path):
+            continue
+        try:
+            source = OneGenerationStore.open(path)
+        except StoreError:  # interrupted in a commit, damaged, ...: its baselines are made again
+            continue
+        try:
+            if source.config() != json.loads(config_json(other)) or source.rules() != RULES_VERSION:
+                continue
+            for child in children:
+                key = (child.index, RANDOM_BASELINE)
+                row = source.robot(*key)
+                if key in copied or row is None or (row["parent"], row["genotype"]) != (child.parent.id,
+                                                                                     to_json(child.genotype)):
+                    continue
+                store.add_robot(row, source.samples(*key))
+                copied.add(key)
+        finally:
+            source.close()
+    return copied
 
 
 def robot_row(key: tuple[int, str], individual: Individual) -> tuple[dict, list[dict]]:
-    """The robots row and samples rows of one learner of body key[0]."""
+    """The robots row and samples rows of one learner of robot key[0] (a pool body or an offspring)."""
     body, learner = key
-    row = {"body": body, "learner": learner, "genotype": to_json(individual.genotype), "fitness": individual.fitness,
-           "hinges": len(gene_ids(individual.genotype)), "parent_distance": individual.parent_distance,
+    row = {"body": body, "learner": learner, "parent": individual.parent, "genotype": to_json(individual.genotype),
+           "fitness": individual.fitness, "hinges": len(gene_ids(individual.genotype)),
+           "parent_distance": individual.parent_distance,
            "parent_distance_authors": individual.parent_distance_authors}
     samples = [{"idx": i, "kind": s.kind, "params": s.x.tolist(), "fitness": s.fitness, "failed": s.failed}
                for i, s in enumerate(individual.samples)]
@@ -305,6 +394,7 @@ def robot_row(key: tuple[int, str], individual: Individual) -> tuple[dict, list[
 
 
 def stored_parent(store: OneGenerationStore, body: int) -> Individual:
+    """Pool body `body` as generation 0 of a run holds it (id = body)."""
     row = store.robot(body, PARENT)
     samples = tuple(Sample(np.array(s["params"], dtype=float), s["fitness"], s["kind"], UNSTABLE if s["failed"] else OK)
                     for s in store.samples(body, PARENT))

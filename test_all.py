@@ -37,7 +37,8 @@ from scipy.integrate import solve_ivp
 from scipy.optimize import minimize
 from scipy.spatial.distance import cdist
 from scipy.spatial.transform import Rotation
-from scipy.stats import mannwhitneyu
+from scipy.stats import mannwhitneyu, wilcoxon
+from scipy.stats import rankdata as scipy_rankdata
 
 import analysis
 import bench
@@ -1819,79 +1820,335 @@ def test_locomotion_table_replays_each_runs_best_robot(experiment, tmp_path):
         assert row["label"] == locomotion.classify(features)
 
 
-ONE_GENERATION = ["--study", "one-generation", "--duration", "0.4", "--workers", "1", "--quiet"]
+# ### The one-generation study: the EA's first offspring generation, each offspring learned four ways
+
+ONE_GENERATION_SEED = "5"  # offspring 4 has no hinges, and 0, 3, 4 have other parents under exact (tried seeds)
+ONE_GENERATION = ["--study", "one-generation", "--duration", "0.4", "--budget", "6", "--pool", "4",
+                  "--seed", ONE_GENERATION_SEED, "--workers", "1", "--quiet"]
 
 
-def one_generation_dump(folder):
-    (path,) = database.one_generation_files([str(folder)])
-    store = database.OneGenerationStore.open(path)
+def one_generation_dump(path):
+    store = database.OneGenerationStore.open(str(path))
     try:
-        return path, store.dump()
+        return store.dump()
     finally:
         store.close()
+
+
+def one_generation_file(folder, acquisition="authors"):
+    return folder / f"sine-flat-{acquisition}-0.4s-budget6-pool4-seed{ONE_GENERATION_SEED}.onegen.sqlite"
+
+
+def rows_of_offspring(dump, below):
+    """The robots and samples rows of the offspring j < below (the pool's too)."""
+    return {table: [row for row in rows if row[1] == "parent" or row[0] < below] for table, rows in dump.items()
+            if table in ("robots", "samples")}
+
+
+@pytest.fixture(scope="module")
+def one_generation_study(tmp_path_factory):
+    """Tiny studies: `grown` made with 3 offspring and extended to 5 (authors, then exact beside it, which copies
+    the baselines it shares), `direct` made with 5 at once (authors)."""
+    folder = tmp_path_factory.mktemp("one-generation")
+    grown, direct = folder / "grown", folder / "direct"
+    assert reproduce.main([*ONE_GENERATION, "--offspring", "3", "--out", str(grown)]) == 0
+    first = one_generation_dump(one_generation_file(grown))
+    assert reproduce.main([*ONE_GENERATION, "--offspring", "5", "--out", str(grown)]) == 0  # extends
+    assert reproduce.main([*ONE_GENERATION, "--offspring", "5", "--out", str(direct)]) == 0
+    assert reproduce.main([*ONE_GENERATION, "--offspring", "5", "--acquisition", "exact", "--out", str(grown)]) == 0
+    return folder, first
 
 
 @pytest.mark.slow
-def test_one_generation_study_pairs_the_three_methods_on_one_offspring(tmp_path, capsys):
-    assert reproduce.main([*ONE_GENERATION, "--bodies", "1", "--out", str(tmp_path / "grown")]) == 0
-    assert reproduce.main([*ONE_GENERATION, "--bodies", "2", "--out", str(tmp_path / "grown")]) == 0  # extends
-    assert reproduce.main([*ONE_GENERATION, "--bodies", "2", "--out", str(tmp_path / "direct")]) == 0
-    path, grown = one_generation_dump(tmp_path / "grown")
-    assert grown == one_generation_dump(tmp_path / "direct")[1]  # resumed and extended = made at once
-    # the parents are generation 0 of a run of the same settings, learned by evolution.evolve
-    assert reproduce.main(["--preset", "paper", "--population", "2", "--offspring", "1", "--generations", "0",
-                           "--duration", "0.4",
-                           "--method", "none", "--workers", "1", "--quiet", "--out", str(tmp_path / "run")]) == 0
-    run = ResultsStore.open(str(tmp_path / "run" / "sine-flat-none-run00.sqlite"))
-    store = database.OneGenerationStore.open(path)
+def test_one_generation_study_is_the_eas_first_offspring_generation(one_generation_study, tmp_path):
+    folder, first = one_generation_study
+    path = one_generation_file(folder / "grown")
+    grown = one_generation_dump(path)
+    assert grown == one_generation_dump(one_generation_file(folder / "direct"))  # extended = made at once
+    assert rows_of_offspring(grown, 3) == rows_of_offspring(first, 3)  # extending left the first offspring alone
+    # the pool is generation 0 and the none arm generation 1 of a run with population 4, made by evolution.evolve
+    assert reproduce.main(["--preset", "paper", "--population", "4", "--offspring", "3", "--generations", "1",
+                           "--budget", "6", "--duration", "0.4", "--seed", ONE_GENERATION_SEED, "--method", "none",
+                           "--workers", "1", "--quiet", "--out", str(tmp_path)]) == 0
+    run = ResultsStore.open(str(tmp_path / "sine-flat-none-run00.sqlite"))
+    store = database.OneGenerationStore.open(str(path))
     try:
-        for body in range(2):
+        assert store.design == database.TOURNAMENT and store.config()["population"] == 4
+        for body in range(4):
             parent, stored = store.robot(body, "parent"), run.individual(body)
             assert (parent["genotype"], parent["fitness"]) == (stored["genotype"], stored["fitness"])
             assert [s["params"] for s in store.samples(body, "parent")] == [e["params"] for e in run.evaluations(body)]
-            learners = {learner: store.robot(body, learner) for learner in ("none", "inherit", "reevaluate", "random")}
-            assert len({r["genotype"] for r in learners.values()}) == 1  # one offspring, four searches
+        for j in range(3):
+            child, born = store.robot(j, "none"), run.individual(4 + j)
+            assert (child["parent"], child["genotype"], child["fitness"]) == (born["parent"], born["genotype"],
+                                                                            born["fitness"])
+            assert [s["params"] for s in store.samples(j, "none")] == [e["params"] for e in run.evaluations(4 + j)]
+        hingeless = 0
+        for j in range(5):
+            learners = {learner: store.robot(j, learner) for learner in ("none", "inherit", "reevaluate", "random")}
+            assert len({(r["genotype"], r["parent"]) for r in learners.values()}) == 1  # one offspring, four searches
+            parent = store.robot(learners["none"]["parent"], "parent")
             child = from_json(learners["none"]["genotype"])
-            assert learners["none"]["parent_distance"] == tree_edit_distance(from_json(parent["genotype"]), child)
-            parent_own = store.samples(body, "parent")
-            kinds = {learner: [s["kind"] for s in store.samples(body, learner)] for learner in learners}
-            if child.body.children and gene_ids(child) and gene_ids(from_json(parent["genotype"])):
-                assert kinds["inherit"][:len(parent_own)] == ["inherited"] * len(parent_own)
-                assert kinds["reevaluate"][:5] == ["reevaluated"] * 5
-            assert set(kinds["random"]) <= {"random"} and set(kinds["none"]) <= {"own"}
-            assert learners["random"]["fitness"] == max((s["fitness"] for s in store.samples(body, "random")),
-                                                        default=0.0)
+            assert learners["none"]["parent_distance_authors"] == top_down_distance(from_json(parent["genotype"]),
+                                                                                  child)
+            kinds = {learner: [s["kind"] for s in store.samples(j, learner)] for learner in learners}
+            if not gene_ids(child):  # kept: every arm scores 0 without evaluations
+                hingeless += 1
+                assert all(r["fitness"] == 0 and not kinds[k] for k, r in learners.items())
+                continue
+            assert kinds["inherit"][:6] == ["inherited"] * 6 and kinds["reevaluate"][:5] == ["reevaluated"] * 5
+            assert set(kinds["random"]) == {"random"} and set(kinds["none"]) == {"own"}
+            assert learners["random"]["fitness"] == max(s["fitness"] for s in store.samples(j, "random"))
+        assert hingeless == 1
     finally:
         store.close()
         run.close()
-    assert analysis.main([str(tmp_path / "grown"), "--out", str(tmp_path / "stats")]) == 0
-    header, rows = read_csv(tmp_path / "stats" / "one_generation.csv")
-    assert tuple(header) == analysis.ONE_GENERATION_COLUMNS and len(rows) == 2
-    _, summary = read_csv(tmp_path / "stats" / "one_generation_summary.csv")
-    pair = next(r for r in summary if r["distance"] == "all" and r["a"] == "none" and r["b"] == "reevaluate")
-    differences = [float(r["reevaluate"]) - float(r["none"]) for r in rows]
-    assert float(pair["median"]) == pytest.approx(np.median(differences)) and int(pair["n"]) == 2
-    assert float(pair["ci_low"]) <= float(pair["median"]) <= float(pair["ci_high"])
+
+
+@pytest.mark.slow
+def test_one_generation_exact_learner_shares_draws_and_baselines(one_generation_study, tmp_path, capsys):
+    folder, _ = one_generation_study
+    stores = {a: database.OneGenerationStore.open(str(one_generation_file(folder / "grown", a)))
+              for a in ("authors", "exact")}
+    try:
+        pools = {a: [s.robot(k, "parent") for k in range(4)] for a, s in stores.items()}
+        assert [r["genotype"] for r in pools["authors"]] == [r["genotype"] for r in pools["exact"]]
+        config = studies.one_generation_config("sine", "flat", "exact", 0.4, int(ONE_GENERATION_SEED), 4, 6)
+        same = 0
+        for j in range(5):
+            children = {a: s.robot(j, "none") for a, s in stores.items()}
+            if children["authors"]["parent"] != children["exact"]["parent"]:
+                continue
+            same += 1
+            assert children["authors"]["genotype"] == children["exact"]["genotype"]  # the same mutation draws
+            # the exact study, made beside the authors', copied this baseline: what its own search makes
+            assert stores["authors"].robot(j, "random") == stores["exact"].robot(j, "random")
+            made = studies.random_search(studies.RandomSearch(config, 1, j, from_json(children["exact"]["genotype"]), 6))
+            assert [(s["params"], s["fitness"]) for s in stores["exact"].samples(j, "random")] == [
+                (s.x.tolist(), s.fitness) for s in made]
+        assert 0 < same < 5  # some parents differ: the pool's fitness ranks differently under the two learners
+    finally:
+        for store in stores.values():
+            store.close()
+    capsys.readouterr()
+    assert analysis.main([str(folder / "grown"), "--out", str(tmp_path)]) == 0
+    assert f"{same} of 5 offspring coincide" in capsys.readouterr().out
+    _, rows = read_csv(tmp_path / "one_generation.csv")
+    assert sum(int(r["coincides"]) for r in rows) == 2 * same and len(rows) == 10
+
+
+@pytest.mark.slow
+def test_one_generation_study_killed_resumes_to_the_same_rows(one_generation_study, tmp_path):
+    folder, _ = one_generation_study
+    command = [sys.executable, "reproduce.py", *ONE_GENERATION, "--offspring", "5", "--out", str(tmp_path)]
+    process = subprocess.Popen(command, cwd=HERE)
+    path = one_generation_file(tmp_path)
+    deadline = time.time() + 120
+    while time.time() < deadline and process.poll() is None and stored_robots(path, "robots") < 7:
+        time.sleep(0.01)
+    process.send_signal(signal.SIGKILL)  # mid-way through the offspring's searches: no clean-up at all
+    assert process.wait() == -signal.SIGKILL
+    assert 7 <= stored_robots(path, "robots") < 4 + 4 * 5, "the kill did not land mid-study"
+    assert subprocess.run(command, cwd=HERE).returncode == 0
+    assert one_generation_dump(path) == one_generation_dump(one_generation_file(folder / "direct"))
+
+
+@pytest.mark.slow
+def test_one_generation_tables_against_scipy(one_generation_study, tmp_path):
+    folder, _ = one_generation_study
+    assert analysis.main([str(folder / "direct"), "--out", str(tmp_path), "--plots"]) == 0
+    header, rows = read_csv(tmp_path / "one_generation.csv")
+    assert tuple(header) == analysis.ONE_GENERATION_COLUMNS and len(rows) == 5
+    assert [int(r["offspring"]) for r in rows] == list(range(5)) and {r["design"] for r in rows} == {"tournament"}
+    _, summary = read_csv(tmp_path / "one_generation_summary.csv")
+    for split_by, split, chosen in [("all", "all", rows)] + [
+            ("distance_authors", s, [r for r in rows if analysis.distance_split(int(r["distance_authors"])) == s])
+            for s in analysis.DISTANCE_SPLITS]:
+        if not chosen:
+            continue
+        pair = next(r for r in summary if (r["split_by"], r["split"], r["a"], r["b"]) == (split_by, split, "none",
+                                                                                      "reevaluate"))
+        d = np.array([float(r["reevaluate"]) - float(r["none"]) for r in chosen])
+        assert float(pair["median"]) == np.median(d) and int(pair["n"]) == len(d)
+        assert int(pair["nonzero"]) == np.count_nonzero(d)
+        if np.count_nonzero(d) and len(d) > 1:
+            tied = np.count_nonzero(d) < len(d) or len(np.unique(np.abs(d))) < len(d)
+            assert float(pair["p"]) == pytest.approx(
+                wilcoxon(d, zero_method="zsplit", method="asymptotic" if tied else "exact").pvalue)
+    _, arms = read_csv(tmp_path / "one_generation_arms.csv")
+    none = next(r for r in arms if r["arm"] == "none")
+    assert int(none["hingeless"]) == 1 and int(none["zero"]) == sum(float(r["none"]) == 0 for r in rows)
+    assert int(next(r for r in arms if r["arm"] == "pool")["n"]) == 4
+    with open(tmp_path / "one_generation.png", "rb") as file:
+        assert file.read(8) == b"\x89PNG\r\n\x1a\n"
+
+
+def synthetic_offspring(n=80, seed=3):
+    """one_generation.csv rows (one study) with zeros, ties and both signs, at distances 0..5."""
+    rng = np.random.default_rng(seed)
+    rows = []
+    for j in range(n):
+        none = 0.0 if j % 7 == 0 else float(np.round(rng.gamma(2, 0.1), 3))
+        rows.append({**dict.fromkeys(analysis.STUDY_FIELDS, "s"), "offspring": j, "distance_authors": j % 6,
+                     "parent_fitness": 0.0 if j % 11 == 0 else 1.0, "none": none,
+                     "inherit": none if j % 7 == 0 else float(np.round(none + rng.normal(0.01, 0.05), 3)),
+                     "reevaluate": none if j % 5 == 0 else float(np.round(none + rng.normal(0.03, 0.05), 3)),
+                     "random": float(np.round(rng.gamma(2, 0.09), 3))})
+    return rows
+
+
+def naive_zsplit_p(d, alternative):
+    """The signed-rank test with zsplit by its textbook formula (normal approximation, tie-corrected)."""
+    d = np.asarray(d, dtype=float)
+    n, ranks = len(d), scipy_rankdata(np.abs(d))
+    t_plus = ranks[d > 0].sum() + ranks[d == 0].sum() / 2
+    _, ties = np.unique(np.abs(d), return_counts=True)
+    sigma = math.sqrt(n * (n + 1) * (2 * n + 1) / 24 - np.sum(ties**3 - ties) / 48)
+    z = (t_plus - n * (n + 1) / 4) / sigma
+    upper = 0.5 * math.erfc(z / math.sqrt(2))
+    return upper if alternative == "greater" else 2 * min(upper, 1 - upper)
+
+
+def test_one_generation_endpoints_against_independent_computations():
+    rows = synthetic_offspring()
+    endpoints = {r["endpoint"]: r for r in analysis.one_generation_endpoints(rows)}
+    assert set(endpoints) == {"E1", "E2", "E3", "E4a", "E4b"}
+    p = {}
+    for name, a, b in (("E1", "none", "reevaluate"), ("E2", "none", "inherit")):
+        d = np.array([r[b] - r[a] for r in rows])
+        row = endpoints[name]
+        assert row["estimate"] == np.median(d) and row["nonzero"] == np.count_nonzero(d) < len(d) == row["n"]
+        assert row["p"] == pytest.approx(naive_zsplit_p(d, "greater"), rel=1e-9)  # 80 pairs: normal approximation
+        assert row["ci_low"] <= row["estimate"] <= row["ci_high"]
+        p[name] = row["p"]
+    low, high = sorted(p.values())
+    holm_by_hand = {name: min(1.0, 2 * low) if value == low else min(1.0, max(2 * low, high)) for name, value in p.items()}
+    assert {name: endpoints[name]["p_holm"] for name in p} == pytest.approx(holm_by_hand)
+    d3 = np.array([r["none"] - r["random"] for r in rows])
+    assert endpoints["E3"]["p"] == pytest.approx(naive_zsplit_p(d3, "two-sided"), rel=1e-9)
+    assert endpoints["E3"]["estimate"] == np.median(d3)
+    for name, method in (("E4a", "reevaluate"), ("E4b", "inherit")):
+        near = [r[method] - r["none"] for r in rows if r["distance_authors"] == 1]
+        far = [r[method] - r["none"] for r in rows if r["distance_authors"] >= 3]
+        row = endpoints[name]
+        assert (row["n_near"], row["n_far"]) == (len(near), len(far))
+        assert row["p"] == pytest.approx(mannwhitneyu(near, far, alternative="greater").pvalue)
+        assert row["estimate"] == pytest.approx(np.median(near) - np.median(far))
+    summary = analysis.one_generation_summary(rows)
+    zero_parents = next(r for r in summary if (r["split_by"], r["split"], r["b"]) == ("parent_fitness", "zero",
+                                                                                    "reevaluate"))
+    assert zero_parents["n"] == sum(1 for r in rows if r["parent_fitness"] == 0)
+
+
+def test_median_interval_and_signed_rank():
+    values = np.array([0.1, 0.3, 0.2, 0.5, 0.4])
+    median, low, high = analysis.median_interval(values)
+    assert median == 0.3 and 0.1 <= low <= median <= high <= 0.5
+    assert analysis.median_interval(values) == (median, low, high)  # seeded
+    assert math.isnan(analysis.signed_rank(np.zeros(4))[0]) and math.isnan(analysis.signed_rank(np.ones(1))[0])
+    assert analysis.signed_rank(np.arange(1.0, 9.0)) == (pytest.approx(2 / 2**8), 8)  # all 8 positive: exact test
+    with_zeros = np.array([0.0, 0.0, 0.3, -0.1, 0.2, 0.4, 0.5, -0.05, 0.6, 0.7, 0.8, 0.9, 1.0, 1.1, 1.2])
+    assert analysis.signed_rank(with_zeros, "greater") == (pytest.approx(naive_zsplit_p(with_zeros, "greater")), 13)
+    assert [analysis.distance_split(d) for d in (0, 1, 2, 3, 9)] == ["0", "1", "2", "3+", "3+"]
+
+
+def test_power_simulation():
+    d = np.array([r["reevaluate"] - r["none"] for r in synthetic_offspring(40)])
+    # the model's null (shift 0) is rejected at the test's level, and more often the larger the shift
+    assert abs(analysis.signed_rank_power(analysis.shifted_population(d, 0.0), 60) - analysis.POWER_ALPHA) < 0.012
+    population = analysis.shifted_population(d, 0.01)  # zeros stay: the median lies between 0 and the shift
+    assert 0 <= np.median(population) <= 0.01 and np.sum(population == 0) == 2 * np.sum(d == 0) > 0
+    assert np.median(analysis.shifted_population(d[d != 0], 0.01)) == pytest.approx(0.01)
+    # the vectorised test equals scipy's test of each simulated study (60 pairs: its default method)
+    draws = np.random.default_rng(analysis.POWER_SEED).integers(
+        len(population), size=(analysis.POWER_RESAMPLES, analysis.MAX_POWER_OFFSPRING))[:, :60]
+    by_hand = np.mean([wilcoxon(population[row], zero_method="zsplit", alternative="greater").pvalue
+                       < analysis.POWER_ALPHA for row in draws])
+    assert analysis.signed_rank_power(population, 60) == by_hand
+    shift = analysis.detectable_shift(d, 60)
+    assert analysis.signed_rank_power(analysis.shifted_population(d, shift), 60) >= analysis.POWER
+    assert analysis.signed_rank_power(analysis.shifted_population(d, 0.9 * shift), 60) < analysis.POWER
+    needed = analysis.offspring_needed(d, shift / 2)
+    assert needed > 60
+    assert analysis.signed_rank_power(analysis.shifted_population(d, shift / 2), int(needed)) >= analysis.POWER
+    assert analysis.signed_rank_power(analysis.shifted_population(d, shift / 2), int(0.8 * needed)) < analysis.POWER
+    assert math.isnan(analysis.detectable_shift(np.zeros(10), 60))
+    assert math.isnan(analysis.shift_for_median(np.array([0.0, 0.0, 0.1]), 0.05))  # most pairs tie: median 0
+
+
+def test_tournament_median_is_the_median_winner():
+    assert analysis.tournament_median([4.0, 1.0, 3.0, 2.0], 5) == 4.0  # P(winner < 4) = (3/4)^5 < 1/2
+    assert analysis.tournament_median([4.0, 1.0, 3.0, 2.0], 1) == 2.0
+    rng = np.random.default_rng(5)
+    fitness = np.round(rng.gamma(1.5, 0.2, size=50), 2)
+    pool = [evolution.Individual(k, 0, None, None, f, ()) for k, f in enumerate(fitness)]  # genotypes unused
+    winners = [evolution.tournament(pool, rng, 5).fitness for _ in range(20001)]
+    assert analysis.tournament_median(fitness, 5) == np.median(winners)
+
+
+@pytest.mark.slow
+def test_one_generation_power_of_the_stored_rows(one_generation_study, tmp_path):
+    folder, _ = one_generation_study
+    assert analysis.main([str(folder / "direct"), "--out", str(tmp_path), "--power", "100"]) == 0
+    header, rows = read_csv(tmp_path / "one_generation_power.csv")
+    assert tuple(header) == analysis.POWER_COLUMNS and [r["endpoint"] for r in rows] == ["E1", "E2"]
+    for row in rows:
+        assert int(row["offspring"]) == 100 and float(row["alpha"]) == analysis.ALPHA / 2
+        needed = float(row["offspring_needed"])
+        if math.isfinite(needed):  # power reached at the target with `needed`, and so beyond it at 100
+            assert (float(row["power_at_target"]) >= analysis.POWER) == (needed <= 100)
+
+
+def test_pilot_files_are_read_and_refused_when_mixed(tmp_path, capsys):
+    pilot = [os.path.join(HERE, "data", "one-generation", f"sine-flat-{a}-10s-seed0.onegen.sqlite")
+             for a in ("authors", "exact")]
+    copy = tmp_path / os.path.basename(pilot[0])
+    shutil.copy(pilot[0], copy)
+    store = database.OneGenerationStore.open(str(copy))
+    try:
+        assert store.design == database.PILOT
+        rules = store.rules()
+        assert all(r["parent"] == (None if r["learner"] == "parent" else r["body"]) for r in store.robots())
+    finally:
+        store.close()
+    with pytest.raises(database.StoreError, match="pilot's design"):
+        database.OneGenerationStore.open(str(copy), writable=True)
+    assert analysis.main([*pilot, "--out", str(tmp_path / "pilot")]) == 0
+    _, rows = read_csv(tmp_path / "pilot" / "one_generation.csv")
+    assert len(rows) == 40 and {r["design"] for r in rows} == {"pilot"} and {r["coincides"] for r in rows} == {"1"}
+    set_meta(str(copy), "rules", str(rules + 1))  # as if made under other rules
+    capsys.readouterr()
+    assert analysis.main([pilot[1], str(copy), "--out", str(tmp_path / "mixed")]) == 2
+    error = capsys.readouterr().err.strip().splitlines()
+    assert len(error) == 1 and "different rules" in error[0] and not os.path.exists(tmp_path / "mixed")
 
 
 def test_one_generation_flags_are_checked(tmp_path, capsys):
     assert reproduce.main(["--study", "one-generation", "--from", str(tmp_path)]) == 2
     assert reproduce.main(["--study", "one-generation", "--controller", "all"]) == 2
-    assert reproduce.main(["--study", "learning-delta", "--from", str(tmp_path), "--bodies", "3"]) == 2
-    assert reproduce.main(["--study", "one-generation", "--bodies", "0"]) == 2
+    assert reproduce.main(["--study", "learning-delta", "--from", str(tmp_path), "--pool", "3"]) == 2
+    assert reproduce.main(["--study", "one-generation", "--pool", "0"]) == 2
+    assert reproduce.main(["--study", "one-generation", "--offspring", "0"]) == 2
+    assert reproduce.main(["--study", "one-generation", "--budget", "4"]) == 2  # fewer than the 5 reevaluations
+    assert reproduce.main(["--study", "one-generation", "--bodies", "20"]) == 2  # the pilot's flag is gone
+    assert analysis.main([str(tmp_path), "--out", str(tmp_path / "stats"), "--power", "1"]) == 2
+    assert analysis.main([str(tmp_path), "--out", str(tmp_path / "stats"), "--power", "100"]) == 2
     errors = capsys.readouterr().err.strip().splitlines()
-    assert len(errors) == 4 and all(e.startswith("reproduce.py --study: error: ") for e in errors)
+    assert len(errors) == 9 and all(e.startswith(("reproduce.py --study: error: ", "analysis.py: error: "))
+                                    for e in errors)
     assert not os.listdir(tmp_path)
 
 
-def test_median_interval_and_signed_rank_p():
-    values = np.array([0.1, 0.3, 0.2, 0.5, 0.4])
-    median, low, high = analysis.median_interval(values)
-    assert median == 0.3 and 0.1 <= low <= median <= high <= 0.5
-    assert analysis.median_interval(values) == (median, low, high)  # seeded
-    assert math.isnan(analysis.signed_rank_p(np.zeros(4))) and math.isnan(analysis.signed_rank_p(np.ones(1)))
-    assert analysis.signed_rank_p(np.arange(1.0, 9.0)) == pytest.approx(2 / 2**8)  # all 8 positive: exact test
-    assert [analysis.distance_split(d) for d in (0, 1, 2, 3, 9)] == ["0", "1", "2", "3+", "3+"]
+@pytest.mark.slow
+def test_one_generation_study_of_another_pool_is_another_file(one_generation_study, tmp_path, capsys):
+    folder, _ = one_generation_study
+    source = one_generation_file(folder / "direct")
+    renamed = tmp_path / source.name.replace("pool4", "pool3")
+    shutil.copy(source, renamed)  # a study file under another pool's name: refused, not mixed
+    before = one_generation_dump(renamed)
+    capsys.readouterr()
+    assert reproduce.main([*ONE_GENERATION, "--pool", "3", "--offspring", "1", "--out", str(tmp_path)]) == 2
+    assert "other settings" in capsys.readouterr().err and one_generation_dump(renamed) == before
 
 
 @pytest.mark.slow
@@ -1984,11 +2241,12 @@ def test_killed_study_resumes_to_the_same_results(experiment, tmp_path):
         assert a["random_samples"] == b["random_samples"] and a["random_robots"] == b["random_robots"]
 
 
-def stored_robots(path):
+def stored_robots(path, table="random_robots"):
+    """Rows in `table` of a study file being written (0 before it exists)."""
     try:
         db = sqlite3.connect(f"file:{path}?mode=ro", uri=True)
         try:
-            return db.execute("SELECT COUNT(*) FROM random_robots").fetchone()[0]
+            return db.execute(f"SELECT COUNT(*) FROM {table}").fetchone()[0]
         finally:
             db.close()
     except sqlite3.Error:  # not created yet
