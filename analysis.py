@@ -68,27 +68,55 @@ reasons.csv: one row per cell, over the own evaluations of the individuals born 
     that scored for that reason: ok = a displacement was scored; fell = the core fell off the terrain, 0;
     outlier = more than one outlier step, 0; unstable = the physics failed, 0)
 one_generation.csv: one row per offspring of the one-generation study (`python reproduce.py --study
-one-generation`; its *.onegen.sqlite files are read from the same folders and globs), bodies whose five
-searches are all stored
-    controller, terrain, acquisition, duration, seed, body; parent_fitness (the random initial body's learned
-    fitness), distance (Zhang-Shasha tree edit distance of the offspring to the parent), distance_authors (the
-    authors' top-down distance), parent_hinges, offspring_hinges; none, inherit, reevaluate (the offspring's
-    fitness learned under each method), random (best of `budget` uniformly random controllers on it)
-one_generation_summary.csv: per study (controller, terrain, acquisition, duration) and parent distance split
-    (all, or Zhang-Shasha distance 0, 1, 2, 3+), two kinds of rows; each is about the paired values b - a
-    controller, terrain, acquisition, duration, distance; comparison (paired difference: a and b are two
-    methods, b - a their fitness difference on the same offspring; learning delta: a = random, b a method,
-    b - a = fitness - random best), a, b, n (offspring), median (of b - a), ci_low, ci_high (bootstrap 95 %
-    interval of the median: 10 000 resamples of the offspring, percentiles 2.5 and 97.5, seed 0), p
-    (two-sided Wilcoxon signed-rank test of b - a, scipy.stats.wilcoxon's default; nan when every difference
-    is 0 or n < 2)
+one-generation`; its *.onegen.sqlite files are read from the same folders and globs) whose four searches are all
+stored. A study is (controller, terrain, acquisition, duration, budget, pool, design); studies that differ only
+in seed are pooled in the tables below; studies made under different rules are refused
+    controller, terrain, acquisition, duration, budget, pool (P: bodies the parents were drawn from), design
+    (tournament: parents drawn by the EA's tournament; pilot: schema-1 files, every random body bred once),
+    seed, rules (evolution.RULES_VERSION it was made under), offspring (index j), parent (its pool index),
+    parent_fitness, distance (Zhang-Shasha tree edit distance to the parent), distance_authors (the authors'
+    top-down distance), parent_hinges, offspring_hinges; none, inherit, reevaluate (the offspring's fitness
+    learned under each method), random (best of `budget` uniformly random controllers on it; every arm is 0 for
+    an offspring without hinges); coincides (1 if the study of the other learner with the same settings among
+    the files has offspring j with the same parent and genotype, 0 if with another, nan if it is not there)
+one_generation_summary.csv: per study and split, two kinds of rows; each is about the paired values b - a
+    the study's fields; split_by (all; distance_authors: the authors' top-down distance 0, 1, 2, 3+;
+    parent_fitness: zero or non-zero), split; comparison (paired difference: a and b are two methods, b - a
+    their fitness difference on the same offspring; learning delta: a = random, b a method, b - a = fitness -
+    random best), a, b, n (offspring), nonzero (pairs with b != a), median (of b - a), ci_low, ci_high
+    (bootstrap 95 % interval of the median: 10 000 resamples of the offspring, percentiles 2.5 and 97.5,
+    seed 0), p (two-sided Wilcoxon signed-rank test of b - a with zero_method "zsplit": zero differences keep
+    their ranks, half on each side; exact without zeros or ties up to 50 pairs, else the normal approximation;
+    nan when every difference is 0 or n < 2)
+one_generation_arms.csv: per study and arm (pool: the random bodies; parent: the offspring's parents, once per
+    offspring; none, inherit, reevaluate, random: the offspring under each)
+    the study's fields; arm, n, zero (how many score exactly 0), share_zero, hingeless (without hinges), median,
+    mean of the fitness
+one_generation_endpoints.csv: per study, the README's pre-registered endpoints
+    the study's fields; endpoint (E1: reevaluate - none > 0, E2: inherit - none > 0, one-sided signed-rank
+    zsplit, Holm-adjusted together; E3: none - random, its median and interval, two-sided signed-rank; E4a,
+    E4b: reevaluate - none and inherit - none larger at the authors' distance 1 than at 3+, one-sided
+    Mann-Whitney U of the two groups' paired differences, Holm-adjusted together), hypothesis, test, n, nonzero,
+    n_near (E4: offspring at distance 1), n_far (at 3+), estimate (median paired difference; E4: median near -
+    median far), ci_low, ci_high (bootstrap 95 %; E4: each group resampled), p, p_holm, verdict (holds: p_holm
+    < 0.05; not shown; E3: whether the interval includes 0)
+one_generation_power.csv: (--power M) per study and primary endpoint (E1, E2), from its stored paired
+    differences (offspring of non-zero parents: a tournament picks a zero parent about 0.2 % of the time),
+    by simulation (`shifted_population`: zero differences stay 0, the others made symmetric and shifted;
+    2 000 simulated studies per point, one-sided signed-rank zsplit at alpha / 2 = 0.025, Holm's first step
+    over E1 and E2, a lower bound of the power under Holm)
+    the study's fields; endpoint, a, b, rows (differences used), zero_share (of them), offspring (M), alpha,
+    power (0.8), shift (the smallest shift M offspring detect with that power), median_detected (the median
+    paired difference at that shift: what M detects), target (10 % of the median fitness of a tournament's
+    winner over the study's pool), shift_target (the shift whose median is the target), power_at_target (of M
+    offspring), offspring_needed (the smallest M with 80 % power at the target, up to 2 000; nan: more)
 
 Figures (--plots, needs matplotlib; --format png, pdf or svg): performance.png (boxplots per panel with the
 paper's stars), fitness.png (mean across runs of the population's best fitness per generation, with the band
 between its 25th and 75th percentiles across runs), learning_delta.png (mean +- std across runs per generation), longer_budget.png (pooled scaled improvement,
 mean and 25-75 % band), parent_distance.png (bars per distance of the authors' measure: all offspring pale,
 the fitter ones dark), one_generation.png (per study: learning delta per method; median paired differences
-with their 95 % intervals by parent distance).
+against none with their 95 % intervals, all and by the authors' top-down distance to the parent).
 """
 from __future__ import annotations
 
@@ -150,7 +178,8 @@ METHOD_PAIRS = (("none", "inherit"), ("none", "reevaluate"), ("inherit", "reeval
 PRIMARY_ENDPOINTS = (("E1", "none", "reevaluate"), ("E2", "none", "inherit"))  # b - a > 0, Holm together
 DISTANCE_ENDPOINTS = (("E4a", "none", "reevaluate"), ("E4b", "none", "inherit"))  # larger at distance 1 than 3+
 ALPHA = 0.05  # the endpoints' level (after Holm)
-POWER, POWER_TARGET = 0.8, 0.1  # --power: 80 % power; the effect to detect: 10 % of a tournament winner's median fitness
+POWER = 0.8  # --power: the power wanted
+POWER_TARGET = 0.1  # --power: the effect to detect, as a share of a tournament winner's median fitness
 POWER_ALPHA = ALPHA / 2  # Holm's first step over E1 and E2 (a lower bound of each endpoint's power)
 POWER_RESAMPLES, POWER_SEED = 2_000, 0  # simulated studies per power estimate, their generator's seed
 MAX_POWER_OFFSPRING = 2_000  # the largest M --power looks for (each offspring: 4 x budget episodes)

@@ -40,8 +40,8 @@ import render  # noqa: E402  (after the BLAS setting)
 import studies  # noqa: E402
 from database import (InterruptedCommit, NotStarted, ResultsStore, StoreError, already_exists,  # noqa: E402
                       check_not_being_written, never_created, parse_json, results_files)
-from evolution import (CONTROLLERS, LIMITS, MAX_BUDGET, MAX_DURATION, MAX_POPULATION, MAX_SEED, MAX_WORKERS,  # noqa: E402
-                       METHODS, PAPER, PRESETS, RULES_VERSION, Config, config_json, evolution, evolve_grid,
+from evolution import (CONTROLLERS, LIMITS, MAX_BUDGET, MAX_DURATION, MAX_POPULATION, MAX_SEED,  # noqa: E402
+                       MAX_WORKERS, METHODS, PAPER, PRESETS, RULES_VERSION, Config, config_json, evolution, evolve_grid,
                        executor_for, stored_config, stored_genotype)
 from gp import ACQUISITIONS  # noqa: E402
 from simulation import SAMPLE_PERIOD  # noqa: E402

@@ -1,8 +1,10 @@
-"""The paper's studies on stored runs (SPEC §11): learning delta and longer budget.
+"""The paper's studies on stored runs (SPEC §11): learning delta and longer budget; and the one-generation
+study, which makes its own robots: the paper's mechanism in the EA's first offspring generation.
 
     python reproduce.py --study learning-delta --from runs/paper                  # 30 random controllers per genotype
     python reproduce.py --study learning-delta --from 'runs/paper/cpg-*.sqlite' --random 30 --workers 8
     python reproduce.py --study longer-budget --from runs/paper --robots 20 --iterations 500
+    python reproduce.py --study one-generation --pool 50 --offspring 100 --duration 30   # sine, flat, authors
     python analysis.py runs/paper --out results/paper                             # reads what the studies stored
 
 Learning delta: every genotype that appears in a stored population gets `--random` uniformly random
@@ -29,7 +31,8 @@ controllers from stream(config, STUDY_GENERATION, k, RANDOM_CONTROLLERS) and its
 stream of a LearningTask of generation STUDY_GENERATION, index k. Results do not depend on --workers.
 
 Start reading at `run_study`, then `learning_delta` and `longer_budget`; workers run `random_search` and
-evolution.learn. The command line (reproduce.py --study) is built from `STUDIES` and `PARAMETERS`.
+evolution.learn. The one-generation study (its own file, its own section below) starts at `one_generation`.
+The command line (reproduce.py --study) is built from `STUDIES` and `PARAMETERS`.
 """
 from __future__ import annotations
 
@@ -45,7 +48,8 @@ from database import (ONE_GENERATION_SUFFIX, InterruptedCommit, NotStarted, OneG
                       StudyStore, check_not_being_written, study_path)
 from evolution import (BIRTH, CHOICE, METHODS, PAPER, RANDOM_CONTROLLERS, RULES_VERSION, SELECTION, STUDY_GENERATION,
                        Config, Individual, LearningTask, Sample, batch_progress, body_evaluator, config_json,
-                       initial_task, learn, offspring_task, run_jobs, stored_config, stored_genotype, stream, tournament)
+                       initial_task, learn, offspring_task, run_jobs, stored_config, stored_genotype, stream,
+                       tournament)
 from genotype import Genotype, from_json, gene_ids, mutate, to_json, top_down_distance, tree_edit_distance
 from gp import ACQUISITIONS
 from simulation import OK, UNSTABLE
@@ -316,9 +320,11 @@ def one_generation(config: Config, offspring: int, store: OneGenerationStore, ex
         j, id = child.index, pool_size + child.index
         for method in METHODS:
             if (j, method) not in done:
-                jobs.append(((j, method), learn, offspring_task(child.parent, child.genotype, method, config, 1, j, id)))
+                task = offspring_task(child.parent, child.genotype, method, config, 1, j, id)
+                jobs.append(((j, method), learn, task))
         if (j, RANDOM_BASELINE) not in done | copied:
-            jobs.append(((j, RANDOM_BASELINE), random_search, RandomSearch(config, 1, j, child.genotype, config.budget)))
+            task = RandomSearch(config, 1, j, child.genotype, config.budget)
+            jobs.append(((j, RANDOM_BASELINE), random_search, task))
 
     def stored(key, result) -> None:
         child = children[key[0]]

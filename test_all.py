@@ -1923,7 +1923,8 @@ def test_one_generation_exact_learner_shares_draws_and_baselines(one_generation_
             assert children["authors"]["genotype"] == children["exact"]["genotype"]  # the same mutation draws
             # the exact study, made beside the authors', copied this baseline: what its own search makes
             assert stores["authors"].robot(j, "random") == stores["exact"].robot(j, "random")
-            made = studies.random_search(studies.RandomSearch(config, 1, j, from_json(children["exact"]["genotype"]), 6))
+            genotype = from_json(children["exact"]["genotype"])
+            made = studies.random_search(studies.RandomSearch(config, 1, j, genotype, 6))
             assert [(s["params"], s["fitness"]) for s in stores["exact"].samples(j, "random")] == [
                 (s.x.tolist(), s.fitness) for s in made]
         assert 0 < same < 5  # some parents differ: the pool's fitness ranks differently under the two learners
@@ -1981,6 +1982,10 @@ def test_one_generation_tables_against_scipy(one_generation_study, tmp_path):
     assert int(next(r for r in arms if r["arm"] == "pool")["n"]) == 4
     with open(tmp_path / "one_generation.png", "rb") as file:
         assert file.read(8) == b"\x89PNG\r\n\x1a\n"
+    for name, columns in analysis.ONE_GENERATION_TABLES.items():  # the study's fields are documented once
+        assert tuple(read_csv(tmp_path / f"{name}.csv")[0]) == columns
+        for column in columns if name == "one_generation" else columns[len(analysis.STUDY_FIELDS):]:
+            assert re.search(rf"(?<![\w.-]){re.escape(column)}(?![\w-])", documented_block(name)), (name, column)
 
 
 def synthetic_offspring(n=80, seed=3):
@@ -2022,7 +2027,8 @@ def test_one_generation_endpoints_against_independent_computations():
         assert row["ci_low"] <= row["estimate"] <= row["ci_high"]
         p[name] = row["p"]
     low, high = sorted(p.values())
-    holm_by_hand = {name: min(1.0, 2 * low) if value == low else min(1.0, max(2 * low, high)) for name, value in p.items()}
+    holm_by_hand = {name: min(1.0, 2 * low) if value == low else min(1.0, max(2 * low, high))
+                    for name, value in p.items()}
     assert {name: endpoints[name]["p_holm"] for name in p} == pytest.approx(holm_by_hand)
     d3 = np.array([r["none"] - r["random"] for r in rows])
     assert endpoints["E3"]["p"] == pytest.approx(naive_zsplit_p(d3, "two-sided"), rel=1e-9)
@@ -2092,6 +2098,8 @@ def test_one_generation_power_of_the_stored_rows(one_generation_study, tmp_path)
     assert analysis.main([str(folder / "direct"), "--out", str(tmp_path), "--power", "100"]) == 0
     header, rows = read_csv(tmp_path / "one_generation_power.csv")
     assert tuple(header) == analysis.POWER_COLUMNS and [r["endpoint"] for r in rows] == ["E1", "E2"]
+    for column in analysis.POWER_COLUMNS[len(analysis.STUDY_FIELDS):]:
+        assert re.search(rf"(?<![\w.-]){re.escape(column)}(?![\w-])", documented_block("one_generation_power"))
     for row in rows:
         assert int(row["offspring"]) == 100 and float(row["alpha"]) == analysis.ALPHA / 2
         needed = float(row["offspring_needed"])
