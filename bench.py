@@ -5,11 +5,12 @@
     python bench.py experiment   # --workers 2 vs 1, time outside the simulator, core-hours of a paper run
     python bench.py grid         # busy fraction of the workers: a grid run by run vs on one pool
     python bench.py physics --from data/physics-study/*.csv   # the physics-fidelity study's figures
-    python bench.py all          # sim, gp and experiment (the default)
-    python bench.py experiment --help                          # a benchmark's own flags
+    python bench.py all          # sim, gp and experiment (the default), each at its default sizes
+    python bench.py experiment --help                          # a benchmark's own flags (prints them, runs nothing)
 
 The machine these figures are quoted for (README) is shared and noisy: every figure is a median or a
-ratio of runs made alternately in the same process.
+ratio of runs made alternately in the same process. Misused flags or unusable input files give one line
+and exit code 2.
 """
 import reproduce  # noqa: F401  first: it sets one BLAS thread per process before numpy is imported
 
@@ -35,7 +36,7 @@ import gp
 from controllers import JOINT_LIMIT, n_control_calls
 from database import ResultsStore
 from evolution import PAPER, config_json, evolution, evolve, evolve_grid, executor_for
-from simulation import compile_robot, episode_schedule, run_episode
+from simulation import SAMPLE_PERIOD, compile_robot, episode_schedule, run_episode, valid_duration
 from terrains import TERRAINS, terrain_mjcf
 
 
@@ -45,6 +46,7 @@ from terrains import TERRAINS, terrain_mjcf
 # Speed of the episode loop and of the terrains, measured side by side in one run.
 #
 #     python bench.py sim            # penguin body, 30 s episodes, median of 5 per figure
+#     python bench.py sim --repeats 1 --duration 1   # a quick look
 #
 # For every terrain: the time of run_episode (Revolve2's control instants, precomputed, stepped in
 # chunks with mj_step(nstep=…)), of a bare loop of single mujoco.mj_step calls that writes the same
@@ -87,7 +89,7 @@ def _median_times(first, second, repeats: int) -> tuple[float, float]:
     return statistics.median(t for t, _ in times), statistics.median(t for _, t in times)
 
 
-def bench_sim(repeats: int = 5, out=print) -> dict:
+def bench_sim(repeats: int = 5, duration: float = DURATION, out=print) -> dict:
     """Print and return {terrain: (episode s, bare-loop s, ratio, fitness)} for the penguin body."""
     tree = json.loads(PENGUIN.read_text())["body"]
     variants = [(name, terrain_mjcf(name)) for name in TERRAINS]
@@ -95,10 +97,10 @@ def bench_sim(repeats: int = 5, out=print) -> dict:
     results = {}
     for label, terrain in variants:
         robot = compile_robot(tree, terrain)
-        targets = penguin_targets(robot.n_hinges, n_control_calls(DURATION))
-        episode_s, bare_s = _median_times(lambda: run_episode(robot, targets, DURATION),
-                                          lambda: bare_step_loop(robot, targets), repeats)
-        fitness = run_episode(robot, targets, DURATION).fitness
+        targets = penguin_targets(robot.n_hinges, n_control_calls(duration))
+        episode_s, bare_s = _median_times(lambda: run_episode(robot, targets, duration),
+                                          lambda: bare_step_loop(robot, targets, duration), repeats)
+        fitness = run_episode(robot, targets, duration).fitness
         results[label] = (episode_s, bare_s, episode_s / bare_s, fitness)
         out(f"terrain {label:13s} episode {episode_s:6.3f} s  bare mj_step loop {bare_s:6.3f} s  "
             f"ratio {episode_s / bare_s:5.3f}  fitness {fitness:+.4f} m", flush=True)
@@ -106,6 +108,20 @@ def bench_sim(repeats: int = 5, out=print) -> dict:
         out(f"height field / prisms+boxes on {name}: "
             f"{results[name + '-hfield'][0] / results[name][0]:.2f}x episode time")
     return results
+
+
+def main_sim(argv: list[str]) -> None:
+    p = reproduce.Parser(prog="python bench.py sim", description="episode time of the penguin body on every "
+                         "terrain, against a bare mj_step loop; height fields against boxes and prisms")
+    p.add_argument("--repeats", type=int, default=5, help="timed episodes per figure, median (default 5)")
+    p.add_argument("--duration", type=float, default=DURATION,
+                   help=f"simulated seconds per episode, a multiple of {SAMPLE_PERIOD} (default {DURATION:g})")
+    args = p.parse_args(argv)
+    if args.repeats < 1:
+        raise reproduce.UsageError(f"--repeats must be at least 1, not {args.repeats}")
+    if not valid_duration(args.duration):
+        raise reproduce.UsageError(f"--duration {args.duration}: a positive multiple of {SAMPLE_PERIOD} s")
+    bench_sim(args.repeats, args.duration)
 
 
 # ==================================================================================================
@@ -119,6 +135,7 @@ def bench_sim(repeats: int = 5, out=print) -> dict:
 #     python bench.py gp                                         # everything: about 7 min
 #     python bench.py gp --seeds 5 --functions branin,hartmann6 --per-cell 5   # a smaller run
 #     python bench.py gp --seeds 0 --per-cell 0                  # the timings only: about 1 min
+#     python bench.py gp --timed 0                               # (a) and (b) only, no timings
 #
 # Figures are medians (the machine is shared).
 # BLAS threads: OpenBLAS's default of one thread per core makes these small matrix products up to
@@ -307,11 +324,11 @@ def random_search_best(objective, dim, seed, budget=BUDGET):
     return max(objective(x) for x in np.random.default_rng(seed).random((budget, dim)))
 
 
-def bench_gp(seeds=20, functions=tuple(TEST_FUNCTIONS), per_cell=25, repeats=30, out=print):
-    episode_s = float(np.median([time_episode() for _ in range(3)]))
-    for acquisition in gp.ACQUISITIONS:
+def bench_gp(seeds=20, functions=tuple(TEST_FUNCTIONS), per_cell=25, repeats=30, timed=5, out=print):
+    episode_s = float(np.median([time_episode() for _ in range(3)])) if timed > 0 else 0.0
+    for acquisition in gp.ACQUISITIONS if timed > 0 else ():
         samples = parent_samples(np.random.default_rng(0), acquisition=acquisition)
-        learning = [time_learning(samples, seed, acquisition=acquisition) for seed in range(5)]
+        learning = [time_learning(samples, seed, acquisition=acquisition) for seed in range(timed)]
         learning_s = float(np.median([spent for spent, _ in learning]))
         ask_s = time_ask_at_60(learning[0][1], repeats)
         target = "<= 25 ms" if acquisition == "exact" else "none"
@@ -347,18 +364,25 @@ def bench_gp(seeds=20, functions=tuple(TEST_FUNCTIONS), per_cell=25, repeats=30,
 
 
 def main_gp(argv=None):
-    p = argparse.ArgumentParser(prog="bench.py gp", description="both acquisition settings: ask() cost, (a) UCB "
+    p = reproduce.Parser(prog="python bench.py gp", description="both acquisition settings: ask() cost, (a) UCB "
                                 "against bayes_opt 2.0.4, (b) BO on standard test functions")
     p.add_argument("--seeds", type=int, default=20, help="BO runs per test function and maximiser, (b); 0: skip (b)")
     p.add_argument("--functions", default=",".join(TEST_FUNCTIONS), help="comma list of test functions, (b)")
     p.add_argument("--per-cell", type=int, default=25, help="random posteriors per (D, n), (a); 0: skip (a)")
-    p.add_argument("--repeats", type=int, default=30, help="timed asks at n = 60")
+    p.add_argument("--repeats", type=int, default=30, help="timed asks at n = 60 (default 30)")
+    p.add_argument("--timed", type=int, default=5, help="inheriting robots whose 30 asks are timed, per "
+                   "acquisition (default 5); 0: skip the timings")
     args = p.parse_args(argv)
     functions = tuple(f.strip() for f in args.functions.split(","))
     for name in functions:
         if name not in TEST_FUNCTIONS:
             p.error(f"--functions {name!r}: choose from {', '.join(TEST_FUNCTIONS)}")
-    bench_gp(args.seeds, functions, args.per_cell, args.repeats)
+    for name in ("seeds", "per_cell", "timed"):
+        if getattr(args, name) < 0:
+            p.error(f"--{name.replace('_', '-')} must not be negative, not {getattr(args, name)}")
+    if args.repeats < 1:
+        p.error(f"--repeats must be at least 1, not {args.repeats}")
+    bench_gp(args.seeds, functions, args.per_cell, args.repeats, args.timed)
 
 
 # ==================================================================================================
@@ -412,13 +436,18 @@ def bench_experiment(offspring: int = 10, budget: int = 30, duration: float = 10
 
 
 def main_experiment(argv: list[str]) -> None:
-    p = argparse.ArgumentParser(prog="bench.py experiment", description="--workers 2 vs 1 on one generation, "
+    p = reproduce.Parser(prog="python bench.py experiment", description="--workers 2 vs 1 on one generation, "
                                 "the time outside the simulator, and the projected cost of a paper run")
     p.add_argument("--offspring", type=int, default=10, help="population = offspring (default 10)")
     p.add_argument("--budget", type=int, default=30, help="evaluations per robot (default 30)")
     p.add_argument("--duration", type=float, default=10.0, help="simulated seconds per evaluation (default 10)")
     p.add_argument("--method", default="inherit", choices=("none", "inherit", "reevaluate"))
     args = p.parse_args(argv)
+    try:  # the flags as the run's Config checks them
+        dataclasses.replace(PAPER, population=args.offspring, offspring=args.offspring, budget=args.budget,
+                            duration=args.duration, method=args.method)
+    except ValueError as error:
+        p.error(str(error).replace("--population", "--offspring"))
     bench_experiment(args.offspring, args.budget, args.duration, args.method)
 
 
@@ -490,13 +519,21 @@ def bench_grid(runs: int = 3, population: int = 6, offspring: int = 3, generatio
 
 
 def main_grid(argv: list[str]) -> None:
-    p = argparse.ArgumentParser(prog="bench.py grid", description="busy fraction of the workers on a small grid: "
+    p = reproduce.Parser(prog="python bench.py grid", description="busy fraction of the workers on a small grid: "
                                 "one run at a time vs one pool for all runs")
     defaults = {"runs": 3, "population": 6, "offspring": 3, "generations": 2, "budget": 6, "workers": 2, "repeats": 3}
     for name, default in defaults.items():
         p.add_argument(f"--{name}", type=int, default=default, help=f"default {default}")
     p.add_argument("--duration", type=float, default=1.0, help="simulated seconds per evaluation (default 1)")
     args = p.parse_args(argv)
+    try:  # the flags as the runs' Config checks them
+        dataclasses.replace(PAPER, population=args.population, offspring=args.offspring, budget=args.budget,
+                            generations=args.generations, duration=args.duration)
+    except ValueError as error:
+        p.error(str(error))
+    for name in ("runs", "workers", "repeats"):
+        if getattr(args, name) < 1:
+            p.error(f"--{name} must be at least 1, not {getattr(args, name)}")
     bench_grid(args.runs, args.population, args.offspring, args.generations, args.budget, args.duration,
                args.workers, args.repeats)
 
@@ -573,8 +610,40 @@ def learning_summary(rows: list[dict]) -> dict:
             "time_ratio": float(np.median([r["paper_seconds"] / r["fast_seconds"] for r in rows]))}
 
 
+EPISODE_COLUMNS = ("terrain", "body", "controller_index", "controller", "physics", "fitness", "failed", "zeroed",
+                   "wall_s", "cpu_s")  # what episode_summary reads
+LEARNING_COLUMNS = ("hinges", "learned_paper", "learned_fast", "fast_best_under_paper", "paper_seconds",
+                    "fast_seconds")  # what learning_summary reads
+
+
 def learning_path(out: str) -> str:
     return os.path.splitext(out)[0] + "-learning.csv"
+
+
+def physics_inputs(paths: list[str]) -> tuple[list[str], list[str]]:
+    """(episode files, learning files) among `paths`, told apart by their columns (a glob such as
+    data/physics-study/*.csv names both kinds), plus the FILE-learning.csv beside each episode file; each file
+    once. UsageError for a file of neither kind or no episode file; OSError for one that cannot be read."""
+    episodes, learning = [], []
+    for path in paths:
+        try:
+            with open(path, newline="") as handle:
+                header = set(next(csv.reader(handle), []))
+        except (UnicodeDecodeError, csv.Error) as error:
+            raise reproduce.UsageError(f"{path}: not a CSV file ({error})") from None
+        if header >= set(EPISODE_COLUMNS):
+            episodes.append(path)
+        elif header >= set(LEARNING_COLUMNS):
+            learning.append(path)
+        else:
+            raise reproduce.UsageError(f"{path}: neither episode rows (columns {', '.join(EPISODE_COLUMNS)}) nor "
+                                       f"learning rows ({', '.join(LEARNING_COLUMNS)}) of the physics study")
+    if not episodes:
+        raise reproduce.UsageError(f"--from {' '.join(paths)}: no episode rows among them (the bodies-*.csv files "
+                                   f"of data/physics-study)")
+    learning += [learning_path(path) for path in episodes if os.path.exists(learning_path(path))]
+    unique = lambda files: list({os.path.realpath(f): f for f in files}.values())  # noqa: E731
+    return unique(episodes), unique(learning)
 
 
 def read_rows(path: str) -> list[dict]:
@@ -616,15 +685,20 @@ def report(episodes: dict, learning: dict | None) -> str:
 
 
 def main_physics(argv: list[str]) -> int:
-    p = argparse.ArgumentParser(prog="bench.py physics", description="the physics-fidelity study's figures "
+    p = reproduce.Parser(prog="python bench.py physics", description="the physics-fidelity study's figures "
                                 "from its rows (data/physics-study/)")
     p.add_argument("--from", dest="source", nargs="+", required=True, metavar="FILE.csv",
-                   help="episode rows (several files: their union); FILE-learning.csv beside one is read too")
+                   help="the study's CSV files: episode rows (several files: their union) and learning rows, told "
+                        "apart by their columns; FILE-learning.csv beside an episode file is read too")
     args = p.parse_args(argv)
-    episodes = [row for path in args.source for row in read_rows(path)]
-    learning = [row for path in args.source if os.path.exists(learning_path(path))
-                for row in read_rows(learning_path(path))]
-    print(report(episode_summary(episodes), learning_summary(learning) if learning else None))
+    episode_files, learning_files = physics_inputs(args.source)
+    episodes = {path: read_rows(path) for path in episode_files}
+    learning = {path: read_rows(path) for path in learning_files}
+    print("; ".join(f"{what}: " + ", ".join(f"{path} ({len(rows)} rows)" for path, rows in files.items())
+                    for what, files in (("episode rows", episodes), ("learning rows", learning)) if files))
+    learning_rows = [row for rows in learning.values() for row in rows]
+    print(report(episode_summary([row for rows in episodes.values() for row in rows]),
+                 learning_summary(learning_rows) if learning_rows else None))
     return 0
 
 
@@ -632,18 +706,33 @@ def main_physics(argv: list[str]) -> int:
 # Command line
 # ==================================================================================================
 
+BENCHMARKS = {"sim": main_sim, "gp": main_gp, "experiment": main_experiment, "grid": main_grid,
+              "physics": main_physics}  # name -> its command line (argv after the name)
+ALL = ("sim", "gp", "experiment")  # what `all` runs
+
+
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(prog="bench.py", description=__doc__,
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("benchmark", choices=("sim", "gp", "experiment", "grid", "physics", "all"), nargs="?", default="all",
-                   help="which benchmark (default: all = sim, gp and experiment); BENCHMARK --help for its flags")
+    p = reproduce.Parser(prog="python bench.py", description=__doc__,
+                         formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("benchmark", choices=(*BENCHMARKS, "all"), nargs="?", default="all",
+                   help=f"which benchmark (default: all = {', '.join(ALL)}); BENCHMARK --help for its flags")
     p.add_argument("rest", nargs=argparse.REMAINDER, help=argparse.SUPPRESS)
-    args = p.parse_args(argv)
-    benches = {"sim": lambda rest: bench_sim(), "gp": main_gp, "experiment": main_experiment, "grid": main_grid,
-               "physics": main_physics}
-    for name in (("sim", "gp", "experiment") if args.benchmark == "all" else (args.benchmark,)):
-        benches[name](args.rest)
-    return 0
+    name = "bench.py"
+    try:
+        args = p.parse_args(argv)
+        if args.benchmark == "all":
+            if args.rest in (["--help"], ["-h"]):
+                p.print_help()
+                return 0
+            if args.rest:
+                raise reproduce.UsageError(f"all takes no flags ({' '.join(args.rest)}): run one benchmark with "
+                                           f"its flags, e.g. python bench.py gp --seeds 5")
+        for benchmark in ALL if args.benchmark == "all" else (args.benchmark,):
+            name = f"bench.py {benchmark}"
+            BENCHMARKS[benchmark](args.rest)
+        return 0
+    except (reproduce.UsageError, OSError) as error:  # OSError: e.g. a --from file that cannot be read
+        return reproduce.one_line_error(name, error)
 
 
 if __name__ == "__main__":

@@ -125,6 +125,11 @@ class StoreError(Exception):
     process, or not matching the request. Its message is one line naming the file."""
 
 
+class WrongKind(StoreError):
+    """A file that is not of the kind asked for: foreign, or another kind of file of this package (a study file
+    where a results file was asked for, ...). Its message says which."""
+
+
 class NotStarted(StoreError):
     """A file whose creation was interrupted (by code older than the atomic creation): empty, or its
     schema without any meta row or data. `--resume` (and a study) start it afresh; everything else refuses."""
@@ -329,7 +334,9 @@ def _open(path: str, kind: _Kind, writable: bool) -> _Connection:
         found_id = db.execute("PRAGMA application_id").fetchone()[0]
         found_version = db.execute("PRAGMA user_version").fetchone()[0]
         if found_id != kind.application_id:
-            raise StoreError(f"{path}: not a {kind.what} of this package")
+            other = next((k for k in KINDS if k.application_id == found_id), None)
+            raise WrongKind(f"{path}: a {other.what} of this package, not a {kind.what}" if other else
+                            f"{path}: not a {kind.what} of this package")
         if found_version != kind.version:
             raise StoreError(f"{path}: {kind.what} schema {found_version}, this code reads {kind.version}")
         tables = {name for (name,) in db.execute("SELECT name FROM sqlite_master WHERE type = 'table'")}
@@ -721,6 +728,12 @@ CREATE TABLE longer_samples (          -- one search of one robot is committed i
 
 
 
+STUDY_TABLES = {  # the tables each study of a study file writes (besides its parameters, meta row STUDY)
+    "learning-delta": ("random_samples", "random_robots"),
+    "longer-budget": ("longer_samples", "longer_robots"),
+}
+
+
 STUDY = _Kind(STUDY_SCHEMA, STUDY_APPLICATION_ID, STUDY_SCHEMA_VERSION, "study file", "rerunning the study")
 
 
@@ -786,9 +799,21 @@ class StudyStore:
             raise StoreError(f"{self.path}: its {study} parameters are not a JSON object: damaged")
         differ = [f"--{k} {stored.get(k)} (asked {v})" for k, v in asked.items() if stored.get(k) != v]
         if differ:
-            raise StoreError(f"{self.path}: {study} was started with {', '.join(differ)}: repeat those flags, "
-                             f"or delete the file to start afresh")
+            others = [s for s in STUDY_TABLES if s != study]
+            raise StoreError(f"{self.path}: {study} was started with {', '.join(differ)}: repeat those flags to "
+                             f"continue it, or add --restart to remove its rows and start it afresh with the new "
+                             f"ones (the {' and '.join(others)} rows in the file are kept)")
         return stored
+
+    def clear(self, study: str) -> dict:
+        """Remove every row of `study` (its tables of STUDY_TABLES and its parameters), in one transaction,
+        leaving the other study's rows as they are: {table: rows removed, "parameters": the stored ones or None}."""
+        parameters = self.meta().get(study)
+        with transaction(self.db):
+            removed = {table: self.db.execute(f"DELETE FROM {table}").rowcount for table in STUDY_TABLES[study]}
+            self.db.execute("DELETE FROM meta WHERE key = ?", (study,))
+        return {**removed, "parameters": None if parameters is None else parse_json(self.path, parameters,
+                                                                                      f"its {study} parameters")}
 
     def start(self, study: str, parameters: dict, longer_robots: list[tuple[int, int]] = ()) -> None:
         with transaction(self.db):
@@ -882,6 +907,9 @@ CREATE TABLE samples (
 
 ONE_GENERATION = _Kind(ONE_GENERATION_SCHEMA, ONE_GENERATION_APPLICATION_ID, ONE_GENERATION_SCHEMA_VERSION,
                        "one-generation study file", "rerunning the study")
+
+
+KINDS = (RESULTS, STUDY, ONE_GENERATION)  # every kind of file of this package, for messages
 
 
 class OneGenerationStore:

@@ -96,7 +96,10 @@ class Config:
         if self.offspring > self.population:
             raise ValueError(f"--offspring {self.offspring} exceeds --population {self.population}")
         if self.method == "reevaluate" and self.budget < self.reevaluated:
-            raise ValueError(f"--budget {self.budget} is smaller than the {self.reevaluated} reevaluations")
+            raise ValueError(f"--budget {self.budget} is smaller than --reevaluated {self.reevaluated} (the parent's "
+                             f"best samples that method reevaluate re-runs within the budget; this applies because "
+                             f"reevaluate is among the methods): raise --budget, lower --reevaluated, or leave "
+                             f"reevaluate out of --method")
 
     @property
     def robots(self) -> int:
@@ -486,10 +489,12 @@ class GridProgress:
             return
         total, done = sum(c.robots for c in self.configs), sum(self.robots)
         rate = self.learned / (now - self.started) * 60  # robots/min
-        eta = (total - done) / rate * 60 if rate else float("nan")
+        if self.learned:
+            pace = f"{rate:.1f} robots/min  eta {format_duration((total - done) / rate * 60)}"
+        else:  # nothing learned by this command yet: no rate to project from
+            pace = "nothing left to learn" if done == total else "no robot learned yet: no eta"
         self.log(f"grid {self.finished}/{len(self.configs)} runs done  gen {np.mean(self.generations):.1f}/"
-                 f"{max(c.generations for c in self.configs)} (mean)  robots {done}/{total}  {rate:.1f} robots/min"
-                 f"  eta {format_duration(eta)}")
+                 f"{max(c.generations for c in self.configs)} (mean)  robots {done}/{total}  {pace}")
 
 
 # ### Running tasks: in this process, on a process pool or on a Dask cluster

@@ -58,7 +58,7 @@ import mujoco
 import numpy as np
 
 from controllers import episode_targets, n_control_calls
-from database import RESULTS_SUFFIX, ResultsStore, StoreError, results_files
+from database import ONE_GENERATION_SUFFIX, RESULTS_SUFFIX, ResultsStore, StoreError, WrongKind, results_files
 from evolution import (CONTROLLERS, INHERITED, MAX_DURATION, MAX_SEED, METHODS, Config, controller_targets,
                        load_individual, stored_config)
 from genotype import (Body, Genotype, Hinge, check_tree, develop, from_json, gene_ids, module_poses, params_vector,
@@ -225,16 +225,27 @@ def json_subject(path: str, config: Config, mode: str | None, seed: int) -> Subj
         raise ShowError(f"{path}: not a valid body ({type(error).__name__}: {error})") from None
 
 
+SHOWN = "--show takes a run's results file (RUN.sqlite), a genotype JSON or a body tree JSON"
+ONE_GENERATION_HINT = "analysis.py reads one-generation study files"
+
+
+def is_sqlite(path: str) -> bool:
+    """Whether `path` is an SQLite file, or named as a results file (even an empty one: its creation interrupted)."""
+    with open(path, "rb") as file:
+        return file.read(16) == b"SQLite format 3\x00" or path.endswith(RESULTS_SUFFIX)
+
+
 def load_subject(args: "ShowRequest") -> Subject:
     if not os.path.isfile(args.source):
         raise ShowError(f"{args.source}: no such file")
-    with open(args.source, "rb") as file:  # a results file, even an empty one (its creation interrupted)
-        is_sqlite = file.read(16) == b"SQLite format 3\x00" or args.source.endswith(RESULTS_SUFFIX)
-    if is_sqlite:
+    if is_sqlite(args.source):
         if args.terrain or args.controller or args.params:
             raise ShowError("--terrain, --controller and --params are for JSON files: a stored robot uses its run's")
         try:
             return stored_subject(args.source, args.individual, args.duration)
+        except WrongKind as error:  # a study file, a one-generation file, or somebody else's database
+            raise ShowError(f"{error}: {SHOWN}"
+                            + (f"; {ONE_GENERATION_HINT}" if args.source.endswith(ONE_GENERATION_SUFFIX) else ""))
         except StoreError as error:
             raise ShowError(str(error)) from None
     if args.individual is not None or args.best:
@@ -562,12 +573,20 @@ def run_bests(source: str) -> tuple[str, list[tuple[Subject, str]], list[str]]:
     """The name of the folder that holds the results files named by `source` (a folder, a file or a glob),
     (subject, label) of each one's fittest robot, and the files that hold no robot yet."""
     paths = results_files([source])
+    if not paths:
+        raise ShowError(f"--grid takes results files: none in {source} (RUN.study.sqlite and *.onegen.sqlite files "
+                        f"are studies, not runs)")
     subjects, skipped = [], []
     for path in paths:
+        if os.path.isfile(path) and not is_sqlite(path):
+            raise ShowError(f"--grid takes results files (a folder of them, one, or a quoted glob): {path} is not one"
+                            f" (a body tree or genotype JSON: --pose or --montage)")
         try:
             store = ResultsStore.open(path)
             best = store.best_individual()
             store.close()
+        except WrongKind as error:
+            raise ShowError(f"--grid takes results files: {error}") from None
         except StoreError as error:
             raise ShowError(str(error)) from None
         if best is None:

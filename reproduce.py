@@ -143,8 +143,8 @@ def parser() -> argparse.ArgumentParser:
                    help="--resume a run made with other versions of python, numpy, scipy or mujoco (recorded in "
                         "its file as meta 'version_changes'; results may then differ from an uninterrupted run)")
     other = p.add_argument_group("other modes (each has its own --help)")
-    other.add_argument("--study", metavar="NAME", help="learning-delta or longer-budget: studies on stored "
-                       "runs (python reproduce.py --study NAME --help)")
+    other.add_argument("--study", metavar="NAME", help=f"{', '.join(studies.STUDIES)} (studies on stored runs) or "
+                       f"{studies.ONE_GENERATION} (its own robots): python reproduce.py --study NAME --help")
     other.add_argument("--show", metavar="FILE", help="render a stored robot, a body tree or a genotype JSON "
                        "(python reproduce.py --show FILE --help)")
     return p
@@ -177,11 +177,16 @@ def add_out_flag(p: argparse.ArgumentParser, default: str | None, help: str) -> 
 
 def study_parser() -> argparse.ArgumentParser:
     """python reproduce.py --study NAME --from RUNS [its parameters]: studies.run_study."""
-    p = Parser(prog="python reproduce.py --study", description=studies.__doc__,
+    p = Parser(prog="python reproduce.py", description=studies.__doc__,
                formatter_class=argparse.RawDescriptionHelpFormatter, allow_abbrev=False)
-    p.add_argument("--study", required=True, choices=(*studies.STUDIES, studies.ONE_GENERATION))
+    p.add_argument("--study", required=True, choices=(*studies.STUDIES, studies.ONE_GENERATION),
+                   help="which study: the first two study stored runs, one-generation makes its own robots")
     p.add_argument("--from", dest="paths", nargs="+", metavar="DIR_OR_GLOB",
                    help="run files: folders, files or quoted globs (the studies of stored runs)")
+    p.add_argument("--restart", action="store_true",
+                   help="remove this study's rows from each run's study file (RUN.study.sqlite; the other study's "
+                        "rows are kept) and start it afresh, e.g. with other parameters; an interrupted restart "
+                        "resumes with the same command without --restart")
     names = {name: study for study, parameters in studies.PARAMETERS.items() for name in parameters}
     for name, study in names.items():
         paper = studies.PARAMETERS[study][name]
@@ -207,7 +212,7 @@ def study_parser() -> argparse.ArgumentParser:
 
 def show_parser() -> argparse.ArgumentParser:
     """python reproduce.py --show FILE [flags]: render.show."""
-    p = Parser(prog="python reproduce.py --show", description=render.__doc__,
+    p = Parser(prog="python reproduce.py", description=render.__doc__,
                formatter_class=argparse.RawDescriptionHelpFormatter, allow_abbrev=False)
     p.add_argument("--show", dest="source", required=True, metavar="FILE", help="a results file (.sqlite), a "
                    "genotype JSON (genotype.to_json) or a body tree JSON (data/penguin.json vocabulary)")
@@ -514,16 +519,19 @@ def _study_main(argv: list[str]) -> int:
             raise UsageError(f"no results files in {' '.join(args.paths)}")
         pool_context = executor(args)  # --workers and --scheduler checked (it connects when entered)
         log = None if args.quiet else (lambda line: print(line, flush=True))
-        ready = []
+        ready, chosen = [], []
+        controller = args.controller or studies.CONTROLLERS[args.study]
         for path in paths:  # every file, before any work
             try:
-                studies.check_run(path, args.study, asked)
+                config = studies.check_run(path, args.study, asked, args.restart)
                 ready.append(path)
+                chosen += [path] if controller in ("all", config.controller) else []
             except InterruptedCommit as error:  # its run is for --resume to repair; study the others
                 print(f"skipped: {error}", flush=True)
+        if args.restart:
+            print(studies.restart_study(args.study, chosen), flush=True)
         with pool_context as pool:
-            studies.run_study(args.study, ready, asked, pool, log,
-                              args.controller or studies.CONTROLLERS[args.study])
+            studies.run_study(args.study, ready, asked, pool, log, controller)
         return 0
     except ValueError as error:  # a parameter the run's configuration refuses
         return one_line_error("reproduce.py --study", UsageError(str(error)))
@@ -538,6 +546,10 @@ def one_generation_main(args, command: str) -> int:
     for name in ("paths", *(n for parameters in studies.PARAMETERS.values() for n in parameters)):
         if getattr(args, name) is not None:
             raise UsageError(f"--{'from' if name == 'paths' else name} does not apply to --study {args.study}")
+    if args.restart:
+        raise UsageError(f"--restart is for the studies of stored runs ({', '.join(studies.STUDIES)}); a "
+                         f"{args.study} study file holds that study alone: to start it afresh, move the file "
+                         f"away, or choose another --out or --seed")
     if args.controller == "all":
         raise UsageError(f"--study {args.study} takes one --controller: {' or '.join(CONTROLLERS)}")
     bodies = 20 if args.bodies is None else args.bodies

@@ -3,6 +3,7 @@
     python reproduce.py --study learning-delta --from runs/paper                  # 30 random controllers per genotype
     python reproduce.py --study learning-delta --from 'runs/paper/cpg-*.sqlite' --random 30 --workers 8
     python reproduce.py --study longer-budget --from runs/paper --robots 20 --iterations 500
+    python reproduce.py --study longer-budget --from runs/paper --iterations 1000 --restart   # afresh, other flags
     python analysis.py runs/paper --out results/paper                             # reads what the studies stored
 
 Learning delta: every genotype that appears in a stored population gets `--random` uniformly random
@@ -16,8 +17,9 @@ improvement.
 
 Where results go: beside each run file RUN.sqlite, a study file RUN.study.sqlite (database.STUDY_SCHEMA). The
 run's own file is only ever opened read-only, so a study never changes a run's results (nor its
-`deterministic_dump`), works on run files that are still being written or are read-only (in a writable folder), and is
-removed by deleting one file. Every robot's samples are committed in one transaction, so an interrupted
+`deterministic_dump`), works on run files that are still being written or are read-only (in a writable folder). The
+file holds both studies: `--restart` removes one study's rows (and says how many) and starts it afresh, leaving the
+other study's rows as they are; deleting the file removes both. Every robot's samples are committed in one transaction, so an interrupted
 study resumes where it stopped (rerun the same command) and gives the same numbers as an uninterrupted one.
 One process at a time writes a study file (database's write lock); a run file left with a hot journal (its
 run killed in a commit) is skipped with a line until its --resume has rolled it back.
@@ -90,10 +92,15 @@ def random_search(task: RandomSearch) -> list[Sample]:
     return [Sample(x, episode.fitness, RANDOM, episode.reason) for x, episode in ((x, evaluate(x)) for x in X)]
 
 
+def search_config(config: Config, iterations: int) -> Config:
+    """The run's Config with a budget of `iterations` for a search from scratch: nothing is reevaluated, so
+    --reevaluated is capped at the budget (the streams do not key on it). ValueError for a budget it refuses."""
+    return dataclasses.replace(config, budget=iterations, reevaluated=min(config.reevaluated, iterations))
+
+
 def bo_search(config: Config, robot: int, genotype: Genotype, iterations: int) -> LearningTask:
     """BO from scratch with `iterations` evaluations: evolution.learn's loop with no first evaluation."""
-    return LearningTask(dataclasses.replace(config, budget=iterations), robot, STUDY_GENERATION, robot, None,
-                        genotype, first=())
+    return LearningTask(search_config(config, iterations), robot, STUDY_GENERATION, robot, None, genotype, first=())
 
 
 # ### The studies: one function per study, each over one run
@@ -191,8 +198,9 @@ def run_study(study: str, paths: list[str], asked: dict, executor=None, log=None
             log(f"{study} {os.path.basename(path)}: {line} in {time.perf_counter() - started:.1f} s")
 
 
-def check_run(path: str, study: str, asked: dict) -> Config:
-    """The run's Config, after checking that the run file and its study file (if any) can take the study.
+def check_run(path: str, study: str, asked: dict, restart: bool = False) -> Config:
+    """The run's Config, after checking that the run file and its study file (if any) can take the study
+    (`restart`: whatever parameters the study was started with, since restart_study removes it first).
     ValueError when the run's configuration refuses the study's parameters."""
     run = ResultsStore.open(path)
     stored, rules = run.config(), run.rules()
@@ -206,9 +214,9 @@ def check_run(path: str, study: str, asked: dict) -> Config:
         raise StoreError(f"{path}: its config is not one this code can run ({error})") from None
     if "iterations" in asked:
         try:
-            dataclasses.replace(config, budget=asked["iterations"])
+            search_config(config, asked["iterations"])
         except ValueError as error:
-            raise ValueError(f"{path}: {error}") from None
+            raise ValueError(f"{path}: --iterations {asked['iterations']}: {error}") from None
     check_not_being_written(study_path(path))  # by another study process
     if os.path.exists(study_path(path)):
         try:
@@ -217,10 +225,41 @@ def check_run(path: str, study: str, asked: dict) -> Config:
             store = StudyStore.open_for(path, stored)
         try:
             store.check(stored)
-            store.parameters(study, parameters_for(asked, config))
+            if not restart:
+                store.parameters(study, parameters_for(asked, config))
         finally:
             store.close()
     return config
+
+
+def restart_study(study: str, paths: list[str]) -> str:
+    """Remove `study`'s rows from the study file beside each run of `paths` (each file in one transaction; the
+    other study's rows are kept), so that run_study starts it afresh: the line that says what was removed.
+    All files are cleared before any work, so an interrupted restart resumes with the same command without
+    --restart."""
+    files, robots, evaluations, started = 0, 0, 0, {}
+    for path in paths:
+        if not os.path.exists(study_path(path)):
+            continue
+        run = ResultsStore.open(path)
+        config = run.config()
+        run.close()
+        store = StudyStore.open_for(path, config)
+        try:
+            removed = store.clear(study)
+        finally:
+            store.close()
+        if removed["parameters"] is not None:
+            files += 1
+            robots += sum(n for table, n in removed.items() if table.endswith("_robots"))
+            evaluations += sum(n for table, n in removed.items() if table.endswith("_samples"))
+            shown = " ".join(f"--{k} {v}" for k, v in sorted(removed["parameters"].items()) if k in PARAMETERS[study])
+            started.setdefault(shown, path)
+    kept = " and ".join(s for s in STUDIES if s != study)
+    if not files:
+        return f"--restart: no {study} rows to remove beside the {len(paths)} runs: starting it"
+    return (f"--restart: removed the {study} rows of {files} study files ({robots} robots, {evaluations} evaluations; "
+            f"started with {' or '.join(started)}); their {kept} rows are kept")
 
 
 def parameters_for(asked: dict, config: Config) -> dict:
