@@ -37,11 +37,14 @@ comparisons.csv: one row per pair of methods in a panel (method_a before method_
     note ("fewer than 5 runs per method: effect sizes unreliable" when n_a or n_b < 5, else empty)
 fitness_runs.csv: one row per run and generation 0..`generation`, of its population's fitness
     controller, terrain, method, run, generation, robots (population members), best, mean, median (of the
-    members' fitness)
+    members' fitness: best is the population's current best, which falls when survivor selection removes the
+    oldest), best_so_far (max fitness of every individual born up to that generation: the paper's performance
+    measure, never falling)
 fitness.csv: one row per cell and generation, over its runs that have that generation
     controller, terrain, method, generation, runs; best_mean, best_q1, best_q3 (mean across runs of
     fitness_runs.csv's best, and its 25th and 75th percentiles across runs, linear); mean_mean, mean_q1,
-    mean_q3 (the same of mean); median_mean, median_q1, median_q3 (the same of median)
+    mean_q3 (the same of mean); median_mean, median_q1, median_q3 (the same of median); best_so_far_mean,
+    best_so_far_q1, best_so_far_q3 (the same of best_so_far)
 learning_delta_runs.csv: one row per run and generation (needs --study learning-delta)
     controller, terrain, method, run, generation, robots (population members), delta (population mean of
     fitness - best of the study's random controllers on the same body)
@@ -97,7 +100,9 @@ import csv
 import itertools
 import json
 import os
+import shlex
 import sys
+import textwrap
 from dataclasses import dataclass
 
 import numpy as np
@@ -106,10 +111,11 @@ from scipy.stats import mannwhitneyu, wilcoxon
 from database import (InterruptedCommit, OneGenerationStore, ResultsStore, StoreError, StudyStore,
                       one_generation_files, results_files, study_path)
 from evolution import CONTROLLERS, METHODS, check_stored_config
+import locomotion
 from locomotion import FEATURES, LABELS
 from simulation import REASONS
 from reproduce import Parser, UsageError, one_line_error
-from studies import BO, PARENT, RANDOM, RANDOM_BASELINE
+from studies import BO, PARENT, RANDOM, RANDOM_BASELINE, CONTROLLERS as STUDY_CONTROLLERS
 from terrains import TERRAINS
 
 STAR_LEVELS = ((0.001, "***"), (0.01, "**"), (0.05, "*"))  # paper: stars at p < 0.05, 0.01, 0.001
@@ -126,10 +132,17 @@ COMPARISON_COLUMNS = ("controller", "terrain", "method_a", "method_b", "n_a", "n
 MIN_RUNS = 5  # runs per method below which comparisons.csv notes that effect sizes are unreliable
 FEW_RUNS = f"fewer than {MIN_RUNS} runs per method: effect sizes unreliable"
 POPULATION_STATISTICS = ("best", "mean", "median")  # of a population's fitness, per generation
-FITNESS_RUN_COLUMNS = ("controller", "terrain", "method", "run", "generation", "robots", *POPULATION_STATISTICS)
+FITNESS_STATISTICS = (*POPULATION_STATISTICS, "best_so_far")  # ... and of every individual born so far
+FITNESS_RUN_COLUMNS = ("controller", "terrain", "method", "run", "generation", "robots", *FITNESS_STATISTICS)
 FITNESS_COLUMNS = ("controller", "terrain", "method", "generation", "runs",
-                   *(f"{s}_{q}" for s in POPULATION_STATISTICS for q in ("mean", "q1", "q3")))
+                   *(f"{s}_{q}" for s in FITNESS_STATISTICS for q in ("mean", "q1", "q3")))
 FORMATS = ("png", "pdf", "svg")  # --format of the figures
+FIGURE_DPI = 200  # dots per inch of the figures by default (--dpi): a one-panel PNG is MIN_FIGURE_WIDTH x 200 px wide
+DPI_RANGE = (50, 1200)  # --dpi allowed
+MIN_FIGURE_WIDTH = 5.2  # in; so that every figure is at least 1000 px wide at FIGURE_DPI
+PANEL_WIDTH, PANEL_HEIGHT = 3.2, 2.6  # in per axes
+LEGEND_WIDTH = 1.7  # in; the legend beside the panels
+NOTE_CHARS_PER_INCH = 17  # footnotes at 7 pt wrap at about this many characters per inch of figure width
 DELTA_RUN_COLUMNS = ("controller", "terrain", "method", "run", "generation", "robots", "delta")
 DELTA_COLUMNS = ("controller", "terrain", "method", "generation", "runs", "mean", "std")
 LONGER_COLUMNS = ("controller", "terrain", "method", "iteration", "robots", "mean", "q25", "q75")
@@ -358,15 +371,19 @@ def parent_distances(run: Run) -> np.ndarray:
     return counts
 
 
-def population_fitness(run: Run) -> list[tuple[int, int, float, float, float]]:
-    """(generation, members, best, mean, median of the members' fitness) for generations 0..run.generation."""
+def population_fitness(run: Run) -> list[tuple[int, int, float, float, float, float]]:
+    """(generation, members, best, mean, median of the members' fitness, best so far: max fitness of every
+    individual born up to the generation) for generations 0..run.generation."""
     store = ResultsStore.open(run.path)
     fitness, populations = store.fitness_by_id(), store.populations(run.generation)
+    born_best = store.best_born_by_generation(run.generation)
     store.close()
-    rows = []
+    rows, best_so_far = [], -np.inf
     for g in range(run.generation + 1):
         values = np.array([fitness[i] for i in populations[g]])  # (members,)
-        rows.append((g, len(values), float(values.max()), float(values.mean()), float(np.median(values))))
+        best_so_far = max(best_so_far, born_best.get(g, -np.inf))
+        rows.append((g, len(values), float(values.max()), float(values.mean()), float(np.median(values)),
+                     float(best_so_far)))
     return rows
 
 
@@ -547,7 +564,7 @@ def fitness_tables(runs: list[Run]) -> tuple[list[dict], list[dict]]:
         for run in cell_runs:
             for g, robots, *values in population_fitness(run):
                 per_run.append({**dict(zip(CELL_FIELDS, cell)), "run": run.config["run"], "generation": g,
-                                "robots": robots, **dict(zip(POPULATION_STATISTICS, values))})
+                                "robots": robots, **dict(zip(FITNESS_STATISTICS, values))})
                 per_cell.setdefault(cell, {}).setdefault(g, []).append(values)
     aggregated = []
     for cell, generations in per_cell.items():
@@ -555,7 +572,7 @@ def fitness_tables(runs: list[Run]) -> tuple[list[dict], list[dict]]:
             values = np.array(values)  # (runs, statistics)
             q1, q3 = np.percentile(values, [25, 75], axis=0)
             row = {**dict(zip(CELL_FIELDS, cell)), "generation": g, "runs": len(values)}
-            for k, statistic in enumerate(POPULATION_STATISTICS):
+            for k, statistic in enumerate(FITNESS_STATISTICS):
                 row.update({f"{statistic}_mean": float(values[:, k].mean()), f"{statistic}_q1": float(q1[k]),
                             f"{statistic}_q3": float(q3[k])})
             aggregated.append(row)
@@ -612,17 +629,21 @@ def longer_budget_table(runs: list[Run]) -> tuple[list[dict], list[str]]:
 
 
 def no_study(study: str, without: list[Run], n_runs: int) -> list[str]:
-    """One line for all the runs that have no such study."""
+    """One line for all the runs that have no such study, with the command that makes it for them."""
     if not without:
         return []
     examples = ", ".join(run.name for run in without[:3]) + (", ..." if len(without) > 3 else "")
-    return [f"no {study} study for {len(without)} of {n_runs} runs ({examples}): "
-            f"python reproduce.py --study {study} --from DIR"]
+    folders = sorted({os.path.dirname(run.path) or "." for run in without})
+    controllers = {run.config["controller"] for run in without}
+    default = STUDY_CONTROLLERS[study]
+    controller = "" if default == "all" or controllers == {default} else \
+        f" --controller {controllers.pop() if len(controllers) == 1 else 'all'}"
+    return [f"no {study} study for {len(without)} of {n_runs} runs ({examples}): python reproduce.py --study "
+            f"{study} --from {' '.join(shlex.quote(f) for f in folders)}{controller}"]
 
 
 def locomotion_table(runs: list[Run], log=None) -> list[dict]:
     """locomotion.csv: each run's best robot replayed with its best own controller, and its gait label."""
-    import locomotion  # simulates: only with --locomotion
     rows = []
     for cell, cell_runs in by_cell(runs).items():
         for run in cell_runs:
@@ -681,21 +702,41 @@ def rows_of(rows: list[dict], cell: tuple) -> list[dict]:
     return [row for row in rows if tuple(row[f] for f in CELL_FIELDS) == cell]
 
 
-def panel_grid(plt, rows: list[dict], ylabel: str):
-    """A figure with one axes per (controller, terrain) present in `rows` (controllers down, terrains across),
-    and (axes, controller, terrain, methods present) per panel."""
+def panel_grid(plt, rows: list[dict], ylabel: str, per_panel: int = 1):
+    """A figure (constrained layout: nothing is clipped) with one panel per (controller, terrain) present in
+    `rows` (controllers down, terrains across), each panel `per_panel` axes side by side sharing their y axis,
+    and (axes, controller, terrain, methods present) per panel: axes is one Axes, or a list of `per_panel`."""
     cells = {tuple(row[f] for f in CELL_FIELDS) for row in rows}
     controllers = sorted({c for c, _, _ in cells}, key=CONTROLLERS.index)
     terrains = sorted({t for _, t, _ in cells}, key=TERRAINS.index)
-    figure, axes = plt.subplots(len(controllers), len(terrains), squeeze=False,
-                                figsize=(3.2 * len(terrains), 2.8 * len(controllers)))
+    columns = per_panel * len(terrains)
+    width = max(MIN_FIGURE_WIDTH, PANEL_WIDTH * columns + LEGEND_WIDTH)
+    figure, axes = plt.subplots(len(controllers), columns, squeeze=False, layout="constrained",
+                                figsize=(width, PANEL_HEIGHT * len(controllers)))
     panels = []
     for r, c in enumerate(controllers):
         axes[r, 0].set_ylabel(ylabel)
         for k, t in enumerate(terrains):
-            axes[r, k].set_title(f"{c}, {t}", fontsize=9)
-            panels.append((axes[r, k], c, t, [m for m in METHODS if (c, t, m) in cells]))
+            mine = list(axes[r, k * per_panel:(k + 1) * per_panel])
+            for ax in mine[1:]:
+                ax.sharey(mine[0])
+            mine[0].set_title(f"{c}, {t}", fontsize=9)
+            panels.append((mine[0] if per_panel == 1 else mine, c, t, [m for m in METHODS if (c, t, m) in cells]))
     return figure, panels
+
+
+def legend_outside(figure, ax, title: str | None = None) -> None:
+    """One legend for the whole figure, right of the panels (so it never covers data), from `ax`'s labels."""
+    handles, labels = ax.get_legend_handles_labels()
+    if handles:
+        figure.legend(handles, labels, loc="outside right upper", fontsize=7, title=title, title_fontsize=7)
+
+
+def footnote(figure, text: str, colour: str = "black") -> None:
+    """A note under the panels (part of the layout, wrapped to the figure's width)."""
+    width = figure.get_figwidth()
+    figure.supxlabel(textwrap.fill(text, width=int(width * NOTE_CHARS_PER_INCH)), fontsize=7, color=colour,
+                     ha="left", x=0.01)
 
 
 def plot_performance(plt, runs: list[dict], comparisons: list[dict]):
@@ -716,19 +757,32 @@ def plot_performance(plt, runs: list[dict], comparisons: list[dict]):
     return figure
 
 
+FITNESS_MEASURES = {  # fitness.csv column -> what a fitness.png axes shows
+    "best_so_far": "best so far (paper's measure)",
+    "best": "population's current best",
+}
+FITNESS_NOTE = ("Best so far: the fittest robot born up to the generation (never falls). Population's current best: "
+                "the fittest robot still in the population (falls when survivor selection removes the oldest). "
+                "Each method starts from its own random initial population, so differences at generation 0 are chance.")
+
+
 def plot_fitness(plt, rows: list[dict]):
-    """The population's best fitness per generation: mean across runs, and the band between its 25th and 75th
-    percentiles across runs, per method."""
-    figure, panels = panel_grid(plt, rows, "best fitness (m)")
-    for ax, c, t, methods in panels:
-        for m in methods:
-            cell = rows_of(rows, (c, t, m))
-            g = [row["generation"] for row in cell]
-            ax.plot(g, [row["best_mean"] for row in cell], color=COLOURS[m], label=m)
-            ax.fill_between(g, [row["best_q1"] for row in cell], [row["best_q3"] for row in cell],
-                            color=COLOURS[m], alpha=0.2)
-        ax.set_xlabel("generation")
-        ax.legend(fontsize=7, title="mean, 25-75 % of runs", title_fontsize=7)
+    """Per panel, two measures side by side: the best so far and the population's current best, per generation:
+    mean across runs, and the band between their 25th and 75th percentiles across runs, per method."""
+    figure, panels = panel_grid(plt, rows, "fitness (m)", per_panel=len(FITNESS_MEASURES))
+    for axes, c, t, methods in panels:
+        for ax, (measure, title) in zip(axes, FITNESS_MEASURES.items()):
+            for m in methods:
+                cell = rows_of(rows, (c, t, m))
+                g = [row["generation"] for row in cell]
+                ax.plot(g, [row[f"{measure}_mean"] for row in cell], color=COLOURS[m], label=m)
+                ax.fill_between(g, [row[f"{measure}_q1"] for row in cell], [row[f"{measure}_q3"] for row in cell],
+                                color=COLOURS[m], alpha=0.2)
+            ax.set_title(f"{c}, {t}: {title}", fontsize=8)
+            ax.set_xlabel("generation")
+            ax.xaxis.set_major_locator(plt.MaxNLocator(integer=True))
+    legend_outside(figure, panels[0][0][0], "mean of runs,\nband 25-75 %")
+    footnote(figure, FITNESS_NOTE)
     return figure
 
 
@@ -744,7 +798,8 @@ def plot_learning_delta(plt, rows: list[dict]):
             ax.fill_between(g, mean - std, mean + std, color=COLOURS[m], alpha=0.2)
         ax.axhline(0, color="k", lw=0.5)
         ax.set_xlabel("generation")
-        ax.legend(fontsize=7)
+        ax.xaxis.set_major_locator(plt.MaxNLocator(integer=True))
+    legend_outside(figure, panels[0][0], "mean ± std of runs")
     return figure
 
 
@@ -761,25 +816,40 @@ def plot_parent_distance(plt, rows: list[dict]):
                    label=f"{m}: all offspring")
             ax.bar(x, [row["fitter_authors"] for row in cell], width, color=COLOURS[m], label=f"{m}: fitter than parent")
         ax.set_xticks(range(len(DISTANCES)), DISTANCES)
-        ax.set_xlabel("top-down tree distance to the parent (the authors')")
-        ax.legend(fontsize=7)
+        ax.set_xlabel("distance to the parent\n(authors' top-down tree distance)")
+    legend_outside(figure, panels[0][0])
     return figure
 
 
-def plot_longer_budget(plt, rows: list[dict]):
-    """Scaled improvement of BO over random search per iteration, every robot of a method pooled."""
-    figure, ax = plt.subplots(figsize=(4.5, 3.2))
+def plot_longer_budget(plt, rows: list[dict], runs: list[dict]):
+    """Scaled improvement of BO over random search per iteration, every robot of a method pooled; a note names
+    the methods of the analysed runs that have no longer-budget rows."""
+    figure, ax = plt.subplots(figsize=(MIN_FIGURE_WIDTH, PANEL_HEIGHT + 0.6), layout="constrained")
+    drawn = []
     for m in METHODS:
         cell = rows_of(rows, ("all", "all", m))
         if cell:
+            drawn.append(m)
             t = [row["iteration"] for row in cell]
-            ax.plot(t, [row["mean"] for row in cell], color=COLOURS[m], label=m)
+            ax.plot(t, [row["mean"] for row in cell], color=COLOURS[m], label=f"{m} ({cell[0]['robots']} robots)")
             ax.fill_between(t, [row["q25"] for row in cell], [row["q75"] for row in cell], color=COLOURS[m],
                             alpha=0.2)
+    studied = {}  # controller -> its terrains with longer-budget rows
+    for row in sorted(rows, key=lambda row: order_key(tuple(row[f] for f in CELL_FIELDS))):
+        if row["controller"] != "all" and row["terrain"] not in studied.setdefault(row["controller"], []):
+            studied[row["controller"]].append(row["terrain"])
+    runs_of = "; ".join(f"{c} on {', '.join(terrains)}" for c, terrains in studied.items())
+    ax.set_title(textwrap.fill(f"longer budget: all robots pooled (runs: {runs_of})",
+                               int(figure.get_figwidth() * NOTE_CHARS_PER_INCH * 0.7)), fontsize=8)
     ax.axhline(0, color="k", lw=0.5)
     ax.set_xlabel("iteration")
-    ax.set_ylabel("scaled improvement, BO over random")
-    ax.legend(fontsize=7)
+    ax.xaxis.set_major_locator(plt.MaxNLocator(integer=True))
+    ax.set_ylabel("scaled improvement:\n(BO − random) / best")
+    legend_outside(figure, ax, "mean, band 25-75 %")
+    missing = [m for m in METHODS if m in {row["method"] for row in runs} and m not in drawn]
+    if missing:
+        footnote(figure, f"not shown: {', '.join(missing)}: no longer-budget rows for its runs (python reproduce.py "
+                         f"--study longer-budget --from RUNS)", colour="firebrick")
     return figure
 
 
@@ -812,9 +882,9 @@ def plot_one_generation(plt, rows: list[dict], summary: list[dict]):
 
 
 def plot_locomotion(plt, rows: list[dict]):
-    """The paper's figure of locomotion types: how many runs' best robots have each gait, per method, one
-    panel per (controller, terrain)."""
-    figure, panels = panel_grid(plt, rows, "runs")
+    """The paper's figure of locomotion types: how many runs' best robots have each gait (a count, integer
+    ticks), per method, one panel per (controller, terrain)."""
+    figure, panels = panel_grid(plt, rows, "runs' best robots (count)")
     for ax, c, t, methods in panels:
         bottom = np.zeros(len(methods))
         for k, label in enumerate(LABELS):
@@ -822,7 +892,9 @@ def plot_locomotion(plt, rows: list[dict]):
             ax.bar(range(len(methods)), counts, bottom=bottom, color=f"C{k}", label=label)
             bottom += counts
         ax.set_xticks(range(len(methods)), methods, fontsize=8)
-        ax.legend(fontsize=6)
+        ax.yaxis.set_major_locator(plt.MaxNLocator(integer=True))
+        ax.set_ylim(top=max(bottom.max(), 1) * 1.05)
+    legend_outside(figure, panels[0][0], "gait")
     return figure
 
 
@@ -831,7 +903,8 @@ FIGURES = {  # file (as --format png names it) -> (table it draws, function)
     "performance.png": ("runs", lambda plt, tables: plot_performance(plt, tables["runs"], tables["comparisons"])),
     "fitness.png": ("fitness", lambda plt, tables: plot_fitness(plt, tables["fitness"])),
     "learning_delta.png": ("learning_delta", lambda plt, tables: plot_learning_delta(plt, tables["learning_delta"])),
-    "longer_budget.png": ("longer_budget", lambda plt, tables: plot_longer_budget(plt, tables["longer_budget"])),
+    "longer_budget.png": ("longer_budget", lambda plt, tables: plot_longer_budget(plt, tables["longer_budget"],
+                                                                                  tables["runs"])),
     "parent_distance.png": ("parent_distance",
                             lambda plt, tables: plot_parent_distance(plt, tables["parent_distance"])),
     "locomotion.png": ("locomotion", lambda plt, tables: plot_locomotion(plt, tables["locomotion"])),
@@ -845,8 +918,9 @@ def figure_path(out: str, name: str, format: str) -> str:
     return os.path.join(out, f"{os.path.splitext(name)[0]}.{format}")
 
 
-def plot(out: str, tables: dict[str, list[dict]], format: str = "png") -> list[str]:
-    """The figures whose tables have rows, as `format` files (FORMATS) in `out`; returns their paths."""
+def plot(out: str, tables: dict[str, list[dict]], format: str = "png", dpi: int = FIGURE_DPI) -> list[str]:
+    """The figures whose tables have rows, as `format` files (FORMATS) in `out` at `dpi` dots per inch (a
+    PNG's pixels: its inches x dpi; at least 1000 px wide by default); returns their paths."""
     try:
         import matplotlib
     except ImportError:
@@ -857,9 +931,10 @@ def plot(out: str, tables: dict[str, list[dict]], format: str = "png") -> list[s
     for name, (table, draw) in FIGURES.items():
         if tables[table]:
             figure = draw(plt, tables)
-            figure.tight_layout()
+            if figure.get_layout_engine() is None:
+                figure.tight_layout()
             path = figure_path(out, name, format)
-            figure.savefig(path, dpi=120)
+            figure.savefig(path, dpi=dpi)
             plt.close(figure)
             written.append(path)
     return written
@@ -898,6 +973,9 @@ def parser() -> Parser:
     p.add_argument("--plots", action="store_true", help="also write the figures (needs matplotlib)")
     p.add_argument("--format", choices=FORMATS, default=None, help="the figures' file format (default png; "
                    "needs --plots)")
+    p.add_argument("--dpi", type=int, default=None, metavar="N", help=f"the figures' dots per inch, "
+                   f"{DPI_RANGE[0]}..{DPI_RANGE[1]} (default {FIGURE_DPI}: every PNG at least "
+                   f"{round(MIN_FIGURE_WIDTH * FIGURE_DPI)} px wide; needs --plots)")
     p.add_argument("--locomotion", action="store_true", help="also classify each run's best robot's gait "
                    "(locomotion.csv; replays one episode per run)")
     return p
@@ -910,6 +988,10 @@ def main(argv: list[str] | None = None) -> int:
             raise AnalysisError(f"--generation must not be negative, not {args.generation}")
         if args.format and not args.plots:
             raise AnalysisError("--format is for the figures: add --plots")
+        if args.dpi is not None and not args.plots:
+            raise AnalysisError("--dpi is for the figures: add --plots")
+        if args.dpi is not None and not DPI_RANGE[0] <= args.dpi <= DPI_RANGE[1]:
+            raise AnalysisError(f"--dpi must be in {DPI_RANGE[0]}..{DPI_RANGE[1]}, not {args.dpi}")
         study_files = one_generation_files(args.paths)
         runs, interrupted = read_runs(args.paths, args.generation, allow_none=bool(study_files))
         for line in interrupted + status_lines(runs, args.generation):
@@ -917,6 +999,11 @@ def main(argv: list[str] | None = None) -> int:
         runs = analysable(runs)
         if not runs and not study_files:
             raise AnalysisError("no run has a complete generation yet: nothing to analyse")
+        if args.locomotion and runs:  # every run has the same duration (check_comparable)
+            try:
+                locomotion.check_episode_length(runs[0].config["duration"], "--locomotion")
+            except ValueError as error:
+                raise AnalysisError(f"{error}, or leave out --locomotion") from None
         tables, notes, written = {name: [] for name in (*TABLES, *LOCOMOTION_TABLES, *ONE_GENERATION_TABLES)}, [], {}
         if runs:
             analysed, notes = analyse(runs)
@@ -935,7 +1022,7 @@ def main(argv: list[str] | None = None) -> int:
         os.makedirs(args.out, exist_ok=True)
         for name, columns in written.items():
             write_csv(os.path.join(args.out, f"{name}.csv"), columns, tables[name])
-        figures = plot(args.out, tables, args.format or FORMATS[0]) if args.plots else []
+        figures = plot(args.out, tables, args.format or FORMATS[0], args.dpi or FIGURE_DPI) if args.plots else []
         what = [f"{len(runs)} runs in {len(tables['summary'])} cells"] if runs else []
         what += [f"{len(tables['one_generation'])} one-generation offspring"] if study_files else []
         print(f"analysed {' and '.join(what)}; wrote {len(written)} tables"

@@ -607,6 +607,11 @@ class ResultsStore:
 
     # ### Reading: summaries
 
+    def best_born_by_generation(self, up_to: int) -> dict[int, float]:
+        """generation -> max fitness of the individuals born in it, for the generations 0..`up_to` with births."""
+        return dict(self.db.execute("SELECT generation, MAX(fitness) FROM individuals WHERE generation <= ? "
+                                    "GROUP BY generation", (up_to,)))
+
     def best_and_born(self, up_to: int) -> tuple[float | None, int]:
         """(max fitness, number of individuals) over the individuals born up to generation `up_to`."""
         return self.db.execute(

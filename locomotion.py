@@ -31,6 +31,12 @@ Rules (thresholds are the constants below; first match wins):
     walking   core_ground < WALK_CORE_GROUND (the core is carried clear of the ground)
     worm      elongation ≥ WORM_ELONGATION (a long body moving along its own length)
     swimming  otherwise: the core lies on the ground and the limbs or the body push it along
+Episode length: labels need episodes of at least MIN_EPISODE_S = SETTLE_S + 2 × SWAY_WINDOW = 5 s (the quick
+preset's 6 s qualify; the hand labels were made on 10 s). The features average over the span after settling, and
+lateral_sway_m removes a SWAY_WINDOW (2 s, longer than one 1.57 s sine period) moving mean: below two windows
+(4 s analysed) a gait's cycle is seen fewer than about 2.5 times, the moving mean is most of the signal, and speed
+and contact shares are dominated by the end of the settling. So `record_row` (and analysis.py --locomotion)
+refuse shorter episodes instead of labelling them (`check_episode_length`).
 The thresholds were set before any robot was labelled and were not changed by tuning; three feature
 definitions (core_rev, SETTLE_S, fell_off) were revised after looking at the tune half of the labels
 only. lateral_sway_m, ground_modules and contact_switch_hz are reported but no rule uses them: on the
@@ -70,6 +76,8 @@ LABELS = ("rolling", "swimming", "walking", "worm", "other")
 SETTLE_S = 1.0  # s; the drop from the spawn height and the first settling are not part of the gait
 ROLL_MIN_TILT = np.pi / 6  # rad; core_revolutions ignores steps where the vertical is within 30° of an axis
 SWAY_WINDOW = 2.0  # s; moving mean removed from lateral offsets (longer than a 1.57 s sine period)
+MIN_ANALYSED_S = 2 * SWAY_WINDOW  # s; the shortest span after settling that gets a label (module docstring)
+MIN_EPISODE_S = SETTLE_S + MIN_ANALYSED_S  # s; 5 s: the shortest episode whose gait is labelled
 MODULE_NAME = re.compile(r"^(core|brick\d+|hinge\d+)")  # simulation.py's geom names -> module
 FEATURES = ("analysed_s", "speed_m_s", "core_rev", "core_ground", "ground_modules", "contact_switch_hz", "elongation",
             "lateral_sway_m", "fell_off")
@@ -192,6 +200,14 @@ def gait_features(robot: Robot, targets: np.ndarray, duration_s: float) -> dict:
     return features(record_gait(robot, targets, duration_s)[1])
 
 
+def check_episode_length(duration_s: float, what: str) -> None:
+    """ValueError, naming `what` and the fix, unless episodes of `duration_s` are long enough to be labelled."""
+    if duration_s < MIN_EPISODE_S - 1e-9:
+        raise ValueError(f"{what}: episodes of {duration_s:g} s are too short for a gait label: it needs at least "
+                         f"{MIN_EPISODE_S:g} s ({SETTLE_S:g} s of settling, then two {SWAY_WINDOW:g} s sway windows; "
+                         f"locomotion.MIN_EPISODE_S): use runs made with --duration {MIN_EPISODE_S:g} or more")
+
+
 ### Rules
 
 def classify(f: dict) -> str:
@@ -228,6 +244,8 @@ def robot_inputs(row: dict) -> tuple[dict, np.ndarray, Config]:
 
 
 def record_row(row: dict) -> tuple[Episode, GaitRecord]:
+    """The episode of a robots.jsonl row, recorded for its features; ValueError for one too short to label."""
+    check_episode_length(float(row["duration"]), row["name"])
     tree, targets, config = robot_inputs(row)
     return record_gait(compile_robot(tree, config.terrain, config.physics), targets, config.duration)
 

@@ -28,10 +28,12 @@ apt-get install libosmesa6). With MUJOCO_GL unset and no display, egl then osmes
 Pictures (no episode is run; --width and --height are per tile): --pose writes NAME-pose.png, the body at
 spawn (compile_robot's pose, the first of every episode) seen by a fixed camera that frames the whole
 body (at the video camera's angles); --montage writes NAME-montage.png, that pose on flat, hills, steps and
-rugged, one labelled tile each (a camera at least MONTAGE_DISTANCE away, so the terrain shows); --grid
-takes results files (a folder, or a quoted glob) and writes DIR-grid.png, the pose of each run's best
+rugged, one tile each (framed with MONTAGE_MARGIN, so the body fills the tile and the terrain shows around it);
+--grid takes results files (a folder, or a quoted glob) and writes DIR-grid.png, the pose of each run's best
 robot, one tile per run labelled with its cell, run, id and fitness (runs with no robot yet are skipped).
-Tiles go in rows of --columns (montage: 4; grid: a square). --format pdf or svg writes the picture as a
+Each label has a band of its own above its tile, so it never covers the body. Tiles go in rows of --columns
+(montage: 4; grid: the most square row length, up to twice √N, that leaves no row short, `grid_columns`); a
+short last row is centred. --format pdf or svg writes the picture as a
 PDF or SVG file instead (needs matplotlib, as the labels do: without it a PNG has no labels).
 
 Start reading at `show`: load_subject -> record (the episode, with a pose every frame) -> film -> files;
@@ -77,12 +79,14 @@ CAMERA_ELEVATION = -25.0  # deg; looking down
 SHADOW_MAP = 2048  # px; MuJoCo's 4096 costs 4x the frame time in CPU rendering
 MULTISAMPLES = 0  # no anti-aliasing: CPU (osmesa / Mesa EGL) frames 3x faster; the video encoder smooths anyway
 ROBOT_GEOM_GROUP = 2  # MuJoCo geom group of the robot's boxes (hide it to see the empty scene)
-FRAME_MARGIN = 1.05  # pictures: the robot's bounding sphere spans 1/1.05 of the narrower field of view
+FRAME_MARGIN = 1.1  # pictures: the body spans up to 1/1.1 of the picture's width or height (framing_camera)
+FRAMING_PASSES = 3  # pictures: framing_camera's rounds of fitting the distance and centring the body
 NEAR_PLANE = 0.1  # pictures: the near clipping plane at most this fraction of the camera's distance
-MONTAGE_DISTANCE = 2.5  # m; --montage: the camera at least this far from the body, so the terrain shows
+MONTAGE_MARGIN = 1.5  # --montage: the body spans up to 2/3 of its tile's width or height; the terrain shows around it
 TILE_GAP = 4  # px of white between the tiles of a montage or grid
 LABEL_HEIGHT = 1 / 16  # tile labels: text height as a fraction of the tile's height
 LABEL_MIN = 9  # px; the smallest label text
+LINE_SPACING = 1.3  # label lines, in text heights; a tile's label sits in a band of its own above the image
 PICTURE_DPI = 100  # dots per inch written into the picture files (the pixel size does not depend on it)
 FORMATS = ("png", "pdf", "svg")  # --format of the pictures
 PICTURES = ("pose", "montage", "grid")  # the picture flags
@@ -296,23 +300,35 @@ def tracking_camera(model: mujoco.MjModel) -> mujoco.MjvCamera:
     return camera
 
 
-def framing_camera(model: mujoco.MjModel, data: mujoco.MjData, min_distance: float) -> mujoco.MjvCamera:
+def framing_camera(model: mujoco.MjModel, data: mujoco.MjData, margin: float) -> mujoco.MjvCamera:
     """A fixed camera, at the tracking camera's angles, aimed at the centre of the bounding box of the robot's
-    boxes at the current pose and just far enough that the box's sphere fits the narrower field of view
-    (FRAME_MARGIN); at least `min_distance` (m) away."""
+    boxes at the current pose, just far enough that every box corner (so the whole body) lies within 1/`margin`
+    of the half field of view, across and up (FRAME_MARGIN: the body fills the picture)."""
     robot = np.flatnonzero(model.geom_group == ROBOT_GEOM_GROUP)
     signs = np.array(list(itertools.product((-1, 1), repeat=3)))  # (8, 3) corners of a unit box
     offsets = signs[None] * model.geom_size[robot, None, :]  # (geoms, 8, 3) half-extents, box frame
     rotations = data.geom_xmat[robot].reshape(-1, 3, 3)  # (geoms, 3, 3) box frame -> world
     corners = (data.geom_xpos[robot, None, :] + np.einsum("gij,gcj->gci", rotations, offsets)).reshape(-1, 3)  # m
     low, high = corners.min(axis=0), corners.max(axis=0)  # (3,)
-    half_fovy = np.radians(model.vis.global_.fovy) / 2
-    aspect = model.vis.global_.offwidth / model.vis.global_.offheight
-    half_angle = min(half_fovy, np.arctan(np.tan(half_fovy) * aspect))  # the narrower of vertical, horizontal
+    azimuth, elevation = np.radians(CAMERA_AZIMUTH), np.radians(CAMERA_ELEVATION)
+    forward = np.array([np.cos(elevation) * np.cos(azimuth), np.cos(elevation) * np.sin(azimuth), np.sin(elevation)])
+    up = np.array([-np.sin(elevation) * np.cos(azimuth), -np.sin(elevation) * np.sin(azimuth), np.cos(elevation)])
+    right = np.cross(forward, up)  # MuJoCo's free camera: it sits at lookat - distance * forward
+    tan_up = np.tan(np.radians(model.vis.global_.fovy) / 2)
+    tan_across = tan_up * model.vis.global_.offwidth / model.vis.global_.offheight
+    lookat = (low + high) / 2
+    for _ in range(FRAMING_PASSES):  # fit the distance, then centre the body's picture, and again
+        q = corners - lookat  # (corners, 3) from the point looked at
+        # a corner at depth (q·forward + distance) is in view when |q·right| <= tan_across · depth / margin (and up)
+        distance = max(np.max(margin * np.abs(q @ right) / tan_across - q @ forward),
+                       np.max(margin * np.abs(q @ up) / tan_up - q @ forward))
+        depth = q @ forward + distance  # (corners,) m
+        across, upward = q @ right / depth, q @ up / depth  # (corners,) tangents in the picture
+        lookat = lookat + distance * (right * (across.max() + across.min()) / 2 + up * (upward.max() + upward.min()) / 2)
     camera = mujoco.MjvCamera()
     camera.type = mujoco.mjtCamera.mjCAMERA_FREE
-    camera.lookat[:] = (low + high) / 2
-    camera.distance = max(min_distance, FRAME_MARGIN * np.linalg.norm(high - low) / 2 / np.sin(half_angle))
+    camera.lookat[:] = lookat
+    camera.distance = distance
     camera.azimuth, camera.elevation = CAMERA_AZIMUTH, CAMERA_ELEVATION
     return camera
 
@@ -320,7 +336,7 @@ def framing_camera(model: mujoco.MjModel, data: mujoco.MjData, min_distance: flo
 def film(subject: Subject, poses: Iterator[np.ndarray], width: int, height: int,
          scene_option: mujoco.MjvOption | None = None, framing: float | None = None) -> Iterator[np.ndarray]:
     """(height, width, 3) uint8 images of the poses, rendered in the decorated scene by the tracking camera,
-    or (`framing` a distance in m) by framing_camera fitted to the first pose, at least that far away."""
+    or (`framing` a margin, e.g. FRAME_MARGIN) by framing_camera fitted to the first pose with that margin."""
     model = mujoco.MjModel.from_xml_string(scene_mjcf(subject.tree, subject.config.terrain, subject.config.physics,
                                                       width, height))
     data = mujoco.MjData(model)
@@ -516,28 +532,54 @@ class Picture:
     skipped: list[str]  # --grid: results files without a robot yet
 
 
-def pose_image(subject: Subject, width: int, height: int, min_distance: float = 0.0,
+def pose_image(subject: Subject, width: int, height: int, margin: float = FRAME_MARGIN,
                scene_option: mujoco.MjvOption | None = None) -> np.ndarray:
     """(height, width, 3) uint8: the body at spawn (compile_robot's pose, where every episode starts), seen by
-    framing_camera at least `min_distance` (m) away."""
-    (image,) = film(subject, iter([compiled(subject).model.qpos0]), width, height, scene_option, framing=min_distance)
+    framing_camera with `margin`."""
+    (image,) = film(subject, iter([compiled(subject).model.qpos0]), width, height, scene_option, framing=margin)
     return image
 
 
-def tiles(images: list[np.ndarray], columns: int) -> tuple[np.ndarray, list[tuple[int, int]]]:
-    """The images (all of one size) in rows of `columns`, TILE_GAP px of white between them, and each tile's
-    top-left corner (x, y) px."""
+def tiles(images: list[np.ndarray], columns: int, band: int = 0) -> tuple[np.ndarray, list[tuple[int, int]]]:
+    """The images (all of one size) in rows of `columns`, each below a white label band `band` px high, TILE_GAP px
+    of white between the tiles, a short last row centred; and each tile's top-left corner (x, y) px (its band's:
+    the image starts `band` px lower)."""
     height, width, _ = images[0].shape
     columns = min(columns, len(images))
     rows = -(-len(images) // columns)
-    canvas = np.full((rows * height + (rows - 1) * TILE_GAP, columns * width + (columns - 1) * TILE_GAP, 3), 255,
-                     dtype=np.uint8)
+    step_x, step_y = width + TILE_GAP, band + height + TILE_GAP
+    canvas = np.full((rows * step_y - TILE_GAP, columns * step_x - TILE_GAP, 3), 255, dtype=np.uint8)
     corners = []
     for k, image in enumerate(images):
-        x, y = (k % columns) * (width + TILE_GAP), (k // columns) * (height + TILE_GAP)
-        canvas[y:y + height, x:x + width] = image
+        row, column = divmod(k, columns)
+        in_row = min(columns, len(images) - row * columns)
+        x, y = (column + (columns - in_row) / 2) * step_x, row * step_y
+        x = int(round(x))
+        canvas[y + band:y + band + height, x:x + width] = image
         corners.append((x, y))
     return canvas, corners
+
+
+def grid_columns(n: int) -> int:
+    """Tiles per row of a grid of n: the smallest divisor of n from ⌈√n⌉ to 2⌈√n⌉ (every row full: no empty
+    tile; 480 runs: 24 per row, the paper's 24 cells), else ⌈√n⌉ (a short last row, centred by `tiles`)."""
+    square = math.ceil(math.sqrt(n))
+    return next((c for c in range(square, 2 * square + 1) if n % c == 0), square)
+
+
+def label_band(labels: list[str], text_px: float) -> int:
+    """The height (px) of the band above each tile that holds the longest of `labels` (0 without labels)."""
+    lines = max((label.count("\n") + 1 for label in labels if label), default=0)
+    return math.ceil(lines * LINE_SPACING * text_px + text_px / 2) if lines else 0
+
+
+def can_label() -> bool:
+    """Whether matplotlib, which writes the labels, is installed."""
+    try:
+        import matplotlib  # noqa: F401
+    except ImportError:
+        return False
+    return True
 
 
 def write_picture(stem: str, image: np.ndarray, labels: list[tuple[int, int, str]], text_px: float, format: str,
@@ -563,8 +605,7 @@ def write_picture(stem: str, image: np.ndarray, labels: list[tuple[int, int, str
     pad = text_px / 4
     for x, y, text in labels:
         figure.text((x + pad) / width, 1 - (y + pad) / height, text, ha="left", va="top",
-                    fontsize=text_px * 72 / PICTURE_DPI,
-                    bbox={"facecolor": "white", "alpha": 0.8, "edgecolor": "none", "pad": pad * 72 / PICTURE_DPI})
+                    fontsize=text_px * 72 / PICTURE_DPI, linespacing=LINE_SPACING)
     figure.savefig(path, format=format, dpi=PICTURE_DPI)
     return path
 
@@ -648,14 +689,15 @@ def picture(args: ShowRequest, log=print) -> Picture:
     check_picture(args)
     stem, subjects, skipped = picture_subjects(args)
     backend = choose_gl_backend()
-    distance = MONTAGE_DISTANCE if args.picture == "montage" else 0.0
-    images = [pose_image(subject, args.width, args.height, distance) for subject, _ in subjects]
-    columns = args.columns or (MONTAGE_COLUMNS if args.picture == "montage" else math.ceil(math.sqrt(len(images))))
-    image, corners = tiles(images, columns)
+    margin = MONTAGE_MARGIN if args.picture == "montage" else FRAME_MARGIN
+    images = [pose_image(subject, args.width, args.height, margin) for subject, _ in subjects]
+    columns = args.columns or (MONTAGE_COLUMNS if args.picture == "montage" else grid_columns(len(images)))
+    text_px = max(LABEL_MIN, LABEL_HEIGHT * args.height)
+    band = label_band([label for _, label in subjects], text_px) if can_label() else 0
+    image, corners = tiles(images, columns, band)
     labels = [(x, y, label) for (x, y), (_, label) in zip(corners, subjects) if label]
     os.makedirs(args.out, exist_ok=True)
-    path = write_picture(os.path.join(args.out, stem), image, labels, max(LABEL_MIN, LABEL_HEIGHT * args.height),
-                         args.format or FORMATS[0], log)
+    path = write_picture(os.path.join(args.out, stem), image, labels, text_px, args.format or FORMATS[0], log)
     return Picture(path, args.picture, [subject.name for subject, _ in subjects], (image.shape[1], image.shape[0]),
                    backend, skipped)
 

@@ -1801,8 +1801,16 @@ def test_parent_distance_counts_match_the_stored_individuals(experiment):
 
 
 @pytest.mark.slow
-def test_locomotion_table_replays_each_runs_best_robot(experiment, tmp_path):
-    runs, _ = experiment
+def test_locomotion_table_replays_each_runs_best_robot(experiment, tmp_path, capsys):
+    short, _ = experiment  # 0.4 s episodes: too short for a gait label, refused before anything is written
+    assert analysis.main([str(short), "--out", str(tmp_path / "short"), "--locomotion"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "too short for a gait label" in err and "leave out --locomotion" in err
+    assert f"--duration {locomotion.MIN_EPISODE_S:g}" in err and not (tmp_path / "short").exists()
+    runs = tmp_path / "runs"  # the shortest episodes that get a label
+    assert reproduce.main(["--population", "2", "--offspring", "1", "--generations", "1", "--budget", "1", "--duration",
+                           str(locomotion.MIN_EPISODE_S), "--method", "none,inherit", "--workers", "1", "--quiet",
+                           "--out", str(runs)]) == 0
     assert analysis.main([str(runs), "--out", str(tmp_path), "--locomotion"]) == 0
     header, rows = read_csv(tmp_path / "locomotion.csv")
     assert tuple(header) == analysis.LOCOMOTION_COLUMNS and len(rows) == len(run_files(runs))
@@ -1927,6 +1935,113 @@ def test_plots_are_non_empty_pngs(experiment, tmp_path):
         with open(out / name, "rb") as file:
             data = file.read()
         assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 5000
+
+
+def png_size(path) -> tuple[int, int]:
+    """(width, height) px from a PNG's IHDR chunk."""
+    with open(path, "rb") as file:
+        header = file.read(24)
+    assert header[:8] == b"\x89PNG\r\n\x1a\n", path
+    return int.from_bytes(header[16:20], "big"), int.from_bytes(header[20:24], "big")
+
+
+@pytest.mark.slow
+def test_figures_are_at_least_1000_px_wide_and_dpi_scales_them(experiment, tmp_path, capsys):
+    pytest.importorskip("matplotlib", reason="the optional extra 'matplotlib' is not installed")
+    runs, _ = experiment
+    sizes = {}
+    for dpi in (None, 100):
+        out = tmp_path / str(dpi)
+        assert analysis.main([str(runs), "--out", str(out), "--plots", *(["--dpi", str(dpi)] if dpi else [])]) == 0
+        sizes[dpi] = {p.name: png_size(p) for p in out.iterdir() if p.suffix == ".png"}
+    assert len(sizes[None]) == 5 and all(width >= 1000 for width, _ in sizes[None].values()), sizes[None]
+    for name, (width, height) in sizes[None].items():  # inches fixed: pixels follow the dpi
+        assert abs(sizes[100][name][0] * analysis.FIGURE_DPI / 100 - width) <= 2, name
+    for flags in (["--dpi", "100"], ["--plots", "--dpi", "20"]):
+        assert analysis.main([str(runs), "--out", str(tmp_path / "bad"), *flags]) == 2
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and "--dpi" in err and not (tmp_path / "bad").exists()
+
+
+def synthetic_tables(controllers=evolution.CONTROLLERS, terrains=TERRAINS, methods=evolution.METHODS) -> dict:
+    """Rows of every table a figure of analysis.py draws (one-generation aside), for every panel: made up, so
+    that every layout can be looked at without runs."""
+    rng = np.random.default_rng(0)
+    tables = {"runs": [], "comparisons": [], "fitness": [], "learning_delta": [], "parent_distance": [],
+              "locomotion": [], "longer_budget": []}
+    for c, t, m in itertools.product(controllers, terrains, methods):
+        key = {"controller": c, "terrain": t, "method": m}
+        tables["runs"] += [{**key, "best_fitness": float(f)} for f in rng.random(5)]
+        for g in range(30):
+            row = {**key, "generation": g}
+            for statistic in analysis.FITNESS_STATISTICS:
+                low, high = sorted(rng.random(2))
+                row.update({f"{statistic}_q1": low, f"{statistic}_mean": (low + high) / 2, f"{statistic}_q3": high})
+            tables["fitness"].append(row)
+            tables["learning_delta"].append({**key, "generation": g, "mean": rng.normal(), "std": rng.random()})
+        for d in analysis.DISTANCES:
+            n = int(rng.integers(5, 50))
+            tables["parent_distance"].append({**key, "distance": d, "offspring_authors": n,
+                                              "fitter_authors": int(rng.integers(0, n))})
+        tables["locomotion"] += [{**key, "label": str(rng.choice(locomotion.LABELS))} for _ in range(20)]
+    for m in methods[:-1]:  # the last method has no longer-budget rows: the figure must say so
+        tables["longer_budget"] += [{"controller": "all", "terrain": "all", "method": m, "iteration": i, "robots": 20,
+                                     "mean": rng.normal(), "q25": -1.0, "q75": 1.0} for i in range(1, 501)]
+        tables["longer_budget"] += [{"controller": "sine", "terrain": t, "method": m, "iteration": 1, "robots": 5,
+                                     "mean": 0.0, "q25": 0.0, "q75": 0.0} for t in terrains]
+    for c, t in itertools.product(controllers, terrains):
+        tables["comparisons"].append({"controller": c, "terrain": t, "method_a": methods[0], "method_b": methods[1],
+                                      "stars": "**"})
+    return tables
+
+
+def shown_tick_labels(ax) -> list:
+    """The tick labels matplotlib draws: inside the axis limits (the others are computed but not drawn)."""
+    (x0, x1), (y0, y1) = sorted(ax.get_xlim()), sorted(ax.get_ylim())
+    return [t for t in ax.get_xticklabels() if t.get_text() and x0 <= t.get_position()[0] <= x1] + \
+        [t for t in ax.get_yticklabels() if t.get_text() and y0 <= t.get_position()[1] <= y1]
+
+
+@pytest.mark.parametrize("panels", [(("sine",), ("flat",)),
+                                    pytest.param((evolution.CONTROLLERS, TERRAINS), marks=pytest.mark.slow)])
+def test_figure_legends_and_labels_cover_no_data_and_nothing_is_clipped(panels):
+    """Every figure of one panel and of the paper's 2 x 4 panels: legends and notes outside every axes, every
+    text inside the figure; fitness.png shows both measures and its notes; longer_budget.png names the method
+    it lacks."""
+    matplotlib = pytest.importorskip("matplotlib", reason="the optional extra 'matplotlib' is not installed")
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    tables = synthetic_tables(*panels)
+    for name, (table, draw) in analysis.FIGURES.items():
+        if name == "one_generation.png":
+            continue
+        figure = draw(plt, tables)
+        figure.canvas.draw()
+        renderer = figure.canvas.get_renderer()
+        axes = [ax.get_window_extent(renderer) for ax in figure.axes]
+        assert figure.get_figwidth() * analysis.FIGURE_DPI >= 1000, name
+        notes = [t for t in (figure._supxlabel,) if t is not None and t.get_text()]
+        for covering in [*figure.legends, *(ax.get_legend() for ax in figure.axes if ax.get_legend()), *notes]:
+            box = covering.get_window_extent(renderer)
+            assert not any(box.overlaps(a) for a in axes), f"{name}: a legend or note covers an axes"
+        texts = [*notes, *(t for ax in figure.axes for t in (ax.title, ax.xaxis.label, ax.yaxis.label) if t.get_text()),
+                 *(t for ax in figure.axes for t in shown_tick_labels(ax)),
+                 *(t for legend in figure.legends for t in legend.get_texts())]
+        whole = figure.bbox
+        for text in texts:
+            box = text.get_window_extent(renderer)
+            assert whole.x0 - 1 <= box.x0 and box.x1 <= whole.x1 + 1 and whole.y0 - 1 <= box.y0 and \
+                box.y1 <= whole.y1 + 1, f"{name}: {text.get_text()!r} is clipped"
+        words = " ".join(t.get_text() for t in figure.findobj(matplotlib.text.Text))
+        if name == "fitness.png":
+            assert "best so far" in words and "population's current best" in words and "initial population" in words
+            assert len(figure.axes) == 2 * len(panels[0]) * len(panels[1])
+        if name == "longer_budget.png":
+            assert f"not shown: {evolution.METHODS[-1]}" in words and "longer budget" in words
+        if name == "locomotion.png":
+            assert "count" in words and all(float(t.get_position()[1]).is_integer()
+                                            for ax in figure.axes for t in shown_tick_labels(ax))
+        plt.close(figure)
 
 
 # ### Resuming the studies
@@ -2811,9 +2926,13 @@ def test_locomotion_command_line_errors_are_one_line(tmp_path, capsys):
     (tmp_path / "labels.csv").write_text("name,label,split,notes\nhand-snake-pitch-sine,slithering,tune,\n")
     assert locomotion.main(["--validate", str(tmp_path)]) == 2  # a label that is not one of the five
     assert locomotion.main(["--features"]) == 2
+    short = json.loads((LOCOMOTION / "robots.jsonl").read_text().splitlines()[0])
+    (tmp_path / "short.jsonl").write_text(json.dumps({**short, "duration": locomotion.MIN_EPISODE_S - 0.2}) + "\n")
+    assert locomotion.main(["--features", str(tmp_path / "short.jsonl"), "--quiet"]) == 2  # no label below 5 s
     errors = capsys.readouterr().err.splitlines()
-    assert len(errors) == 3 and all(e.startswith("locomotion.py: error: ") for e in errors)
+    assert len(errors) == 4 and all(e.startswith("locomotion.py: error: ") for e in errors)
     assert "slithering" in errors[1]
+    assert "hand-snake-pitch-sine: episodes of 4.8 s are too short" in errors[3] and "--duration 5" in errors[3]
     with pytest.raises(SystemExit) as done:
         locomotion.main(["--help"])
     assert done.value.code == 0
@@ -3478,7 +3597,7 @@ def compiled_spawn(subject):
     return compile_robot(subject.tree, subject.config.terrain, subject.config.physics).model.qpos0
 
 
-def robot_pixels(subject, framing: float | None = 0.0):
+def robot_pixels(subject, framing: float | None = render.FRAME_MARGIN):
     """(height, width) bool: the robot's pixels in the picture of its spawn pose by the framing camera (None:
     the video's tracking camera), the terrain hidden so that no shadow counts."""
     no_terrain, empty = mujoco.MjvOption(), mujoco.MjvOption()
@@ -3512,18 +3631,25 @@ def test_fitness_tables_recompute_from_the_stored_populations(experiment):
             assert float(mine["best"]) == fitness.max() == stored["best"]
             assert float(mine["mean"]) == pytest.approx(fitness.mean()) == pytest.approx(stored["mean"])
             assert float(mine["median"]) == np.median(fitness)
-            by_run.setdefault((cell(row), g), []).append([fitness.max(), fitness.mean(), np.median(fitness)])
+            born = [store.individual(i) for i in store.individual_ids()]
+            so_far = max(b["fitness"] for b in born if b["generation"] <= g)  # every robot born up to g
+            assert float(mine["best_so_far"]) == so_far >= fitness.max()
+            by_run.setdefault((cell(row), g), []).append([fitness.max(), fitness.mean(), np.median(fitness), so_far])
         store.close()
     _, per_cell = read_csv(out / "fitness.csv")
     assert len(per_cell) == 3 * 3
     for row in per_cell:
         values = np.array(by_run[cell(row), int(row["generation"])])  # (runs, 3)
         assert int(row["runs"]) == len(values) == 2
-        for k, statistic in enumerate(("best", "mean", "median")):
+        for k, statistic in enumerate(("best", "mean", "median", "best_so_far")):
             assert float(row[f"{statistic}_mean"]) == pytest.approx(values[:, k].mean())
             assert float(row[f"{statistic}_q1"]) == pytest.approx(np.percentile(values[:, k], 25))
             assert float(row[f"{statistic}_q3"]) == pytest.approx(np.percentile(values[:, k], 75))
         assert float(row["best_q1"]) <= float(row["best_mean"]) <= float(row["best_q3"])
+    for (c, run), rows in itertools.groupby(sorted(per_run, key=lambda r: (cell(r), r["run"], int(r["generation"]))),
+                                            key=lambda r: (cell(r), r["run"])):
+        so_far = [float(r["best_so_far"]) for r in rows]
+        assert so_far == sorted(so_far), (c, run)  # the best so far never falls
 
 
 @pytest.mark.slow
@@ -3577,10 +3703,10 @@ def test_pose_is_the_spawn_pose_framed_whole_and_repeatable(gl_backend, tmp_path
     first, second = (tmp_path / out / "penguin-flat-sine-pose.png" for out in ("a", "b"))
     assert first.read_bytes() == second.read_bytes()
     subject = render.load_subject(picture_args(DATA / "penguin.json"))
-    (expected,) = render.film(subject, iter([compiled_spawn(subject)]), width, height, framing=0.0)
+    (expected,) = render.film(subject, iter([compiled_spawn(subject)]), width, height, framing=render.FRAME_MARGIN)
     assert np.array_equal(decoded(first), expected)  # the spawn pose, not a frame of the episode
     _, poses = render.record(render.load_subject(picture_args(DATA / "penguin.json", "--duration", 1.0)), 20)
-    (moved,) = render.film(subject, iter([poses[-1]]), width, height, framing=0.0)
+    (moved,) = render.film(subject, iter([poses[-1]]), width, height, framing=render.FRAME_MARGIN)
     assert not np.array_equal(moved, expected)  # after 1 s the penguin has moved
     robot = robot_pixels(subject)
     assert robot.mean() > 0.05, f"the robot covers only {robot.mean():.0%} of the picture"
@@ -3604,31 +3730,57 @@ def extent(pixels) -> float:
     return max(np.ptp(rows) / pixels.shape[0], np.ptp(cols) / pixels.shape[1])
 
 
-def tile_of(image, k, columns):
-    width, height = PICTURE_SIZE
-    x, y = (k % columns) * (width + render.TILE_GAP), (k // columns) * (height + render.TILE_GAP)
-    return image[y:y + height, x:x + width]
+def tile_of(image, corner, band):
+    """The image part and the label band of the tile whose top-left corner (x, y) px is `corner`."""
+    (x, y), (width, height) = corner, PICTURE_SIZE
+    return image[y + band:y + band + height, x:x + width], image[y:y + band, x:x + width]
+
+
+def check_labelled_tile(image, corner, band, alone, what):
+    """The tile is exactly its picture alone (no label covers it) under a band holding dark label text."""
+    tile, label = tile_of(image, corner, band)
+    assert np.abs(tile.astype(int) - alone.astype(int)).max() <= 2, f"the {what} tile is not its picture alone"
+    assert (label.min(axis=2) < 100).mean() > 0.02, f"no label above the {what} tile"
+
+
+def tile_band():
+    return render.label_band(["two\nlines"], max(render.LABEL_MIN, render.LABEL_HEIGHT * PICTURE_SIZE[1]))
+
+
+def test_tiles_leave_no_empty_tile_and_centre_a_short_row():
+    assert [render.grid_columns(n) for n in (1, 2, 3, 4, 6, 9, 12, 24, 480)] == [1, 2, 3, 2, 3, 3, 4, 6, 24]
+    assert render.grid_columns(7) == 3  # no divisor from 3 to 6: a short last row
+    images = [np.full((10, 20, 3), k, dtype=np.uint8) for k in range(7)]
+    canvas, corners = render.tiles(images, 3, band=5)
+    gap = render.TILE_GAP
+    assert canvas.shape == (3 * (5 + 10) + 2 * gap, 3 * 20 + 2 * gap, 3)
+    assert corners[:3] == [(0, 0), (20 + gap, 0), (40 + 2 * gap, 0)] and corners[6] == (20 + gap, 2 * (15 + gap))
+    for k, (x, y) in enumerate(corners):
+        assert (canvas[y + 5:y + 15, x:x + 20] == k).all() and (canvas[y:y + 5, x:x + 20] == 255).all()
+    for n in (3, 4, 6, 12):  # the default grid of these counts fills every row
+        _, corners = render.tiles(images[:1] * n, render.grid_columns(n))
+        assert len({x for x, _ in corners}) * len({y for _, y in corners}) == n
 
 
 def test_montage_is_the_pose_on_each_terrain_in_four_labelled_tiles(gl_backend, tmp_path):
     pytest.importorskip("matplotlib", reason="the labels need the optional extra 'matplotlib'")
     width, height = PICTURE_SIZE
-    gap = render.TILE_GAP
-    for columns, shape in ((None, (height, 4 * width + 3 * gap)), (2, (2 * height + gap, 2 * width + gap))):
+    gap, band = render.TILE_GAP, render.label_band(list(TERRAINS), max(render.LABEL_MIN, render.LABEL_HEIGHT * height))
+    subject = render.load_subject(picture_args(DATA / "penguin.json"))
+    for columns, shape in ((None, (band + height, 4 * width + 3 * gap)),
+                           (2, (2 * (band + height) + gap, 2 * width + gap))):
         flags = ["--columns", columns] if columns else []
         shown = render.picture(picture_args(DATA / "penguin.json", "--montage", "--out", tmp_path, *flags), log=print)
         image = decoded(shown.path)
         assert image.shape == (*shape, 3) and shown.size == (shape[1], shape[0])
-        subject = render.load_subject(picture_args(DATA / "penguin.json"))
+        _, corners = render.tiles([np.zeros((height, width, 3))] * 4, columns or 4, band)
         for k, terrain in enumerate(TERRAINS):
             on_terrain = dataclasses.replace(subject, config=dataclasses.replace(subject.config, terrain=terrain))
-            alone = render.pose_image(on_terrain, width, height, render.MONTAGE_DISTANCE)
-            tile = tile_of(image, k, columns or 4)
-            label = np.abs(tile.astype(int) - alone.astype(int)).sum(axis=2) > 30  # (height, width)
-            assert label[:height // 4, :width // 2].mean() > 0.05, f"no label on the {terrain} tile"
-            assert label[height // 2:].mean() < 0.01, f"the {terrain} tile is not its pose picture"
-        tiles = [tile_of(image, k, columns or 4)[height // 2:] for k in range(4)]
+            alone = render.pose_image(on_terrain, width, height, render.MONTAGE_MARGIN)
+            check_labelled_tile(image, corners[k], band, alone, terrain)
+        tiles = [tile_of(image, corner, band)[0] for corner in corners]
         assert all(not np.array_equal(a, b) for a, b in itertools.combinations(tiles, 2))  # four terrains
+    assert extent(robot_pixels(subject, render.MONTAGE_MARGIN)) > 0.5  # the body fills its tile
 
 
 @pytest.mark.slow
@@ -3646,17 +3798,18 @@ def test_grid_has_one_labelled_tile_per_run_best_in_the_papers_order(experiment,
     out = capsys.readouterr().out
     assert "skipped" in out and "cpg-flat-none-run00" in out and "4 tiles" in out
     image = decoded(tmp_path / "out" / "some-grid.png")
-    assert image.shape == (2 * height + render.TILE_GAP, 2 * width + render.TILE_GAP, 3)  # 4 runs: 2 x 2
+    band = tile_band()
+    assert image.shape == (2 * (band + height) + render.TILE_GAP, 2 * width + render.TILE_GAP, 3)  # 4 runs: 2 x 2
     configs = []
     for path in run_files(runs)[:4]:
         store = ResultsStore.open(path)
         configs.append((Config(**store.config()), path))
         store.close()
     configs.sort(key=lambda c: render.paper_order(c[0]))
+    _, corners = render.tiles([np.zeros((height, width, 3))] * 4, 2, band)
     for k, (_, path) in enumerate(configs):
         alone = render.pose_image(render.stored_subject(path, None, None), width, height)
-        label = np.abs(tile_of(image, k, 2).astype(int) - alone.astype(int)).sum(axis=2) > 30
-        assert label[:height // 4, :width // 2].mean() > 0.05 and label[height // 2:].mean() < 0.01, path
+        check_labelled_tile(image, corners[k], band, alone, path)
 
 
 def test_picture_misuse_is_one_line_and_exit_2(tmp_path, capsys):
