@@ -3986,3 +3986,126 @@ def test_a_grid_stopped_mid_way_resumes_to_the_uninterrupted_grid(stop, tiny_run
                            "--resume"], cwd=HERE, capture_output=True).returncode == 0
     for method, path in zip(("none", "inherit"), paths):
         assert dump(path) == tiny_runs[1][method]
+
+
+# ==================================================================================================
+# What a newcomer stumbles over (issue 22): each crash and message, and every documented command
+# ==================================================================================================
+
+def test_physics_from_the_documented_glob_takes_both_kinds_of_file_and_says_which(capsys):
+    files = sorted(str(p) for p in (DATA / "physics-study").glob("*.csv"))  # what the shell makes of *.csv
+    assert any(f.endswith("-learning.csv") for f in files)
+    assert bench.main(["physics", "--from", *files]) == 0
+    out = capsys.readouterr().out
+    episodes, learning = out.splitlines()[0].split("; ")
+    assert episodes.startswith("episode rows: ") and episodes.count(".csv") == 2 and "-learning" not in episodes
+    assert learning == f"learning rows: {DATA / 'physics-study' / 'bodies-000-099-learning.csv'} (20 rows)"
+    assert "learning, 19 bodies" in out and out.count("FAIL") == 4  # read once, as with the two episode files
+    for bad, word in ((str(DATA / "penguin.json"), "neither episode rows"), (files[0] + ".missing", "No such file"),
+                      (str(DATA / "physics-study" / "bodies-000-099-learning.csv"), "no episode rows"),
+                      (str(DATA / "one-generation" / "sine-flat-exact-10s-seed0.onegen.sqlite"), "not a CSV")):
+        assert bench.main(["physics", "--from", bad]) == 2
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and err.startswith("bench.py physics: error: ") and word in err, err
+
+
+@pytest.mark.parametrize("name", ["sim", "gp", "experiment", "grid", "physics", "all"])
+def test_benchmark_help_prints_its_flags_and_runs_nothing(name, monkeypatch, capsys):
+    for work in ("bench_sim", "bench_gp", "bench_experiment", "bench_grid", "episode_summary"):
+        monkeypatch.setattr(bench, work, lambda *args, **kwargs: pytest.fail(f"--help ran {name}"))
+    try:
+        code = bench.main([name, "--help"])
+    except SystemExit as done:
+        code = done.code
+    assert code == 0 and "usage: python bench.py" in capsys.readouterr().out
+    assert bench.main([name, "--no-such-flag"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and ("--no-such-flag" in err or "required: --from" in err), err
+
+
+def test_budget_below_the_reevaluations_names_the_flags_that_fix_it(tmp_path, capsys):
+    assert reproduce.main(["--budget", "4", "--out", str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "--reevaluated 5" in err and "reevaluate is among the methods" in err
+    assert "leave reevaluate out of --method" in err and not os.listdir(tmp_path)
+
+
+def test_show_names_the_input_a_picture_or_a_replay_takes(tmp_path, capsys):
+    onegen = str(DATA / "one-generation" / "sine-flat-exact-10s-seed0.onegen.sqlite")
+    cases = [([str(DATA / "penguin.json"), "--grid"], ("--grid takes results files", "--pose or --montage")),
+             ([onegen, "--best"], ("a one-generation study file of this package, not a results file",
+                                   "--show takes a run's results file", "analysis.py reads")),
+             ([str(DATA / "one-generation"), "--grid"], ("--grid takes results files: none in",))]
+    for argv, words in cases:
+        assert reproduce.main(["--show", *argv, "--out", str(tmp_path / "out")]) == 2
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and all(w in err for w in words), err
+    assert not (tmp_path / "out").exists()
+
+
+def test_help_lists_every_study_and_usage_lines_name_the_mode_once(capsys):
+    text = reproduce.parser().format_help()
+    assert all(name in text for name in (*studies.STUDIES, studies.ONE_GENERATION))
+    for parser, mode in ((reproduce.study_parser(), "--study"), (reproduce.show_parser(), "--show")):
+        usage = " ".join(parser.format_usage().split())
+        assert usage.startswith(f"usage: python reproduce.py [-h] {mode} ") and usage.count(f"{mode} ") == 1, usage
+
+
+def test_resuming_a_finished_grid_projects_no_rate(tiny_runs, tmp_path, capsys):
+    folder = tmp_path / "runs"
+    shutil.copytree(tiny_runs[0], folder)
+    assert reproduce.main([*LOUD_TINY, "--method", "none,inherit", "--workers", "1", "--out", str(folder),
+                           "--resume"]) == 0
+    grid_lines = [line for line in capsys.readouterr().out.splitlines() if line.startswith("grid ")]
+    assert grid_lines and not any("robots/min" in line or "eta ?" in line for line in grid_lines), grid_lines
+    assert grid_lines[-1].endswith("robots 16/16  nothing left to learn")
+    assert grid_lines[0].endswith("no robot learned yet: no eta")
+
+
+@pytest.mark.slow
+def test_restart_clears_one_study_and_keeps_the_other(experiment, tmp_path, capsys):
+    runs, _ = experiment
+    copy = copy_runs(runs, tmp_path / "runs")
+    for path in run_files(runs):
+        shutil.copy(database.study_path(path), copy)
+    before = {path: study_rows(path) for path in run_files(copy)}
+    other = ["--study", "longer-budget", "--robots", str(ROBOTS), "--iterations", str(ITERATIONS - 1), "--from",
+             str(copy), "--workers", "1", "--quiet"]
+    assert reproduce.main(other) == 2  # other parameters: refused, naming --restart, touching nothing
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "add --restart" in err and "learning-delta rows in the file are kept" in err
+    assert "delete" not in err and {path: study_rows(path) for path in before} == before
+    assert reproduce.main([*other, "--restart"]) == 0
+    (line,) = [line for line in capsys.readouterr().out.splitlines() if line.startswith("--restart")]
+    sine = [path for path in before if os.path.basename(path).startswith("sine-")]  # the study's runs by default
+    assert line == (f"--restart: removed the longer-budget rows of {len(sine)} study files ({len(sine) * ROBOTS} robots, "
+                    f"{len(sine) * ROBOTS * 2 * ITERATIONS} evaluations; started with --iterations {ITERATIONS} "
+                    f"--robots {ROBOTS}); their learning-delta rows are kept")
+    for path, old in before.items():
+        new = study_rows(path)
+        assert new["random_robots"] == old["random_robots"] and new["random_samples"] == old["random_samples"]
+        assert [r for r in new["meta"] if r[0] != "longer-budget"] == [r for r in old["meta"] if r[0] != "longer-budget"]
+        assert len(new["longer_samples"]) == ROBOTS * 2 * (ITERATIONS - 1)
+    assert reproduce.main(other) == 0  # the restarted study is resumed by the same command without --restart
+    assert reproduce.main(["--study", "one-generation", "--restart", "--out", str(tmp_path / "onegen")]) == 2
+    assert "--restart is for the studies of stored runs" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_longer_budget_below_the_reevaluations_studies_reevaluate_runs_too(experiment, tmp_path, capsys):
+    """A search from scratch reevaluates nothing: --iterations below a reevaluate run's --reevaluated is fine."""
+    runs, _ = experiment
+    copy = copy_runs(runs, tmp_path / "runs", keep=lambda name: name.startswith("sine-flat-reevaluate-run00"))
+    assert reproduce.main(["--study", "longer-budget", "--robots", "1", "--iterations", "1", "--from", str(copy),
+                           "--workers", "1", "--quiet"]) == 0  # ANALYSIS_TINY's --reevaluated is 2
+    assert len(study_rows(run_files(copy)[0])["longer_samples"]) == 2
+
+
+@pytest.mark.slow
+def test_analysis_names_the_folder_that_lacks_a_study(experiment, tmp_path, capsys):
+    runs, _ = experiment
+    bare = copy_runs(runs, tmp_path / "some folder")
+    assert analysis.main([str(bare), "--out", str(tmp_path / "out")]) == 0
+    out = capsys.readouterr().out
+    for study in studies.STUDIES:
+        assert f"python reproduce.py --study {study} --from '{bare}'" in out, out
