@@ -86,12 +86,15 @@ one_generation_summary.csv: per study (controller, terrain, acquisition, duratio
     (two-sided Wilcoxon signed-rank test of b - a, scipy.stats.wilcoxon's default; nan when every difference
     is 0 or n < 2)
 
-Figures (--plots, needs matplotlib; --format png, pdf or svg): performance.png (boxplots per panel with the
-paper's stars), fitness.png (mean across runs of the population's best fitness per generation, with the band
-between its 25th and 75th percentiles across runs), learning_delta.png (mean +- std across runs per generation), longer_budget.png (pooled scaled improvement,
-mean and 25-75 % band), parent_distance.png (bars per distance of the authors' measure: all offspring pale,
-the fitter ones dark), one_generation.png (per study: learning delta per method; median paired differences
-with their 95 % intervals by parent distance).
+Figures (--plots, needs matplotlib; --format png, pdf or svg; --dpi N, default 200: every PNG at least 1000 px
+wide; legends and notes beside and below the panels, never over the data): performance.png (boxplots per panel
+with the paper's stars), fitness.png (per panel, the best so far beside the population's current best per
+generation: mean across runs with the band between the 25th and 75th percentiles across runs; a note that each
+method starts from its own initial population), learning_delta.png (mean +- std across runs per generation),
+longer_budget.png (pooled scaled improvement, mean and 25-75 % band; a note names a method of the analysed runs
+without longer-budget rows), parent_distance.png (bars per distance of the authors' measure: all offspring pale,
+the fitter ones dark), locomotion.png (--locomotion: a count of runs per gait), one_generation.png (per study:
+learning delta per method; median paired differences with their 95 % intervals by parent distance).
 """
 from __future__ import annotations
 

@@ -551,6 +551,7 @@ def main_grid(argv: list[str]) -> None:
 # what is left recomputes every figure:
 #
 #     python bench.py physics --from data/physics-study/bodies-000-099.csv data/physics-study/bodies-100-199.csv
+#     python bench.py physics --from data/physics-study/*.csv    # the same: each file is told apart by its columns
 #
 # Episode rows: terrain, body, controller_index, controller, physics (paper | fast), fitness, failed,
 # zeroed (fell off or > 1 outlier step), wall_s, cpu_s, ...; learning rows (FILE-learning.csv beside an

@@ -11,10 +11,13 @@ Sections follow the modules: simulation, genotype, gp, the experiment, analysis,
 import reproduce  # noqa: F401  first: it sets one BLAS thread per process before numpy is imported
 
 import ast
+import contextlib
 import csv
 import doctest
+import glob
 import hashlib
 import importlib
+import io
 import itertools
 import json
 import math
@@ -26,6 +29,7 @@ import signal
 import sqlite3
 import subprocess
 import sys
+import tempfile
 import time
 from collections import Counter
 from functools import lru_cache
@@ -4109,3 +4113,236 @@ def test_analysis_names_the_folder_that_lacks_a_study(experiment, tmp_path, caps
     out = capsys.readouterr().out
     for study in studies.STUDIES:
         assert f"python reproduce.py --study {study} --from '{bare}'" in out, out
+
+
+# ### Every documented command runs: README.md's code blocks and `python ...` spans, every --help text
+# The commands run in document order in one fresh folder (the repository's data/ copied into it), in this
+# process, as a user working through them would, with these substitutions (DOCUMENTED_TINY):
+# - runs: --population 2 --offspring 1 --generations 1 --budget 1 --reevaluated 1 --workers 1 --quiet, --runs N
+#   becomes --runs 1, --controller all and --terrain all their first value (sine, flat); runs of the paper
+#   preset also get --duration 0.2 (the quick preset keeps its 6 s, long enough for gait labels); a command that
+#   makes runs (no --resume) finds none of its files there yet, as the first command of its kind would;
+# - figures: --dpi 50;
+# - studies: learning-delta --random 1 (the tiny budget), longer-budget --robots 1 --iterations 2,
+#   one-generation --bodies 1 --duration 0.2; --workers 1 --quiet;
+# - --show: --width 64 --height 48, a video also --duration 0.2 --fps 5; --individual N becomes 2 (the tiny
+#   runs' last robot);
+# - benchmarks: the flags of TINY_BENCHMARKS; `all` runs sim, gp and experiment so;
+# - placeholders: RUNS -> runs/quick, FILE and RESULTS.sqlite -> a run of it, DIR -> a new folder,
+#   genotype.json -> a genotype written by genotype.to_json, `...` -> the rest of the previous command of the
+#   same program, cluster/NODE/ -> a copy of runs/paper; data/locomotion holds its first robot;
+# - not run: pip, pytest (this suite), Dask clusters (--scheduler, dask: test_dask_cluster_gives_identical_results),
+#   and, on a machine without OpenGL, --show and --strips.
+# Every command must exit with 0 (or print its --help): a traceback or a refusal fails the test.
+
+DOCUMENTED_TINY = {
+    "run": ["--population", "2", "--offspring", "1", "--generations", "1", "--budget", "1", "--reevaluated", "1",
+            "--workers", "1", "--quiet"],
+    "paper": ["--duration", "0.2"],
+    "learning-delta": ["--random", "1"], "longer-budget": ["--robots", "1", "--iterations", "2"],
+    "one-generation": ["--bodies", "1", "--duration", "0.2"], "study": ["--workers", "1", "--quiet"],
+    "picture": ["--width", "64", "--height", "48"], "video": ["--duration", "0.2", "--fps", "5"],
+    "figures": ["--dpi", "50"],
+}
+CONTROLLERS_TINY, TERRAINS_TINY = evolution.CONTROLLERS[0], TERRAINS[0]  # what `all` becomes in a tiny run
+TINY_BENCHMARKS = {
+    "sim": ["--repeats", "1", "--duration", "0.2"],
+    "gp": ["--timed", "0", "--seeds", "1", "--functions", "branin", "--per-cell", "1"],
+    "experiment": ["--offspring", "1", "--budget", "1", "--duration", "0.2"],
+    "grid": ["--runs", "1", "--population", "2", "--offspring", "1", "--generations", "1", "--budget", "1",
+             "--duration", "0.2", "--workers", "1", "--repeats", "1"],
+    "physics": [],
+}
+PLACEHOLDERS = {"RUNS": "runs/quick", "FILE": "runs/quick/sine-flat-none-run00.sqlite",
+                "RESULTS.sqlite": "runs/quick/sine-flat-none-run00.sqlite", "DIR": "placeholder-out"}
+CLUSTER = "cluster/node0"  # a copy of runs/paper, as fetched from a cluster
+SHELL_RECORDER = "python() { printf '%s\\0' \"$@\" >> \"$RECORD\"; printf '\\1' >> \"$RECORD\"; }; pip() { :; }\n"
+
+
+def shell_words(script: str, env: dict | None = None) -> list[list[str]]:
+    """The arguments of each `python` call of a shell text, as bash expands them (globs, quotes, variables), in
+    the current folder; nothing else of the text runs (pip is a no-op)."""
+    with tempfile.TemporaryDirectory() as folder:
+        record = os.path.join(folder, "calls")
+        open(record, "wb").close()
+        done = subprocess.run(["bash", "-c", SHELL_RECORDER + script], capture_output=True, text=True,
+                              env={**os.environ, **(env or {}), "RECORD": record})
+        assert done.returncode == 0, (script, done.stderr)
+        with open(record, "rb") as file:
+            recorded = file.read().decode()
+    return [call.split("\0")[:-1] for call in recorded.split("\1")[:-1]]
+
+
+def readme_texts() -> list[tuple[str, str, bool]]:
+    """(where, shell text, whole script) of README.md: each line of its code blocks (a block that is a script,
+    #!, whole) and each `python ...` code span outside them, in document order."""
+    texts, block = [], None
+    for number, line in enumerate(pathlib.Path(HERE, "README.md").read_text().splitlines(), 1):
+        if line.startswith("```"):
+            if block is not None and block and block[0][1].startswith("#!"):
+                texts.append((f"README.md:{block[0][0]}", "\n".join(text for _, text in block), True))
+            elif block is not None:
+                texts += [(f"README.md:{n}", text, False) for n, text in block if text.strip()]
+            block = None if block is not None else []
+        elif block is not None:
+            block.append((number, line))
+        else:
+            texts += [(f"README.md:{number}", span, False) for span in re.findall(r"`(python [^`]+)`", line)]
+    return texts
+
+
+def help_texts() -> list[tuple[str, str, bool]]:
+    """(where, shell text, False) of every `python ...` line of every --help text, in a fixed order."""
+    commands = [(reproduce.main, ["--help"]), (reproduce.main, ["--study", "learning-delta", "--help"]),
+                (reproduce.main, ["--show", "FILE", "--help"]), (analysis.main, ["--help"]),
+                (bench.main, ["--help"]), *((bench.main, [name, "--help"]) for name in bench.BENCHMARKS),
+                (locomotion.main, ["--help"])]
+    texts = []
+    for main, argv in commands:
+        out = io.StringIO()
+        with contextlib.redirect_stdout(out), pytest.raises(SystemExit):
+            main(argv)
+        where = f"{main.__module__}.py {' '.join(argv)}"
+        texts += [(where, line.strip(), False) for line in out.getvalue().splitlines()
+                  if line.strip().startswith("python ")]
+    return texts
+
+
+def documented_commands() -> list[tuple[str, list[str]]]:
+    """(where, argv after `python`) of every documented command, `...` and placeholders resolved, in order;
+    (where, None) for a text skipped because it needs a Dask cluster."""
+    commands, previous = [], {}
+    for where, text, script in readme_texts() + help_texts():
+        if not script and ("--scheduler" in text or re.search(r"\bdask\b", text)):
+            commands.append((where, None))
+            continue
+        for argv in shell_words(text, {"SLURM_ARRAY_TASK_ID": "0", "SLURM_CPUS_PER_TASK": "1"}):
+            if "..." in argv:
+                before = argv[:argv.index("...")]
+                earlier = previous[argv[0]]
+                assert earlier[:len(before)] == before, f"{where}: '...' does not continue {earlier}"
+                argv = before + earlier[len(before):] + argv[argv.index("...") + 1:]
+            previous[argv[0]] = argv
+            commands.append((where, [PLACEHOLDERS.get(word, word) for word in argv]))
+    return commands
+
+
+def tiny_commands(argv: list[str]) -> list[tuple[str, list[str]]] | str:
+    """[(program, its arguments at tiny sizes)] by the rules above (bench.py all: its three benchmarks), or why
+    the command is not run."""
+    program, args = argv[0], list(argv[1:])
+    if program == "-m":
+        return "the test suite itself"
+    if program == "-c" or "--help" in args or "-h" in args:
+        return [(program, args)]
+    if program == "reproduce.py" and "--study" in args:
+        return [(program, args + DOCUMENTED_TINY[args[args.index("--study") + 1]] + DOCUMENTED_TINY["study"])]
+    if program == "reproduce.py" and "--show" in args:
+        if "--individual" in args:
+            args[args.index("--individual") + 1] = "2"
+        picture = any(flag in args for flag in ("--pose", "--montage", "--grid"))
+        return [(program, args + DOCUMENTED_TINY["picture"] + ([] if picture else DOCUMENTED_TINY["video"]))]
+    if program == "reproduce.py":
+        for flag, tiny in (("--runs", "1"), ("--controller", CONTROLLERS_TINY), ("--terrain", TERRAINS_TINY)):
+            if flag in args and (flag == "--runs" or args[args.index(flag) + 1] == "all"):
+                args[args.index(flag) + 1] = tiny
+        paper = "--preset" in args and args[args.index("--preset") + 1] == "paper"
+        return [(program, args + DOCUMENTED_TINY["run"] + (DOCUMENTED_TINY["paper"] if paper else []))]
+    if program == "bench.py":
+        name = args[0] if args and not args[0].startswith("-") else "all"
+        if name == "all":
+            return [(program, [benchmark, *TINY_BENCHMARKS[benchmark]]) for benchmark in bench.ALL]
+        return [(program, args + TINY_BENCHMARKS[name])]
+    if program == "analysis.py":
+        return [(program, args + (DOCUMENTED_TINY["figures"] if "--plots" in args else []))]
+    if program == "locomotion.py":
+        return [(program, args)]
+    raise AssertionError(f"a documented command of an unknown program: python {' '.join(argv)}")
+
+
+def run_documented(program: str, args: list[str]) -> int:
+    """One documented command in this process (-c in a subprocess): its exit code (0 for a --help)."""
+    if program == "-c":
+        return subprocess.run([sys.executable, "-c", *args], env={**os.environ, "PYTHONPATH": HERE},
+                              capture_output=True).returncode
+    if program == "reproduce.py" and not {"--study", "--show", "--resume", "--help"} & set(args):
+        namespace = reproduce.parser().parse_args(args)  # its runs' files are not there yet
+        out = namespace.out or os.path.join("runs", namespace.preset)
+        for config in reproduce.grid(namespace):
+            path = reproduce.results_path(out, config)
+            for stale in (path, database.study_path(path)):
+                if os.path.exists(stale):
+                    os.remove(stale)
+    if any(word.startswith("cluster/") for word in args) and not os.path.exists(CLUSTER):
+        os.makedirs(CLUSTER)
+        for path in glob.glob("runs/paper/*.sqlite"):
+            shutil.copy(path, CLUSTER)
+    main = {"reproduce.py": reproduce.main, "analysis.py": analysis.main, "bench.py": bench.main,
+            "locomotion.py": locomotion.main}[program]
+    try:
+        return main(args)
+    except SystemExit as done:  # --help
+        return done.code
+
+
+def opengl_available() -> bool:
+    try:
+        render.choose_gl_backend()
+        with mujoco.Renderer(mujoco.MjModel.from_xml_string("<mujoco/>"), 8, 8):
+            return True
+    except Exception:  # noqa: BLE001 (any failure to make a context means no GL here)
+        return False
+
+
+def test_documented_commands_are_found():
+    """The collection itself: README's and the --help texts' commands, placeholders and `...` resolved."""
+    commands = documented_commands()
+    argvs = [" ".join(argv) for _, argv in commands if argv]
+    assert "reproduce.py --preset paper --controller all --terrain all --method all --runs 20 --resume" in argvs
+    assert "reproduce.py --preset paper --controller sine --terrain flat --method none --run 0 --workers 1 --out " \
+           "runs/paper --resume" in argvs  # the SLURM script's first array task
+    assert "analysis.py runs/quick --out placeholder-out --locomotion" in argvs
+    assert sum(argv is None for _, argv in commands) >= 3  # the Dask lines
+    assert len(argvs) >= 50 and all(tiny_commands(argv) for _, argv in commands if argv)
+
+
+@pytest.mark.slow
+def test_every_documented_command_runs_at_tiny_sizes(tmp_path, monkeypatch, capsys):
+    pytest.importorskip("matplotlib", reason="--plots needs the optional extra 'matplotlib'")
+    shutil.copytree(DATA, tmp_path / "data")
+    robots = (DATA / "locomotion" / "robots.jsonl").read_text().splitlines()[:1]
+    (tmp_path / "data" / "locomotion" / "robots.jsonl").write_text("\n".join(robots) + "\n")
+    names = {json.loads(robot)["name"] for robot in robots}
+    labels = (DATA / "locomotion" / "labels.csv").read_text().splitlines()
+    (tmp_path / "data" / "locomotion" / "labels.csv").write_text(
+        "\n".join([labels[0], *(row for row in labels[1:] if row.split(",")[0] in names)]) + "\n")
+    (tmp_path / "genotype.json").write_text(to_json(random_genotype(np.random.default_rng(0))))
+    monkeypatch.chdir(tmp_path)
+    gl = opengl_available()
+    failures, ran, skipped, seen = [], [], [], set()
+    for where, argv in documented_commands():
+        commands = tiny_commands(argv) if argv else "needs a Dask cluster"
+        if isinstance(commands, str):
+            skipped.append(f"{where}: {commands}")
+            continue
+        for program, args in commands:
+            if not gl and ("--show" in args or "--strips" in args):
+                skipped.append(f"{where}: no OpenGL here")
+                continue
+            if (program, *args) in seen:
+                continue
+            seen.add((program, *args))
+            started = time.perf_counter()
+            try:
+                code = run_documented(program, args)
+            except Exception as error:  # noqa: BLE001 (a crash: reported with the command)
+                code = f"{type(error).__name__}: {error}"
+            ran.append(f"{time.perf_counter() - started:5.1f} s  python {program} {' '.join(args)}")
+            if code != 0:
+                failures.append(f"{where}: python {program} {' '.join(args)} -> {code}")
+    report = "\n".join(ran + [f"skipped {line}" for line in skipped])
+    capsys.readouterr()
+    print(report)
+    assert not failures, "documented commands that failed:\n" + "\n".join(failures) + "\n" + \
+        capsys.readouterr().err
+    assert len(ran) >= 40, report
