@@ -4147,7 +4147,7 @@ DOCUMENTED_TINY = {
 CONTROLLERS_TINY, TERRAINS_TINY = evolution.CONTROLLERS[0], TERRAINS[0]  # what `all` becomes in a tiny run
 TINY_BENCHMARKS = {
     "sim": ["--repeats", "1", "--duration", "0.2"],
-    "gp": ["--timed", "0", "--seeds", "1", "--functions", "branin", "--per-cell", "1"],
+    "gp": ["--timed", "0", "--seeds", "1", "--functions", "branin", "--per-cell", "0"],  # (a): test_exact_reaches_bayes_opt_204s_ucb
     "experiment": ["--offspring", "1", "--budget", "1", "--duration", "0.2"],
     "grid": ["--runs", "1", "--population", "2", "--offspring", "1", "--generations", "1", "--budget", "1",
              "--duration", "0.2", "--workers", "1", "--repeats", "1"],
