@@ -12,11 +12,14 @@ import numeric_platform  # noqa: F401  first: pins the numeric platform before n
 import reproduce  # noqa: E402
 
 import ast
+import contextlib
 import csv
 import dataclasses
 import doctest
+import glob
 import hashlib
 import importlib
+import io
 import itertools
 import json
 import math
@@ -29,6 +32,7 @@ import signal
 import sqlite3
 import subprocess
 import sys
+import tempfile
 import time
 from collections import Counter
 from concurrent.futures import ThreadPoolExecutor
@@ -2165,8 +2169,16 @@ def test_parent_distance_counts_match_the_stored_individuals(experiment):
 
 
 @pytest.mark.slow
-def test_locomotion_table_replays_each_runs_best_robot(experiment, tmp_path):
-    runs, _ = experiment
+def test_locomotion_table_replays_each_runs_best_robot(experiment, tmp_path, capsys):
+    short, _ = experiment  # 0.4 s episodes: too short for a gait label, refused before anything is written
+    assert analysis.main([str(short), "--out", str(tmp_path / "short"), "--locomotion"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "too short for a gait label" in err and "leave out --locomotion" in err
+    assert f"--duration {locomotion.MIN_EPISODE_S:g}" in err and not (tmp_path / "short").exists()
+    runs = tmp_path / "runs"  # the shortest episodes that get a label
+    assert reproduce.main(["--population", "2", "--offspring", "1", "--generations", "1", "--budget", "1", "--duration",
+                           str(locomotion.MIN_EPISODE_S), "--method", "none,inherit", "--workers", "1", "--quiet",
+                           "--out", str(runs)]) == 0
     assert analysis.main([str(runs), "--out", str(tmp_path), "--locomotion"]) == 0
     header, rows = read_csv(tmp_path / "locomotion.csv")
     assert tuple(header) == analysis.LOCOMOTION_COLUMNS and len(rows) == len(run_files(runs))
@@ -2555,6 +2567,113 @@ def test_plots_are_non_empty_pngs(experiment, tmp_path):
         with open(out / name, "rb") as file:
             data = file.read()
         assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 5000
+
+
+def png_size(path) -> tuple[int, int]:
+    """(width, height) px from a PNG's IHDR chunk."""
+    with open(path, "rb") as file:
+        header = file.read(24)
+    assert header[:8] == b"\x89PNG\r\n\x1a\n", path
+    return int.from_bytes(header[16:20], "big"), int.from_bytes(header[20:24], "big")
+
+
+@pytest.mark.slow
+def test_figures_are_at_least_1000_px_wide_and_dpi_scales_them(experiment, tmp_path, capsys):
+    pytest.importorskip("matplotlib", reason="the optional extra 'matplotlib' is not installed")
+    runs, _ = experiment
+    sizes = {}
+    for dpi in (None, 100):
+        out = tmp_path / str(dpi)
+        assert analysis.main([str(runs), "--out", str(out), "--plots", *(["--dpi", str(dpi)] if dpi else [])]) == 0
+        sizes[dpi] = {p.name: png_size(p) for p in out.iterdir() if p.suffix == ".png"}
+    assert len(sizes[None]) == 5 and all(width >= 1000 for width, _ in sizes[None].values()), sizes[None]
+    for name, (width, height) in sizes[None].items():  # inches fixed: pixels follow the dpi
+        assert abs(sizes[100][name][0] * analysis.FIGURE_DPI / 100 - width) <= 2, name
+    for flags in (["--dpi", "100"], ["--plots", "--dpi", "20"]):
+        assert analysis.main([str(runs), "--out", str(tmp_path / "bad"), *flags]) == 2
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and "--dpi" in err and not (tmp_path / "bad").exists()
+
+
+def synthetic_tables(controllers=evolution.CONTROLLERS, terrains=TERRAINS, methods=evolution.METHODS) -> dict:
+    """Rows of every table a figure of analysis.py draws (one-generation aside), for every panel: made up, so
+    that every layout can be looked at without runs."""
+    rng = np.random.default_rng(0)
+    tables = {"runs": [], "comparisons": [], "fitness": [], "learning_delta": [], "parent_distance": [],
+              "locomotion": [], "longer_budget": []}
+    for c, t, m in itertools.product(controllers, terrains, methods):
+        key = {"controller": c, "terrain": t, "method": m}
+        tables["runs"] += [{**key, "best_fitness": float(f)} for f in rng.random(5)]
+        for g in range(30):
+            row = {**key, "generation": g}
+            for statistic in analysis.FITNESS_STATISTICS:
+                low, high = sorted(rng.random(2))
+                row.update({f"{statistic}_q1": low, f"{statistic}_mean": (low + high) / 2, f"{statistic}_q3": high})
+            tables["fitness"].append(row)
+            tables["learning_delta"].append({**key, "generation": g, "mean": rng.normal(), "std": rng.random()})
+        for d in analysis.DISTANCES:
+            n = int(rng.integers(5, 50))
+            tables["parent_distance"].append({**key, "distance": d, "offspring_authors": n,
+                                              "fitter_authors": int(rng.integers(0, n))})
+        tables["locomotion"] += [{**key, "label": str(rng.choice(locomotion.LABELS))} for _ in range(20)]
+    for m in methods[:-1]:  # the last method has no longer-budget rows: the figure must say so
+        tables["longer_budget"] += [{"controller": "all", "terrain": "all", "method": m, "iteration": i, "robots": 20,
+                                     "mean": rng.normal(), "q25": -1.0, "q75": 1.0} for i in range(1, 501)]
+        tables["longer_budget"] += [{"controller": "sine", "terrain": t, "method": m, "iteration": 1, "robots": 5,
+                                     "mean": 0.0, "q25": 0.0, "q75": 0.0} for t in terrains]
+    for c, t in itertools.product(controllers, terrains):
+        tables["comparisons"].append({"controller": c, "terrain": t, "method_a": methods[0], "method_b": methods[1],
+                                      "stars": "**"})
+    return tables
+
+
+def shown_tick_labels(ax) -> list:
+    """The tick labels matplotlib draws: inside the axis limits (the others are computed but not drawn)."""
+    (x0, x1), (y0, y1) = sorted(ax.get_xlim()), sorted(ax.get_ylim())
+    return [t for t in ax.get_xticklabels() if t.get_text() and x0 <= t.get_position()[0] <= x1] + \
+        [t for t in ax.get_yticklabels() if t.get_text() and y0 <= t.get_position()[1] <= y1]
+
+
+@pytest.mark.parametrize("panels", [(("sine",), ("flat",)),
+                                    pytest.param((evolution.CONTROLLERS, TERRAINS), marks=pytest.mark.slow)])
+def test_figure_legends_and_labels_cover_no_data_and_nothing_is_clipped(panels):
+    """Every figure of one panel and of the paper's 2 x 4 panels: legends and notes outside every axes, every
+    text inside the figure; fitness.png shows both measures and its notes; longer_budget.png names the method
+    it lacks."""
+    matplotlib = pytest.importorskip("matplotlib", reason="the optional extra 'matplotlib' is not installed")
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    tables = synthetic_tables(*panels)
+    for name, (table, draw) in analysis.FIGURES.items():
+        if name == "one_generation.png":
+            continue
+        figure = draw(plt, tables)
+        figure.canvas.draw()
+        renderer = figure.canvas.get_renderer()
+        axes = [ax.get_window_extent(renderer) for ax in figure.axes]
+        assert figure.get_figwidth() * analysis.FIGURE_DPI >= 1000, name
+        notes = [t for t in (figure._supxlabel,) if t is not None and t.get_text()]
+        for covering in [*figure.legends, *(ax.get_legend() for ax in figure.axes if ax.get_legend()), *notes]:
+            box = covering.get_window_extent(renderer)
+            assert not any(box.overlaps(a) for a in axes), f"{name}: a legend or note covers an axes"
+        texts = [*notes, *(t for ax in figure.axes for t in (ax.title, ax.xaxis.label, ax.yaxis.label) if t.get_text()),
+                 *(t for ax in figure.axes for t in shown_tick_labels(ax)),
+                 *(t for legend in figure.legends for t in legend.get_texts())]
+        whole = figure.bbox
+        for text in texts:
+            box = text.get_window_extent(renderer)
+            assert whole.x0 - 1 <= box.x0 and box.x1 <= whole.x1 + 1 and whole.y0 - 1 <= box.y0 and \
+                box.y1 <= whole.y1 + 1, f"{name}: {text.get_text()!r} is clipped"
+        words = " ".join(t.get_text() for t in figure.findobj(matplotlib.text.Text))
+        if name == "fitness.png":
+            assert "best so far" in words and "population's current best" in words and "initial population" in words
+            assert len(figure.axes) == 2 * len(panels[0]) * len(panels[1])
+        if name == "longer_budget.png":
+            assert f"not shown: {evolution.METHODS[-1]}" in words and "longer budget" in words
+        if name == "locomotion.png":
+            assert "count" in words and all(float(t.get_position()[1]).is_integer()
+                                            for ax in figure.axes for t in shown_tick_labels(ax))
+        plt.close(figure)
 
 
 # ### Resuming the studies
@@ -3462,9 +3581,13 @@ def test_locomotion_command_line_errors_are_one_line(tmp_path, capsys):
     (tmp_path / "labels.csv").write_text("name,label,split,notes\nhand-snake-pitch-sine,slithering,tune,\n")
     assert locomotion.main(["--validate", str(tmp_path)]) == 2  # a label that is not one of the five
     assert locomotion.main(["--features"]) == 2
+    short = json.loads((LOCOMOTION / "robots.jsonl").read_text().splitlines()[0])
+    (tmp_path / "short.jsonl").write_text(json.dumps({**short, "duration": locomotion.MIN_EPISODE_S - 0.2}) + "\n")
+    assert locomotion.main(["--features", str(tmp_path / "short.jsonl"), "--quiet"]) == 2  # no label below 5 s
     errors = capsys.readouterr().err.splitlines()
-    assert len(errors) == 3 and all(e.startswith("locomotion.py: error: ") for e in errors)
+    assert len(errors) == 4 and all(e.startswith("locomotion.py: error: ") for e in errors)
     assert "slithering" in errors[1]
+    assert "hand-snake-pitch-sine: episodes of 4.8 s are too short" in errors[3] and "--duration 5" in errors[3]
     with pytest.raises(SystemExit) as done:
         locomotion.main(["--help"])
     assert done.value.code == 0
@@ -4205,7 +4328,7 @@ def compiled_spawn(subject):
     return compile_robot(subject.tree, subject.config.terrain, subject.config.physics).model.qpos0
 
 
-def robot_pixels(subject, framing: float | None = 0.0):
+def robot_pixels(subject, framing: float | None = render.FRAME_MARGIN):
     """(height, width) bool: the robot's pixels in the picture of its spawn pose by the framing camera (None:
     the video's tracking camera), the terrain hidden so that no shadow counts."""
     no_terrain, empty = mujoco.MjvOption(), mujoco.MjvOption()
@@ -4239,18 +4362,25 @@ def test_fitness_tables_recompute_from_the_stored_populations(experiment):
             assert float(mine["best"]) == fitness.max() == stored["best"]
             assert float(mine["mean"]) == pytest.approx(fitness.mean()) == pytest.approx(stored["mean"])
             assert float(mine["median"]) == np.median(fitness)
-            by_run.setdefault((cell(row), g), []).append([fitness.max(), fitness.mean(), np.median(fitness)])
+            born = [store.individual(i) for i in store.individual_ids()]
+            so_far = max(b["fitness"] for b in born if b["generation"] <= g)  # every robot born up to g
+            assert float(mine["best_so_far"]) == so_far >= fitness.max()
+            by_run.setdefault((cell(row), g), []).append([fitness.max(), fitness.mean(), np.median(fitness), so_far])
         store.close()
     _, per_cell = read_csv(out / "fitness.csv")
     assert len(per_cell) == 3 * 3
     for row in per_cell:
         values = np.array(by_run[cell(row), int(row["generation"])])  # (runs, 3)
         assert int(row["runs"]) == len(values) == 2
-        for k, statistic in enumerate(("best", "mean", "median")):
+        for k, statistic in enumerate(("best", "mean", "median", "best_so_far")):
             assert float(row[f"{statistic}_mean"]) == pytest.approx(values[:, k].mean())
             assert float(row[f"{statistic}_q1"]) == pytest.approx(np.percentile(values[:, k], 25))
             assert float(row[f"{statistic}_q3"]) == pytest.approx(np.percentile(values[:, k], 75))
         assert float(row["best_q1"]) <= float(row["best_mean"]) <= float(row["best_q3"])
+    for (c, run), rows in itertools.groupby(sorted(per_run, key=lambda r: (cell(r), r["run"], int(r["generation"]))),
+                                            key=lambda r: (cell(r), r["run"])):
+        so_far = [float(r["best_so_far"]) for r in rows]
+        assert so_far == sorted(so_far), (c, run)  # the best so far never falls
 
 
 @pytest.mark.slow
@@ -4304,10 +4434,10 @@ def test_pose_is_the_spawn_pose_framed_whole_and_repeatable(gl_backend, tmp_path
     first, second = (tmp_path / out / "penguin-flat-sine-pose.png" for out in ("a", "b"))
     assert first.read_bytes() == second.read_bytes()
     subject = render.load_subject(picture_args(DATA / "penguin.json"))
-    (expected,) = render.film(subject, iter([compiled_spawn(subject)]), width, height, framing=0.0)
+    (expected,) = render.film(subject, iter([compiled_spawn(subject)]), width, height, framing=render.FRAME_MARGIN)
     assert np.array_equal(decoded(first), expected)  # the spawn pose, not a frame of the episode
     _, poses = render.record(render.load_subject(picture_args(DATA / "penguin.json", "--duration", 1.0)), 20)
-    (moved,) = render.film(subject, iter([poses[-1]]), width, height, framing=0.0)
+    (moved,) = render.film(subject, iter([poses[-1]]), width, height, framing=render.FRAME_MARGIN)
     assert not np.array_equal(moved, expected)  # after 1 s the penguin has moved
     robot = robot_pixels(subject)
     assert robot.mean() > 0.05, f"the robot covers only {robot.mean():.0%} of the picture"
@@ -4331,31 +4461,57 @@ def extent(pixels) -> float:
     return max(np.ptp(rows) / pixels.shape[0], np.ptp(cols) / pixels.shape[1])
 
 
-def tile_of(image, k, columns):
-    width, height = PICTURE_SIZE
-    x, y = (k % columns) * (width + render.TILE_GAP), (k // columns) * (height + render.TILE_GAP)
-    return image[y:y + height, x:x + width]
+def tile_of(image, corner, band):
+    """The image part and the label band of the tile whose top-left corner (x, y) px is `corner`."""
+    (x, y), (width, height) = corner, PICTURE_SIZE
+    return image[y + band:y + band + height, x:x + width], image[y:y + band, x:x + width]
+
+
+def check_labelled_tile(image, corner, band, alone, what):
+    """The tile is exactly its picture alone (no label covers it) under a band holding dark label text."""
+    tile, label = tile_of(image, corner, band)
+    assert np.abs(tile.astype(int) - alone.astype(int)).max() <= 2, f"the {what} tile is not its picture alone"
+    assert (label.min(axis=2) < 100).mean() > 0.02, f"no label above the {what} tile"
+
+
+def tile_band():
+    return render.label_band(["two\nlines"], max(render.LABEL_MIN, render.LABEL_HEIGHT * PICTURE_SIZE[1]))
+
+
+def test_tiles_leave_no_empty_tile_and_centre_a_short_row():
+    assert [render.grid_columns(n) for n in (1, 2, 3, 4, 6, 9, 12, 24, 480)] == [1, 2, 3, 2, 3, 3, 4, 6, 24]
+    assert render.grid_columns(7) == 3  # no divisor from 3 to 6: a short last row
+    images = [np.full((10, 20, 3), k, dtype=np.uint8) for k in range(7)]
+    canvas, corners = render.tiles(images, 3, band=5)
+    gap = render.TILE_GAP
+    assert canvas.shape == (3 * (5 + 10) + 2 * gap, 3 * 20 + 2 * gap, 3)
+    assert corners[:3] == [(0, 0), (20 + gap, 0), (40 + 2 * gap, 0)] and corners[6] == (20 + gap, 2 * (15 + gap))
+    for k, (x, y) in enumerate(corners):
+        assert (canvas[y + 5:y + 15, x:x + 20] == k).all() and (canvas[y:y + 5, x:x + 20] == 255).all()
+    for n in (3, 4, 6, 12):  # the default grid of these counts fills every row
+        _, corners = render.tiles(images[:1] * n, render.grid_columns(n))
+        assert len({x for x, _ in corners}) * len({y for _, y in corners}) == n
 
 
 def test_montage_is_the_pose_on_each_terrain_in_four_labelled_tiles(gl_backend, tmp_path):
     pytest.importorskip("matplotlib", reason="the labels need the optional extra 'matplotlib'")
     width, height = PICTURE_SIZE
-    gap = render.TILE_GAP
-    for columns, shape in ((None, (height, 4 * width + 3 * gap)), (2, (2 * height + gap, 2 * width + gap))):
+    gap, band = render.TILE_GAP, render.label_band(list(TERRAINS), max(render.LABEL_MIN, render.LABEL_HEIGHT * height))
+    subject = render.load_subject(picture_args(DATA / "penguin.json"))
+    for columns, shape in ((None, (band + height, 4 * width + 3 * gap)),
+                           (2, (2 * (band + height) + gap, 2 * width + gap))):
         flags = ["--columns", columns] if columns else []
         shown = render.picture(picture_args(DATA / "penguin.json", "--montage", "--out", tmp_path, *flags), log=print)
         image = decoded(shown.path)
         assert image.shape == (*shape, 3) and shown.size == (shape[1], shape[0])
-        subject = render.load_subject(picture_args(DATA / "penguin.json"))
+        _, corners = render.tiles([np.zeros((height, width, 3))] * 4, columns or 4, band)
         for k, terrain in enumerate(TERRAINS):
             on_terrain = dataclasses.replace(subject, config=dataclasses.replace(subject.config, terrain=terrain))
-            alone = render.pose_image(on_terrain, width, height, render.MONTAGE_DISTANCE)
-            tile = tile_of(image, k, columns or 4)
-            label = np.abs(tile.astype(int) - alone.astype(int)).sum(axis=2) > 30  # (height, width)
-            assert label[:height // 4, :width // 2].mean() > 0.05, f"no label on the {terrain} tile"
-            assert label[height // 2:].mean() < 0.01, f"the {terrain} tile is not its pose picture"
-        tiles = [tile_of(image, k, columns or 4)[height // 2:] for k in range(4)]
+            alone = render.pose_image(on_terrain, width, height, render.MONTAGE_MARGIN)
+            check_labelled_tile(image, corners[k], band, alone, terrain)
+        tiles = [tile_of(image, corner, band)[0] for corner in corners]
         assert all(not np.array_equal(a, b) for a, b in itertools.combinations(tiles, 2))  # four terrains
+    assert extent(robot_pixels(subject, render.MONTAGE_MARGIN)) > 0.5  # the body fills its tile
 
 
 @pytest.mark.slow
@@ -4373,17 +4529,18 @@ def test_grid_has_one_labelled_tile_per_run_best_in_the_papers_order(experiment,
     out = capsys.readouterr().out
     assert "skipped" in out and "cpg-flat-none-run00" in out and "4 tiles" in out
     image = decoded(tmp_path / "out" / "some-grid.png")
-    assert image.shape == (2 * height + render.TILE_GAP, 2 * width + render.TILE_GAP, 3)  # 4 runs: 2 x 2
+    band = tile_band()
+    assert image.shape == (2 * (band + height) + render.TILE_GAP, 2 * width + render.TILE_GAP, 3)  # 4 runs: 2 x 2
     configs = []
     for path in run_files(runs)[:4]:
         store = ResultsStore.open(path)
         configs.append((Config(**store.config()), path))
         store.close()
     configs.sort(key=lambda c: render.paper_order(c[0]))
+    _, corners = render.tiles([np.zeros((height, width, 3))] * 4, 2, band)
     for k, (_, path) in enumerate(configs):
         alone = render.pose_image(render.stored_subject(path, None, None), width, height)
-        label = np.abs(tile_of(image, k, 2).astype(int) - alone.astype(int)).sum(axis=2) > 30
-        assert label[:height // 4, :width // 2].mean() > 0.05 and label[height // 2:].mean() < 0.01, path
+        check_labelled_tile(image, corners[k], band, alone, path)
 
 
 def test_picture_misuse_is_one_line_and_exit_2(tmp_path, capsys):
@@ -4558,3 +4715,359 @@ def test_a_grid_stopped_mid_way_resumes_to_the_uninterrupted_grid(stop, tiny_run
                            "--resume"], cwd=HERE, capture_output=True).returncode == 0
     for method, path in zip(("none", "inherit"), paths):
         assert dump(path) == tiny_runs[1][method]
+
+
+# ==================================================================================================
+# What a newcomer stumbles over (issue 22): each crash and message, and every documented command
+# ==================================================================================================
+
+def test_physics_from_the_documented_glob_takes_both_kinds_of_file_and_says_which(capsys):
+    files = sorted(str(p) for p in (DATA / "physics-study").glob("*.csv"))  # what the shell makes of *.csv
+    assert any(f.endswith("-learning.csv") for f in files)
+    assert bench.main(["physics", "--from", *files]) == 0
+    out = capsys.readouterr().out
+    episodes, learning = out.splitlines()[0].split("; ")
+    assert episodes.startswith("episode rows: ") and episodes.count(".csv") == 2 and "-learning" not in episodes
+    assert learning == f"learning rows: {DATA / 'physics-study' / 'bodies-000-099-learning.csv'} (20 rows)"
+    assert "learning, 19 bodies" in out and out.count("FAIL") == 4  # read once, as with the two episode files
+    for bad, word in ((str(DATA / "penguin.json"), "neither episode rows"), (files[0] + ".missing", "No such file"),
+                      (str(DATA / "physics-study" / "bodies-000-099-learning.csv"), "no episode rows"),
+                      (str(DATA / "one-generation" / "sine-flat-exact-10s-seed0.onegen.sqlite"), "not a CSV")):
+        assert bench.main(["physics", "--from", bad]) == 2
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and err.startswith("bench.py physics: error: ") and word in err, err
+
+
+@pytest.mark.parametrize("name", ["sim", "gp", "experiment", "grid", "physics", "all"])
+def test_benchmark_help_prints_its_flags_and_runs_nothing(name, monkeypatch, capsys):
+    for work in ("bench_sim", "bench_gp", "bench_experiment", "bench_grid", "episode_summary"):
+        monkeypatch.setattr(bench, work, lambda *args, **kwargs: pytest.fail(f"--help ran {name}"))
+    try:
+        code = bench.main([name, "--help"])
+    except SystemExit as done:
+        code = done.code
+    assert code == 0 and "usage: python bench.py" in capsys.readouterr().out
+    assert bench.main([name, "--no-such-flag"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and ("--no-such-flag" in err or "required: --from" in err), err
+
+
+def test_budget_below_the_reevaluations_names_the_flags_that_fix_it(tmp_path, capsys):
+    assert reproduce.main(["--budget", "4", "--out", str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "--reevaluated 5" in err and "reevaluate is among the methods" in err
+    assert "leave reevaluate out of --method" in err and not os.listdir(tmp_path)
+
+
+def test_show_names_the_input_a_picture_or_a_replay_takes(tmp_path, capsys):
+    onegen = str(DATA / "one-generation" / "sine-flat-exact-10s-seed0.onegen.sqlite")
+    cases = [([str(DATA / "penguin.json"), "--grid"], ("--grid takes results files", "--pose or --montage")),
+             ([onegen, "--best"], ("a one-generation study file of this package, not a results file",
+                                   "--show takes a run's results file", "analysis.py reads")),
+             ([str(DATA / "one-generation"), "--grid"], ("--grid takes results files: none in",))]
+    for argv, words in cases:
+        assert reproduce.main(["--show", *argv, "--out", str(tmp_path / "out")]) == 2
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and all(w in err for w in words), err
+    assert not (tmp_path / "out").exists()
+
+
+def test_help_lists_every_study_and_usage_lines_name_the_mode_once(capsys):
+    text = reproduce.parser().format_help()
+    assert all(name in text for name in (*studies.STUDIES, studies.ONE_GENERATION))
+    for parser, mode in ((reproduce.study_parser(), "--study"), (reproduce.show_parser(), "--show")):
+        usage = " ".join(parser.format_usage().split())
+        assert usage.startswith(f"usage: python reproduce.py [-h] {mode} ") and usage.count(f"{mode} ") == 1, usage
+
+
+def test_resuming_a_finished_grid_projects_no_rate(tiny_runs, tmp_path, capsys):
+    folder = tmp_path / "runs"
+    shutil.copytree(tiny_runs[0], folder)
+    assert reproduce.main([*LOUD_TINY, "--method", "none,inherit", "--workers", "1", "--out", str(folder),
+                           "--resume"]) == 0
+    grid_lines = [line for line in capsys.readouterr().out.splitlines() if line.startswith("grid ")]
+    assert grid_lines and not any("robots/min" in line or "eta ?" in line for line in grid_lines), grid_lines
+    assert grid_lines[-1].endswith("robots 16/16  nothing left to learn")
+    assert grid_lines[0].endswith("no robot learned yet: no eta")
+
+
+@pytest.mark.slow
+def test_restart_clears_one_study_and_keeps_the_other(experiment, tmp_path, capsys):
+    runs, _ = experiment
+    copy = copy_runs(runs, tmp_path / "runs")
+    for path in run_files(runs):
+        shutil.copy(database.study_path(path), copy)
+    before = {path: study_rows(path) for path in run_files(copy)}
+    other = ["--study", "longer-budget", "--robots", str(ROBOTS), "--iterations", str(ITERATIONS - 1), "--from",
+             str(copy), "--workers", "1", "--quiet"]
+    assert reproduce.main(other) == 2  # other parameters: refused, naming --restart, touching nothing
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "add --restart" in err and "learning-delta rows in the file are kept" in err
+    assert "delete" not in err and {path: study_rows(path) for path in before} == before
+    assert reproduce.main([*other, "--restart"]) == 0
+    (line,) = [line for line in capsys.readouterr().out.splitlines() if line.startswith("--restart")]
+    sine = [path for path in before if os.path.basename(path).startswith("sine-")]  # the study's runs by default
+    assert line == (f"--restart: removed the longer-budget rows of {len(sine)} study files ({len(sine) * ROBOTS} robots, "
+                    f"{len(sine) * ROBOTS * 2 * ITERATIONS} evaluations; started with --iterations {ITERATIONS} "
+                    f"--robots {ROBOTS}); their learning-delta rows are kept")
+    for path, old in before.items():
+        new = study_rows(path)
+        assert new["random_robots"] == old["random_robots"] and new["random_samples"] == old["random_samples"]
+        assert [r for r in new["meta"] if r[0] != "longer-budget"] == [r for r in old["meta"] if r[0] != "longer-budget"]
+        assert len(new["longer_samples"]) == ROBOTS * 2 * (ITERATIONS - 1)
+    assert reproduce.main(other) == 0  # the restarted study is resumed by the same command without --restart
+    assert reproduce.main(["--study", "one-generation", "--restart", "--out", str(tmp_path / "onegen")]) == 2
+    assert "--restart is for the studies of stored runs" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_longer_budget_below_the_reevaluations_studies_reevaluate_runs_too(experiment, tmp_path, capsys):
+    """A search from scratch reevaluates nothing: --iterations below a reevaluate run's --reevaluated is fine."""
+    runs, _ = experiment
+    copy = copy_runs(runs, tmp_path / "runs", keep=lambda name: name.startswith("sine-flat-reevaluate-run00"))
+    assert reproduce.main(["--study", "longer-budget", "--robots", "1", "--iterations", "1", "--from", str(copy),
+                           "--workers", "1", "--quiet"]) == 0  # ANALYSIS_TINY's --reevaluated is 2
+    assert len(study_rows(run_files(copy)[0])["longer_samples"]) == 2
+
+
+@pytest.mark.slow
+def test_analysis_names_the_folder_that_lacks_a_study(experiment, tmp_path, capsys):
+    runs, _ = experiment
+    bare = copy_runs(runs, tmp_path / "some folder")
+    assert analysis.main([str(bare), "--out", str(tmp_path / "out")]) == 0
+    out = capsys.readouterr().out
+    for study in studies.STUDIES:
+        assert f"python reproduce.py --study {study} --from '{bare}'" in out, out
+
+
+# ### Every documented command runs: README.md's code blocks and `python ...` spans, every --help text
+# The commands run in document order in one fresh folder (the repository's data/ copied into it), in this
+# process, as a user working through them would, with these substitutions (DOCUMENTED_TINY):
+# - runs: --population 2 --offspring 1 --generations 1 --budget 1 --reevaluated 1 --workers 1 --quiet, --runs N
+#   becomes --runs 1, --controller all and --terrain all their first value (sine, flat); runs of the paper
+#   preset also get --duration 0.2 (the quick preset keeps its 6 s, long enough for gait labels); a command that
+#   makes runs (no --resume) finds none of its files there yet, as the first command of its kind would;
+# - figures: --dpi 50;
+# - studies: learning-delta --random 1 (the tiny budget), longer-budget --robots 1 --iterations 2,
+#   one-generation --bodies 1 --duration 0.2; --workers 1 --quiet;
+# - --show: --width 64 --height 48, a video also --duration 0.2 --fps 5; --individual N becomes 2 (the tiny
+#   runs' last robot);
+# - benchmarks: the flags of TINY_BENCHMARKS; `all` runs sim, gp and experiment so;
+# - placeholders: RUNS -> runs/quick, FILE and RESULTS.sqlite -> a run of it, DIR -> a new folder,
+#   genotype.json -> a genotype written by genotype.to_json, `...` -> the rest of the previous command of the
+#   same program, cluster/NODE/ -> a copy of runs/paper; data/locomotion holds its first robot;
+# - not run: pip, pytest (this suite), Dask clusters (--scheduler, dask: test_dask_cluster_gives_identical_results),
+#   and, on a machine without OpenGL, --show and --strips.
+# Every command must exit with 0 (or print its --help): a traceback or a refusal fails the test.
+
+DOCUMENTED_TINY = {
+    "run": ["--population", "2", "--offspring", "1", "--generations", "1", "--budget", "1", "--reevaluated", "1",
+            "--workers", "1", "--quiet"],
+    "paper": ["--duration", "0.2"],
+    "learning-delta": ["--random", "1"], "longer-budget": ["--robots", "1", "--iterations", "2"],
+    "one-generation": ["--bodies", "1", "--duration", "0.2"], "study": ["--workers", "1", "--quiet"],
+    "picture": ["--width", "64", "--height", "48"], "video": ["--duration", "0.2", "--fps", "5"],
+    "figures": ["--dpi", "50"],
+}
+CONTROLLERS_TINY, TERRAINS_TINY = evolution.CONTROLLERS[0], TERRAINS[0]  # what `all` becomes in a tiny run
+TINY_BENCHMARKS = {
+    "sim": ["--repeats", "1", "--duration", "0.2"],
+    "gp": ["--timed", "0", "--seeds", "1", "--functions", "branin", "--per-cell", "0"],  # (a): test_exact_reaches_bayes_opt_204s_ucb
+    "experiment": ["--offspring", "1", "--budget", "1", "--duration", "0.2"],
+    "grid": ["--runs", "1", "--population", "2", "--offspring", "1", "--generations", "1", "--budget", "1",
+             "--duration", "0.2", "--workers", "1", "--repeats", "1"],
+    "physics": [],
+}
+PLACEHOLDERS = {"RUNS": "runs/quick", "FILE": "runs/quick/sine-flat-none-run00.sqlite",
+                "RESULTS.sqlite": "runs/quick/sine-flat-none-run00.sqlite", "DIR": "placeholder-out"}
+CLUSTER = "cluster/node0"  # a copy of runs/paper, as fetched from a cluster
+SHELL_RECORDER = "python() { printf '%s\\0' \"$@\" >> \"$RECORD\"; printf '\\1' >> \"$RECORD\"; }; pip() { :; }\n"
+
+
+def shell_words(script: str, env: dict | None = None) -> list[list[str]]:
+    """The arguments of each `python` call of a shell text, as bash expands them (globs, quotes, variables), in
+    the current folder; nothing else of the text runs (pip is a no-op)."""
+    with tempfile.TemporaryDirectory() as folder:
+        record = os.path.join(folder, "calls")
+        open(record, "wb").close()
+        done = subprocess.run(["bash", "-c", SHELL_RECORDER + script], capture_output=True, text=True,
+                              env={**os.environ, **(env or {}), "RECORD": record})
+        assert done.returncode == 0, (script, done.stderr)
+        with open(record, "rb") as file:
+            recorded = file.read().decode()
+    return [call.split("\0")[:-1] for call in recorded.split("\1")[:-1]]
+
+
+def readme_texts() -> list[tuple[str, str, bool]]:
+    """(where, shell text, whole script) of README.md: each line of its code blocks (a block that is a script,
+    #!, whole) and each `python ...` code span outside them, in document order."""
+    texts, block = [], None
+    for number, line in enumerate(pathlib.Path(HERE, "README.md").read_text().splitlines(), 1):
+        if line.startswith("```"):
+            if block is not None and block and block[0][1].startswith("#!"):
+                texts.append((f"README.md:{block[0][0]}", "\n".join(text for _, text in block), True))
+            elif block is not None:
+                texts += [(f"README.md:{n}", text, False) for n, text in block if text.strip()]
+            block = None if block is not None else []
+        elif block is not None:
+            block.append((number, line))
+        else:
+            texts += [(f"README.md:{number}", span, False) for span in re.findall(r"`(python [^`]+)`", line)]
+    return texts
+
+
+def help_texts() -> list[tuple[str, str, bool]]:
+    """(where, shell text, False) of every `python ...` line of every --help text, in a fixed order."""
+    commands = [(reproduce.main, ["--help"]), (reproduce.main, ["--study", "learning-delta", "--help"]),
+                (reproduce.main, ["--show", "FILE", "--help"]), (analysis.main, ["--help"]),
+                (bench.main, ["--help"]), *((bench.main, [name, "--help"]) for name in bench.BENCHMARKS),
+                (locomotion.main, ["--help"])]
+    texts = []
+    for main, argv in commands:
+        out = io.StringIO()
+        with contextlib.redirect_stdout(out), pytest.raises(SystemExit):
+            main(argv)
+        where = f"{main.__module__}.py {' '.join(argv)}"
+        texts += [(where, line.strip(), False) for line in out.getvalue().splitlines()
+                  if line.strip().startswith("python ")]
+    return texts
+
+
+def documented_commands() -> list[tuple[str, list[str]]]:
+    """(where, argv after `python`) of every documented command, `...` and placeholders resolved, in order;
+    (where, None) for a text skipped because it needs a Dask cluster."""
+    commands, previous = [], {}
+    for where, text, script in readme_texts() + help_texts():
+        if not script and ("--scheduler" in text or re.search(r"\bdask\b", text)):
+            commands.append((where, None))
+            continue
+        for argv in shell_words(text, {"SLURM_ARRAY_TASK_ID": "0", "SLURM_CPUS_PER_TASK": "1"}):
+            if "..." in argv:
+                before = argv[:argv.index("...")]
+                earlier = previous[argv[0]]
+                assert earlier[:len(before)] == before, f"{where}: '...' does not continue {earlier}"
+                argv = before + earlier[len(before):] + argv[argv.index("...") + 1:]
+            previous[argv[0]] = argv
+            commands.append((where, [PLACEHOLDERS.get(word, word) for word in argv]))
+    return commands
+
+
+def tiny_commands(argv: list[str]) -> list[tuple[str, list[str]]] | str:
+    """[(program, its arguments at tiny sizes)] by the rules above (bench.py all: its three benchmarks), or why
+    the command is not run."""
+    program, args = argv[0], list(argv[1:])
+    if program == "-m":
+        return "the test suite itself"
+    if program == "-c" or "--help" in args or "-h" in args:
+        return [(program, args)]
+    if program == "reproduce.py" and "--study" in args:
+        return [(program, args + DOCUMENTED_TINY[args[args.index("--study") + 1]] + DOCUMENTED_TINY["study"])]
+    if program == "reproduce.py" and "--show" in args:
+        if "--individual" in args:
+            args[args.index("--individual") + 1] = "2"
+        picture = any(flag in args for flag in ("--pose", "--montage", "--grid"))
+        return [(program, args + DOCUMENTED_TINY["picture"] + ([] if picture else DOCUMENTED_TINY["video"]))]
+    if program == "reproduce.py":
+        for flag, tiny in (("--runs", "1"), ("--controller", CONTROLLERS_TINY), ("--terrain", TERRAINS_TINY)):
+            if flag in args and (flag == "--runs" or args[args.index(flag) + 1] == "all"):
+                args[args.index(flag) + 1] = tiny
+        paper = "--preset" in args and args[args.index("--preset") + 1] == "paper"
+        return [(program, args + DOCUMENTED_TINY["run"] + (DOCUMENTED_TINY["paper"] if paper else []))]
+    if program == "bench.py":
+        name = args[0] if args and not args[0].startswith("-") else "all"
+        if name == "all":
+            return [(program, [benchmark, *TINY_BENCHMARKS[benchmark]]) for benchmark in bench.ALL]
+        return [(program, args + TINY_BENCHMARKS[name])]
+    if program == "analysis.py":
+        return [(program, args + (DOCUMENTED_TINY["figures"] if "--plots" in args else []))]
+    if program == "locomotion.py":
+        return [(program, args)]
+    raise AssertionError(f"a documented command of an unknown program: python {' '.join(argv)}")
+
+
+def run_documented(program: str, args: list[str]) -> int:
+    """One documented command in this process (-c in a subprocess): its exit code (0 for a --help)."""
+    if program == "-c":
+        return subprocess.run([sys.executable, "-c", *args], env={**os.environ, "PYTHONPATH": HERE},
+                              capture_output=True).returncode
+    if program == "reproduce.py" and not {"--study", "--show", "--resume", "--help"} & set(args):
+        namespace = reproduce.parser().parse_args(args)  # its runs' files are not there yet
+        out = namespace.out or os.path.join("runs", namespace.preset)
+        for config in reproduce.grid(namespace):
+            path = reproduce.results_path(out, config)
+            for stale in (path, database.study_path(path)):
+                if os.path.exists(stale):
+                    os.remove(stale)
+    if any(word.startswith("cluster/") for word in args) and not os.path.exists(CLUSTER):
+        os.makedirs(CLUSTER)
+        for path in glob.glob("runs/paper/*.sqlite"):
+            shutil.copy(path, CLUSTER)
+    main = {"reproduce.py": reproduce.main, "analysis.py": analysis.main, "bench.py": bench.main,
+            "locomotion.py": locomotion.main}[program]
+    try:
+        return main(args)
+    except SystemExit as done:  # --help
+        return done.code
+
+
+def opengl_available() -> bool:
+    try:
+        render.choose_gl_backend()
+        with mujoco.Renderer(mujoco.MjModel.from_xml_string("<mujoco/>"), 8, 8):
+            return True
+    except Exception:  # noqa: BLE001 (any failure to make a context means no GL here)
+        return False
+
+
+def test_documented_commands_are_found():
+    """The collection itself: README's and the --help texts' commands, placeholders and `...` resolved."""
+    commands = documented_commands()
+    argvs = [" ".join(argv) for _, argv in commands if argv]
+    assert "reproduce.py --preset paper --controller all --terrain all --method all --runs 20 --resume" in argvs
+    assert "reproduce.py --preset paper --controller sine --terrain flat --method none --run 0 --workers 1 --out " \
+           "runs/paper --resume" in argvs  # the SLURM script's first array task
+    assert "analysis.py runs/quick --out placeholder-out --locomotion" in argvs
+    assert sum(argv is None for _, argv in commands) >= 3  # the Dask lines
+    assert len(argvs) >= 50 and all(tiny_commands(argv) for _, argv in commands if argv)
+
+
+@pytest.mark.slow
+def test_every_documented_command_runs_at_tiny_sizes(tmp_path, monkeypatch, capsys):
+    pytest.importorskip("matplotlib", reason="--plots needs the optional extra 'matplotlib'")
+    shutil.copytree(DATA, tmp_path / "data")
+    robots = (DATA / "locomotion" / "robots.jsonl").read_text().splitlines()[:1]
+    (tmp_path / "data" / "locomotion" / "robots.jsonl").write_text("\n".join(robots) + "\n")
+    names = {json.loads(robot)["name"] for robot in robots}
+    labels = (DATA / "locomotion" / "labels.csv").read_text().splitlines()
+    (tmp_path / "data" / "locomotion" / "labels.csv").write_text(
+        "\n".join([labels[0], *(row for row in labels[1:] if row.split(",")[0] in names)]) + "\n")
+    (tmp_path / "genotype.json").write_text(to_json(random_genotype(np.random.default_rng(0))))
+    monkeypatch.chdir(tmp_path)
+    gl = opengl_available()
+    failures, ran, skipped, seen = [], [], [], set()
+    for where, argv in documented_commands():
+        commands = tiny_commands(argv) if argv else "needs a Dask cluster"
+        if isinstance(commands, str):
+            skipped.append(f"{where}: {commands}")
+            continue
+        for program, args in commands:
+            if not gl and ("--show" in args or "--strips" in args):
+                skipped.append(f"{where}: no OpenGL here")
+                continue
+            if (program, *args) in seen:
+                continue
+            seen.add((program, *args))
+            started = time.perf_counter()
+            try:
+                code = run_documented(program, args)
+            except Exception as error:  # noqa: BLE001 (a crash: reported with the command)
+                code = f"{type(error).__name__}: {error}"
+            ran.append(f"{time.perf_counter() - started:5.1f} s  python {program} {' '.join(args)}")
+            if code != 0:
+                failures.append(f"{where}: python {program} {' '.join(args)} -> {code}")
+    report = "\n".join(ran + [f"skipped {line}" for line in skipped])
+    capsys.readouterr()
+    print(report)
+    assert not failures, "documented commands that failed:\n" + "\n".join(failures) + "\n" + \
+        capsys.readouterr().err
+    assert len(ran) >= 40, report
