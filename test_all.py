@@ -4877,6 +4877,8 @@ TINY_BENCHMARKS = {
     "grid": ["--runs", "1", "--population", "2", "--offspring", "1", "--generations", "1", "--budget", "1",
              "--duration", "0.2", "--workers", "1", "--repeats", "1"],
     "physics": [],
+    "bodies": ["--bodies", "5", "--pool", "3", "--generations", "2"],
+    "platform": ["--repeats", "1"],
 }
 PLACEHOLDERS = {"RUNS": "runs/quick", "FILE": "runs/quick/sine-flat-none-run00.sqlite",
                 "RESULTS.sqlite": "runs/quick/sine-flat-none-run00.sqlite", "DIR": "placeholder-out"}
