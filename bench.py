@@ -45,7 +45,8 @@ from scipy.stats import spearmanr, wilcoxon
 import gp
 from controllers import JOINT_LIMIT, n_control_calls
 from database import ResultsStore
-from evolution import PAPER, config_json, evolution, evolve, evolve_grid, executor_for
+from evolution import PAPER, config_json, evolution
+from execution import Workers, evolve, evolve_grid, executor_for
 from genotype import (Genotype, Node, authors_keys, child_frame, develop, gene_ids, genotype_size, module_poses,
                       mutation, random_genotype, top_down_distance, walk)
 from simulation import compile_robot, episode_schedule, run_episode
@@ -467,12 +468,12 @@ def timed_grid(configs: list, pool: CountingPool, workers: int, folder: str, sha
     """Run `configs` in fresh files in `folder`, one at a time or on one pool: wall s, busy fraction, dumps."""
     stores = [ResultsStore.create(os.path.join(folder, f"run{c.run}.sqlite"), {"config": config_json(c)})
               for c in configs]
-    before, started = pool.task_seconds, time.perf_counter()
+    on, before, started = Workers(pool, lambda: workers), pool.task_seconds, time.perf_counter()
     if shared:
-        evolve_grid([(c, evolution(c, s, log=None)) for c, s in zip(configs, stores)], pool, log=None)
+        evolve_grid([(c, evolution(c, s, log=None)) for c, s in zip(configs, stores)], on, log=None)
     else:
         for config, store in zip(configs, stores):
-            evolve(config, store, pool, log=None)
+            evolve(config, store, on, log=None)
     wall = time.perf_counter() - started
     dumps = [store.deterministic_dump() for store in stores]
     for store in stores:

@@ -1,28 +1,21 @@
 """Evolution with learning: the experiment of the paper (SPEC §8 inheritance, §9 evolution, §10 seeds).
 
 Start reading at `evolution`, one run's steady-state loop: select parents by tournament, make one
-offspring each, let every offspring learn its controller, remove the oldest. Then `make_offspring`, where
-the three inheritance methods differ, and `learn`, the per-robot Bayesian-optimisation loop that workers
-run. `evolve` runs one run; `evolve_grid` runs many on one pool, their generations interleaved, with the
-same results. `Config` holds the numbers of the experiment's loop (the robot's, the GP's and the
-genotype's constants live in their own modules); `PRESETS` has the paper's and a quick one. `stream` is
-the one place random generators come from, and `keep_busy` the one loop that hands tasks to workers.
+offspring each, let every offspring learn its controller, remove the oldest; it stores every robot and
+commits every generation. Then `make_offspring`, where the three inheritance methods differ, and `learn`,
+the per-robot Bayesian-optimisation loop that workers run. `Config` holds the numbers of the experiment's
+loop (the robot's, the GP's and the genotype's constants live in their own modules); `PRESETS` has the
+paper's and a quick one. `stream` is the one place random generators come from. Where robots learn (a
+pool, a cluster, a grid of runs on one pool) is execution.py's business, not this module's.
 """
 from __future__ import annotations
 
 import numeric_platform  # noqa: F401  before numpy: pins the numeric platform (a no-op once numpy is loaded)
 
-import contextlib
 import dataclasses
 import json
 import math
-import multiprocessing
-import os
-import re
-import signal
-import threading
 import time
-from concurrent.futures import FIRST_COMPLETED, Executor, Future, ProcessPoolExecutor, wait
 from dataclasses import dataclass, field
 from typing import Callable, Generator
 
@@ -55,7 +48,6 @@ MAX_POPULATION = 100_000   # population, offspring (≤ population) and tourname
 MAX_GENERATIONS = 100_000  # paper: 500
 MAX_BUDGET = 2_000         # evaluations per robot (paper: 30); also a study's --iterations and --random
 MAX_DURATION = 3600.0      # s simulated per evaluation (paper: 30)
-MAX_WORKERS = 1024         # learning processes of one machine (--workers)
 LIMITS = {  # field: (lowest, highest) allowed
     "seed": (0, MAX_SEED), "run": (0, MAX_SEED), "population": (1, MAX_POPULATION),
     "offspring": (1, MAX_POPULATION), "generations": (0, MAX_GENERATIONS), "budget": (1, MAX_BUDGET),
@@ -162,7 +154,6 @@ SELECTION, BIRTH, LEARNING = 0, 1, 2  # the experiment: a generation's tournamen
 RANDOM_CONTROLLERS = 100  # studies: uniformly random controllers of one body
 CHOICE = 101              # studies: which stored genotypes the longer-budget study takes
 STUDY_GENERATION = 10**6  # studies: robots made for a study draw as if born in this generation, which no run reaches
-BATCH_PROGRESS = 20  # jobs in a batch from which run_jobs reports progress within it
 
 
 def stream(config: Config, generation: int, index: int, purpose: int) -> np.random.Generator:
@@ -333,43 +324,41 @@ def survivors(individuals: list[Individual], n_removed: int) -> list[Individual]
 
 # ### The experiment
 
-def evolution(config: Config, store: ResultsStore, log=print) -> Generator[Batch, dict, list[Individual]]:
-    """One run (or its resumption), generation by generation: yields the robots each generation has to learn
-    (a Batch), is sent back the learned individuals, commits the generation; returns the last population.
-    `evolve` drives one run, `evolve_grid` many at once on one pool: the loop is the same."""
+def evolution(config: Config, store: ResultsStore, log=print) -> Generator[Batch | None, Learned, list[Individual]]:
+    """One run (or its resumption), generation by generation, and the one writer of its store: yields the robots
+    a generation has to learn (a Batch), then is sent their Learned results one at a time, in any order, storing
+    each as it comes (and yielding None until the generation is complete); commits the generation and yields
+    the next Batch; returns the last population. Whoever sends decides where robots learn: execution.evolve
+    (one run) and execution.evolve_grid (many at once on one pool) drive the same loop."""
     population, start = resume(store)
     progress = Progress(config, store, log)
     if population is None:  # generation 0: the initial random population, each robot learning
-        population = yield from learned([initial_task(config, i) for i in range(config.population)], store)
-        progress.generation_done(0, population)
+        population = yield from learned([initial_task(config, i) for i in range(config.population)], store, progress)
+        complete_generation(store, 0, population, progress)
     for generation in range(start, config.generations + 1):
         rng = stream(config, generation, 0, SELECTION)
         parents = [tournament(population, rng, config.tournament) for _ in range(config.offspring)]
         first_id = config.population + (generation - 1) * config.offspring
         tasks = [make_offspring(p, config, generation, j, first_id + j) for j, p in enumerate(parents)]
-        offspring = yield from learned(tasks, store)
+        offspring = yield from learned(tasks, store, progress)
         population = survivors(population + offspring, config.offspring)
-        progress.generation_done(generation, population)
+        complete_generation(store, generation, population, progress)
     return population
-
-
-def evolve(config: Config, store: ResultsStore, executor: Executor | None = None, log=print) -> list[Individual]:
-    """Run (or resume) one run of the experiment, committing to `store` as it goes; returns the last population."""
-    return evolve_grid([(config, evolution(config, store, log))], executor, log)[0]
 
 
 @dataclass(frozen=True)
 class Batch:
-    """What one generation of one run still has to learn, and where its robots are stored."""
-    store: ResultsStore
+    """What one generation of one run still has to learn."""
     generation: int
     tasks: tuple[LearningTask, ...]  # largest bodies first, so that the last tasks to finish are short ones
     stored: int                      # robots the run had stored before these (a resumed run's included)
 
 
-def learned(tasks: list[LearningTask], store: ResultsStore) -> Generator[Batch, dict, list[Individual]]:
+def learned(tasks: list[LearningTask], store: ResultsStore,
+            progress: Progress) -> Generator[Batch | None, Learned, list[Individual]]:
     """The individuals of `tasks`, in their order: those already in the store (from an interrupted run) are
-    read back, the others yielded as one Batch to whoever learns them, who sends back {id: Individual}."""
+    read back, the others yielded as one Batch to whoever learns them, who sends back each one's Learned:
+    stored as it comes."""
     done = {}
     for task in tasks:
         stored = load_individual(store, task.id)
@@ -379,300 +368,13 @@ def learned(tasks: list[LearningTask], store: ResultsStore) -> Generator[Batch, 
                                  f"(made by another version?): cannot resume it")
             done[task.id] = stored
     pending = sorted((t for t in tasks if t.id not in done), key=lambda t: -develop(t.genotype).n_modules)
-    if pending:
-        done.update((yield Batch(store, pending[0].generation, tuple(pending), len(store.individual_ids()))))
+    batch = Batch(pending[0].generation, tuple(pending), len(store.individual_ids())) if pending else None
+    while len(done) < len(tasks):
+        result = yield batch
+        save_individual(store, result)
+        progress.stored(result)
+        done[result.individual.id], batch = result.individual, None
     return [done[task.id] for task in tasks]
-
-
-# ### The grid on one pool: every run's generations interleaved
-
-IN_FLIGHT = 2  # learning tasks kept in flight per worker, so that one is queued whenever a worker frees up
-GRID_PROGRESS_PERIOD = 120.0  # s between grid progress lines (one is also printed whenever a run ends)
-
-
-@dataclass
-class Running:
-    """A started run of the grid: its generator, and its current generation's tasks."""
-    index: int                      # in the grid
-    steps: Generator                # evolution(...)
-    batch: Batch
-    queue: list[LearningTask]       # not handed to the executor yet
-    learned: dict[int, Individual]  # of the batch, by id
-
-
-def evolve_grid(runs: list[tuple[Config, Generator]], executor: Executor | None = None,
-                log=print) -> list[list[Individual] | None]:
-    """Run the grid's runs (each an `evolution` generator, not started, with its Config) sharing one executor:
-    up to IN_FLIGHT tasks per worker in flight, the earliest started run's first; a run is started only when
-    the started ones have nothing left to hand out, and a run's next generation is made as soon as its last
-    robot is learned. Each robot is stored as it comes and each generation committed as it ends, so results
-    are those of running the runs one after another. Returns each run's last population (None: none ran)."""
-    populations = [None] * len(runs)
-    waiting, running = iter(range(len(runs))), []
-    grid = GridProgress([config for config, _ in runs], log)
-
-    def advance(index: int, steps: Generator, sent: dict | None = None) -> Batch | None:
-        """The run's next batch (sending it the last one's individuals); None when the run has ended."""
-        try:
-            batch = steps.send(sent)
-        except StopIteration as end:
-            populations[index] = end.value
-            grid.run_done(index)
-            return None
-        grid.batch(index, batch)
-        return batch
-
-    def ready(free: int) -> list[tuple[object, Callable, object]]:
-        """Up to `free` tasks to hand out, the earliest started run's first; a run starts when no started one has any."""
-        jobs = []
-        while len(jobs) < free:
-            run = next((r for r in running if r.queue), None)
-            if run is None:
-                index = next(waiting, None)
-                if index is None:
-                    break
-                batch = advance(index, runs[index][1])
-                if batch is not None:
-                    running.append(Running(index, runs[index][1], batch, list(batch.tasks), {}))
-                continue
-            task = run.queue.pop(0)
-            jobs.append(((run, task.id), learn, task))
-        return jobs
-
-    def keep(key: tuple[Running, int], result: Learned) -> None:
-        """Store a learned robot; the last of its generation commits the generation and makes the next."""
-        run, id = key
-        save_individual(run.batch.store, result)
-        run.learned[id] = result.individual
-        grid.robot_done(run.index)
-        if len(run.learned) == len(run.batch.tasks):
-            batch = advance(run.index, run.steps, run.learned)
-            if batch is None:
-                running.remove(run)
-            else:
-                run.batch, run.queue, run.learned = batch, list(batch.tasks), {}
-    try:
-        keep_busy(ready, executor, keep, IN_FLIGHT)
-    finally:  # a stop or an error: every started run's generator is closed (its file too, if it opened it)
-        for run in running:
-            run.steps.close()
-    return populations
-
-
-class GridProgress:
-    """One line about the whole grid every GRID_PROGRESS_PERIOD and whenever a run ends:
-    `grid 3/12 runs done  gen 40.0/500 (mean)  robots 1234/5000  7.1 robots/min  eta 2h10m`."""
-
-    def __init__(self, configs: list[Config], log):
-        self.configs, self.log = configs, log
-        self.robots = [0] * len(configs)       # stored, per run (known once the run has started)
-        self.generations = [0] * len(configs)  # complete, per run
-        self.finished = self.learned = 0       # runs ended; robots learned by this command
-        self.started = self.printed = time.perf_counter()
-
-    def batch(self, index: int, batch: Batch) -> None:
-        self.robots[index], self.generations[index] = batch.stored, max(batch.generation - 1, 0)
-
-    def robot_done(self, index: int) -> None:
-        self.robots[index] += 1
-        self.learned += 1
-        if time.perf_counter() - self.printed >= GRID_PROGRESS_PERIOD:
-            self.line()
-
-    def run_done(self, index: int) -> None:
-        config = self.configs[index]
-        self.robots[index], self.generations[index] = config.robots, config.generations
-        self.finished += 1
-        self.line()
-
-    def line(self) -> None:
-        self.printed = now = time.perf_counter()
-        if not self.log:
-            return
-        total, done = sum(c.robots for c in self.configs), sum(self.robots)
-        rate = self.learned / (now - self.started) * 60  # robots/min
-        eta = (total - done) / rate * 60 if rate else float("nan")
-        self.log(f"grid {self.finished}/{len(self.configs)} runs done  gen {np.mean(self.generations):.1f}/"
-                 f"{max(c.generations for c in self.configs)} (mean)  robots {done}/{total}  {rate:.1f} robots/min"
-                 f"  eta {format_duration(eta)}")
-
-
-# ### Running tasks: in this process, on a process pool or on a Dask cluster
-
-SCHEDULER_ADDRESS = re.compile(r"((tcp|tls|ws|wss|ucx)://)?(\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9._-]+):([0-9]{1,5})")
-SCHEDULER_TIMEOUT = 30.0  # s to reach a --scheduler before giving up (Dask's own default)
-PARENT_CHECK = 1.0  # s between a pool worker's checks that the process that started it is still there
-WORKER_STOP_WAIT = 10.0  # s to wait for stopped pool workers to be gone
-CAPACITY_CHECK = 10.0  # s between looks at how many workers a Dask cluster has, when no task ends
-
-
-def executor_for(workers: int, scheduler: str | None = None):
-    """A context manager giving None (in-process), a process pool of `workers`, or a Dask scheduler's
-    executor: run_jobs sees no difference, and results do not depend on which. ValueError for a request
-    that cannot be met, before anything starts (a scheduler that cannot be reached: OSError on entering)."""
-    if scheduler:
-        match = SCHEDULER_ADDRESS.fullmatch(scheduler)
-        if not match or not 1 <= int(match.group(4)) <= 65535:
-            raise ValueError(f"--scheduler {scheduler!r}: expected tcp://HOST:PORT (or tls://, ws://, wss://, "
-                             f"ucx://; PORT 1..65535)")
-        try:
-            from distributed import Client
-        except ImportError:
-            raise ValueError("--scheduler needs the optional extra: pip install distributed") from None
-        return _dask_executor(_dask_client(Client, scheduler))
-    if not 1 <= workers <= MAX_WORKERS:
-        raise ValueError(f"--workers must be in 1..{MAX_WORKERS}, not {workers}")
-    if workers == 1:
-        return contextlib.nullcontext(None)
-    return _process_pool(workers)
-
-
-def _dask_client(Client, scheduler: str):
-    """A client of the scheduler once it and the workers connected so far can import this package (tasks are
-    pickled by reference to its modules): ValueError otherwise. A worker that joins later without it leaves
-    the cluster at its first task (its log says ModuleNotFoundError)."""
-    try:
-        client = Client(scheduler, timeout=SCHEDULER_TIMEOUT)
-    except OSError as error:  # also TimeoutError
-        raise ConnectionError(f"--scheduler {scheduler}: cannot reach the scheduler ({error})") from None
-    for where, probe in (("scheduler", client.run_on_scheduler), ("workers", client.run)):
-        try:
-            probe(exec, f"import {__name__}")
-        except ImportError as error:
-            client.close()
-            raise ValueError(f"the Dask {where} at {scheduler} cannot import this package ({error}): start the "
-                             f"scheduler and the workers with PYTHONPATH={os.path.dirname(os.path.abspath(__file__))}"
-                             ) from None
-    try:  # a worker loads numpy before it imports this package, so only its environment can pin it
-        for worker, described in client.run(numeric_platform.describe).items():
-            numeric_platform.check_same(f"the Dask worker {worker}", described)
-    except ValueError:
-        client.close()
-        raise
-    return client
-
-
-@contextlib.contextmanager
-def _dask_executor(client):
-    with client:
-        yield client.get_executor(pure=False)
-
-
-@contextlib.contextmanager
-def _process_pool(workers: int):
-    """A spawn process pool whose workers never outlive the run: on an error or an interruption (Ctrl-C,
-    SIGTERM, SIGHUP) they are killed at once (their unfinished robots are learned again by the rerun), and
-    each exits by itself when the main process is gone (SIGKILL included)."""
-    pool = ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"),
-                               initializer=_worker_start, initargs=(os.getpid(),))
-    try:
-        yield pool
-    except BaseException:
-        processes = list((getattr(pool, "_processes", None) or {}).values())  # CPython's pool keeps them here
-        pool.shutdown(wait=False, cancel_futures=True)
-        for process in processes:
-            process.kill()
-        for process in processes:
-            process.join(WORKER_STOP_WAIT)
-        raise
-    pool.shutdown()
-
-
-def _worker_start(parent: int) -> None:
-    """In each pool worker: the stop signals are the main process's to handle (it kills the workers), and a
-    thread ends the worker when its parent is gone."""
-    for name in ("SIGINT", "SIGTERM", "SIGHUP"):
-        if hasattr(signal, name):
-            signal.signal(getattr(signal, name), signal.SIG_IGN)
-
-    def watch() -> None:
-        while os.getppid() == parent:
-            time.sleep(PARENT_CHECK)
-        os._exit(1)
-    threading.Thread(target=watch, daemon=True).start()
-
-
-def run_jobs(jobs: list[tuple[object, Callable, object]], executor: Executor | None,
-             on_result: Callable[[object, object], None], progress: Callable[[int, int], None] | None = None) -> None:
-    """Run every (key, function, task) job, all handed to the executor at once (in this process: one after
-    another), and hand each result to `on_result(key, result)` as it comes; `progress(n, total)` after each."""
-    queue, handed = list(reversed(jobs)), 0
-
-    def result(key, value) -> None:
-        nonlocal handed
-        on_result(key, value)
-        handed += 1
-        if progress:
-            progress(handed, len(jobs))
-    keep_busy(lambda free: [queue.pop() for _ in range(min(free, len(queue)))], executor, result)
-
-
-def keep_busy(ready: Callable[[int], list[tuple[object, Callable, object]]], executor: Executor | None,
-              on_result: Callable[[object, object], None], per_worker: int | None = None) -> None:
-    """The one loop that hands tasks to workers. Whenever fewer than `per_worker` x the executor's workers
-    are in flight (None: no limit; in this process: one at a time), ask `ready(free)` for up to `free` more
-    (key, function, task) jobs; hand each result to `on_result(key, result)` as it comes (in completion order),
-    which may make more jobs ready; end when none is in flight and none is ready. On an error or an
-    interruption the jobs not yet started are cancelled at once: what was handed over stays, and on an
-    interruption the jobs that had finished are handed over too; a rerun does the rest."""
-    in_flight: dict[Future, object] = {}
-    try:
-        while True:
-            limit = 1 if executor is None else math.inf if per_worker is None else per_worker * capacity(executor)
-            if len(in_flight) < limit:
-                for key, function, task in ready(limit - len(in_flight)):
-                    in_flight[submit(executor, function, task)] = key
-            if not in_flight:
-                return
-            finished, _ = wait(in_flight, timeout=CAPACITY_CHECK, return_when=FIRST_COMPLETED)
-            for future in finished:
-                on_result(in_flight.pop(future), future.result())  # once: one cut short by a stop is redone by the rerun
-    except KeyboardInterrupt:  # Ctrl-C or a stop signal (reproduce.py): keep every finished job
-        for future in in_flight:
-            future.cancel()
-        for future, key in in_flight.items():
-            if future.done() and not future.cancelled() and future.exception() is None:
-                try:
-                    on_result(key, future.result())
-                except Exception:  # noqa: BLE001 (stopping: a job that cannot be kept is done again by the rerun)
-                    pass
-        raise
-    except BaseException:
-        for future in in_flight:
-            future.cancel()
-        raise
-
-
-def submit(executor: Executor | None, function: Callable, task) -> Future:
-    """executor.submit(function, task); without an executor, function(task) in this process, now."""
-    if executor is not None:
-        return executor.submit(function, task)
-    future = Future()
-    future.set_result(function(task))
-    return future
-
-
-def capacity(executor: Executor) -> int:
-    """How many tasks `executor` runs at once: a pool's workers, or a Dask cluster's threads at the moment
-    (its workers may come and go)."""
-    client = getattr(executor, "_client", None)  # distributed's ClientExecutor keeps its Client here
-    if client is not None:
-        return max(1, sum(client.nthreads().values()))
-    return getattr(executor, "_max_workers", None) or os.cpu_count() or 1  # concurrent.futures' pools
-
-
-def batch_progress(log, label: str) -> Callable[[int, int], None] | None:
-    """A progress(n, total) that logs `label` with an ETA every tenth of a batch of at least BATCH_PROGRESS
-    jobs (the initial population takes hours at paper scale); None without a log."""
-    if not log:
-        return None
-    started = time.perf_counter()
-
-    def progress(n: int, total: int) -> None:
-        if total >= BATCH_PROGRESS and n % (total // 10) == 0:
-            seconds = time.perf_counter() - started
-            log(f"  {label} {n}/{total}  {seconds:.1f} s  eta {format_duration(seconds / n * (total - n))}")
-    return progress
 
 
 # ### Storing and resuming
@@ -723,23 +425,40 @@ def config_json(config: Config) -> str:
     return json.dumps(dataclasses.asdict(config), sort_keys=True)
 
 
+def complete_generation(store: ResultsStore, generation: int, population: list[Individual],
+                        progress: Progress) -> None:
+    """Commit a finished generation (its population and summary) and print its line."""
+    fitness = np.array([i.fitness for i in population])
+    seconds, simulated = progress.lap()
+    store.complete_generation(generation, [i.id for i in population], progress.evaluations,
+                              float(fitness.max()), float(fitness.mean()), seconds, simulated)
+    progress.line(generation, fitness, seconds)
+
+
 class Progress:
-    """Commits each finished generation and prints one line about it."""
+    """A run's totals, carried on from its store (a resumed run's) as robots are stored, and its one line per
+    generation."""
 
     def __init__(self, config: Config, store: ResultsStore, log):
-        self.config, self.store, self.log = config, store, log
+        self.config, self.log = config, log
+        self.evaluations = store.own_evaluations()  # own evaluations stored (inherited priors are not run)
+        self.simulated = self.simulated_before = store.simulation_seconds()  # s inside the simulator
         self.started = self.tick = time.perf_counter()
-        self.simulated_before = self.store.simulation_seconds()
         self.generations_timed = 0
 
-    def generation_done(self, generation: int, population: list[Individual]) -> None:
-        now, simulated = time.perf_counter(), self.store.simulation_seconds()
-        evaluations = self.store.own_evaluations()
-        fitness = np.array([i.fitness for i in population])
-        self.store.complete_generation(generation, [i.id for i in population], evaluations,
-                                       float(fitness.max()), float(fitness.mean()),
-                                       now - self.tick, simulated - self.simulated_before)
-        seconds, self.tick, self.simulated_before = now - self.tick, now, simulated
+    def stored(self, learned: Learned) -> None:
+        self.evaluations += len(learned.individual.own_samples)
+        self.simulated += learned.simulation_seconds
+
+    def lap(self) -> tuple[float, float]:
+        """The generation's wall seconds and its seconds inside the simulator."""
+        now = time.perf_counter()
+        timing = now - self.tick, self.simulated - self.simulated_before
+        self.tick, self.simulated_before = now, self.simulated
+        return timing
+
+    def line(self, generation: int, fitness: np.ndarray, seconds: float) -> None:
+        now = self.tick
         if generation == 0:
             self.started = now  # the ETA extrapolates offspring generations only
         else:
@@ -748,7 +467,7 @@ class Progress:
         eta = (now - self.started) / self.generations_timed * remaining if self.generations_timed else float("nan")
         eta = 0.0 if remaining == 0 else eta
         if self.log:
-            self.log(f"gen {generation}/{self.config.generations}  evals {evaluations}  best {fitness.max():.3f}"
+            self.log(f"gen {generation}/{self.config.generations}  evals {self.evaluations}  best {fitness.max():.3f}"
                      f"  mean {fitness.mean():.3f}  {seconds:.1f} s/gen  eta {format_duration(eta)}")
 
 

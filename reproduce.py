@@ -12,7 +12,7 @@
 Each run writes one SQLite file, OUT/CONTROLLER-TERRAIN-METHOD-runII.sqlite (see database.py), and
 prints one line per generation. This file is the package's one command line: the experiment, the
 studies (--study) and rendering (--show) are libraries that it calls. Start reading at `main`; the
-experiment itself is evolution.evolution, and the runs of a grid share one pool (evolution.evolve_grid).
+experiment itself is evolution.evolution, and the runs of a grid share one pool (execution.evolve_grid).
 """
 from __future__ import annotations
 
@@ -38,9 +38,9 @@ import render  # noqa: E402  (after the numeric platform)
 import studies  # noqa: E402
 from database import (InterruptedCommit, NotStarted, ResultsStore, StoreError, already_exists,  # noqa: E402
                       check_not_being_written, never_created, parse_json, results_files)
-from evolution import (CONTROLLERS, LIMITS, MAX_BUDGET, MAX_DURATION, MAX_SEED, MAX_WORKERS,  # noqa: E402
-                       METHODS, PAPER, PRESETS, RULES_VERSION, Config, config_json, evolution, evolve_grid,
-                       executor_for, stored_config, stored_genotype)
+from evolution import (CONTROLLERS, LIMITS, MAX_BUDGET, MAX_DURATION, MAX_SEED, METHODS, PAPER,  # noqa: E402
+                       PRESETS, RULES_VERSION, Config, config_json, evolution, stored_config, stored_genotype)
+from execution import MAX_WORKERS, evolve_grid, executor_for  # noqa: E402
 from gp import ACQUISITIONS  # noqa: E402
 from simulation import SAMPLE_PERIOD  # noqa: E402
 from terrains import TERRAINS  # noqa: E402
@@ -409,7 +409,7 @@ def now() -> str:
 
 
 def executor(args):
-    """evolution.executor_for from the command line's --workers and --scheduler (misuse: UsageError)."""
+    """execution.executor_for from the command line's --workers and --scheduler (misuse: UsageError)."""
     try:
         return executor_for(args.workers, args.scheduler)
     except ValueError as error:

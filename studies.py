@@ -44,8 +44,9 @@ import numpy as np
 from database import (ONE_GENERATION_SUFFIX, InterruptedCommit, NotStarted, OneGenerationStore, ResultsStore, StoreError,
                       StudyStore, check_not_being_written, study_path)
 from evolution import (BIRTH, CHOICE, METHODS, PAPER, RANDOM_CONTROLLERS, RULES_VERSION, STUDY_GENERATION, Config,
-                       Individual, LearningTask, Sample, batch_progress, body_evaluator, config_json, initial_task, learn,
-                       offspring_task, run_jobs, stored_config, stored_genotype, stream)
+                       Individual, LearningTask, Sample, body_evaluator, config_json, initial_task, learn,
+                       offspring_task, stored_config, stored_genotype, stream)
+from execution import batch_progress, run_jobs
 from genotype import Genotype, from_json, gene_ids, mutate, to_json
 from simulation import OK, UNSTABLE
 

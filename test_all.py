@@ -48,6 +48,7 @@ import analysis
 import bench
 import database
 import evolution
+import execution
 import genotype
 import gp
 import locomotion
@@ -1734,8 +1735,8 @@ def test_the_pin_follows_the_cpu_and_the_switch():
 def test_this_process_and_its_pool_workers_compute_on_the_pinned_platform():
     here = numeric_platform.describe()
     assert numeric_platform.pinned(here) and numeric_platform.warning() is None, here
-    with evolution.executor_for(2) as pool:
-        assert [pool.submit(numeric_platform.describe).result() for _ in range(2)] == [here, here]
+    with execution.executor_for(2) as pool:
+        assert [pool.executor.submit(numeric_platform.describe).result() for _ in range(2)] == [here, here]
     assert reproduce.versions().items() >= here.items()  # recorded in every results file
     with pytest.raises(ValueError, match="numpy_blas OpenBLAS 0.3.31 SkylakeX.*OPENBLAS_CORETYPE=Haswell"):
         numeric_platform.check_same("the Dask worker tcp://w", {**here, "numpy_blas": "OpenBLAS 0.3.31 SkylakeX"})
@@ -2201,7 +2202,7 @@ def test_one_generation_study_pairs_the_three_methods_on_one_offspring(tmp_path,
     assert reproduce.main([*ONE_GENERATION, "--bodies", "2", "--out", str(tmp_path / "direct")]) == 0
     path, grown = one_generation_dump(tmp_path / "grown")
     assert grown == one_generation_dump(tmp_path / "direct")[1]  # resumed and extended = made at once
-    # the parents are generation 0 of a run of the same settings, learned by evolution.evolve
+    # the parents are generation 0 of a run of the same settings, learned by execution.evolve
     assert reproduce.main(["--preset", "paper", "--population", "2", "--offspring", "1", "--generations", "0",
                            "--duration", "0.4",
                            "--method", "none", "--workers", "1", "--quiet", "--out", str(tmp_path / "run")]) == 0
@@ -3480,7 +3481,7 @@ def test_help_states_the_bounds():
     text = " ".join(reproduce.parser().format_help().split())
     for bound in ("0..2**63-1", f"1..{evolution.MAX_POPULATION}", f"1..{evolution.MAX_BUDGET}",
                   f"0..{evolution.MAX_GENERATIONS}", f"up to {evolution.MAX_DURATION:g}",
-                  f"1..{evolution.MAX_WORKERS}", "tcp://HOST:PORT"):
+                  f"1..{execution.MAX_WORKERS}", "tcp://HOST:PORT"):
         assert bound in text, bound
 
 
@@ -3699,7 +3700,7 @@ def test_pool_workers_exit_when_the_main_process_is_killed(tmp_path):
     assert len(pool) >= 2 and process.poll() is None
     process.kill()
     process.communicate()
-    deadline = time.time() + evolution.PARENT_CHECK + 15
+    deadline = time.time() + execution.PARENT_CHECK + 15
     while any(map(running, pool)) and time.time() < deadline:
         time.sleep(0.05)
     assert not any(map(running, pool)), "a worker outlived its killed main process"
@@ -3716,7 +3717,7 @@ def test_an_interruption_cancels_queued_jobs_and_keeps_finished_ones():
     with ThreadPoolExecutor(2) as pool:
         started = time.perf_counter()
         with pytest.raises(KeyboardInterrupt):
-            evolution.run_jobs(jobs, pool, lambda key, result: handed.append(key), interrupt)
+            execution.run_jobs(jobs, execution.Workers(pool, lambda: 2), lambda key, result: handed.append(key), interrupt)
         assert time.perf_counter() - started < 0.9  # c and d, still running, are not waited for
     assert handed == ["a", "b"]  # b had finished: kept; e never started: cancelled
 
@@ -4223,10 +4224,10 @@ def test_evolve_grid_equals_evolve_run_by_run(tmp_path):
     os.makedirs(tmp_path / "one")
     os.makedirs(tmp_path / "grid")
     one, grid, lines = stores("one"), stores("grid"), []
-    alone = [evolution.evolve(c, s, None, log=None) for c, s in zip(configs, one)]
+    alone = [execution.evolve(c, s, None, log=None) for c, s in zip(configs, one)]
     with ThreadPoolExecutor(2) as pool:
-        together = evolution.evolve_grid([(c, evolution.evolution(c, s, None)) for c, s in zip(configs, grid)],
-                                         pool, lines.append)
+        together = execution.evolve_grid([(c, evolution.evolution(c, s, None)) for c, s in zip(configs, grid)],
+                                         execution.Workers(pool, lambda: 2), lines.append)
     assert [[i.id for i in p] for p in together] == [[i.id for i in p] for p in alone]
     assert [s.deterministic_dump() for s in grid] == [s.deterministic_dump() for s in one]
     assert [line.split("  ")[0] for line in lines] == ["grid 1/3 runs done", "grid 2/3 runs done", "grid 3/3 runs done"]
@@ -4252,11 +4253,11 @@ def test_keep_busy_fills_every_slot_and_pulls_jobs_as_results_come():
         in_flight[0] -= 1
         handed.append(result)
     with ThreadPoolExecutor(2) as pool:
-        evolution.keep_busy(ready, pool, on_result, per_worker=2)
+        execution.keep_busy(ready, execution.Workers(pool, lambda: 2), on_result, per_worker=2)
     assert sorted(handed) == list(range(10)) and most[0] == 4
     handed.clear()
     more = iter(range(3))
-    evolution.keep_busy(ready, None, on_result, per_worker=2)  # in this process: one at a time, in order
+    execution.keep_busy(ready, None, on_result, per_worker=2)  # in this process: one at a time, in order
     assert handed == [0, 1, 2] and most[0] == 4
 
 
