@@ -102,9 +102,10 @@ import sys
 
 import numeric_platform  # noqa: F401  first of the package: pins the numeric platform before numpy is loaded
 
-if __name__ == "__main__":  # Ctrl-C while the modules below load: one line and exit code 130, no traceback
-    signal.signal(signal.SIGINT, lambda signum, frame: (print("analysis.py: stopped by Ctrl-C while starting; "
-                                                              "nothing was written", file=sys.stderr), os._exit(130)))
+import command  # noqa: E402  (loads no numpy)
+
+if __name__ == "__main__":
+    command.stop_quietly_while_starting("analysis.py")
 
 import argparse
 import csv
@@ -115,12 +116,12 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.stats import mannwhitneyu, wilcoxon
 
+from command import FORMATS, Parser, UsageError, one_line_error
 from database import (InterruptedCommit, NotStarted, OneGenerationStore, ResultsStore, StoreError, StudyStore,
                       one_generation_files, results_files, study_path)
 from evolution import CONTROLLERS, METHODS, check_stored_config
 from locomotion import FEATURES, LABELS
 from simulation import REASONS
-from reproduce import Parser, UsageError, one_line_error
 from studies import BO, PARENT, RANDOM, RANDOM_BASELINE
 from terrains import TERRAINS
 
@@ -141,7 +142,6 @@ POPULATION_STATISTICS = ("best", "mean", "median")  # of a population's fitness,
 FITNESS_RUN_COLUMNS = ("controller", "terrain", "method", "run", "generation", "robots", *POPULATION_STATISTICS)
 FITNESS_COLUMNS = ("controller", "terrain", "method", "generation", "runs",
                    *(f"{s}_{q}" for s in POPULATION_STATISTICS for q in ("mean", "q1", "q3")))
-FORMATS = ("png", "pdf", "svg")  # --format of the figures
 DELTA_RUN_COLUMNS = ("controller", "terrain", "method", "run", "generation", "robots", "delta")
 DELTA_COLUMNS = ("controller", "terrain", "method", "generation", "runs", "mean", "std")
 LONGER_COLUMNS = ("controller", "terrain", "method", "iteration", "robots", "mean", "q25", "q75")

@@ -19,9 +19,10 @@ import sys
 
 import numeric_platform  # first of the package: pins the numeric platform before numpy is loaded
 
-if __name__ == "__main__":  # Ctrl-C while the modules below load: one line and exit code 130, no traceback
-    signal.signal(signal.SIGINT, lambda signum, frame: (print("bench.py: stopped by Ctrl-C while starting; "
-                                                              "nothing was written", file=sys.stderr), os._exit(130)))
+import command  # noqa: E402  (loads no numpy)
+
+if __name__ == "__main__":
+    command.stop_quietly_while_starting("bench.py")
 
 import argparse
 import csv

@@ -45,9 +45,10 @@ import sys
 
 import numeric_platform  # noqa: F401  first of the package: pins the numeric platform before numpy is loaded
 
-if __name__ == "__main__":  # Ctrl-C while the modules below load: one line and exit code 130, no traceback
-    signal.signal(signal.SIGINT, lambda signum, frame: (print("locomotion.py: stopped by Ctrl-C while starting; "
-                                                              "nothing was written", file=sys.stderr), os._exit(130)))
+import command  # noqa: E402  (loads no numpy)
+
+if __name__ == "__main__":
+    command.stop_quietly_while_starting("locomotion.py")
 
 import argparse
 import csv
@@ -59,8 +60,8 @@ from dataclasses import dataclass, replace
 import mujoco
 import numpy as np
 
+from command import Parser, UsageError, one_line_error
 from controllers import episode_targets, n_control_calls
-from reproduce import Parser, UsageError, one_line_error
 from evolution import Config, controller_targets
 from genotype import develop, from_json
 from simulation import CONTROL_PERIOD, CORE_SIZE, FELL_OFF_Z, Episode, Robot, compile_robot, run_episode

@@ -57,6 +57,7 @@ from typing import Iterator
 import mujoco
 import numpy as np
 
+from command import FORMATS
 from controllers import episode_targets, n_control_calls
 from database import RESULTS_SUFFIX, ResultsStore, StoreError, results_files
 from evolution import (CONTROLLERS, INHERITED, MAX_DURATION, MAX_SEED, METHODS, Config, controller_targets,
@@ -84,7 +85,6 @@ TILE_GAP = 4  # px of white between the tiles of a montage or grid
 LABEL_HEIGHT = 1 / 16  # tile labels: text height as a fraction of the tile's height
 LABEL_MIN = 9  # px; the smallest label text
 PICTURE_DPI = 100  # dots per inch written into the picture files (the pixel size does not depend on it)
-FORMATS = ("png", "pdf", "svg")  # --format of the pictures
 PICTURES = ("pose", "montage", "grid")  # the picture flags
 MONTAGE_COLUMNS = 4  # one row of the four terrains
 MODULE_COLOURS = {  # geom name prefix: rgba (simulation.py's geom names)

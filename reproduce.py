@@ -29,10 +29,10 @@ import time
 from concurrent.futures import BrokenExecutor
 
 import numeric_platform  # noqa: E402  first: pins the numeric platform before numpy is loaded
+import command  # noqa: E402  (loads no numpy)
 
-if __name__ == "__main__":  # Ctrl-C while the modules below load: one line and exit code 130, no traceback
-    signal.signal(signal.SIGINT, lambda signum, frame: (print("reproduce.py: stopped by Ctrl-C while starting; "
-                                                              "nothing was written", file=sys.stderr), os._exit(130)))
+if __name__ == "__main__":
+    command.stop_quietly_while_starting("reproduce.py")
 
 import render  # noqa: E402  (after the numeric platform)
 import studies  # noqa: E402
@@ -40,7 +40,9 @@ from database import (InterruptedCommit, NotStarted, ResultsStore, StoreError, a
                       check_not_being_written, never_created, parse_json, results_files)
 from evolution import (CONTROLLERS, LIMITS, MAX_BUDGET, MAX_DURATION, MAX_SEED, METHODS, PAPER,  # noqa: E402
                        PRESETS, RULES_VERSION, Config, config_json, evolution, stored_config, stored_genotype)
-from execution import MAX_WORKERS, evolve_grid, executor_for  # noqa: E402
+from command import (FORMATS, Parser, UsageError, add_execution_flags, add_out_flag, executor_from,  # noqa: E402
+                     one_line_error)
+from execution import evolve_grid  # noqa: E402
 from gp import ACQUISITIONS  # noqa: E402
 from simulation import SAMPLE_PERIOD  # noqa: E402
 from terrains import TERRAINS  # noqa: E402
@@ -49,18 +51,6 @@ versions = numeric_platform.versions
 
 GRID_AXES = {"controller": CONTROLLERS, "terrain": TERRAINS, "method": METHODS}  # accept "a,b" or "all"
 MAX_RUNS = 10_000  # --runs: repetitions of each cell in one command (paper: 20)
-
-
-class UsageError(Exception):
-    """Command-line misuse: reported as one line, exit code 2."""
-
-
-def one_line_error(program: str, error: Exception) -> int:
-    """Report misuse or an unusable file as `PROGRAM: error: ...` on one line; the exit code (2)."""
-    named = isinstance(error, OSError) and error.filename
-    message = f"{error.filename}: {error.strerror or error}" if named else str(error)
-    print(f"{program}: error: {' '.join(message.split())}", file=sys.stderr)
-    return 2
 
 
 # ### Stopping: Ctrl-C, and what a cluster scheduler sends at a time limit
@@ -110,11 +100,6 @@ def stopped(program: str, interruption: BaseException, kept: str) -> int:
 
 # ### Command line, built from the Config fields
 
-class Parser(argparse.ArgumentParser):
-    def error(self, message):  # one line instead of usage + message
-        raise UsageError(message)
-
-
 def parser() -> argparse.ArgumentParser:
     p = Parser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter, allow_abbrev=False)
     p.add_argument("--preset", choices=sorted(PRESETS), default="quick",
@@ -158,21 +143,6 @@ def bounds(name: str) -> str:
         return ""
     lowest, highest = LIMITS[name]
     return f"; {lowest}..{'2**63-1' if highest == MAX_SEED else highest}"
-
-
-def add_execution_flags(p: argparse.ArgumentParser) -> None:
-    """--workers, --scheduler and --quiet: where learning tasks run, and whether progress is printed."""
-    p.add_argument("--workers", type=int, default=os.cpu_count(), metavar="N",
-                   help=f"learning processes, 1..{MAX_WORKERS} (default: all {os.cpu_count()} cores); results do "
-                        f"not depend on it")
-    p.add_argument("--scheduler", default=None, metavar="ADDRESS",
-                   help="run learning tasks on this Dask scheduler instead, tcp://HOST:PORT (needs the extra "
-                        "'distributed')")
-    p.add_argument("--quiet", action="store_true", help="no progress lines")
-
-
-def add_out_flag(p: argparse.ArgumentParser, default: str | None, help: str) -> None:
-    p.add_argument("--out", default=default, metavar="DIR", help=help)
 
 
 def study_parser() -> argparse.ArgumentParser:
@@ -235,7 +205,7 @@ def show_parser() -> argparse.ArgumentParser:
                       "labelled tile per results file (FILE: a folder or a quoted glob of results files)")
     pictures.add_argument("--columns", type=int, metavar="N", help="tiles per row (default: montage "
                           f"{render.MONTAGE_COLUMNS}, grid a square)")
-    pictures.add_argument("--format", choices=render.FORMATS, help="the picture's file format (default png; "
+    pictures.add_argument("--format", choices=FORMATS, help="the picture's file format (default png; "
                           "pdf and svg need matplotlib)")
     return p
 
@@ -408,14 +378,6 @@ def now() -> str:
     return datetime.datetime.now().isoformat(timespec="seconds")
 
 
-def executor(args):
-    """execution.executor_for from the command line's --workers and --scheduler (misuse: UsageError)."""
-    try:
-        return executor_for(args.workers, args.scheduler)
-    except ValueError as error:
-        raise UsageError(str(error)) from None
-
-
 # ### Summary
 
 def summary(rows: list[tuple[Config, str]]) -> str:
@@ -474,7 +436,7 @@ def main(argv: list[str] | None = None) -> int:
             out = args.out or os.path.join("runs", args.preset)
             command = " ".join(["python reproduce.py", *argv])
             paths = [results_path(out, c) for c in configs]
-            pool_context = executor(args)  # --workers and --scheduler checked (it connects when entered)
+            pool_context = executor_from(args)  # --workers and --scheduler checked (it connects when entered)
             checked = [check_store(path, config, args.resume, args.allow_version_change)  # every file first
                        for config, path in zip(configs, paths)]
             log = None if args.quiet else (lambda line: print(line, flush=True))
@@ -527,7 +489,7 @@ def _study_main(argv: list[str]) -> int:
         paths = results_files(args.paths)
         if not paths:
             raise UsageError(f"no results files in {' '.join(args.paths)}")
-        pool_context = executor(args)  # --workers and --scheduler checked (it connects when entered)
+        pool_context = executor_from(args)  # --workers and --scheduler checked (it connects when entered)
         log = None if args.quiet else (lambda line: print(line, flush=True))
         ready = []
         for path in paths:  # every file, before any work
@@ -571,7 +533,7 @@ def one_generation_main(args, command: str) -> int:
             "command": command}
     log = None if args.quiet else (lambda line: print(line, flush=True))
     print_platform_warning()
-    with executor(args) as pool:
+    with executor_from(args) as pool:
         store = studies.open_one_generation(path, config, meta)
         try:
             started = time.perf_counter()

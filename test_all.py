@@ -106,7 +106,8 @@ def test_no_import_circles():
         done.add(m)
     for m in MODULES:
         visit(m)
-    assert "reproduce" not in graph["studies"] | graph["render"]  # the studies and rendering are libraries
+    assert [m for m in MODULES if "reproduce" in graph[m]] == []  # the one command line; everything else a library
+    assert "execution" not in graph["evolution"]  # the experiment does not know where its robots learn
     assert "simulation" not in graph["genotype"]  # the body plan lives in genotype.py; simulation builds on it
 
 
@@ -3487,7 +3488,7 @@ def test_help_states_the_bounds():
 
 def test_a_scheduler_that_cannot_be_reached_is_one_line(tmp_path, capsys, monkeypatch):
     pytest.importorskip("distributed", reason="the optional extra 'distributed' is not installed")
-    monkeypatch.setattr(evolution, "SCHEDULER_TIMEOUT", 1.0)
+    monkeypatch.setattr(execution, "SCHEDULER_TIMEOUT", 1.0)
     assert reproduce.main([*TINY, "--out", str(tmp_path), "--scheduler", "tcp://127.0.0.1:1"]) == 2
     assert_one_line(capsys.readouterr().err, "tcp://127.0.0.1:1", "cannot reach")
     assert not os.listdir(tmp_path)
