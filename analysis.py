@@ -120,10 +120,9 @@ from command import FORMATS, Parser, UsageError, one_line_error
 from database import (InterruptedCommit, NotStarted, OneGenerationStore, ResultsStore, StoreError, StudyStore,
                       one_generation_files, results_files, study_path)
 from evolution import CONTROLLERS, METHODS, check_stored_config
-from locomotion import FEATURES, LABELS
-from simulation import REASONS
 from studies import BO, PARENT, RANDOM, RANDOM_BASELINE
 from terrains import TERRAINS
+from vocabulary import REASONS
 
 STAR_LEVELS = ((0.001, "***"), (0.01, "**"), (0.05, "*"))  # paper: stars at p < 0.05, 0.01, 0.001
 A12_LEVELS = ((0.56, "negligible"), (0.64, "small"), (0.71, "medium"))  # Vargha & Delaney (2000), of max(A, 1 - A)
@@ -154,7 +153,6 @@ ONE_GENERATION_SPLITS = ("all", "0", "1", "2", "3+")  # Zhang-Shasha distance to
 METHOD_PAIRS = (("none", "inherit"), ("none", "reevaluate"), ("inherit", "reevaluate"))
 BOOTSTRAP_RESAMPLES = 10_000
 BOOTSTRAP_SEED = 0
-LOCOMOTION_COLUMNS = ("controller", "terrain", "method", "run", "individual", "fitness", "label", *FEATURES)
 REASON_COLUMNS = ("controller", "terrain", "method", "evaluations", *REASONS)
 DISTANCE_COUNTS = ("offspring", "fitter", "offspring_authors", "fitter_authors")  # once per offspring
 DISTANCE_COLUMNS = ("controller", "terrain", "method", "distance", *DISTANCE_COUNTS,
@@ -662,9 +660,15 @@ def no_study(study: str, without: list[Run], n_runs: int) -> list[str]:
             f"python reproduce.py --study {study} --from DIR"]
 
 
+def locomotion_columns() -> tuple[str, ...]:
+    """locomotion.csv's columns."""
+    from locomotion import FEATURES  # simulates (MuJoCo): loaded only for --locomotion
+    return "controller", "terrain", "method", "run", "individual", "fitness", "label", *FEATURES
+
+
 def locomotion_table(runs: list[Run], log=None) -> list[dict]:
     """locomotion.csv: each run's best robot replayed with its best own controller, and its gait label."""
-    import locomotion  # simulates: only with --locomotion
+    import locomotion  # simulates (MuJoCo): loaded only for --locomotion
     rows = []
     for cell, cell_runs in by_cell(runs).items():
         for run in cell_runs:
@@ -856,6 +860,7 @@ def plot_one_generation(plt, rows: list[dict], summary: list[dict]):
 def plot_locomotion(plt, rows: list[dict]):
     """The paper's figure of locomotion types: how many runs' best robots have each gait, per method, one
     panel per (controller, terrain)."""
+    from locomotion import LABELS  # its rows come from --locomotion, which loaded it
     figure, panels = panel_grid(plt, rows, "runs")
     for ax, c, t, methods in panels:
         bottom = np.zeros(len(methods))
@@ -915,7 +920,6 @@ TABLES = {  # name -> columns, in the order they are written
     "learning_delta_runs": DELTA_RUN_COLUMNS, "learning_delta": DELTA_COLUMNS,
     "longer_budget": LONGER_COLUMNS, "parent_distance": DISTANCE_COLUMNS, "reasons": REASON_COLUMNS,
 }
-LOCOMOTION_TABLES = {"locomotion": LOCOMOTION_COLUMNS}
 ONE_GENERATION_TABLES = {"one_generation": ONE_GENERATION_COLUMNS,
                          "one_generation_summary": ONE_GENERATION_SUMMARY_COLUMNS}
 
@@ -959,14 +963,14 @@ def main(argv: list[str] | None = None) -> int:
         runs = analysable(runs)
         if not runs and not study_files:
             raise AnalysisError("no run has a complete generation yet: nothing to analyse")
-        tables, notes, written = {name: [] for name in (*TABLES, *LOCOMOTION_TABLES, *ONE_GENERATION_TABLES)}, [], {}
+        tables, notes, written = {name: [] for name in (*TABLES, "locomotion", *ONE_GENERATION_TABLES)}, [], {}
         if runs:
             analysed, notes = analyse(runs)
             tables.update(analysed)
             written.update(TABLES)
         if runs and args.locomotion:
             tables["locomotion"] = locomotion_table(runs, log=lambda line: print(line, flush=True))
-            written.update(LOCOMOTION_TABLES)
+            written["locomotion"] = locomotion_columns()
         if study_files:
             tables["one_generation"], study_notes = one_generation_rows(study_files)
             tables["one_generation_summary"] = one_generation_summary(tables["one_generation"])

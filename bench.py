@@ -307,7 +307,7 @@ def bo_best(objective, dim, seed, maximise, budget=BUDGET):
     """Best of `budget` evaluations of BO that asks maximise(posterior, rng) (gp's
     BayesianOptimizer.ask for its two settings; the first point uniform random, as ask does)."""
     rng = np.random.default_rng(seed)
-    bo = gp.BayesianOptimizer(dim, rng)                              # for tell() and posterior()
+    bo = gp.BayesianOptimizer(dim, rng, "exact")                     # for tell() and posterior() only
     best = -np.inf
     for i in range(budget):
         x = rng.random(dim) if i == 0 else maximise(bo.posterior(), rng)

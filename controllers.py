@@ -16,7 +16,9 @@ genotype hinge carry the same values (hinge_params expands a genotype-ordered ve
 """
 
 import math
+from dataclasses import dataclass
 from functools import lru_cache
+from types import MappingProxyType
 
 import numpy as np
 
@@ -27,6 +29,35 @@ JOINT_LIMIT = 1.047197551  # rad; targets are clipped to ±JOINT_LIMIT
 CPG_WEIGHT_RANGE = 4.0  # w = 8p − 4 ∈ [−4, 4]
 CPG_INITIAL_X = 0.5 * math.sqrt(2.0)  # x_i = +½√2 at the start (Revolve2's make_uniform_state(½√2) …
 CPG_INITIAL_Y = -0.5 * math.sqrt(2.0)  # … masks the y half with −1; the paper says both start at ½√2)
+SAMPLE_PERIOD = 0.2  # s; core position recorded at 5 Hz (Revolve2: 1.0 / 5, the same double)
+
+
+### The episode's clock (SPEC §2–3): physics step, control calls and trajectory samples
+# Here rather than in simulation.py, which loads MuJoCo: evolution.Config checks --physics and --duration
+# with them, and analysis.py reads Configs without MuJoCo.
+
+@dataclass(frozen=True)
+class Physics:
+    timestep: float  # s
+    integrator: str  # MJCF <option integrator>
+
+    @property
+    def steps_per_call(self) -> int:
+        """Simulation steps per control period."""
+        steps = round(CONTROL_PERIOD / self.timestep)
+        assert math.isclose(steps * self.timestep, CONTROL_PERIOD), "timestep must divide 0.05 s"
+        return steps
+
+
+PHYSICS = MappingProxyType({  # read-only: the settings a run may name (--physics), recorded in its file
+    "paper": Physics(timestep=PAPER_TIMESTEP, integrator="RK4"),  # SPEC §2; no "fast": see python bench.py physics
+})
+
+
+def valid_duration(duration_s: float) -> bool:
+    """An episode must last a positive whole number of trajectory samples (SAMPLE_PERIOD)."""
+    samples = duration_s / SAMPLE_PERIOD
+    return math.isfinite(samples) and round(samples) >= 1 and math.isclose(samples, round(samples))
 
 
 ### When the controller is called (SPEC §3)

@@ -45,6 +45,8 @@ except ImportError:  # Windows: no lock
 
 import numpy as np
 
+from vocabulary import INHERITED, UNSTABLE
+
 APPLICATION_ID = 0x52424F31  # "RBO1": marks a file as a run file of this package (PRAGMA application_id)
 SCHEMA_VERSION = 2  # 2: parent_distance_authors, evaluations.reason, trajectories
 
@@ -112,8 +114,6 @@ RESULTS = _Kind(SCHEMA, APPLICATION_ID, SCHEMA_VERSION, "results file", "rerunni
 
 NONDETERMINISTIC_TABLES = ("timings",)
 NONDETERMINISTIC_META = ("started", "command", "resumed", "version_changes")
-INHERITED_KIND = "inherited"  # evaluations.kind of a prior that was not run (evolution.INHERITED)
-UNSTABLE_REASON = "unstable"  # evaluations.reason of an episode whose physics failed (simulation.UNSTABLE)
 
 PART_SUFFIX = ".part"  # RUN.sqlite.part: a file being created; renamed to RUN.sqlite once complete
 LOCK_SUFFIX = ".lock"  # RUN.sqlite.lock: locked (flock) by the one process writing RUN.sqlite
@@ -502,7 +502,7 @@ class ResultsStore:
             self.db.executemany(
                 "INSERT INTO evaluations VALUES (?, ?, ?, ?, ?, ?, ?)",
                 [(row["id"], e["idx"], e["kind"], json.dumps(e["params"]), e["fitness"],
-                  int(e["reason"] == UNSTABLE_REASON), e["reason"]) for e in evaluations],
+                  int(e["reason"] == UNSTABLE), e["reason"]) for e in evaluations],
             )
             if trajectory is not None:
                 self.db.execute("INSERT INTO trajectories VALUES (?, ?)",
@@ -525,7 +525,7 @@ class ResultsStore:
 
     def own_evaluations(self) -> int:
         """Evaluations the run has spent (own and reevaluated; inherited priors are not run)."""
-        return self.db.execute("SELECT COUNT(*) FROM evaluations WHERE kind != ?", (INHERITED_KIND,)).fetchone()[0]
+        return self.db.execute("SELECT COUNT(*) FROM evaluations WHERE kind != ?", (INHERITED,)).fetchone()[0]
 
     def last_generation(self) -> int | None:
         """The last complete generation, or None when not even the initial population is complete."""
@@ -576,7 +576,7 @@ class ResultsStore:
     def learned_individuals(self) -> set[int]:
         """Individuals with at least one evaluation of their own (bodies that learned)."""
         return {i for (i,) in self.db.execute(
-            "SELECT DISTINCT individual FROM evaluations WHERE kind != ?", (INHERITED_KIND,))}
+            "SELECT DISTINCT individual FROM evaluations WHERE kind != ?", (INHERITED,))}
 
     def evaluations(self, individual_id: int) -> list[dict]:
         cursor = self.db.execute(
@@ -596,7 +596,7 @@ class ResultsStore:
         generation `up_to` scored for that reason."""
         return dict(self.db.execute(
             "SELECT reason, COUNT(*) FROM evaluations JOIN individuals ON individual = id"
-            " WHERE kind != ? AND generation <= ? GROUP BY reason", (INHERITED_KIND, up_to)))
+            " WHERE kind != ? AND generation <= ? GROUP BY reason", (INHERITED, up_to)))
 
     # ### Reading: summaries
 

@@ -17,25 +17,23 @@ import json
 import math
 import time
 from dataclasses import dataclass, field
-from typing import Callable, Generator
+from typing import TYPE_CHECKING, Callable, Generator
 
 import numpy as np
 
-from controllers import episode_targets, hinge_params, n_control_calls
+from controllers import PHYSICS, SAMPLE_PERIOD, episode_targets, hinge_params, n_control_calls, valid_duration
 from database import ResultsStore, StoreError
 from genotype import (Genotype, develop, from_json, gene_ids, mutate, params_vector, random_genotype, to_json,
                       top_down_distance, tree_edit_distance)
 from gp import ACQUISITIONS, INHERITED_NOISE, BayesianOptimizer
-from simulation import OK, PHYSICS, SAMPLE_PERIOD, UNSTABLE, Episode, compile_robot, run_episode, valid_duration
 from terrains import TERRAINS
+from vocabulary import INHERITED, OK, OWN, REEVALUATED, UNSTABLE
+
+if TYPE_CHECKING:
+    from simulation import Episode
 
 CONTROLLERS = ("sine", "cpg")
 METHODS = ("none", "inherit", "reevaluate")
-
-# Kinds of sample a robot's learner holds (the `kind` column of the results store).
-OWN = "own"                  # evaluated by this robot: BO point, or the genotype's own controller
-REEVALUATED = "reevaluated"  # evaluated by this robot: one of the parent's 5 best, re-run (method reevaluate)
-INHERITED = "inherited"      # the parent's sample with the parent's value, a noisy prior (method inherit)
 
 
 # ### Configuration
@@ -172,7 +170,7 @@ class Sample:
     x: np.ndarray  # (3·hinges,) controller parameters in [0, 1], in gene_ids order
     fitness: float
     kind: str      # OWN, REEVALUATED or INHERITED
-    reason: str = OK  # why the episode scored what it scored (simulation.REASONS)
+    reason: str = OK  # why the episode scored what it scored (vocabulary.REASONS)
 
     @property
     def failed(self) -> bool:
@@ -252,6 +250,9 @@ def learn(task: LearningTask) -> Learned:
 
 def body_evaluator(genotype: Genotype, config: Config) -> Callable[[np.ndarray], Episode] | None:
     """x (3·hinges,) -> Episode on the developed body, compiled once; None for a body without hinges."""
+    # simulation (MuJoCo) is imported where a body is simulated, not with this module: so analysis.py reads
+    # stored configurations (CONTROLLERS, check_stored_config) without loading MuJoCo
+    from simulation import compile_robot, run_episode
     body = develop(genotype)
     if not body.hinges:
         return None

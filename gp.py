@@ -369,13 +369,13 @@ def bayes_opt_204_maximise_ucb(post, rng):
 class BayesianOptimizer:
     """UCB Bayesian optimisation over [0, 1]^dim with per-point noise (own or inherited samples);
     acquisition is one of ACQUISITIONS: "exact" (the true UCB maximiser) or "authors" (bayes_opt
-    2.0.3's procedure, as in the paper's runs).
+    2.0.3's procedure, as in the paper's runs; evolution.Config's default).
 
     The posterior (Cholesky factor and α) is computed at the first ask or predict after a tell
     and cached until the next tell.
     """
 
-    def __init__(self, dim: int, rng: np.random.Generator, acquisition: str = "exact"):
+    def __init__(self, dim: int, rng: np.random.Generator, acquisition: str):  # no default: Config has the one
         if acquisition not in ACQUISITIONS:
             raise ValueError(f"acquisition {acquisition!r}: choose from {', '.join(ACQUISITIONS)}")
         self.dim = dim

@@ -21,15 +21,16 @@ import math
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 from functools import lru_cache
-from types import MappingProxyType
 from typing import Callable
 
 import mujoco
 import numpy as np
 
-from controllers import CONTROL_PERIOD, JOINT_LIMIT, PAPER_TIMESTEP, control_steps, due_steps, step_times
+from controllers import (CONTROL_PERIOD, JOINT_LIMIT, PAPER_TIMESTEP, PHYSICS, SAMPLE_PERIOD, control_steps, due_steps,  # noqa: F401
+                         step_times, valid_duration)  # (the episode's clock: simulation.PHYSICS and the rest, as before)
 from genotype import FACE_FRAMES, FACES, child_frame
 from terrains import Terrain, terrain_mjcf
+from vocabulary import FELL, OK, OUTLIER, REASONS, UNSTABLE  # noqa: F401  (REASONS: simulation.REASONS)
 
 ### Constants of SPEC §2–3
 
@@ -48,7 +49,6 @@ HINGE_KV = 0.05  # N·m·s/rad; velocity actuator with target 0 (a damper)
 HINGE_ARMATURE = 0.02  # kg·m²
 # The root body's geoms carry no mass: MuJoCo's default density of 1000 kg/m³ gives it (SPEC §2).
 
-SAMPLE_PERIOD = 0.2  # s; core position recorded at 5 Hz (Revolve2: 1.0 / 5, the same double)
 FELL_OFF_Z = -1.0  # m; a core ending below this fell off the terrain: fitness 0
 OUTLIER_IQR_FACTOR = 2.5  # steps outside [Q1 − 2.5·IQR, Q3 + 2.5·IQR] are outliers
 MAX_OUTLIERS = 1  # more outlier steps than this: fitness 0
@@ -61,23 +61,6 @@ INSTABILITY_WARNINGS = (mujoco.mjtWarning.mjWARN_BADQACC, mujoco.mjtWarning.mjWA
 # an unstable episode is instead read off data.warning by run_episode and stored as failed (SPEC §3).
 mujoco.set_mju_user_warning(lambda message: None)
 
-
-@dataclass(frozen=True)
-class Physics:
-    timestep: float  # s
-    integrator: str  # MJCF <option integrator>
-
-    @property
-    def steps_per_call(self) -> int:
-        """Simulation steps per control period."""
-        steps = round(CONTROL_PERIOD / self.timestep)
-        assert math.isclose(steps * self.timestep, CONTROL_PERIOD), "timestep must divide 0.05 s"
-        return steps
-
-
-PHYSICS = MappingProxyType({  # read-only: the settings a run may name (--physics), recorded in its file
-    "paper": Physics(timestep=PAPER_TIMESTEP, integrator="RK4"),  # SPEC §2; no "fast": see python bench.py physics
-})
 
 
 ### Frames of the modules (SPEC §1–2)
@@ -308,8 +291,6 @@ def compile_robot(tree: dict, terrain: "str | Terrain", physics: str = "paper") 
 
 ### Episode and fitness (SPEC §3)
 
-OK, FELL, OUTLIER, UNSTABLE = "ok", "fell", "outlier", "unstable"  # why an episode scored what it scored
-REASONS = (OK, FELL, OUTLIER, UNSTABLE)
 
 
 @dataclass(frozen=True)
@@ -352,12 +333,6 @@ def judge(trajectory: np.ndarray) -> tuple[float, str]:
 def fitness(trajectory: np.ndarray) -> float:
     """x(end) − x(0) of the core, or 0 if it fell off or the trajectory has > 1 outlier step (judge)."""
     return judge(trajectory)[0]
-
-
-def valid_duration(duration_s: float) -> bool:
-    """An episode must last a positive whole number of trajectory samples (SAMPLE_PERIOD)."""
-    samples = duration_s / SAMPLE_PERIOD
-    return math.isfinite(samples) and round(samples) >= 1 and math.isclose(samples, round(samples))
 
 
 @dataclass(frozen=True)

@@ -48,7 +48,7 @@ from evolution import (BIRTH, CHOICE, METHODS, PAPER, RANDOM_CONTROLLERS, RULES_
                        offspring_task, stored_config, stored_genotype, stream)
 from execution import batch_progress, run_jobs
 from genotype import Genotype, from_json, gene_ids, mutate, to_json
-from simulation import OK, UNSTABLE
+from vocabulary import OK, UNSTABLE
 
 # ### The studies' parameters (their command-line flags) with the paper's values
 

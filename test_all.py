@@ -111,6 +111,15 @@ def test_no_import_circles():
     assert "simulation" not in graph["genotype"]  # the body plan lives in genotype.py; simulation builds on it
 
 
+def test_reading_results_loads_no_mujoco():
+    """analysis.py reads results, and the command face serves every entry point, without MuJoCo (only
+    --locomotion simulates); the experiment's module loads it only where a body is simulated."""
+    loaded = subprocess.run([sys.executable, "-c", "import sys, numeric_platform, analysis, command, evolution, "
+                             "studies; print(sorted({'mujoco', 'simulation', 'reproduce'} & set(sys.modules)))"],
+                            cwd=HERE, capture_output=True, text=True, check=True).stdout
+    assert loaded.strip() == "[]"
+
+
 def test_no_sql_outside_database():
     assert SQL.search('db.execute("SELECT id FROM individuals")') and SQL.search("INSERT OR REPLACE INTO meta")
     for module in MODULES:
@@ -1367,7 +1376,7 @@ def test_single_point_standardisation_uses_unit_scale():
 
 
 def test_empty_optimizer_predicts_prior_and_asks_uniform():
-    bo = gp.BayesianOptimizer(4, np.random.default_rng(3))
+    bo = gp.BayesianOptimizer(4, np.random.default_rng(3), "exact")
     mu, sigma = bo.predict(np.zeros((2, 4)))
     assert np.all(mu == 0) and np.all(sigma == 1)
     np.testing.assert_array_equal(bo.ask(), np.random.default_rng(3).random(4))
@@ -1483,7 +1492,7 @@ branin, hartmann6 = bench.branin, bench.hartmann6  # negated, on [0, 1]^D
 
 
 def bo_best(objective, dim, seed, budget=30):
-    bo = gp.BayesianOptimizer(dim, np.random.default_rng(seed))
+    bo = gp.BayesianOptimizer(dim, np.random.default_rng(seed), "exact")
     best = -np.inf
     for _ in range(budget):
         x = bo.ask()
@@ -1506,7 +1515,7 @@ def test_bo_beats_random_search(objective, dim):
 def test_same_seed_same_asks():
     def asks(seed):
         rng = np.random.default_rng(99)
-        bo = gp.BayesianOptimizer(6, np.random.default_rng(seed))
+        bo = gp.BayesianOptimizer(6, np.random.default_rng(seed), "exact")
         for _ in range(10):
             x = rng.random(6)
             bo.tell(x, hartmann6(x), gp.INHERITED_NOISE)
@@ -2170,7 +2179,7 @@ def test_locomotion_table_replays_each_runs_best_robot(experiment, tmp_path):
     runs, _ = experiment
     assert analysis.main([str(runs), "--out", str(tmp_path), "--locomotion"]) == 0
     header, rows = read_csv(tmp_path / "locomotion.csv")
-    assert tuple(header) == analysis.LOCOMOTION_COLUMNS and len(rows) == len(run_files(runs))
+    assert tuple(header) == analysis.locomotion_columns() and len(rows) == len(run_files(runs))
     for row in rows:
         path = next(p for p in run_files(runs) if os.path.basename(p).startswith(
             f"{row['controller']}-{row['terrain']}-{row['method']}-run{int(row['run']):02d}"))
@@ -3000,7 +3009,9 @@ def test_acquisition_setting_selects_the_maximiser():
         asked[name] = bo.ask()
         np.testing.assert_array_equal(asked[name], maximise(bo.posterior(), np.random.default_rng(5)))
     assert not np.array_equal(asked["authors"], asked["exact"])
-    assert gp.BayesianOptimizer(4, np.random.default_rng(0)).acquisition == "exact"
+    with pytest.raises(TypeError):  # no default of its own: evolution.Config's is the package's one
+        gp.BayesianOptimizer(4, np.random.default_rng(0))
+    assert Config().acquisition == "authors"
     with pytest.raises(ValueError, match="authors, exact"):
         gp.BayesianOptimizer(4, np.random.default_rng(0), acquisition="sklearn")
 
