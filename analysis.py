@@ -262,10 +262,8 @@ def read_runs(patterns: list[str], generation: int | None, allow_none: bool = Fa
             interrupted.append(f"holds no run: {path} is empty or its creation was interrupted (left out; "
                                f"reproduce.py --resume starts it afresh)")
             continue
-        try:
+        with store:
             config, rules, last = store.config(), store.rules(), store.last_generation()
-        finally:
-            store.close()
         try:
             check_stored_config(config, FREE_FIELDS + ("physics",))
         except ValueError as error:
@@ -349,10 +347,9 @@ def by_cell(runs: list[Run]) -> dict[tuple, list[Run]]:
 # ### Read-only queries on one run up to its analysed generation
 
 def performance_row(run: Run) -> dict:
-    store = ResultsStore.open(run.path)
-    best, born = store.best_and_born(run.generation)
-    evaluations = store.generation_summary(run.generation)["evaluations"]
-    store.close()
+    with ResultsStore.open(run.path) as store:
+        best, born = store.best_and_born(run.generation)
+        evaluations = store.generation_summary(run.generation)["evaluations"]
     return {**{f: run.config[f] for f in ("controller", "terrain", "method", "run", "seed", "physics",
                                           "generations")},
             "last_generation": run.last_generation, "generation": run.generation,
@@ -377,9 +374,8 @@ def parent_distances(run: Run) -> np.ndarray:
     """(8, bins) offspring counts per distance bin (DISTANCES), in DISTANCE_COLUMNS order: all and those
     fitter than their parent, at the Zhang-Shasha distance (rows 0, 1) and at the authors' (rows 2, 3), each
     offspring once; then the same with each offspring counted once per generation alive (rows 4-7)."""
-    store = ResultsStore.open(run.path)
-    rows, populations = store.offspring_distances(run.generation), store.populations(run.generation)
-    store.close()
+    with ResultsStore.open(run.path) as store:
+        rows, populations = store.offspring_distances(run.generation), store.populations(run.generation)
     alive = generations_alive({child: parent for child, parent, *_ in rows}, populations)
     counts = np.zeros((8, len(DISTANCES)), int)
     for child, _, distance, authors, better in rows:
@@ -393,9 +389,7 @@ def parent_distances(run: Run) -> np.ndarray:
 
 def population_fitness(run: Run) -> list[tuple[int, int, float, float, float]]:
     """(generation, members, best, mean, median of the members' fitness) for generations 0..run.generation."""
-    store = ResultsStore.open(run.path)
-    fitness, populations = store.fitness_by_id(), store.populations(run.generation)
-    store.close()
+    fitness, populations = fitness_and_populations(run)
     rows = []
     for g in range(run.generation + 1):
         values = np.array([fitness[i] for i in populations[g]])  # (members,)
@@ -409,12 +403,15 @@ def open_study(run: Run) -> StudyStore | None:
     if not os.path.exists(path):
         return None
     study = StudyStore.open(path)
-    try:
+    with study.closed_on_error():
         study.check(run.config)
-    except BaseException:
-        study.close()
-        raise
     return study
+
+
+def fitness_and_populations(run: Run) -> tuple[dict[int, float], dict[int, list[int]]]:
+    """Every individual's fitness by id, and each population's members up to the analysed generation."""
+    with ResultsStore.open(run.path) as store:
+        return store.fitness_by_id(), store.populations(run.generation)
 
 
 def learning_delta(run: Run) -> tuple[list[tuple[int, int, float]] | None, str | None, int | None]:
@@ -425,13 +422,13 @@ def learning_delta(run: Run) -> tuple[list[tuple[int, int, float]] | None, str |
         study = open_study(run)
     except InterruptedCommit as error:
         return None, f"learning-delta study left out: {error}", None
-    if study is None or "learning-delta" not in study.meta():
+    if study is None:
         return None, None, None
-    best_random, random = study.random_best(), json.loads(study.meta()["learning-delta"])["random"]
-    study.close()
-    store = ResultsStore.open(run.path)
-    fitness, populations = store.fitness_by_id(), store.populations(run.generation)
-    store.close()
+    with study:
+        if "learning-delta" not in study.meta():
+            return None, None, None
+        best_random, random = study.random_best(), json.loads(study.meta()["learning-delta"])["random"]
+    fitness, populations = fitness_and_populations(run)
     rows = []
     for g in range(run.generation + 1):
         members = populations[g]
@@ -458,10 +455,12 @@ def scaled_improvements(run: Run) -> tuple[list[np.ndarray] | None, str | None]:
         study = open_study(run)
     except InterruptedCommit as error:
         return None, f"longer-budget study left out: {error}"
-    if study is None or "longer-budget" not in study.meta():
+    if study is None:
         return None, None
-    robots, curves = study.longer_robots(), study.longer_fitness()
-    study.close()
+    with study:
+        if "longer-budget" not in study.meta():
+            return None, None
+        robots, curves = study.longer_robots(), study.longer_fitness()
     out, left_out = [], 0
     for robot in robots:
         if (robot, RANDOM) not in curves or (robot, BO) not in curves:
@@ -485,9 +484,8 @@ def one_generation_rows(paths: list[str]) -> tuple[list[dict], list[str]]:
     """one_generation.csv rows of every study file, and a note per file with unfinished bodies."""
     rows, notes = [], []
     for path in paths:
-        store = OneGenerationStore.open(path)
-        config, robots = store.config(), store.robots()
-        store.close()
+        with OneGenerationStore.open(path) as store:
+            config, robots = store.config(), store.robots()
         by_body: dict[int, dict[str, dict]] = {}
         for robot in robots:
             by_body.setdefault(robot["body"], {})[robot["learner"]] = robot
@@ -672,9 +670,8 @@ def locomotion_table(runs: list[Run], log=None) -> list[dict]:
     rows = []
     for cell, cell_runs in by_cell(runs).items():
         for run in cell_runs:
-            store = ResultsStore.open(run.path)
-            best = store.best_individual(run.generation)
-            store.close()
+            with ResultsStore.open(run.path) as store:
+                best = store.best_individual(run.generation)
             robot = locomotion.stored_row(run.path, best, run.name)
             episode, record = locomotion.record_row(robot)
             features = locomotion.features(record)
@@ -691,10 +688,9 @@ def reasons_table(runs: list[Run]) -> list[dict]:
     for cell, cell_runs in by_cell(runs).items():
         counts = dict.fromkeys(REASONS, 0)
         for run in cell_runs:
-            store = ResultsStore.open(run.path)
-            for reason, n in store.reason_counts(run.generation).items():
-                counts[reason] += n
-            store.close()
+            with ResultsStore.open(run.path) as store:
+                for reason, n in store.reason_counts(run.generation).items():
+                    counts[reason] += n
         total = sum(counts.values())
         rows.append({**dict(zip(CELL_FIELDS, cell)), "evaluations": total,
                      **{r: (n / total if total else nan) for r, n in counts.items()}})

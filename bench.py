@@ -25,6 +25,7 @@ if __name__ == "__main__":
     command.stop_quietly_while_starting("bench.py")
 
 import argparse
+import contextlib
 import csv
 import dataclasses
 import json
@@ -396,11 +397,10 @@ PAPER_DURATION = 30.0  # s of simulated time per paper evaluation
 
 def timed_run(config, workers: int, folder: str) -> dict:
     """Run `config` with `workers` processes; return its recorded timings per generation."""
-    store = ResultsStore.create(os.path.join(folder, f"workers{workers}.sqlite"), {"config": config_json(config)})
-    with executor_for(workers) as pool:
+    path = os.path.join(folder, f"workers{workers}.sqlite")
+    with ResultsStore.create(path, {"config": config_json(config)}) as store, executor_for(workers) as pool:
         evolve(config, store, pool, log=None)
-    timings, evaluations = store.generation_timings(), store.own_evaluations()
-    store.close()
+        timings, evaluations = store.generation_timings(), store.own_evaluations()
     return {"seconds": {g: wall for g, wall, _ in timings}, "simulated": {g: sim for g, _, sim in timings},
             "evaluations": evaluations}
 
@@ -467,18 +467,17 @@ class CountingPool(ProcessPoolExecutor):
 
 def timed_grid(configs: list, pool: CountingPool, workers: int, folder: str, shared: bool) -> dict:
     """Run `configs` in fresh files in `folder`, one at a time or on one pool: wall s, busy fraction, dumps."""
-    stores = [ResultsStore.create(os.path.join(folder, f"run{c.run}.sqlite"), {"config": config_json(c)})
-              for c in configs]
-    on, before, started = Workers(pool, lambda: workers), pool.task_seconds, time.perf_counter()
-    if shared:
-        evolve_grid([(c, evolution(c, s, log=None)) for c, s in zip(configs, stores)], on, log=None)
-    else:
-        for config, store in zip(configs, stores):
-            evolve(config, store, on, log=None)
-    wall = time.perf_counter() - started
-    dumps = [store.deterministic_dump() for store in stores]
-    for store in stores:
-        store.close()
+    with contextlib.ExitStack() as files:
+        stores = [files.enter_context(ResultsStore.create(os.path.join(folder, f"run{c.run}.sqlite"),
+                                                          {"config": config_json(c)})) for c in configs]
+        on, before, started = Workers(pool, lambda: workers), pool.task_seconds, time.perf_counter()
+        if shared:
+            evolve_grid([(c, evolution(c, s, log=None)) for c, s in zip(configs, stores)], on, log=None)
+        else:
+            for config, store in zip(configs, stores):
+                evolve(config, store, on, log=None)
+        wall = time.perf_counter() - started
+        dumps = [store.deterministic_dump() for store in stores]
     return {"wall": wall, "busy": (pool.task_seconds - before) / (workers * wall), "dumps": dumps}
 
 

@@ -30,6 +30,7 @@ Nothing lost, nothing crashes:
 """
 from __future__ import annotations
 
+import contextlib
 import glob
 import json
 import os
@@ -398,80 +399,101 @@ def parse_json(path: str, text, what: str):
 
 # ### One run's results file
 
-def _stored_config(path: str, meta: dict[str, str]) -> dict:
-    """The meta row 'config' of a file, parsed: StoreError unless it is there and a JSON object."""
-    if "config" not in meta:
-        raise StoreError(f"{path}: no configuration stored (meta row 'config'): damaged")
-    config = parse_json(path, meta["config"], "its configuration")
-    if not isinstance(config, dict):
-        raise StoreError(f"{path}: its configuration is not a JSON object: damaged")
-    return config
-
-
-def _stored_rules(path: str, meta: dict[str, str]) -> int:
-    """The meta row 'rules' of a file (evolution.RULES_VERSION; 1 before it was recorded)."""
-    rules = str(meta.get("rules", "1"))
-    if not rules.isdigit():
-        raise StoreError(f"{path}: its rules version {rules!r} is not a number: damaged")
-    return int(rules)
-
-
-def _open_with_config(cls, path: str, kind: _Kind, writable: bool):
-    """cls(path, connection, lock) on an existing file of `kind` with a readable configuration; writable:
-    under the file's write lock, which a failure releases."""
-    lock = _lock(path) if writable else None
-    try:
-        store = cls(path, _open(path, kind, writable), lock)
-    except BaseException:
-        _unlock(path, lock)
-        raise
-    try:
-        store.config()
-    except BaseException:
-        store.close()
-        raise
-    return store
-
-
-class ResultsStore:
-    """One run's results file. Open with `create` (new file) or `open` (existing one). A store opened for
-    writing holds the run's write lock until `close`."""
+class _Store:
+    """What every file of this package shares: its lifecycle and its meta rows. Open with `create` (a new
+    file), `open` (an existing one) or `open_or_create`, and use in a `with` block: leaving it closes the file
+    and releases its write lock (a store opened for writing holds it until then)."""
+    KIND: _Kind
 
     def __init__(self, path: str, connection: sqlite3.Connection, lock: int | None = None):
-        self.path = path
-        self.db = connection
-        self.lock = lock
-        self.pending_meta: dict[str, str] = {}  # meta rows written with the next write (see add_meta_on_write)
+        self.path, self.db, self.lock = path, connection, lock
 
     @classmethod
-    def create(cls, path: str, meta: dict[str, str], afresh: bool = False) -> "ResultsStore":
-        """Make a new results file (it appears complete, with `meta`, or not at all); refuses to touch an
-        existing one, except with `afresh` one whose creation was interrupted (NotStarted)."""
-        return cls(path, *_create(path, RESULTS, meta, afresh))
+    def create(cls, path: str, meta: dict[str, str], afresh: bool = False):
+        """Make a new file (it appears complete, with `meta`, or not at all); refuses to touch an existing one,
+        except with `afresh` one whose creation was interrupted (NotStarted)."""
+        return cls(path, *_create(path, cls.KIND, meta, afresh))
 
     @classmethod
-    def open(cls, path: str, writable: bool = False) -> "ResultsStore":
-        """Open an existing results file, checking that it is one of ours with a configuration (StoreError,
-        NotStarted, InterruptedCommit). Writable: under the run's write lock, a hot journal rolled back."""
-        return _open_with_config(cls, path, RESULTS, writable)
+    def open(cls, path: str, writable: bool = False):
+        """Open an existing file, checking that it is one of ours with its meta rows (StoreError, NotStarted,
+        InterruptedCommit). Writable: under the file's write lock, a hot journal rolled back."""
+        lock = _lock(path) if writable else None
+        try:
+            store = cls(path, _open(path, cls.KIND, writable), lock)
+        except BaseException:
+            _unlock(path, lock)
+            raise
+        with store.closed_on_error():
+            store.check_meta()
+        return store
+
+    @classmethod
+    def open_or_create(cls, path: str, meta: dict[str, str]) -> tuple:
+        """(store, created) for writing: the existing file, or a new one with `meta` (also in place of one
+        whose creation was interrupted)."""
+        if not os.path.exists(path):
+            return cls.create(path, meta), True
+        try:
+            return cls.open(path, writable=True), False
+        except NotStarted:
+            return cls.create(path, meta, afresh=True), True
 
     def close(self) -> None:
         self.db.close()
         _unlock(self.path, self.lock)
         self.lock = None
 
-    # ### Metadata: configuration, versions, command line
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exception) -> None:
+        self.close()
+
+    @contextlib.contextmanager
+    def closed_on_error(self):
+        """`with store.closed_on_error():` checks on a store being handed out: an error closes it."""
+        try:
+            yield self
+        except BaseException:
+            self.close()
+            raise
+
+    def check_meta(self) -> None:
+        """StoreError unless the meta rows hold a configuration (a JSON object)."""
+        self.config()
 
     def meta(self) -> dict[str, str]:
         return _meta(self.db)
 
     def config(self) -> dict:
-        """The run's configuration (evolution.Config's fields) as a dict; StoreError unless a JSON object."""
-        return _stored_config(self.path, self.meta())
+        """The meta row 'config' (evolution.Config's fields) as a dict; StoreError unless a JSON object."""
+        meta = self.meta()
+        if "config" not in meta:
+            raise StoreError(f"{self.path}: no configuration stored (meta row 'config'): damaged")
+        config = parse_json(self.path, meta["config"], "its configuration")
+        if not isinstance(config, dict):
+            raise StoreError(f"{self.path}: its configuration is not a JSON object: damaged")
+        return config
 
     def rules(self) -> int:
-        """The version of the rules the run was made under (evolution.RULES_VERSION; 1 before it was recorded)."""
-        return _stored_rules(self.path, self.meta())
+        """The meta row 'rules': the version of the rules the file was made under (evolution.RULES_VERSION; 1
+        before it was recorded)."""
+        rules = str(self.meta().get("rules", "1"))
+        if not rules.isdigit():
+            raise StoreError(f"{self.path}: its rules version {rules!r} is not a number: damaged")
+        return int(rules)
+
+
+class ResultsStore(_Store):
+    """One run's results file."""
+    KIND = RESULTS
+
+    def __init__(self, *args):
+        super().__init__(*args)
+        self.pending_meta: dict[str, str] = {}  # meta rows written with the next write (see add_meta_on_write)
+
+    # ### Metadata: configuration, versions, command line
 
     def add_meta_on_write(self, rows: dict[str, str]) -> None:
         """Meta rows (e.g. 'resumed') written in the same transaction as the next robot or generation, so a
@@ -690,7 +712,7 @@ def one_generation_files(patterns: list[str]) -> list[str]:
 # ### One run's study file (SPEC §11: learning delta, longer budget)
 
 STUDY_APPLICATION_ID = 0x52424F53  # "RBOS": marks a file as a study file of this package
-STUDY_SCHEMA_VERSION = 2  # 2: parent_distance_authors, evaluations.reason, trajectories
+STUDY_SCHEMA_VERSION = 2  # bumped with the run files' schema 2; its tables are unchanged since 1
 
 STUDY_SCHEMA = """
 CREATE TABLE meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);   -- run_config; each study's parameters
@@ -720,46 +742,23 @@ CREATE TABLE longer_samples (          -- one search of one robot is committed i
 );
 """
 
-
-
-
 STUDY = _Kind(STUDY_SCHEMA, STUDY_APPLICATION_ID, STUDY_SCHEMA_VERSION, "study file", "rerunning the study")
 
 
-class StudyStore:
+class StudyStore(_Store):
     """One run's study file. `open_for(run_path, run_config)` creates it or checks it belongs to the run, and
-    holds its write lock until `close`; `open(path)` reads it."""
-
-    def __init__(self, path: str, db: sqlite3.Connection, lock: int | None = None):
-        self.path, self.db, self.lock = path, db, lock
+    holds its write lock until closed; `open(path)` reads it (its run is checked by `check`)."""
+    KIND = STUDY
 
     @classmethod
     def open_for(cls, run_path: str, run_config: dict) -> "StudyStore":
-        path = study_path(run_path)
-        meta = {"run_config": json.dumps(run_config, sort_keys=True)}
-        if not os.path.exists(path):
-            store = cls(path, *_create(path, STUDY, meta))
-        else:
-            lock = _lock(path)
-            try:
-                store = cls(path, _open(path, STUDY, True), lock)
-            except NotStarted:
-                _unlock(path, lock)
-                store = cls(path, *_create(path, STUDY, meta, afresh=True))
-            except BaseException:
-                _unlock(path, lock)
-                raise
-        try:
+        store, _ = cls.open_or_create(study_path(run_path), {"run_config": json.dumps(run_config, sort_keys=True)})
+        with store.closed_on_error():
             store.check(run_config)
-        except BaseException:
-            store.close()
-            raise
         return store
 
-    @classmethod
-    def open(cls, path: str) -> "StudyStore":
-        """Read-only."""
-        return cls(path, _open(path, STUDY, False))
+    def check_meta(self) -> None:
+        """Nothing on opening: `check` compares the stored run configuration with the run's."""
 
     def check(self, run_config: dict) -> None:
         meta = self.meta()
@@ -768,14 +767,6 @@ class StudyStore:
         if parse_json(self.path, meta["run_config"], "its run configuration") != run_config:
             raise StoreError(f"{self.path} belongs to another run than the run file beside it: "
                              f"move it away to start the study afresh")
-
-    def close(self) -> None:
-        self.db.close()
-        _unlock(self.path, self.lock)
-        self.lock = None
-
-    def meta(self) -> dict[str, str]:
-        return _meta(self.db)
 
     def parameters(self, study: str, asked: dict) -> dict | None:
         """The parameters the study was started with (None: not started). Resuming with other parameters
@@ -886,36 +877,9 @@ ONE_GENERATION = _Kind(ONE_GENERATION_SCHEMA, ONE_GENERATION_APPLICATION_ID, ONE
                        "one-generation study file", "rerunning the study")
 
 
-class OneGenerationStore:
-    """One one-generation study: `create(path, meta)` or `open(path, writable)`; a store opened for writing
-    holds the study's write lock until `close`."""
-
-    def __init__(self, path: str, db: sqlite3.Connection, lock: int | None = None):
-        self.path, self.db, self.lock = path, db, lock
-
-    @classmethod
-    def create(cls, path: str, meta: dict[str, str], afresh: bool = False) -> "OneGenerationStore":
-        return cls(path, *_create(path, ONE_GENERATION, meta, afresh))
-
-    @classmethod
-    def open(cls, path: str, writable: bool = False) -> "OneGenerationStore":
-        return _open_with_config(cls, path, ONE_GENERATION, writable)
-
-    def close(self) -> None:
-        self.db.close()
-        _unlock(self.path, self.lock)
-        self.lock = None
-
-    def meta(self) -> dict[str, str]:
-        return _meta(self.db)
-
-    def config(self) -> dict:
-        """The study's Config (its robots' settings) as a dict; StoreError unless a JSON object."""
-        return _stored_config(self.path, self.meta())
-
-    def rules(self) -> int:
-        """The version of the rules the study was made under (evolution.RULES_VERSION)."""
-        return _stored_rules(self.path, self.meta())
+class OneGenerationStore(_Store):
+    """One one-generation study: `create(path, meta)`, `open(path, writable)` or `open_or_create`."""
+    KIND = ONE_GENERATION
 
     def done(self) -> set[tuple[int, str]]:
         return set(self.db.execute("SELECT body, learner FROM robots"))

@@ -193,6 +193,12 @@ class Individual:
         return [s for s in self.samples if s.kind != INHERITED]
 
 
+def best_own_sample(samples) -> int:
+    """Index of the highest-fitness own or reevaluated sample (the earliest among equals)."""
+    own = [i for i, s in enumerate(samples) if s.kind != INHERITED]
+    return max(own, key=lambda i: (samples[i].fitness, -i))
+
+
 @dataclass(frozen=True)
 class LearningTask:
     """Everything a worker needs to learn one robot's controller (picklable)."""
@@ -424,6 +430,21 @@ def resume(store: ResultsStore) -> tuple[list[Individual] | None, int]:
 
 def config_json(config: Config) -> str:
     return json.dumps(dataclasses.asdict(config), sort_keys=True)
+
+
+def new_meta(config: Config, command: str) -> dict[str, str]:
+    """The meta rows a new file made for `config` starts with: its configuration, rules, package versions
+    (and numeric platform) and command line."""
+    return {"config": config_json(config), "rules": str(RULES_VERSION),
+            "versions": json.dumps(numeric_platform.versions()), "command": command}
+
+
+def check_rules(path: str, rules: int, why: str) -> None:
+    """StoreError unless the file at `path` was made under this code's RULES_VERSION; `why`: what mixing the
+    two would do."""
+    if rules != RULES_VERSION:
+        raise StoreError(f"{path} was made under rules version {rules}, this code runs {RULES_VERSION} "
+                         f"(evolution.RULES_VERSION): {why}")
 
 
 def complete_generation(store: ResultsStore, generation: int, population: list[Individual],

@@ -373,6 +373,14 @@ class _Placed:
     mirrored: bool  # reflected an odd number of times: its slots name the mirror images of their faces
 
 
+def tree_body(tree: dict) -> Body:
+    """A Body for a bare tree: hinges in pre-order with their grid cells; none counts as a mirrored copy."""
+    poses = module_poses(tree)
+    hinges = tuple(Hinge(gene=i, mirrored=False, cell=cell)
+                   for i, (_, cell, _) in enumerate(p for p in poses if p[0]["type"] == "hinge"))
+    return Body(tree, hinges, len(poses))
+
+
 def _reflected(local: np.ndarray, mirrored: bool) -> np.ndarray:
     """A face-and-roll transform in a module's frame, or on a mirrored copy its mirror image M L M (local y
     flipped). The reflected copy of a frame R through any plane is a proper rotation (y -> -y: R' = M R M),

@@ -63,7 +63,7 @@ import numpy as np
 from command import Parser, UsageError, one_line_error
 from controllers import episode_targets, n_control_calls
 from evolution import Config, controller_targets
-from genotype import develop, from_json
+from genotype import develop, from_json, tree_body
 from simulation import CONTROL_PERIOD, CORE_SIZE, FELL_OFF_Z, Episode, Robot, compile_robot, run_episode
 
 ### Thresholds of the rules (see the module docstring)
@@ -228,7 +228,6 @@ def robot_inputs(row: dict) -> tuple[dict, np.ndarray, Config]:
         genotype = from_json(json.dumps(row["genotype"]))
         body = develop(genotype)
         return body.tree, controller_targets(genotype, body, np.array(row["x"], dtype=float), config), config
-    from render import tree_body  # render needs no OpenGL to import; only filming does
     body = tree_body(row["tree"])
     params = np.array(row["params"], dtype=float).reshape(len(body.hinges), 3)
     targets = episode_targets(config.controller, params, body, bool(row.get("alternating", False)),
@@ -253,14 +252,10 @@ def stored_row(path: str, individual: int, name: str) -> dict:
     """A robots.jsonl row for an individual of a results file, with its best own controller (as render.py
     replays it)."""
     from database import ResultsStore
-    from evolution import load_individual
+    from evolution import best_own_sample, load_individual
     from genotype import params_vector, to_json
-    from render import best_own_sample
-    store = ResultsStore.open(path)
-    try:
+    with ResultsStore.open(path) as store:
         config, stored = store.config(), load_individual(store, individual)
-    finally:
-        store.close()
     samples = stored.samples
     x = samples[best_own_sample(samples)].x if stored.own_samples else params_vector(stored.genotype)
     return {"name": name, "source": f"{os.path.basename(path)} id {individual} (fitness {stored.fitness:.3f})",

@@ -60,10 +60,10 @@ import numpy as np
 from command import FORMATS
 from controllers import episode_targets, n_control_calls
 from database import RESULTS_SUFFIX, ResultsStore, StoreError, results_files
-from evolution import (CONTROLLERS, INHERITED, MAX_DURATION, MAX_SEED, METHODS, Config, controller_targets,
+from evolution import (CONTROLLERS, MAX_DURATION, MAX_SEED, METHODS, Config, best_own_sample, controller_targets,
                        load_individual, stored_config)
-from genotype import (Body, Genotype, Hinge, check_tree, develop, from_json, gene_ids, module_poses, params_vector,
-                      parse_json)
+from genotype import (Genotype, check_tree, develop, from_json, gene_ids, params_vector,
+                      parse_json, tree_body)
 from simulation import CONTROL_PERIOD, SAMPLE_PERIOD, Episode, Robot, compile_robot, robot_mjcf, run_episode, valid_duration
 from terrains import TERRAINS
 
@@ -121,12 +121,6 @@ class Subject:
     stored_duration: float | None = None  # s; the episode length that fitness was measured over
 
 
-def best_own_sample(samples) -> int:
-    """Index of the highest-fitness own or reevaluated sample (the earliest among equals)."""
-    own = [i for i, s in enumerate(samples) if s.kind != INHERITED]
-    return max(own, key=lambda i: (samples[i].fitness, -i))
-
-
 def compiled(subject: Subject) -> Robot:
     try:
         return compile_robot(subject.tree, subject.config.terrain, subject.config.physics)
@@ -161,18 +155,16 @@ def genotype_subject(genotype: Genotype, x: np.ndarray, config: Config, name: st
 
 def stored_subject(path: str, individual: int | None, duration: float | None) -> Subject:
     """Individual `individual` (None: the fittest, lowest id among equals) of a results file."""
-    store = ResultsStore.open(path)
-    try:
-        config = stored_config(store.config())
-        if individual is None:
-            individual = store.best_individual()
+    with ResultsStore.open(path) as store:
+        try:
+            config = stored_config(store.config())
             if individual is None:
-                raise ShowError(f"{path} holds no individual yet")
-        stored = load_individual(store, individual)
-    except (KeyError, TypeError, ValueError) as error:
-        raise ShowError(f"{path}: not a readable results file ({error})") from None
-    finally:
-        store.close()
+                individual = store.best_individual()
+                if individual is None:
+                    raise ShowError(f"{path} holds no individual yet")
+            stored = load_individual(store, individual)
+        except (KeyError, TypeError, ValueError) as error:
+            raise ShowError(f"{path}: not a readable results file ({error})") from None
     if stored is None:
         raise ShowError(f"{path} has no individual {individual}")
     samples = stored.samples
@@ -180,14 +172,6 @@ def stored_subject(path: str, individual: int | None, duration: float | None) ->
     name = f"{os.path.splitext(os.path.basename(path))[0]}-id{individual}"
     return genotype_subject(stored.genotype, x, replace(config, duration=duration or config.duration), name,
                             stored_fitness=stored.fitness, stored_duration=config.duration)
-
-
-def tree_body(tree: dict) -> Body:
-    """A Body for a bare tree: hinges in pre-order with their grid cells; none counts as a mirrored copy."""
-    poses = module_poses(tree)
-    hinges = tuple(Hinge(gene=i, mirrored=False, cell=cell)
-                   for i, (_, cell, _) in enumerate(p for p in poses if p[0]["type"] == "hinge"))
-    return Body(tree, hinges, len(poses))
 
 
 def controller_params(mode: str, n_rows: int, own: np.ndarray | None, rng: np.random.Generator) -> np.ndarray:
@@ -565,9 +549,8 @@ def run_bests(source: str) -> tuple[str, list[tuple[Subject, str]], list[str]]:
     subjects, skipped = [], []
     for path in paths:
         try:
-            store = ResultsStore.open(path)
-            best = store.best_individual()
-            store.close()
+            with ResultsStore.open(path) as store:
+                best = store.best_individual()
         except StoreError as error:
             raise ShowError(str(error)) from None
         if best is None:

@@ -39,7 +39,8 @@ import studies  # noqa: E402
 from database import (InterruptedCommit, NotStarted, ResultsStore, StoreError, already_exists,  # noqa: E402
                       check_not_being_written, never_created, parse_json, results_files)
 from evolution import (CONTROLLERS, LIMITS, MAX_BUDGET, MAX_DURATION, MAX_SEED, METHODS, PAPER,  # noqa: E402
-                       PRESETS, RULES_VERSION, Config, config_json, evolution, stored_config, stored_genotype)
+                       PRESETS, Config, check_rules, config_json, evolution, new_meta, stored_config,
+                       stored_genotype)
 from command import (FORMATS, Parser, UsageError, add_execution_flags, add_out_flag, executor_from,  # noqa: E402
                      one_line_error)
 from execution import evolve_grid  # noqa: E402
@@ -264,11 +265,9 @@ def check_store(path: str, config: Config, resume: bool, allow_version_change: b
         if isinstance(interrupted, NotStarted):
             print(f"{path} was never completely created: --resume starts it afresh", flush=True)
         return False
-    try:
+    with store:
         if resume_meta(store, config, allow_version_change, thorough=True) is None:
             return COMPLETE
-    finally:
-        store.close()
     check_writable(path)
     return True
 
@@ -286,19 +285,14 @@ def open_store(path: str, config: Config, resume: bool, command: str, allow_vers
                checked: bool = False) -> ResultsStore | None:
     """A store to run `config` in, holding the run's write lock; None when it is complete already. `checked`:
     check_store has read the whole file already (else it is read through here)."""
-    if not os.path.exists(path):
-        return ResultsStore.create(path, new_meta(config, command))
-    if not resume:
+    if os.path.exists(path) and not resume:
         raise StoreError(existing(path))
-    try:
-        store = ResultsStore.open(path, writable=True)  # a hot journal is rolled back here
-    except NotStarted:  # its creation was interrupted: start it afresh
-        return ResultsStore.create(path, new_meta(config, command), afresh=True)
-    try:
+    # a hot journal is rolled back on opening; a file whose creation was interrupted is started afresh
+    store, created = ResultsStore.open_or_create(path, {**new_meta(config, command), "started": now()})
+    if created:
+        return store
+    with store.closed_on_error():
         meta = resume_meta(store, config, allow_version_change, thorough=not checked)
-    except BaseException:
-        store.close()
-        raise
     if meta is None:
         store.close()
         return None
@@ -306,15 +300,11 @@ def open_store(path: str, config: Config, resume: bool, command: str, allow_vers
     return store
 
 
-def new_meta(config: Config, command: str) -> dict[str, str]:
-    return {"config": config_json(config), "rules": str(RULES_VERSION), "versions": json.dumps(versions()),
-            "command": command, "started": now()}
-
-
 def existing(path: str) -> str:
     """Why a run without --resume refuses an existing file."""
     try:
-        ResultsStore.open(path).close()
+        with ResultsStore.open(path):
+            pass
     except NotStarted:
         return never_created(path)
     except StoreError:
@@ -327,9 +317,7 @@ def resume_meta(store: ResultsStore, config: Config, allow_version_change: bool,
     and package versions (or --allow-version-change); `thorough`: every page and stored genotype sound too.
     The meta rows the resume adds with its first write; None when the run is complete."""
     path = store.path
-    if store.rules() != RULES_VERSION:
-        raise StoreError(f"{path} was made under rules version {store.rules()}, this code runs {RULES_VERSION} "
-                         f"(evolution.RULES_VERSION): it cannot be continued")
+    check_rules(path, store.rules(), "it cannot be continued")
     stored = store.config()
     try:
         stored_config(stored)
@@ -384,11 +372,10 @@ def summary(rows: list[tuple[Config, str]]) -> str:
     lines = [f"{'controller':<10} {'terrain':<8} {'method':<10} {'run':>3} {'gens':>5} {'evals':>7} "
              f"{'best':>7} {'mean':>7}  file"]
     for config, path in rows:
-        store = ResultsStore.open(path)
-        last = store.last_generation()
-        best, _ = store.best_and_born(last)
-        generation = store.generation_summary(last)
-        store.close()
+        with ResultsStore.open(path) as store:
+            last = store.last_generation()
+            best, _ = store.best_and_born(last)
+            generation = store.generation_summary(last)
         evaluations, mean = generation["evaluations"], generation["mean"]
         lines.append(f"{config.controller:<10} {config.terrain:<8} {config.method:<10} {config.run:>3} {last:>5} "
                      f"{evaluations:>7} {best:>7.3f} {mean:>7.3f}  {path}")
@@ -412,10 +399,8 @@ def run_in_file(config: Config, path: str, checked: bool | str, args, command: s
             f"{config.evaluations} evaluations")
     run_log = (lambda line: log(f"{name} {line}")) if log and named else log
     started = time.perf_counter()
-    try:
+    with store:
         population = yield from evolution(config, store, run_log)
-    finally:
-        store.close()
     if log:
         log(f"{name + ' ' if named else ''}done in {time.perf_counter() - started:.0f} s")
     return population
@@ -529,17 +514,11 @@ def one_generation_main(args, command: str) -> int:
     except ValueError as error:
         raise UsageError(str(error)) from None
     path = studies.one_generation_path(args.out or os.path.join("runs", studies.ONE_GENERATION), config)
-    meta = {"config": config_json(config), "rules": str(RULES_VERSION), "versions": json.dumps(versions()),
-            "command": command}
     log = None if args.quiet else (lambda line: print(line, flush=True))
     print_platform_warning()
-    with executor_from(args) as pool:
-        store = studies.open_one_generation(path, config, meta)
-        try:
-            started = time.perf_counter()
-            line = studies.one_generation(config, bodies, store, pool, log)
-        finally:
-            store.close()
+    with executor_from(args) as pool, studies.open_one_generation(path, config, new_meta(config, command)) as store:
+        started = time.perf_counter()
+        line = studies.one_generation(config, bodies, store, pool, log)
     if log:
         log(f"{studies.ONE_GENERATION} {path}: {line} in {time.perf_counter() - started:.0f} s")
     print(f"next: python analysis.py {path} --out {os.path.join(os.path.dirname(path), 'stats')}")

@@ -41,11 +41,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from database import (ONE_GENERATION_SUFFIX, InterruptedCommit, NotStarted, OneGenerationStore, ResultsStore, StoreError,
+from database import (ONE_GENERATION_SUFFIX, InterruptedCommit, OneGenerationStore, ResultsStore, StoreError,
                       StudyStore, check_not_being_written, study_path)
-from evolution import (BIRTH, CHOICE, METHODS, PAPER, RANDOM_CONTROLLERS, RULES_VERSION, STUDY_GENERATION, Config,
+from evolution import (BIRTH, CHOICE, METHODS, PAPER, RANDOM_CONTROLLERS, STUDY_GENERATION, Config,
                        Individual, LearningTask, Sample, body_evaluator, config_json, initial_task, learn,
-                       offspring_task, stored_config, stored_genotype, stream)
+                       offspring_task, check_rules, stored_config, stored_genotype, stream)
 from execution import batch_progress, run_jobs
 from genotype import Genotype, from_json, gene_ids, mutate, to_json
 from vocabulary import OK, UNSTABLE
@@ -181,13 +181,8 @@ def run_study(study: str, paths: list[str], asked: dict, executor=None, log=None
         log(f"{study}: {len(paths) - len(chosen)} of {len(paths)} runs are not {controller} runs: skipped")
     for path, config in chosen:
         started = time.perf_counter()
-        run = ResultsStore.open(path)
-        store = StudyStore.open_for(path, run.config())
-        try:
+        with ResultsStore.open(path) as run, StudyStore.open_for(path, run.config()) as store:
             line = STUDIES[study](config, run, store, parameters_for(asked, config), executor, log)
-        finally:
-            store.close()
-            run.close()
         if log:
             log(f"{study} {os.path.basename(path)}: {line} in {time.perf_counter() - started:.1f} s")
 
@@ -195,12 +190,9 @@ def run_study(study: str, paths: list[str], asked: dict, executor=None, log=None
 def check_run(path: str, study: str, asked: dict) -> Config:
     """The run's Config, after checking that the run file and its study file (if any) can take the study.
     ValueError when the run's configuration refuses the study's parameters."""
-    run = ResultsStore.open(path)
-    stored, rules = run.config(), run.rules()
-    run.close()
-    if rules != RULES_VERSION:
-        raise StoreError(f"{path} was made under rules version {rules}, this code simulates version "
-                         f"{RULES_VERSION} (evolution.RULES_VERSION): a study would mix the two")
+    with ResultsStore.open(path) as run:
+        stored, rules = run.config(), run.rules()
+    check_rules(path, rules, "a study would mix the two")
     try:
         config = stored_config(stored)
     except ValueError as error:
@@ -216,11 +208,9 @@ def check_run(path: str, study: str, asked: dict) -> Config:
             store = StudyStore.open(study_path(path))
         except InterruptedCommit:  # a study killed in a commit: this command is its writer, so it rolls it back
             store = StudyStore.open_for(path, stored)
-        try:
+        with store:
             store.check(stored)
             store.parameters(study, parameters_for(asked, config))
-        finally:
-            store.close()
     return config
 
 
@@ -255,15 +245,11 @@ def one_generation_path(out: str, config: Config) -> str:
 
 def open_one_generation(path: str, config: Config, meta: dict[str, str]) -> OneGenerationStore:
     """The study's file: created with `meta`, or reopened when it was made with the same Config and rules."""
-    if not os.path.exists(path):
-        return OneGenerationStore.create(path, meta)
-    try:
-        store = OneGenerationStore.open(path, writable=True)
-    except NotStarted:  # its creation was interrupted: nothing in it
-        return OneGenerationStore.create(path, meta, afresh=True)
-    if store.config() != json.loads(config_json(config)) or store.rules() != RULES_VERSION:
-        store.close()
-        raise StoreError(f"{path} was made with other settings or rules: move it away to start afresh")
+    store, _ = OneGenerationStore.open_or_create(path, meta)
+    with store.closed_on_error():
+        check_rules(path, store.rules(), "move it away to start afresh")
+        if store.config() != json.loads(config_json(config)):
+            raise StoreError(f"{path} was made with other settings or rules: move it away to start afresh")
     return store
 
 
