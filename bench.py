@@ -523,7 +523,7 @@ def main_grid(argv: list[str]) -> None:
 # 1 ms) does? The study ran 200 random bodies × 5 random controllers per terrain (sine and CPG
 # alternating, 30 s episodes), each episode under both settings, and 20 random bodies learned by BO
 # under each; its rows are in data/physics-study/. Result: 7× cheaper, but Spearman 0.898 / 0.881 /
-# 0.899 / 0.807 on flat / hills / steps / rugged, below the 0.9 bar everywhere, so simulation.PHYSICS
+# 0.899 / 0.807 on flat / hills / steps / rugged, below the 0.9 bar everywhere, so controllers.PHYSICS
 # has only "paper". The code that simulated the rows is at commit 549ddd9 (`git show 549ddd9:bench.py`);
 # what is left recomputes every figure:
 #

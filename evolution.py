@@ -386,15 +386,22 @@ def learned(tasks: list[LearningTask], store: ResultsStore,
 
 # ### Storing and resuming
 
-def save_individual(store: ResultsStore, learned: Learned) -> None:
-    individual = learned.individual
-    row = {"id": individual.id, "generation": individual.generation, "parent": individual.parent,
-           "genotype": to_json(individual.genotype), "fitness": individual.fitness,
+def individual_rows(individual: Individual) -> tuple[dict, list[dict]]:
+    """What is stored of a learned robot, in a run's file and in a one-generation study's: its row (genotype,
+    fitness, hinges, distances to its parent) and one row per sample, in registration order."""
+    row = {"genotype": to_json(individual.genotype), "fitness": individual.fitness,
            "hinges": len(gene_ids(individual.genotype)), "parent_distance": individual.parent_distance,
            "parent_distance_authors": individual.parent_distance_authors}
-    evaluations = [{"idx": i, "kind": s.kind, "params": s.x.tolist(), "fitness": s.fitness, "reason": s.reason}
-                   for i, s in enumerate(individual.samples)]
-    store.add_individual(row, evaluations, learned.seconds, learned.simulation_seconds, learned.trajectory)
+    samples = [{"idx": i, "kind": s.kind, "params": s.x.tolist(), "fitness": s.fitness, "reason": s.reason,
+                "failed": s.failed} for i, s in enumerate(individual.samples)]
+    return row, samples
+
+
+def save_individual(store: ResultsStore, learned: Learned) -> None:
+    individual = learned.individual
+    row, evaluations = individual_rows(individual)
+    store.add_individual({"id": individual.id, "generation": individual.generation, "parent": individual.parent,
+                          **row}, evaluations, learned.seconds, learned.simulation_seconds, learned.trajectory)
 
 
 def load_individual(store: ResultsStore, individual_id: int) -> Individual | None:

@@ -48,7 +48,7 @@ from database import (ONE_GENERATION_SUFFIX, InterruptedCommit, OneGenerationSto
                       StudyStore, check_not_being_written, study_path)
 from evolution import (BIRTH, CHOICE, METHODS, PAPER, RANDOM_CONTROLLERS, RULES_VERSION, SELECTION, STUDY_GENERATION,
                        Config, Individual, LearningTask, Sample, body_evaluator, check_rules, config_json,
-                       initial_task, learn, offspring_task, stored_config, stored_genotype, stream, tournament)
+                       individual_rows, initial_task, learn, offspring_task, stored_config, stored_genotype, stream, tournament)
 from execution import batch_progress, run_jobs
 from genotype import Genotype, from_json, gene_ids, mutate, to_json, top_down_distance, tree_edit_distance
 from gp import ACQUISITIONS
@@ -374,13 +374,8 @@ def copy_baselines(config: Config, store: OneGenerationStore, children: list[Off
 def robot_row(key: tuple[int, str], individual: Individual) -> tuple[dict, list[dict]]:
     """The robots row and samples rows of one learner of robot key[0] (a pool body or an offspring)."""
     body, learner = key
-    row = {"body": body, "learner": learner, "parent": individual.parent, "genotype": to_json(individual.genotype),
-           "fitness": individual.fitness, "hinges": len(gene_ids(individual.genotype)),
-           "parent_distance": individual.parent_distance,
-           "parent_distance_authors": individual.parent_distance_authors}
-    samples = [{"idx": i, "kind": s.kind, "params": s.x.tolist(), "fitness": s.fitness, "failed": s.failed}
-               for i, s in enumerate(individual.samples)]
-    return row, samples
+    row, samples = individual_rows(individual)
+    return {"body": body, "learner": learner, "parent": individual.parent, **row}, samples
 
 
 def stored_parent(store: OneGenerationStore, body: int) -> Individual:
