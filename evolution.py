@@ -88,7 +88,10 @@ class Config:
         if self.offspring > self.population:
             raise ValueError(f"--offspring {self.offspring} exceeds --population {self.population}")
         if self.method == "reevaluate" and self.budget < self.reevaluated:
-            raise ValueError(f"--budget {self.budget} is smaller than the {self.reevaluated} reevaluations")
+            raise ValueError(f"--budget {self.budget} is smaller than --reevaluated {self.reevaluated} (the parent's "
+                             f"best samples that method reevaluate re-runs within the budget; this applies because "
+                             f"reevaluate is among the methods): raise --budget, lower --reevaluated, or leave "
+                             f"reevaluate out of --method")
 
     @property
     def robots(self) -> int:
