@@ -137,9 +137,10 @@ import sys
 
 import numeric_platform  # noqa: F401  first of the package: pins the numeric platform before numpy is loaded
 
-if __name__ == "__main__":  # Ctrl-C while the modules below load: one line and exit code 130, no traceback
-    signal.signal(signal.SIGINT, lambda signum, frame: (print("analysis.py: stopped by Ctrl-C while starting; "
-                                                              "nothing was written", file=sys.stderr), os._exit(130)))
+import command  # noqa: E402  (loads no numpy)
+
+if __name__ == "__main__":
+    command.stop_quietly_while_starting("analysis.py")
 
 import argparse
 import csv
@@ -153,15 +154,13 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.stats import mannwhitneyu, wilcoxon
 
+from command import FORMATS, Parser, UsageError, one_line_error
 from database import (TOURNAMENT, InterruptedCommit, NotStarted, OneGenerationStore, ResultsStore, StoreError,
                       StudyStore, one_generation_files, results_files, study_path)
 from evolution import CONTROLLERS, METHODS, check_stored_config
-import locomotion
-from locomotion import FEATURES, LABELS
-from simulation import REASONS
-from reproduce import Parser, UsageError, one_line_error
 from studies import BO, PARENT, RANDOM, RANDOM_BASELINE, CONTROLLERS as STUDY_CONTROLLERS
 from terrains import TERRAINS
+from vocabulary import REASONS
 
 STAR_LEVELS = ((0.001, "***"), (0.01, "**"), (0.05, "*"))  # paper: stars at p < 0.05, 0.01, 0.001
 A12_LEVELS = ((0.56, "negligible"), (0.64, "small"), (0.71, "medium"))  # Vargha & Delaney (2000), of max(A, 1 - A)
@@ -181,7 +180,6 @@ FITNESS_STATISTICS = (*POPULATION_STATISTICS, "best_so_far")  # ... and of every
 FITNESS_RUN_COLUMNS = ("controller", "terrain", "method", "run", "generation", "robots", *FITNESS_STATISTICS)
 FITNESS_COLUMNS = ("controller", "terrain", "method", "generation", "runs",
                    *(f"{s}_{q}" for s in FITNESS_STATISTICS for q in ("mean", "q1", "q3")))
-FORMATS = ("png", "pdf", "svg")  # --format of the figures
 FIGURE_DPI = 200  # dots per inch of the figures by default (--dpi): a one-panel PNG is MIN_FIGURE_WIDTH x 200 px wide
 DPI_RANGE = (50, 1200)  # --dpi allowed
 MIN_FIGURE_WIDTH = 5.2  # in; so that every figure is at least 1000 px wide at FIGURE_DPI
@@ -214,7 +212,6 @@ POWER_RESAMPLES, POWER_SEED = 2_000, 0  # simulated studies per power estimate, 
 MAX_POWER_OFFSPRING = 2_000  # the largest M --power looks for (each offspring: 4 x budget episodes)
 BOOTSTRAP_RESAMPLES = 10_000
 BOOTSTRAP_SEED = 0
-LOCOMOTION_COLUMNS = ("controller", "terrain", "method", "run", "individual", "fitness", "label", *FEATURES)
 REASON_COLUMNS = ("controller", "terrain", "method", "evaluations", *REASONS)
 DISTANCE_COUNTS = ("offspring", "fitter", "offspring_authors", "fitter_authors")  # once per offspring
 DISTANCE_COLUMNS = ("controller", "terrain", "method", "distance", *DISTANCE_COUNTS,
@@ -324,10 +321,8 @@ def read_runs(patterns: list[str], generation: int | None, allow_none: bool = Fa
             interrupted.append(f"holds no run: {path} is empty or its creation was interrupted (left out; "
                                f"reproduce.py --resume starts it afresh)")
             continue
-        try:
+        with store:
             config, rules, last = store.config(), store.rules(), store.last_generation()
-        finally:
-            store.close()
         try:
             check_stored_config(config, FREE_FIELDS + ("physics",))
         except ValueError as error:
@@ -411,10 +406,9 @@ def by_cell(runs: list[Run]) -> dict[tuple, list[Run]]:
 # ### Read-only queries on one run up to its analysed generation
 
 def performance_row(run: Run) -> dict:
-    store = ResultsStore.open(run.path)
-    best, born = store.best_and_born(run.generation)
-    evaluations = store.generation_summary(run.generation)["evaluations"]
-    store.close()
+    with ResultsStore.open(run.path) as store:
+        best, born = store.best_and_born(run.generation)
+        evaluations = store.generation_summary(run.generation)["evaluations"]
     return {**{f: run.config[f] for f in ("controller", "terrain", "method", "run", "seed", "physics",
                                           "generations")},
             "last_generation": run.last_generation, "generation": run.generation,
@@ -439,9 +433,8 @@ def parent_distances(run: Run) -> np.ndarray:
     """(8, bins) offspring counts per distance bin (DISTANCES), in DISTANCE_COLUMNS order: all and those
     fitter than their parent, at the Zhang-Shasha distance (rows 0, 1) and at the authors' (rows 2, 3), each
     offspring once; then the same with each offspring counted once per generation alive (rows 4-7)."""
-    store = ResultsStore.open(run.path)
-    rows, populations = store.offspring_distances(run.generation), store.populations(run.generation)
-    store.close()
+    with ResultsStore.open(run.path) as store:
+        rows, populations = store.offspring_distances(run.generation), store.populations(run.generation)
     alive = generations_alive({child: parent for child, parent, *_ in rows}, populations)
     counts = np.zeros((8, len(DISTANCES)), int)
     for child, _, distance, authors, better in rows:
@@ -456,10 +449,9 @@ def parent_distances(run: Run) -> np.ndarray:
 def population_fitness(run: Run) -> list[tuple[int, int, float, float, float, float]]:
     """(generation, members, best, mean, median of the members' fitness, best so far: max fitness of every
     individual born up to the generation) for generations 0..run.generation."""
-    store = ResultsStore.open(run.path)
-    fitness, populations = store.fitness_by_id(), store.populations(run.generation)
-    born_best = store.best_born_by_generation(run.generation)
-    store.close()
+    with ResultsStore.open(run.path) as store:
+        fitness, populations = store.fitness_by_id(), store.populations(run.generation)
+        born_best = store.best_born_by_generation(run.generation)
     rows, best_so_far = [], -np.inf
     for g in range(run.generation + 1):
         values = np.array([fitness[i] for i in populations[g]])  # (members,)
@@ -475,12 +467,15 @@ def open_study(run: Run) -> StudyStore | None:
     if not os.path.exists(path):
         return None
     study = StudyStore.open(path)
-    try:
+    with study.closed_on_error():
         study.check(run.config)
-    except BaseException:
-        study.close()
-        raise
     return study
+
+
+def fitness_and_populations(run: Run) -> tuple[dict[int, float], dict[int, list[int]]]:
+    """Every individual's fitness by id, and each population's members up to the analysed generation."""
+    with ResultsStore.open(run.path) as store:
+        return store.fitness_by_id(), store.populations(run.generation)
 
 
 def learning_delta(run: Run) -> tuple[list[tuple[int, int, float]] | None, str | None, int | None]:
@@ -491,13 +486,13 @@ def learning_delta(run: Run) -> tuple[list[tuple[int, int, float]] | None, str |
         study = open_study(run)
     except InterruptedCommit as error:
         return None, f"learning-delta study left out: {error}", None
-    if study is None or "learning-delta" not in study.meta():
+    if study is None:
         return None, None, None
-    best_random, random = study.random_best(), json.loads(study.meta()["learning-delta"])["random"]
-    study.close()
-    store = ResultsStore.open(run.path)
-    fitness, populations = store.fitness_by_id(), store.populations(run.generation)
-    store.close()
+    with study:
+        if "learning-delta" not in study.meta():
+            return None, None, None
+        best_random, random = study.random_best(), json.loads(study.meta()["learning-delta"])["random"]
+    fitness, populations = fitness_and_populations(run)
     rows = []
     for g in range(run.generation + 1):
         members = populations[g]
@@ -524,10 +519,12 @@ def scaled_improvements(run: Run) -> tuple[list[np.ndarray] | None, str | None]:
         study = open_study(run)
     except InterruptedCommit as error:
         return None, f"longer-budget study left out: {error}"
-    if study is None or "longer-budget" not in study.meta():
+    if study is None:
         return None, None
-    robots, curves = study.longer_robots(), study.longer_fitness()
-    study.close()
+    with study:
+        if "longer-budget" not in study.meta():
+            return None, None
+        robots, curves = study.longer_robots(), study.longer_fitness()
     out, left_out = [], 0
     for robot in robots:
         if (robot, RANDOM) not in curves or (robot, BO) not in curves:
@@ -575,10 +572,8 @@ def read_one_generation(paths: list[str]) -> tuple[list[OneGenerationStudy], lis
         except InterruptedCommit as error:
             notes.append(f"one-generation study left out: {error}")
             continue
-        try:
+        with store:
             config, rules, design, robots = store.config(), store.rules(), store.design, store.robots()
-        finally:
-            store.close()
         pool, by_offspring = {}, {}
         for robot in robots:
             if robot["learner"] == PARENT:
@@ -1011,14 +1006,20 @@ def no_study(study: str, without: list[Run], n_runs: int) -> list[str]:
             f"{study} --from {' '.join(shlex.quote(f) for f in folders)}{controller}"]
 
 
+def locomotion_columns() -> tuple[str, ...]:
+    """locomotion.csv's columns."""
+    from locomotion import FEATURES  # simulates (MuJoCo): loaded only for --locomotion
+    return "controller", "terrain", "method", "run", "individual", "fitness", "label", *FEATURES
+
+
 def locomotion_table(runs: list[Run], log=None) -> list[dict]:
     """locomotion.csv: each run's best robot replayed with its best own controller, and its gait label."""
+    import locomotion  # simulates (MuJoCo): loaded only for --locomotion
     rows = []
     for cell, cell_runs in by_cell(runs).items():
         for run in cell_runs:
-            store = ResultsStore.open(run.path)
-            best = store.best_individual(run.generation)
-            store.close()
+            with ResultsStore.open(run.path) as store:
+                best = store.best_individual(run.generation)
             robot = locomotion.stored_row(run.path, best, run.name)
             episode, record = locomotion.record_row(robot)
             features = locomotion.features(record)
@@ -1035,10 +1036,9 @@ def reasons_table(runs: list[Run]) -> list[dict]:
     for cell, cell_runs in by_cell(runs).items():
         counts = dict.fromkeys(REASONS, 0)
         for run in cell_runs:
-            store = ResultsStore.open(run.path)
-            for reason, n in store.reason_counts(run.generation).items():
-                counts[reason] += n
-            store.close()
+            with ResultsStore.open(run.path) as store:
+                for reason, n in store.reason_counts(run.generation).items():
+                    counts[reason] += n
         total = sum(counts.values())
         rows.append({**dict(zip(CELL_FIELDS, cell)), "evaluations": total,
                      **{r: (n / total if total else nan) for r, n in counts.items()}})
@@ -1257,6 +1257,7 @@ def plot_one_generation(plt, rows: list[dict], summary: list[dict]):
 def plot_locomotion(plt, rows: list[dict]):
     """The paper's figure of locomotion types: how many runs' best robots have each gait (a count, integer
     ticks), per method, one panel per (controller, terrain)."""
+    from locomotion import LABELS  # its rows come from --locomotion, which loaded it
     figure, panels = panel_grid(plt, rows, "runs' best robots (count)")
     for ax, c, t, methods in panels:
         bottom = np.zeros(len(methods))
@@ -1321,7 +1322,6 @@ TABLES = {  # name -> columns, in the order they are written
     "learning_delta_runs": DELTA_RUN_COLUMNS, "learning_delta": DELTA_COLUMNS,
     "longer_budget": LONGER_COLUMNS, "parent_distance": DISTANCE_COLUMNS, "reasons": REASON_COLUMNS,
 }
-LOCOMOTION_TABLES = {"locomotion": LOCOMOTION_COLUMNS}
 ONE_GENERATION_TABLES = {"one_generation": ONE_GENERATION_COLUMNS,
                          "one_generation_summary": ONE_GENERATION_SUMMARY_COLUMNS,
                          "one_generation_arms": ARM_COLUMNS, "one_generation_endpoints": ENDPOINT_COLUMNS}
@@ -1383,11 +1383,12 @@ def main(argv: list[str] | None = None) -> int:
         if not runs and not studies:
             raise AnalysisError("no run has a complete generation yet: nothing to analyse")
         if args.locomotion and runs:  # every run has the same duration (check_comparable)
+            import locomotion  # simulates (MuJoCo): loaded only for --locomotion
             try:
                 locomotion.check_episode_length(runs[0].config["duration"], "--locomotion")
             except ValueError as error:
                 raise AnalysisError(f"{error}, or leave out --locomotion") from None
-        tables, notes, written = {name: [] for name in (*TABLES, *LOCOMOTION_TABLES, *ONE_GENERATION_TABLES,
+        tables, notes, written = {name: [] for name in (*TABLES, "locomotion", *ONE_GENERATION_TABLES,
                                                         *POWER_TABLES)}, [], {}
         if runs:
             analysed, notes = analyse(runs)
@@ -1395,7 +1396,7 @@ def main(argv: list[str] | None = None) -> int:
             written.update(TABLES)
         if runs and args.locomotion:
             tables["locomotion"] = locomotion_table(runs, log=lambda line: print(line, flush=True))
-            written.update(LOCOMOTION_TABLES)
+            written["locomotion"] = locomotion_columns()
         if studies:
             rows, coinciding = one_generation_rows(studies)
             tables.update(one_generation=rows, one_generation_summary=one_generation_summary(rows),

@@ -20,11 +20,13 @@ import sys
 
 import numeric_platform  # first of the package: pins the numeric platform before numpy is loaded
 
-if __name__ == "__main__":  # Ctrl-C while the modules below load: one line and exit code 130, no traceback
-    signal.signal(signal.SIGINT, lambda signum, frame: (print("bench.py: stopped by Ctrl-C while starting; "
-                                                              "nothing was written", file=sys.stderr), os._exit(130)))
+import command  # noqa: E402  (loads no numpy)
+
+if __name__ == "__main__":
+    command.stop_quietly_while_starting("bench.py")
 
 import argparse
+import contextlib
 import csv
 import dataclasses
 import json
@@ -44,10 +46,10 @@ import numpy as np
 from scipy.stats import spearmanr, wilcoxon
 
 import gp
-import reproduce  # its Parser and one-line errors
 from controllers import JOINT_LIMIT, n_control_calls
 from database import ResultsStore
-from evolution import PAPER, config_json, evolution, evolve, evolve_grid, executor_for
+from evolution import PAPER, config_json, evolution
+from execution import Workers, evolve, evolve_grid, executor_for
 from genotype import (Genotype, Node, authors_keys, child_frame, develop, gene_ids, genotype_size, module_poses,
                       mutation, random_genotype, top_down_distance, walk)
 from simulation import SAMPLE_PERIOD, compile_robot, episode_schedule, run_episode, valid_duration
@@ -125,16 +127,16 @@ def bench_sim(repeats: int = 5, duration: float = DURATION, out=print) -> dict:
 
 
 def main_sim(argv: list[str]) -> None:
-    p = reproduce.Parser(prog="python bench.py sim", description="episode time of the penguin body on every "
+    p = command.Parser(prog="python bench.py sim", description="episode time of the penguin body on every "
                          "terrain, against a bare mj_step loop; height fields against boxes and prisms")
     p.add_argument("--repeats", type=int, default=5, help="timed episodes per figure, median (default 5)")
     p.add_argument("--duration", type=float, default=DURATION,
                    help=f"simulated seconds per episode, a multiple of {SAMPLE_PERIOD} (default {DURATION:g})")
     args = p.parse_args(argv)
     if args.repeats < 1:
-        raise reproduce.UsageError(f"--repeats must be at least 1, not {args.repeats}")
+        raise command.UsageError(f"--repeats must be at least 1, not {args.repeats}")
     if not valid_duration(args.duration):
-        raise reproduce.UsageError(f"--duration {args.duration}: a positive multiple of {SAMPLE_PERIOD} s")
+        raise command.UsageError(f"--duration {args.duration}: a positive multiple of {SAMPLE_PERIOD} s")
     bench_sim(args.repeats, args.duration)
 
 
@@ -323,7 +325,7 @@ def bo_best(objective, dim, seed, maximise, budget=BUDGET):
     """Best of `budget` evaluations of BO that asks maximise(posterior, rng) (gp's
     BayesianOptimizer.ask for its two settings; the first point uniform random, as ask does)."""
     rng = np.random.default_rng(seed)
-    bo = gp.BayesianOptimizer(dim, rng)                              # for tell() and posterior()
+    bo = gp.BayesianOptimizer(dim, rng, "exact")                     # for tell() and posterior() only
     best = -np.inf
     for i in range(budget):
         x = rng.random(dim) if i == 0 else maximise(bo.posterior(), rng)
@@ -378,7 +380,7 @@ def bench_gp(seeds=20, functions=tuple(TEST_FUNCTIONS), per_cell=25, repeats=30,
 
 
 def main_gp(argv=None):
-    p = reproduce.Parser(prog="python bench.py gp", description="both acquisition settings: ask() cost, (a) UCB "
+    p = command.Parser(prog="python bench.py gp", description="both acquisition settings: ask() cost, (a) UCB "
                                 "against bayes_opt 2.0.4, (b) BO on standard test functions")
     p.add_argument("--seeds", type=int, default=20, help="BO runs per test function and maximiser, (b); 0: skip (b)")
     p.add_argument("--functions", default=",".join(TEST_FUNCTIONS), help="comma list of test functions, (b)")
@@ -419,11 +421,10 @@ PAPER_DURATION = 30.0  # s of simulated time per paper evaluation
 
 def timed_run(config, workers: int, folder: str) -> dict:
     """Run `config` with `workers` processes; return its recorded timings per generation."""
-    store = ResultsStore.create(os.path.join(folder, f"workers{workers}.sqlite"), {"config": config_json(config)})
-    with executor_for(workers) as pool:
+    path = os.path.join(folder, f"workers{workers}.sqlite")
+    with ResultsStore.create(path, {"config": config_json(config)}) as store, executor_for(workers) as pool:
         evolve(config, store, pool, log=None)
-    timings, evaluations = store.generation_timings(), store.own_evaluations()
-    store.close()
+        timings, evaluations = store.generation_timings(), store.own_evaluations()
     return {"seconds": {g: wall for g, wall, _ in timings}, "simulated": {g: sim for g, _, sim in timings},
             "evaluations": evaluations}
 
@@ -450,7 +451,7 @@ def bench_experiment(offspring: int = 10, budget: int = 30, duration: float = 10
 
 
 def main_experiment(argv: list[str]) -> None:
-    p = reproduce.Parser(prog="python bench.py experiment", description="--workers 2 vs 1 on one generation, "
+    p = command.Parser(prog="python bench.py experiment", description="--workers 2 vs 1 on one generation, "
                                 "the time outside the simulator, and the projected cost of a paper run")
     p.add_argument("--offspring", type=int, default=10, help="population = offspring (default 10)")
     p.add_argument("--budget", type=int, default=30, help="evaluations per robot (default 30)")
@@ -495,18 +496,17 @@ class CountingPool(ProcessPoolExecutor):
 
 def timed_grid(configs: list, pool: CountingPool, workers: int, folder: str, shared: bool) -> dict:
     """Run `configs` in fresh files in `folder`, one at a time or on one pool: wall s, busy fraction, dumps."""
-    stores = [ResultsStore.create(os.path.join(folder, f"run{c.run}.sqlite"), {"config": config_json(c)})
-              for c in configs]
-    before, started = pool.task_seconds, time.perf_counter()
-    if shared:
-        evolve_grid([(c, evolution(c, s, log=None)) for c, s in zip(configs, stores)], pool, log=None)
-    else:
-        for config, store in zip(configs, stores):
-            evolve(config, store, pool, log=None)
-    wall = time.perf_counter() - started
-    dumps = [store.deterministic_dump() for store in stores]
-    for store in stores:
-        store.close()
+    with contextlib.ExitStack() as files:
+        stores = [files.enter_context(ResultsStore.create(os.path.join(folder, f"run{c.run}.sqlite"),
+                                                          {"config": config_json(c)})) for c in configs]
+        on, before, started = Workers(pool, lambda: workers), pool.task_seconds, time.perf_counter()
+        if shared:
+            evolve_grid([(c, evolution(c, s, log=None)) for c, s in zip(configs, stores)], on, log=None)
+        else:
+            for config, store in zip(configs, stores):
+                evolve(config, store, on, log=None)
+        wall = time.perf_counter() - started
+        dumps = [store.deterministic_dump() for store in stores]
     return {"wall": wall, "busy": (pool.task_seconds - before) / (workers * wall), "dumps": dumps}
 
 
@@ -533,7 +533,7 @@ def bench_grid(runs: int = 3, population: int = 6, offspring: int = 3, generatio
 
 
 def main_grid(argv: list[str]) -> None:
-    p = reproduce.Parser(prog="python bench.py grid", description="busy fraction of the workers on a small grid: "
+    p = command.Parser(prog="python bench.py grid", description="busy fraction of the workers on a small grid: "
                                 "one run at a time vs one pool for all runs")
     defaults = {"runs": 3, "population": 6, "offspring": 3, "generations": 2, "budget": 6, "workers": 2, "repeats": 3}
     for name, default in defaults.items():
@@ -560,7 +560,7 @@ def main_grid(argv: list[str]) -> None:
 # 1 ms) does? The study ran 200 random bodies × 5 random controllers per terrain (sine and CPG
 # alternating, 30 s episodes), each episode under both settings, and 20 random bodies learned by BO
 # under each; its rows are in data/physics-study/. Result: 7× cheaper, but Spearman 0.898 / 0.881 /
-# 0.899 / 0.807 on flat / hills / steps / rugged, below the 0.9 bar everywhere, so simulation.PHYSICS
+# 0.899 / 0.807 on flat / hills / steps / rugged, below the 0.9 bar everywhere, so controllers.PHYSICS
 # has only "paper". The code that simulated the rows is at commit 549ddd9 (`git show 549ddd9:bench.py`);
 # what is left recomputes every figure:
 #
@@ -645,16 +645,16 @@ def physics_inputs(paths: list[str]) -> tuple[list[str], list[str]]:
             with open(path, newline="") as handle:
                 header = set(next(csv.reader(handle), []))
         except (UnicodeDecodeError, csv.Error) as error:
-            raise reproduce.UsageError(f"{path}: not a CSV file ({error})") from None
+            raise command.UsageError(f"{path}: not a CSV file ({error})") from None
         if header >= set(EPISODE_COLUMNS):
             episodes.append(path)
         elif header >= set(LEARNING_COLUMNS):
             learning.append(path)
         else:
-            raise reproduce.UsageError(f"{path}: neither episode rows (columns {', '.join(EPISODE_COLUMNS)}) nor "
+            raise command.UsageError(f"{path}: neither episode rows (columns {', '.join(EPISODE_COLUMNS)}) nor "
                                        f"learning rows ({', '.join(LEARNING_COLUMNS)}) of the physics study")
     if not episodes:
-        raise reproduce.UsageError(f"--from {' '.join(paths)}: no episode rows among them (the bodies-*.csv files "
+        raise command.UsageError(f"--from {' '.join(paths)}: no episode rows among them (the bodies-*.csv files "
                                    f"of data/physics-study)")
     learning += [learning_path(path) for path in episodes if os.path.exists(learning_path(path))]
     unique = lambda files: list({os.path.realpath(f): f for f in files}.values())  # noqa: E731
@@ -700,7 +700,7 @@ def report(episodes: dict, learning: dict | None) -> str:
 
 
 def main_physics(argv: list[str]) -> int:
-    p = reproduce.Parser(prog="python bench.py physics", description="the physics-fidelity study's figures "
+    p = command.Parser(prog="python bench.py physics", description="the physics-fidelity study's figures "
                                 "from its rows (data/physics-study/)")
     p.add_argument("--from", dest="source", nargs="+", required=True, metavar="FILE.csv",
                    help="the study's CSV files: episode rows (several files: their union) and learning rows, told "
@@ -766,11 +766,11 @@ def bench_platform(repeats: int = 5, out=print) -> dict:
 
 
 def main_platform(argv: list[str]) -> None:
-    p = reproduce.Parser(prog="python bench.py platform", description="pinned numeric platform vs this machine's own")
+    p = command.Parser(prog="python bench.py platform", description="pinned numeric platform vs this machine's own")
     p.add_argument("--repeats", type=int, default=5, help="processes per platform, started alternately")
     args = p.parse_args(argv)
     if args.repeats < 1:
-        raise reproduce.UsageError(f"--repeats must be at least 1, not {args.repeats}")
+        raise command.UsageError(f"--repeats must be at least 1, not {args.repeats}")
     bench_platform(args.repeats)
 
 
@@ -965,13 +965,13 @@ def bench_bodies(bodies: int = 500, pool: int = 50, generations: int = 20, seed:
 
 
 def main_bodies(argv: list[str]) -> None:
-    p = reproduce.Parser(prog="python bench.py bodies", description="the body rules' figures: random bodies, "
+    p = command.Parser(prog="python bench.py bodies", description="the body rules' figures: random bodies, "
                          "mutation sizes, top-down distances and moved nodes on a drifting pool")
     for name, default in {"bodies": 500, "pool": 50, "generations": 20, "seed": 0}.items():
         p.add_argument(f"--{name}", type=int, default=default, help=f"default {default}")
     args = p.parse_args(argv)
     if min(args.bodies, args.pool, args.generations) < 1:
-        raise reproduce.UsageError("--bodies, --pool and --generations must be at least 1")
+        raise command.UsageError("--bodies, --pool and --generations must be at least 1")
     bench_bodies(args.bodies, args.pool, args.generations, args.seed)
 
 
@@ -985,7 +985,7 @@ ALL = ("sim", "gp", "experiment")  # what `all` runs
 
 
 def main(argv=None) -> int:
-    p = reproduce.Parser(prog="python bench.py", description=__doc__,
+    p = command.Parser(prog="python bench.py", description=__doc__,
                          formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("benchmark", choices=(*BENCHMARKS, "all"), nargs="?", default="all",
                    help=f"which benchmark (default: all = {', '.join(ALL)}); BENCHMARK --help for its flags")
@@ -998,14 +998,14 @@ def main(argv=None) -> int:
                 p.print_help()
                 return 0
             if args.rest:
-                raise reproduce.UsageError(f"all takes no flags ({' '.join(args.rest)}): run one benchmark with "
+                raise command.UsageError(f"all takes no flags ({' '.join(args.rest)}): run one benchmark with "
                                            f"its flags, e.g. python bench.py gp --seeds 5")
         for benchmark in ALL if args.benchmark == "all" else (args.benchmark,):
             name = f"bench.py {benchmark}"
             BENCHMARKS[benchmark](args.rest)
         return 0
-    except (reproduce.UsageError, OSError) as error:  # OSError: e.g. a --from file that cannot be read
-        return reproduce.one_line_error(name, error)
+    except (command.UsageError, OSError) as error:  # OSError: e.g. a --from file that cannot be read
+        return command.one_line_error(name, error)
 
 
 if __name__ == "__main__":

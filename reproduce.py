@@ -12,7 +12,7 @@
 Each run writes one SQLite file, OUT/CONTROLLER-TERRAIN-METHOD-runII.sqlite (see database.py), and
 prints one line per generation. This file is the package's one command line: the experiment, the
 studies (--study) and rendering (--show) are libraries that it calls. Start reading at `main`; the
-experiment itself is evolution.evolution, and the runs of a grid share one pool (evolution.evolve_grid).
+experiment itself is evolution.evolution, and the runs of a grid share one pool (execution.evolve_grid).
 """
 from __future__ import annotations
 
@@ -29,18 +29,21 @@ import time
 from concurrent.futures import BrokenExecutor
 
 import numeric_platform  # noqa: E402  first: pins the numeric platform before numpy is loaded
+import command  # noqa: E402  (loads no numpy)
 
-if __name__ == "__main__":  # Ctrl-C while the modules below load: one line and exit code 130, no traceback
-    signal.signal(signal.SIGINT, lambda signum, frame: (print("reproduce.py: stopped by Ctrl-C while starting; "
-                                                              "nothing was written", file=sys.stderr), os._exit(130)))
+if __name__ == "__main__":
+    command.stop_quietly_while_starting("reproduce.py")
 
 import render  # noqa: E402  (after the numeric platform)
 import studies  # noqa: E402
 from database import (InterruptedCommit, NotStarted, ResultsStore, StoreError, already_exists,  # noqa: E402
                       check_not_being_written, never_created, parse_json, results_files)
 from evolution import (CONTROLLERS, LIMITS, MAX_BUDGET, MAX_DURATION, MAX_POPULATION, MAX_SEED,  # noqa: E402
-                       MAX_WORKERS, METHODS, PAPER, PRESETS, RULES_VERSION, Config, config_json, evolution, evolve_grid,
-                       executor_for, stored_config, stored_genotype)
+                       METHODS, PAPER, PRESETS, Config, check_rules, config_json, evolution, new_meta, stored_config,
+                       stored_genotype)
+from command import (FORMATS, Parser, UsageError, add_execution_flags, add_out_flag, executor_from,  # noqa: E402
+                     one_line_error)
+from execution import evolve_grid  # noqa: E402
 from gp import ACQUISITIONS  # noqa: E402
 from simulation import SAMPLE_PERIOD  # noqa: E402
 from terrains import TERRAINS  # noqa: E402
@@ -49,18 +52,6 @@ versions = numeric_platform.versions
 
 GRID_AXES = {"controller": CONTROLLERS, "terrain": TERRAINS, "method": METHODS}  # accept "a,b" or "all"
 MAX_RUNS = 10_000  # --runs: repetitions of each cell in one command (paper: 20)
-
-
-class UsageError(Exception):
-    """Command-line misuse: reported as one line, exit code 2."""
-
-
-def one_line_error(program: str, error: Exception) -> int:
-    """Report misuse or an unusable file as `PROGRAM: error: ...` on one line; the exit code (2)."""
-    named = isinstance(error, OSError) and error.filename
-    message = f"{error.filename}: {error.strerror or error}" if named else str(error)
-    print(f"{program}: error: {' '.join(message.split())}", file=sys.stderr)
-    return 2
 
 
 # ### Stopping: Ctrl-C, and what a cluster scheduler sends at a time limit
@@ -110,11 +101,6 @@ def stopped(program: str, interruption: BaseException, kept: str) -> int:
 
 # ### Command line, built from the Config fields
 
-class Parser(argparse.ArgumentParser):
-    def error(self, message):  # one line instead of usage + message
-        raise UsageError(message)
-
-
 def parser() -> argparse.ArgumentParser:
     p = Parser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter, allow_abbrev=False)
     p.add_argument("--preset", choices=sorted(PRESETS), default="quick",
@@ -158,21 +144,6 @@ def bounds(name: str) -> str:
         return ""
     lowest, highest = LIMITS[name]
     return f"; {lowest}..{'2**63-1' if highest == MAX_SEED else highest}"
-
-
-def add_execution_flags(p: argparse.ArgumentParser) -> None:
-    """--workers, --scheduler and --quiet: where learning tasks run, and whether progress is printed."""
-    p.add_argument("--workers", type=int, default=os.cpu_count(), metavar="N",
-                   help=f"learning processes, 1..{MAX_WORKERS} (default: all {os.cpu_count()} cores); results do "
-                        f"not depend on it")
-    p.add_argument("--scheduler", default=None, metavar="ADDRESS",
-                   help="run learning tasks on this Dask scheduler instead, tcp://HOST:PORT (needs the extra "
-                        "'distributed')")
-    p.add_argument("--quiet", action="store_true", help="no progress lines")
-
-
-def add_out_flag(p: argparse.ArgumentParser, default: str | None, help: str) -> None:
-    p.add_argument("--out", default=default, metavar="DIR", help=help)
 
 
 def study_parser() -> argparse.ArgumentParser:
@@ -245,7 +216,7 @@ def show_parser() -> argparse.ArgumentParser:
                       "labelled tile per results file (FILE: a folder or a quoted glob of results files)")
     pictures.add_argument("--columns", type=int, metavar="N", help="tiles per row (default: montage "
                           f"{render.MONTAGE_COLUMNS}, grid a square)")
-    pictures.add_argument("--format", choices=render.FORMATS, help="the picture's file format (default png; "
+    pictures.add_argument("--format", choices=FORMATS, help="the picture's file format (default png; "
                           "pdf and svg need matplotlib)")
     return p
 
@@ -304,11 +275,9 @@ def check_store(path: str, config: Config, resume: bool, allow_version_change: b
         if isinstance(interrupted, NotStarted):
             print(f"{path} was never completely created: --resume starts it afresh", flush=True)
         return False
-    try:
+    with store:
         if resume_meta(store, config, allow_version_change, thorough=True) is None:
             return COMPLETE
-    finally:
-        store.close()
     check_writable(path)
     return True
 
@@ -326,19 +295,14 @@ def open_store(path: str, config: Config, resume: bool, command: str, allow_vers
                checked: bool = False) -> ResultsStore | None:
     """A store to run `config` in, holding the run's write lock; None when it is complete already. `checked`:
     check_store has read the whole file already (else it is read through here)."""
-    if not os.path.exists(path):
-        return ResultsStore.create(path, new_meta(config, command))
-    if not resume:
+    if os.path.exists(path) and not resume:
         raise StoreError(existing(path))
-    try:
-        store = ResultsStore.open(path, writable=True)  # a hot journal is rolled back here
-    except NotStarted:  # its creation was interrupted: start it afresh
-        return ResultsStore.create(path, new_meta(config, command), afresh=True)
-    try:
+    # a hot journal is rolled back on opening; a file whose creation was interrupted is started afresh
+    store, created = ResultsStore.open_or_create(path, {**new_meta(config, command), "started": now()})
+    if created:
+        return store
+    with store.closed_on_error():
         meta = resume_meta(store, config, allow_version_change, thorough=not checked)
-    except BaseException:
-        store.close()
-        raise
     if meta is None:
         store.close()
         return None
@@ -346,15 +310,11 @@ def open_store(path: str, config: Config, resume: bool, command: str, allow_vers
     return store
 
 
-def new_meta(config: Config, command: str) -> dict[str, str]:
-    return {"config": config_json(config), "rules": str(RULES_VERSION), "versions": json.dumps(versions()),
-            "command": command, "started": now()}
-
-
 def existing(path: str) -> str:
     """Why a run without --resume refuses an existing file."""
     try:
-        ResultsStore.open(path).close()
+        with ResultsStore.open(path):
+            pass
     except NotStarted:
         return never_created(path)
     except StoreError:
@@ -367,9 +327,7 @@ def resume_meta(store: ResultsStore, config: Config, allow_version_change: bool,
     and package versions (or --allow-version-change); `thorough`: every page and stored genotype sound too.
     The meta rows the resume adds with its first write; None when the run is complete."""
     path = store.path
-    if store.rules() != RULES_VERSION:
-        raise StoreError(f"{path} was made under rules version {store.rules()}, this code runs {RULES_VERSION} "
-                         f"(evolution.RULES_VERSION): it cannot be continued")
+    check_rules(path, store.rules(), "it cannot be continued")
     stored = store.config()
     try:
         stored_config(stored)
@@ -418,25 +376,16 @@ def now() -> str:
     return datetime.datetime.now().isoformat(timespec="seconds")
 
 
-def executor(args):
-    """evolution.executor_for from the command line's --workers and --scheduler (misuse: UsageError)."""
-    try:
-        return executor_for(args.workers, args.scheduler)
-    except ValueError as error:
-        raise UsageError(str(error)) from None
-
-
 # ### Summary
 
 def summary(rows: list[tuple[Config, str]]) -> str:
     lines = [f"{'controller':<10} {'terrain':<8} {'method':<10} {'run':>3} {'gens':>5} {'evals':>7} "
              f"{'best':>7} {'mean':>7}  file"]
     for config, path in rows:
-        store = ResultsStore.open(path)
-        last = store.last_generation()
-        best, _ = store.best_and_born(last)
-        generation = store.generation_summary(last)
-        store.close()
+        with ResultsStore.open(path) as store:
+            last = store.last_generation()
+            best, _ = store.best_and_born(last)
+            generation = store.generation_summary(last)
         evaluations, mean = generation["evaluations"], generation["mean"]
         lines.append(f"{config.controller:<10} {config.terrain:<8} {config.method:<10} {config.run:>3} {last:>5} "
                      f"{evaluations:>7} {best:>7.3f} {mean:>7.3f}  {path}")
@@ -460,10 +409,8 @@ def run_in_file(config: Config, path: str, checked: bool | str, args, command: s
             f"{config.evaluations} evaluations")
     run_log = (lambda line: log(f"{name} {line}")) if log and named else log
     started = time.perf_counter()
-    try:
+    with store:
         population = yield from evolution(config, store, run_log)
-    finally:
-        store.close()
     if log:
         log(f"{name + ' ' if named else ''}done in {time.perf_counter() - started:.0f} s")
     return population
@@ -484,7 +431,7 @@ def main(argv: list[str] | None = None) -> int:
             out = args.out or os.path.join("runs", args.preset)
             command = " ".join(["python reproduce.py", *argv])
             paths = [results_path(out, c) for c in configs]
-            pool_context = executor(args)  # --workers and --scheduler checked (it connects when entered)
+            pool_context = executor_from(args)  # --workers and --scheduler checked (it connects when entered)
             checked = [check_store(path, config, args.resume, args.allow_version_change)  # every file first
                        for config, path in zip(configs, paths)]
             log = None if args.quiet else (lambda line: print(line, flush=True))
@@ -537,7 +484,7 @@ def _study_main(argv: list[str]) -> int:
         paths = results_files(args.paths)
         if not paths:
             raise UsageError(f"no results files in {' '.join(args.paths)}")
-        pool_context = executor(args)  # --workers and --scheduler checked (it connects when entered)
+        pool_context = executor_from(args)  # --workers and --scheduler checked (it connects when entered)
         log = None if args.quiet else (lambda line: print(line, flush=True))
         ready, chosen = [], []
         controller = args.controller or studies.CONTROLLERS[args.study]
@@ -587,17 +534,11 @@ def one_generation_main(args, command: str) -> int:
     except ValueError as error:
         raise UsageError(str(error)) from None
     path = studies.one_generation_path(args.out or os.path.join("runs", studies.ONE_GENERATION), config)
-    meta = {"config": config_json(config), "rules": str(RULES_VERSION), "versions": json.dumps(versions()),
-            "command": command}
     log = None if args.quiet else (lambda line: print(line, flush=True))
     print_platform_warning()
-    with executor(args) as workers:
-        store = studies.open_one_generation(path, config, meta)
-        try:
-            started = time.perf_counter()
-            line = studies.one_generation(config, offspring, store, workers, log)
-        finally:
-            store.close()
+    with executor_from(args) as workers, studies.open_one_generation(path, config, new_meta(config, command)) as store:
+        started = time.perf_counter()
+        line = studies.one_generation(config, offspring, store, workers, log)
     if log:
         log(f"{studies.ONE_GENERATION} {path}: {line} in {time.perf_counter() - started:.0f} s")
     print(f"next: python analysis.py {path} --out {os.path.join(os.path.dirname(path), 'stats')}")

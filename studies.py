@@ -46,15 +46,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from database import (ONE_GENERATION_SUFFIX, InterruptedCommit, NotStarted, OneGenerationStore, ResultsStore, StoreError,
+from database import (ONE_GENERATION_SUFFIX, InterruptedCommit, OneGenerationStore, ResultsStore, StoreError,
                       StudyStore, check_not_being_written, study_path)
 from evolution import (BIRTH, CHOICE, METHODS, PAPER, RANDOM_CONTROLLERS, RULES_VERSION, SELECTION, STUDY_GENERATION,
-                       Config, Individual, LearningTask, Sample, batch_progress, body_evaluator, config_json,
-                       initial_task, learn, offspring_task, run_jobs, stored_config, stored_genotype, stream,
-                       tournament)
+                       Config, Individual, LearningTask, Sample, body_evaluator, check_rules, config_json,
+                       individual_rows, initial_task, learn, offspring_task, stored_config, stored_genotype, stream, tournament)
+from execution import batch_progress, run_jobs
 from genotype import Genotype, from_json, gene_ids, mutate, to_json, top_down_distance, tree_edit_distance
 from gp import ACQUISITIONS
-from simulation import OK, UNSTABLE
+from vocabulary import OK, UNSTABLE
 
 # ### The studies' parameters (their command-line flags) with the paper's values
 
@@ -192,13 +192,8 @@ def run_study(study: str, paths: list[str], asked: dict, executor=None, log=None
         log(f"{study}: {len(paths) - len(chosen)} of {len(paths)} runs are not {controller} runs: skipped")
     for path, config in chosen:
         started = time.perf_counter()
-        run = ResultsStore.open(path)
-        store = StudyStore.open_for(path, run.config())
-        try:
+        with ResultsStore.open(path) as run, StudyStore.open_for(path, run.config()) as store:
             line = STUDIES[study](config, run, store, parameters_for(asked, config), executor, log)
-        finally:
-            store.close()
-            run.close()
         if log:
             log(f"{study} {os.path.basename(path)}: {line} in {time.perf_counter() - started:.1f} s")
 
@@ -207,12 +202,9 @@ def check_run(path: str, study: str, asked: dict, restart: bool = False) -> Conf
     """The run's Config, after checking that the run file and its study file (if any) can take the study
     (`restart`: whatever parameters the study was started with, since restart_study removes it first).
     ValueError when the run's configuration refuses the study's parameters."""
-    run = ResultsStore.open(path)
-    stored, rules = run.config(), run.rules()
-    run.close()
-    if rules != RULES_VERSION:
-        raise StoreError(f"{path} was made under rules version {rules}, this code simulates version "
-                         f"{RULES_VERSION} (evolution.RULES_VERSION): a study would mix the two")
+    with ResultsStore.open(path) as run:
+        stored, rules = run.config(), run.rules()
+    check_rules(path, rules, "a study would mix the two")
     try:
         config = stored_config(stored)
     except ValueError as error:
@@ -228,12 +220,10 @@ def check_run(path: str, study: str, asked: dict, restart: bool = False) -> Conf
             store = StudyStore.open(study_path(path))
         except InterruptedCommit:  # a study killed in a commit: this command is its writer, so it rolls it back
             store = StudyStore.open_for(path, stored)
-        try:
+        with store:
             store.check(stored)
             if not restart:
                 store.parameters(study, parameters_for(asked, config))
-        finally:
-            store.close()
     return config
 
 
@@ -246,14 +236,8 @@ def restart_study(study: str, paths: list[str]) -> str:
     for path in paths:
         if not os.path.exists(study_path(path)):
             continue
-        run = ResultsStore.open(path)
-        config = run.config()
-        run.close()
-        store = StudyStore.open_for(path, config)
-        try:
+        with ResultsStore.open(path) as run, StudyStore.open_for(path, run.config()) as store:
             removed = store.clear(study)
-        finally:
-            store.close()
         if removed["parameters"] is not None:
             files += 1
             robots += sum(n for table, n in removed.items() if table.endswith("_robots"))
@@ -315,15 +299,11 @@ def one_generation_path(out: str, config: Config) -> str:
 
 def open_one_generation(path: str, config: Config, meta: dict[str, str]) -> OneGenerationStore:
     """The study's file: created with `meta`, or reopened when it was made with the same Config and rules."""
-    if not os.path.exists(path):
-        return OneGenerationStore.create(path, meta)
-    try:
-        store = OneGenerationStore.open(path, writable=True)
-    except NotStarted:  # its creation was interrupted: nothing in it
-        return OneGenerationStore.create(path, meta, afresh=True)
-    if store.config() != json.loads(config_json(config)) or store.rules() != RULES_VERSION:
-        store.close()
-        raise StoreError(f"{path} was made with other settings or rules: move it away to start afresh")
+    store, _ = OneGenerationStore.open_or_create(path, meta)
+    with store.closed_on_error():
+        check_rules(path, store.rules(), "move it away to start afresh")
+        if store.config() != json.loads(config_json(config)):
+            raise StoreError(f"{path} was made with other settings or rules: move it away to start afresh")
     return store
 
 
@@ -410,7 +390,7 @@ def copy_baselines(config: Config, store: OneGenerationStore, children: list[Off
             source = OneGenerationStore.open(path)
         except StoreError:  # interrupted in a commit, damaged, ...: its baselines are made again
             continue
-        try:
+        with source:
             if source.config() != json.loads(config_json(other)) or source.rules() != RULES_VERSION:
                 continue
             for child in children:
@@ -421,21 +401,14 @@ def copy_baselines(config: Config, store: OneGenerationStore, children: list[Off
                     continue
                 store.add_robot(row, source.samples(*key))
                 copied.add(key)
-        finally:
-            source.close()
     return copied
 
 
 def robot_row(key: tuple[int, str], individual: Individual) -> tuple[dict, list[dict]]:
     """The robots row and samples rows of one learner of robot key[0] (a pool body or an offspring)."""
     body, learner = key
-    row = {"body": body, "learner": learner, "parent": individual.parent, "genotype": to_json(individual.genotype),
-           "fitness": individual.fitness, "hinges": len(gene_ids(individual.genotype)),
-           "parent_distance": individual.parent_distance,
-           "parent_distance_authors": individual.parent_distance_authors}
-    samples = [{"idx": i, "kind": s.kind, "params": s.x.tolist(), "fitness": s.fitness, "failed": s.failed}
-               for i, s in enumerate(individual.samples)]
-    return row, samples
+    row, samples = individual_rows(individual)
+    return {"body": body, "learner": learner, "parent": individual.parent, **row}, samples
 
 
 def stored_parent(store: OneGenerationStore, body: int) -> Individual:

@@ -53,6 +53,7 @@ import analysis
 import bench
 import database
 import evolution
+import execution
 import genotype
 import gp
 import locomotion
@@ -110,8 +111,18 @@ def test_no_import_circles():
         done.add(m)
     for m in MODULES:
         visit(m)
-    assert "reproduce" not in graph["studies"] | graph["render"]  # the studies and rendering are libraries
+    assert [m for m in MODULES if "reproduce" in graph[m]] == []  # the one command line; everything else a library
+    assert "execution" not in graph["evolution"]  # the experiment does not know where its robots learn
     assert "simulation" not in graph["genotype"]  # the body plan lives in genotype.py; simulation builds on it
+
+
+def test_reading_results_loads_no_mujoco():
+    """analysis.py reads results, and the command face serves every entry point, without MuJoCo (only
+    --locomotion simulates); the experiment's module loads it only where a body is simulated."""
+    loaded = subprocess.run([sys.executable, "-c", "import sys, numeric_platform, analysis, command, evolution, "
+                             "studies; print(sorted({'mujoco', 'simulation', 'reproduce'} & set(sys.modules)))"],
+                            cwd=HERE, capture_output=True, text=True, check=True).stdout
+    assert loaded.strip() == "[]"
 
 
 def test_no_sql_outside_database():
@@ -1370,7 +1381,7 @@ def test_single_point_standardisation_uses_unit_scale():
 
 
 def test_empty_optimizer_predicts_prior_and_asks_uniform():
-    bo = gp.BayesianOptimizer(4, np.random.default_rng(3))
+    bo = gp.BayesianOptimizer(4, np.random.default_rng(3), "exact")
     mu, sigma = bo.predict(np.zeros((2, 4)))
     assert np.all(mu == 0) and np.all(sigma == 1)
     np.testing.assert_array_equal(bo.ask(), np.random.default_rng(3).random(4))
@@ -1486,7 +1497,7 @@ branin, hartmann6 = bench.branin, bench.hartmann6  # negated, on [0, 1]^D
 
 
 def bo_best(objective, dim, seed, budget=30):
-    bo = gp.BayesianOptimizer(dim, np.random.default_rng(seed))
+    bo = gp.BayesianOptimizer(dim, np.random.default_rng(seed), "exact")
     best = -np.inf
     for _ in range(budget):
         x = bo.ask()
@@ -1509,7 +1520,7 @@ def test_bo_beats_random_search(objective, dim):
 def test_same_seed_same_asks():
     def asks(seed):
         rng = np.random.default_rng(99)
-        bo = gp.BayesianOptimizer(6, np.random.default_rng(seed))
+        bo = gp.BayesianOptimizer(6, np.random.default_rng(seed), "exact")
         for _ in range(10):
             x = rng.random(6)
             bo.tell(x, hartmann6(x), gp.INHERITED_NOISE)
@@ -1739,8 +1750,8 @@ def test_the_pin_follows_the_cpu_and_the_switch():
 def test_this_process_and_its_pool_workers_compute_on_the_pinned_platform():
     here = numeric_platform.describe()
     assert numeric_platform.pinned(here) and numeric_platform.warning() is None, here
-    with evolution.executor_for(2) as pool:
-        assert [pool.submit(numeric_platform.describe).result() for _ in range(2)] == [here, here]
+    with execution.executor_for(2) as pool:
+        assert [pool.executor.submit(numeric_platform.describe).result() for _ in range(2)] == [here, here]
     assert reproduce.versions().items() >= here.items()  # recorded in every results file
     with pytest.raises(ValueError, match="numpy_blas OpenBLAS 0.3.31 SkylakeX.*OPENBLAS_CORETYPE=Haswell"):
         numeric_platform.check_same("the Dask worker tcp://w", {**here, "numpy_blas": "OpenBLAS 0.3.31 SkylakeX"})
@@ -2181,7 +2192,7 @@ def test_locomotion_table_replays_each_runs_best_robot(experiment, tmp_path, cap
                            "--out", str(runs)]) == 0
     assert analysis.main([str(runs), "--out", str(tmp_path), "--locomotion"]) == 0
     header, rows = read_csv(tmp_path / "locomotion.csv")
-    assert tuple(header) == analysis.LOCOMOTION_COLUMNS and len(rows) == len(run_files(runs))
+    assert tuple(header) == analysis.locomotion_columns() and len(rows) == len(run_files(runs))
     for row in rows:
         path = next(p for p in run_files(runs) if os.path.basename(p).startswith(
             f"{row['controller']}-{row['terrain']}-{row['method']}-run{int(row['run']):02d}"))
@@ -2241,7 +2252,7 @@ def test_one_generation_study_is_the_eas_first_offspring_generation(one_generati
     grown = one_generation_dump(path)
     assert grown == one_generation_dump(one_generation_file(folder / "direct"))  # extended = made at once
     assert rows_of_offspring(grown, 3) == rows_of_offspring(first, 3)  # extending left the first offspring alone
-    # the pool is generation 0 and the none arm generation 1 of a run with population 4, made by evolution.evolve
+    # the pool is generation 0 and the none arm generation 1 of a run with population 4, made by execution.evolve
     assert reproduce.main(["--preset", "paper", "--population", "4", "--offspring", "3", "--generations", "1",
                            "--budget", "6", "--duration", "0.4", "--seed", ONE_GENERATION_SEED, "--method", "none",
                            "--workers", "1", "--quiet", "--out", str(tmp_path)]) == 0
@@ -3383,7 +3394,9 @@ def test_acquisition_setting_selects_the_maximiser():
         asked[name] = bo.ask()
         np.testing.assert_array_equal(asked[name], maximise(bo.posterior(), np.random.default_rng(5)))
     assert not np.array_equal(asked["authors"], asked["exact"])
-    assert gp.BayesianOptimizer(4, np.random.default_rng(0)).acquisition == "exact"
+    with pytest.raises(TypeError):  # no default of its own: evolution.Config's is the package's one
+        gp.BayesianOptimizer(4, np.random.default_rng(0))
+    assert Config().acquisition == "authors"
     with pytest.raises(ValueError, match="authors, exact"):
         gp.BayesianOptimizer(4, np.random.default_rng(0), acquisition="sklearn")
 
@@ -3869,13 +3882,13 @@ def test_help_states_the_bounds():
     text = " ".join(reproduce.parser().format_help().split())
     for bound in ("0..2**63-1", f"1..{evolution.MAX_POPULATION}", f"1..{evolution.MAX_BUDGET}",
                   f"0..{evolution.MAX_GENERATIONS}", f"up to {evolution.MAX_DURATION:g}",
-                  f"1..{evolution.MAX_WORKERS}", "tcp://HOST:PORT"):
+                  f"1..{execution.MAX_WORKERS}", "tcp://HOST:PORT"):
         assert bound in text, bound
 
 
 def test_a_scheduler_that_cannot_be_reached_is_one_line(tmp_path, capsys, monkeypatch):
     pytest.importorskip("distributed", reason="the optional extra 'distributed' is not installed")
-    monkeypatch.setattr(evolution, "SCHEDULER_TIMEOUT", 1.0)
+    monkeypatch.setattr(execution, "SCHEDULER_TIMEOUT", 1.0)
     assert reproduce.main([*TINY, "--out", str(tmp_path), "--scheduler", "tcp://127.0.0.1:1"]) == 2
     assert_one_line(capsys.readouterr().err, "tcp://127.0.0.1:1", "cannot reach")
     assert not os.listdir(tmp_path)
@@ -4088,7 +4101,7 @@ def test_pool_workers_exit_when_the_main_process_is_killed(tmp_path):
     assert len(pool) >= 2 and process.poll() is None
     process.kill()
     process.communicate()
-    deadline = time.time() + evolution.PARENT_CHECK + 15
+    deadline = time.time() + execution.PARENT_CHECK + 15
     while any(map(running, pool)) and time.time() < deadline:
         time.sleep(0.05)
     assert not any(map(running, pool)), "a worker outlived its killed main process"
@@ -4105,7 +4118,7 @@ def test_an_interruption_cancels_queued_jobs_and_keeps_finished_ones():
     with ThreadPoolExecutor(2) as pool:
         started = time.perf_counter()
         with pytest.raises(KeyboardInterrupt):
-            evolution.run_jobs(jobs, pool, lambda key, result: handed.append(key), interrupt)
+            execution.run_jobs(jobs, execution.Workers(pool, lambda: 2), lambda key, result: handed.append(key), interrupt)
         assert time.perf_counter() - started < 0.9  # c and d, still running, are not waited for
     assert handed == ["a", "b"]  # b had finished: kept; e never started: cancelled
 
@@ -4646,10 +4659,10 @@ def test_evolve_grid_equals_evolve_run_by_run(tmp_path):
     os.makedirs(tmp_path / "one")
     os.makedirs(tmp_path / "grid")
     one, grid, lines = stores("one"), stores("grid"), []
-    alone = [evolution.evolve(c, s, None, log=None) for c, s in zip(configs, one)]
+    alone = [execution.evolve(c, s, None, log=None) for c, s in zip(configs, one)]
     with ThreadPoolExecutor(2) as pool:
-        together = evolution.evolve_grid([(c, evolution.evolution(c, s, None)) for c, s in zip(configs, grid)],
-                                         pool, lines.append)
+        together = execution.evolve_grid([(c, evolution.evolution(c, s, None)) for c, s in zip(configs, grid)],
+                                         execution.Workers(pool, lambda: 2), lines.append)
     assert [[i.id for i in p] for p in together] == [[i.id for i in p] for p in alone]
     assert [s.deterministic_dump() for s in grid] == [s.deterministic_dump() for s in one]
     assert [line.split("  ")[0] for line in lines] == ["grid 1/3 runs done", "grid 2/3 runs done", "grid 3/3 runs done"]
@@ -4675,11 +4688,11 @@ def test_keep_busy_fills_every_slot_and_pulls_jobs_as_results_come():
         in_flight[0] -= 1
         handed.append(result)
     with ThreadPoolExecutor(2) as pool:
-        evolution.keep_busy(ready, pool, on_result, per_worker=2)
+        execution.keep_busy(ready, execution.Workers(pool, lambda: 2), on_result, per_worker=2)
     assert sorted(handed) == list(range(10)) and most[0] == 4
     handed.clear()
     more = iter(range(3))
-    evolution.keep_busy(ready, None, on_result, per_worker=2)  # in this process: one at a time, in order
+    execution.keep_busy(ready, None, on_result, per_worker=2)  # in this process: one at a time, in order
     assert handed == [0, 1, 2] and most[0] == 4
 
 
