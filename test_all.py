@@ -2208,7 +2208,8 @@ def test_locomotion_table_replays_each_runs_best_robot(experiment, tmp_path, cap
 
 # ### The one-generation study: the EA's first offspring generation, each offspring learned four ways
 
-ONE_GENERATION_SEED = "5"  # offspring 4 has no hinges, and 0, 3, 4 have other parents under exact (tried seeds)
+ONE_GENERATION_SEED = "4"  # offspring 1 has another parent under exact (tried seeds 1-12 under rules version 3;
+# none of them breeds a hinge-less offspring among 5, so the hinge-less branch below runs only where one is)
 ONE_GENERATION = ["--study", "one-generation", "--duration", "0.4", "--budget", "6", "--pool", "4",
                   "--seed", ONE_GENERATION_SEED, "--workers", "1", "--quiet"]
 
@@ -2285,7 +2286,7 @@ def test_one_generation_study_is_the_eas_first_offspring_generation(one_generati
             assert kinds["inherit"][:6] == ["inherited"] * 6 and kinds["reevaluate"][:5] == ["reevaluated"] * 5
             assert set(kinds["random"]) == {"random"} and set(kinds["none"]) == {"own"}
             assert learners["random"]["fitness"] == max(s["fitness"] for s in store.samples(j, "random"))
-        assert hingeless == 1
+        assert hingeless == sum(store.robot(j, "none")["hinges"] == 0 for j in range(5))
     finally:
         store.close()
         run.close()
@@ -2364,7 +2365,8 @@ def test_one_generation_tables_against_scipy(one_generation_study, tmp_path):
                 wilcoxon(d, zero_method="zsplit", method="asymptotic" if tied else "exact").pvalue)
     _, arms = read_csv(tmp_path / "one_generation_arms.csv")
     none = next(r for r in arms if r["arm"] == "none")
-    assert int(none["hingeless"]) == 1 and int(none["zero"]) == sum(float(r["none"]) == 0 for r in rows)
+    assert int(none["hingeless"]) == sum(int(r["offspring_hinges"]) == 0 for r in rows)
+    assert int(none["zero"]) == sum(float(r["none"]) == 0 for r in rows)
     assert int(next(r for r in arms if r["arm"] == "pool")["n"]) == 4
     with open(tmp_path / "one_generation.png", "rb") as file:
         assert file.read(8) == b"\x89PNG\r\n\x1a\n"
