@@ -286,7 +286,9 @@ def one_generation_config(controller: str, terrain: str, acquisition: str, durat
                                  duration=duration, acquisition=acquisition, population=pool, generations=1,
                                  offspring=1, budget=budget)
     if budget < config.reevaluated:
-        raise ValueError(f"--budget {budget} is smaller than the {config.reevaluated} reevaluations")
+        raise ValueError(f"--budget {budget} is smaller than the {config.reevaluated} parent samples that method "
+                         f"reevaluate re-runs within the budget (every offspring of this study also learns under "
+                         f"reevaluate): use --budget {config.reevaluated} or more")
     return config
 
 

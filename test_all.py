@@ -4770,6 +4770,9 @@ def test_budget_below_the_reevaluations_names_the_flags_that_fix_it(tmp_path, ca
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "--reevaluated 5" in err and "reevaluate is among the methods" in err
     assert "leave reevaluate out of --method" in err and not os.listdir(tmp_path)
+    assert reproduce.main(["--study", "one-generation", "--budget", "4", "--out", str(tmp_path)]) == 2
+    err = capsys.readouterr().err  # the study learns under reevaluate too, and has no --reevaluated
+    assert err.count("\n") == 1 and "use --budget 5 or more" in err and not os.listdir(tmp_path)
 
 
 def test_show_names_the_input_a_picture_or_a_replay_takes(tmp_path, capsys):
@@ -4862,11 +4865,14 @@ def test_analysis_names_the_folder_that_lacks_a_study(experiment, tmp_path, caps
 #   makes runs (no --resume) finds none of its files there yet, as the first command of its kind would;
 # - figures: --dpi 50;
 # - studies: learning-delta --random 1 (the tiny budget), longer-budget --robots 1 --iterations 2,
-#   one-generation --bodies 1 --duration 0.2; --workers 1 --quiet;
+#   one-generation --pool 2 --offspring 1 --budget 5 (its least: reevaluate re-runs 5) --duration 0.2; --workers 1
+#   --quiet;
 # - --show: --width 64 --height 48, a video also --duration 0.2 --fps 5; --individual N becomes 2 (the tiny
 #   runs' last robot);
 # - benchmarks: the flags of TINY_BENCHMARKS; `all` runs sim, gp and experiment so;
-# - placeholders: RUNS -> runs/quick, FILE and RESULTS.sqlite -> a run of it, DIR -> a new folder,
+# - figures: analysis.py --power N becomes --power 2;
+# - placeholders: RUNS -> runs/quick, FILE and RESULTS.sqlite -> a run of it, DIR (also as DIR/...) -> the
+#   one-generation study's default folder, runs/one-generation (an output folder elsewhere), M -> 2,
 #   genotype.json -> a genotype written by genotype.to_json, `...` -> the rest of the previous command of the
 #   same program, cluster/NODE/ -> a copy of runs/paper; data/locomotion holds its first robot;
 # - not run: pip, pytest (this suite), Dask clusters (--scheduler, dask: test_dask_cluster_gives_identical_results),
@@ -4878,9 +4884,10 @@ DOCUMENTED_TINY = {
             "--workers", "1", "--quiet"],
     "paper": ["--duration", "0.2"],
     "learning-delta": ["--random", "1"], "longer-budget": ["--robots", "1", "--iterations", "2"],
-    "one-generation": ["--bodies", "1", "--duration", "0.2"], "study": ["--workers", "1", "--quiet"],
+    "one-generation": ["--pool", "2", "--offspring", "1", "--budget", "5", "--duration", "0.2"],  # 5: reevaluated
+    "study": ["--workers", "1", "--quiet"],
     "picture": ["--width", "64", "--height", "48"], "video": ["--duration", "0.2", "--fps", "5"],
-    "figures": ["--dpi", "50"],
+    "figures": ["--dpi", "50"], "power": "2",
 }
 CONTROLLERS_TINY, TERRAINS_TINY = evolution.CONTROLLERS[0], TERRAINS[0]  # what `all` becomes in a tiny run
 TINY_BENCHMARKS = {
@@ -4894,7 +4901,7 @@ TINY_BENCHMARKS = {
     "platform": ["--repeats", "1"],
 }
 PLACEHOLDERS = {"RUNS": "runs/quick", "FILE": "runs/quick/sine-flat-none-run00.sqlite",
-                "RESULTS.sqlite": "runs/quick/sine-flat-none-run00.sqlite", "DIR": "placeholder-out"}
+                "RESULTS.sqlite": "runs/quick/sine-flat-none-run00.sqlite", "DIR": "runs/one-generation", "M": "2"}
 CLUSTER = "cluster/node0"  # a copy of runs/paper, as fetched from a cluster
 SHELL_RECORDER = "python() { printf '%s\\0' \"$@\" >> \"$RECORD\"; printf '\\1' >> \"$RECORD\"; }; pip() { :; }\n"
 
@@ -4948,6 +4955,12 @@ def help_texts() -> list[tuple[str, str, bool]]:
     return texts
 
 
+def placeholder(word: str) -> str:
+    """A word of a documented command with its placeholder (PLACEHOLDERS; DIR also as DIR/...) filled in."""
+    head, slash, tail = word.partition("/")
+    return PLACEHOLDERS.get(word) or (PLACEHOLDERS[head] + slash + tail if slash and head in PLACEHOLDERS else word)
+
+
 def documented_commands() -> list[tuple[str, list[str]]]:
     """(where, argv after `python`) of every documented command, `...` and placeholders resolved, in order;
     (where, None) for a text skipped because it needs a Dask cluster."""
@@ -4963,7 +4976,7 @@ def documented_commands() -> list[tuple[str, list[str]]]:
                 assert earlier[:len(before)] == before, f"{where}: '...' does not continue {earlier}"
                 argv = before + earlier[len(before):] + argv[argv.index("...") + 1:]
             previous[argv[0]] = argv
-            commands.append((where, [PLACEHOLDERS.get(word, word) for word in argv]))
+            commands.append((where, [placeholder(word) for word in argv]))
     return commands
 
 
@@ -4994,6 +5007,8 @@ def tiny_commands(argv: list[str]) -> list[tuple[str, list[str]]] | str:
             return [(program, [benchmark, *TINY_BENCHMARKS[benchmark]]) for benchmark in bench.ALL]
         return [(program, args + TINY_BENCHMARKS[name])]
     if program == "analysis.py":
+        if "--power" in args:
+            args[args.index("--power") + 1] = DOCUMENTED_TINY["power"]
         return [(program, args + (DOCUMENTED_TINY["figures"] if "--plots" in args else []))]
     if program == "locomotion.py":
         return [(program, args)]
@@ -5041,7 +5056,7 @@ def test_documented_commands_are_found():
     assert "reproduce.py --preset paper --controller all --terrain all --method all --runs 20 --resume" in argvs
     assert "reproduce.py --preset paper --controller sine --terrain flat --method none --run 0 --workers 1 --out " \
            "runs/paper --resume" in argvs  # the SLURM script's first array task
-    assert "analysis.py runs/quick --out placeholder-out --locomotion" in argvs
+    assert "analysis.py runs/quick --out runs/one-generation --locomotion" in argvs
     assert sum(argv is None for _, argv in commands) >= 3  # the Dask lines
     assert len(argvs) >= 50 and all(tiny_commands(argv) for _, argv in commands if argv)
 
