@@ -2202,7 +2202,7 @@ def test_locomotion_table_replays_each_runs_best_robot(experiment, tmp_path, cap
         best = max(fitness.values())
         assert int(row["individual"]) == min(i for i, f in fitness.items() if f == best)
         assert float(row["fitness"]) == best  # the replay is the stored evaluation
-        features = {k: float(row[k]) for k in analysis.FEATURES}
+        features = {k: float(row[k]) for k in locomotion.FEATURES}
         assert row["label"] == locomotion.classify(features)
 
 
