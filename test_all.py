@@ -6,7 +6,15 @@ depend on the number of workers) and smoke tests (tiny configurations end to end
     python -m pytest test_all.py              # everything (a few minutes on 2 cores)
     python -m pytest test_all.py -m "not slow"  # the fast part while iterating
 
-Sections follow the modules: simulation, genotype, gp, the experiment, analysis, rendering, physics.
+Sections follow the modules, foundations first, each module's tests in one place under headings
+`### module.py: what` (`### package: ...` and `### helpers: ...` for the first two), in this order: the
+package's layout (imports, SQL, doctests); helpers used by the tests of several modules; numeric_platform;
+genotype; controllers; terrains; simulation (the robot model against Revolve2, episodes, the control
+schedule); gp (with the acquisition settings); evolution (a run's invariants, the pinned digest, selection,
+resume); execution (workers, Dask, stop signals, the grid on one pool); database (nothing lost: creation,
+hot journals, damaged files, one writer, versions); studies (with the one-generation study); analysis
+(statistics, tables, figures, bad input); locomotion; render; bench; reproduce and command (bad input,
+Ctrl-C while starting, every documented command).
 """
 import numeric_platform  # noqa: F401  first: pins the numeric platform before numpy is loaded
 import reproduce  # noqa: E402
@@ -75,9 +83,7 @@ from terrains import TERRAINS, ridge_peaks, rugged_heights, terrain_mjcf
 HERE = os.path.dirname(os.path.abspath(__file__))
 
 
-# ==================================================================================================
-# The package's layout: one direction of imports, SQL only in database.py, doctests that run
-# ==================================================================================================
+### package: one direction of imports, SQL only in database.py, doctests that run
 
 MODULES = sorted(p.stem for p in pathlib.Path(HERE).glob("*.py") if p.stem != "test_all")
 SQL = re.compile(r"\b(SELECT\b.*\bFROM|INSERT\s+(OR\s+\w+\s+)?INTO|CREATE\s+TABLE|UPDATE\s+\w+\s+SET|DELETE\s+FROM|"
@@ -147,570 +153,128 @@ def test_doctests_pass(module):
         assert result.attempted > 0
 
 
-# ==================================================================================================
-# Robot model, terrains, episodes and controllers (SPEC §2-4, §6): oracle against Revolve2
-# ==================================================================================================
+### helpers: the data folder, tiny runs and their files, one-line errors (for several modules' tests)
 
 DATA = pathlib.Path(__file__).with_name("data")
 PENGUIN = json.loads((DATA / "penguin.json").read_text())
-REVOLVE2_TO_OURS = np.diag([-1.0, -1.0, 1.0])  # Revolve2's frame is ours rotated 180° about z
 
 
-def penguin_fixture_targets(n_hinges, n_calls):
-    k, i = np.arange(n_calls)[:, None], np.arange(n_hinges)
-    return np.clip(0.8 * np.sin(k * 0.05 * 4.0 + i * np.pi / 2), -JOINT_LIMIT, JOINT_LIMIT)
+TINY = ["--population", "4", "--offspring", "2", "--generations", "2", "--budget", "6", "--duration", "1.0",
+        "--quiet"]
+
+
+def run_tiny(out, *flags, workers=1):
+    code = reproduce.main([*TINY, "--workers", str(workers), "--out", str(out), *flags])
+    assert code == 0
+    return sorted(os.path.join(out, f) for f in os.listdir(out) if f.endswith(".sqlite"))
+
+
+def dump(path):
+    store = ResultsStore.open(path)
+    try:
+        return store.deterministic_dump()
+    finally:
+        store.close()
+
+
+def read_csv(path):
+    with open(path, newline="") as file:
+        rows = list(csv.reader(file))
+    return rows[0], [dict(zip(rows[0], row)) for row in rows[1:]]
+
+
+REPRODUCE = [sys.executable, os.path.join(HERE, "reproduce.py")]
+RUN_NAME = "sine-flat-{}-run00.sqlite"  # TINY's file of a method
 
 
 @pytest.fixture(scope="module")
-def penguin_on_plane():
-    return compile_robot(PENGUIN["body"], "plane")
+def tiny_runs(tmp_path_factory):
+    """Complete TINY runs of methods none and inherit: (folder, {method: deterministic dump})."""
+    folder = tmp_path_factory.mktemp("tiny")
+    run_tiny(folder, "--method", "none,inherit")
+    return folder, {m: dump(folder / RUN_NAME.format(m)) for m in ("none", "inherit")}
 
 
-@pytest.fixture(scope="module")
-def revolve2():
-    model = mujoco.MjModel.from_xml_path(str(DATA / "penguin_revolve2.xml"))
-    data = mujoco.MjData(model)
-    mujoco.mj_forward(model, data)
-    return model, data
+def assert_one_line(err: str, *words: str) -> None:
+    assert err.count("\n") == 1 and "Traceback" not in err, err
+    for word in words:
+        assert word in err, (word, err)
 
 
-def spawned(robot):
-    mujoco.mj_resetData(robot.model, robot.data)
-    mujoco.mj_forward(robot.model, robot.data)
-    return robot.model, robot.data
+### numeric_platform.py: same seed, same numbers on every machine
+
+CPU_RUNS = numeric_platform.pinnable(platform.machine(), numeric_platform.cpu_flags())  # None: pinnable here
+needs_pinnable = pytest.mark.skipif(CPU_RUNS is not None, reason=f"this machine is not pinnable: {CPU_RUNS}")
+V3_FLAGS = set(numeric_platform.LEVEL_FLAGS) | {"sse4_2", "popcnt"}
+FORCED = {  # what a user or another CPU could make the kernels be, each in a fresh process
+    "OpenBLAS Prescott kernels": {"OPENBLAS_CORETYPE": "Prescott"},
+    "OpenBLAS Sandybridge kernels": {"OPENBLAS_CORETYPE": "Sandybridge"},
+    "numpy dispatch at SSE4.2": {"NPY_DISABLE_CPU_FEATURES": "X86_V3 X86_V4 AVX512_ICL AVX512_SPR"},
+}
+FORCED_AVX512 = {  # only where the CPU runs AVX-512
+    "OpenBLAS SkylakeX kernels": {"OPENBLAS_CORETYPE": "SkylakeX"},
+    "numpy dispatch up to AVX-512, 2 BLAS threads": {"NPY_ENABLE_CPU_FEATURES": "X86_V3 X86_V4",
+                                                     "OPENBLAS_NUM_THREADS": "2"},
+}
 
 
-def revolve2_hinge_joints(robot, revolve2):
-    """For each of our hinges (pre-order), the joint id of the same hinge in Revolve2's model: the
-    one whose anchor is at the same place in the core's frame (Revolve2 orders its joints otherwise)."""
-    model, data = spawned(robot)
-    ref_model, ref_data = revolve2
-    core = ref_data.body("mbs1/")
-    R, p = core.xmat.reshape(3, 3), core.xpos
-    theirs = [j for j in range(ref_model.njnt) if ref_model.jnt_type[j] == mujoco.mjtJoint.mjJNT_HINGE]
-    joints = []
-    for i in range(robot.n_hinges):
-        anchor = data.joint(f"hinge{i}").xanchor - data.body("core").xpos
-        distance, j = min((np.linalg.norm(R.T @ (ref_data.xanchor[j] - p) - anchor), j) for j in theirs)
-        assert distance < 1e-9
-        joints.append(j)
-    assert len(set(joints)) == robot.n_hinges
-    return joints
+def test_the_pin_follows_the_cpu_and_the_switch():
+    assert numeric_platform.pinnable("x86_64", V3_FLAGS) is None
+    assert "lacks avx2, fma" in numeric_platform.pinnable("x86_64", V3_FLAGS - {"avx2", "fma"})
+    assert "aarch64" in numeric_platform.pinnable("aarch64", None)
+    assert "does not say" in numeric_platform.pinnable("AMD64", None)
+    environ = {"NPY_DISABLE_CPU_FEATURES": "X86_V4", "OPENBLAS_CORETYPE": "Sandybridge", "OPENBLAS_NUM_THREADS": "4"}
+    assert numeric_platform.pin(environ, "x86_64", V3_FLAGS) is None
+    assert environ == {**numeric_platform.PINNED_ENVIRONMENT, "OPENBLAS_NUM_THREADS": "4", "OMP_NUM_THREADS": "1",
+                       "MKL_NUM_THREADS": "1"}  # a user's thread count stays; the kernels are pinned
+    for environ, machine, flags, reason in [({}, "x86_64", V3_FLAGS - {"avx2"}, "lacks avx2"),
+                                            ({"NUMERIC_PLATFORM": "native"}, "x86_64", V3_FLAGS, "native"),
+                                            ({}, "arm64", None, "arm64")]:
+        assert reason in numeric_platform.pin(environ, machine, flags)
+        assert not set(numeric_platform.PINNED_ENVIRONMENT) & set(environ)  # below the level: nothing forced
+    unpinned = {"cpu": "x86_64", "numpy_simd": "X86_V4", "numpy_blas": "OpenBLAS 0.3.31 SkylakeX",
+                "scipy_blas": "OpenBLAS 0.3.30 Haswell", "libc": "glibc 2.36"}
+    assert not numeric_platform.pinned(unpinned)
+    assert numeric_platform.pinned({**unpinned, "numpy_simd": "X86_V3", "numpy_blas": "OpenBLAS 0.3.31 Haswell"})
 
 
-def revolve2_body_pairs(robot, revolve2):
-    """(our body id, Revolve2's body id) for the core and every hinge body, with their frames
-    checked to coincide in the core's frame."""
-    model, data = spawned(robot)
-    ref_model, ref_data = revolve2
-    core = ref_data.body("mbs1/")
-    pairs = [(robot.core, core.id)]
-    pairs += [(model.body(f"hinge{i}").id, ref_model.jnt_bodyid[j])
-              for i, j in enumerate(revolve2_hinge_joints(robot, revolve2))]
-    R = core.xmat.reshape(3, 3)
-    for ours, theirs in pairs:
-        np.testing.assert_allclose(data.xmat[ours].reshape(3, 3), R.T @ ref_data.xmat[theirs].reshape(3, 3),
-                                   atol=1e-12)
-    return pairs
+@needs_pinnable
+def test_this_process_and_its_pool_workers_compute_on_the_pinned_platform():
+    here = numeric_platform.describe()
+    assert numeric_platform.pinned(here) and numeric_platform.warning() is None, here
+    with execution.executor_for(2) as pool:
+        assert [pool.executor.submit(numeric_platform.describe).result() for _ in range(2)] == [here, here]
+    assert reproduce.versions().items() >= here.items()  # recorded in every results file
+    with pytest.raises(ValueError, match="numpy_blas OpenBLAS 0.3.31 SkylakeX.*OPENBLAS_CORETYPE=Haswell"):
+        numeric_platform.check_same("the Dask worker tcp://w", {**here, "numpy_blas": "OpenBLAS 0.3.31 SkylakeX"})
 
 
-def full_inertia(model, body):
-    """The (3, 3) inertia tensor of a body about its centre of mass, in the body's frame (the
-    principal axes' order and signs in body_iquat are not unique)."""
-    R = np.empty(9)
-    mujoco.mju_quat2Mat(R, model.body_iquat[body])
-    R = R.reshape(3, 3)
-    return R @ np.diag(model.body_inertia[body]) @ R.T
-
-
-### Robot model against the Revolve2 oracle
-
-def test_penguin_masses_match_revolve2(penguin_on_plane):
-    reference = PENGUIN["compiled_model_from_revolve2"]
-    model = penguin_on_plane.model
-    robot_bodies = [b for b in range(model.nbody) if model.body_rootid[b] == model.body("core").id]
-    masses = model.body_mass[robot_bodies]
-    assert len(masses) == len(reference["body_masses_kg"]) == 1 + PENGUIN["hinges"]
-    np.testing.assert_allclose(sorted(masses), sorted(reference["body_masses_kg"]), rtol=0, atol=1e-6)
-    assert abs(masses.sum() - reference["total_robot_mass_kg"]) < 1e-6
-    assert abs(model.body("core").mass[0] - reference["body_masses_kg"][0]) < 1e-6  # density-derived root
-
-
-def _world_boxes(model, data):
-    """(centre, axis-aligned half extents) of every box not on the world body."""
-    boxes = []
-    for g in range(model.ngeom):
-        if model.geom_bodyid[g] > 0:
-            R = data.geom_xmat[g].reshape(3, 3)
-            boxes.append((data.geom_xpos[g].copy(), np.abs(R) @ model.geom_size[g]))
-    return boxes
-
-
-def test_penguin_geometry_and_centres_of_mass_match_revolve2(penguin_on_plane, revolve2):
-    model, data = spawned(penguin_on_plane)
-    ref_model, ref_data = revolve2
-    ours = _world_boxes(model, data)
-    theirs = [(REVOLVE2_TO_OURS @ p, e) for p, e in _world_boxes(ref_model, ref_data)]
-    assert len(ours) == len(theirs) == PENGUIN["compiled_model_from_revolve2"]["ngeom"] - 1
-    for centre, extent in ours:  # every box of ours is one of theirs, in the same place
-        mismatch = min(np.abs(centre - c).max() + np.abs(extent - e).max() for c, e in theirs)
-        assert mismatch < 1e-9
-    ours_com = sorted(tuple(np.round(data.xipos[b], 9)) + (round(model.body_mass[b], 9),)
-                      for b in range(1, model.nbody))
-    theirs_com = sorted(tuple(np.round(REVOLVE2_TO_OURS @ ref_data.xipos[b], 9)) + (round(ref_model.body_mass[b], 9),)
-                        for b in range(1, ref_model.nbody) if ref_model.body_mass[b] > 0)
-    np.testing.assert_allclose(ours_com, theirs_com, atol=1e-12)
-
-
-INERTIA_ATOL = 1e-12  # kg·m² (inertias are 1e-5…4e-4): the same digits as Revolve2's saved model
-
-
-def test_penguin_inertials_equal_revolve2s(penguin_on_plane, revolve2):
-    """Every body's mass, centre of mass and full inertia tensor (SPEC §2: Revolve2's formula, its
-    7-digit URDF, MuJoCo's eigen-decomposition, 6-digit saved model) are Revolve2's."""
-    model, ref_model = penguin_on_plane.model, revolve2[0]
-    pairs = revolve2_body_pairs(penguin_on_plane, revolve2)
-    assert len(pairs) == 1 + PENGUIN["hinges"]
-    for ours, theirs in pairs:
-        assert abs(model.body_mass[ours] - ref_model.body_mass[theirs]) < 1e-12
-        np.testing.assert_allclose(model.body_ipos[ours], ref_model.body_ipos[theirs], rtol=0, atol=1e-12)
-        np.testing.assert_allclose(full_inertia(model, ours), full_inertia(ref_model, theirs), rtol=0,
-                                   atol=INERTIA_ATOL)
-    worst = max(np.abs(full_inertia(model, ours) - full_inertia(ref_model, theirs)).max() for ours, theirs in pairs)
-    assert worst == 0.0  # measured: bit for bit, the root's density-derived inertia included
-
-
-def _same_quat(q1, q2):
-    return min(np.abs(q1 - q2).max(), np.abs(q1 + q2).max())
-
-
-def test_penguin_bodies_geoms_and_joint_range_are_revolve2s_numbers(penguin_on_plane, revolve2):
-    """Body and geom frames and box sizes, in each body's frame, are the numbers of Revolve2's
-    saved model (6 significant digits): equal to the last bit, as is the joint range (1.0472 rad)."""
-    model, ref_model = penguin_on_plane.model, revolve2[0]
-    for ours, theirs in revolve2_body_pairs(penguin_on_plane, revolve2):
-        if ours != penguin_on_plane.core:  # the root's frame is Revolve2's rotated 180° about z
-            np.testing.assert_array_equal(model.body_pos[ours], ref_model.body_pos[theirs])
-            assert _same_quat(model.body_quat[ours], ref_model.body_quat[theirs]) == 0.0
-        our_geoms = np.flatnonzero(model.geom_bodyid == ours)
-        their_geoms = np.flatnonzero(ref_model.geom_bodyid == theirs)
-        assert len(our_geoms) == len(their_geoms)
-        for g in our_geoms:
-            h = min(their_geoms, key=lambda h: np.abs(model.geom_pos[g] - ref_model.geom_pos[h]).max())
-            np.testing.assert_array_equal(model.geom_pos[g], ref_model.geom_pos[h])
-            np.testing.assert_array_equal(model.geom_size[g], ref_model.geom_size[h])
-            assert _same_quat(model.geom_quat[g], ref_model.geom_quat[h]) == 0.0
-    np.testing.assert_array_equal(model.jnt_range[1:], ref_model.jnt_range[1:])
-
-
-def test_revolve2_number_is_the_saved_xml_format():
-    assert revolve2_number(1.047197551) == 1.0472 and revolve2_number(0.0165891 / 2) == 0.00829455
-    assert revolve2_number(6.030951e-05) == 6.03095e-05 and revolve2_number(0.7071067811865476) == 0.707107
-    assert revolve2_number(3e-17) == 0.0 and revolve2_number(-0.9999999999999999) == -1.0
-
-
-def test_penguin_joints_and_actuators(penguin_on_plane):
-    model = penguin_on_plane.model
-    assert penguin_on_plane.n_hinges == PENGUIN["hinges"] == model.njnt - 1
-    for i in range(penguin_on_plane.n_hinges):
-        joint = model.joint(f"hinge{i}")
-        assert joint.range[1] == revolve2_number(JOINT_LIMIT) == 1.0472  # as Revolve2's saved model
-        assert joint.armature[0] == 0.02
-        assert joint.damping[0] == 0.0 and joint.frictionloss[0] == 0.0
-        position, velocity = model.actuator(f"hinge{i}_position"), model.actuator(f"hinge{i}_velocity")
-        assert position.trnid[0] == velocity.trnid[0] == joint.id
-        assert position.id == penguin_on_plane.position_actuators[i]
-        assert position.gainprm[0] == 5.0 and position.biasprm[1] == -5.0
-        assert velocity.gainprm[0] == 0.05 and velocity.biasprm[2] == -0.05
-        assert not position.ctrllimited and not position.forcelimited
-    assert model.opt.timestep == PHYSICS["paper"].timestep == 0.001
-    assert model.opt.integrator == mujoco.mjtIntegrator.mjINT_RK4
-    assert PHYSICS["paper"].steps_per_call == 50
-
-
-def test_hinge_order_is_depth_first_preorder_and_axes_follow_rotation():
-    tree = {"type": "core", "children": {
-        "front": {"type": "hinge", "rotation": 0.0, "gene": 7, "children": {
-            "attachment": {"type": "hinge", "rotation": math.pi / 2}}},
-        "left": {"type": "hinge", "rotation": 0.0}}}
-    model, data = spawned(compile_robot(tree, "plane"))
-    core = data.body("core").xpos
-    joint = lambda i: data.joint(f"hinge{i}")
-    np.testing.assert_allclose(joint(0).xanchor - core, [0.0445 + 0.034525, 0, 0], atol=1e-12)
-    np.testing.assert_allclose(joint(1).xanchor - core, [0.0445 + 2 * 0.034525 + 0.04915, 0, 0], atol=1e-12)
-    np.testing.assert_allclose(joint(2).xanchor - core, [0, 0.0445 + 0.034525, 0], atol=1e-12)
-    np.testing.assert_allclose(np.abs(joint(0).xaxis), [0, 1, 0], atol=1e-12)  # pitches up and down
-    np.testing.assert_allclose(np.abs(joint(1).xaxis), [0, 0, 1], atol=1e-12)  # rolled π/2: swings sideways
-    np.testing.assert_allclose(np.abs(joint(2).xaxis), [1, 0, 0], atol=1e-12)
-
-
-@pytest.mark.parametrize("terrain,clearance", [("plane", 0.0)] + [(t, 0.1) for t in TERRAINS])
-def test_spawn_lowest_point_and_joints_at_zero(terrain, clearance):
-    robot = compile_robot(PENGUIN["body"], terrain)
-    model, data = spawned(robot)
-    assert abs(lowest_point(model, data) - clearance) < 1e-12
-    np.testing.assert_array_equal(data.qpos[7:], 0.0)
-    np.testing.assert_allclose(data.body("core").xpos[:2], 0.0)
-
-
-def xy_displacement(episode):
-    return float(np.linalg.norm(episode.trajectory[-1, :2] - episode.trajectory[0, :2]))
+def forced_digest(settings: dict[str, str], out) -> str:
+    """The tiny whole run's digest computed in a fresh process started with `settings` in its environment."""
+    script = (f"import sys; sys.path.insert(0, {HERE!r}); import test_all\n"
+              f"for controller in ('sine', 'cpg'):\n"
+              f"    test_all.run_tiny({str(out)!r}, '--controller', controller, '--method', 'all')\n"
+              f"print(test_all.run_digest({str(out)!r}))")
+    result = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, cwd=HERE,
+                            env={**os.environ, **settings})
+    assert result.returncode == 0, result.stderr
+    return result.stdout.split()[-1]
 
 
 @pytest.mark.slow
-def test_revolve2_xml_through_our_episode_loop_gives_revolve2s_displacement(penguin_on_plane, revolve2):
-    """Revolve2's own model, run by run_episode (its control and sampling instants, data.xpos of
-    the core): 1.559296580785 m against Revolve2's 1.559296580784 (mujoco 4.0.1), printed to 12
-    decimals. Sampling qpos instead of xpos would give 1.559296585555 m (+4.8e-9 m)."""
-    ref_model, ref_data = revolve2
-    joints = revolve2_hinge_joints(penguin_on_plane, revolve2)
-    position = [next(a for a in range(ref_model.nu) if ref_model.actuator_trnid[a, 0] == j
-                     and ref_model.actuator_biasprm[a, 1] != 0) for j in joints]  # the position servos
-    core = ref_model.body("mbs1/")
-    xml_robot = Robot(ref_model, ref_data, len(joints), np.array(position),
-                      slice(ref_model.jnt_qposadr[core.jntadr[0]], ref_model.jnt_qposadr[core.jntadr[0]] + 3), core.id)
-    episode = run_episode(xml_robot, penguin_fixture_targets(len(joints), n_control_calls(30.0)))
-    expected = PENGUIN["episode"]["xy_displacement_m"]["mujoco_" + mujoco.__version__]
-    assert episode.trajectory.shape == (151, 3) and not episode.failed
-    assert abs(xy_displacement(episode) - expected) < 1e-9, xy_displacement(episode)
+@needs_pinnable
+def test_the_pinned_digest_is_the_same_under_every_forced_kernel_and_dispatch(tmp_path):
+    runnable = {**FORCED, **(FORCED_AVX512 if "avx512f" in numeric_platform.cpu_flags() else {})}
+    with ThreadPoolExecutor(2) as threads:  # two processes at a time: the machine's two cores
+        digests = dict(zip(runnable, threads.map(lambda item: forced_digest(item[1], tmp_path / item[0]),
+                                                 runnable.items())))
+    assert digests == {name: PINNED_DIGEST for name in runnable}
 
 
-@pytest.mark.slow
-def test_penguin_displacement_on_plane_matches_revolve2(penguin_on_plane):
-    """Our model of the penguin (compiled from data/penguin.json): 1.559296580785 m with mujoco
-    4.0.1, Revolve2's 1.559296580784 m (+4e-13 relative; the bar is 0.1 %)."""
-    targets = penguin_fixture_targets(penguin_on_plane.n_hinges, n_control_calls(30.0))
-    episode = run_episode(penguin_on_plane, targets)
-    assert episode.trajectory.shape == (151, 3) and not episode.failed
-    start = np.array(PENGUIN["episode"]["start_core_position_m"])
-    np.testing.assert_allclose(episode.trajectory[0], start, atol=1e-12)
-    expected = PENGUIN["episode"]["xy_displacement_m"]["mujoco_" + mujoco.__version__]
-    assert abs(xy_displacement(episode) - expected) / expected < 1e-3, xy_displacement(episode)
-
-
-### Terrains (measured on the compiled MuJoCo geometry with rays)
-
-def _surface(terrain_name):
-    terrain = terrain_mjcf(terrain_name)
-    model = mujoco.MjModel.from_xml_string(
-        f"<mujoco><asset>{terrain.assets}</asset><worldbody>{terrain.worldbody}</worldbody></mujoco>")
-    data = mujoco.MjData(model)
-    mujoco.mj_forward(model, data)
-    geom = np.zeros(1, dtype=np.int32)
-
-    def height(x, y, top=10.0):
-        distance = mujoco.mj_ray(model, data, np.array([x, y, top]), np.array([0, 0, -1.0]), None, 1, -1, geom)
-        return top - distance if distance >= 0 else -np.inf
-    return height
-
-
-def test_flat_strip_extent():
-    height = _surface("flat")
-    for x, y in [(-0.99, 0), (0, 2.99), (0, -2.99), (38.99, 0), (20, 1)]:
-        assert height(x, y) == pytest.approx(0.0, abs=1e-12)
-    for x, y in [(0, 3.01), (0, -3.01), (-1.01, 0), (39.01, 0)]:
-        assert height(x, y) == -np.inf  # nothing there: a robot can fall off
-
-
-MESH_TOLERANCE = 1e-6  # m; MuJoCo stores mesh vertices in single precision
-
-
-def test_hills_ridges():
-    height = _surface("hills")
-    peaks = 0.633 + 2.041 * np.arange(10)
-    np.testing.assert_allclose(ridge_peaks(), peaks)
-    for y in (-2.9, 0.0, 2.9):
-        for peak in peaks[:9]:
-            assert height(peak, y) == pytest.approx(0.2, abs=MESH_TOLERANCE)
-            assert height(peak - 0.204, y) == pytest.approx(0.1, abs=MESH_TOLERANCE)  # triangular flanks
-            assert height(peak + 0.204, y) == pytest.approx(0.1, abs=MESH_TOLERANCE)
-            assert height(peak + 1.0, y) == pytest.approx(0.0, abs=MESH_TOLERANCE)  # flat between ridges
-    assert height(0.0, 0.0) == pytest.approx(0.0, abs=MESH_TOLERANCE)
-    assert height(18.9, 0.0) == pytest.approx(0.2 * (1 - (19.002 - 18.9) / 0.408), abs=MESH_TOLERANCE)  # cut at x = 19
-    assert height(0.0, 3.1) == -np.inf
-
-
-def test_steps_staircase():
-    height = _surface("steps")
-    starts = 0.633 + 2.041 * np.arange(9)
-    assert height(0.0, 0.0) == pytest.approx(0.0, abs=MESH_TOLERANCE)
-    assert height(0.6, 0.0) == pytest.approx(0.0, abs=MESH_TOLERANCE)
-    for k, start in enumerate(starts):
-        assert height(start + 0.204, 1.0) == pytest.approx(0.25 * k + 0.125, abs=MESH_TOLERANCE)  # mid-ramp
-        assert height(start + 0.408 + 0.8, -1.0) == pytest.approx(0.25 * (k + 1), abs=MESH_TOLERANCE)  # tread
-    assert height(18.0, 0.0) == pytest.approx(2.25, abs=MESH_TOLERANCE)
-    assert height(18.99, 2.9) == pytest.approx(2.25, abs=MESH_TOLERANCE)
-
-
-def test_rugged_height_field():
-    x, y, heights = rugged_heights()
-    assert heights.shape == (100, 100) and x[0] == -1 and x[-1] == 19 and y[0] == -10 and y[-1] == 10
-    np.testing.assert_array_equal(heights, rugged_heights()[2])  # deterministic
-    walls = [int(np.argmin(np.abs(y - w))) for w in (-3.13, 2.93)]
-    np.testing.assert_allclose(y[walls], [-3.13, 2.93], atol=0.005)
-    np.testing.assert_array_equal(heights[walls], 0.6)
-    noise_rows = np.setdiff1d(np.arange(100), walls)
-    assert np.all(heights[noise_rows][:, x < 0.62] == 0.0)  # flat start zone
-    noise = heights[noise_rows][:, x >= 0.62]
-    assert np.abs(noise).max() < 0.2 and noise.min() < -0.1 and noise.max() > 0.1
-    assert 0.035 < noise.std() < 0.055  # SPEC: ≈ 0.042 m
-    lag = np.corrcoef(noise[:, :-1].ravel(), noise[:, 1:].ravel())[0, 1]
-    assert abs(lag) < 0.5  # neighbouring vertices nearly uncorrelated
-    height = _surface("rugged")  # the compiled surface passes through every vertex
-    for j in range(1, 99, 7):
-        for i in range(1, 99, 7):
-            assert height(x[i], y[j]) == pytest.approx(heights[j, i], abs=1e-6)
-    assert height(5.0, y[walls[0]]) == pytest.approx(0.6, abs=1e-6)
-
-
-### Episodes
-
-@pytest.fixture(scope="module")
-def penguin_on_flat():
-    return compile_robot(PENGUIN["body"], "flat")
-
-
-def test_episode_repeats_bit_identically(penguin_on_flat):
-    duration = 2.0
-    targets = penguin_fixture_targets(penguin_on_flat.n_hinges, n_control_calls(duration))
-    first = run_episode(penguin_on_flat, targets, duration)
-    other = run_episode(penguin_on_flat, -targets, duration)  # in between, to dirty the MjData
-    again = run_episode(penguin_on_flat, targets, duration)
-    assert first.trajectory.shape == (11, 3) and not first.failed
-    np.testing.assert_array_equal(first.trajectory, again.trajectory)
-    assert first.fitness == again.fitness == first.trajectory[-1, 0] - first.trajectory[0, 0]
-    assert not np.array_equal(first.trajectory, other.trajectory)
-
-
-def test_control_schedule_and_clipping(penguin_on_flat):
-    duration = 0.2  # calls at 0.05, 0.10, 0.15 s
-    targets = np.full((n_control_calls(duration), penguin_on_flat.n_hinges), 0.3)
-    targets[-1] = 5.0
-    run_episode(penguin_on_flat, targets, duration)
-    assert n_control_calls(duration) == 3 and n_control_calls(30.0) == 599
-    assert penguin_on_flat.data.time == pytest.approx(duration)
-    np.testing.assert_array_equal(penguin_on_flat.data.ctrl[penguin_on_flat.position_actuators], JOINT_LIMIT)
-    with pytest.raises(ValueError):
-        run_episode(penguin_on_flat, targets[:-1], duration)
-
-
-def test_robot_pushed_off_the_strip_scores_zero():
-    robot = compile_robot(PENGUIN["body"], "flat")
-    robot.model.qpos0[robot.root_qpos.start + 1] = 3.6  # beside the strip (y ∈ [−3, 3])
-    robot.model.opt.gravity[0] = 3.0  # and pushed forward while it falls
-    duration = 1.6
-    episode = run_episode(robot, np.zeros((n_control_calls(duration), robot.n_hinges)), duration)
-    assert episode.trajectory[-1, 2] < -1.0 and episode.trajectory[-1, 0] > 1.0
-    assert episode.fitness == 0.0 and not episode.failed and episode.reason == simulation.FELL
-
-
-def test_unstable_model_is_flagged_not_raised(tmp_path, monkeypatch):
-    monkeypatch.chdir(tmp_path)  # MuJoCo's default printer would append its warnings to ./MUJOCO_LOG.TXT
-    robot = compile_robot(PENGUIN["body"], "flat")
-    robot.model.actuator_gainprm[robot.position_actuators, 0] = 1e12  # absurd position gains
-    robot.model.actuator_biasprm[robot.position_actuators, 1] = -1e12
-    duration = 2.0
-    targets = penguin_fixture_targets(robot.n_hinges, n_control_calls(duration))
-    episode = run_episode(robot, targets, duration)
-    assert episode.failed and episode.fitness == 0.0 and episode.reason == simulation.UNSTABLE
-    nan = run_episode(compile_robot(PENGUIN["body"], "flat"), np.full_like(targets, np.nan), duration)
-    assert nan.failed and nan.fitness == 0.0 and nan.reason == simulation.UNSTABLE
-    assert not (tmp_path / "MUJOCO_LOG.TXT").exists()  # flagged in the episode, not littered into the folder
-
-
-def test_fitness_rules():
-    t = np.linspace(0.0, 1.0, 151)
-    # a smooth forward walk; its first sample one regular step from the origin
-    walk = np.stack([t + t[1], 0.1 * np.sin(7 * t), np.full_like(t, 0.05)], axis=1)
-    assert fitness(walk) == pytest.approx(1.0)
-    one_jump, two_jumps = walk.copy(), walk.copy()
-    one_jump[80:, 0] += 0.5
-    two_jumps[80:, 0] += 0.5
-    two_jumps[120:, 0] += 0.5
-    assert fitness(one_jump) == pytest.approx(1.5)  # a single outlier step is tolerated
-    assert fitness(two_jumps) == 0.0
-    fell = walk.copy()
-    fell[-1, 2] = -1.01
-    assert fitness(fell) == 0.0
-    assert fitness(-walk * [1, 1, -1]) == pytest.approx(-1.0)  # signed
-    judged = [simulation.judge(t) for t in (walk, one_jump, two_jumps, fell, np.concatenate([two_jumps[:-1], fell[-1:]]))]
-    assert [reason for _, reason in judged] == ["ok", "ok", "outlier", "fell", "fell"]  # falling off is said first
-    assert [f for f, _ in judged] == [fitness(t) for t in (walk, one_jump, two_jumps, fell, fell)]
-
-
-### Controllers
-
-def test_sine_targets_mirrored_pair():
-    params = np.array([[0.5, 0.0, 0.5], [0.5, 0.0, 0.5], [0.5, 0.25, 0.6]])
-    mirrored = np.array([False, True, False])
-    same = sine_targets(params, mirrored, alternating=False, n_calls=6)
-    alternating = sine_targets(params, mirrored, alternating=True, n_calls=6)
-    assert same.shape == (6, 3)
-    assert same[5, 0] == same[5, 1] == pytest.approx(0.5 * math.sin(1.0))  # k = 5: 0.2·k = 1 rad
-    assert alternating[5, 0] == pytest.approx(0.42073549240394825)
-    assert alternating[5, 1] == pytest.approx(-0.42073549240394825)  # phase offset π
-    assert same[0, 2] == alternating[0, 2] == pytest.approx(0.5 + 0.1)  # P = π/2, O = 0.1
-    clipped = sine_targets(np.array([[1.0, 0.25, 1.0]]), np.array([False]), False, 1)
-    assert clipped[0, 0] == JOINT_LIMIT
-
-
-CPG_PAIRS = json.loads((DATA / "cpg_pairs.json").read_text())  # Revolve2 1.2.4's connected pairs, 5 bodies
-CPG_RELATION = {1: "parent", 2: "grandparent"}  # cpg_pairs' class -> the oracle's word
-
-
-def face_paths(tree, kind="hinge"):
-    """'right/left/attachment'-style paths of a body tree's `kind` modules, depth-first pre-order."""
-    paths = []
-
-    def visit(node, path):
-        if node["type"] == kind:
-            paths.append("/".join(path))
-        for face, child in node.get("children", {}).items():
-            visit(child, path + [face])
-
-    visit(tree, [])
-    return paths
-
-
-@pytest.mark.parametrize("name", sorted(CPG_PAIRS))
-def test_cpg_pairs_are_the_pairs_revolve2s_cpg_network_connects(name):
-    """Oracle: every pair Revolve2's active_hinges_to_cpg_network_structure_neighbor connects, no other,
-    ancestor first, with the relation that picks the weight; hinges numbered in Revolve2's order."""
-    reference = CPG_PAIRS[name]
-    tree = reference["body"]
-    genotype.check_tree(tree)  # a body tree this package builds
-    paths = face_paths(tree)
-    assert paths == reference["hinges"]
-    ours = {(paths[i], paths[j], CPG_RELATION[c]) for i, j, c in cpg_pairs(tree)}
-    assert ours == {tuple(pair) for pair in reference["pairs"]}
-    assert len(cpg_pairs(tree)) == len(reference["pairs"])  # each pair once
-
-
-def test_cpg_oracle_siblings_are_grid_neighbours_but_not_connected():
-    """The oracle bodies tell the two rules apart: siblings at grid distance 2 are not connected."""
-    tree = CPG_PAIRS["siblings"]["body"]
-    poses = [(node, cell) for node, cell, _ in module_poses(tree) if node["type"] == "hinge"]
-    near = {(i, j) for i, j in itertools.combinations(range(len(poses)), 2)
-            if sum(abs(a - b) for a, b in zip(poses[i][1], poses[j][1])) <= 2}
-    connected = {(i, j) for i, j, _ in cpg_pairs(tree)}
-    assert connected < near  # every tree relative is near on the grid, not every grid neighbour is related
-
-
-def _cpg_hinge(gene, params, **children):
-    return replace(hinge(gene, **children), params=params)
-
-
-def test_cpg_siblings_on_one_brick_are_not_coupled():
-    """Four hinges on one central brick (front, up, the two copies of its sides): siblings, 1–2 cells
-    apart on the grid, never coupled; the core's front hinge two levels up is their grandparent."""
-    g = core(front=hinge(0, attachment=brick(front=hinge(1), up=hinge(2), sides=hinge(3))))
-    body = check_body(g)
-    assert [h.gene for h in body.hinges] == [0, 1, 2, 3, 3]
-    assert cpg_pairs(body.tree) == [(0, 1, 2), (0, 2, 2), (0, 3, 2), (0, 4, 2)]
-    g = core(front=brick(front=hinge(1), up=hinge(2), sides=hinge(3)))  # the same siblings, no hinge above
-    assert cpg_pairs(check_body(g).tree) == []
-
-
-def test_cpg_hinge_brick_hinge_chain():
-    """core -> hinge 0 -> brick -> hinge 1 -> hinge 2: 0–1 grandparent through the brick (0's
-    second-neighbour weight), 1–2 parent (1's first-neighbour weight), 0–2 three levels apart: none."""
-    g = core(front=_cpg_hinge(0, (0.5, 0.25, 1.0), attachment=brick(
-        front=_cpg_hinge(1, (0.5, 0.875, 0.0), attachment=_cpg_hinge(2, (0.5, 0.0, 0.0))))))
-    body = check_body(g)
-    pairs = cpg_pairs(body.tree)
-    assert pairs == [(0, 1, 2), (1, 2, 1)]
-    params = hinge_params(params_vector(g), gene_ids(g), [h.gene for h in body.hinges])
-    W, (x0, x1, x2) = cpg_weights(params, pairs), range(3)
-    assert (W[x0, x1], W[x1, x0]) == (4.0, -4.0)  # the ancestor's p₂ = 1.0, not its p₁ or hinge 1's
-    assert (W[x1, x2], W[x2, x1]) == (3.0, -3.0)  # hinge 1's p₁ = 0.875
-    assert W[x0, x2] == W[x2, x0] == 0.0
-
-
-def test_cpg_mirrored_pair_couples_each_copy_with_its_own_child_with_the_shared_key():
-    """core sides -> hinge 0 (both copies) -> hinge 1: each copy drives its own child with gene 0's
-    first-neighbour weight; the copies (siblings on the core, 2 cells apart) are not coupled, so
-    equal parameters give equal trajectories."""
-    g = core(sides=_cpg_hinge(0, (0.9, 0.75, 0.1), attachment=_cpg_hinge(1, (0.2, 0.3, 0.6))))
-    body = check_body(g)
-    assert [(h.gene, h.mirrored) for h in body.hinges] == [(0, False), (1, False), (0, True), (1, True)]
-    pairs = cpg_pairs(body.tree)
-    assert pairs == [(0, 1, 1), (2, 3, 1)]
-    params = hinge_params(params_vector(g), gene_ids(g), [h.gene for h in body.hinges])
-    W = cpg_weights(params, pairs)
-    assert W[0, 1] == W[2, 3] == 2.0 and W[1, 0] == W[3, 2] == -2.0  # 8 · 0.75 − 4, gene 0's key
-    targets = episode_targets("cpg", params, body, False, 60)
-    np.testing.assert_array_equal(targets[:, 0], targets[:, 2])
-    np.testing.assert_array_equal(targets[:, 1], targets[:, 3])
-    assert np.ptp(targets[:, 1]) > 0.1
-
-
-def test_cpg_pairs_number_only_the_placed_hinges():
-    """A subtree skipped by a collision holds hinge 1: the physical hinges are genes 0 and 2, and the
-    pair is numbered (0, 1) among them."""
-    g = core(front=hinge(0, attachment=brick(front=hinge(2))), sides=brick(right=brick(right=brick(front=hinge(1)))))
-    body = check_body(g)
-    assert [h.gene for h in body.hinges] == [0, 2] and gene_ids(g) == (0, 1, 2)
-    assert cpg_pairs(body.tree) == [(0, 1, 2)]
-
-
-def test_cpg_weight_matrix():
-    params = np.array([[1.0, 0.5, 0.0], [0.75, 0.25, 1.0], [0.0, 1.0, 0.5]])
-    chain = core(front=hinge(0, attachment=hinge(1, attachment=hinge(2))))  # pairs (0,1,1), (0,2,2), (1,2,1)
-    W = cpg_weights(params, cpg_pairs(develop(chain).tree))
-    x, y = [0, 1, 2], [3, 4, 5]
-    np.testing.assert_array_equal(W[x, y], [4.0, 2.0, -4.0])
-    np.testing.assert_array_equal(W[y, x], [-4.0, -2.0, 4.0])
-    assert W[0, 1] == 0.0 and W[1, 0] == -0.0  # w_0^1 = 8·0.5 − 4
-    assert W[0, 2] == -4.0 and W[2, 0] == 4.0  # w_0^2
-    assert W[1, 2] == -2.0 and W[2, 1] == 2.0  # w_1^1
-    assert not W[3:, 3:].any()  # y neurons are not coupled to each other
-
-
-def test_cpg_rk4_from_the_authors_initial_state_matches_solve_ivp():
-    rng = np.random.default_rng(3)
-    params = rng.uniform(0.3, 0.7, size=(4, 3))  # moderate weights
-    pairs = cpg_pairs(develop(core(front=hinge(0, attachment=brick(front=hinge(1, attachment=hinge(2)),
-                                                                     up=hinge(3))))).tree)
-    assert pairs == [(0, 1, 2), (0, 3, 2), (1, 2, 1)]
-    W = cpg_weights(params, pairs)
-    n_calls = 40
-    states = cpg_states(W, n_calls, clip=False)
-    times = CONTROL_PERIOD * np.arange(1, n_calls + 1)
-    start = 0.5 * math.sqrt(2) * np.repeat([1.0, -1.0], 4)  # x = +½√2, y = −½√2 (Revolve2's make_uniform_state)
-    exact = solve_ivp(lambda t, s: W @ s, (0, times[-1]), start,
-                      t_eval=times, rtol=1e-12, atol=1e-12, method="DOP853").y.T
-    np.testing.assert_allclose(states, exact, atol=1e-4)
-    assert np.abs(exact).max() > 0.1
-    targets = cpg_targets(params, pairs, n_calls)
-    clipped = cpg_states(W, n_calls)
-    assert np.abs(clipped).max() <= 1.0
-    np.testing.assert_allclose(targets, clipped[:, :4] * JOINT_LIMIT)
-
-
-def test_episode_targets_and_hinge_params():
-    g = core(front=hinge(4, attachment=brick(sides=hinge(9))))
-    body = develop(g)
-    assert [(h.gene, h.mirrored) for h in body.hinges] == [(4, False), (9, False), (9, True)]
-    vector = np.array([0.1, 0.2, 0.3, 0.5, 0.0, 0.5])  # gene_ids (4, 9)
-    params = hinge_params(vector, (4, 9), [h.gene for h in body.hinges])
-    np.testing.assert_array_equal(params, [[0.1, 0.2, 0.3], [0.5, 0.0, 0.5], [0.5, 0.0, 0.5]])
-    sine = episode_targets("sine", params, body, True, 10)
-    np.testing.assert_allclose(sine[:, 1], -sine[:, 2], atol=1e-12)  # mirrored copy in anti-phase
-    cpg = episode_targets("cpg", params, body, True, 10)
-    np.testing.assert_array_equal(cpg, cpg_targets(params, [(0, 1, 2), (0, 2, 2)], 10))
-    with pytest.raises(ValueError):
-        episode_targets("ann", params, body, True, 10)
-
-
-# ==================================================================================================
-# Body genotype (SPEC §5): development, symmetry, mutations, JSON, tree edit distance
-# ==================================================================================================
+### genotype.py: data files and hand-built genotypes (helpers)
 
 PENGUIN_JSON = os.path.join(HERE, "data", "penguin.json")
 PENGUIN_XML = os.path.join(HERE, "data", "penguin_revolve2.xml")
-
-
-### helpers
 
 
 def hinge(gene, rotation=0.0, central=None, **children):
@@ -788,7 +352,7 @@ def check_body(g):
     return body
 
 
-### frames: oracle = the MJCF Revolve2 compiled for data/penguin.json
+### genotype.py: frames against the oracle, the MJCF Revolve2 compiled for data/penguin.json
 
 CORE_HALF, BRICK_HALF = 0.0445, 0.03015  # m, SPEC §2
 JOINT_OFFSET, HINGE_LENGTH = 0.034525, 0.083675  # m beyond the parent face: joint, attachment face
@@ -834,8 +398,7 @@ def test_module_poses_of_penguin_are_distinct_cells():
     assert len(poses) == 1 + 6 + 12 and len({cell for _, cell, _ in poses}) == len(poses)
 
 
-### development on hand-built genotypes
-
+### genotype.py: development on hand-built genotypes
 
 def test_mirrored_hinge_rotation_and_faces():
     body = develop(core(sides=hinge(0, math.pi / 2, attachment=brick())))
@@ -918,8 +481,7 @@ def test_module_cap():
     assert check_body(core(front=brick_chain(3), sides=brick_chain(9))).n_modules == 20
 
 
-### random bodies and mutation chains
-
+### genotype.py: random bodies and mutation chains
 
 def n_nodes(g):
     return sum(1 for _ in genotype.walk(g.body))
@@ -1151,8 +713,121 @@ def test_same_seed_same_offspring():
     assert mutate(parent, np.random.default_rng(10), "sine") != a
 
 
-### JSON
+### genotype.py: the authors' rules (SPEC §5, §11): remove, mutations per controller, mutation sizes, their developer
 
+def _without(body, path):
+    return genotype._replace(body, path, None) if path else None
+
+
+def _expected_slot(parent, removed, s, c):
+    """Where SPEC §5's rules send R's child in R's slot c, in our slot names (None: nowhere), before the
+    free-slot test: the consequences of its table, stated per kind of P."""
+    if removed.type == "hinge":  # c = attachment
+        return "attachment" if parent.type == "hinge" else s  # rule (iv) / (ii)
+    if parent.type == "hinge":
+        return "attachment" if c == "front" else None  # rule (i)
+    if parent.type == "core":  # (iii): front -> the pair; (iv): the authors' left/right are our back/front
+        return {"front": "sides", "left": "back", "right": "front"}.get(c)
+    return c if c in genotype.slots("brick", parent.central) else None  # a brick: the same name, if P has it
+
+
+def test_remove_follows_the_rules_on_evolved_bodies():
+    """Every non-core node of 40 bodies (random, and the ends of short mutation lineages, so with moved
+    nodes) removed in turn: each child of R ends up where SPEC §5 sends it, at the end of P's children in
+    R's order and with its flag, or, when that slot does not exist or is taken, is dropped with its subtree;
+    P's other children keep their order, and everything else is untouched."""
+    rng = np.random.default_rng(21)
+    bodies = [random_genotype(rng) for _ in range(20)] + [_lineage(seed, 60, "cpg")[-1] for seed in range(20)]
+    checked = Counter()
+    for g in bodies:
+        for path, removed, _ in genotype.walk(g.body):
+            if not path:
+                continue
+            parent_path, s = path[:-1], path[-1]
+            parent = genotype._subtree(g.body, parent_path)
+            child = remove_node(g, path)
+            new_parent = genotype._subtree(child.body, parent_path)
+            assert _without(child.body, parent_path) == _without(g.body, parent_path)  # outside P: untouched
+            expected = [(slot, node) for slot, node in parent.children if slot != s]
+            for c, grandchild in removed.children:
+                target = _expected_slot(parent, removed, s, c)
+                possible = target is not None and target not in dict(expected)
+                if possible:
+                    expected.append((target, grandchild))
+                checked[removed.type, parent.type, possible] += 1
+            assert [(slot, id(node)) for slot, node in new_parent.children] == [(slot, id(node)) for slot, node in expected]
+            assert new_parent.central == parent.central and genotype.check_genotype(child) is None
+    assert min(checked[r, p, True] for r in ("brick", "hinge") for p in ("core", "brick", "hinge")) > 5, checked
+    assert min(checked["brick", p, False] for p in ("core", "brick", "hinge")) > 5, checked
+
+
+@pytest.mark.parametrize("controller", ["sine", "cpg"])
+def test_mutation_sizes_on_a_drifting_pool(controller):
+    """bench.py bodies' pool (50 random genotypes mutated for 20 generations, seed 0): per kind, the
+    number of offspring with 0, 1, …, 5, 6+ modules changed (|Δ module count|, mirrored copies count
+    twice), as the README quotes it. An add is 1 or 2 leaves; a remove changes nothing only on a bare core."""
+    triples = bench.drifting_pool(np.random.default_rng(0), controller, 50, 20)
+    table = bench.mutation_size_table(triples)
+    assert sum(map(sum, table.values())) == len(triples) == 1000
+    assert all(1 <= n_nodes(b) - n_nodes(a) <= MAX_EDITS for a, b, kind in triples if kind == "add")
+    assert all(n_nodes(b) < n_nodes(a) or n_nodes(a) == 1 and b == a for a, b, kind in triples if kind == "remove")
+    assert table["add"][0] == 0 and len(table["add"]) == bench.MUTATION_SIZE_BINS
+    shares = {kind: sum(row) / len(triples) for kind, row in table.items()}
+    if controller == "sine":
+        assert table["phase"][1:] == (0,) * (bench.MUTATION_SIZE_BINS - 1) and abs(shares["phase"] - 0.10) < 0.03
+        assert table == {"add": (0, 120, 157, 94, 43, 0, 1), "phase": (92, 0, 0, 0, 0, 0, 0),
+                         "remove": (43, 107, 131, 68, 60, 21, 63)}
+    else:
+        assert set(table) == {"add", "remove"} and abs(shares["add"] - 0.5) < 0.05
+        assert table == {"add": (0, 144, 173, 115, 41, 0, 0), "remove": (44, 113, 141, 81, 51, 26, 71)}
+
+
+def test_the_authors_developer_transcribed_in_bench():
+    """bench.authors_development, the authors' BodyDeveloper on our genotype: random bodies are
+    mirror-symmetric unless a copy was placed without its twin, and their cells are mostly ours (without
+    rolled spine hinges, pairs on the back spine or copies placed alone: always); a π/2 hinge moved
+    into the core's pair (flag central) gives a body whose brick's up child goes up in one copy and
+    down in the other: a body our development, which reflects the first copy, cannot express."""
+    rng = np.random.default_rng(9)
+    same = Counter()
+    for _ in range(200):
+        g = random_genotype(rng)
+        cells, half_placed = bench.authors_development(g)
+        assert (bench.mirror_symmetric(cells) or half_placed) and len(cells) <= MAX_MODULES
+        conventions = half_placed or any(n.central and (n.type == "hinge" and n.rotation or  # spine rolls, or the
+                                                        path[:1] == ("back",) and n.child("sides"))  # first copy's side
+                                         for path, n, _ in genotype.walk(g.body))
+        same[conventions, cells == {cell: node["type"] for node, cell, _ in module_poses(develop(g).tree)}] += 1
+    assert same[False, False] == 0 and same[False, True] > 10 and same[True, True] > 100, same
+    g = remove_node(core(back=brick(front=hinge(0, math.pi / 2, attachment=brick(up=brick())))), ("back",))
+    cells, half_placed = bench.authors_development(g)
+    assert half_placed == 0 and not bench.mirror_symmetric(cells)
+    assert {cell for cell in cells if cell[2]} == {(0, 2, 1), (0, -2, -1)}
+    ours = {cell for node, cell, _ in module_poses(check_body(g).tree) if cell[2]}
+    assert ours == {(0, 2, 1), (0, -2, 1)}
+    assert bench.moved_nodes(g) == {"off-plane on the plane": False, "central in the pair": True}
+
+
+def test_cpg_offspring_never_get_the_phase_mutation():
+    """CPG: add or remove only, 0.5 / 0.5, so every offspring's body tree differs from its parent's
+    and the (CPG-inert) phase flag is inherited; sine: 10 % phase switches, which keep the body."""
+    assert all(math.isclose(sum(p.values()), 1.0) for p in genotype.BODY_MUTATION_P.values())
+    parents = _lineage(4, 20, "cpg") + _lineage(5, 20, "sine")
+    rng = np.random.default_rng(16)
+    kinds = {"sine": Counter(), "cpg": Counter()}
+    for parent in parents:
+        for controller in kinds:
+            for _ in range(20):
+                child, kind = mutation(parent, rng, controller)
+                kinds[controller][kind] += 1
+                assert (child.alternating != parent.alternating) == (kind == "phase")
+                bare = not parent.body.children  # a remove changes nothing
+                assert (shape(child.body) == shape(parent.body)) == (kind == "phase" or bare and kind == "remove")
+    assert kinds["cpg"]["phase"] == 0 and abs(kinds["cpg"]["add"] / 800 - 0.5) < 0.06
+    assert abs(kinds["sine"]["phase"] / 800 - 0.10) < 0.03
+
+
+### genotype.py: JSON
 
 def test_json_round_trip():
     for g in _lineage(1, 50):
@@ -1212,8 +887,136 @@ def _sha256(text):
     return hashlib.sha256(text.encode()).hexdigest()
 
 
-### tree edit distance
+### genotype.py: check_genotype, check_tree, and every loader of genotypes and body trees
 
+def genotype_text(**body_changes) -> str:
+    body = {"type": "core", "rotation": 0.0, "children": {
+        "front": {"type": "hinge", "rotation": 0.0, "gene": 0, "params": [0.1, 0.2, 0.3]},
+        "back": {"type": "brick", "rotation": 0.0}}}
+    body["children"].update(body_changes)
+    return json.dumps({"alternating": False, "next_gene": 2, "body": body})
+
+
+def hinge_json(gene=1, rotation=0.0, params=(0.5, 0.5, 0.5), **children):
+    return {"type": "hinge", "rotation": rotation, "gene": gene, "params": list(params),
+            **({"children": children} if children else {})}
+
+
+def chain(n: int) -> dict:
+    """A body tree of a core and n bricks in a row."""
+    tree = node = {"type": "core", "rotation": 0.0}
+    for _ in range(n):
+        node["children"] = {"front": {"type": "brick", "rotation": 0.0}}
+        node = node["children"]["front"]
+    return tree
+
+
+BAD_GENOTYPES = [
+    (genotype_text(sides=hinge_json(rotation=math.pi)), "rotation"),
+    (genotype_text(sides=hinge_json(rotation=0.3)), "rotation"),
+    (genotype_text(sides=hinge_json(params=(0.5, 1.5, 0.5))), "params"),
+    (genotype_text(sides=hinge_json(params=(0.5, 0.5))), "params"),
+    (genotype_text(sides=hinge_json(gene=0)), "used twice"),
+    (genotype_text(sides=hinge_json(gene=2)), "next_gene"),
+    (genotype_text(sides=hinge_json(gene=True)), "gene"),
+    (genotype_text(sides={"type": "wheel", "rotation": 0.0}), "wheel"),
+    (genotype_text(sides={"type": "core", "rotation": 0.0}), "core"),
+    (genotype_text(up={"type": "brick", "rotation": 0.0}), "no slot 'up'"),
+    (genotype_text(sides={"type": "brick", "rotation": 0.0, "gene": 3}), "gene"),
+    (genotype_text(sides={"type": "brick", "rotation": 0.0, "colour": "red"}), "unknown key"),
+    (genotype_text(sides={"type": "brick"}), "lacks its type or rotation"),
+    (genotype_text(sides={"type": "brick", "rotation": 0.0, "children": []}), "children"),
+    (genotype_text(sides={"type": "brick", "rotation": 0.0, "children": {
+        "sides": {"type": "brick", "rotation": 0.0}}}), "no slot 'sides'"),  # a pair below an off-plane pair
+    (genotype_text(back={"type": "brick", "rotation": 0.0, "central": 1}), "central flag"),
+    (genotype_text().replace('"body": {"type": "core", "rotation": 0.0', '"body": {"type": "core", "rotation": 0.0, '
+                             '"central": false'), "core is not central"),
+    (genotype_text(sides={"type": "brick", "rotation": 0.0, "children": {  # no remove moves a node down
+        "up": {"type": "brick", "rotation": 0.0, "central": True}}}), "central below an off-plane"),
+    (genotype_text(back={"type": "brick", "rotation": 0.0, "children": {  # nor into a brick's pair
+        "sides": {"type": "brick", "rotation": 0.0, "central": True}}}), "central in a brick's mirrored pair"),
+    (genotype_text(back={"type": "brick", "rotation": 0.0, "central": False, "children": {
+        "sides": {"type": "brick", "rotation": 0.0}}}), "no slot 'sides'"),  # the flag decides the slots
+    (genotype_text().replace('"params": [0.1', '"params": [NaN'), "NaN"),
+    (genotype_text().replace('"params": [0.1', '"params": [1e999'), "params"),
+    (genotype_text().replace('"next_gene": 2', '"next_gene": -1'), "next_gene"),
+    (genotype_text().replace('"alternating": false', '"alternating": 0'), "alternating"),
+    (json.dumps({"alternating": False, "next_gene": 0, "body": chain(MAX_MODULES)}), "more than"),
+    ('{"alternating": false, "next_gene": 0, "body": ' + '{"children": {"front": ' * 5000 + "{}" + "}}" * 5000 + "}",
+     "nested"),
+    ("[1, 2]", "not a JSON object"),
+]
+
+
+@pytest.mark.parametrize("text, word", BAD_GENOTYPES)
+def test_invalid_genotypes_are_refused_with_a_message(text, word):
+    with pytest.raises(ValueError, match=re.escape(word)):
+        from_json(text)
+
+
+def test_valid_genotypes_and_trees_pass_the_checks():
+    from_json(genotype_text(sides=hinge_json(rotation=math.pi / 2, attachment={"type": "brick", "rotation": 0.0})))
+    # what removes make: stale flags both ways, a pair below a central brick in the core's pair, children in
+    # any order, a module count above 21 (the moved subtree counts twice)
+    from_json(genotype_text(sides={"type": "brick", "rotation": 0.0, "central": True, "children": {
+        "sides": {"type": "brick", "rotation": 0.0}, "front": {"type": "brick", "rotation": 0.0}}}))
+    from_json(genotype_text(back={"type": "brick", "rotation": 0.0, "central": False, "children": {
+        "left": {"type": "brick", "rotation": 0.0}}}))
+    from_json(json.dumps({"alternating": False, "next_gene": 0, "body": {"type": "core", "rotation": 0.0, "children": {
+        "back": {"type": "brick", "rotation": 0.0}, "front": {"type": "brick", "rotation": 0.0}}}}))
+    spine = core(front=brick_chain(9), back=brick(front=brick_chain(10)))
+    assert n_nodes(spine) == 21 and genotype_size(spine) == 21
+    doubled = remove_node(spine, ("back",))
+    assert genotype_size(doubled) == 1 + 9 + 2 * 10 and from_json(to_json(doubled)) == doubled
+    rng = np.random.default_rng(13)
+    for k in range(40):
+        g = random_genotype(rng)
+        for _ in range(4):
+            g = genotype.mutate(g, rng, ("sine", "cpg")[k % 2])
+        genotype.check_genotype(g)
+        assert from_json(to_json(g)) == g
+        genotype.check_tree(develop(g).tree)
+    genotype.check_tree(PENGUIN["body"])
+    genotype.check_tree(chain(MAX_MODULES - 1))
+
+
+LOOP = {"type": "core", "rotation": 0.0, "children": {"front": {"type": "brick", "rotation": 0.0, "children": {
+    "left": {"type": "brick", "rotation": 0.0, "children": {"left": {"type": "brick", "rotation": 0.0, "children": {
+        "left": {"type": "brick", "rotation": 0.0}}}}}}}}}  # the fourth brick comes back to the core's cell
+BAD_TREES = [
+    (LOOP, "grid cell"), (chain(MAX_MODULES), "more than"),
+    ({"type": "core", "children": {"front": {"type": "hinge", "rotation": 0.3}}}, "rotation"),
+    ({"type": "core", "children": {"front": {"type": "hinge", "rotation": float("inf")}}}, "rotation"),
+    ({"type": "core", "children": {"front": {"type": "hinge"}}}, "no rotation"),
+    ({"type": "core", "children": {"attachment": {"type": "brick", "rotation": 0.0}}}, "no face"),
+    ({"type": "core", "children": {"front": {"type": "core", "rotation": 0.0}}}, "core"),
+    ({"type": "core", "children": {"front": {"type": "hinge", "rotation": 0.0, "children": {
+        "front": {"type": "brick", "rotation": 0.0}}}}}, "no face"),
+    ({"type": "core", "children": {"front": "brick"}}, "not a JSON object"),
+]
+
+
+@pytest.mark.parametrize("tree, word", BAD_TREES)
+def test_invalid_body_trees_are_refused_by_check_tree_and_show(tree, word, tmp_path, capsys):
+    with pytest.raises(ValueError, match=re.escape(word)):
+        genotype.check_tree(tree)
+    file = tmp_path / "tree.json"
+    file.write_text(json.dumps({"body": tree}).replace("Infinity", "1e999"))  # JSON has no inf: a number too large
+    assert reproduce.main(["--show", str(file), "--out", str(tmp_path / "out")]) == 2
+    assert_one_line(capsys.readouterr().err, str(file), word)
+    assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.parametrize("text, word", [case for case in BAD_GENOTYPES if case[1] in ("gene", "NaN", "nested")])
+def test_invalid_genotype_files_are_one_line_in_show(text, word, tmp_path, capsys):
+    file = tmp_path / "genotype.json"
+    file.write_text(text)
+    assert reproduce.main(["--show", str(file), "--out", str(tmp_path / "out")]) == 2
+    assert_one_line(capsys.readouterr().err, str(file))
+    assert not (tmp_path / "out").exists()
+
+
+### genotype.py: tree edit distance
 
 def _as_tree(node):
     return (node.type, tuple(_as_tree(c) for _, c in node.children))
@@ -1286,8 +1089,86 @@ def test_tree_edit_distance_matches_oracle_on_small_trees():
         assert tree_edit_distance(a, b) == oracle_distance(a, b)
 
 
-### cross-check with the robot model (simulation.py, through the interface contract)
+### genotype.py: the authors' top-down distance
 
+def _tree_size(tree):
+    return 1 + sum(map(_tree_size, tree[1]))
+
+
+@lru_cache(maxsize=None)
+def _top_down_oracle(x, y):
+    """Top-down distance of two `_as_tree` trees by trying every order-preserving matching of
+    their child lists: unmatched children are deleted or inserted whole."""
+    (label_x, xs), (label_y, ys) = x, y
+    best = _tree_size(x) + _tree_size(y)
+    for k in range(min(len(xs), len(ys)) + 1):
+        for I in itertools.combinations(range(len(xs)), k):
+            for J in itertools.combinations(range(len(ys)), k):
+                cost = (sum(_tree_size(xs[i]) for i in range(len(xs)) if i not in I)
+                        + sum(_tree_size(ys[j]) for j in range(len(ys)) if j not in J)
+                        + sum(_top_down_oracle(xs[i], ys[j]) for i, j in zip(I, J)))
+                best = min(best, cost)
+    return (label_x != label_y) + best
+
+
+def test_top_down_distance_hand_computed():
+    chain = core(front=brick(front=brick(front=brick())))
+    star = core(front=brick(), back=brick(), sides=brick())
+    spliced = core(front=hinge(0, attachment=brick(up=hinge(1), down=hinge(2))))
+    cases = [  # (a, b, top-down, Zhang–Shasha)
+        # [b(h)] vs [h(b)]: match, relabel b->h, match, relabel h->b
+        (core(front=brick(front=hinge(0))), core(front=hinge(0, attachment=brick())), 2, 2),
+        # [b, b] vs [b]: delete one leaf
+        (core(front=brick(), back=brick()), core(sides=brick()), 1, 1),
+        # [b(b(b))] vs [b, b, b]: match the first brick (delete its subtree b(b): 2), insert two leaves: 4
+        (chain, star, 4, 4),
+        # [h(b(h, h))] vs [b(h, h)]: match, relabel h->b (1); then [b(h, h)] vs [h, h]: match b with
+        # one h (relabel 1 + delete its two leaves 2) and insert the other h (1) = 4; total 5.
+        # Zhang–Shasha deletes the hinge alone: 1
+        (spliced, core(front=brick(up=hinge(1), down=hinge(2))), 5, 1),
+        # [b(b(h))] vs [b(h)]: match b, then [b(h)] vs [h]: relabel b->h 1 + delete h 1 = 2 (ZS 1)
+        (core(front=brick(front=brick(front=hinge(0)))), core(front=brick(front=hinge(0))), 2, 1),
+        # insert a subtree of 3 nodes
+        (core(), core(front=brick(up=hinge(0), down=hinge(1))), 3, 3),
+        # [b, h] vs [h, b]: two relabels, or delete b, match h, insert b: 2
+        (core(front=brick(), back=hinge(0)), core(front=hinge(0), back=brick()), 2, 2),
+        # slot names, rotations and the phase flag are not labels
+        (core(front=brick()), core(alternating=True, back=brick()), 0, 0),
+        (core(front=hinge(0)), core(front=hinge(0, math.pi / 2)), 0, 0),
+    ]
+    for a, b, top_down, zhang_shasha in cases:
+        assert top_down_distance(a, b) == top_down == _top_down_oracle(_as_tree(a.body), _as_tree(b.body))
+        assert tree_edit_distance(a, b) == zhang_shasha
+
+
+def test_top_down_distance_properties():
+    """A metric on labelled ordered trees, between Zhang–Shasha (it is a restricted edit mapping)
+    and deleting every non-root node of a and inserting every one of b."""
+    rng = np.random.default_rng(17)
+    pool = _lineage(7, 15, "sine") + _lineage(8, 15, "cpg") + [random_genotype(rng) for _ in range(10)]
+    for _ in range(120):
+        a, b, c = (pool[i] for i in rng.choice(len(pool), 3, replace=False))
+        ab, bc, ac = top_down_distance(a, b), top_down_distance(b, c), top_down_distance(a, c)
+        n_a, n_b = _tree_size(_as_tree(a.body)), _tree_size(_as_tree(b.body))
+        assert ab == top_down_distance(b, a) and ac <= ab + bc
+        assert (ab == 0) == (_as_tree(a.body) == _as_tree(b.body))
+        assert max(tree_edit_distance(a, b), abs(n_a - n_b)) <= ab <= n_a + n_b - 2
+    for a, b in zip(pool, pool[1:15]):  # a lineage: parent and offspring
+        assert top_down_distance(a, a) == 0 and tree_edit_distance(a, b) <= top_down_distance(a, b)
+
+
+def test_top_down_distance_matches_the_brute_force_alignment():
+    rng = np.random.default_rng(18)
+    for _ in range(150):
+        a, b = core(), core()
+        for _ in range(rng.integers(0, 8)):
+            a = random_walk_add(a, rng)
+        for _ in range(rng.integers(0, 8)):
+            b = random_walk_add(b, rng)
+        assert top_down_distance(a, b) == _top_down_oracle(_as_tree(a.body), _as_tree(b.body))
+
+
+### genotype.py: cross-check with the robot model (simulation.py, through the interface contract)
 
 def test_equal_targets_give_mirror_image_motion():
     """Bodies whose central hinges all pitch are mirror-symmetric in motion too: with equal
@@ -1313,11 +1194,639 @@ def test_equal_targets_give_mirror_image_motion():
         checked += 1
 
 
-# ==================================================================================================
-# Gaussian process and Bayesian optimiser (SPEC §7): against a naive dense GP
-# ==================================================================================================
+### controllers.py: sine targets, the CPG network against Revolve2's, episode targets (SPEC §6)
 
-### A naive dense GP (explicit inverse), independent of gp.py
+def test_sine_targets_mirrored_pair():
+    params = np.array([[0.5, 0.0, 0.5], [0.5, 0.0, 0.5], [0.5, 0.25, 0.6]])
+    mirrored = np.array([False, True, False])
+    same = sine_targets(params, mirrored, alternating=False, n_calls=6)
+    alternating = sine_targets(params, mirrored, alternating=True, n_calls=6)
+    assert same.shape == (6, 3)
+    assert same[5, 0] == same[5, 1] == pytest.approx(0.5 * math.sin(1.0))  # k = 5: 0.2·k = 1 rad
+    assert alternating[5, 0] == pytest.approx(0.42073549240394825)
+    assert alternating[5, 1] == pytest.approx(-0.42073549240394825)  # phase offset π
+    assert same[0, 2] == alternating[0, 2] == pytest.approx(0.5 + 0.1)  # P = π/2, O = 0.1
+    clipped = sine_targets(np.array([[1.0, 0.25, 1.0]]), np.array([False]), False, 1)
+    assert clipped[0, 0] == JOINT_LIMIT
+
+
+CPG_PAIRS = json.loads((DATA / "cpg_pairs.json").read_text())  # Revolve2 1.2.4's connected pairs, 5 bodies
+CPG_RELATION = {1: "parent", 2: "grandparent"}  # cpg_pairs' class -> the oracle's word
+
+
+def face_paths(tree, kind="hinge"):
+    """'right/left/attachment'-style paths of a body tree's `kind` modules, depth-first pre-order."""
+    paths = []
+
+    def visit(node, path):
+        if node["type"] == kind:
+            paths.append("/".join(path))
+        for face, child in node.get("children", {}).items():
+            visit(child, path + [face])
+
+    visit(tree, [])
+    return paths
+
+
+@pytest.mark.parametrize("name", sorted(CPG_PAIRS))
+def test_cpg_pairs_are_the_pairs_revolve2s_cpg_network_connects(name):
+    """Oracle: every pair Revolve2's active_hinges_to_cpg_network_structure_neighbor connects, no other,
+    ancestor first, with the relation that picks the weight; hinges numbered in Revolve2's order."""
+    reference = CPG_PAIRS[name]
+    tree = reference["body"]
+    genotype.check_tree(tree)  # a body tree this package builds
+    paths = face_paths(tree)
+    assert paths == reference["hinges"]
+    ours = {(paths[i], paths[j], CPG_RELATION[c]) for i, j, c in cpg_pairs(tree)}
+    assert ours == {tuple(pair) for pair in reference["pairs"]}
+    assert len(cpg_pairs(tree)) == len(reference["pairs"])  # each pair once
+
+
+def test_cpg_oracle_siblings_are_grid_neighbours_but_not_connected():
+    """The oracle bodies tell the two rules apart: siblings at grid distance 2 are not connected."""
+    tree = CPG_PAIRS["siblings"]["body"]
+    poses = [(node, cell) for node, cell, _ in module_poses(tree) if node["type"] == "hinge"]
+    near = {(i, j) for i, j in itertools.combinations(range(len(poses)), 2)
+            if sum(abs(a - b) for a, b in zip(poses[i][1], poses[j][1])) <= 2}
+    connected = {(i, j) for i, j, _ in cpg_pairs(tree)}
+    assert connected < near  # every tree relative is near on the grid, not every grid neighbour is related
+
+
+def _cpg_hinge(gene, params, **children):
+    return replace(hinge(gene, **children), params=params)
+
+
+def test_cpg_siblings_on_one_brick_are_not_coupled():
+    """Four hinges on one central brick (front, up, the two copies of its sides): siblings, 1–2 cells
+    apart on the grid, never coupled; the core's front hinge two levels up is their grandparent."""
+    g = core(front=hinge(0, attachment=brick(front=hinge(1), up=hinge(2), sides=hinge(3))))
+    body = check_body(g)
+    assert [h.gene for h in body.hinges] == [0, 1, 2, 3, 3]
+    assert cpg_pairs(body.tree) == [(0, 1, 2), (0, 2, 2), (0, 3, 2), (0, 4, 2)]
+    g = core(front=brick(front=hinge(1), up=hinge(2), sides=hinge(3)))  # the same siblings, no hinge above
+    assert cpg_pairs(check_body(g).tree) == []
+
+
+def test_cpg_hinge_brick_hinge_chain():
+    """core -> hinge 0 -> brick -> hinge 1 -> hinge 2: 0–1 grandparent through the brick (0's
+    second-neighbour weight), 1–2 parent (1's first-neighbour weight), 0–2 three levels apart: none."""
+    g = core(front=_cpg_hinge(0, (0.5, 0.25, 1.0), attachment=brick(
+        front=_cpg_hinge(1, (0.5, 0.875, 0.0), attachment=_cpg_hinge(2, (0.5, 0.0, 0.0))))))
+    body = check_body(g)
+    pairs = cpg_pairs(body.tree)
+    assert pairs == [(0, 1, 2), (1, 2, 1)]
+    params = hinge_params(params_vector(g), gene_ids(g), [h.gene for h in body.hinges])
+    W, (x0, x1, x2) = cpg_weights(params, pairs), range(3)
+    assert (W[x0, x1], W[x1, x0]) == (4.0, -4.0)  # the ancestor's p₂ = 1.0, not its p₁ or hinge 1's
+    assert (W[x1, x2], W[x2, x1]) == (3.0, -3.0)  # hinge 1's p₁ = 0.875
+    assert W[x0, x2] == W[x2, x0] == 0.0
+
+
+def test_cpg_mirrored_pair_couples_each_copy_with_its_own_child_with_the_shared_key():
+    """core sides -> hinge 0 (both copies) -> hinge 1: each copy drives its own child with gene 0's
+    first-neighbour weight; the copies (siblings on the core, 2 cells apart) are not coupled, so
+    equal parameters give equal trajectories."""
+    g = core(sides=_cpg_hinge(0, (0.9, 0.75, 0.1), attachment=_cpg_hinge(1, (0.2, 0.3, 0.6))))
+    body = check_body(g)
+    assert [(h.gene, h.mirrored) for h in body.hinges] == [(0, False), (1, False), (0, True), (1, True)]
+    pairs = cpg_pairs(body.tree)
+    assert pairs == [(0, 1, 1), (2, 3, 1)]
+    params = hinge_params(params_vector(g), gene_ids(g), [h.gene for h in body.hinges])
+    W = cpg_weights(params, pairs)
+    assert W[0, 1] == W[2, 3] == 2.0 and W[1, 0] == W[3, 2] == -2.0  # 8 · 0.75 − 4, gene 0's key
+    targets = episode_targets("cpg", params, body, False, 60)
+    np.testing.assert_array_equal(targets[:, 0], targets[:, 2])
+    np.testing.assert_array_equal(targets[:, 1], targets[:, 3])
+    assert np.ptp(targets[:, 1]) > 0.1
+
+
+def test_cpg_pairs_number_only_the_placed_hinges():
+    """A subtree skipped by a collision holds hinge 1: the physical hinges are genes 0 and 2, and the
+    pair is numbered (0, 1) among them."""
+    g = core(front=hinge(0, attachment=brick(front=hinge(2))), sides=brick(right=brick(right=brick(front=hinge(1)))))
+    body = check_body(g)
+    assert [h.gene for h in body.hinges] == [0, 2] and gene_ids(g) == (0, 1, 2)
+    assert cpg_pairs(body.tree) == [(0, 1, 2)]
+
+
+def test_cpg_weight_matrix():
+    params = np.array([[1.0, 0.5, 0.0], [0.75, 0.25, 1.0], [0.0, 1.0, 0.5]])
+    chain = core(front=hinge(0, attachment=hinge(1, attachment=hinge(2))))  # pairs (0,1,1), (0,2,2), (1,2,1)
+    W = cpg_weights(params, cpg_pairs(develop(chain).tree))
+    x, y = [0, 1, 2], [3, 4, 5]
+    np.testing.assert_array_equal(W[x, y], [4.0, 2.0, -4.0])
+    np.testing.assert_array_equal(W[y, x], [-4.0, -2.0, 4.0])
+    assert W[0, 1] == 0.0 and W[1, 0] == -0.0  # w_0^1 = 8·0.5 − 4
+    assert W[0, 2] == -4.0 and W[2, 0] == 4.0  # w_0^2
+    assert W[1, 2] == -2.0 and W[2, 1] == 2.0  # w_1^1
+    assert not W[3:, 3:].any()  # y neurons are not coupled to each other
+
+
+def test_cpg_rk4_from_the_authors_initial_state_matches_solve_ivp():
+    rng = np.random.default_rng(3)
+    params = rng.uniform(0.3, 0.7, size=(4, 3))  # moderate weights
+    pairs = cpg_pairs(develop(core(front=hinge(0, attachment=brick(front=hinge(1, attachment=hinge(2)),
+                                                                     up=hinge(3))))).tree)
+    assert pairs == [(0, 1, 2), (0, 3, 2), (1, 2, 1)]
+    W = cpg_weights(params, pairs)
+    n_calls = 40
+    states = cpg_states(W, n_calls, clip=False)
+    times = CONTROL_PERIOD * np.arange(1, n_calls + 1)
+    start = 0.5 * math.sqrt(2) * np.repeat([1.0, -1.0], 4)  # x = +½√2, y = −½√2 (Revolve2's make_uniform_state)
+    exact = solve_ivp(lambda t, s: W @ s, (0, times[-1]), start,
+                      t_eval=times, rtol=1e-12, atol=1e-12, method="DOP853").y.T
+    np.testing.assert_allclose(states, exact, atol=1e-4)
+    assert np.abs(exact).max() > 0.1
+    targets = cpg_targets(params, pairs, n_calls)
+    clipped = cpg_states(W, n_calls)
+    assert np.abs(clipped).max() <= 1.0
+    np.testing.assert_allclose(targets, clipped[:, :4] * JOINT_LIMIT)
+
+
+def test_episode_targets_and_hinge_params():
+    g = core(front=hinge(4, attachment=brick(sides=hinge(9))))
+    body = develop(g)
+    assert [(h.gene, h.mirrored) for h in body.hinges] == [(4, False), (9, False), (9, True)]
+    vector = np.array([0.1, 0.2, 0.3, 0.5, 0.0, 0.5])  # gene_ids (4, 9)
+    params = hinge_params(vector, (4, 9), [h.gene for h in body.hinges])
+    np.testing.assert_array_equal(params, [[0.1, 0.2, 0.3], [0.5, 0.0, 0.5], [0.5, 0.0, 0.5]])
+    sine = episode_targets("sine", params, body, True, 10)
+    np.testing.assert_allclose(sine[:, 1], -sine[:, 2], atol=1e-12)  # mirrored copy in anti-phase
+    cpg = episode_targets("cpg", params, body, True, 10)
+    np.testing.assert_array_equal(cpg, cpg_targets(params, [(0, 1, 2), (0, 2, 2)], 10))
+    with pytest.raises(ValueError):
+        episode_targets("ann", params, body, True, 10)
+
+
+### terrains.py: measured on the compiled MuJoCo geometry with rays (SPEC §4)
+
+def _surface(terrain_name):
+    terrain = terrain_mjcf(terrain_name)
+    model = mujoco.MjModel.from_xml_string(
+        f"<mujoco><asset>{terrain.assets}</asset><worldbody>{terrain.worldbody}</worldbody></mujoco>")
+    data = mujoco.MjData(model)
+    mujoco.mj_forward(model, data)
+    geom = np.zeros(1, dtype=np.int32)
+
+    def height(x, y, top=10.0):
+        distance = mujoco.mj_ray(model, data, np.array([x, y, top]), np.array([0, 0, -1.0]), None, 1, -1, geom)
+        return top - distance if distance >= 0 else -np.inf
+    return height
+
+
+def test_flat_strip_extent():
+    height = _surface("flat")
+    for x, y in [(-0.99, 0), (0, 2.99), (0, -2.99), (38.99, 0), (20, 1)]:
+        assert height(x, y) == pytest.approx(0.0, abs=1e-12)
+    for x, y in [(0, 3.01), (0, -3.01), (-1.01, 0), (39.01, 0)]:
+        assert height(x, y) == -np.inf  # nothing there: a robot can fall off
+
+
+MESH_TOLERANCE = 1e-6  # m; MuJoCo stores mesh vertices in single precision
+
+
+def test_hills_ridges():
+    height = _surface("hills")
+    peaks = 0.633 + 2.041 * np.arange(10)
+    np.testing.assert_allclose(ridge_peaks(), peaks)
+    for y in (-2.9, 0.0, 2.9):
+        for peak in peaks[:9]:
+            assert height(peak, y) == pytest.approx(0.2, abs=MESH_TOLERANCE)
+            assert height(peak - 0.204, y) == pytest.approx(0.1, abs=MESH_TOLERANCE)  # triangular flanks
+            assert height(peak + 0.204, y) == pytest.approx(0.1, abs=MESH_TOLERANCE)
+            assert height(peak + 1.0, y) == pytest.approx(0.0, abs=MESH_TOLERANCE)  # flat between ridges
+    assert height(0.0, 0.0) == pytest.approx(0.0, abs=MESH_TOLERANCE)
+    assert height(18.9, 0.0) == pytest.approx(0.2 * (1 - (19.002 - 18.9) / 0.408), abs=MESH_TOLERANCE)  # cut at x = 19
+    assert height(0.0, 3.1) == -np.inf
+
+
+def test_steps_staircase():
+    height = _surface("steps")
+    starts = 0.633 + 2.041 * np.arange(9)
+    assert height(0.0, 0.0) == pytest.approx(0.0, abs=MESH_TOLERANCE)
+    assert height(0.6, 0.0) == pytest.approx(0.0, abs=MESH_TOLERANCE)
+    for k, start in enumerate(starts):
+        assert height(start + 0.204, 1.0) == pytest.approx(0.25 * k + 0.125, abs=MESH_TOLERANCE)  # mid-ramp
+        assert height(start + 0.408 + 0.8, -1.0) == pytest.approx(0.25 * (k + 1), abs=MESH_TOLERANCE)  # tread
+    assert height(18.0, 0.0) == pytest.approx(2.25, abs=MESH_TOLERANCE)
+    assert height(18.99, 2.9) == pytest.approx(2.25, abs=MESH_TOLERANCE)
+
+
+def test_rugged_height_field():
+    x, y, heights = rugged_heights()
+    assert heights.shape == (100, 100) and x[0] == -1 and x[-1] == 19 and y[0] == -10 and y[-1] == 10
+    np.testing.assert_array_equal(heights, rugged_heights()[2])  # deterministic
+    walls = [int(np.argmin(np.abs(y - w))) for w in (-3.13, 2.93)]
+    np.testing.assert_allclose(y[walls], [-3.13, 2.93], atol=0.005)
+    np.testing.assert_array_equal(heights[walls], 0.6)
+    noise_rows = np.setdiff1d(np.arange(100), walls)
+    assert np.all(heights[noise_rows][:, x < 0.62] == 0.0)  # flat start zone
+    noise = heights[noise_rows][:, x >= 0.62]
+    assert np.abs(noise).max() < 0.2 and noise.min() < -0.1 and noise.max() > 0.1
+    assert 0.035 < noise.std() < 0.055  # SPEC: ≈ 0.042 m
+    lag = np.corrcoef(noise[:, :-1].ravel(), noise[:, 1:].ravel())[0, 1]
+    assert abs(lag) < 0.5  # neighbouring vertices nearly uncorrelated
+    height = _surface("rugged")  # the compiled surface passes through every vertex
+    for j in range(1, 99, 7):
+        for i in range(1, 99, 7):
+            assert height(x[i], y[j]) == pytest.approx(heights[j, i], abs=1e-6)
+    assert height(5.0, y[walls[0]]) == pytest.approx(0.6, abs=1e-6)
+
+
+### simulation.py: the robot model against the Revolve2 oracle (SPEC §2)
+
+REVOLVE2_TO_OURS = np.diag([-1.0, -1.0, 1.0])  # Revolve2's frame is ours rotated 180° about z
+
+
+def penguin_fixture_targets(n_hinges, n_calls):
+    k, i = np.arange(n_calls)[:, None], np.arange(n_hinges)
+    return np.clip(0.8 * np.sin(k * 0.05 * 4.0 + i * np.pi / 2), -JOINT_LIMIT, JOINT_LIMIT)
+
+
+@pytest.fixture(scope="module")
+def penguin_on_plane():
+    return compile_robot(PENGUIN["body"], "plane")
+
+
+@pytest.fixture(scope="module")
+def revolve2():
+    model = mujoco.MjModel.from_xml_path(str(DATA / "penguin_revolve2.xml"))
+    data = mujoco.MjData(model)
+    mujoco.mj_forward(model, data)
+    return model, data
+
+
+def spawned(robot):
+    mujoco.mj_resetData(robot.model, robot.data)
+    mujoco.mj_forward(robot.model, robot.data)
+    return robot.model, robot.data
+
+
+def revolve2_hinge_joints(robot, revolve2):
+    """For each of our hinges (pre-order), the joint id of the same hinge in Revolve2's model: the
+    one whose anchor is at the same place in the core's frame (Revolve2 orders its joints otherwise)."""
+    model, data = spawned(robot)
+    ref_model, ref_data = revolve2
+    core = ref_data.body("mbs1/")
+    R, p = core.xmat.reshape(3, 3), core.xpos
+    theirs = [j for j in range(ref_model.njnt) if ref_model.jnt_type[j] == mujoco.mjtJoint.mjJNT_HINGE]
+    joints = []
+    for i in range(robot.n_hinges):
+        anchor = data.joint(f"hinge{i}").xanchor - data.body("core").xpos
+        distance, j = min((np.linalg.norm(R.T @ (ref_data.xanchor[j] - p) - anchor), j) for j in theirs)
+        assert distance < 1e-9
+        joints.append(j)
+    assert len(set(joints)) == robot.n_hinges
+    return joints
+
+
+def revolve2_body_pairs(robot, revolve2):
+    """(our body id, Revolve2's body id) for the core and every hinge body, with their frames
+    checked to coincide in the core's frame."""
+    model, data = spawned(robot)
+    ref_model, ref_data = revolve2
+    core = ref_data.body("mbs1/")
+    pairs = [(robot.core, core.id)]
+    pairs += [(model.body(f"hinge{i}").id, ref_model.jnt_bodyid[j])
+              for i, j in enumerate(revolve2_hinge_joints(robot, revolve2))]
+    R = core.xmat.reshape(3, 3)
+    for ours, theirs in pairs:
+        np.testing.assert_allclose(data.xmat[ours].reshape(3, 3), R.T @ ref_data.xmat[theirs].reshape(3, 3),
+                                   atol=1e-12)
+    return pairs
+
+
+def full_inertia(model, body):
+    """The (3, 3) inertia tensor of a body about its centre of mass, in the body's frame (the
+    principal axes' order and signs in body_iquat are not unique)."""
+    R = np.empty(9)
+    mujoco.mju_quat2Mat(R, model.body_iquat[body])
+    R = R.reshape(3, 3)
+    return R @ np.diag(model.body_inertia[body]) @ R.T
+
+
+def test_penguin_masses_match_revolve2(penguin_on_plane):
+    reference = PENGUIN["compiled_model_from_revolve2"]
+    model = penguin_on_plane.model
+    robot_bodies = [b for b in range(model.nbody) if model.body_rootid[b] == model.body("core").id]
+    masses = model.body_mass[robot_bodies]
+    assert len(masses) == len(reference["body_masses_kg"]) == 1 + PENGUIN["hinges"]
+    np.testing.assert_allclose(sorted(masses), sorted(reference["body_masses_kg"]), rtol=0, atol=1e-6)
+    assert abs(masses.sum() - reference["total_robot_mass_kg"]) < 1e-6
+    assert abs(model.body("core").mass[0] - reference["body_masses_kg"][0]) < 1e-6  # density-derived root
+
+
+def _world_boxes(model, data):
+    """(centre, axis-aligned half extents) of every box not on the world body."""
+    boxes = []
+    for g in range(model.ngeom):
+        if model.geom_bodyid[g] > 0:
+            R = data.geom_xmat[g].reshape(3, 3)
+            boxes.append((data.geom_xpos[g].copy(), np.abs(R) @ model.geom_size[g]))
+    return boxes
+
+
+def test_penguin_geometry_and_centres_of_mass_match_revolve2(penguin_on_plane, revolve2):
+    model, data = spawned(penguin_on_plane)
+    ref_model, ref_data = revolve2
+    ours = _world_boxes(model, data)
+    theirs = [(REVOLVE2_TO_OURS @ p, e) for p, e in _world_boxes(ref_model, ref_data)]
+    assert len(ours) == len(theirs) == PENGUIN["compiled_model_from_revolve2"]["ngeom"] - 1
+    for centre, extent in ours:  # every box of ours is one of theirs, in the same place
+        mismatch = min(np.abs(centre - c).max() + np.abs(extent - e).max() for c, e in theirs)
+        assert mismatch < 1e-9
+    ours_com = sorted(tuple(np.round(data.xipos[b], 9)) + (round(model.body_mass[b], 9),)
+                      for b in range(1, model.nbody))
+    theirs_com = sorted(tuple(np.round(REVOLVE2_TO_OURS @ ref_data.xipos[b], 9)) + (round(ref_model.body_mass[b], 9),)
+                        for b in range(1, ref_model.nbody) if ref_model.body_mass[b] > 0)
+    np.testing.assert_allclose(ours_com, theirs_com, atol=1e-12)
+
+
+INERTIA_ATOL = 1e-12  # kg·m² (inertias are 1e-5…4e-4): the same digits as Revolve2's saved model
+
+
+def test_penguin_inertials_equal_revolve2s(penguin_on_plane, revolve2):
+    """Every body's mass, centre of mass and full inertia tensor (SPEC §2: Revolve2's formula, its
+    7-digit URDF, MuJoCo's eigen-decomposition, 6-digit saved model) are Revolve2's."""
+    model, ref_model = penguin_on_plane.model, revolve2[0]
+    pairs = revolve2_body_pairs(penguin_on_plane, revolve2)
+    assert len(pairs) == 1 + PENGUIN["hinges"]
+    for ours, theirs in pairs:
+        assert abs(model.body_mass[ours] - ref_model.body_mass[theirs]) < 1e-12
+        np.testing.assert_allclose(model.body_ipos[ours], ref_model.body_ipos[theirs], rtol=0, atol=1e-12)
+        np.testing.assert_allclose(full_inertia(model, ours), full_inertia(ref_model, theirs), rtol=0,
+                                   atol=INERTIA_ATOL)
+    worst = max(np.abs(full_inertia(model, ours) - full_inertia(ref_model, theirs)).max() for ours, theirs in pairs)
+    assert worst == 0.0  # measured: bit for bit, the root's density-derived inertia included
+
+
+def _same_quat(q1, q2):
+    return min(np.abs(q1 - q2).max(), np.abs(q1 + q2).max())
+
+
+def test_penguin_bodies_geoms_and_joint_range_are_revolve2s_numbers(penguin_on_plane, revolve2):
+    """Body and geom frames and box sizes, in each body's frame, are the numbers of Revolve2's
+    saved model (6 significant digits): equal to the last bit, as is the joint range (1.0472 rad)."""
+    model, ref_model = penguin_on_plane.model, revolve2[0]
+    for ours, theirs in revolve2_body_pairs(penguin_on_plane, revolve2):
+        if ours != penguin_on_plane.core:  # the root's frame is Revolve2's rotated 180° about z
+            np.testing.assert_array_equal(model.body_pos[ours], ref_model.body_pos[theirs])
+            assert _same_quat(model.body_quat[ours], ref_model.body_quat[theirs]) == 0.0
+        our_geoms = np.flatnonzero(model.geom_bodyid == ours)
+        their_geoms = np.flatnonzero(ref_model.geom_bodyid == theirs)
+        assert len(our_geoms) == len(their_geoms)
+        for g in our_geoms:
+            h = min(their_geoms, key=lambda h: np.abs(model.geom_pos[g] - ref_model.geom_pos[h]).max())
+            np.testing.assert_array_equal(model.geom_pos[g], ref_model.geom_pos[h])
+            np.testing.assert_array_equal(model.geom_size[g], ref_model.geom_size[h])
+            assert _same_quat(model.geom_quat[g], ref_model.geom_quat[h]) == 0.0
+    np.testing.assert_array_equal(model.jnt_range[1:], ref_model.jnt_range[1:])
+
+
+def test_revolve2_number_is_the_saved_xml_format():
+    assert revolve2_number(1.047197551) == 1.0472 and revolve2_number(0.0165891 / 2) == 0.00829455
+    assert revolve2_number(6.030951e-05) == 6.03095e-05 and revolve2_number(0.7071067811865476) == 0.707107
+    assert revolve2_number(3e-17) == 0.0 and revolve2_number(-0.9999999999999999) == -1.0
+
+
+def test_penguin_joints_and_actuators(penguin_on_plane):
+    model = penguin_on_plane.model
+    assert penguin_on_plane.n_hinges == PENGUIN["hinges"] == model.njnt - 1
+    for i in range(penguin_on_plane.n_hinges):
+        joint = model.joint(f"hinge{i}")
+        assert joint.range[1] == revolve2_number(JOINT_LIMIT) == 1.0472  # as Revolve2's saved model
+        assert joint.armature[0] == 0.02
+        assert joint.damping[0] == 0.0 and joint.frictionloss[0] == 0.0
+        position, velocity = model.actuator(f"hinge{i}_position"), model.actuator(f"hinge{i}_velocity")
+        assert position.trnid[0] == velocity.trnid[0] == joint.id
+        assert position.id == penguin_on_plane.position_actuators[i]
+        assert position.gainprm[0] == 5.0 and position.biasprm[1] == -5.0
+        assert velocity.gainprm[0] == 0.05 and velocity.biasprm[2] == -0.05
+        assert not position.ctrllimited and not position.forcelimited
+    assert model.opt.timestep == PHYSICS["paper"].timestep == 0.001
+    assert model.opt.integrator == mujoco.mjtIntegrator.mjINT_RK4
+    assert PHYSICS["paper"].steps_per_call == 50
+
+
+def test_hinge_order_is_depth_first_preorder_and_axes_follow_rotation():
+    tree = {"type": "core", "children": {
+        "front": {"type": "hinge", "rotation": 0.0, "gene": 7, "children": {
+            "attachment": {"type": "hinge", "rotation": math.pi / 2}}},
+        "left": {"type": "hinge", "rotation": 0.0}}}
+    model, data = spawned(compile_robot(tree, "plane"))
+    core = data.body("core").xpos
+    joint = lambda i: data.joint(f"hinge{i}")
+    np.testing.assert_allclose(joint(0).xanchor - core, [0.0445 + 0.034525, 0, 0], atol=1e-12)
+    np.testing.assert_allclose(joint(1).xanchor - core, [0.0445 + 2 * 0.034525 + 0.04915, 0, 0], atol=1e-12)
+    np.testing.assert_allclose(joint(2).xanchor - core, [0, 0.0445 + 0.034525, 0], atol=1e-12)
+    np.testing.assert_allclose(np.abs(joint(0).xaxis), [0, 1, 0], atol=1e-12)  # pitches up and down
+    np.testing.assert_allclose(np.abs(joint(1).xaxis), [0, 0, 1], atol=1e-12)  # rolled π/2: swings sideways
+    np.testing.assert_allclose(np.abs(joint(2).xaxis), [1, 0, 0], atol=1e-12)
+
+
+@pytest.mark.parametrize("terrain,clearance", [("plane", 0.0)] + [(t, 0.1) for t in TERRAINS])
+def test_spawn_lowest_point_and_joints_at_zero(terrain, clearance):
+    robot = compile_robot(PENGUIN["body"], terrain)
+    model, data = spawned(robot)
+    assert abs(lowest_point(model, data) - clearance) < 1e-12
+    np.testing.assert_array_equal(data.qpos[7:], 0.0)
+    np.testing.assert_allclose(data.body("core").xpos[:2], 0.0)
+
+
+def xy_displacement(episode):
+    return float(np.linalg.norm(episode.trajectory[-1, :2] - episode.trajectory[0, :2]))
+
+
+@pytest.mark.slow
+def test_revolve2_xml_through_our_episode_loop_gives_revolve2s_displacement(penguin_on_plane, revolve2):
+    """Revolve2's own model, run by run_episode (its control and sampling instants, data.xpos of
+    the core): 1.559296580785 m against Revolve2's 1.559296580784 (mujoco 4.0.1), printed to 12
+    decimals. Sampling qpos instead of xpos would give 1.559296585555 m (+4.8e-9 m)."""
+    ref_model, ref_data = revolve2
+    joints = revolve2_hinge_joints(penguin_on_plane, revolve2)
+    position = [next(a for a in range(ref_model.nu) if ref_model.actuator_trnid[a, 0] == j
+                     and ref_model.actuator_biasprm[a, 1] != 0) for j in joints]  # the position servos
+    core = ref_model.body("mbs1/")
+    xml_robot = Robot(ref_model, ref_data, len(joints), np.array(position),
+                      slice(ref_model.jnt_qposadr[core.jntadr[0]], ref_model.jnt_qposadr[core.jntadr[0]] + 3), core.id)
+    episode = run_episode(xml_robot, penguin_fixture_targets(len(joints), n_control_calls(30.0)))
+    expected = PENGUIN["episode"]["xy_displacement_m"]["mujoco_" + mujoco.__version__]
+    assert episode.trajectory.shape == (151, 3) and not episode.failed
+    assert abs(xy_displacement(episode) - expected) < 1e-9, xy_displacement(episode)
+
+
+@pytest.mark.slow
+def test_penguin_displacement_on_plane_matches_revolve2(penguin_on_plane):
+    """Our model of the penguin (compiled from data/penguin.json): 1.559296580785 m with mujoco
+    4.0.1, Revolve2's 1.559296580784 m (+4e-13 relative; the bar is 0.1 %)."""
+    targets = penguin_fixture_targets(penguin_on_plane.n_hinges, n_control_calls(30.0))
+    episode = run_episode(penguin_on_plane, targets)
+    assert episode.trajectory.shape == (151, 3) and not episode.failed
+    start = np.array(PENGUIN["episode"]["start_core_position_m"])
+    np.testing.assert_allclose(episode.trajectory[0], start, atol=1e-12)
+    expected = PENGUIN["episode"]["xy_displacement_m"]["mujoco_" + mujoco.__version__]
+    assert abs(xy_displacement(episode) - expected) / expected < 1e-3, xy_displacement(episode)
+
+
+### simulation.py: episodes
+
+@pytest.fixture(scope="module")
+def penguin_on_flat():
+    return compile_robot(PENGUIN["body"], "flat")
+
+
+def test_episode_repeats_bit_identically(penguin_on_flat):
+    duration = 2.0
+    targets = penguin_fixture_targets(penguin_on_flat.n_hinges, n_control_calls(duration))
+    first = run_episode(penguin_on_flat, targets, duration)
+    other = run_episode(penguin_on_flat, -targets, duration)  # in between, to dirty the MjData
+    again = run_episode(penguin_on_flat, targets, duration)
+    assert first.trajectory.shape == (11, 3) and not first.failed
+    np.testing.assert_array_equal(first.trajectory, again.trajectory)
+    assert first.fitness == again.fitness == first.trajectory[-1, 0] - first.trajectory[0, 0]
+    assert not np.array_equal(first.trajectory, other.trajectory)
+
+
+def test_control_schedule_and_clipping(penguin_on_flat):
+    duration = 0.2  # calls at 0.05, 0.10, 0.15 s
+    targets = np.full((n_control_calls(duration), penguin_on_flat.n_hinges), 0.3)
+    targets[-1] = 5.0
+    run_episode(penguin_on_flat, targets, duration)
+    assert n_control_calls(duration) == 3 and n_control_calls(30.0) == 599
+    assert penguin_on_flat.data.time == pytest.approx(duration)
+    np.testing.assert_array_equal(penguin_on_flat.data.ctrl[penguin_on_flat.position_actuators], JOINT_LIMIT)
+    with pytest.raises(ValueError):
+        run_episode(penguin_on_flat, targets[:-1], duration)
+
+
+def test_robot_pushed_off_the_strip_scores_zero():
+    robot = compile_robot(PENGUIN["body"], "flat")
+    robot.model.qpos0[robot.root_qpos.start + 1] = 3.6  # beside the strip (y ∈ [−3, 3])
+    robot.model.opt.gravity[0] = 3.0  # and pushed forward while it falls
+    duration = 1.6
+    episode = run_episode(robot, np.zeros((n_control_calls(duration), robot.n_hinges)), duration)
+    assert episode.trajectory[-1, 2] < -1.0 and episode.trajectory[-1, 0] > 1.0
+    assert episode.fitness == 0.0 and not episode.failed and episode.reason == simulation.FELL
+
+
+def test_unstable_model_is_flagged_not_raised(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)  # MuJoCo's default printer would append its warnings to ./MUJOCO_LOG.TXT
+    robot = compile_robot(PENGUIN["body"], "flat")
+    robot.model.actuator_gainprm[robot.position_actuators, 0] = 1e12  # absurd position gains
+    robot.model.actuator_biasprm[robot.position_actuators, 1] = -1e12
+    duration = 2.0
+    targets = penguin_fixture_targets(robot.n_hinges, n_control_calls(duration))
+    episode = run_episode(robot, targets, duration)
+    assert episode.failed and episode.fitness == 0.0 and episode.reason == simulation.UNSTABLE
+    nan = run_episode(compile_robot(PENGUIN["body"], "flat"), np.full_like(targets, np.nan), duration)
+    assert nan.failed and nan.fitness == 0.0 and nan.reason == simulation.UNSTABLE
+    assert not (tmp_path / "MUJOCO_LOG.TXT").exists()  # flagged in the episode, not littered into the folder
+
+
+def test_fitness_rules():
+    t = np.linspace(0.0, 1.0, 151)
+    # a smooth forward walk; its first sample one regular step from the origin
+    walk = np.stack([t + t[1], 0.1 * np.sin(7 * t), np.full_like(t, 0.05)], axis=1)
+    assert fitness(walk) == pytest.approx(1.0)
+    one_jump, two_jumps = walk.copy(), walk.copy()
+    one_jump[80:, 0] += 0.5
+    two_jumps[80:, 0] += 0.5
+    two_jumps[120:, 0] += 0.5
+    assert fitness(one_jump) == pytest.approx(1.5)  # a single outlier step is tolerated
+    assert fitness(two_jumps) == 0.0
+    fell = walk.copy()
+    fell[-1, 2] = -1.01
+    assert fitness(fell) == 0.0
+    assert fitness(-walk * [1, 1, -1]) == pytest.approx(-1.0)  # signed
+    judged = [simulation.judge(t) for t in (walk, one_jump, two_jumps, fell, np.concatenate([two_jumps[:-1], fell[-1:]]))]
+    assert [reason for _, reason in judged] == ["ok", "ok", "outlier", "fell", "fell"]  # falling off is said first
+    assert [f for f, _ in judged] == [fitness(t) for t in (walk, one_jump, two_jumps, fell, fell)]
+
+
+### simulation.py: Revolve2's control and sampling instants (SPEC §3): the precomputed schedule against its loop
+
+from controllers import PAPER_TIMESTEP, control_steps, step_times  # noqa: E402
+from simulation import SAMPLE_PERIOD, episode_schedule  # noqa: E402
+
+REVOLVE2_CONTROL_FREQUENCY, REVOLVE2_SAMPLING_FREQUENCY = 20, 5  # Hz: revolve2.standards.simulation_parameters
+FREE_BALL = f"""<mujoco><option timestep="{PAPER_TIMESTEP!r}" integrator="RK4"/>
+<worldbody><body><freejoint/><geom size="0.1"/></body></worldbody></mujoco>"""
+
+
+def revolve2_loop(model, data, duration_s, body, on_call=lambda call: None):
+    """Revolve2's simulate_scene, step by step: its float tests of data.time, floor/int, one
+    mj_step per iteration. Returns (steps before each call, before each sample, data.time before
+    each step, data.xpos[body] at every sample)."""
+    control_step, sample_step = 1.0 / REVOLVE2_CONTROL_FREQUENCY, 1.0 / REVOLVE2_SAMPLING_FREQUENCY
+    last_control = last_sample = 0.0
+    calls, samples, times = [], [], []
+    mujoco.mj_forward(model, data)
+    xpos = [data.xpos[body].copy()]
+    while (t := data.time) < duration_s:
+        if t >= last_control + control_step:
+            last_control = math.floor(t / control_step) * control_step
+            on_call(len(calls))
+            calls.append(len(times))
+        if t >= last_sample + sample_step:
+            last_sample = int(t / sample_step) * sample_step
+            samples.append(len(times))
+            xpos.append(data.xpos[body].copy())
+        times.append(t)
+        mujoco.mj_step(model, data)
+    xpos.append(data.xpos[body].copy())
+    return calls, samples, times, np.array(xpos)
+
+
+def test_revolve2_periods_are_our_constants():
+    assert 1.0 / REVOLVE2_CONTROL_FREQUENCY == CONTROL_PERIOD and 1.0 / REVOLVE2_SAMPLING_FREQUENCY == SAMPLE_PERIOD
+    assert PHYSICS["paper"].timestep == PAPER_TIMESTEP
+
+
+@pytest.mark.parametrize("duration", [0.2, 1.0, 2.0, 6.0, 10.0, 30.0])
+def test_schedule_is_revolve2s_loop_step_by_step(duration):
+    """The replayed data.time (time += timestep, as mj_step does with RK4) and the control and
+    sample steps equal those of Revolve2's loop run with MuJoCo."""
+    model = mujoco.MjModel.from_xml_string(FREE_BALL)
+    calls, samples, times, _ = revolve2_loop(model, mujoco.MjData(model), duration, body=1)
+    assert step_times(duration, PAPER_TIMESTEP) == tuple(times)  # bit for bit
+    schedule = episode_schedule(duration)
+    np.testing.assert_array_equal(schedule.control_steps, calls)
+    np.testing.assert_array_equal(control_steps(duration), calls)
+    np.testing.assert_array_equal(schedule.sample_steps, samples)
+    assert schedule.n_steps == len(times) and n_control_calls(duration) == len(calls)
+    assert sum(steps for steps, _, _ in schedule.chunks) == len(times)
+
+
+def test_schedule_figures():
+    """SPEC §3: 599 calls in 30 s, 50 steps apart except two 49- and two 51-step gaps; 151 samples.
+    Revolve2's loop makes one step more than duration/timestep for 2 s and 10 s."""
+    gaps = Counter(np.diff(control_steps(30.0)).tolist())
+    assert n_control_calls(30.0) == 599 and gaps == {50: 594, 49: 2, 51: 2} and control_steps(30.0)[0] == 50
+    assert len(episode_schedule(30.0).sample_steps) + 2 == 151
+    assert (n_control_calls(6.0), n_control_calls(10.0), n_control_calls(0.2)) == (119, 199, 3)
+    assert [episode_schedule(d).n_steps for d in (2.0, 6.0, 10.0, 30.0)] == [2001, 6000, 10001, 30000]
+
+
+def test_chunked_episode_is_revolve2s_loop_bit_for_bit(penguin_on_flat):
+    """run_episode (precomputed schedule, mj_step(nstep=…)) against Revolve2's loop step by step on
+    the penguin: the same trajectory to the last bit, and on_period once per control period,
+    just before each call (period k ends at call k) and at the end."""
+    duration = 2.0
+    robot = penguin_on_flat
+    targets = penguin_fixture_targets(robot.n_hinges, n_control_calls(duration))
+    periods = []
+    episode = run_episode(robot, targets, duration, on_period=lambda period, data: periods.append((period, data.time)))
+
+    def write(call):
+        robot.data.ctrl[robot.position_actuators] = targets[call]
+    mujoco.mj_resetData(robot.model, robot.data)
+    calls, _, times, xpos = revolve2_loop(robot.model, robot.data, duration, robot.core, write)
+    np.testing.assert_array_equal(episode.trajectory, xpos)
+    assert [period for period, _ in periods] == list(range(len(calls) + 1))
+    assert [t for _, t in periods] == [times[step] for step in calls] + [robot.data.time]
+
+
+### gp.py: a naive dense GP (explicit inverse), independent of gp.py (SPEC §7)
 
 def naive_matern52(A, B, length_scale=0.2):
     r = cdist(A, B)
@@ -1359,7 +1868,7 @@ def random_problem(rng, dim, n):
     return X, y, noise
 
 
-### Posterior
+### gp.py: posterior
 
 @pytest.mark.parametrize("dim, n", [(1, 1), (2, 8), (3, 20), (6, 30), (30, 60)])
 def test_posterior_equals_naive_dense(dim, n):
@@ -1411,7 +1920,7 @@ def test_exact_points_are_interpolated():
     assert np.all(sigma < 1e-4 * np.std(y))
 
 
-### Duplicates and near-duplicates (K + diag(1e-10) nearly singular)
+### gp.py: duplicates and near-duplicates (K + diag(1e-10) nearly singular)
 
 def check_usable(bo, dim):
     x = bo.ask()
@@ -1459,7 +1968,7 @@ def test_own_point_coinciding_with_an_inherited_one():
     np.testing.assert_allclose(bo.predict(X[:5])[0], y_own, rtol=0, atol=1e-6 * np.ptp(y_all))
 
 
-### Acquisition
+### gp.py: acquisition
 
 def test_ucb_gradient_matches_finite_differences():
     rng = np.random.default_rng(7)
@@ -1491,7 +2000,7 @@ def test_maximiser_beats_best_of_10000_random_points():
         assert gp.ucb(bo.posterior(), x[None, :])[0] >= best_random - 1e-9, (trial, dim, len(y))
 
 
-### Optimisation on standard test functions rescaled to [0, 1]^D
+### gp.py: optimisation on standard test functions rescaled to [0, 1]^D
 
 branin, hartmann6 = bench.branin, bench.hartmann6  # negated, on [0, 1]^D
 
@@ -1533,27 +2042,117 @@ def test_same_seed_same_asks():
     assert not np.array_equal(asks(1), asks(2))
 
 
-# ==================================================================================================
-# The experiment (SPEC §8-10): invariants, workers, resume, Dask, bad input
-# ==================================================================================================
+### gp.py: acquisition settings (SPEC §7 --acquisition): bayes_opt 2.0.3 as the authors ran it, and exact
 
-TINY = ["--population", "4", "--offspring", "2", "--generations", "2", "--budget", "6", "--duration", "1.0",
-        "--quiet"]
-
-
-def run_tiny(out, *flags, workers=1):
-    code = reproduce.main([*TINY, "--workers", str(workers), "--out", str(out), *flags])
-    assert code == 0
-    return sorted(os.path.join(out, f) for f in os.listdir(out) if f.endswith(".sqlite"))
+def bayes_opt_acq(post):
+    """bayes_opt's acq(x) = −UCB in fitness units, on gp.py's posterior (tested above)."""
+    return lambda x: gp.negative_ucb_fitness_units(post, np.reshape(x, (-1, post.X.shape[1])))
 
 
-def dump(path):
-    store = ResultsStore.open(path)
-    try:
-        return store.deterministic_dump()
-    finally:
-        store.close()
+def plain_bayes_opt(post, rng, keep_largest, n_random=10_000, n_l_bfgs_b=10):
+    """bayes_opt 2.0.3 (keep_largest) / 2.0.4 acquisition._acq_min, step by step as the library
+    does it: scipy's own finite differences, one run per start."""
+    dim, acq = post.X.shape[1], bayes_opt_acq(post)
+    bounds = np.array([[0.0, 1.0]] * dim)
+    x_tries = rng.random((n_random, dim))
+    ys = acq(x_tries)
+    x_min_r, min_acq_r = x_tries[ys.argmin()], ys.min()
+    min_acq, x_min = None, None
+    for x_try in rng.random((n_l_bfgs_b, dim)):
+        res = minimize(acq, x_try, bounds=bounds, method="L-BFGS-B")
+        if not res.success:
+            continue
+        if min_acq is None or (res.fun >= min_acq if keep_largest else res.fun <= min_acq):
+            x_min, min_acq = res.x, res.fun
+    if min_acq is None:
+        min_acq, x_min = np.inf, np.full(dim, np.nan)
+    return x_min_r if min_acq_r < min_acq else np.clip(x_min, 0.0, 1.0)
 
+
+def two_peak_posterior():
+    """D = 1, 21 exact samples of two bumps: UCB has its maxima at x = 0.275 (higher) and 0.725."""
+    X = np.linspace(0.0, 1.0, 21)[:, None]
+    y = np.exp(-((X[:, 0] - 0.275) / 0.15) ** 2) + 0.6 * np.exp(-((X[:, 0] - 0.725) / 0.15) ** 2)
+    return told(1, X, y, np.full(21, gp.OWN_NOISE)).posterior()
+
+
+def test_authors_keeps_the_worst_local_optimum():
+    post = two_peak_posterior()
+    high, low = (gp.bayes_opt_local_search(post, np.array([[x0]]), keep="worst") for x0 in (0.2, 0.8))
+    assert abs(high[0][0] - 0.275) < 0.005 and abs(low[0][0] - 0.725) < 0.005 and low[1] > high[1] + 0.3
+    both = np.array([[0.2], [0.8]])
+    for keep, expected in (("worst", low), ("best", high)):                # 2.0.3: largest −UCB; 2.0.4
+        x, value = gp.bayes_opt_local_search(post, both, keep=keep)
+        assert np.array_equal(x, expected[0]) and value == expected[1]
+    # The whole procedure, with one random point (worse than both optima) and 10 random starts
+    # (reaching both): the authors' setting returns the lower maximum, 2.0.4's the higher one.
+    seed = 3
+    draws = np.random.default_rng(seed)
+    x_random, starts = draws.random((1, 1)), draws.random((10, 1))      # the library's draw order
+    assert bayes_opt_acq(post)(x_random)[0] > low[1]
+    ends = [gp.bayes_opt_local_search(post, x0[None, :], keep="worst")[0][0] for x0 in starts]
+    assert min(abs(np.array(ends) - 0.275)) < 0.005 and min(abs(np.array(ends) - 0.725)) < 0.005
+    authors = gp.bayes_opt_maximise_ucb(post, np.random.default_rng(seed), keep="worst", n_random=1)
+    fixed = gp.bayes_opt_maximise_ucb(post, np.random.default_rng(seed), keep="best", n_random=1)
+    assert abs(authors[0] - 0.725) < 0.005 and abs(fixed[0] - 0.275) < 0.005
+
+
+def test_vectorised_finite_differences_equal_scipys():
+    # L-BFGS-B given no jac (scipy's forward differences, one point at a time) and given
+    # forward_difference_objective: the same runs, bit for bit, also from starts on and next to
+    # the upper bound (where scipy steps backwards).
+    rng = np.random.default_rng(30)
+    for dim, n in ((1, 3), (4, 12), (30, 60)):
+        post = told(dim, *random_problem(rng, dim, n)).posterior()
+        acq, objective = bayes_opt_acq(post), gp.forward_difference_objective(post)
+        bounds = np.array([[0.0, 1.0]] * dim)
+        starts = rng.random((4, dim))
+        starts[0, : dim // 2 + 1] = rng.choice([0.0, 1.0, 1.0 - 5e-9], size=dim // 2 + 1)
+        for x0 in starts:
+            theirs = minimize(acq, x0, bounds=bounds, method="L-BFGS-B")
+            ours = minimize(objective, x0, jac=True, bounds=bounds, method="L-BFGS-B")
+            assert (ours.success, ours.nit, ours.fun) == (theirs.success, theirs.nit, theirs.fun)
+            np.testing.assert_array_equal(ours.jac, theirs.jac)
+            np.testing.assert_array_equal(ours.x, theirs.x)
+            assert ours.nfev * (dim + 1) == theirs.nfev     # why maxfun is divided by D + 1
+
+
+@pytest.mark.parametrize("dim, n", [(1, 3), (2, 8), (5, 20), (10, 40), (30, 60)])
+def test_authors_and_204_equal_the_library_steps(dim, n):
+    rng = np.random.default_rng(40 + dim)
+    post = told(dim, *random_problem(rng, dim, n)).posterior()
+    for seed in range(2):
+        for keep_largest, maximise in ((True, gp.authors_maximise_ucb), (False, gp.bayes_opt_204_maximise_ucb)):
+            expected = plain_bayes_opt(post, np.random.default_rng(seed), keep_largest)
+            np.testing.assert_allclose(maximise(post, np.random.default_rng(seed)), expected, rtol=0, atol=1e-12)
+
+
+def test_acquisition_setting_selects_the_maximiser():
+    assert gp.ACQUISITIONS == ("authors", "exact")
+    X, y, noise = random_problem(np.random.default_rng(50), 4, 15)
+    asked = {}
+    for name, maximise in (("authors", gp.authors_maximise_ucb), ("exact", gp.exact_maximise_ucb)):
+        bo = told(4, X, y, noise, seed=5, acquisition=name)
+        asked[name] = bo.ask()
+        np.testing.assert_array_equal(asked[name], maximise(bo.posterior(), np.random.default_rng(5)))
+    assert not np.array_equal(asked["authors"], asked["exact"])
+    with pytest.raises(TypeError):  # no default of its own: evolution.Config's is the package's one
+        gp.BayesianOptimizer(4, np.random.default_rng(0))
+    assert Config().acquisition == "authors"
+    with pytest.raises(ValueError, match="authors, exact"):
+        gp.BayesianOptimizer(4, np.random.default_rng(0), acquisition="sklearn")
+
+
+@pytest.mark.slow
+def test_exact_reaches_bayes_opt_204s_ucb():
+    # SPEC §7 `exact`: at least bayes_opt 2.0.4's UCB (10 000 random points + 10 L-BFGS-B runs
+    # keeping the best) in ≥ 99 % of asks, on random posteriors over D × n, own and inherited noise.
+    shortfalls = np.concatenate(list(bench.ucb_shortfalls(per_cell=10, seed=1).values()))
+    assert len(shortfalls) == 120
+    assert np.mean(shortfalls > bench.SHORTFALL_TOLERANCE) <= 0.01, np.sort(shortfalls)[-5:]
+
+
+### evolution.py: a tiny run's invariants (SPEC §8-10)
 
 def read_run(path):
     store = ResultsStore.open(path)
@@ -1637,51 +2236,7 @@ def remapped(params, parent_genotype, child_genotype):
     return [v for g in gene_ids(child_genotype) for v in parent_values.get(g, child_values[g])]
 
 
-@pytest.mark.slow
-def test_workers_do_not_change_results(tmp_path):
-    one = run_tiny(tmp_path / "one", "--method", "inherit", workers=1)
-    two = run_tiny(tmp_path / "two", "--method", "inherit", workers=2)
-    assert dump(one[0]) == dump(two[0])
-
-
-def stored_individuals(path):
-    """How many robots a run file being written holds (0 while it cannot be read yet)."""
-    try:
-        store = ResultsStore.open(path)
-    except database.StoreError:
-        return 0
-    try:
-        return len(store.individual_ids())
-    except sqlite3.Error:  # the schema is not committed yet
-        return 0
-    finally:
-        store.close()
-
-
-@pytest.mark.slow
-def test_killed_run_resumes_identically(tmp_path):
-    """SIGKILL after a seeded number of stored robots (so mid-run, not before or after it), then --resume:
-    the file ends up exactly as an uninterrupted run's."""
-    flags = [*TINY, "--method", "reevaluate", "--generations", "4", "--workers", "1"]
-    reference = run_tiny(tmp_path / "reference", "--method", "reevaluate", "--generations", "4")[0]
-    total = 4 + 4 * 2  # population + generations × offspring
-    kill_after = int(np.random.default_rng(11).integers(2, total - 2))  # robots stored when the kill lands
-    out = tmp_path / "killed"
-    command = [sys.executable, os.path.join(HERE, "reproduce.py"), *flags, "--out", str(out)]
-    process = subprocess.Popen(command, cwd=HERE)
-    path = os.path.join(out, os.path.basename(reference))
-    deadline = time.time() + 120
-    while stored_individuals(path) < kill_after and process.poll() is None and time.time() < deadline:
-        time.sleep(0.005)
-    process.send_signal(signal.SIGKILL)
-    process.wait()
-    store = ResultsStore.open(path)
-    stored, last = len(store.individual_ids()), store.last_generation()
-    store.close()
-    assert kill_after <= stored < total and (last is None or last < 4), "the kill did not land mid-run"
-    assert subprocess.run([*command, "--resume"], cwd=HERE).returncode == 0
-    assert dump(path) == dump(reference)
-
+### evolution.py: same seed, same results: the pinned digest of a tiny whole run
 
 # The digest of a tiny whole run of every controller and method. Any change of the EA, the random
 # streams, the genotype's operators, the learner or the physics changes it: that is its purpose. When a
@@ -1709,77 +2264,7 @@ def test_pinned_digest_of_a_tiny_whole_run(tmp_path):
     assert digest == PINNED_DIGEST, f"the results changed: the new digest is {digest}"
 
 
-# ### Same seed, same numbers on every machine (numeric_platform.py)
-
-CPU_RUNS = numeric_platform.pinnable(platform.machine(), numeric_platform.cpu_flags())  # None: pinnable here
-needs_pinnable = pytest.mark.skipif(CPU_RUNS is not None, reason=f"this machine is not pinnable: {CPU_RUNS}")
-V3_FLAGS = set(numeric_platform.LEVEL_FLAGS) | {"sse4_2", "popcnt"}
-FORCED = {  # what a user or another CPU could make the kernels be, each in a fresh process
-    "OpenBLAS Prescott kernels": {"OPENBLAS_CORETYPE": "Prescott"},
-    "OpenBLAS Sandybridge kernels": {"OPENBLAS_CORETYPE": "Sandybridge"},
-    "numpy dispatch at SSE4.2": {"NPY_DISABLE_CPU_FEATURES": "X86_V3 X86_V4 AVX512_ICL AVX512_SPR"},
-}
-FORCED_AVX512 = {  # only where the CPU runs AVX-512
-    "OpenBLAS SkylakeX kernels": {"OPENBLAS_CORETYPE": "SkylakeX"},
-    "numpy dispatch up to AVX-512, 2 BLAS threads": {"NPY_ENABLE_CPU_FEATURES": "X86_V3 X86_V4",
-                                                     "OPENBLAS_NUM_THREADS": "2"},
-}
-
-
-def test_the_pin_follows_the_cpu_and_the_switch():
-    assert numeric_platform.pinnable("x86_64", V3_FLAGS) is None
-    assert "lacks avx2, fma" in numeric_platform.pinnable("x86_64", V3_FLAGS - {"avx2", "fma"})
-    assert "aarch64" in numeric_platform.pinnable("aarch64", None)
-    assert "does not say" in numeric_platform.pinnable("AMD64", None)
-    environ = {"NPY_DISABLE_CPU_FEATURES": "X86_V4", "OPENBLAS_CORETYPE": "Sandybridge", "OPENBLAS_NUM_THREADS": "4"}
-    assert numeric_platform.pin(environ, "x86_64", V3_FLAGS) is None
-    assert environ == {**numeric_platform.PINNED_ENVIRONMENT, "OPENBLAS_NUM_THREADS": "4", "OMP_NUM_THREADS": "1",
-                       "MKL_NUM_THREADS": "1"}  # a user's thread count stays; the kernels are pinned
-    for environ, machine, flags, reason in [({}, "x86_64", V3_FLAGS - {"avx2"}, "lacks avx2"),
-                                            ({"NUMERIC_PLATFORM": "native"}, "x86_64", V3_FLAGS, "native"),
-                                            ({}, "arm64", None, "arm64")]:
-        assert reason in numeric_platform.pin(environ, machine, flags)
-        assert not set(numeric_platform.PINNED_ENVIRONMENT) & set(environ)  # below the level: nothing forced
-    unpinned = {"cpu": "x86_64", "numpy_simd": "X86_V4", "numpy_blas": "OpenBLAS 0.3.31 SkylakeX",
-                "scipy_blas": "OpenBLAS 0.3.30 Haswell", "libc": "glibc 2.36"}
-    assert not numeric_platform.pinned(unpinned)
-    assert numeric_platform.pinned({**unpinned, "numpy_simd": "X86_V3", "numpy_blas": "OpenBLAS 0.3.31 Haswell"})
-
-
-@needs_pinnable
-def test_this_process_and_its_pool_workers_compute_on_the_pinned_platform():
-    here = numeric_platform.describe()
-    assert numeric_platform.pinned(here) and numeric_platform.warning() is None, here
-    with execution.executor_for(2) as pool:
-        assert [pool.executor.submit(numeric_platform.describe).result() for _ in range(2)] == [here, here]
-    assert reproduce.versions().items() >= here.items()  # recorded in every results file
-    with pytest.raises(ValueError, match="numpy_blas OpenBLAS 0.3.31 SkylakeX.*OPENBLAS_CORETYPE=Haswell"):
-        numeric_platform.check_same("the Dask worker tcp://w", {**here, "numpy_blas": "OpenBLAS 0.3.31 SkylakeX"})
-
-
-def forced_digest(settings: dict[str, str], out) -> str:
-    """The tiny whole run's digest computed in a fresh process started with `settings` in its environment."""
-    script = (f"import sys; sys.path.insert(0, {HERE!r}); import test_all\n"
-              f"for controller in ('sine', 'cpg'):\n"
-              f"    test_all.run_tiny({str(out)!r}, '--controller', controller, '--method', 'all')\n"
-              f"print(test_all.run_digest({str(out)!r}))")
-    result = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, cwd=HERE,
-                            env={**os.environ, **settings})
-    assert result.returncode == 0, result.stderr
-    return result.stdout.split()[-1]
-
-
-@pytest.mark.slow
-@needs_pinnable
-def test_the_pinned_digest_is_the_same_under_every_forced_kernel_and_dispatch(tmp_path):
-    runnable = {**FORCED, **(FORCED_AVX512 if "avx512f" in numeric_platform.cpu_flags() else {})}
-    with ThreadPoolExecutor(2) as threads:  # two processes at a time: the machine's two cores
-        digests = dict(zip(runnable, threads.map(lambda item: forced_digest(item[1], tmp_path / item[0]),
-                                                 runnable.items())))
-    assert digests == {name: PINNED_DIGEST for name in runnable}
-
-
-# ### Selection and replacement on hand-made populations (SPEC §9)
+### evolution.py: selection and replacement on hand-made populations (SPEC §9)
 
 def individual(id, generation, fitness):
     return evolution.Individual(id, generation, None, random_genotype(np.random.default_rng(id)), fitness, ())
@@ -1822,6 +2307,72 @@ def test_survivors_remove_the_oldest_and_the_less_fit_first_within_an_age():
     assert [i.id for i in evolution.survivors(everyone, 0)] == list(range(8))
 
 
+### evolution.py: a killed run resumes identically; --resume refuses other flags
+
+def stored_individuals(path):
+    """How many robots a run file being written holds (0 while it cannot be read yet)."""
+    try:
+        store = ResultsStore.open(path)
+    except database.StoreError:
+        return 0
+    try:
+        return len(store.individual_ids())
+    except sqlite3.Error:  # the schema is not committed yet
+        return 0
+    finally:
+        store.close()
+
+
+@pytest.mark.slow
+def test_killed_run_resumes_identically(tmp_path):
+    """SIGKILL after a seeded number of stored robots (so mid-run, not before or after it), then --resume:
+    the file ends up exactly as an uninterrupted run's."""
+    flags = [*TINY, "--method", "reevaluate", "--generations", "4", "--workers", "1"]
+    reference = run_tiny(tmp_path / "reference", "--method", "reevaluate", "--generations", "4")[0]
+    total = 4 + 4 * 2  # population + generations × offspring
+    kill_after = int(np.random.default_rng(11).integers(2, total - 2))  # robots stored when the kill lands
+    out = tmp_path / "killed"
+    command = [sys.executable, os.path.join(HERE, "reproduce.py"), *flags, "--out", str(out)]
+    process = subprocess.Popen(command, cwd=HERE)
+    path = os.path.join(out, os.path.basename(reference))
+    deadline = time.time() + 120
+    while stored_individuals(path) < kill_after and process.poll() is None and time.time() < deadline:
+        time.sleep(0.005)
+    process.send_signal(signal.SIGKILL)
+    process.wait()
+    store = ResultsStore.open(path)
+    stored, last = len(store.individual_ids()), store.last_generation()
+    store.close()
+    assert kill_after <= stored < total and (last is None or last < 4), "the kill did not land mid-run"
+    assert subprocess.run([*command, "--resume"], cwd=HERE).returncode == 0
+    assert dump(path) == dump(reference)
+
+
+@pytest.mark.slow
+def test_resume_refuses_other_flags_and_skips_complete_runs(tmp_path):
+    path = run_tiny(tmp_path, "--method", "none")[0]
+    before = dump(path)
+    assert reproduce.main([*TINY, "--method", "none", "--out", str(tmp_path), "--resume", "--budget", "7"]) == 2
+    assert reproduce.main([*TINY, "--method", "none", "--out", str(tmp_path)]) == 2
+    assert reproduce.main([*TINY, "--method", "none", "--out", str(tmp_path), "--resume"]) == 0
+    assert dump(path) == before
+
+
+def test_resume_of_a_missing_file_says_it_starts_a_new_run(tmp_path, capsys):
+    assert reproduce.main([*TINY, "--method", "none", "--generations", "0", "--out", str(tmp_path), "--resume"]) == 0
+    assert "no such results file yet: --resume starts it as a new run" in capsys.readouterr().out
+    assert os.path.exists(tmp_path / "sine-flat-none-run00.sqlite")
+
+
+### execution.py: workers and Dask clusters do not change results
+
+@pytest.mark.slow
+def test_workers_do_not_change_results(tmp_path):
+    one = run_tiny(tmp_path / "one", "--method", "inherit", workers=1)
+    two = run_tiny(tmp_path / "two", "--method", "inherit", workers=2)
+    assert dump(one[0]) == dump(two[0])
+
+
 @pytest.mark.slow
 def test_dask_cluster_gives_identical_results(tmp_path):
     distributed = pytest.importorskip("distributed", reason="the optional extra 'distributed' is not installed")
@@ -1846,27 +2397,471 @@ def test_dask_workers_on_another_numeric_platform_are_refused_before_anything_is
     assert not os.listdir(tmp_path)
 
 
-@pytest.mark.parametrize("flags, message", [
-    (["--terrain", "moon"], "moon"),
-    (["--method", "inherit,copy"], "copy"),
-    (["--controller", "neat"], "neat"),
-    (["--population", "0"], "population"),
-    (["--offspring", "50", "--population", "10"], "offspring"),
-    (["--budget", "3", "--method", "reevaluate"], "budget"),
-    (["--generations", "-1"], "generations"),
-    (["--workers", "0"], "workers"),
-    (["--duration", "nan"], "duration"),
-    (["--duration", "1.1"], "duration"),
-    (["--population", "many"], "population"),
-])
-def test_bad_input_exits_2_with_one_line(flags, message, tmp_path):
-    result = subprocess.run([sys.executable, os.path.join(HERE, "reproduce.py"), *flags, "--out", str(tmp_path)],
-                            capture_output=True, text=True, cwd=HERE)
-    assert result.returncode == 2
-    assert len(result.stderr.strip().splitlines()) == 1 and message in result.stderr
-    assert "Traceback" not in result.stderr
+def test_a_scheduler_that_cannot_be_reached_is_one_line(tmp_path, capsys, monkeypatch):
+    pytest.importorskip("distributed", reason="the optional extra 'distributed' is not installed")
+    monkeypatch.setattr(execution, "SCHEDULER_TIMEOUT", 1.0)
+    assert reproduce.main([*TINY, "--out", str(tmp_path), "--scheduler", "tcp://127.0.0.1:1"]) == 2
+    assert_one_line(capsys.readouterr().err, "tcp://127.0.0.1:1", "cannot reach")
     assert not os.listdir(tmp_path)
 
+
+DASK_CLI = (sys.executable, "-m")  # + distributed.cli.dask_scheduler or dask_worker
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("lacking", ["scheduler", "workers"])
+def test_dask_scheduler_or_worker_without_the_package_is_a_one_line_error(tmp_path, lacking):
+    distributed = pytest.importorskip("distributed", reason="the optional extra 'distributed' is not installed")
+    bare = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+    with_package = dict(bare, PYTHONPATH=HERE)
+    file = tmp_path / "scheduler.json"
+    started = []
+    try:
+        started.append(subprocess.Popen([*DASK_CLI, "distributed.cli.dask_scheduler", "--host", "127.0.0.1", "--port", "0", "--no-dashboard",
+                                         "--scheduler-file", str(file)], cwd=tmp_path,
+                                        env=bare if lacking == "scheduler" else with_package,
+                                        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
+        for _ in range(600):
+            if file.exists() and file.stat().st_size:
+                break
+            time.sleep(0.1)
+        started.append(subprocess.Popen([*DASK_CLI, "distributed.cli.dask_worker", "--scheduler-file", str(file), "--nthreads", "1",
+                                         "--no-dashboard"], cwd=tmp_path,
+                                        env=bare if lacking == "workers" else with_package,
+                                        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
+        address = json.loads(file.read_text())["address"]
+        with distributed.Client(address) as client:
+            client.wait_for_workers(1, timeout=120)
+        shown = subprocess.run([sys.executable, "reproduce.py", "--population", "4", "--offspring", "2",
+                                "--generations", "1", "--budget", "4", "--duration", "0.4", "--method", "none",
+                                "--quiet", "--out", str(tmp_path / "runs"), "--scheduler", address],
+                               cwd=HERE, env=with_package, capture_output=True, text=True, timeout=300)
+    finally:
+        for process in started:
+            process.terminate()
+            process.wait(timeout=60)
+    assert shown.returncode == 2, shown.stderr
+    assert shown.stderr == (f"reproduce.py: error: the Dask {lacking} at {address} cannot import this package "
+                            f"(No module named 'evolution'): start the scheduler and the workers with "
+                            f"PYTHONPATH={HERE}\n")
+
+
+### execution.py: SIGTERM and SIGHUP stop a run as Ctrl-C does; pool workers never outlive it
+
+def children(pid: int) -> list[int]:
+    """Processes whose parent is `pid` (Linux /proc)."""
+    found = []
+    for entry in filter(str.isdigit, os.listdir("/proc")):
+        try:
+            fields = pathlib.Path(f"/proc/{entry}/stat").read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        if int(fields[1]) == pid:
+            found.append(int(entry))
+    return found
+
+
+def running(pid: int) -> bool:
+    try:
+        return pathlib.Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        return False
+
+
+def start_run(folder, workers: int):
+    """A TINY inherit run in a subprocess, returned once it has stored 2 robots (and started its workers)."""
+    process = subprocess.Popen([*REPRODUCE, *TINY, "--method", "inherit", "--workers", str(workers), "--out",
+                                str(folder)], cwd=HERE, stderr=subprocess.PIPE, text=True)
+    path = os.path.join(folder, RUN_NAME.format("inherit"))
+    deadline = time.time() + 120
+    need = workers if workers > 1 else 0  # the pool's workers (and multiprocessing's resource tracker)
+    while (stored_individuals(path) < 2 or len(children(process.pid)) < need) \
+            and process.poll() is None and time.time() < deadline:
+        time.sleep(0.01)
+    return process, path
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not os.path.isdir("/proc"), reason="finds worker processes in /proc")
+@pytest.mark.parametrize("stop, workers", [(signal.SIGTERM, 2), (signal.SIGHUP, 1)])
+def test_stop_signals_end_the_run_resumably_and_no_worker_remains(stop, workers, tiny_runs, tmp_path):
+    process, path = start_run(tmp_path, workers)
+    pool = children(process.pid)
+    assert len(pool) >= (workers if workers > 1 else 0) and process.poll() is None, "the run ended before the signal"
+    process.send_signal(stop)
+    _, err = process.communicate(timeout=30)
+    assert process.returncode == 128 + stop
+    assert_one_line(err, f"stopped by {signal.Signals(stop).name}", "--resume")
+    deadline = time.time() + 10
+    while any(map(running, pool)) and time.time() < deadline:
+        time.sleep(0.05)
+    assert not any(map(running, pool)), "a worker outlived its run"
+    store = ResultsStore.open(path)
+    stored, last = len(store.individual_ids()), store.last_generation()
+    store.close()
+    assert 2 <= stored < 8 and (last is None or last < 2), "the signal did not land mid-run"
+    assert subprocess.run([*REPRODUCE, *TINY, "--method", "inherit", "--workers", str(workers), "--out",
+                           str(tmp_path), "--resume"], cwd=HERE, capture_output=True).returncode == 0
+    assert dump(path) == tiny_runs[1]["inherit"]
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not os.path.isdir("/proc"), reason="finds worker processes in /proc")
+def test_pool_workers_exit_when_the_main_process_is_killed(tmp_path):
+    process, _ = start_run(tmp_path, 2)
+    pool = children(process.pid)
+    assert len(pool) >= 2 and process.poll() is None
+    process.kill()
+    process.communicate()
+    deadline = time.time() + execution.PARENT_CHECK + 15
+    while any(map(running, pool)) and time.time() < deadline:
+        time.sleep(0.05)
+    assert not any(map(running, pool)), "a worker outlived its killed main process"
+
+
+def test_an_interruption_cancels_queued_jobs_and_keeps_finished_ones():
+    handed = []
+
+    def interrupt(n, total):  # Ctrl-C right after the first result was handed over
+        time.sleep(0.3)  # meanwhile b finishes, c and d start, e waits in the queue
+        raise KeyboardInterrupt
+    jobs = [("a", time.sleep, 0.0), ("b", time.sleep, 0.05), ("c", time.sleep, 1.0), ("d", time.sleep, 1.0),
+            ("e", time.sleep, 0.0)]
+    with ThreadPoolExecutor(2) as pool:
+        started = time.perf_counter()
+        with pytest.raises(KeyboardInterrupt):
+            execution.run_jobs(jobs, execution.Workers(pool, lambda: 2), lambda key, result: handed.append(key), interrupt)
+        assert time.perf_counter() - started < 0.9  # c and d, still running, are not waited for
+    assert handed == ["a", "b"]  # b had finished: kept; e never started: cancelled
+
+
+### execution.py: the grid on one pool (runs interleave on shared workers, results as one run at a time)
+
+LOUD_TINY = [flag for flag in TINY if flag != "--quiet"]
+
+
+@pytest.mark.slow
+def test_a_grid_on_one_pool_equals_its_runs_one_at_a_time(tiny_runs, tmp_path, capsys):
+    """The tiny_runs were made one after another (workers 1); on 2 workers the second run starts while the
+    first is still learning its initial population, and every file comes out the same."""
+    assert reproduce.main([*LOUD_TINY, "--method", "none,inherit", "--workers", "2", "--out", str(tmp_path)]) == 0
+    for method in ("none", "inherit"):
+        assert dump(tmp_path / RUN_NAME.format(method)) == tiny_runs[1][method]
+    lines = capsys.readouterr().out.splitlines()
+    second_started = next(i for i, line in enumerate(lines) if line.startswith("run ") and "inherit" in line)
+    first_done = lines.index(next(line for line in lines if line.startswith("sine-flat-none-run00 done in")))
+    assert second_started < first_done, "the runs did not interleave"
+    assert any(line.startswith("sine-flat-inherit-run00 gen 2/2  evals") for line in lines)  # per-run lines, named
+    grid_lines = [line for line in lines if line.startswith("grid ")]
+    assert re.fullmatch(r"grid 1/2 runs done  gen [0-9.]+/2 \(mean\)  robots \d+/16  [0-9.]+ robots/min  eta \S+",
+                        grid_lines[0]), grid_lines
+    assert grid_lines[-1].startswith("grid 2/2 runs done  gen 2.0/2 (mean)  robots 16/16")
+
+
+def test_evolve_grid_equals_evolve_run_by_run(tmp_path):
+    """evolve_grid on a thread pool against evolve without one, on three very small runs (their initial
+    populations of 3 on 2 workers' 4 slots: the runs interleave)."""
+    configs = [Config(population=3, offspring=2, generations=2, budget=1, reevaluated=1, duration=0.2, method=m,
+                      run=r) for m, r in [("none", 0), ("inherit", 0), ("reevaluate", 1)]]
+
+    def stores(folder):
+        return [ResultsStore.create(str(tmp_path / folder / f"{i}.sqlite"), {"config": config_json(c)})
+                for i, c in enumerate(configs)]
+    os.makedirs(tmp_path / "one")
+    os.makedirs(tmp_path / "grid")
+    one, grid, lines = stores("one"), stores("grid"), []
+    alone = [execution.evolve(c, s, None, log=None) for c, s in zip(configs, one)]
+    with ThreadPoolExecutor(2) as pool:
+        together = execution.evolve_grid([(c, evolution.evolution(c, s, None)) for c, s in zip(configs, grid)],
+                                         execution.Workers(pool, lambda: 2), lines.append)
+    assert [[i.id for i in p] for p in together] == [[i.id for i in p] for p in alone]
+    assert [s.deterministic_dump() for s in grid] == [s.deterministic_dump() for s in one]
+    assert [line.split("  ")[0] for line in lines] == ["grid 1/3 runs done", "grid 2/3 runs done", "grid 3/3 runs done"]
+    for store in one + grid:
+        store.close()
+
+
+def test_keep_busy_fills_every_slot_and_pulls_jobs_as_results_come():
+    in_flight, most, handed = [0], [0], []
+    more = iter(range(10))
+
+    def job(n):
+        time.sleep(0.02)
+        return n
+
+    def ready(free):
+        jobs = [(n, job, n) for n in itertools.islice(more, free)]
+        in_flight[0] += len(jobs)
+        most[0] = max(most[0], in_flight[0])
+        return jobs
+
+    def on_result(key, result):
+        in_flight[0] -= 1
+        handed.append(result)
+    with ThreadPoolExecutor(2) as pool:
+        execution.keep_busy(ready, execution.Workers(pool, lambda: 2), on_result, per_worker=2)
+    assert sorted(handed) == list(range(10)) and most[0] == 4
+    handed.clear()
+    more = iter(range(3))
+    execution.keep_busy(ready, None, on_result, per_worker=2)  # in this process: one at a time, in order
+    assert handed == [0, 1, 2] and most[0] == 4
+
+
+def start_grid(folder, workers: int = 2):
+    """A TINY grid of methods none and inherit in a subprocess, returned once both runs have stored robots."""
+    process = subprocess.Popen([*REPRODUCE, *TINY, "--method", "none,inherit", "--workers", str(workers), "--out",
+                                str(folder)], cwd=HERE, stderr=subprocess.PIPE, text=True)
+    deadline = time.time() + 180
+    while stored_individuals(os.path.join(folder, RUN_NAME.format("inherit"))) < 2 \
+            and process.poll() is None and time.time() < deadline:
+        time.sleep(0.01)
+    return process
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("stop", [signal.SIGKILL, signal.SIGTERM])
+def test_a_grid_stopped_mid_way_resumes_to_the_uninterrupted_grid(stop, tiny_runs, tmp_path):
+    process = start_grid(tmp_path)
+    assert process.poll() is None, "the grid ended before the signal"
+    process.send_signal(stop)
+    _, err = process.communicate(timeout=60)
+    if stop == signal.SIGTERM:
+        assert process.returncode == 128 + stop
+        assert_one_line(err, "stopped by SIGTERM", "--resume")
+    paths = [tmp_path / RUN_NAME.format(m) for m in ("none", "inherit")]
+    lasts = []
+    for path in paths:
+        store = ResultsStore.open(str(path))
+        lasts.append(store.last_generation())
+        store.close()
+    assert stored_individuals(paths[1]) >= 2 and lasts[1] != 2, "the signal did not land mid-grid"
+    assert subprocess.run([*REPRODUCE, *TINY, "--method", "none,inherit", "--workers", "2", "--out", str(tmp_path),
+                           "--resume"], cwd=HERE, capture_output=True).returncode == 0
+    for method, path in zip(("none", "inherit"), paths):
+        assert dump(path) == tiny_runs[1][method]
+
+
+def test_resuming_a_finished_grid_projects_no_rate(tiny_runs, tmp_path, capsys):
+    folder = tmp_path / "runs"
+    shutil.copytree(tiny_runs[0], folder)
+    assert reproduce.main([*LOUD_TINY, "--method", "none,inherit", "--workers", "1", "--out", str(folder),
+                           "--resume"]) == 0
+    grid_lines = [line for line in capsys.readouterr().out.splitlines() if line.startswith("grid ")]
+    assert grid_lines and not any("robots/min" in line or "eta ?" in line for line in grid_lines), grid_lines
+    assert grid_lines[-1].endswith("robots 16/16  nothing left to learn")
+    assert grid_lines[0].endswith("no robot learned yet: no eta")
+
+
+### database.py: helpers for nothing lost (every refusal: one line, exit 2, files byte-identical)
+
+def snapshot(folder) -> dict[str, bytes]:
+    """Every file below `folder` with its bytes."""
+    return {str(p.relative_to(folder)): p.read_bytes() for p in sorted(pathlib.Path(folder).rglob("*")) if p.is_file()}
+
+
+def truncate(path, generation: int) -> None:
+    """Make `path` what a run stopped after `generation` holds: later robots and generations not stored."""
+    db = sqlite3.connect(path)
+    for table in ("evaluations", "trajectories"):
+        db.execute(f"DELETE FROM {table} WHERE individual IN (SELECT id FROM individuals WHERE generation > ?)",
+                   (generation,))
+    for table in ("individuals", "populations", "generations", "timings"):
+        db.execute(f"DELETE FROM {table} WHERE generation > ?", (generation,))
+    db.commit()
+    db.close()
+
+
+def stopped_copy(tiny_runs, folder, method="none", generation=1) -> pathlib.Path:
+    """A copy of the complete TINY run of `method`, stopped after `generation`, in `folder`."""
+    os.makedirs(folder, exist_ok=True)
+    path = pathlib.Path(folder) / RUN_NAME.format(method)
+    shutil.copy(tiny_runs[0] / RUN_NAME.format(method), path)
+    truncate(path, generation)
+    return path
+
+
+def resume_tiny(folder, method="none", *flags) -> int:
+    return reproduce.main([*TINY, "--method", method, "--workers", "1", "--out", str(folder), "--resume", *flags])
+
+
+### database.py: a results file appears only complete (kills in the creation window)
+
+KILL_AT = {  # where a subprocess creating a results file kills itself (database._create's steps)
+    "rename": "os.replace = kill  # the moment the complete file would appear under its name",
+    "meta": "database.transaction.__enter__ = kill  # schema built, meta rows not yet",
+}
+
+
+@pytest.mark.slow
+def test_kills_in_the_creation_window_leave_nothing_and_resume_starts_afresh(tiny_runs, tmp_path, capsys):
+    path = tmp_path / RUN_NAME.format("none")
+    for step, patch in KILL_AT.items():
+        code = (f"import os, signal, sys, database\ndef kill(*args): os.kill(os.getpid(), signal.SIGKILL)\n{patch}\n"
+                f"database.ResultsStore.create(sys.argv[1], {{'config': '{{}}'}})")
+        assert subprocess.run([sys.executable, "-c", code, str(path)], cwd=HERE).returncode == -signal.SIGKILL
+        assert not path.exists() and os.path.exists(str(path) + database.PART_SUFFIX), step
+    assert resume_tiny(tmp_path) == 0  # the leftover PATH.part is removed, the run made from scratch
+    assert dump(path) == tiny_runs[1]["none"] and sorted(os.listdir(tmp_path)) == [path.name]
+    # what code before atomic creation could leave: an empty file, or the schema without meta rows
+    schema_only = (f"BEGIN; {database.SCHEMA} PRAGMA application_id = {database.APPLICATION_ID};"
+                   f" PRAGMA user_version = {database.SCHEMA_VERSION}; COMMIT;")
+    for make in (lambda: path.write_bytes(b""), lambda: sqlite3.connect(path).executescript(schema_only).close()):
+        path.unlink()
+        make()
+        before = snapshot(tmp_path)
+        capsys.readouterr()
+        assert reproduce.main([*TINY, "--method", "none", "--out", str(tmp_path)]) == 2  # without --resume
+        assert_one_line(capsys.readouterr().err, str(path), "never completely created", "--resume")
+        assert snapshot(tmp_path) == before
+        assert resume_tiny(tmp_path) == 0
+        assert dump(path) == tiny_runs[1]["none"]
+
+
+### database.py: a hot journal in a folder with healthy runs
+
+HOT_JOURNAL = """
+import os, signal, sqlite3, sys
+db = sqlite3.connect(sys.argv[1], isolation_level=None)  # SQLite's default rollback journal
+db.execute("PRAGMA cache_size = 1")  # pages spill into the file before the commit: killed mid-write
+db.execute("BEGIN IMMEDIATE")
+db.executemany("INSERT INTO timings VALUES (99, NULL, ?, 0)", [(float(i),) for i in range(20000)])
+db.execute("DELETE FROM evaluations")
+os.kill(os.getpid(), signal.SIGKILL)
+"""
+
+
+@pytest.mark.slow
+def test_a_hot_journal_is_listed_by_readers_and_rolled_back_by_resume(tiny_runs, tmp_path, capsys):
+    folder = tmp_path / "runs"
+    healthy = stopped_copy(tiny_runs, folder, "inherit", generation=2)  # complete
+    hot = stopped_copy(tiny_runs, folder, "none", generation=1)
+    committed = dump(hot)
+    assert subprocess.run([sys.executable, "-c", HOT_JOURNAL, str(hot)]).returncode == -signal.SIGKILL
+    assert os.path.exists(f"{hot}-journal")
+    with pytest.raises(database.InterruptedCommit):
+        ResultsStore.open(str(hot))
+    before = snapshot(folder)
+    # analysis: the run is listed, the rest analysed; nothing in the folder changes (readers only read)
+    assert analysis.main([str(folder), "--out", str(tmp_path / "stats")]) == 0
+    printed = capsys.readouterr().out
+    assert f"interrupted during a commit: {hot}: run --resume" in printed
+    _, rows = read_csv(tmp_path / "stats" / "runs.csv")
+    assert [r["path"] for r in rows] == [str(healthy)]
+    # a study skips it and studies the others
+    assert reproduce.main(["--study", "longer-budget", "--robots", "1", "--iterations", "1", "--controller", "all",
+                           "--from", str(folder), "--workers", "1", "--quiet"]) == 0
+    assert f"skipped: {hot} was interrupted during a commit" in capsys.readouterr().out
+    assert os.path.exists(database.study_path(str(healthy))) and not os.path.exists(database.study_path(str(hot)))
+    # --show cannot replay it
+    assert reproduce.main(["--show", str(hot), "--out", str(tmp_path / "show")]) == 2
+    assert_one_line(capsys.readouterr().err, str(hot), "interrupted during a commit")
+    after = snapshot(folder)
+    assert {name: after[name] for name in before} == before
+    # its --resume rolls the commit back and finishes the run as if nothing had happened
+    assert resume_tiny(folder) == 0
+    assert not os.path.exists(f"{hot}-journal") and dump(hot) == tiny_runs[1]["none"] != committed
+
+
+### database.py: damaged files are one line naming the file in --resume, analysis.py, --study and --show
+
+def damage_page(path, table="individuals"):
+    """Overwrite `table`'s root page with garbage."""
+    db = sqlite3.connect(path)
+    (root,) = db.execute("SELECT rootpage FROM sqlite_master WHERE name = ?", (table,)).fetchone()
+    (size,) = db.execute("PRAGMA page_size").fetchone()
+    db.close()
+    with open(path, "r+b") as file:
+        file.seek((root - 1) * size)
+        file.write(bytes(range(256)) * (size // 256))
+
+
+def set_meta(path, key, value):
+    db = sqlite3.connect(path)
+    if value is None:
+        db.execute("DELETE FROM meta WHERE key = ?", (key,))
+    else:
+        db.execute("INSERT OR REPLACE INTO meta VALUES (?, ?)", (key, value))
+    db.commit()
+    db.close()
+
+
+def sql(path, statement, *parameters):
+    db = sqlite3.connect(path)
+    db.execute(statement, parameters)
+    db.commit()
+    db.close()
+
+
+def config_with(path, **fields) -> str:
+    db = sqlite3.connect(path)
+    (config,) = db.execute("SELECT value FROM meta WHERE key = 'config'").fetchone()
+    db.close()
+    return json.dumps({**json.loads(config), **fields})
+
+
+BAD_GENOTYPE = json.dumps({"alternating": False, "next_gene": 1, "body": {"type": "core", "rotation": 0.0, "children": {
+    "front": {"type": "hinge", "rotation": 0.3, "gene": 0, "params": [0.5, 0.5, 0.5]}}}})
+DAMAGES = {  # name: (what it does to a stopped copy, what the message says)
+    "damaged page": (damage_page, "damaged"),
+    "our application_id, no tables": (
+        lambda p: (p.unlink(), sqlite3.connect(p).executescript(
+            f"PRAGMA application_id = {database.APPLICATION_ID}; PRAGMA user_version = {database.SCHEMA_VERSION};"
+        ).close()), "without its table(s)"),
+    "no config row": (lambda p: set_meta(p, "config", None), "no configuration"),
+    "config not a JSON object": (lambda p: set_meta(p, "config", "[1, 2]"), "not a JSON object"),
+    "config not JSON": (lambda p: set_meta(p, "config", '{"seed": NaN}'), "not valid JSON"),
+    "config field of the wrong type": (lambda p: set_meta(p, "config", config_with(p, population="4")), "population"),
+    "config field out of range": (lambda p: set_meta(p, "config", config_with(p, seed=-1)), "seed"),
+    "invalid stored genotype": (lambda p: sql(p, "UPDATE individuals SET genotype = ?", BAD_GENOTYPE), "rotation"),
+    "stored params not JSON": (lambda p: sql(p, "UPDATE evaluations SET params = '[0.1,'"), "params"),
+}
+NOT_READ_BY = {  # analysis reads neither genotypes nor parameters, and compares settings; a study no parameters
+    "analysis": ("invalid stored genotype", "stored params not JSON", "config field out of range"),
+    "study": ("stored params not JSON",),
+}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("damage", DAMAGES)
+def test_damaged_files_are_one_line_naming_the_file_everywhere(damage, tiny_runs, tmp_path, capsys):
+    folder = tmp_path / "runs"
+    path = stopped_copy(tiny_runs, folder)
+    make, words = DAMAGES[damage]
+    make(path)
+    out = str(tmp_path / "out")
+    commands = {
+        "resume": lambda: resume_tiny(folder),
+        "analysis": lambda: analysis.main([str(folder), "--out", out]),
+        "study": lambda: reproduce.main(["--study", "learning-delta", "--random", "1", "--from", str(folder),
+                                         "--workers", "1", "--quiet"]),
+        "show": lambda: reproduce.main(["--show", str(path), "--individual", "0", "--out", out]),
+    }
+    before = snapshot(folder)
+    for name, command in commands.items():
+        if damage in NOT_READ_BY.get(name, ()):
+            continue
+        capsys.readouterr()
+        assert command() == 2, (damage, name)
+        assert_one_line(capsys.readouterr().err, path.name, words)
+        after = snapshot(folder)
+        assert {f: after[f] for f in before} == before, (damage, name)
+        assert set(after) - set(before) <= {os.path.basename(database.study_path(str(path)))}, (damage, name)
+    assert not os.path.exists(out)
+
+
+def test_half_created_files_are_refused_by_readers(tmp_path, capsys):
+    path = tmp_path / RUN_NAME.format("none")
+    path.write_bytes(b"")
+    for command in (lambda: reproduce.main(["--study", "learning-delta", "--from", str(tmp_path), "--quiet"]),
+                    lambda: reproduce.main(["--show", str(path), "--out", str(tmp_path / "out")])):
+        assert command() == 2
+        assert_one_line(capsys.readouterr().err, str(path), "never completely created")
+    assert analysis.main([str(tmp_path), "--out", str(tmp_path / "out")]) == 2  # left out, and nothing else
+    assert f"holds no run: {path}" in capsys.readouterr().out
+    assert os.listdir(tmp_path) == [path.name] and path.read_bytes() == b""
+
+
+### database.py: check everything before the first write; a write that fails leaves the file as it was
 
 def test_existing_and_foreign_results_are_refused_and_kept(tmp_path):
     foreign = tmp_path / "sine-flat-none-run00.sqlite"
@@ -1878,25 +2873,183 @@ def test_existing_and_foreign_results_are_refused_and_kept(tmp_path):
         assert foreign.read_bytes() == b"not a database, but somebody's data"
 
 
+def test_a_refused_resume_writes_nothing(tiny_runs, tmp_path, capsys):
+    path = stopped_copy(tiny_runs, tmp_path)
+    before = snapshot(tmp_path)
+    assert resume_tiny(tmp_path, "none", "--budget", "7") == 2  # other flags: refused after reading
+    assert_one_line(capsys.readouterr().err, "--budget 6 (asked 7)")
+    assert snapshot(tmp_path) == before
+    set_meta(path, "rules", "1")
+    before = snapshot(tmp_path)
+    assert resume_tiny(tmp_path) == 2
+    assert_one_line(capsys.readouterr().err, "rules version 1")
+    assert snapshot(tmp_path) == before
+    set_meta(path, "rules", str(evolution.RULES_VERSION))
+    before = snapshot(tmp_path)
+    reader = ResultsStore.open(str(path))
+    config = evolution.stored_config(reader.config())
+    reader.close()
+    store = reproduce.open_store(str(path), config, True, "test")  # opened for resuming, nothing stored yet
+    store.close()
+    assert snapshot(tmp_path) == before  # its meta 'resumed' waits for the first robot
+
+
 @pytest.mark.slow
-def test_resume_refuses_other_flags_and_skips_complete_runs(tmp_path):
-    path = run_tiny(tmp_path, "--method", "none")[0]
-    before = dump(path)
-    assert reproduce.main([*TINY, "--method", "none", "--out", str(tmp_path), "--resume", "--budget", "7"]) == 2
-    assert reproduce.main([*TINY, "--method", "none", "--out", str(tmp_path)]) == 2
-    assert reproduce.main([*TINY, "--method", "none", "--out", str(tmp_path), "--resume"]) == 0
-    assert dump(path) == before
+def test_a_write_that_fails_leaves_the_file_as_it_was(tiny_runs, tmp_path, capsys, monkeypatch):
+    path = stopped_copy(tiny_runs, tmp_path)
+    before = snapshot(tmp_path)
+    # a full disk: no byte may be written to any file (RLIMIT_FSIZE; Python ignores SIGXFSZ)
+    resource = pytest.importorskip("resource")
+    command = [*REPRODUCE, *TINY, "--method", "none", "--workers", "1", "--out", str(tmp_path), "--resume"]
+    result = subprocess.run(command, cwd=HERE, capture_output=True, text=True,
+                            preexec_fn=lambda: resource.setrlimit(resource.RLIMIT_FSIZE, (100, 100)))
+    assert result.returncode == 2
+    assert_one_line(result.stderr, str(path), "cannot read or write")
+    assert snapshot(tmp_path) == before
+    # a file that turns read-only under the run (SQLite refuses to write)
+    monkeypatch.setattr(database, "_uri", lambda p, mode, uri=database._uri: uri(p, "ro" if mode == "rw" else mode))
+    assert resume_tiny(tmp_path) == 2
+    assert_one_line(capsys.readouterr().err, str(path), "readonly")
+    assert snapshot(tmp_path) == before
+    monkeypatch.undo()
+    # a read-only file or folder is refused before anything is opened for writing
+    monkeypatch.setattr(os, "access", lambda p, mode, access=os.access: mode != os.W_OK and access(p, mode))
+    assert resume_tiny(tmp_path) == 2
+    assert_one_line(capsys.readouterr().err, str(path), "read-only")
+    monkeypatch.undo()
+    if os.geteuid() != 0:  # root writes to read-only files anyway
+        os.chmod(path, 0o444)
+        assert resume_tiny(tmp_path) == 2
+        assert_one_line(capsys.readouterr().err, "read-only")
+        os.chmod(path, 0o644)
+    assert snapshot(tmp_path) == before
+    assert resume_tiny(tmp_path) == 0 and dump(path) == tiny_runs[1]["none"]
 
 
-def test_resume_of_a_missing_file_says_it_starts_a_new_run(tmp_path, capsys):
-    assert reproduce.main([*TINY, "--method", "none", "--generations", "0", "--out", str(tmp_path), "--resume"]) == 0
-    assert "no such results file yet: --resume starts it as a new run" in capsys.readouterr().out
-    assert os.path.exists(tmp_path / "sine-flat-none-run00.sqlite")
+@pytest.mark.slow
+def test_a_complete_run_resumes_from_a_read_only_place_with_exit_0(tiny_runs, tmp_path, capsys, monkeypatch):
+    path = tmp_path / RUN_NAME.format("none")  # e.g. a job array resubmitted after its finished runs were archived
+    shutil.copy(tiny_runs[0] / RUN_NAME.format("none"), path)
+    before = snapshot(tmp_path)
+    monkeypatch.setattr(os, "access", lambda p, mode, access=os.access: mode != os.W_OK and access(p, mode))
+    monkeypatch.setattr(database, "_lock", lambda p: (_ for _ in ()).throw(PermissionError(13, "read-only", p)))
+    assert resume_tiny(tmp_path) == 0
+    assert f"{path}: complete already" in capsys.readouterr().out
+    assert snapshot(tmp_path) == before
 
 
-# ==================================================================================================
-# Analysis and studies (SPEC §11): statistics, CSVs, resume
-# ==================================================================================================
+def test_resume_of_an_empty_file_says_it_starts_it_afresh(tmp_path, capsys):
+    path = tmp_path / RUN_NAME.format("none")
+    path.write_bytes(b"")
+    flags = [*TINY, "--method", "none", "--generations", "0", "--workers", "1"]
+    assert reproduce.main([*flags, "--out", str(tmp_path), "--resume"]) == 0
+    assert f"{path} was never completely created: --resume starts it afresh" in capsys.readouterr().out
+    assert reproduce.main([*flags, "--out", str(tmp_path / "fresh")]) == 0
+    assert dump(path) == dump(tmp_path / "fresh" / RUN_NAME.format("none"))
+
+
+@pytest.mark.slow
+def test_analysis_of_an_empty_results_file_says_it_holds_no_run(tiny_runs, tmp_path, capsys):
+    folder = tmp_path / "runs"
+    os.makedirs(folder)
+    (folder / "RUN.sqlite").write_bytes(b"")
+    before = snapshot(folder)
+    assert analysis.main([str(folder / "RUN.sqlite"), "--out", str(tmp_path / "stats")]) == 2  # the only input
+    captured = capsys.readouterr()
+    assert f"holds no run: {folder / 'RUN.sqlite'} is empty" in captured.out
+    assert_one_line(captured.err, "nothing to analyse")
+    assert not os.path.exists(tmp_path / "stats") and snapshot(folder) == before
+    shutil.copy(tiny_runs[0] / RUN_NAME.format("none"), folder)  # beside a run: the run is analysed
+    before = snapshot(folder)
+    assert analysis.main([str(folder), "--out", str(tmp_path / "stats")]) == 0
+    assert "holds no run" in capsys.readouterr().out
+    assert snapshot(folder) == before and os.path.exists(tmp_path / "stats" / "runs.csv")
+
+
+### database.py: one writer per run
+
+HOLD = ("import sys, time, database\nstore = database.ResultsStore.open(sys.argv[1], writable=True)\n"
+        "print('holding', flush=True)\ntime.sleep(120)")
+
+
+@pytest.mark.slow
+def test_a_second_writer_is_refused_while_the_first_holds_the_run(tiny_runs, tmp_path, capsys):
+    path = stopped_copy(tiny_runs, tmp_path)
+    holder = subprocess.Popen([sys.executable, "-c", HOLD, str(path)], cwd=HERE, stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout.readline() == "holding\n"
+        before = snapshot(tmp_path)
+        assert resume_tiny(tmp_path) == 2  # another process
+        assert_one_line(capsys.readouterr().err, f"{path} is being written by another process")
+        second = subprocess.run([*REPRODUCE, *TINY, "--method", "none", "--workers", "1", "--out", str(tmp_path),
+                                 "--resume"], cwd=HERE, capture_output=True, text=True)
+        assert second.returncode == 2
+        assert_one_line(second.stderr, "is being written by another process")
+        assert snapshot(tmp_path) == before
+    finally:
+        holder.kill()  # SIGKILL: the kernel releases its lock; the lock file it leaves blocks nobody
+        holder.wait()
+    assert os.path.exists(str(path) + database.LOCK_SUFFIX)
+    assert resume_tiny(tmp_path) == 0 and dump(path) == tiny_runs[1]["none"]
+    assert not os.path.exists(str(path) + database.LOCK_SUFFIX)  # released and removed at the end
+
+
+### database.py: folder names with #, ? and %; study files named after their run file
+
+@pytest.mark.slow
+def test_a_folder_named_with_uri_characters_works_end_to_end(tmp_path, capsys):
+    folder = tmp_path / "runs #1?a=b%20c&d"
+    assert reproduce.main([*TINY, "--method", "none", "--workers", "1", "--out", str(folder)]) == 0
+    path = str(folder / RUN_NAME.format("none"))
+    complete = dump(path)
+    truncate(path, 1)
+    assert resume_tiny(folder) == 0 and dump(path) == complete
+    assert database.results_files([str(folder)]) == [path]
+    assert reproduce.main(["--study", "longer-budget", "--robots", "1", "--iterations", "1", "--from", str(folder),
+                           "--workers", "1", "--quiet"]) == 0
+    assert database.study_path(path) == str(folder / "sine-flat-none-run00.study.sqlite")
+    assert os.path.exists(database.study_path(path))
+    assert analysis.main([str(folder), "--out", str(folder / "stats")]) == 0
+    _, rows = read_csv(folder / "stats" / "runs.csv")
+    assert [r["path"] for r in rows] == [path]
+    assert "no longer-budget study" not in capsys.readouterr().out  # analysis found the study file
+    study = database.StudyStore.open(database.study_path(path))
+    assert study.longer_done() == {(0, studies.BO), (0, studies.RANDOM)}
+    study.close()
+    subject = render.stored_subject(path, None, None)  # what --show loads (filming needs OpenGL)
+    assert render.evaluate(subject).fitness == subject.stored_fitness
+
+
+def test_study_files_are_named_after_the_run_file_with_its_extension():
+    for run, study in [("a#b?c%d/x.sqlite", "a#b?c%d/x.study.sqlite"), ("v1.2/x.sqlite", "v1.2/x.study.sqlite"),
+                       ("x.db", "x.db.study.sqlite"), ("x.sqlite.bak", "x.sqlite.bak.study.sqlite")]:
+        assert database.study_path(run) == study
+    assert database._uri("/a#b?c%d/x.sqlite", "ro") == "file:///a%23b%3Fc%25d/x.sqlite?mode=ro"
+
+
+### database.py: --resume under other package versions
+
+@pytest.mark.slow
+def test_resume_under_other_package_versions_needs_allowing_and_is_recorded(tiny_runs, tmp_path, capsys):
+    path = stopped_copy(tiny_runs, tmp_path)
+    made = {**reproduce.versions(), "numpy": "0.0.1"}
+    set_meta(path, "versions", json.dumps(made))
+    before = snapshot(tmp_path)
+    assert resume_tiny(tmp_path) == 2
+    assert_one_line(capsys.readouterr().err, str(path), "numpy 0.0.1 (now", "--allow-version-change")
+    assert snapshot(tmp_path) == before
+    assert resume_tiny(tmp_path, "none", "--allow-version-change") == 0
+    store = ResultsStore.open(str(path))
+    changes = json.loads(store.meta()["version_changes"])
+    assert reproduce.made_with(store) == reproduce.versions()  # the next resume needs no flag
+    store.close()
+    assert [(c["from"], c["to"]) for c in changes] == [(made, reproduce.versions())]
+    without_versions = {**dump(path), "meta": [r for r in dump(path)["meta"] if r[0] != "versions"]}
+    assert without_versions == {**tiny_runs[1]["none"],
+                                "meta": [r for r in tiny_runs[1]["none"]["meta"] if r[0] != "versions"]}
+
+
+### studies.py: a tiny real experiment, its studies and its analysis (once per module)
 
 ANALYSIS_TINY = ["--population", "4", "--offspring", "2", "--generations", "2", "--budget", "4", "--reevaluated", "2",
         "--duration", "0.4", "--runs", "2", "--method", "all", "--workers", "1", "--quiet"]
@@ -1904,69 +3057,6 @@ RANDOM, ROBOTS, ITERATIONS = 3, 2, 5
 LEARNING_DELTA = ["--study", "learning-delta", "--random", str(RANDOM), "--quiet"]
 LONGER_BUDGET = ["--study", "longer-budget", "--robots", str(ROBOTS), "--iterations", str(ITERATIONS), "--quiet"]
 
-
-# ### Statistics against known values
-
-def test_mann_whitney_known_values():
-    # no overlap, 5 + 5: U = 0 and the exact two-sided p = 2 / C(10, 5)
-    assert mann_whitney([1, 2, 3, 4, 5], [6, 7, 8, 9, 10]) == (0.0, 2 / 252)
-    # with ties: U of a counts a > b once and a = b half (1·½ + 1 + ½ + 2 = 4)
-    U, p = mann_whitney([1, 2, 3, 4, 5], [3, 4, 6, 7, 8])
-    assert U == 4.0
-    assert p == pytest.approx(mannwhitneyu([3, 4, 6, 7, 8], [1, 2, 3, 4, 5], alternative="two-sided").pvalue)
-    assert 0.05 < p < 0.2
-
-
-def test_a12_hand_example_and_relation_to_U():
-    # pairs of a=[1,2,3] with b=[2,2,4]: 1 wins none; 2 ties twice (2 × ½); 3 beats both 2s -> 3 / 9
-    assert a12([1, 2, 3], [2, 2, 4]) == pytest.approx(1 / 3)
-    assert a12([2, 2, 4], [1, 2, 3]) == pytest.approx(2 / 3)
-    rng = np.random.default_rng(3)
-    a, b = rng.integers(0, 5, 12), rng.integers(0, 5, 9)  # many ties
-    assert a12(a, b) == pytest.approx(mann_whitney(a, b)[0] / (12 * 9))
-
-
-def test_magnitude_labels_symmetric():
-    for A, label in [(0.5, "negligible"), (0.559, "negligible"), (0.56, "small"), (0.639, "small"),
-                     (0.64, "medium"), (0.709, "medium"), (0.71, "large"), (1.0, "large")]:
-        assert magnitude(A) == label
-        assert magnitude(1 - A) == label
-    assert magnitude(1 / 3) == "medium"
-
-
-def test_holm_hand_example():
-    # sorted 0.01, 0.03, 0.04 -> 3·0.01, 2·0.03, max(1·0.04, 0.06): in input order
-    assert holm([0.01, 0.04, 0.03]) == pytest.approx([0.03, 0.06, 0.06])
-    assert holm([0.5, 0.6]) == pytest.approx([1.0, 1.0])  # capped at 1
-    assert holm([0.02]) == pytest.approx([0.02])
-
-
-def test_paper_stars():
-    assert [stars(p) for p in (0.0009, 0.001, 0.0099, 0.01, 0.049, 0.05, 0.9)] == \
-        ["***", "**", "**", "*", "*", "ns", "ns"]
-
-
-def test_scaled_improvement_divides_by_the_best_whatever_its_sign():
-    bo, random = np.array([0.2, 0.5, 0.4]), np.array([0.1, 0.3, 1.0])
-    np.testing.assert_allclose(analysis.scaled_improvement(bo, random), [0.1, 0.2, -0.5])  # best 1.0
-    negative = analysis.scaled_improvement(np.array([-2.0, -0.5]), np.array([-1.0, -1.0]))
-    np.testing.assert_allclose(negative, [2.0, -1.0])  # best −0.5: BO behind by 1 gives +2, ahead by 0.5 gives −1
-    assert analysis.scaled_improvement(np.array([0.0, -1.0]), np.array([-3.0, 0.0])) is None  # best exactly 0
-
-
-def test_generations_alive_counts_each_generation_whose_window_holds_the_parent():
-    """Offspring 5 (parent 0) lives in generations 1..14, its parent only in 0..1: the authors' window of
-    11 generations (g − 10 … g) finds the parent for g = 1..11, not after. Offspring 6's parent 5 is alive
-    beside it (the window includes generation g itself). The initial robots have no parent: not counted."""
-    populations = {0: [0, 1, 2], 1: [0, 1, 5]}
-    populations.update({g: [1, 2, 5] for g in range(2, 13)})
-    populations.update({g: [5, 6] for g in (13, 14)})
-    counted = analysis.generations_alive({5: 0, 6: 5}, populations)
-    assert counted == {5: 11, 6: 2}
-    assert analysis.AUTHORS_WINDOW == 11
-
-
-# ### A tiny real experiment, its studies and its analysis (once per module)
 
 @pytest.fixture(scope="module")
 def experiment(tmp_path_factory):
@@ -1980,12 +3070,6 @@ def experiment(tmp_path_factory):
     return runs, out
 
 
-def read_csv(path):
-    with open(path, newline="") as file:
-        rows = list(csv.reader(file))
-    return rows[0], [dict(zip(rows[0], row)) for row in rows[1:]]
-
-
 def run_files(runs):
     return sorted(str(runs / f) for f in os.listdir(runs) if f.endswith(".sqlite")
                   and not f.endswith(database.STUDY_SUFFIX))
@@ -1995,65 +3079,15 @@ def cell(row):
     return row["controller"], row["terrain"], row["method"]
 
 
-@pytest.mark.slow
-def test_every_table_has_its_documented_columns(experiment):
-    _, out = experiment
-    for name, columns in analysis.TABLES.items():
-        header, rows = read_csv(out / f"{name}.csv")
-        assert tuple(header) == columns
-        assert rows, f"{name}.csv is empty"
-        block = documented_block(name)
-        for column in columns:
-            assert re.search(rf"(?<![\w.-]){re.escape(column)}(?![\w-])", block), \
-                f"{name}.csv column {column} is not documented in its entry of analysis.py's docstring"
+def copy_runs(runs, target, keep=lambda name: True):
+    os.makedirs(target)
+    for path in run_files(runs):
+        if keep(os.path.basename(path)):
+            shutil.copy(path, target / os.path.basename(path))
+    return target
 
 
-def documented_block(table: str) -> str:
-    """The entry of `table`.csv in analysis.py's docstring: from `TABLE.csv:` to the next entry."""
-    doc = analysis.__doc__
-    start = doc.index(f"\n{table}.csv:")
-    following = re.search(r"\n(\S+\.csv:|Figures)", doc[start + 1:])
-    return doc[start: start + 1 + following.start()] if following else doc[start:]
-
-
-@pytest.mark.slow
-def test_performance_tables_match_the_stored_runs(experiment):
-    runs, out = experiment
-    _, rows = read_csv(out / "runs.csv")
-    assert len(rows) == 6
-    best = {}
-    for row in rows:
-        store = ResultsStore.open(row["path"])
-        individuals = [store.individual(i) for i in store.individual_ids()]
-        own = sum(len([e for e in store.evaluations(i["id"]) if e["kind"] != INHERITED]) for i in individuals)
-        store.close()
-        assert float(row["best_fitness"]) == max(i["fitness"] for i in individuals)
-        assert int(row["individuals"]) == len(individuals) == 4 + 2 * 2
-        assert int(row["evaluations"]) == own
-        assert row["complete"] == "1" and row["generation"] == "2"
-        best.setdefault(cell(row), []).append(float(row["best_fitness"]))
-    _, summary = read_csv(out / "summary.csv")
-    assert len(summary) == 3
-    for row in summary:
-        values = best[cell(row)]
-        assert int(row["n"]) == 2
-        assert float(row["median"]) == pytest.approx(np.median(values))
-        assert float(row["q1"]) == pytest.approx(np.percentile(values, 25))
-        assert float(row["max"]) == max(values)
-    _, comparisons = read_csv(out / "comparisons.csv")
-    assert [(r["method_a"], r["method_b"]) for r in comparisons] == \
-        [("none", "inherit"), ("none", "reevaluate"), ("inherit", "reevaluate")]
-    ps = []
-    for row in comparisons:
-        a, b = best[row["controller"], row["terrain"], row["method_a"]], best[row["controller"], row["terrain"],
-                                                                              row["method_b"]]
-        expected = mannwhitneyu(a, b, alternative="two-sided")
-        assert float(row["U"]) == expected.statistic and float(row["p"]) == pytest.approx(expected.pvalue)
-        assert float(row["A12"]) == pytest.approx(float(row["U"]) / (len(a) * len(b)))
-        assert row["stars"] == stars(float(row["p"])) and row["magnitude"] == magnitude(float(row["A12"]))
-        ps.append(float(row["p"]))
-    assert [float(r["p_holm"]) for r in comparisons] == pytest.approx(holm(ps))
-
+### studies.py: learning delta and longer budget against the stored samples (SPEC §11)
 
 @pytest.mark.slow
 def test_learning_delta_matches_the_stored_samples(experiment):
@@ -2146,67 +3180,160 @@ def test_longer_budget_bo_is_evolution_learn_from_scratch(experiment):
     study.close()
 
 
+### studies.py: resuming and restarting the studies
+
+def study_rows(path):
+    db = sqlite3.connect(database.study_path(path))
+    tables = ("meta", "random_robots", "random_samples", "longer_robots", "longer_samples")
+    rows = {table: db.execute(f"SELECT * FROM {table} ORDER BY 1, 2").fetchall() for table in tables}
+    db.close()
+    return rows
+
+
 @pytest.mark.slow
-def test_parent_distance_counts_match_the_stored_individuals(experiment):
-    runs, out = experiment
-    _, rows = read_csv(out / "parent_distance.csv")
-    expected = {}
+def test_studies_resume_after_interruption_with_the_same_results(experiment, tmp_path):
+    runs, _ = experiment
+    path = run_files(runs)[0]
+    copy = tmp_path / os.path.basename(path)
+    shutil.copy(path, copy)
+    shutil.copy(database.study_path(path), database.study_path(str(copy)))
+    complete = study_rows(path)
+    # what an interrupted study leaves: whole robots committed, the rest not (one transaction per robot)
+    db = sqlite3.connect(database.study_path(str(copy)))
+    later = [i for (i,) in db.execute("SELECT individual FROM random_robots ORDER BY individual")][3:]
+    db.executemany("DELETE FROM random_samples WHERE individual = ?", [(i,) for i in later])
+    db.executemany("DELETE FROM random_robots WHERE individual = ?", [(i,) for i in later])
+    db.execute("DELETE FROM longer_samples WHERE robot = 1 OR (robot = 0 AND search = 'bo')")
+    db.commit()
+    db.close()
+    assert study_rows(str(copy)) != complete
+    # resumed with a different worker count: the results do not depend on it
+    assert reproduce.main([*LEARNING_DELTA, "--from", str(copy), "--workers", "2"]) == 0
+    assert reproduce.main([*LONGER_BUDGET, "--from", str(copy), "--workers", "2"]) == 0
+    assert study_rows(str(copy)) == complete
+    # resuming with other parameters would mix two studies in one file
+    assert reproduce.main(["--study", "learning-delta", "--random", "4", "--from", str(copy), "--quiet"]) == 2
+
+
+@pytest.mark.slow
+def test_killed_study_resumes_to_the_same_results(experiment, tmp_path):
+    runs, _ = experiment
+    copy = copy_runs(runs, tmp_path / "runs")
+    command = [sys.executable, "reproduce.py", *LEARNING_DELTA, "--from", str(copy), "--workers", "1"]
+    process = subprocess.Popen(command, cwd=HERE)
+    first = database.study_path(run_files(copy)[0])
+    deadline = time.time() + 60
+    while time.time() < deadline and stored_robots(first) < 1:
+        time.sleep(0.02)
+    process.send_signal(signal.SIGKILL)  # the hardest interruption: no clean-up at all
+    assert process.wait() == -signal.SIGKILL
+    assert stored_robots(first) >= 1
+    assert not os.path.exists(database.study_path(run_files(copy)[-1]))  # killed early: later runs not started
+    assert reproduce.main([*LEARNING_DELTA, "--from", str(copy), "--workers", "1"]) == 0
+    for original, resumed in zip(run_files(runs), run_files(copy)):
+        a, b = study_rows(original), study_rows(resumed)
+        assert a["random_samples"] == b["random_samples"] and a["random_robots"] == b["random_robots"]
+
+
+def stored_robots(path, table="random_robots"):
+    """Rows in `table` of a study file being written (0 before it exists)."""
+    try:
+        db = sqlite3.connect(f"file:{path}?mode=ro", uri=True)
+        try:
+            return db.execute(f"SELECT COUNT(*) FROM {table}").fetchone()[0]
+        finally:
+            db.close()
+    except sqlite3.Error:  # not created yet
+        return 0
+
+
+@pytest.mark.slow
+def test_restart_clears_one_study_and_keeps_the_other(experiment, tmp_path, capsys):
+    runs, _ = experiment
+    copy = copy_runs(runs, tmp_path / "runs")
     for path in run_files(runs):
-        store = ResultsStore.open(path)
-        method = store.config()["method"]
-        individuals = {i["id"]: i for i in (store.individual(i) for i in store.individual_ids())}
-        store.close()
-        with sqlite3.connect(path) as db:  # the authors' rows: (generation, member) of the population table
-            members = db.execute("SELECT generation, individual FROM populations").fetchall()
-        counts = expected.setdefault(method, {d: [0] * 8 for d in analysis.DISTANCES})
-        for child in individuals.values():
-            if child["parent"] is not None:
-                parent = individuals[child["parent"]]
-                genotypes = from_json(parent["genotype"]), from_json(child["genotype"])
-                assert child["parent_distance"] == tree_edit_distance(*genotypes)
-                assert child["parent_distance_authors"] == top_down_distance(*genotypes)
-                alive = sum(1 for g, i in members if i == child["id"] and any(  # parent among rows g − 10 … g
-                    h == child["parent"] and g - 10 <= gh <= g for gh, h in members))
-                assert alive >= 1  # born into the population, its parent alive the generation before
-                for k, d in enumerate((child["parent_distance"], child["parent_distance_authors"])):
-                    for block, weight in ((0, 1), (4, alive)):
-                        counts[analysis.DISTANCES[min(d, 5)]][block + 2 * k] += weight
-                        counts[analysis.DISTANCES[min(d, 5)]][block + 2 * k + 1] += \
-                            weight * (child["fitness"] > parent["fitness"])
-    for row in rows:
-        assert [int(row[c]) for c in analysis.DISTANCE_COLUMNS[4:]] == expected[row["method"]][row["distance"]]
-    assert sum(int(r["offspring"]) for r in rows) == sum(int(r["offspring_authors"]) for r in rows) == 6 * 2 * 2
-    assert sum(int(r["offspring_alive"]) for r in rows) > sum(int(r["offspring"]) for r in rows)  # some live on
+        shutil.copy(database.study_path(path), copy)
+    before = {path: study_rows(path) for path in run_files(copy)}
+    other = ["--study", "longer-budget", "--robots", str(ROBOTS), "--iterations", str(ITERATIONS - 1), "--from",
+             str(copy), "--workers", "1", "--quiet"]
+    assert reproduce.main(other) == 2  # other parameters: refused, naming --restart, touching nothing
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "add --restart" in err and "learning-delta rows in the file are kept" in err
+    assert "delete" not in err and {path: study_rows(path) for path in before} == before
+    assert reproduce.main([*other, "--restart"]) == 0
+    (line,) = [line for line in capsys.readouterr().out.splitlines() if line.startswith("--restart")]
+    sine = [path for path in before if os.path.basename(path).startswith("sine-")]  # the study's runs by default
+    assert line == (f"--restart: removed the longer-budget rows of {len(sine)} study files ({len(sine) * ROBOTS} robots, "
+                    f"{len(sine) * ROBOTS * 2 * ITERATIONS} evaluations; started with --iterations {ITERATIONS} "
+                    f"--robots {ROBOTS}); their learning-delta rows are kept")
+    for path, old in before.items():
+        new = study_rows(path)
+        assert new["random_robots"] == old["random_robots"] and new["random_samples"] == old["random_samples"]
+        assert [r for r in new["meta"] if r[0] != "longer-budget"] == [r for r in old["meta"] if r[0] != "longer-budget"]
+        assert len(new["longer_samples"]) == ROBOTS * 2 * (ITERATIONS - 1)
+    assert reproduce.main(other) == 0  # the restarted study is resumed by the same command without --restart
+    assert reproduce.main(["--study", "one-generation", "--restart", "--out", str(tmp_path / "onegen")]) == 2
+    assert "--restart is for the studies of stored runs" in capsys.readouterr().err
+
+
+### studies.py: which runs, how many samples, bad input
+
+def test_study_command_line_errors(tmp_path, capsys):
+    assert reproduce.main(["--study", "learning-delta", "--from", str(tmp_path)]) == 2
+    assert "no results files" in capsys.readouterr().err
+    assert reproduce.main(["--study", "longer-budget", "--random", "3", "--from", str(tmp_path)]) == 2
+    assert "does not apply" in capsys.readouterr().err
+    assert reproduce.main(["--study", "physics", "--from", str(tmp_path)]) == 2
+    assert reproduce.main(["--study", "nonsense", "--from", str(tmp_path)]) == 2
 
 
 @pytest.mark.slow
-def test_locomotion_table_replays_each_runs_best_robot(experiment, tmp_path, capsys):
-    short, _ = experiment  # 0.4 s episodes: too short for a gait label, refused before anything is written
-    assert analysis.main([str(short), "--out", str(tmp_path / "short"), "--locomotion"]) == 2
-    err = capsys.readouterr().err
-    assert err.count("\n") == 1 and "too short for a gait label" in err and "leave out --locomotion" in err
-    assert f"--duration {locomotion.MIN_EPISODE_S:g}" in err and not (tmp_path / "short").exists()
-    runs = tmp_path / "runs"  # the shortest episodes that get a label
-    assert reproduce.main(["--population", "2", "--offspring", "1", "--generations", "1", "--budget", "1", "--duration",
-                           str(locomotion.MIN_EPISODE_S), "--method", "none,inherit", "--workers", "1", "--quiet",
-                           "--out", str(runs)]) == 0
-    assert analysis.main([str(runs), "--out", str(tmp_path), "--locomotion"]) == 0
-    header, rows = read_csv(tmp_path / "locomotion.csv")
-    assert tuple(header) == analysis.locomotion_columns() and len(rows) == len(run_files(runs))
-    for row in rows:
-        path = next(p for p in run_files(runs) if os.path.basename(p).startswith(
-            f"{row['controller']}-{row['terrain']}-{row['method']}-run{int(row['run']):02d}"))
-        store = ResultsStore.open(path)
-        fitness = store.fitness_by_id()
-        store.close()
-        best = max(fitness.values())
-        assert int(row["individual"]) == min(i for i, f in fitness.items() if f == best)
-        assert float(row["fitness"]) == best  # the replay is the stored evaluation
-        features = {k: float(row[k]) for k in locomotion.FEATURES}
-        assert row["label"] == locomotion.classify(features)
+def test_learning_delta_defaults_to_the_budget_and_different_counts_are_not_pooled(experiment, tmp_path, capsys):
+    runs, _ = experiment
+    default = copy_runs(runs, tmp_path / "default", keep=lambda name: name.startswith("sine-flat-none"))
+    assert reproduce.main(["--study", "learning-delta", "--from", str(default), "--workers", "1", "--quiet"]) == 0
+    for path in run_files(default):
+        study = database.StudyStore.open(database.study_path(path))
+        assert json.loads(study.meta()["learning-delta"]) == {"random": 4}  # ANALYSIS_TINY's budget
+        counts = {len(study.random_fitness(i)) for i in study.random_done()}
+        assert counts <= {0, 4} and 4 in counts  # 0: a body without hinges
+        study.close()
+    mixed = copy_runs(runs, tmp_path / "mixed", keep=lambda name: not name.startswith("sine-flat-none"))
+    for path in run_files(runs):  # the other runs' studies were made with --random 3
+        if not os.path.basename(path).startswith("sine-flat-none"):
+            shutil.copy(database.study_path(path), mixed / os.path.basename(database.study_path(path)))
+    for path in run_files(default):
+        shutil.copy(path, mixed)
+        shutil.copy(database.study_path(path), mixed)
+    assert analysis.main([str(mixed), "--out", str(tmp_path / "out")]) == 2
+    error = capsys.readouterr().err
+    assert "random controllers" in error and len(error.strip().splitlines()) == 1
 
 
-# ### The one-generation study: the EA's first offspring generation, each offspring learned four ways
+def test_longer_budget_takes_sine_runs_unless_told(tmp_path, capsys):
+    runs = tmp_path / "runs"
+    tiny = ["--population", "2", "--offspring", "1", "--generations", "0", "--budget", "2", "--duration", "0.2",
+            "--method", "none", "--workers", "1", "--quiet", "--out", str(runs)]
+    assert reproduce.main([*tiny, "--controller", "sine,cpg"]) == 0
+    flags = ["--study", "longer-budget", "--robots", "1", "--iterations", "1", "--from", str(runs), "--workers", "1"]
+    assert reproduce.main(flags) == 0
+    assert "1 of 2 runs are not sine runs: skipped" in capsys.readouterr().out
+    assert sorted(os.path.basename(p) for p in runs.glob("*.study.sqlite")) == ["sine-flat-none-run00.study.sqlite"]
+    assert reproduce.main([*flags, "--controller", "cpg", "--quiet"]) == 0
+    assert len(list(runs.glob("*.study.sqlite"))) == 2
+
+
+@pytest.mark.slow
+def test_longer_budget_below_the_reevaluations_studies_reevaluate_runs_too(experiment, tmp_path, capsys):
+    """A search from scratch reevaluates nothing: --iterations below a reevaluate run's --reevaluated is fine."""
+    runs, _ = experiment
+    copy = copy_runs(runs, tmp_path / "runs", keep=lambda name: name.startswith("sine-flat-reevaluate-run00"))
+    assert reproduce.main(["--study", "longer-budget", "--robots", "1", "--iterations", "1", "--from", str(copy),
+                           "--workers", "1", "--quiet"]) == 0  # ANALYSIS_TINY's --reevaluated is 2
+    assert len(study_rows(run_files(copy)[0])["longer_samples"]) == 2
+
+
+### studies.py: the one-generation study (the EA's first offspring generation, each offspring learned four ways)
 
 ONE_GENERATION_SEED = "4"  # offspring 1 has another parent under exact (tried seeds 1-12 under rules version 3;
 # none of them breeds a hinge-less offspring among 5, so the hinge-less branch below runs only where one is)
@@ -2340,6 +3467,300 @@ def test_one_generation_study_killed_resumes_to_the_same_rows(one_generation_stu
     assert subprocess.run(command, cwd=HERE).returncode == 0
     assert one_generation_dump(path) == one_generation_dump(one_generation_file(folder / "direct"))
 
+
+def test_one_generation_flags_are_checked(tmp_path, capsys):
+    assert reproduce.main(["--study", "one-generation", "--from", str(tmp_path)]) == 2
+    assert reproduce.main(["--study", "one-generation", "--controller", "all"]) == 2
+    assert reproduce.main(["--study", "learning-delta", "--from", str(tmp_path), "--pool", "3"]) == 2
+    assert reproduce.main(["--study", "one-generation", "--pool", "0"]) == 2
+    assert reproduce.main(["--study", "one-generation", "--offspring", "0"]) == 2
+    assert reproduce.main(["--study", "one-generation", "--budget", "4"]) == 2  # fewer than the 5 reevaluations
+    assert reproduce.main(["--study", "one-generation", "--bodies", "20"]) == 2  # the pilot's flag is gone
+    assert analysis.main([str(tmp_path), "--out", str(tmp_path / "stats"), "--power", "1"]) == 2
+    assert analysis.main([str(tmp_path), "--out", str(tmp_path / "stats"), "--power", "100"]) == 2
+    errors = capsys.readouterr().err.strip().splitlines()
+    assert len(errors) == 9 and all(e.startswith(("reproduce.py --study: error: ", "analysis.py: error: "))
+                                    for e in errors)
+    assert not os.listdir(tmp_path)
+
+
+@pytest.mark.slow
+def test_one_generation_study_of_another_pool_is_another_file(one_generation_study, tmp_path, capsys):
+    folder, _ = one_generation_study
+    source = one_generation_file(folder / "direct")
+    renamed = tmp_path / source.name.replace("pool4", "pool3")
+    shutil.copy(source, renamed)  # a study file under another pool's name: refused, not mixed
+    before = one_generation_dump(renamed)
+    capsys.readouterr()
+    assert reproduce.main([*ONE_GENERATION, "--pool", "3", "--offspring", "1", "--out", str(tmp_path)]) == 2
+    assert "other settings" in capsys.readouterr().err and one_generation_dump(renamed) == before
+
+
+### analysis.py: statistics against known values
+
+def test_mann_whitney_known_values():
+    # no overlap, 5 + 5: U = 0 and the exact two-sided p = 2 / C(10, 5)
+    assert mann_whitney([1, 2, 3, 4, 5], [6, 7, 8, 9, 10]) == (0.0, 2 / 252)
+    # with ties: U of a counts a > b once and a = b half (1·½ + 1 + ½ + 2 = 4)
+    U, p = mann_whitney([1, 2, 3, 4, 5], [3, 4, 6, 7, 8])
+    assert U == 4.0
+    assert p == pytest.approx(mannwhitneyu([3, 4, 6, 7, 8], [1, 2, 3, 4, 5], alternative="two-sided").pvalue)
+    assert 0.05 < p < 0.2
+
+
+def test_a12_hand_example_and_relation_to_U():
+    # pairs of a=[1,2,3] with b=[2,2,4]: 1 wins none; 2 ties twice (2 × ½); 3 beats both 2s -> 3 / 9
+    assert a12([1, 2, 3], [2, 2, 4]) == pytest.approx(1 / 3)
+    assert a12([2, 2, 4], [1, 2, 3]) == pytest.approx(2 / 3)
+    rng = np.random.default_rng(3)
+    a, b = rng.integers(0, 5, 12), rng.integers(0, 5, 9)  # many ties
+    assert a12(a, b) == pytest.approx(mann_whitney(a, b)[0] / (12 * 9))
+
+
+def test_magnitude_labels_symmetric():
+    for A, label in [(0.5, "negligible"), (0.559, "negligible"), (0.56, "small"), (0.639, "small"),
+                     (0.64, "medium"), (0.709, "medium"), (0.71, "large"), (1.0, "large")]:
+        assert magnitude(A) == label
+        assert magnitude(1 - A) == label
+    assert magnitude(1 / 3) == "medium"
+
+
+def test_holm_hand_example():
+    # sorted 0.01, 0.03, 0.04 -> 3·0.01, 2·0.03, max(1·0.04, 0.06): in input order
+    assert holm([0.01, 0.04, 0.03]) == pytest.approx([0.03, 0.06, 0.06])
+    assert holm([0.5, 0.6]) == pytest.approx([1.0, 1.0])  # capped at 1
+    assert holm([0.02]) == pytest.approx([0.02])
+
+
+def test_paper_stars():
+    assert [stars(p) for p in (0.0009, 0.001, 0.0099, 0.01, 0.049, 0.05, 0.9)] == \
+        ["***", "**", "**", "*", "*", "ns", "ns"]
+
+
+def test_scaled_improvement_divides_by_the_best_whatever_its_sign():
+    bo, random = np.array([0.2, 0.5, 0.4]), np.array([0.1, 0.3, 1.0])
+    np.testing.assert_allclose(analysis.scaled_improvement(bo, random), [0.1, 0.2, -0.5])  # best 1.0
+    negative = analysis.scaled_improvement(np.array([-2.0, -0.5]), np.array([-1.0, -1.0]))
+    np.testing.assert_allclose(negative, [2.0, -1.0])  # best −0.5: BO behind by 1 gives +2, ahead by 0.5 gives −1
+    assert analysis.scaled_improvement(np.array([0.0, -1.0]), np.array([-3.0, 0.0])) is None  # best exactly 0
+
+
+def test_generations_alive_counts_each_generation_whose_window_holds_the_parent():
+    """Offspring 5 (parent 0) lives in generations 1..14, its parent only in 0..1: the authors' window of
+    11 generations (g − 10 … g) finds the parent for g = 1..11, not after. Offspring 6's parent 5 is alive
+    beside it (the window includes generation g itself). The initial robots have no parent: not counted."""
+    populations = {0: [0, 1, 2], 1: [0, 1, 5]}
+    populations.update({g: [1, 2, 5] for g in range(2, 13)})
+    populations.update({g: [5, 6] for g in (13, 14)})
+    counted = analysis.generations_alive({5: 0, 6: 5}, populations)
+    assert counted == {5: 11, 6: 2}
+    assert analysis.AUTHORS_WINDOW == 11
+
+
+### analysis.py: the tables of the tiny experiment against its stored runs
+
+@pytest.mark.slow
+def test_every_table_has_its_documented_columns(experiment):
+    _, out = experiment
+    for name, columns in analysis.TABLES.items():
+        header, rows = read_csv(out / f"{name}.csv")
+        assert tuple(header) == columns
+        assert rows, f"{name}.csv is empty"
+        block = documented_block(name)
+        for column in columns:
+            assert re.search(rf"(?<![\w.-]){re.escape(column)}(?![\w-])", block), \
+                f"{name}.csv column {column} is not documented in its entry of analysis.py's docstring"
+
+
+def documented_block(table: str) -> str:
+    """The entry of `table`.csv in analysis.py's docstring: from `TABLE.csv:` to the next entry."""
+    doc = analysis.__doc__
+    start = doc.index(f"\n{table}.csv:")
+    following = re.search(r"\n(\S+\.csv:|Figures)", doc[start + 1:])
+    return doc[start: start + 1 + following.start()] if following else doc[start:]
+
+
+@pytest.mark.slow
+def test_performance_tables_match_the_stored_runs(experiment):
+    runs, out = experiment
+    _, rows = read_csv(out / "runs.csv")
+    assert len(rows) == 6
+    best = {}
+    for row in rows:
+        store = ResultsStore.open(row["path"])
+        individuals = [store.individual(i) for i in store.individual_ids()]
+        own = sum(len([e for e in store.evaluations(i["id"]) if e["kind"] != INHERITED]) for i in individuals)
+        store.close()
+        assert float(row["best_fitness"]) == max(i["fitness"] for i in individuals)
+        assert int(row["individuals"]) == len(individuals) == 4 + 2 * 2
+        assert int(row["evaluations"]) == own
+        assert row["complete"] == "1" and row["generation"] == "2"
+        best.setdefault(cell(row), []).append(float(row["best_fitness"]))
+    _, summary = read_csv(out / "summary.csv")
+    assert len(summary) == 3
+    for row in summary:
+        values = best[cell(row)]
+        assert int(row["n"]) == 2
+        assert float(row["median"]) == pytest.approx(np.median(values))
+        assert float(row["q1"]) == pytest.approx(np.percentile(values, 25))
+        assert float(row["max"]) == max(values)
+    _, comparisons = read_csv(out / "comparisons.csv")
+    assert [(r["method_a"], r["method_b"]) for r in comparisons] == \
+        [("none", "inherit"), ("none", "reevaluate"), ("inherit", "reevaluate")]
+    ps = []
+    for row in comparisons:
+        a, b = best[row["controller"], row["terrain"], row["method_a"]], best[row["controller"], row["terrain"],
+                                                                              row["method_b"]]
+        expected = mannwhitneyu(a, b, alternative="two-sided")
+        assert float(row["U"]) == expected.statistic and float(row["p"]) == pytest.approx(expected.pvalue)
+        assert float(row["A12"]) == pytest.approx(float(row["U"]) / (len(a) * len(b)))
+        assert row["stars"] == stars(float(row["p"])) and row["magnitude"] == magnitude(float(row["A12"]))
+        ps.append(float(row["p"]))
+    assert [float(r["p_holm"]) for r in comparisons] == pytest.approx(holm(ps))
+
+
+@pytest.mark.slow
+def test_fitness_tables_recompute_from_the_stored_populations(experiment):
+    runs, out = experiment
+    _, run_rows = read_csv(out / "runs.csv")
+    _, per_run = read_csv(out / "fitness_runs.csv")
+    assert len(per_run) == 6 * 3  # 6 runs, generations 0..2
+    by_run = {}
+    for row in run_rows:
+        store = ResultsStore.open(row["path"])
+        for g in range(3):
+            members = store.population(g)
+            fitness = np.array([store.individual(i)["fitness"] for i in members])
+            stored = store.generation_summary(g)  # written by the EA as the generation ended
+            (mine,) = [r for r in per_run if (cell(r), r["run"], r["generation"]) == (cell(row), row["run"], str(g))]
+            assert int(mine["robots"]) == len(members) == 4
+            assert float(mine["best"]) == fitness.max() == stored["best"]
+            assert float(mine["mean"]) == pytest.approx(fitness.mean()) == pytest.approx(stored["mean"])
+            assert float(mine["median"]) == np.median(fitness)
+            born = [store.individual(i) for i in store.individual_ids()]
+            so_far = max(b["fitness"] for b in born if b["generation"] <= g)  # every robot born up to g
+            assert float(mine["best_so_far"]) == so_far >= fitness.max()
+            by_run.setdefault((cell(row), g), []).append([fitness.max(), fitness.mean(), np.median(fitness), so_far])
+        store.close()
+    _, per_cell = read_csv(out / "fitness.csv")
+    assert len(per_cell) == 3 * 3
+    for row in per_cell:
+        values = np.array(by_run[cell(row), int(row["generation"])])  # (runs, 3)
+        assert int(row["runs"]) == len(values) == 2
+        for k, statistic in enumerate(("best", "mean", "median", "best_so_far")):
+            assert float(row[f"{statistic}_mean"]) == pytest.approx(values[:, k].mean())
+            assert float(row[f"{statistic}_q1"]) == pytest.approx(np.percentile(values[:, k], 25))
+            assert float(row[f"{statistic}_q3"]) == pytest.approx(np.percentile(values[:, k], 75))
+        assert float(row["best_q1"]) <= float(row["best_mean"]) <= float(row["best_q3"])
+    for (c, run), rows in itertools.groupby(sorted(per_run, key=lambda r: (cell(r), r["run"], int(r["generation"]))),
+                                            key=lambda r: (cell(r), r["run"])):
+        so_far = [float(r["best_so_far"]) for r in rows]
+        assert so_far == sorted(so_far), (c, run)  # the best so far never falls
+
+
+@pytest.mark.slow
+def test_summary_mean_and_std_and_the_small_sample_note(experiment):
+    _, out = experiment
+    _, run_rows = read_csv(out / "runs.csv")
+    _, summary = read_csv(out / "summary.csv")
+    for row in summary:
+        best = [float(r["best_fitness"]) for r in run_rows if cell(r) == cell(row)]
+        assert float(row["mean"]) == pytest.approx(np.mean(best))
+        assert float(row["std"]) == pytest.approx(np.std(best, ddof=1))  # 2 runs: |a - b| / sqrt(2)
+        assert float(row["std"]) == pytest.approx(abs(best[0] - best[1]) / math.sqrt(2))
+    _, comparisons = read_csv(out / "comparisons.csv")
+    assert len(comparisons) == 3 and all(row["note"] == analysis.FEW_RUNS for row in comparisons)  # 2 runs each
+
+
+def test_small_sample_note_from_five_runs_on():
+    assert analysis.small_sample_note(5, 5) == "" and analysis.small_sample_note(20, 5) == ""
+    assert analysis.small_sample_note(4, 20) == analysis.small_sample_note(5, 1) == analysis.FEW_RUNS
+    assert "fewer than 5 runs" in analysis.FEW_RUNS
+
+
+@pytest.mark.slow
+def test_parent_distance_counts_match_the_stored_individuals(experiment):
+    runs, out = experiment
+    _, rows = read_csv(out / "parent_distance.csv")
+    expected = {}
+    for path in run_files(runs):
+        store = ResultsStore.open(path)
+        method = store.config()["method"]
+        individuals = {i["id"]: i for i in (store.individual(i) for i in store.individual_ids())}
+        store.close()
+        with sqlite3.connect(path) as db:  # the authors' rows: (generation, member) of the population table
+            members = db.execute("SELECT generation, individual FROM populations").fetchall()
+        counts = expected.setdefault(method, {d: [0] * 8 for d in analysis.DISTANCES})
+        for child in individuals.values():
+            if child["parent"] is not None:
+                parent = individuals[child["parent"]]
+                genotypes = from_json(parent["genotype"]), from_json(child["genotype"])
+                assert child["parent_distance"] == tree_edit_distance(*genotypes)
+                assert child["parent_distance_authors"] == top_down_distance(*genotypes)
+                alive = sum(1 for g, i in members if i == child["id"] and any(  # parent among rows g − 10 … g
+                    h == child["parent"] and g - 10 <= gh <= g for gh, h in members))
+                assert alive >= 1  # born into the population, its parent alive the generation before
+                for k, d in enumerate((child["parent_distance"], child["parent_distance_authors"])):
+                    for block, weight in ((0, 1), (4, alive)):
+                        counts[analysis.DISTANCES[min(d, 5)]][block + 2 * k] += weight
+                        counts[analysis.DISTANCES[min(d, 5)]][block + 2 * k + 1] += \
+                            weight * (child["fitness"] > parent["fitness"])
+    for row in rows:
+        assert [int(row[c]) for c in analysis.DISTANCE_COLUMNS[4:]] == expected[row["method"]][row["distance"]]
+    assert sum(int(r["offspring"]) for r in rows) == sum(int(r["offspring_authors"]) for r in rows) == 6 * 2 * 2
+    assert sum(int(r["offspring_alive"]) for r in rows) > sum(int(r["offspring"]) for r in rows)  # some live on
+
+
+@pytest.mark.slow
+def test_reasons_match_the_stored_evaluations(experiment):
+    runs, out = experiment
+    _, rows = read_csv(out / "reasons.csv")
+    expected = {}
+    for path in run_files(runs):
+        store = ResultsStore.open(path)
+        method = store.config()["method"]
+        for i in store.individual_ids():
+            for e in store.evaluations(i):
+                if e["kind"] != evolution.INHERITED:
+                    expected.setdefault(method, Counter())[e["reason"]] += 1
+        store.close()
+    assert {r["method"] for r in rows} == set(expected)
+    for row in rows:
+        counts = expected[row["method"]]
+        assert int(row["evaluations"]) == sum(counts.values())
+        for reason in simulation.REASONS:
+            assert float(row[reason]) == pytest.approx(counts[reason] / sum(counts.values()))
+        assert sum(float(row[r]) for r in simulation.REASONS) == pytest.approx(1.0)
+
+
+@pytest.mark.slow
+def test_locomotion_table_replays_each_runs_best_robot(experiment, tmp_path, capsys):
+    short, _ = experiment  # 0.4 s episodes: too short for a gait label, refused before anything is written
+    assert analysis.main([str(short), "--out", str(tmp_path / "short"), "--locomotion"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "too short for a gait label" in err and "leave out --locomotion" in err
+    assert f"--duration {locomotion.MIN_EPISODE_S:g}" in err and not (tmp_path / "short").exists()
+    runs = tmp_path / "runs"  # the shortest episodes that get a label
+    assert reproduce.main(["--population", "2", "--offspring", "1", "--generations", "1", "--budget", "1", "--duration",
+                           str(locomotion.MIN_EPISODE_S), "--method", "none,inherit", "--workers", "1", "--quiet",
+                           "--out", str(runs)]) == 0
+    assert analysis.main([str(runs), "--out", str(tmp_path), "--locomotion"]) == 0
+    header, rows = read_csv(tmp_path / "locomotion.csv")
+    assert tuple(header) == analysis.locomotion_columns() and len(rows) == len(run_files(runs))
+    for row in rows:
+        path = next(p for p in run_files(runs) if os.path.basename(p).startswith(
+            f"{row['controller']}-{row['terrain']}-{row['method']}-run{int(row['run']):02d}"))
+        store = ResultsStore.open(path)
+        fitness = store.fitness_by_id()
+        store.close()
+        best = max(fitness.values())
+        assert int(row["individual"]) == min(i for i, f in fitness.items() if f == best)
+        assert float(row["fitness"]) == best  # the replay is the stored evaluation
+        features = {k: float(row[k]) for k in locomotion.FEATURES}
+        assert row["label"] == locomotion.classify(features)
+
+
+### analysis.py: the one-generation study's tables, endpoints and power
 
 @pytest.mark.slow
 def test_one_generation_tables_against_scipy(one_generation_study, tmp_path):
@@ -2519,55 +3940,7 @@ def test_pilot_files_are_read_and_refused_when_mixed(tmp_path, capsys):
     assert len(error) == 1 and "different rules" in error[0] and not os.path.exists(tmp_path / "mixed")
 
 
-def test_one_generation_flags_are_checked(tmp_path, capsys):
-    assert reproduce.main(["--study", "one-generation", "--from", str(tmp_path)]) == 2
-    assert reproduce.main(["--study", "one-generation", "--controller", "all"]) == 2
-    assert reproduce.main(["--study", "learning-delta", "--from", str(tmp_path), "--pool", "3"]) == 2
-    assert reproduce.main(["--study", "one-generation", "--pool", "0"]) == 2
-    assert reproduce.main(["--study", "one-generation", "--offspring", "0"]) == 2
-    assert reproduce.main(["--study", "one-generation", "--budget", "4"]) == 2  # fewer than the 5 reevaluations
-    assert reproduce.main(["--study", "one-generation", "--bodies", "20"]) == 2  # the pilot's flag is gone
-    assert analysis.main([str(tmp_path), "--out", str(tmp_path / "stats"), "--power", "1"]) == 2
-    assert analysis.main([str(tmp_path), "--out", str(tmp_path / "stats"), "--power", "100"]) == 2
-    errors = capsys.readouterr().err.strip().splitlines()
-    assert len(errors) == 9 and all(e.startswith(("reproduce.py --study: error: ", "analysis.py: error: "))
-                                    for e in errors)
-    assert not os.listdir(tmp_path)
-
-
-@pytest.mark.slow
-def test_one_generation_study_of_another_pool_is_another_file(one_generation_study, tmp_path, capsys):
-    folder, _ = one_generation_study
-    source = one_generation_file(folder / "direct")
-    renamed = tmp_path / source.name.replace("pool4", "pool3")
-    shutil.copy(source, renamed)  # a study file under another pool's name: refused, not mixed
-    before = one_generation_dump(renamed)
-    capsys.readouterr()
-    assert reproduce.main([*ONE_GENERATION, "--pool", "3", "--offspring", "1", "--out", str(tmp_path)]) == 2
-    assert "other settings" in capsys.readouterr().err and one_generation_dump(renamed) == before
-
-
-@pytest.mark.slow
-def test_reasons_match_the_stored_evaluations(experiment):
-    runs, out = experiment
-    _, rows = read_csv(out / "reasons.csv")
-    expected = {}
-    for path in run_files(runs):
-        store = ResultsStore.open(path)
-        method = store.config()["method"]
-        for i in store.individual_ids():
-            for e in store.evaluations(i):
-                if e["kind"] != evolution.INHERITED:
-                    expected.setdefault(method, Counter())[e["reason"]] += 1
-        store.close()
-    assert {r["method"] for r in rows} == set(expected)
-    for row in rows:
-        counts = expected[row["method"]]
-        assert int(row["evaluations"]) == sum(counts.values())
-        for reason in simulation.REASONS:
-            assert float(row[reason]) == pytest.approx(counts[reason] / sum(counts.values()))
-        assert sum(float(row[r]) for r in simulation.REASONS) == pytest.approx(1.0)
-
+### analysis.py: figures
 
 @pytest.mark.slow
 def test_plots_are_non_empty_pngs(experiment, tmp_path):
@@ -2689,83 +4062,29 @@ def test_figure_legends_and_labels_cover_no_data_and_nothing_is_clipped(panels):
         plt.close(figure)
 
 
-# ### Resuming the studies
-
-def study_rows(path):
-    db = sqlite3.connect(database.study_path(path))
-    tables = ("meta", "random_robots", "random_samples", "longer_robots", "longer_samples")
-    rows = {table: db.execute(f"SELECT * FROM {table} ORDER BY 1, 2").fetchall() for table in tables}
-    db.close()
-    return rows
-
-
 @pytest.mark.slow
-def test_studies_resume_after_interruption_with_the_same_results(experiment, tmp_path):
+@pytest.mark.parametrize("format, magic", [("pdf", b"%PDF"), ("svg", b"<?xml")])
+def test_figures_in_pdf_and_svg(experiment, tmp_path, format, magic):
+    pytest.importorskip("matplotlib", reason="the optional extra 'matplotlib' is not installed")
     runs, _ = experiment
-    path = run_files(runs)[0]
-    copy = tmp_path / os.path.basename(path)
-    shutil.copy(path, copy)
-    shutil.copy(database.study_path(path), database.study_path(str(copy)))
-    complete = study_rows(path)
-    # what an interrupted study leaves: whole robots committed, the rest not (one transaction per robot)
-    db = sqlite3.connect(database.study_path(str(copy)))
-    later = [i for (i,) in db.execute("SELECT individual FROM random_robots ORDER BY individual")][3:]
-    db.executemany("DELETE FROM random_samples WHERE individual = ?", [(i,) for i in later])
-    db.executemany("DELETE FROM random_robots WHERE individual = ?", [(i,) for i in later])
-    db.execute("DELETE FROM longer_samples WHERE robot = 1 OR (robot = 0 AND search = 'bo')")
-    db.commit()
-    db.close()
-    assert study_rows(str(copy)) != complete
-    # resumed with a different worker count: the results do not depend on it
-    assert reproduce.main([*LEARNING_DELTA, "--from", str(copy), "--workers", "2"]) == 0
-    assert reproduce.main([*LONGER_BUDGET, "--from", str(copy), "--workers", "2"]) == 0
-    assert study_rows(str(copy)) == complete
-    # resuming with other parameters would mix two studies in one file
-    assert reproduce.main(["--study", "learning-delta", "--random", "4", "--from", str(copy), "--quiet"]) == 2
+    assert analysis.main([str(runs), "--out", str(tmp_path), "--plots", "--format", format]) == 0
+    written = sorted(p.name for p in tmp_path.iterdir() if not p.name.endswith(".csv"))
+    drawn = [name for name in analysis.FIGURES  # no one-generation study here, no --locomotion
+             if name not in ("one_generation.png", "locomotion.png")]
+    assert written == sorted(f"{os.path.splitext(name)[0]}.{format}" for name in drawn)
+    for name in written:
+        assert (tmp_path / name).read_bytes().startswith(magic), name
 
 
-@pytest.mark.slow
-def test_killed_study_resumes_to_the_same_results(experiment, tmp_path):
-    runs, _ = experiment
-    copy = copy_runs(runs, tmp_path / "runs")
-    command = [sys.executable, "reproduce.py", *LEARNING_DELTA, "--from", str(copy), "--workers", "1"]
-    process = subprocess.Popen(command, cwd=HERE)
-    first = database.study_path(run_files(copy)[0])
-    deadline = time.time() + 60
-    while time.time() < deadline and stored_robots(first) < 1:
-        time.sleep(0.02)
-    process.send_signal(signal.SIGKILL)  # the hardest interruption: no clean-up at all
-    assert process.wait() == -signal.SIGKILL
-    assert stored_robots(first) >= 1
-    assert not os.path.exists(database.study_path(run_files(copy)[-1]))  # killed early: later runs not started
-    assert reproduce.main([*LEARNING_DELTA, "--from", str(copy), "--workers", "1"]) == 0
-    for original, resumed in zip(run_files(runs), run_files(copy)):
-        a, b = study_rows(original), study_rows(resumed)
-        assert a["random_samples"] == b["random_samples"] and a["random_robots"] == b["random_robots"]
+def test_analysis_format_without_plots_is_a_one_line_error(tmp_path, capsys):
+    assert analysis.main([str(tmp_path), "--out", str(tmp_path / "out"), "--format", "pdf"]) == 2
+    err = capsys.readouterr().err
+    assert err == "analysis.py: error: --format is for the figures: add --plots\n"
+    assert analysis.main([str(tmp_path), "--out", str(tmp_path / "out"), "--plots", "--format", "gif"]) == 2
+    assert "gif" in capsys.readouterr().err and not (tmp_path / "out").exists()
 
 
-def stored_robots(path, table="random_robots"):
-    """Rows in `table` of a study file being written (0 before it exists)."""
-    try:
-        db = sqlite3.connect(f"file:{path}?mode=ro", uri=True)
-        try:
-            return db.execute(f"SELECT COUNT(*) FROM {table}").fetchone()[0]
-        finally:
-            db.close()
-    except sqlite3.Error:  # not created yet
-        return 0
-
-
-def test_study_command_line_errors(tmp_path, capsys):
-    assert reproduce.main(["--study", "learning-delta", "--from", str(tmp_path)]) == 2
-    assert "no results files" in capsys.readouterr().err
-    assert reproduce.main(["--study", "longer-budget", "--random", "3", "--from", str(tmp_path)]) == 2
-    assert "does not apply" in capsys.readouterr().err
-    assert reproduce.main(["--study", "physics", "--from", str(tmp_path)]) == 2
-    assert reproduce.main(["--study", "nonsense", "--from", str(tmp_path)]) == 2
-
-
-# ### Bad, incomplete and missing input
+### analysis.py: bad, incomplete and missing input
 
 def test_empty_and_foreign_input_is_a_one_line_error(tmp_path, capsys):
     assert analysis.main([str(tmp_path), "--out", str(tmp_path / "out")]) == 2
@@ -2774,14 +4093,6 @@ def test_empty_and_foreign_input_is_a_one_line_error(tmp_path, capsys):
     assert analysis.main([str(tmp_path), "--out", str(tmp_path / "out")]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "notes.sqlite" in err
-
-
-def copy_runs(runs, target, keep=lambda name: True):
-    os.makedirs(target)
-    for path in run_files(runs):
-        if keep(os.path.basename(path)):
-            shutil.copy(path, target / os.path.basename(path))
-    return target
 
 
 @pytest.mark.slow
@@ -2797,42 +4108,6 @@ def test_different_physics_or_the_same_run_twice_is_refused(experiment, tmp_path
     assert "physics" in capsys.readouterr().err
     assert analysis.main([str(runs), run_files(mixed)[1], "--out", str(tmp_path / "out")]) == 2
     assert "same run" in capsys.readouterr().err
-
-
-@pytest.mark.slow
-def test_learning_delta_defaults_to_the_budget_and_different_counts_are_not_pooled(experiment, tmp_path, capsys):
-    runs, _ = experiment
-    default = copy_runs(runs, tmp_path / "default", keep=lambda name: name.startswith("sine-flat-none"))
-    assert reproduce.main(["--study", "learning-delta", "--from", str(default), "--workers", "1", "--quiet"]) == 0
-    for path in run_files(default):
-        study = database.StudyStore.open(database.study_path(path))
-        assert json.loads(study.meta()["learning-delta"]) == {"random": 4}  # ANALYSIS_TINY's budget
-        counts = {len(study.random_fitness(i)) for i in study.random_done()}
-        assert counts <= {0, 4} and 4 in counts  # 0: a body without hinges
-        study.close()
-    mixed = copy_runs(runs, tmp_path / "mixed", keep=lambda name: not name.startswith("sine-flat-none"))
-    for path in run_files(runs):  # the other runs' studies were made with --random 3
-        if not os.path.basename(path).startswith("sine-flat-none"):
-            shutil.copy(database.study_path(path), mixed / os.path.basename(database.study_path(path)))
-    for path in run_files(default):
-        shutil.copy(path, mixed)
-        shutil.copy(database.study_path(path), mixed)
-    assert analysis.main([str(mixed), "--out", str(tmp_path / "out")]) == 2
-    error = capsys.readouterr().err
-    assert "random controllers" in error and len(error.strip().splitlines()) == 1
-
-
-def test_longer_budget_takes_sine_runs_unless_told(tmp_path, capsys):
-    runs = tmp_path / "runs"
-    tiny = ["--population", "2", "--offspring", "1", "--generations", "0", "--budget", "2", "--duration", "0.2",
-            "--method", "none", "--workers", "1", "--quiet", "--out", str(runs)]
-    assert reproduce.main([*tiny, "--controller", "sine,cpg"]) == 0
-    flags = ["--study", "longer-budget", "--robots", "1", "--iterations", "1", "--from", str(runs), "--workers", "1"]
-    assert reproduce.main(flags) == 0
-    assert "1 of 2 runs are not sine runs: skipped" in capsys.readouterr().out
-    assert sorted(os.path.basename(p) for p in runs.glob("*.study.sqlite")) == ["sine-flat-none-run00.study.sqlite"]
-    assert reproduce.main([*flags, "--controller", "cpg", "--quiet"]) == 0
-    assert len(list(runs.glob("*.study.sqlite"))) == 2
 
 
 @pytest.mark.slow
@@ -2865,642 +4140,17 @@ def test_incomplete_and_missing_runs_are_reported_and_analysed_as_far_as_they_go
     assert {r["generation"] for r in rows} == {"0"} and {r["individuals"] for r in rows} == {"4"}
 
 
-# ==================================================================================================
-# Rendering stored robots
-# ==================================================================================================
-
-RENDER_SIZE = ["--width", "160", "--height", "120"]
-
-
-@pytest.fixture(scope="module")
-def render_run(tmp_path_factory):
-    """A real run small enough for a test: 4 + 2 robots, 4 evaluations of 1 s each."""
-    out = tmp_path_factory.mktemp("run")
-    assert reproduce.main(["--population", "4", "--offspring", "2", "--generations", "1", "--budget", "4",
-                           "--duration", "1.0", "--method", "inherit", "--quiet", "--workers", "1",
-                           "--out", str(out)]) == 0
-    (path,) = out.glob("*.sqlite")
-    return str(path)
-
-
-@pytest.fixture(scope="module")
-def gl_backend():
-    """The OpenGL backend render.py picks; skips (saying why) only where none can start."""
-    try:
-        backend = render.choose_gl_backend()
-        with mujoco.Renderer(mujoco.MjModel.from_xml_string("<mujoco/>"), 8, 8):
-            pass
-    except Exception as error:  # noqa: BLE001 (any failure to make a context means no GL here)
-        pytest.skip(f"no OpenGL backend can start (MUJOCO_GL={os.environ.get('MUJOCO_GL')}): {error}. "
-                    f"{render.NO_GL}")
-    return backend
-
-
-def show_args(*argv):
-    return render.ShowRequest(**vars(reproduce.show_parser().parse_args(["--show", *map(str, argv)])))
-
-
-def stored_fitness_rows(path):
-    store = ResultsStore.open(path)
-    rows = store.db.execute("SELECT id, fitness FROM individuals ORDER BY id").fetchall()
-    individuals = {i: load_individual(store, i) for i, _ in rows}
-    store.close()
-    return rows, individuals
-
-
-### Replay = the stored evaluation
-
 @pytest.mark.slow
-def test_replay_gives_every_stored_fitness_exactly(render_run):
-    rows, individuals = stored_fitness_rows(render_run)
-    assert len(rows) == 6 and any(f != 0 for _, f in rows)
-    for individual, stored in rows:
-        subject = render.stored_subject(render_run, individual, None)
-        assert render.evaluate(subject).fitness == stored == subject.stored_fitness, individual
-        samples = individuals[individual].samples
-        assert samples[render.best_own_sample(samples)].kind != "inherited"
-    best = render.stored_subject(render_run, None, None)
-    assert best.stored_fitness == max(f for _, f in rows)
-
-
-@pytest.mark.slow
-def test_genotype_json_with_its_own_controller_is_the_first_evaluation(render_run, tmp_path):
-    """Initial robots spend evaluation 1 on their genotype's own controller: --show GENOTYPE.json gives it."""
-    _, individuals = stored_fitness_rows(render_run)
-    for individual in (i for i in individuals.values() if i.generation == 0):
-        path = tmp_path / f"genotype{individual.id}.json"
-        path.write_text(to_json(individual.genotype))
-        subject = render.load_subject(show_args(path, "--duration", 1.0))
-        assert render.evaluate(subject).fitness == individual.samples[0].fitness
-
-
-@pytest.mark.parametrize("controller, fps", [("sine", 20), ("cpg", 5), ("cpg", 2)])
-def test_filmed_poses_are_the_episode_at_its_frame_times(controller, fps):
-    subject = render.load_subject(show_args(DATA / "penguin.json", "--controller", controller, "--duration", 2.0))
-    every = render.periods_per_frame(fps)
-    episode, poses = render.record(subject, every)
-    assert len(poses) == 2.0 * fps + 1
-    robot = compile_robot(subject.tree, subject.config.terrain, subject.config.physics)
-    at_samples = np.array([q[robot.root_qpos] for i, q in enumerate(poses) if (i * every) % 4 == 0])
-    step = np.lcm(every, 4) // 4  # trajectory rows (5 Hz) between sample-aligned poses
-    # frames are qpos; the trajectory is data.xpos of the core as Revolve2 samples it (after an RK4 step,
-    # its last stage's kinematics): measured up to 7e-6 m apart; a frame one control period off is ~1e-3 m
-    np.testing.assert_allclose(at_samples, episode.trajectory[::step], rtol=0, atol=2e-5)
-
-
-def test_body_tree_params_random_is_seeded_and_zero_is_still():
-    first, again, other = (render.load_subject(show_args(DATA / "penguin.json", "--duration", 1.0, "--seed", s))
-                           for s in (3, 3, 4))
-    assert np.array_equal(first.targets, again.targets) and not np.array_equal(first.targets, other.targets)
-    zero = render.load_subject(show_args(DATA / "penguin.json", "--duration", 1.0, "--params", "zero"))
-    assert zero.targets.shape == (19, 12) and np.ptp(zero.targets, axis=0).max() == 0  # constant targets
-
-
-### Pictures and files
-
-def test_frame_shows_the_robot_in_the_middle(gl_backend):
-    subject = render.load_subject(show_args(DATA / "penguin.json", "--duration", 1.0))
-    spawn = compile_robot(subject.tree, subject.config.terrain, subject.config.physics).model.qpos0
-    empty_option = mujoco.MjvOption()
-    empty_option.geomgroup[render.ROBOT_GEOM_GROUP] = 0
-    (with_robot,) = render.film(subject, iter([spawn]), 160, 120)
-    (empty,) = render.film(subject, iter([spawn]), 160, 120, empty_option)
-    assert with_robot.shape == (120, 160, 3) and with_robot.dtype == np.uint8
-    differ = np.abs(with_robot.astype(int) - empty.astype(int)).sum(axis=2) > 30  # (120, 160)
-    assert differ.mean() > 0.03, f"only {differ.mean():.1%} of the pixels show the robot"
-    rows, cols = np.nonzero(differ)
-    assert 30 < rows.mean() < 90 and 40 < cols.mean() < 120, "the camera does not follow the robot"
-
-
-@pytest.mark.slow
-def test_show_stored_robot_writes_png_and_video(render_run, gl_backend, tmp_path, capsys):
-    assert reproduce.main(["--show", render_run, "--best", "--out", str(tmp_path), *RENDER_SIZE]) == 0
-    captured = capsys.readouterr()
-    out = captured.out
-    assert "differs" not in captured.err and "(identical)" in out and f"MUJOCO_GL={gl_backend}" in out
-    (png,) = tmp_path.glob("*.png")
-    assert png.read_bytes().startswith(b"\x89PNG") and png.stat().st_size > 1000
-    videos = [p for p in tmp_path.iterdir() if p.suffix in (".mp4", ".gif") or p.is_dir()]
-    assert len(videos) == 1 and (videos[0].is_dir() or videos[0].stat().st_size > 1000)
-    imageio = pytest.importorskip("imageio.v2")
-    assert imageio.imread(png).shape == (120, 160, 3)
-    if videos[0].suffix == ".mp4":
-        assert imageio.get_reader(videos[0]).count_frames() == 21  # 1 s at 20 fps, t = 0 included
-
-
-def test_png_writer_round_trips_through_an_independent_decoder(tmp_path):
-    imageio = pytest.importorskip("imageio.v2")
-    image = np.random.default_rng(0).integers(0, 256, size=(7, 5, 3), dtype=np.uint8)
-    render.write_png(str(tmp_path / "a.png"), image)
-    assert np.array_equal(imageio.imread(tmp_path / "a.png"), image)
-
-
-@pytest.mark.parametrize("missing, written", [("imageio_ffmpeg", ".gif"), ("imageio", "-frames")])
-def test_video_falls_back_visibly_without_an_encoder(missing, written, tmp_path, monkeypatch):
-    if missing == "imageio_ffmpeg":
-        pytest.importorskip("imageio")
-    monkeypatch.setitem(sys.modules, missing, None)  # import raises ImportError
-    if missing == "imageio":
-        monkeypatch.setitem(sys.modules, "imageio.v2", None)
-    messages = []
-    path, video = render.open_video(str(tmp_path / "v"), 10, messages.append)
-    for shade in (0, 128, 255):
-        video.append_data(np.full((16, 16, 3), shade, dtype=np.uint8))
-    video.close()
-    assert path == str(tmp_path / "v") + written and len(messages) == 1 and "pip install" in messages[0]
-    assert len(os.listdir(path)) == 3 if written == "-frames" else os.path.getsize(path) > 0
-
-
-### Bad input: one line, exit 2
-
-def test_bad_input_is_one_line_and_exit_2(tmp_path, capsys):
-    empty_run = str(tmp_path / "empty.sqlite")  # a results file of ours with no individual yet
-    ResultsStore.create(empty_run, {"config": config_json(Config())}).close()
-    foreign_json = tmp_path / "foreign.json"
-    foreign_json.write_text('{"a": 1}')
-    text = tmp_path / "notes.txt"
-    text.write_text("hello")
-    bad_tree = tmp_path / "tree.json"
-    bad_tree.write_text('{"type": "core", "children": {"front": {"type": "wheel"}}}')
-    cases = [[tmp_path / "missing.sqlite"], [empty_run, "--individual", 999], [empty_run], [foreign_json], [text],
-             [bad_tree], [DATA / "penguin_revolve2.xml"], [empty_run, "--terrain", "hills"],
-             [DATA / "penguin.json", "--individual", 1], [DATA / "penguin.json", "--fps", 7],
-             [DATA / "penguin.json", "--params", "own"], [DATA / "penguin.json", "--terrain", "moon"],
-             [DATA / "penguin.json", "--duration", 0.3], [DATA / "penguin.json", "--duration", 0]]
-    for case in cases:
-        assert reproduce.main(["--show", *map(str, case), "--out", str(tmp_path / "out")]) == 2, case
-        err = capsys.readouterr().err
-        assert err.count("\n") == 1 and err.startswith("reproduce.py --show: error: "), (case, err)
-    assert not (tmp_path / "out").exists()
-
-
-@pytest.mark.slow
-def test_without_mujoco_gl_and_display_a_backend_is_picked_or_named(tmp_path):
-    """What a researcher on a headless machine gets with no setup: a working backend, else what to install."""
-    env = {k: v for k, v in os.environ.items() if k not in ("MUJOCO_GL", "PYOPENGL_PLATFORM", "DISPLAY",
-                                                             "WAYLAND_DISPLAY")}
-    shown = subprocess.run([sys.executable, "reproduce.py", "--show", str(DATA / "penguin.json"), "--duration", "0.2",
-                            "--out", str(tmp_path), *RENDER_SIZE], cwd=DATA.parent, env=env,
-                           capture_output=True, text=True, timeout=300)
-    if shown.returncode == 2:
-        assert shown.stderr.strip() == f"reproduce.py --show: error: {render.NO_GL}"
-        pytest.skip(f"no OpenGL backend can start here: {render.NO_GL}")
-    assert shown.returncode == 0, shown.stderr
-    assert any(f"MUJOCO_GL={b})" in shown.stdout for b in render.GL_BACKENDS) and list(tmp_path.glob("*.png"))
-
-
-# ==================================================================================================
-# Fast physics mode and fidelity study
-# ==================================================================================================
-
-def test_fast_physics_stays_out_of_the_experiment():
-    assert "fast" not in PHYSICS  # it misses the bar (README): --physics fast is refused
-    with pytest.raises(ValueError, match="--physics"):
-        Config(physics="fast")
-    with pytest.raises(TypeError):  # no module can add a setting at run time
-        PHYSICS["fast"] = PHYSICS["paper"]
-
-
-def _rows(terrain, paper, fast, wall=(2.0, 0.5)):
-    rows = []
-    for i, (p, f) in enumerate(zip(paper, fast)):
-        for physics, value, seconds in (("paper", p, wall[0]), ("fast", f, wall[1])):
-            rows.append({"terrain": terrain, "body": i // 2, "controller_index": i % 2,
-                         "controller": ("sine", "cpg")[i % 2], "physics": physics,
-                         "fitness": value, "failed": value is None, "zeroed": value == 0.0,
-                         "wall_s": seconds, "cpu_s": seconds / 2})
-    for row in rows:
-        row["fitness"] = row["fitness"] or 0.0
-    return rows
-
-
-def test_episode_summary_figures():
-    paper = [0.1, 0.2, 0.3, 0.4, 0.5, 0.6]
-    same_order = episode_summary(_rows("flat", paper, [2 * p for p in paper]))["flat"]
-    assert same_order["spearman"] == pytest.approx(1.0)
-    assert same_order["median_abs_diff"] == pytest.approx(0.35)
-    assert same_order["wall_ratio"] == pytest.approx(4.0) and same_order["cpu_ratio"] == pytest.approx(4.0)
-    assert same_order["bodies"] == 3 and same_order["episodes"] == 6 and same_order["passes"]
-    reversed_order = episode_summary(_rows("hills", paper, paper[::-1]))["hills"]
-    assert reversed_order["spearman"] == pytest.approx(-1.0) and not reversed_order["passes"]
-    failing = episode_summary(_rows("steps", paper, [None, 0.0, 0.3, 0.4, 0.5, 0.6]))["steps"]
-    assert failing["failed_paper"] == 0 and failing["failed_fast"] == pytest.approx(1 / 6)
-    assert failing["zeroed_fast"] == pytest.approx(1 / 6) and not failing["passes"]
-    assert failing["zero_flips"] == pytest.approx(2 / 6) and failing["spearman_scored"] == pytest.approx(1.0)
-    assert same_order["spearman_sine"] == same_order["spearman_cpg"] == pytest.approx(1.0)
-    slow = episode_summary(_rows("rugged", paper, paper, wall=(1.0, 0.5)))["rugged"]
-    assert slow["spearman"] == pytest.approx(1.0) and not slow["passes"]  # only 2× faster
-
-
-PHYSICS_STUDY = [str(DATA / "physics-study" / f"bodies-{bodies}.csv") for bodies in ("000-099", "100-199")]
-
-
-def test_physics_study_figures_recompute_from_the_committed_rows(capsys):
-    episodes = [row for path in PHYSICS_STUDY for row in read_rows(path)]
-    summary = episode_summary(episodes)
-    quoted = {"flat": 0.898, "hills": 0.881, "steps": 0.899, "rugged": 0.807}  # README, Physics settings
-    assert {t: round(f["spearman"], 3) for t, f in summary.items()} == quoted
-    assert all(f["episodes"] == 985 and not f["passes"] for f in summary.values())
-    assert bench.main(["physics", "--from", *PHYSICS_STUDY]) == 0
-    printed = capsys.readouterr().out
-    assert "learning, 19 bodies" in printed and printed.count("FAIL") == 4
-
-
-# ==================================================================================================
-# Body genotype, the authors' rules (SPEC §5, §11): remove, mutations per controller, mutation sizes, top-down distance
-# ==================================================================================================
-
-
-def _without(body, path):
-    return genotype._replace(body, path, None) if path else None
-
-
-def _expected_slot(parent, removed, s, c):
-    """Where SPEC §5's rules send R's child in R's slot c, in our slot names (None: nowhere), before the
-    free-slot test: the consequences of its table, stated per kind of P."""
-    if removed.type == "hinge":  # c = attachment
-        return "attachment" if parent.type == "hinge" else s  # rule (iv) / (ii)
-    if parent.type == "hinge":
-        return "attachment" if c == "front" else None  # rule (i)
-    if parent.type == "core":  # (iii): front -> the pair; (iv): the authors' left/right are our back/front
-        return {"front": "sides", "left": "back", "right": "front"}.get(c)
-    return c if c in genotype.slots("brick", parent.central) else None  # a brick: the same name, if P has it
-
-
-def test_remove_follows_the_rules_on_evolved_bodies():
-    """Every non-core node of 40 bodies (random, and the ends of short mutation lineages, so with moved
-    nodes) removed in turn: each child of R ends up where SPEC §5 sends it, at the end of P's children in
-    R's order and with its flag, or, when that slot does not exist or is taken, is dropped with its subtree;
-    P's other children keep their order, and everything else is untouched."""
-    rng = np.random.default_rng(21)
-    bodies = [random_genotype(rng) for _ in range(20)] + [_lineage(seed, 60, "cpg")[-1] for seed in range(20)]
-    checked = Counter()
-    for g in bodies:
-        for path, removed, _ in genotype.walk(g.body):
-            if not path:
-                continue
-            parent_path, s = path[:-1], path[-1]
-            parent = genotype._subtree(g.body, parent_path)
-            child = remove_node(g, path)
-            new_parent = genotype._subtree(child.body, parent_path)
-            assert _without(child.body, parent_path) == _without(g.body, parent_path)  # outside P: untouched
-            expected = [(slot, node) for slot, node in parent.children if slot != s]
-            for c, grandchild in removed.children:
-                target = _expected_slot(parent, removed, s, c)
-                possible = target is not None and target not in dict(expected)
-                if possible:
-                    expected.append((target, grandchild))
-                checked[removed.type, parent.type, possible] += 1
-            assert [(slot, id(node)) for slot, node in new_parent.children] == [(slot, id(node)) for slot, node in expected]
-            assert new_parent.central == parent.central and genotype.check_genotype(child) is None
-    assert min(checked[r, p, True] for r in ("brick", "hinge") for p in ("core", "brick", "hinge")) > 5, checked
-    assert min(checked["brick", p, False] for p in ("core", "brick", "hinge")) > 5, checked
-
-
-@pytest.mark.parametrize("controller", ["sine", "cpg"])
-def test_mutation_sizes_on_a_drifting_pool(controller):
-    """bench.py bodies' pool (50 random genotypes mutated for 20 generations, seed 0): per kind, the
-    number of offspring with 0, 1, …, 5, 6+ modules changed (|Δ module count|, mirrored copies count
-    twice), as the README quotes it. An add is 1 or 2 leaves; a remove changes nothing only on a bare core."""
-    triples = bench.drifting_pool(np.random.default_rng(0), controller, 50, 20)
-    table = bench.mutation_size_table(triples)
-    assert sum(map(sum, table.values())) == len(triples) == 1000
-    assert all(1 <= n_nodes(b) - n_nodes(a) <= MAX_EDITS for a, b, kind in triples if kind == "add")
-    assert all(n_nodes(b) < n_nodes(a) or n_nodes(a) == 1 and b == a for a, b, kind in triples if kind == "remove")
-    assert table["add"][0] == 0 and len(table["add"]) == bench.MUTATION_SIZE_BINS
-    shares = {kind: sum(row) / len(triples) for kind, row in table.items()}
-    if controller == "sine":
-        assert table["phase"][1:] == (0,) * (bench.MUTATION_SIZE_BINS - 1) and abs(shares["phase"] - 0.10) < 0.03
-        assert table == {"add": (0, 120, 157, 94, 43, 0, 1), "phase": (92, 0, 0, 0, 0, 0, 0),
-                         "remove": (43, 107, 131, 68, 60, 21, 63)}
-    else:
-        assert set(table) == {"add", "remove"} and abs(shares["add"] - 0.5) < 0.05
-        assert table == {"add": (0, 144, 173, 115, 41, 0, 0), "remove": (44, 113, 141, 81, 51, 26, 71)}
-
-
-def test_the_authors_developer_transcribed_in_bench():
-    """bench.authors_development, the authors' BodyDeveloper on our genotype: random bodies are
-    mirror-symmetric unless a copy was placed without its twin, and their cells are mostly ours (without
-    rolled spine hinges, pairs on the back spine or copies placed alone: always); a π/2 hinge moved
-    into the core's pair (flag central) gives a body whose brick's up child goes up in one copy and
-    down in the other: a body our development, which reflects the first copy, cannot express."""
-    rng = np.random.default_rng(9)
-    same = Counter()
-    for _ in range(200):
-        g = random_genotype(rng)
-        cells, half_placed = bench.authors_development(g)
-        assert (bench.mirror_symmetric(cells) or half_placed) and len(cells) <= MAX_MODULES
-        conventions = half_placed or any(n.central and (n.type == "hinge" and n.rotation or  # spine rolls, or the
-                                                        path[:1] == ("back",) and n.child("sides"))  # first copy's side
-                                         for path, n, _ in genotype.walk(g.body))
-        same[conventions, cells == {cell: node["type"] for node, cell, _ in module_poses(develop(g).tree)}] += 1
-    assert same[False, False] == 0 and same[False, True] > 10 and same[True, True] > 100, same
-    g = remove_node(core(back=brick(front=hinge(0, math.pi / 2, attachment=brick(up=brick())))), ("back",))
-    cells, half_placed = bench.authors_development(g)
-    assert half_placed == 0 and not bench.mirror_symmetric(cells)
-    assert {cell for cell in cells if cell[2]} == {(0, 2, 1), (0, -2, -1)}
-    ours = {cell for node, cell, _ in module_poses(check_body(g).tree) if cell[2]}
-    assert ours == {(0, 2, 1), (0, -2, 1)}
-    assert bench.moved_nodes(g) == {"off-plane on the plane": False, "central in the pair": True}
-
-
-def test_cpg_offspring_never_get_the_phase_mutation():
-    """CPG: add or remove only, 0.5 / 0.5, so every offspring's body tree differs from its parent's
-    and the (CPG-inert) phase flag is inherited; sine: 10 % phase switches, which keep the body."""
-    assert all(math.isclose(sum(p.values()), 1.0) for p in genotype.BODY_MUTATION_P.values())
-    parents = _lineage(4, 20, "cpg") + _lineage(5, 20, "sine")
-    rng = np.random.default_rng(16)
-    kinds = {"sine": Counter(), "cpg": Counter()}
-    for parent in parents:
-        for controller in kinds:
-            for _ in range(20):
-                child, kind = mutation(parent, rng, controller)
-                kinds[controller][kind] += 1
-                assert (child.alternating != parent.alternating) == (kind == "phase")
-                bare = not parent.body.children  # a remove changes nothing
-                assert (shape(child.body) == shape(parent.body)) == (kind == "phase" or bare and kind == "remove")
-    assert kinds["cpg"]["phase"] == 0 and abs(kinds["cpg"]["add"] / 800 - 0.5) < 0.06
-    assert abs(kinds["sine"]["phase"] / 800 - 0.10) < 0.03
-
-
-def _tree_size(tree):
-    return 1 + sum(map(_tree_size, tree[1]))
-
-
-@lru_cache(maxsize=None)
-def _top_down_oracle(x, y):
-    """Top-down distance of two `_as_tree` trees by trying every order-preserving matching of
-    their child lists: unmatched children are deleted or inserted whole."""
-    (label_x, xs), (label_y, ys) = x, y
-    best = _tree_size(x) + _tree_size(y)
-    for k in range(min(len(xs), len(ys)) + 1):
-        for I in itertools.combinations(range(len(xs)), k):
-            for J in itertools.combinations(range(len(ys)), k):
-                cost = (sum(_tree_size(xs[i]) for i in range(len(xs)) if i not in I)
-                        + sum(_tree_size(ys[j]) for j in range(len(ys)) if j not in J)
-                        + sum(_top_down_oracle(xs[i], ys[j]) for i, j in zip(I, J)))
-                best = min(best, cost)
-    return (label_x != label_y) + best
-
-
-def test_top_down_distance_hand_computed():
-    chain = core(front=brick(front=brick(front=brick())))
-    star = core(front=brick(), back=brick(), sides=brick())
-    spliced = core(front=hinge(0, attachment=brick(up=hinge(1), down=hinge(2))))
-    cases = [  # (a, b, top-down, Zhang–Shasha)
-        # [b(h)] vs [h(b)]: match, relabel b->h, match, relabel h->b
-        (core(front=brick(front=hinge(0))), core(front=hinge(0, attachment=brick())), 2, 2),
-        # [b, b] vs [b]: delete one leaf
-        (core(front=brick(), back=brick()), core(sides=brick()), 1, 1),
-        # [b(b(b))] vs [b, b, b]: match the first brick (delete its subtree b(b): 2), insert two leaves: 4
-        (chain, star, 4, 4),
-        # [h(b(h, h))] vs [b(h, h)]: match, relabel h->b (1); then [b(h, h)] vs [h, h]: match b with
-        # one h (relabel 1 + delete its two leaves 2) and insert the other h (1) = 4; total 5.
-        # Zhang–Shasha deletes the hinge alone: 1
-        (spliced, core(front=brick(up=hinge(1), down=hinge(2))), 5, 1),
-        # [b(b(h))] vs [b(h)]: match b, then [b(h)] vs [h]: relabel b->h 1 + delete h 1 = 2 (ZS 1)
-        (core(front=brick(front=brick(front=hinge(0)))), core(front=brick(front=hinge(0))), 2, 1),
-        # insert a subtree of 3 nodes
-        (core(), core(front=brick(up=hinge(0), down=hinge(1))), 3, 3),
-        # [b, h] vs [h, b]: two relabels, or delete b, match h, insert b: 2
-        (core(front=brick(), back=hinge(0)), core(front=hinge(0), back=brick()), 2, 2),
-        # slot names, rotations and the phase flag are not labels
-        (core(front=brick()), core(alternating=True, back=brick()), 0, 0),
-        (core(front=hinge(0)), core(front=hinge(0, math.pi / 2)), 0, 0),
-    ]
-    for a, b, top_down, zhang_shasha in cases:
-        assert top_down_distance(a, b) == top_down == _top_down_oracle(_as_tree(a.body), _as_tree(b.body))
-        assert tree_edit_distance(a, b) == zhang_shasha
-
-
-def test_top_down_distance_properties():
-    """A metric on labelled ordered trees, between Zhang–Shasha (it is a restricted edit mapping)
-    and deleting every non-root node of a and inserting every one of b."""
-    rng = np.random.default_rng(17)
-    pool = _lineage(7, 15, "sine") + _lineage(8, 15, "cpg") + [random_genotype(rng) for _ in range(10)]
-    for _ in range(120):
-        a, b, c = (pool[i] for i in rng.choice(len(pool), 3, replace=False))
-        ab, bc, ac = top_down_distance(a, b), top_down_distance(b, c), top_down_distance(a, c)
-        n_a, n_b = _tree_size(_as_tree(a.body)), _tree_size(_as_tree(b.body))
-        assert ab == top_down_distance(b, a) and ac <= ab + bc
-        assert (ab == 0) == (_as_tree(a.body) == _as_tree(b.body))
-        assert max(tree_edit_distance(a, b), abs(n_a - n_b)) <= ab <= n_a + n_b - 2
-    for a, b in zip(pool, pool[1:15]):  # a lineage: parent and offspring
-        assert top_down_distance(a, a) == 0 and tree_edit_distance(a, b) <= top_down_distance(a, b)
-
-
-def test_top_down_distance_matches_the_brute_force_alignment():
-    rng = np.random.default_rng(18)
-    for _ in range(150):
-        a, b = core(), core()
-        for _ in range(rng.integers(0, 8)):
-            a = random_walk_add(a, rng)
-        for _ in range(rng.integers(0, 8)):
-            b = random_walk_add(b, rng)
-        assert top_down_distance(a, b) == _top_down_oracle(_as_tree(a.body), _as_tree(b.body))
-
-
-# ==================================================================================================
-# Acquisition settings (SPEC §7 --acquisition): bayes_opt 2.0.3 as the authors ran it, and exact
-# ==================================================================================================
-
-def bayes_opt_acq(post):
-    """bayes_opt's acq(x) = −UCB in fitness units, on gp.py's posterior (tested above)."""
-    return lambda x: gp.negative_ucb_fitness_units(post, np.reshape(x, (-1, post.X.shape[1])))
-
-
-def plain_bayes_opt(post, rng, keep_largest, n_random=10_000, n_l_bfgs_b=10):
-    """bayes_opt 2.0.3 (keep_largest) / 2.0.4 acquisition._acq_min, step by step as the library
-    does it: scipy's own finite differences, one run per start."""
-    dim, acq = post.X.shape[1], bayes_opt_acq(post)
-    bounds = np.array([[0.0, 1.0]] * dim)
-    x_tries = rng.random((n_random, dim))
-    ys = acq(x_tries)
-    x_min_r, min_acq_r = x_tries[ys.argmin()], ys.min()
-    min_acq, x_min = None, None
-    for x_try in rng.random((n_l_bfgs_b, dim)):
-        res = minimize(acq, x_try, bounds=bounds, method="L-BFGS-B")
-        if not res.success:
-            continue
-        if min_acq is None or (res.fun >= min_acq if keep_largest else res.fun <= min_acq):
-            x_min, min_acq = res.x, res.fun
-    if min_acq is None:
-        min_acq, x_min = np.inf, np.full(dim, np.nan)
-    return x_min_r if min_acq_r < min_acq else np.clip(x_min, 0.0, 1.0)
-
-
-def two_peak_posterior():
-    """D = 1, 21 exact samples of two bumps: UCB has its maxima at x = 0.275 (higher) and 0.725."""
-    X = np.linspace(0.0, 1.0, 21)[:, None]
-    y = np.exp(-((X[:, 0] - 0.275) / 0.15) ** 2) + 0.6 * np.exp(-((X[:, 0] - 0.725) / 0.15) ** 2)
-    return told(1, X, y, np.full(21, gp.OWN_NOISE)).posterior()
-
-
-def test_authors_keeps_the_worst_local_optimum():
-    post = two_peak_posterior()
-    high, low = (gp.bayes_opt_local_search(post, np.array([[x0]]), keep="worst") for x0 in (0.2, 0.8))
-    assert abs(high[0][0] - 0.275) < 0.005 and abs(low[0][0] - 0.725) < 0.005 and low[1] > high[1] + 0.3
-    both = np.array([[0.2], [0.8]])
-    for keep, expected in (("worst", low), ("best", high)):                # 2.0.3: largest −UCB; 2.0.4
-        x, value = gp.bayes_opt_local_search(post, both, keep=keep)
-        assert np.array_equal(x, expected[0]) and value == expected[1]
-    # The whole procedure, with one random point (worse than both optima) and 10 random starts
-    # (reaching both): the authors' setting returns the lower maximum, 2.0.4's the higher one.
-    seed = 3
-    draws = np.random.default_rng(seed)
-    x_random, starts = draws.random((1, 1)), draws.random((10, 1))      # the library's draw order
-    assert bayes_opt_acq(post)(x_random)[0] > low[1]
-    ends = [gp.bayes_opt_local_search(post, x0[None, :], keep="worst")[0][0] for x0 in starts]
-    assert min(abs(np.array(ends) - 0.275)) < 0.005 and min(abs(np.array(ends) - 0.725)) < 0.005
-    authors = gp.bayes_opt_maximise_ucb(post, np.random.default_rng(seed), keep="worst", n_random=1)
-    fixed = gp.bayes_opt_maximise_ucb(post, np.random.default_rng(seed), keep="best", n_random=1)
-    assert abs(authors[0] - 0.725) < 0.005 and abs(fixed[0] - 0.275) < 0.005
-
-
-def test_vectorised_finite_differences_equal_scipys():
-    # L-BFGS-B given no jac (scipy's forward differences, one point at a time) and given
-    # forward_difference_objective: the same runs, bit for bit, also from starts on and next to
-    # the upper bound (where scipy steps backwards).
-    rng = np.random.default_rng(30)
-    for dim, n in ((1, 3), (4, 12), (30, 60)):
-        post = told(dim, *random_problem(rng, dim, n)).posterior()
-        acq, objective = bayes_opt_acq(post), gp.forward_difference_objective(post)
-        bounds = np.array([[0.0, 1.0]] * dim)
-        starts = rng.random((4, dim))
-        starts[0, : dim // 2 + 1] = rng.choice([0.0, 1.0, 1.0 - 5e-9], size=dim // 2 + 1)
-        for x0 in starts:
-            theirs = minimize(acq, x0, bounds=bounds, method="L-BFGS-B")
-            ours = minimize(objective, x0, jac=True, bounds=bounds, method="L-BFGS-B")
-            assert (ours.success, ours.nit, ours.fun) == (theirs.success, theirs.nit, theirs.fun)
-            np.testing.assert_array_equal(ours.jac, theirs.jac)
-            np.testing.assert_array_equal(ours.x, theirs.x)
-            assert ours.nfev * (dim + 1) == theirs.nfev     # why maxfun is divided by D + 1
-
-
-@pytest.mark.parametrize("dim, n", [(1, 3), (2, 8), (5, 20), (10, 40), (30, 60)])
-def test_authors_and_204_equal_the_library_steps(dim, n):
-    rng = np.random.default_rng(40 + dim)
-    post = told(dim, *random_problem(rng, dim, n)).posterior()
-    for seed in range(2):
-        for keep_largest, maximise in ((True, gp.authors_maximise_ucb), (False, gp.bayes_opt_204_maximise_ucb)):
-            expected = plain_bayes_opt(post, np.random.default_rng(seed), keep_largest)
-            np.testing.assert_allclose(maximise(post, np.random.default_rng(seed)), expected, rtol=0, atol=1e-12)
-
-
-def test_acquisition_setting_selects_the_maximiser():
-    assert gp.ACQUISITIONS == ("authors", "exact")
-    X, y, noise = random_problem(np.random.default_rng(50), 4, 15)
-    asked = {}
-    for name, maximise in (("authors", gp.authors_maximise_ucb), ("exact", gp.exact_maximise_ucb)):
-        bo = told(4, X, y, noise, seed=5, acquisition=name)
-        asked[name] = bo.ask()
-        np.testing.assert_array_equal(asked[name], maximise(bo.posterior(), np.random.default_rng(5)))
-    assert not np.array_equal(asked["authors"], asked["exact"])
-    with pytest.raises(TypeError):  # no default of its own: evolution.Config's is the package's one
-        gp.BayesianOptimizer(4, np.random.default_rng(0))
-    assert Config().acquisition == "authors"
-    with pytest.raises(ValueError, match="authors, exact"):
-        gp.BayesianOptimizer(4, np.random.default_rng(0), acquisition="sklearn")
-
-
-@pytest.mark.slow
-def test_exact_reaches_bayes_opt_204s_ucb():
-    # SPEC §7 `exact`: at least bayes_opt 2.0.4's UCB (10 000 random points + 10 L-BFGS-B runs
-    # keeping the best) in ≥ 99 % of asks, on random posteriors over D × n, own and inherited noise.
-    shortfalls = np.concatenate(list(bench.ucb_shortfalls(per_cell=10, seed=1).values()))
-    assert len(shortfalls) == 120
-    assert np.mean(shortfalls > bench.SHORTFALL_TOLERANCE) <= 0.01, np.sort(shortfalls)[-5:]
-
-
-# ==================================================================================================
-# Revolve2's control and sampling instants (SPEC §3): the precomputed schedule against its loop
-# ==================================================================================================
-
-from controllers import PAPER_TIMESTEP, control_steps, step_times  # noqa: E402
-from simulation import SAMPLE_PERIOD, episode_schedule  # noqa: E402
-
-REVOLVE2_CONTROL_FREQUENCY, REVOLVE2_SAMPLING_FREQUENCY = 20, 5  # Hz: revolve2.standards.simulation_parameters
-FREE_BALL = f"""<mujoco><option timestep="{PAPER_TIMESTEP!r}" integrator="RK4"/>
-<worldbody><body><freejoint/><geom size="0.1"/></body></worldbody></mujoco>"""
-
-
-def revolve2_loop(model, data, duration_s, body, on_call=lambda call: None):
-    """Revolve2's simulate_scene, step by step: its float tests of data.time, floor/int, one
-    mj_step per iteration. Returns (steps before each call, before each sample, data.time before
-    each step, data.xpos[body] at every sample)."""
-    control_step, sample_step = 1.0 / REVOLVE2_CONTROL_FREQUENCY, 1.0 / REVOLVE2_SAMPLING_FREQUENCY
-    last_control = last_sample = 0.0
-    calls, samples, times = [], [], []
-    mujoco.mj_forward(model, data)
-    xpos = [data.xpos[body].copy()]
-    while (t := data.time) < duration_s:
-        if t >= last_control + control_step:
-            last_control = math.floor(t / control_step) * control_step
-            on_call(len(calls))
-            calls.append(len(times))
-        if t >= last_sample + sample_step:
-            last_sample = int(t / sample_step) * sample_step
-            samples.append(len(times))
-            xpos.append(data.xpos[body].copy())
-        times.append(t)
-        mujoco.mj_step(model, data)
-    xpos.append(data.xpos[body].copy())
-    return calls, samples, times, np.array(xpos)
-
-
-def test_revolve2_periods_are_our_constants():
-    assert 1.0 / REVOLVE2_CONTROL_FREQUENCY == CONTROL_PERIOD and 1.0 / REVOLVE2_SAMPLING_FREQUENCY == SAMPLE_PERIOD
-    assert PHYSICS["paper"].timestep == PAPER_TIMESTEP
-
-
-@pytest.mark.parametrize("duration", [0.2, 1.0, 2.0, 6.0, 10.0, 30.0])
-def test_schedule_is_revolve2s_loop_step_by_step(duration):
-    """The replayed data.time (time += timestep, as mj_step does with RK4) and the control and
-    sample steps equal those of Revolve2's loop run with MuJoCo."""
-    model = mujoco.MjModel.from_xml_string(FREE_BALL)
-    calls, samples, times, _ = revolve2_loop(model, mujoco.MjData(model), duration, body=1)
-    assert step_times(duration, PAPER_TIMESTEP) == tuple(times)  # bit for bit
-    schedule = episode_schedule(duration)
-    np.testing.assert_array_equal(schedule.control_steps, calls)
-    np.testing.assert_array_equal(control_steps(duration), calls)
-    np.testing.assert_array_equal(schedule.sample_steps, samples)
-    assert schedule.n_steps == len(times) and n_control_calls(duration) == len(calls)
-    assert sum(steps for steps, _, _ in schedule.chunks) == len(times)
-
-
-def test_schedule_figures():
-    """SPEC §3: 599 calls in 30 s, 50 steps apart except two 49- and two 51-step gaps; 151 samples.
-    Revolve2's loop makes one step more than duration/timestep for 2 s and 10 s."""
-    gaps = Counter(np.diff(control_steps(30.0)).tolist())
-    assert n_control_calls(30.0) == 599 and gaps == {50: 594, 49: 2, 51: 2} and control_steps(30.0)[0] == 50
-    assert len(episode_schedule(30.0).sample_steps) + 2 == 151
-    assert (n_control_calls(6.0), n_control_calls(10.0), n_control_calls(0.2)) == (119, 199, 3)
-    assert [episode_schedule(d).n_steps for d in (2.0, 6.0, 10.0, 30.0)] == [2001, 6000, 10001, 30000]
-
-
-def test_chunked_episode_is_revolve2s_loop_bit_for_bit(penguin_on_flat):
-    """run_episode (precomputed schedule, mj_step(nstep=…)) against Revolve2's loop step by step on
-    the penguin: the same trajectory to the last bit, and on_period once per control period,
-    just before each call (period k ends at call k) and at the end."""
-    duration = 2.0
-    robot = penguin_on_flat
-    targets = penguin_fixture_targets(robot.n_hinges, n_control_calls(duration))
-    periods = []
-    episode = run_episode(robot, targets, duration, on_period=lambda period, data: periods.append((period, data.time)))
-
-    def write(call):
-        robot.data.ctrl[robot.position_actuators] = targets[call]
-    mujoco.mj_resetData(robot.model, robot.data)
-    calls, _, times, xpos = revolve2_loop(robot.model, robot.data, duration, robot.core, write)
-    np.testing.assert_array_equal(episode.trajectory, xpos)
-    assert [period for period, _ in periods] == list(range(len(calls) + 1))
-    assert [t for _, t in periods] == [times[step] for step in calls] + [robot.data.time]
-
-
-# ==================================================================================================
-# Gait features and classification (locomotion.py): hand-made cases, regression on the labelled robots
-# ==================================================================================================
-
+def test_analysis_names_the_folder_that_lacks_a_study(experiment, tmp_path, capsys):
+    runs, _ = experiment
+    bare = copy_runs(runs, tmp_path / "some folder")
+    assert analysis.main([str(bare), "--out", str(tmp_path / "out")]) == 0
+    out = capsys.readouterr().out
+    for study in studies.STUDIES:
+        assert f"python reproduce.py --study {study} --from '{bare}'" in out, out
+
+
+### locomotion.py: gait features and classification on hand-made cases, regression on the labelled robots
 
 LOCOMOTION = DATA / "locomotion"
 
@@ -3608,715 +4258,154 @@ def test_locomotion_command_line_errors_are_one_line(tmp_path, capsys):
     assert done.value.code == 0
 
 
-# ==================================================================================================
-# Nothing lost, nothing crashes: creation, hot journals, damaged files, bounds, one writer,
-# stop signals, odd folder names, package versions. Every refusal: one line, exit 2, files byte-identical.
-# ==================================================================================================
+### render.py: stored robots (helpers)
 
-REPRODUCE = [sys.executable, os.path.join(HERE, "reproduce.py")]
-RUN_NAME = "sine-flat-{}-run00.sqlite"  # TINY's file of a method
+RENDER_SIZE = ["--width", "160", "--height", "120"]
 
 
 @pytest.fixture(scope="module")
-def tiny_runs(tmp_path_factory):
-    """Complete TINY runs of methods none and inherit: (folder, {method: deterministic dump})."""
-    folder = tmp_path_factory.mktemp("tiny")
-    run_tiny(folder, "--method", "none,inherit")
-    return folder, {m: dump(folder / RUN_NAME.format(m)) for m in ("none", "inherit")}
-
-
-def snapshot(folder) -> dict[str, bytes]:
-    """Every file below `folder` with its bytes."""
-    return {str(p.relative_to(folder)): p.read_bytes() for p in sorted(pathlib.Path(folder).rglob("*")) if p.is_file()}
-
-
-def assert_one_line(err: str, *words: str) -> None:
-    assert err.count("\n") == 1 and "Traceback" not in err, err
-    for word in words:
-        assert word in err, (word, err)
-
-
-def truncate(path, generation: int) -> None:
-    """Make `path` what a run stopped after `generation` holds: later robots and generations not stored."""
-    db = sqlite3.connect(path)
-    for table in ("evaluations", "trajectories"):
-        db.execute(f"DELETE FROM {table} WHERE individual IN (SELECT id FROM individuals WHERE generation > ?)",
-                   (generation,))
-    for table in ("individuals", "populations", "generations", "timings"):
-        db.execute(f"DELETE FROM {table} WHERE generation > ?", (generation,))
-    db.commit()
-    db.close()
-
-
-def stopped_copy(tiny_runs, folder, method="none", generation=1) -> pathlib.Path:
-    """A copy of the complete TINY run of `method`, stopped after `generation`, in `folder`."""
-    os.makedirs(folder, exist_ok=True)
-    path = pathlib.Path(folder) / RUN_NAME.format(method)
-    shutil.copy(tiny_runs[0] / RUN_NAME.format(method), path)
-    truncate(path, generation)
-    return path
-
-
-def resume_tiny(folder, method="none", *flags) -> int:
-    return reproduce.main([*TINY, "--method", method, "--workers", "1", "--out", str(folder), "--resume", *flags])
-
-
-# ### A results file appears only complete: kills in the creation window
-
-KILL_AT = {  # where a subprocess creating a results file kills itself (database._create's steps)
-    "rename": "os.replace = kill  # the moment the complete file would appear under its name",
-    "meta": "database.transaction.__enter__ = kill  # schema built, meta rows not yet",
-}
-
-
-@pytest.mark.slow
-def test_kills_in_the_creation_window_leave_nothing_and_resume_starts_afresh(tiny_runs, tmp_path, capsys):
-    path = tmp_path / RUN_NAME.format("none")
-    for step, patch in KILL_AT.items():
-        code = (f"import os, signal, sys, database\ndef kill(*args): os.kill(os.getpid(), signal.SIGKILL)\n{patch}\n"
-                f"database.ResultsStore.create(sys.argv[1], {{'config': '{{}}'}})")
-        assert subprocess.run([sys.executable, "-c", code, str(path)], cwd=HERE).returncode == -signal.SIGKILL
-        assert not path.exists() and os.path.exists(str(path) + database.PART_SUFFIX), step
-    assert resume_tiny(tmp_path) == 0  # the leftover PATH.part is removed, the run made from scratch
-    assert dump(path) == tiny_runs[1]["none"] and sorted(os.listdir(tmp_path)) == [path.name]
-    # what code before atomic creation could leave: an empty file, or the schema without meta rows
-    schema_only = (f"BEGIN; {database.SCHEMA} PRAGMA application_id = {database.APPLICATION_ID};"
-                   f" PRAGMA user_version = {database.SCHEMA_VERSION}; COMMIT;")
-    for make in (lambda: path.write_bytes(b""), lambda: sqlite3.connect(path).executescript(schema_only).close()):
-        path.unlink()
-        make()
-        before = snapshot(tmp_path)
-        capsys.readouterr()
-        assert reproduce.main([*TINY, "--method", "none", "--out", str(tmp_path)]) == 2  # without --resume
-        assert_one_line(capsys.readouterr().err, str(path), "never completely created", "--resume")
-        assert snapshot(tmp_path) == before
-        assert resume_tiny(tmp_path) == 0
-        assert dump(path) == tiny_runs[1]["none"]
-
-
-# ### A hot journal in a folder with healthy runs
-
-HOT_JOURNAL = """
-import os, signal, sqlite3, sys
-db = sqlite3.connect(sys.argv[1], isolation_level=None)  # SQLite's default rollback journal
-db.execute("PRAGMA cache_size = 1")  # pages spill into the file before the commit: killed mid-write
-db.execute("BEGIN IMMEDIATE")
-db.executemany("INSERT INTO timings VALUES (99, NULL, ?, 0)", [(float(i),) for i in range(20000)])
-db.execute("DELETE FROM evaluations")
-os.kill(os.getpid(), signal.SIGKILL)
-"""
-
-
-@pytest.mark.slow
-def test_a_hot_journal_is_listed_by_readers_and_rolled_back_by_resume(tiny_runs, tmp_path, capsys):
-    folder = tmp_path / "runs"
-    healthy = stopped_copy(tiny_runs, folder, "inherit", generation=2)  # complete
-    hot = stopped_copy(tiny_runs, folder, "none", generation=1)
-    committed = dump(hot)
-    assert subprocess.run([sys.executable, "-c", HOT_JOURNAL, str(hot)]).returncode == -signal.SIGKILL
-    assert os.path.exists(f"{hot}-journal")
-    with pytest.raises(database.InterruptedCommit):
-        ResultsStore.open(str(hot))
-    before = snapshot(folder)
-    # analysis: the run is listed, the rest analysed; nothing in the folder changes (readers only read)
-    assert analysis.main([str(folder), "--out", str(tmp_path / "stats")]) == 0
-    printed = capsys.readouterr().out
-    assert f"interrupted during a commit: {hot}: run --resume" in printed
-    _, rows = read_csv(tmp_path / "stats" / "runs.csv")
-    assert [r["path"] for r in rows] == [str(healthy)]
-    # a study skips it and studies the others
-    assert reproduce.main(["--study", "longer-budget", "--robots", "1", "--iterations", "1", "--controller", "all",
-                           "--from", str(folder), "--workers", "1", "--quiet"]) == 0
-    assert f"skipped: {hot} was interrupted during a commit" in capsys.readouterr().out
-    assert os.path.exists(database.study_path(str(healthy))) and not os.path.exists(database.study_path(str(hot)))
-    # --show cannot replay it
-    assert reproduce.main(["--show", str(hot), "--out", str(tmp_path / "show")]) == 2
-    assert_one_line(capsys.readouterr().err, str(hot), "interrupted during a commit")
-    after = snapshot(folder)
-    assert {name: after[name] for name in before} == before
-    # its --resume rolls the commit back and finishes the run as if nothing had happened
-    assert resume_tiny(folder) == 0
-    assert not os.path.exists(f"{hot}-journal") and dump(hot) == tiny_runs[1]["none"] != committed
-
-
-# ### Damaged files: one line naming the file in --resume, analysis.py, --study and --show
-
-def damage_page(path, table="individuals"):
-    """Overwrite `table`'s root page with garbage."""
-    db = sqlite3.connect(path)
-    (root,) = db.execute("SELECT rootpage FROM sqlite_master WHERE name = ?", (table,)).fetchone()
-    (size,) = db.execute("PRAGMA page_size").fetchone()
-    db.close()
-    with open(path, "r+b") as file:
-        file.seek((root - 1) * size)
-        file.write(bytes(range(256)) * (size // 256))
-
-
-def set_meta(path, key, value):
-    db = sqlite3.connect(path)
-    if value is None:
-        db.execute("DELETE FROM meta WHERE key = ?", (key,))
-    else:
-        db.execute("INSERT OR REPLACE INTO meta VALUES (?, ?)", (key, value))
-    db.commit()
-    db.close()
-
-
-def sql(path, statement, *parameters):
-    db = sqlite3.connect(path)
-    db.execute(statement, parameters)
-    db.commit()
-    db.close()
-
-
-def config_with(path, **fields) -> str:
-    db = sqlite3.connect(path)
-    (config,) = db.execute("SELECT value FROM meta WHERE key = 'config'").fetchone()
-    db.close()
-    return json.dumps({**json.loads(config), **fields})
-
-
-BAD_GENOTYPE = json.dumps({"alternating": False, "next_gene": 1, "body": {"type": "core", "rotation": 0.0, "children": {
-    "front": {"type": "hinge", "rotation": 0.3, "gene": 0, "params": [0.5, 0.5, 0.5]}}}})
-DAMAGES = {  # name: (what it does to a stopped copy, what the message says)
-    "damaged page": (damage_page, "damaged"),
-    "our application_id, no tables": (
-        lambda p: (p.unlink(), sqlite3.connect(p).executescript(
-            f"PRAGMA application_id = {database.APPLICATION_ID}; PRAGMA user_version = {database.SCHEMA_VERSION};"
-        ).close()), "without its table(s)"),
-    "no config row": (lambda p: set_meta(p, "config", None), "no configuration"),
-    "config not a JSON object": (lambda p: set_meta(p, "config", "[1, 2]"), "not a JSON object"),
-    "config not JSON": (lambda p: set_meta(p, "config", '{"seed": NaN}'), "not valid JSON"),
-    "config field of the wrong type": (lambda p: set_meta(p, "config", config_with(p, population="4")), "population"),
-    "config field out of range": (lambda p: set_meta(p, "config", config_with(p, seed=-1)), "seed"),
-    "invalid stored genotype": (lambda p: sql(p, "UPDATE individuals SET genotype = ?", BAD_GENOTYPE), "rotation"),
-    "stored params not JSON": (lambda p: sql(p, "UPDATE evaluations SET params = '[0.1,'"), "params"),
-}
-NOT_READ_BY = {  # analysis reads neither genotypes nor parameters, and compares settings; a study no parameters
-    "analysis": ("invalid stored genotype", "stored params not JSON", "config field out of range"),
-    "study": ("stored params not JSON",),
-}
-
-
-@pytest.mark.slow
-@pytest.mark.parametrize("damage", DAMAGES)
-def test_damaged_files_are_one_line_naming_the_file_everywhere(damage, tiny_runs, tmp_path, capsys):
-    folder = tmp_path / "runs"
-    path = stopped_copy(tiny_runs, folder)
-    make, words = DAMAGES[damage]
-    make(path)
-    out = str(tmp_path / "out")
-    commands = {
-        "resume": lambda: resume_tiny(folder),
-        "analysis": lambda: analysis.main([str(folder), "--out", out]),
-        "study": lambda: reproduce.main(["--study", "learning-delta", "--random", "1", "--from", str(folder),
-                                         "--workers", "1", "--quiet"]),
-        "show": lambda: reproduce.main(["--show", str(path), "--individual", "0", "--out", out]),
-    }
-    before = snapshot(folder)
-    for name, command in commands.items():
-        if damage in NOT_READ_BY.get(name, ()):
-            continue
-        capsys.readouterr()
-        assert command() == 2, (damage, name)
-        assert_one_line(capsys.readouterr().err, path.name, words)
-        after = snapshot(folder)
-        assert {f: after[f] for f in before} == before, (damage, name)
-        assert set(after) - set(before) <= {os.path.basename(database.study_path(str(path)))}, (damage, name)
-    assert not os.path.exists(out)
-
-
-def test_half_created_files_are_refused_by_readers(tmp_path, capsys):
-    path = tmp_path / RUN_NAME.format("none")
-    path.write_bytes(b"")
-    for command in (lambda: reproduce.main(["--study", "learning-delta", "--from", str(tmp_path), "--quiet"]),
-                    lambda: reproduce.main(["--show", str(path), "--out", str(tmp_path / "out")])):
-        assert command() == 2
-        assert_one_line(capsys.readouterr().err, str(path), "never completely created")
-    assert analysis.main([str(tmp_path), "--out", str(tmp_path / "out")]) == 2  # left out, and nothing else
-    assert f"holds no run: {path}" in capsys.readouterr().out
-    assert os.listdir(tmp_path) == [path.name] and path.read_bytes() == b""
-
-
-# ### Validate before creating anything: bounds, scheduler address
-
-OUT_OF_RANGE = [
-    (["--seed", "-1"], "seed"), (["--seed", str(2**63)], "seed"), (["--duration", "3600.2"], "duration"),
-    (["--population", "100001"], "population"), (["--offspring", "0"], "offspring"),
-    (["--budget", "2001"], "budget"), (["--generations", "100001"], "generations"), (["--run", "-1"], "run"),
-    (["--runs", "10001"], "runs"), (["--workers", "0"], "workers"), (["--workers", "1025"], "workers"),
-    (["--tournament", "0"], "tournament"), (["--scheduler", "localhost"], "tcp://HOST:PORT"),
-    (["--scheduler", "tcp://10.0.0.1:99999"], "PORT"), (["--scheduler", "inproc://x"], "tcp://HOST:PORT"),
-]
-
-
-@pytest.mark.parametrize("flags, word", OUT_OF_RANGE)
-def test_out_of_range_values_are_refused_before_anything_is_made(flags, word, tmp_path, capsys):
-    stored = tmp_path / RUN_NAME.format("none")
-    stored.write_bytes(b"somebody's results")
-    before = snapshot(tmp_path)
-    assert reproduce.main([*TINY, "--method", "none", "--out", str(tmp_path), "--resume", *flags]) == 2
-    assert_one_line(capsys.readouterr().err, word)
-    assert snapshot(tmp_path) == before
-
-
-@pytest.mark.parametrize("argv, word", [
-    (["--study", "learning-delta", "--random", "0"], "random"), (["--study", "learning-delta", "--random", "2001"],
-                                                                  "random"),
-    (["--study", "longer-budget", "--iterations", "2001"], "iterations"),
-    (["--study", "learning-delta", "--workers", "0"], "workers"),
-    (["--show", str(DATA / "penguin.json"), "--seed", "-1"], "seed"),
-    (["--show", str(DATA / "penguin.json"), "--width", "5000"], "width"),
-    (["--show", str(DATA / "penguin.json"), "--duration", "3600.2"], "duration"),
-])
-def test_out_of_range_study_and_show_flags(argv, word, tmp_path, capsys):
-    run = tmp_path / "runs"
-    run.mkdir()
-    ResultsStore.create(str(run / RUN_NAME.format("none")), {"config": config_json(Config())}).close()
-    before = snapshot(tmp_path)
-    flags = ["--from", str(run)] if argv[0] == "--study" else ["--out", str(tmp_path / "show")]
-    assert reproduce.main([*argv, *flags]) == 2
-    assert_one_line(capsys.readouterr().err, word)
-    assert snapshot(tmp_path) == before
-
-
-def test_help_states_the_bounds():
-    text = " ".join(reproduce.parser().format_help().split())
-    for bound in ("0..2**63-1", f"1..{evolution.MAX_POPULATION}", f"1..{evolution.MAX_BUDGET}",
-                  f"0..{evolution.MAX_GENERATIONS}", f"up to {evolution.MAX_DURATION:g}",
-                  f"1..{execution.MAX_WORKERS}", "tcp://HOST:PORT"):
-        assert bound in text, bound
-
-
-def test_a_scheduler_that_cannot_be_reached_is_one_line(tmp_path, capsys, monkeypatch):
-    pytest.importorskip("distributed", reason="the optional extra 'distributed' is not installed")
-    monkeypatch.setattr(execution, "SCHEDULER_TIMEOUT", 1.0)
-    assert reproduce.main([*TINY, "--out", str(tmp_path), "--scheduler", "tcp://127.0.0.1:1"]) == 2
-    assert_one_line(capsys.readouterr().err, "tcp://127.0.0.1:1", "cannot reach")
-    assert not os.listdir(tmp_path)
-
-
-# ### Check everything before the first write; a write that fails leaves the file as it was
-
-def test_a_refused_resume_writes_nothing(tiny_runs, tmp_path, capsys):
-    path = stopped_copy(tiny_runs, tmp_path)
-    before = snapshot(tmp_path)
-    assert resume_tiny(tmp_path, "none", "--budget", "7") == 2  # other flags: refused after reading
-    assert_one_line(capsys.readouterr().err, "--budget 6 (asked 7)")
-    assert snapshot(tmp_path) == before
-    set_meta(path, "rules", "1")
-    before = snapshot(tmp_path)
-    assert resume_tiny(tmp_path) == 2
-    assert_one_line(capsys.readouterr().err, "rules version 1")
-    assert snapshot(tmp_path) == before
-    set_meta(path, "rules", str(evolution.RULES_VERSION))
-    before = snapshot(tmp_path)
-    reader = ResultsStore.open(str(path))
-    config = evolution.stored_config(reader.config())
-    reader.close()
-    store = reproduce.open_store(str(path), config, True, "test")  # opened for resuming, nothing stored yet
-    store.close()
-    assert snapshot(tmp_path) == before  # its meta 'resumed' waits for the first robot
-
-
-@pytest.mark.slow
-def test_a_write_that_fails_leaves_the_file_as_it_was(tiny_runs, tmp_path, capsys, monkeypatch):
-    path = stopped_copy(tiny_runs, tmp_path)
-    before = snapshot(tmp_path)
-    # a full disk: no byte may be written to any file (RLIMIT_FSIZE; Python ignores SIGXFSZ)
-    resource = pytest.importorskip("resource")
-    command = [*REPRODUCE, *TINY, "--method", "none", "--workers", "1", "--out", str(tmp_path), "--resume"]
-    result = subprocess.run(command, cwd=HERE, capture_output=True, text=True,
-                            preexec_fn=lambda: resource.setrlimit(resource.RLIMIT_FSIZE, (100, 100)))
-    assert result.returncode == 2
-    assert_one_line(result.stderr, str(path), "cannot read or write")
-    assert snapshot(tmp_path) == before
-    # a file that turns read-only under the run (SQLite refuses to write)
-    monkeypatch.setattr(database, "_uri", lambda p, mode, uri=database._uri: uri(p, "ro" if mode == "rw" else mode))
-    assert resume_tiny(tmp_path) == 2
-    assert_one_line(capsys.readouterr().err, str(path), "readonly")
-    assert snapshot(tmp_path) == before
-    monkeypatch.undo()
-    # a read-only file or folder is refused before anything is opened for writing
-    monkeypatch.setattr(os, "access", lambda p, mode, access=os.access: mode != os.W_OK and access(p, mode))
-    assert resume_tiny(tmp_path) == 2
-    assert_one_line(capsys.readouterr().err, str(path), "read-only")
-    monkeypatch.undo()
-    if os.geteuid() != 0:  # root writes to read-only files anyway
-        os.chmod(path, 0o444)
-        assert resume_tiny(tmp_path) == 2
-        assert_one_line(capsys.readouterr().err, "read-only")
-        os.chmod(path, 0o644)
-    assert snapshot(tmp_path) == before
-    assert resume_tiny(tmp_path) == 0 and dump(path) == tiny_runs[1]["none"]
-
-
-@pytest.mark.slow
-def test_a_complete_run_resumes_from_a_read_only_place_with_exit_0(tiny_runs, tmp_path, capsys, monkeypatch):
-    path = tmp_path / RUN_NAME.format("none")  # e.g. a job array resubmitted after its finished runs were archived
-    shutil.copy(tiny_runs[0] / RUN_NAME.format("none"), path)
-    before = snapshot(tmp_path)
-    monkeypatch.setattr(os, "access", lambda p, mode, access=os.access: mode != os.W_OK and access(p, mode))
-    monkeypatch.setattr(database, "_lock", lambda p: (_ for _ in ()).throw(PermissionError(13, "read-only", p)))
-    assert resume_tiny(tmp_path) == 0
-    assert f"{path}: complete already" in capsys.readouterr().out
-    assert snapshot(tmp_path) == before
-
-
-def test_resume_of_an_empty_file_says_it_starts_it_afresh(tmp_path, capsys):
-    path = tmp_path / RUN_NAME.format("none")
-    path.write_bytes(b"")
-    flags = [*TINY, "--method", "none", "--generations", "0", "--workers", "1"]
-    assert reproduce.main([*flags, "--out", str(tmp_path), "--resume"]) == 0
-    assert f"{path} was never completely created: --resume starts it afresh" in capsys.readouterr().out
-    assert reproduce.main([*flags, "--out", str(tmp_path / "fresh")]) == 0
-    assert dump(path) == dump(tmp_path / "fresh" / RUN_NAME.format("none"))
-
-
-@pytest.mark.slow
-def test_analysis_of_an_empty_results_file_says_it_holds_no_run(tiny_runs, tmp_path, capsys):
-    folder = tmp_path / "runs"
-    os.makedirs(folder)
-    (folder / "RUN.sqlite").write_bytes(b"")
-    before = snapshot(folder)
-    assert analysis.main([str(folder / "RUN.sqlite"), "--out", str(tmp_path / "stats")]) == 2  # the only input
-    captured = capsys.readouterr()
-    assert f"holds no run: {folder / 'RUN.sqlite'} is empty" in captured.out
-    assert_one_line(captured.err, "nothing to analyse")
-    assert not os.path.exists(tmp_path / "stats") and snapshot(folder) == before
-    shutil.copy(tiny_runs[0] / RUN_NAME.format("none"), folder)  # beside a run: the run is analysed
-    before = snapshot(folder)
-    assert analysis.main([str(folder), "--out", str(tmp_path / "stats")]) == 0
-    assert "holds no run" in capsys.readouterr().out
-    assert snapshot(folder) == before and os.path.exists(tmp_path / "stats" / "runs.csv")
-
-
-@pytest.mark.parametrize("program", ["reproduce.py", "analysis.py", "bench.py", "locomotion.py"])
-def test_ctrl_c_while_the_program_is_still_importing_gives_one_line_and_130(program, tmp_path):
-    process = subprocess.Popen([sys.executable, "-X", "importtime", os.path.join(HERE, program), "--help"],
-                               cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    lines = []
-    for line in process.stderr:  # -X importtime: a line as each module has loaded
-        lines.append(line)
-        if re.search(r"\|\s+numpy$", line):  # numpy is in; scipy and MuJoCo are still loading
-            process.send_signal(signal.SIGINT)
-            break
-    _, rest = process.communicate(timeout=60)
-    err = "".join(line for line in lines + rest.splitlines(keepends=True) if not line.startswith("import time:"))
-    assert process.returncode == 130
-    assert_one_line(err, f"{program}: stopped by Ctrl-C while starting")
-    assert not os.listdir(tmp_path)
-
-
-# ### One writer per run
-
-HOLD = ("import sys, time, database\nstore = database.ResultsStore.open(sys.argv[1], writable=True)\n"
-        "print('holding', flush=True)\ntime.sleep(120)")
-
-
-@pytest.mark.slow
-def test_a_second_writer_is_refused_while_the_first_holds_the_run(tiny_runs, tmp_path, capsys):
-    path = stopped_copy(tiny_runs, tmp_path)
-    holder = subprocess.Popen([sys.executable, "-c", HOLD, str(path)], cwd=HERE, stdout=subprocess.PIPE, text=True)
+def render_run(tmp_path_factory):
+    """A real run small enough for a test: 4 + 2 robots, 4 evaluations of 1 s each."""
+    out = tmp_path_factory.mktemp("run")
+    assert reproduce.main(["--population", "4", "--offspring", "2", "--generations", "1", "--budget", "4",
+                           "--duration", "1.0", "--method", "inherit", "--quiet", "--workers", "1",
+                           "--out", str(out)]) == 0
+    (path,) = out.glob("*.sqlite")
+    return str(path)
+
+
+@pytest.fixture(scope="module")
+def gl_backend():
+    """The OpenGL backend render.py picks; skips (saying why) only where none can start."""
     try:
-        assert holder.stdout.readline() == "holding\n"
-        before = snapshot(tmp_path)
-        assert resume_tiny(tmp_path) == 2  # another process
-        assert_one_line(capsys.readouterr().err, f"{path} is being written by another process")
-        second = subprocess.run([*REPRODUCE, *TINY, "--method", "none", "--workers", "1", "--out", str(tmp_path),
-                                 "--resume"], cwd=HERE, capture_output=True, text=True)
-        assert second.returncode == 2
-        assert_one_line(second.stderr, "is being written by another process")
-        assert snapshot(tmp_path) == before
-    finally:
-        holder.kill()  # SIGKILL: the kernel releases its lock; the lock file it leaves blocks nobody
-        holder.wait()
-    assert os.path.exists(str(path) + database.LOCK_SUFFIX)
-    assert resume_tiny(tmp_path) == 0 and dump(path) == tiny_runs[1]["none"]
-    assert not os.path.exists(str(path) + database.LOCK_SUFFIX)  # released and removed at the end
+        backend = render.choose_gl_backend()
+        with mujoco.Renderer(mujoco.MjModel.from_xml_string("<mujoco/>"), 8, 8):
+            pass
+    except Exception as error:  # noqa: BLE001 (any failure to make a context means no GL here)
+        pytest.skip(f"no OpenGL backend can start (MUJOCO_GL={os.environ.get('MUJOCO_GL')}): {error}. "
+                    f"{render.NO_GL}")
+    return backend
 
 
-# ### SIGTERM and SIGHUP stop a run as Ctrl-C does; pool workers never outlive it
-
-def children(pid: int) -> list[int]:
-    """Processes whose parent is `pid` (Linux /proc)."""
-    found = []
-    for entry in filter(str.isdigit, os.listdir("/proc")):
-        try:
-            fields = pathlib.Path(f"/proc/{entry}/stat").read_text().rsplit(")", 1)[1].split()
-        except OSError:
-            continue
-        if int(fields[1]) == pid:
-            found.append(int(entry))
-    return found
+def show_args(*argv):
+    return render.ShowRequest(**vars(reproduce.show_parser().parse_args(["--show", *map(str, argv)])))
 
 
-def running(pid: int) -> bool:
-    try:
-        return pathlib.Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
-    except OSError:
-        return False
-
-
-def start_run(folder, workers: int):
-    """A TINY inherit run in a subprocess, returned once it has stored 2 robots (and started its workers)."""
-    process = subprocess.Popen([*REPRODUCE, *TINY, "--method", "inherit", "--workers", str(workers), "--out",
-                                str(folder)], cwd=HERE, stderr=subprocess.PIPE, text=True)
-    path = os.path.join(folder, RUN_NAME.format("inherit"))
-    deadline = time.time() + 120
-    need = workers if workers > 1 else 0  # the pool's workers (and multiprocessing's resource tracker)
-    while (stored_individuals(path) < 2 or len(children(process.pid)) < need) \
-            and process.poll() is None and time.time() < deadline:
-        time.sleep(0.01)
-    return process, path
-
-
-@pytest.mark.slow
-@pytest.mark.skipif(not os.path.isdir("/proc"), reason="finds worker processes in /proc")
-@pytest.mark.parametrize("stop, workers", [(signal.SIGTERM, 2), (signal.SIGHUP, 1)])
-def test_stop_signals_end_the_run_resumably_and_no_worker_remains(stop, workers, tiny_runs, tmp_path):
-    process, path = start_run(tmp_path, workers)
-    pool = children(process.pid)
-    assert len(pool) >= (workers if workers > 1 else 0) and process.poll() is None, "the run ended before the signal"
-    process.send_signal(stop)
-    _, err = process.communicate(timeout=30)
-    assert process.returncode == 128 + stop
-    assert_one_line(err, f"stopped by {signal.Signals(stop).name}", "--resume")
-    deadline = time.time() + 10
-    while any(map(running, pool)) and time.time() < deadline:
-        time.sleep(0.05)
-    assert not any(map(running, pool)), "a worker outlived its run"
+def stored_fitness_rows(path):
     store = ResultsStore.open(path)
-    stored, last = len(store.individual_ids()), store.last_generation()
+    rows = store.db.execute("SELECT id, fitness FROM individuals ORDER BY id").fetchall()
+    individuals = {i: load_individual(store, i) for i, _ in rows}
     store.close()
-    assert 2 <= stored < 8 and (last is None or last < 2), "the signal did not land mid-run"
-    assert subprocess.run([*REPRODUCE, *TINY, "--method", "inherit", "--workers", str(workers), "--out",
-                           str(tmp_path), "--resume"], cwd=HERE, capture_output=True).returncode == 0
-    assert dump(path) == tiny_runs[1]["inherit"]
+    return rows, individuals
+
+
+### render.py: replay = the stored evaluation
+
+@pytest.mark.slow
+def test_replay_gives_every_stored_fitness_exactly(render_run):
+    rows, individuals = stored_fitness_rows(render_run)
+    assert len(rows) == 6 and any(f != 0 for _, f in rows)
+    for individual, stored in rows:
+        subject = render.stored_subject(render_run, individual, None)
+        assert render.evaluate(subject).fitness == stored == subject.stored_fitness, individual
+        samples = individuals[individual].samples
+        assert samples[render.best_own_sample(samples)].kind != "inherited"
+    best = render.stored_subject(render_run, None, None)
+    assert best.stored_fitness == max(f for _, f in rows)
 
 
 @pytest.mark.slow
-@pytest.mark.skipif(not os.path.isdir("/proc"), reason="finds worker processes in /proc")
-def test_pool_workers_exit_when_the_main_process_is_killed(tmp_path):
-    process, _ = start_run(tmp_path, 2)
-    pool = children(process.pid)
-    assert len(pool) >= 2 and process.poll() is None
-    process.kill()
-    process.communicate()
-    deadline = time.time() + execution.PARENT_CHECK + 15
-    while any(map(running, pool)) and time.time() < deadline:
-        time.sleep(0.05)
-    assert not any(map(running, pool)), "a worker outlived its killed main process"
+def test_genotype_json_with_its_own_controller_is_the_first_evaluation(render_run, tmp_path):
+    """Initial robots spend evaluation 1 on their genotype's own controller: --show GENOTYPE.json gives it."""
+    _, individuals = stored_fitness_rows(render_run)
+    for individual in (i for i in individuals.values() if i.generation == 0):
+        path = tmp_path / f"genotype{individual.id}.json"
+        path.write_text(to_json(individual.genotype))
+        subject = render.load_subject(show_args(path, "--duration", 1.0))
+        assert render.evaluate(subject).fitness == individual.samples[0].fitness
 
 
-def test_an_interruption_cancels_queued_jobs_and_keeps_finished_ones():
-    handed = []
-
-    def interrupt(n, total):  # Ctrl-C right after the first result was handed over
-        time.sleep(0.3)  # meanwhile b finishes, c and d start, e waits in the queue
-        raise KeyboardInterrupt
-    jobs = [("a", time.sleep, 0.0), ("b", time.sleep, 0.05), ("c", time.sleep, 1.0), ("d", time.sleep, 1.0),
-            ("e", time.sleep, 0.0)]
-    with ThreadPoolExecutor(2) as pool:
-        started = time.perf_counter()
-        with pytest.raises(KeyboardInterrupt):
-            execution.run_jobs(jobs, execution.Workers(pool, lambda: 2), lambda key, result: handed.append(key), interrupt)
-        assert time.perf_counter() - started < 0.9  # c and d, still running, are not waited for
-    assert handed == ["a", "b"]  # b had finished: kept; e never started: cancelled
+@pytest.mark.parametrize("controller, fps", [("sine", 20), ("cpg", 5), ("cpg", 2)])
+def test_filmed_poses_are_the_episode_at_its_frame_times(controller, fps):
+    subject = render.load_subject(show_args(DATA / "penguin.json", "--controller", controller, "--duration", 2.0))
+    every = render.periods_per_frame(fps)
+    episode, poses = render.record(subject, every)
+    assert len(poses) == 2.0 * fps + 1
+    robot = compile_robot(subject.tree, subject.config.terrain, subject.config.physics)
+    at_samples = np.array([q[robot.root_qpos] for i, q in enumerate(poses) if (i * every) % 4 == 0])
+    step = np.lcm(every, 4) // 4  # trajectory rows (5 Hz) between sample-aligned poses
+    # frames are qpos; the trajectory is data.xpos of the core as Revolve2 samples it (after an RK4 step,
+    # its last stage's kinematics): measured up to 7e-6 m apart; a frame one control period off is ~1e-3 m
+    np.testing.assert_allclose(at_samples, episode.trajectory[::step], rtol=0, atol=2e-5)
 
 
-# ### Folder names with #, ? and %; study files named after their run file
+def test_body_tree_params_random_is_seeded_and_zero_is_still():
+    first, again, other = (render.load_subject(show_args(DATA / "penguin.json", "--duration", 1.0, "--seed", s))
+                           for s in (3, 3, 4))
+    assert np.array_equal(first.targets, again.targets) and not np.array_equal(first.targets, other.targets)
+    zero = render.load_subject(show_args(DATA / "penguin.json", "--duration", 1.0, "--params", "zero"))
+    assert zero.targets.shape == (19, 12) and np.ptp(zero.targets, axis=0).max() == 0  # constant targets
+
+
+### render.py: pictures and files
+
+def test_frame_shows_the_robot_in_the_middle(gl_backend):
+    subject = render.load_subject(show_args(DATA / "penguin.json", "--duration", 1.0))
+    spawn = compile_robot(subject.tree, subject.config.terrain, subject.config.physics).model.qpos0
+    empty_option = mujoco.MjvOption()
+    empty_option.geomgroup[render.ROBOT_GEOM_GROUP] = 0
+    (with_robot,) = render.film(subject, iter([spawn]), 160, 120)
+    (empty,) = render.film(subject, iter([spawn]), 160, 120, empty_option)
+    assert with_robot.shape == (120, 160, 3) and with_robot.dtype == np.uint8
+    differ = np.abs(with_robot.astype(int) - empty.astype(int)).sum(axis=2) > 30  # (120, 160)
+    assert differ.mean() > 0.03, f"only {differ.mean():.1%} of the pixels show the robot"
+    rows, cols = np.nonzero(differ)
+    assert 30 < rows.mean() < 90 and 40 < cols.mean() < 120, "the camera does not follow the robot"
+
 
 @pytest.mark.slow
-def test_a_folder_named_with_uri_characters_works_end_to_end(tmp_path, capsys):
-    folder = tmp_path / "runs #1?a=b%20c&d"
-    assert reproduce.main([*TINY, "--method", "none", "--workers", "1", "--out", str(folder)]) == 0
-    path = str(folder / RUN_NAME.format("none"))
-    complete = dump(path)
-    truncate(path, 1)
-    assert resume_tiny(folder) == 0 and dump(path) == complete
-    assert database.results_files([str(folder)]) == [path]
-    assert reproduce.main(["--study", "longer-budget", "--robots", "1", "--iterations", "1", "--from", str(folder),
-                           "--workers", "1", "--quiet"]) == 0
-    assert database.study_path(path) == str(folder / "sine-flat-none-run00.study.sqlite")
-    assert os.path.exists(database.study_path(path))
-    assert analysis.main([str(folder), "--out", str(folder / "stats")]) == 0
-    _, rows = read_csv(folder / "stats" / "runs.csv")
-    assert [r["path"] for r in rows] == [path]
-    assert "no longer-budget study" not in capsys.readouterr().out  # analysis found the study file
-    study = database.StudyStore.open(database.study_path(path))
-    assert study.longer_done() == {(0, studies.BO), (0, studies.RANDOM)}
-    study.close()
-    subject = render.stored_subject(path, None, None)  # what --show loads (filming needs OpenGL)
-    assert render.evaluate(subject).fitness == subject.stored_fitness
+def test_show_stored_robot_writes_png_and_video(render_run, gl_backend, tmp_path, capsys):
+    assert reproduce.main(["--show", render_run, "--best", "--out", str(tmp_path), *RENDER_SIZE]) == 0
+    captured = capsys.readouterr()
+    out = captured.out
+    assert "differs" not in captured.err and "(identical)" in out and f"MUJOCO_GL={gl_backend}" in out
+    (png,) = tmp_path.glob("*.png")
+    assert png.read_bytes().startswith(b"\x89PNG") and png.stat().st_size > 1000
+    videos = [p for p in tmp_path.iterdir() if p.suffix in (".mp4", ".gif") or p.is_dir()]
+    assert len(videos) == 1 and (videos[0].is_dir() or videos[0].stat().st_size > 1000)
+    imageio = pytest.importorskip("imageio.v2")
+    assert imageio.imread(png).shape == (120, 160, 3)
+    if videos[0].suffix == ".mp4":
+        assert imageio.get_reader(videos[0]).count_frames() == 21  # 1 s at 20 fps, t = 0 included
 
 
-def test_study_files_are_named_after_the_run_file_with_its_extension():
-    for run, study in [("a#b?c%d/x.sqlite", "a#b?c%d/x.study.sqlite"), ("v1.2/x.sqlite", "v1.2/x.study.sqlite"),
-                       ("x.db", "x.db.study.sqlite"), ("x.sqlite.bak", "x.sqlite.bak.study.sqlite")]:
-        assert database.study_path(run) == study
-    assert database._uri("/a#b?c%d/x.sqlite", "ro") == "file:///a%23b%3Fc%25d/x.sqlite?mode=ro"
+def test_png_writer_round_trips_through_an_independent_decoder(tmp_path):
+    imageio = pytest.importorskip("imageio.v2")
+    image = np.random.default_rng(0).integers(0, 256, size=(7, 5, 3), dtype=np.uint8)
+    render.write_png(str(tmp_path / "a.png"), image)
+    assert np.array_equal(imageio.imread(tmp_path / "a.png"), image)
 
 
-# ### --resume under other package versions
-
-@pytest.mark.slow
-def test_resume_under_other_package_versions_needs_allowing_and_is_recorded(tiny_runs, tmp_path, capsys):
-    path = stopped_copy(tiny_runs, tmp_path)
-    made = {**reproduce.versions(), "numpy": "0.0.1"}
-    set_meta(path, "versions", json.dumps(made))
-    before = snapshot(tmp_path)
-    assert resume_tiny(tmp_path) == 2
-    assert_one_line(capsys.readouterr().err, str(path), "numpy 0.0.1 (now", "--allow-version-change")
-    assert snapshot(tmp_path) == before
-    assert resume_tiny(tmp_path, "none", "--allow-version-change") == 0
-    store = ResultsStore.open(str(path))
-    changes = json.loads(store.meta()["version_changes"])
-    assert reproduce.made_with(store) == reproduce.versions()  # the next resume needs no flag
-    store.close()
-    assert [(c["from"], c["to"]) for c in changes] == [(made, reproduce.versions())]
-    without_versions = {**dump(path), "meta": [r for r in dump(path)["meta"] if r[0] != "versions"]}
-    assert without_versions == {**tiny_runs[1]["none"],
-                                "meta": [r for r in tiny_runs[1]["none"]["meta"] if r[0] != "versions"]}
+@pytest.mark.parametrize("missing, written", [("imageio_ffmpeg", ".gif"), ("imageio", "-frames")])
+def test_video_falls_back_visibly_without_an_encoder(missing, written, tmp_path, monkeypatch):
+    if missing == "imageio_ffmpeg":
+        pytest.importorskip("imageio")
+    monkeypatch.setitem(sys.modules, missing, None)  # import raises ImportError
+    if missing == "imageio":
+        monkeypatch.setitem(sys.modules, "imageio.v2", None)
+    messages = []
+    path, video = render.open_video(str(tmp_path / "v"), 10, messages.append)
+    for shade in (0, 128, 255):
+        video.append_data(np.full((16, 16, 3), shade, dtype=np.uint8))
+    video.close()
+    assert path == str(tmp_path / "v") + written and len(messages) == 1 and "pip install" in messages[0]
+    assert len(os.listdir(path)) == 3 if written == "-frames" else os.path.getsize(path) > 0
 
 
-# ### Genotypes and body trees: check_genotype, check_tree, and every loader
-
-def genotype_text(**body_changes) -> str:
-    body = {"type": "core", "rotation": 0.0, "children": {
-        "front": {"type": "hinge", "rotation": 0.0, "gene": 0, "params": [0.1, 0.2, 0.3]},
-        "back": {"type": "brick", "rotation": 0.0}}}
-    body["children"].update(body_changes)
-    return json.dumps({"alternating": False, "next_gene": 2, "body": body})
-
-
-def hinge_json(gene=1, rotation=0.0, params=(0.5, 0.5, 0.5), **children):
-    return {"type": "hinge", "rotation": rotation, "gene": gene, "params": list(params),
-            **({"children": children} if children else {})}
-
-
-def chain(n: int) -> dict:
-    """A body tree of a core and n bricks in a row."""
-    tree = node = {"type": "core", "rotation": 0.0}
-    for _ in range(n):
-        node["children"] = {"front": {"type": "brick", "rotation": 0.0}}
-        node = node["children"]["front"]
-    return tree
-
-
-BAD_GENOTYPES = [
-    (genotype_text(sides=hinge_json(rotation=math.pi)), "rotation"),
-    (genotype_text(sides=hinge_json(rotation=0.3)), "rotation"),
-    (genotype_text(sides=hinge_json(params=(0.5, 1.5, 0.5))), "params"),
-    (genotype_text(sides=hinge_json(params=(0.5, 0.5))), "params"),
-    (genotype_text(sides=hinge_json(gene=0)), "used twice"),
-    (genotype_text(sides=hinge_json(gene=2)), "next_gene"),
-    (genotype_text(sides=hinge_json(gene=True)), "gene"),
-    (genotype_text(sides={"type": "wheel", "rotation": 0.0}), "wheel"),
-    (genotype_text(sides={"type": "core", "rotation": 0.0}), "core"),
-    (genotype_text(up={"type": "brick", "rotation": 0.0}), "no slot 'up'"),
-    (genotype_text(sides={"type": "brick", "rotation": 0.0, "gene": 3}), "gene"),
-    (genotype_text(sides={"type": "brick", "rotation": 0.0, "colour": "red"}), "unknown key"),
-    (genotype_text(sides={"type": "brick"}), "lacks its type or rotation"),
-    (genotype_text(sides={"type": "brick", "rotation": 0.0, "children": []}), "children"),
-    (genotype_text(sides={"type": "brick", "rotation": 0.0, "children": {
-        "sides": {"type": "brick", "rotation": 0.0}}}), "no slot 'sides'"),  # a pair below an off-plane pair
-    (genotype_text(back={"type": "brick", "rotation": 0.0, "central": 1}), "central flag"),
-    (genotype_text().replace('"body": {"type": "core", "rotation": 0.0', '"body": {"type": "core", "rotation": 0.0, '
-                             '"central": false'), "core is not central"),
-    (genotype_text(sides={"type": "brick", "rotation": 0.0, "children": {  # no remove moves a node down
-        "up": {"type": "brick", "rotation": 0.0, "central": True}}}), "central below an off-plane"),
-    (genotype_text(back={"type": "brick", "rotation": 0.0, "children": {  # nor into a brick's pair
-        "sides": {"type": "brick", "rotation": 0.0, "central": True}}}), "central in a brick's mirrored pair"),
-    (genotype_text(back={"type": "brick", "rotation": 0.0, "central": False, "children": {
-        "sides": {"type": "brick", "rotation": 0.0}}}), "no slot 'sides'"),  # the flag decides the slots
-    (genotype_text().replace('"params": [0.1', '"params": [NaN'), "NaN"),
-    (genotype_text().replace('"params": [0.1', '"params": [1e999'), "params"),
-    (genotype_text().replace('"next_gene": 2', '"next_gene": -1'), "next_gene"),
-    (genotype_text().replace('"alternating": false', '"alternating": 0'), "alternating"),
-    (json.dumps({"alternating": False, "next_gene": 0, "body": chain(MAX_MODULES)}), "more than"),
-    ('{"alternating": false, "next_gene": 0, "body": ' + '{"children": {"front": ' * 5000 + "{}" + "}}" * 5000 + "}",
-     "nested"),
-    ("[1, 2]", "not a JSON object"),
-]
-
-
-@pytest.mark.parametrize("text, word", BAD_GENOTYPES)
-def test_invalid_genotypes_are_refused_with_a_message(text, word):
-    with pytest.raises(ValueError, match=re.escape(word)):
-        from_json(text)
-
-
-def test_valid_genotypes_and_trees_pass_the_checks():
-    from_json(genotype_text(sides=hinge_json(rotation=math.pi / 2, attachment={"type": "brick", "rotation": 0.0})))
-    # what removes make: stale flags both ways, a pair below a central brick in the core's pair, children in
-    # any order, a module count above 21 (the moved subtree counts twice)
-    from_json(genotype_text(sides={"type": "brick", "rotation": 0.0, "central": True, "children": {
-        "sides": {"type": "brick", "rotation": 0.0}, "front": {"type": "brick", "rotation": 0.0}}}))
-    from_json(genotype_text(back={"type": "brick", "rotation": 0.0, "central": False, "children": {
-        "left": {"type": "brick", "rotation": 0.0}}}))
-    from_json(json.dumps({"alternating": False, "next_gene": 0, "body": {"type": "core", "rotation": 0.0, "children": {
-        "back": {"type": "brick", "rotation": 0.0}, "front": {"type": "brick", "rotation": 0.0}}}}))
-    spine = core(front=brick_chain(9), back=brick(front=brick_chain(10)))
-    assert n_nodes(spine) == 21 and genotype_size(spine) == 21
-    doubled = remove_node(spine, ("back",))
-    assert genotype_size(doubled) == 1 + 9 + 2 * 10 and from_json(to_json(doubled)) == doubled
-    rng = np.random.default_rng(13)
-    for k in range(40):
-        g = random_genotype(rng)
-        for _ in range(4):
-            g = genotype.mutate(g, rng, ("sine", "cpg")[k % 2])
-        genotype.check_genotype(g)
-        assert from_json(to_json(g)) == g
-        genotype.check_tree(develop(g).tree)
-    genotype.check_tree(PENGUIN["body"])
-    genotype.check_tree(chain(MAX_MODULES - 1))
-
-
-LOOP = {"type": "core", "rotation": 0.0, "children": {"front": {"type": "brick", "rotation": 0.0, "children": {
-    "left": {"type": "brick", "rotation": 0.0, "children": {"left": {"type": "brick", "rotation": 0.0, "children": {
-        "left": {"type": "brick", "rotation": 0.0}}}}}}}}}  # the fourth brick comes back to the core's cell
-BAD_TREES = [
-    (LOOP, "grid cell"), (chain(MAX_MODULES), "more than"),
-    ({"type": "core", "children": {"front": {"type": "hinge", "rotation": 0.3}}}, "rotation"),
-    ({"type": "core", "children": {"front": {"type": "hinge", "rotation": float("inf")}}}, "rotation"),
-    ({"type": "core", "children": {"front": {"type": "hinge"}}}, "no rotation"),
-    ({"type": "core", "children": {"attachment": {"type": "brick", "rotation": 0.0}}}, "no face"),
-    ({"type": "core", "children": {"front": {"type": "core", "rotation": 0.0}}}, "core"),
-    ({"type": "core", "children": {"front": {"type": "hinge", "rotation": 0.0, "children": {
-        "front": {"type": "brick", "rotation": 0.0}}}}}, "no face"),
-    ({"type": "core", "children": {"front": "brick"}}, "not a JSON object"),
-]
-
-
-@pytest.mark.parametrize("tree, word", BAD_TREES)
-def test_invalid_body_trees_are_refused_by_check_tree_and_show(tree, word, tmp_path, capsys):
-    with pytest.raises(ValueError, match=re.escape(word)):
-        genotype.check_tree(tree)
-    file = tmp_path / "tree.json"
-    file.write_text(json.dumps({"body": tree}).replace("Infinity", "1e999"))  # JSON has no inf: a number too large
-    assert reproduce.main(["--show", str(file), "--out", str(tmp_path / "out")]) == 2
-    assert_one_line(capsys.readouterr().err, str(file), word)
-    assert not (tmp_path / "out").exists()
-
-
-@pytest.mark.parametrize("text, word", [case for case in BAD_GENOTYPES if case[1] in ("gene", "NaN", "nested")])
-def test_invalid_genotype_files_are_one_line_in_show(text, word, tmp_path, capsys):
-    file = tmp_path / "genotype.json"
-    file.write_text(text)
-    assert reproduce.main(["--show", str(file), "--out", str(tmp_path / "out")]) == 2
-    assert_one_line(capsys.readouterr().err, str(file))
-    assert not (tmp_path / "out").exists()
-
-
-# ==================================================================================================
-# Figures for a paper: population fitness per generation, summary and comparison notes, figure
-# formats, pictures of bodies at spawn (--pose, --montage, --grid), a Dask cluster that lacks the package
-# ==================================================================================================
+### render.py: pictures of bodies at spawn (--pose, --montage, --grid) and their formats
 
 PICTURE_SIZE = (80, 60)  # px per tile: small, fast
 TERRAIN_GEOM_GROUP = 0  # MuJoCo's default group: the terrain's geoms
-DASK_CLI = (sys.executable, "-m")  # + distributed.cli.dask_scheduler or dask_worker
 
 
 def picture_args(*argv):
@@ -4357,87 +4446,6 @@ def robot_pixels(subject, framing: float | None = render.FRAME_MARGIN):
 
 def touches_the_edge(pixels) -> bool:
     return bool(pixels[0].any() or pixels[-1].any() or pixels[:, 0].any() or pixels[:, -1].any())
-
-
-@pytest.mark.slow
-def test_fitness_tables_recompute_from_the_stored_populations(experiment):
-    runs, out = experiment
-    _, run_rows = read_csv(out / "runs.csv")
-    _, per_run = read_csv(out / "fitness_runs.csv")
-    assert len(per_run) == 6 * 3  # 6 runs, generations 0..2
-    by_run = {}
-    for row in run_rows:
-        store = ResultsStore.open(row["path"])
-        for g in range(3):
-            members = store.population(g)
-            fitness = np.array([store.individual(i)["fitness"] for i in members])
-            stored = store.generation_summary(g)  # written by the EA as the generation ended
-            (mine,) = [r for r in per_run if (cell(r), r["run"], r["generation"]) == (cell(row), row["run"], str(g))]
-            assert int(mine["robots"]) == len(members) == 4
-            assert float(mine["best"]) == fitness.max() == stored["best"]
-            assert float(mine["mean"]) == pytest.approx(fitness.mean()) == pytest.approx(stored["mean"])
-            assert float(mine["median"]) == np.median(fitness)
-            born = [store.individual(i) for i in store.individual_ids()]
-            so_far = max(b["fitness"] for b in born if b["generation"] <= g)  # every robot born up to g
-            assert float(mine["best_so_far"]) == so_far >= fitness.max()
-            by_run.setdefault((cell(row), g), []).append([fitness.max(), fitness.mean(), np.median(fitness), so_far])
-        store.close()
-    _, per_cell = read_csv(out / "fitness.csv")
-    assert len(per_cell) == 3 * 3
-    for row in per_cell:
-        values = np.array(by_run[cell(row), int(row["generation"])])  # (runs, 3)
-        assert int(row["runs"]) == len(values) == 2
-        for k, statistic in enumerate(("best", "mean", "median", "best_so_far")):
-            assert float(row[f"{statistic}_mean"]) == pytest.approx(values[:, k].mean())
-            assert float(row[f"{statistic}_q1"]) == pytest.approx(np.percentile(values[:, k], 25))
-            assert float(row[f"{statistic}_q3"]) == pytest.approx(np.percentile(values[:, k], 75))
-        assert float(row["best_q1"]) <= float(row["best_mean"]) <= float(row["best_q3"])
-    for (c, run), rows in itertools.groupby(sorted(per_run, key=lambda r: (cell(r), r["run"], int(r["generation"]))),
-                                            key=lambda r: (cell(r), r["run"])):
-        so_far = [float(r["best_so_far"]) for r in rows]
-        assert so_far == sorted(so_far), (c, run)  # the best so far never falls
-
-
-@pytest.mark.slow
-def test_summary_mean_and_std_and_the_small_sample_note(experiment):
-    _, out = experiment
-    _, run_rows = read_csv(out / "runs.csv")
-    _, summary = read_csv(out / "summary.csv")
-    for row in summary:
-        best = [float(r["best_fitness"]) for r in run_rows if cell(r) == cell(row)]
-        assert float(row["mean"]) == pytest.approx(np.mean(best))
-        assert float(row["std"]) == pytest.approx(np.std(best, ddof=1))  # 2 runs: |a - b| / sqrt(2)
-        assert float(row["std"]) == pytest.approx(abs(best[0] - best[1]) / math.sqrt(2))
-    _, comparisons = read_csv(out / "comparisons.csv")
-    assert len(comparisons) == 3 and all(row["note"] == analysis.FEW_RUNS for row in comparisons)  # 2 runs each
-
-
-def test_small_sample_note_from_five_runs_on():
-    assert analysis.small_sample_note(5, 5) == "" and analysis.small_sample_note(20, 5) == ""
-    assert analysis.small_sample_note(4, 20) == analysis.small_sample_note(5, 1) == analysis.FEW_RUNS
-    assert "fewer than 5 runs" in analysis.FEW_RUNS
-
-
-@pytest.mark.slow
-@pytest.mark.parametrize("format, magic", [("pdf", b"%PDF"), ("svg", b"<?xml")])
-def test_figures_in_pdf_and_svg(experiment, tmp_path, format, magic):
-    pytest.importorskip("matplotlib", reason="the optional extra 'matplotlib' is not installed")
-    runs, _ = experiment
-    assert analysis.main([str(runs), "--out", str(tmp_path), "--plots", "--format", format]) == 0
-    written = sorted(p.name for p in tmp_path.iterdir() if not p.name.endswith(".csv"))
-    drawn = [name for name in analysis.FIGURES  # no one-generation study here, no --locomotion
-             if name not in ("one_generation.png", "locomotion.png")]
-    assert written == sorted(f"{os.path.splitext(name)[0]}.{format}" for name in drawn)
-    for name in written:
-        assert (tmp_path / name).read_bytes().startswith(magic), name
-
-
-def test_analysis_format_without_plots_is_a_one_line_error(tmp_path, capsys):
-    assert analysis.main([str(tmp_path), "--out", str(tmp_path / "out"), "--format", "pdf"]) == 2
-    err = capsys.readouterr().err
-    assert err == "analysis.py: error: --format is for the figures: add --plots\n"
-    assert analysis.main([str(tmp_path), "--out", str(tmp_path / "out"), "--plots", "--format", "gif"]) == 2
-    assert "gif" in capsys.readouterr().err and not (tmp_path / "out").exists()
 
 
 def test_pose_is_the_spawn_pose_framed_whole_and_repeatable(gl_backend, tmp_path, capsys):
@@ -4586,155 +4594,111 @@ def test_pose_in_pdf_and_svg(gl_backend, tmp_path):
         assert shown.path.endswith(f"-pose.{format}") and open(shown.path, "rb").read().startswith(magic)
 
 
-@pytest.mark.slow
-@pytest.mark.parametrize("lacking", ["scheduler", "workers"])
-def test_dask_scheduler_or_worker_without_the_package_is_a_one_line_error(tmp_path, lacking):
-    distributed = pytest.importorskip("distributed", reason="the optional extra 'distributed' is not installed")
-    bare = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
-    with_package = dict(bare, PYTHONPATH=HERE)
-    file = tmp_path / "scheduler.json"
-    started = []
-    try:
-        started.append(subprocess.Popen([*DASK_CLI, "distributed.cli.dask_scheduler", "--host", "127.0.0.1", "--port", "0", "--no-dashboard",
-                                         "--scheduler-file", str(file)], cwd=tmp_path,
-                                        env=bare if lacking == "scheduler" else with_package,
-                                        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
-        for _ in range(600):
-            if file.exists() and file.stat().st_size:
-                break
-            time.sleep(0.1)
-        started.append(subprocess.Popen([*DASK_CLI, "distributed.cli.dask_worker", "--scheduler-file", str(file), "--nthreads", "1",
-                                         "--no-dashboard"], cwd=tmp_path,
-                                        env=bare if lacking == "workers" else with_package,
-                                        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
-        address = json.loads(file.read_text())["address"]
-        with distributed.Client(address) as client:
-            client.wait_for_workers(1, timeout=120)
-        shown = subprocess.run([sys.executable, "reproduce.py", "--population", "4", "--offspring", "2",
-                                "--generations", "1", "--budget", "4", "--duration", "0.4", "--method", "none",
-                                "--quiet", "--out", str(tmp_path / "runs"), "--scheduler", address],
-                               cwd=HERE, env=with_package, capture_output=True, text=True, timeout=300)
-    finally:
-        for process in started:
-            process.terminate()
-            process.wait(timeout=60)
-    assert shown.returncode == 2, shown.stderr
-    assert shown.stderr == (f"reproduce.py: error: the Dask {lacking} at {address} cannot import this package "
-                            f"(No module named 'evolution'): start the scheduler and the workers with "
-                            f"PYTHONPATH={HERE}\n")
+### render.py: bad input is one line and exit 2
 
-
-# ==================================================================================================
-# The grid on one pool: runs interleave on shared workers, results as one run at a time
-# ==================================================================================================
-
-LOUD_TINY = [flag for flag in TINY if flag != "--quiet"]
+def test_bad_input_is_one_line_and_exit_2(tmp_path, capsys):
+    empty_run = str(tmp_path / "empty.sqlite")  # a results file of ours with no individual yet
+    ResultsStore.create(empty_run, {"config": config_json(Config())}).close()
+    foreign_json = tmp_path / "foreign.json"
+    foreign_json.write_text('{"a": 1}')
+    text = tmp_path / "notes.txt"
+    text.write_text("hello")
+    bad_tree = tmp_path / "tree.json"
+    bad_tree.write_text('{"type": "core", "children": {"front": {"type": "wheel"}}}')
+    cases = [[tmp_path / "missing.sqlite"], [empty_run, "--individual", 999], [empty_run], [foreign_json], [text],
+             [bad_tree], [DATA / "penguin_revolve2.xml"], [empty_run, "--terrain", "hills"],
+             [DATA / "penguin.json", "--individual", 1], [DATA / "penguin.json", "--fps", 7],
+             [DATA / "penguin.json", "--params", "own"], [DATA / "penguin.json", "--terrain", "moon"],
+             [DATA / "penguin.json", "--duration", 0.3], [DATA / "penguin.json", "--duration", 0]]
+    for case in cases:
+        assert reproduce.main(["--show", *map(str, case), "--out", str(tmp_path / "out")]) == 2, case
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and err.startswith("reproduce.py --show: error: "), (case, err)
+    assert not (tmp_path / "out").exists()
 
 
 @pytest.mark.slow
-def test_a_grid_on_one_pool_equals_its_runs_one_at_a_time(tiny_runs, tmp_path, capsys):
-    """The tiny_runs were made one after another (workers 1); on 2 workers the second run starts while the
-    first is still learning its initial population, and every file comes out the same."""
-    assert reproduce.main([*LOUD_TINY, "--method", "none,inherit", "--workers", "2", "--out", str(tmp_path)]) == 0
-    for method in ("none", "inherit"):
-        assert dump(tmp_path / RUN_NAME.format(method)) == tiny_runs[1][method]
-    lines = capsys.readouterr().out.splitlines()
-    second_started = next(i for i, line in enumerate(lines) if line.startswith("run ") and "inherit" in line)
-    first_done = lines.index(next(line for line in lines if line.startswith("sine-flat-none-run00 done in")))
-    assert second_started < first_done, "the runs did not interleave"
-    assert any(line.startswith("sine-flat-inherit-run00 gen 2/2  evals") for line in lines)  # per-run lines, named
-    grid_lines = [line for line in lines if line.startswith("grid ")]
-    assert re.fullmatch(r"grid 1/2 runs done  gen [0-9.]+/2 \(mean\)  robots \d+/16  [0-9.]+ robots/min  eta \S+",
-                        grid_lines[0]), grid_lines
-    assert grid_lines[-1].startswith("grid 2/2 runs done  gen 2.0/2 (mean)  robots 16/16")
+def test_without_mujoco_gl_and_display_a_backend_is_picked_or_named(tmp_path):
+    """What a researcher on a headless machine gets with no setup: a working backend, else what to install."""
+    env = {k: v for k, v in os.environ.items() if k not in ("MUJOCO_GL", "PYOPENGL_PLATFORM", "DISPLAY",
+                                                             "WAYLAND_DISPLAY")}
+    shown = subprocess.run([sys.executable, "reproduce.py", "--show", str(DATA / "penguin.json"), "--duration", "0.2",
+                            "--out", str(tmp_path), *RENDER_SIZE], cwd=DATA.parent, env=env,
+                           capture_output=True, text=True, timeout=300)
+    if shown.returncode == 2:
+        assert shown.stderr.strip() == f"reproduce.py --show: error: {render.NO_GL}"
+        pytest.skip(f"no OpenGL backend can start here: {render.NO_GL}")
+    assert shown.returncode == 0, shown.stderr
+    assert any(f"MUJOCO_GL={b})" in shown.stdout for b in render.GL_BACKENDS) and list(tmp_path.glob("*.png"))
 
 
-def test_evolve_grid_equals_evolve_run_by_run(tmp_path):
-    """evolve_grid on a thread pool against evolve without one, on three very small runs (their initial
-    populations of 3 on 2 workers' 4 slots: the runs interleave)."""
-    configs = [Config(population=3, offspring=2, generations=2, budget=1, reevaluated=1, duration=0.2, method=m,
-                      run=r) for m, r in [("none", 0), ("inherit", 0), ("reevaluate", 1)]]
-
-    def stores(folder):
-        return [ResultsStore.create(str(tmp_path / folder / f"{i}.sqlite"), {"config": config_json(c)})
-                for i, c in enumerate(configs)]
-    os.makedirs(tmp_path / "one")
-    os.makedirs(tmp_path / "grid")
-    one, grid, lines = stores("one"), stores("grid"), []
-    alone = [execution.evolve(c, s, None, log=None) for c, s in zip(configs, one)]
-    with ThreadPoolExecutor(2) as pool:
-        together = execution.evolve_grid([(c, evolution.evolution(c, s, None)) for c, s in zip(configs, grid)],
-                                         execution.Workers(pool, lambda: 2), lines.append)
-    assert [[i.id for i in p] for p in together] == [[i.id for i in p] for p in alone]
-    assert [s.deterministic_dump() for s in grid] == [s.deterministic_dump() for s in one]
-    assert [line.split("  ")[0] for line in lines] == ["grid 1/3 runs done", "grid 2/3 runs done", "grid 3/3 runs done"]
-    for store in one + grid:
-        store.close()
+def test_show_names_the_input_a_picture_or_a_replay_takes(tmp_path, capsys):
+    onegen = str(DATA / "one-generation" / "sine-flat-exact-10s-seed0.onegen.sqlite")
+    cases = [([str(DATA / "penguin.json"), "--grid"], ("--grid takes results files", "--pose or --montage")),
+             ([onegen, "--best"], ("a one-generation study file of this package, not a results file",
+                                   "--show takes a run's results file", "analysis.py reads")),
+             ([str(DATA / "one-generation"), "--grid"], ("--grid takes results files: none in",))]
+    for argv, words in cases:
+        assert reproduce.main(["--show", *argv, "--out", str(tmp_path / "out")]) == 2
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and all(w in err for w in words), err
+    assert not (tmp_path / "out").exists()
 
 
-def test_keep_busy_fills_every_slot_and_pulls_jobs_as_results_come():
-    in_flight, most, handed = [0], [0], []
-    more = iter(range(10))
+### bench.py: fast physics mode, the fidelity study and bench.py's command line
 
-    def job(n):
-        time.sleep(0.02)
-        return n
-
-    def ready(free):
-        jobs = [(n, job, n) for n in itertools.islice(more, free)]
-        in_flight[0] += len(jobs)
-        most[0] = max(most[0], in_flight[0])
-        return jobs
-
-    def on_result(key, result):
-        in_flight[0] -= 1
-        handed.append(result)
-    with ThreadPoolExecutor(2) as pool:
-        execution.keep_busy(ready, execution.Workers(pool, lambda: 2), on_result, per_worker=2)
-    assert sorted(handed) == list(range(10)) and most[0] == 4
-    handed.clear()
-    more = iter(range(3))
-    execution.keep_busy(ready, None, on_result, per_worker=2)  # in this process: one at a time, in order
-    assert handed == [0, 1, 2] and most[0] == 4
+def test_fast_physics_stays_out_of_the_experiment():
+    assert "fast" not in PHYSICS  # it misses the bar (README): --physics fast is refused
+    with pytest.raises(ValueError, match="--physics"):
+        Config(physics="fast")
+    with pytest.raises(TypeError):  # no module can add a setting at run time
+        PHYSICS["fast"] = PHYSICS["paper"]
 
 
-def start_grid(folder, workers: int = 2):
-    """A TINY grid of methods none and inherit in a subprocess, returned once both runs have stored robots."""
-    process = subprocess.Popen([*REPRODUCE, *TINY, "--method", "none,inherit", "--workers", str(workers), "--out",
-                                str(folder)], cwd=HERE, stderr=subprocess.PIPE, text=True)
-    deadline = time.time() + 180
-    while stored_individuals(os.path.join(folder, RUN_NAME.format("inherit"))) < 2 \
-            and process.poll() is None and time.time() < deadline:
-        time.sleep(0.01)
-    return process
+def _rows(terrain, paper, fast, wall=(2.0, 0.5)):
+    rows = []
+    for i, (p, f) in enumerate(zip(paper, fast)):
+        for physics, value, seconds in (("paper", p, wall[0]), ("fast", f, wall[1])):
+            rows.append({"terrain": terrain, "body": i // 2, "controller_index": i % 2,
+                         "controller": ("sine", "cpg")[i % 2], "physics": physics,
+                         "fitness": value, "failed": value is None, "zeroed": value == 0.0,
+                         "wall_s": seconds, "cpu_s": seconds / 2})
+    for row in rows:
+        row["fitness"] = row["fitness"] or 0.0
+    return rows
 
 
-@pytest.mark.slow
-@pytest.mark.parametrize("stop", [signal.SIGKILL, signal.SIGTERM])
-def test_a_grid_stopped_mid_way_resumes_to_the_uninterrupted_grid(stop, tiny_runs, tmp_path):
-    process = start_grid(tmp_path)
-    assert process.poll() is None, "the grid ended before the signal"
-    process.send_signal(stop)
-    _, err = process.communicate(timeout=60)
-    if stop == signal.SIGTERM:
-        assert process.returncode == 128 + stop
-        assert_one_line(err, "stopped by SIGTERM", "--resume")
-    paths = [tmp_path / RUN_NAME.format(m) for m in ("none", "inherit")]
-    lasts = []
-    for path in paths:
-        store = ResultsStore.open(str(path))
-        lasts.append(store.last_generation())
-        store.close()
-    assert stored_individuals(paths[1]) >= 2 and lasts[1] != 2, "the signal did not land mid-grid"
-    assert subprocess.run([*REPRODUCE, *TINY, "--method", "none,inherit", "--workers", "2", "--out", str(tmp_path),
-                           "--resume"], cwd=HERE, capture_output=True).returncode == 0
-    for method, path in zip(("none", "inherit"), paths):
-        assert dump(path) == tiny_runs[1][method]
+def test_episode_summary_figures():
+    paper = [0.1, 0.2, 0.3, 0.4, 0.5, 0.6]
+    same_order = episode_summary(_rows("flat", paper, [2 * p for p in paper]))["flat"]
+    assert same_order["spearman"] == pytest.approx(1.0)
+    assert same_order["median_abs_diff"] == pytest.approx(0.35)
+    assert same_order["wall_ratio"] == pytest.approx(4.0) and same_order["cpu_ratio"] == pytest.approx(4.0)
+    assert same_order["bodies"] == 3 and same_order["episodes"] == 6 and same_order["passes"]
+    reversed_order = episode_summary(_rows("hills", paper, paper[::-1]))["hills"]
+    assert reversed_order["spearman"] == pytest.approx(-1.0) and not reversed_order["passes"]
+    failing = episode_summary(_rows("steps", paper, [None, 0.0, 0.3, 0.4, 0.5, 0.6]))["steps"]
+    assert failing["failed_paper"] == 0 and failing["failed_fast"] == pytest.approx(1 / 6)
+    assert failing["zeroed_fast"] == pytest.approx(1 / 6) and not failing["passes"]
+    assert failing["zero_flips"] == pytest.approx(2 / 6) and failing["spearman_scored"] == pytest.approx(1.0)
+    assert same_order["spearman_sine"] == same_order["spearman_cpg"] == pytest.approx(1.0)
+    slow = episode_summary(_rows("rugged", paper, paper, wall=(1.0, 0.5)))["rugged"]
+    assert slow["spearman"] == pytest.approx(1.0) and not slow["passes"]  # only 2× faster
 
 
-# ==================================================================================================
-# What a newcomer stumbles over (issue 22): each crash and message, and every documented command
-# ==================================================================================================
+PHYSICS_STUDY = [str(DATA / "physics-study" / f"bodies-{bodies}.csv") for bodies in ("000-099", "100-199")]
+
+
+def test_physics_study_figures_recompute_from_the_committed_rows(capsys):
+    episodes = [row for path in PHYSICS_STUDY for row in read_rows(path)]
+    summary = episode_summary(episodes)
+    quoted = {"flat": 0.898, "hills": 0.881, "steps": 0.899, "rugged": 0.807}  # README, Physics settings
+    assert {t: round(f["spearman"], 3) for t, f in summary.items()} == quoted
+    assert all(f["episodes"] == 985 and not f["passes"] for f in summary.values())
+    assert bench.main(["physics", "--from", *PHYSICS_STUDY]) == 0
+    printed = capsys.readouterr().out
+    assert "learning, 19 bodies" in printed and printed.count("FAIL") == 4
+
 
 def test_physics_from_the_documented_glob_takes_both_kinds_of_file_and_says_which(capsys):
     files = sorted(str(p) for p in (DATA / "physics-study").glob("*.csv"))  # what the shell makes of *.csv
@@ -4767,6 +4731,78 @@ def test_benchmark_help_prints_its_flags_and_runs_nothing(name, monkeypatch, cap
     assert err.count("\n") == 1 and ("--no-such-flag" in err or "required: --from" in err), err
 
 
+### reproduce.py: bad input is one line, exit 2, nothing made; the bounds in --help
+
+@pytest.mark.parametrize("flags, message", [
+    (["--terrain", "moon"], "moon"),
+    (["--method", "inherit,copy"], "copy"),
+    (["--controller", "neat"], "neat"),
+    (["--population", "0"], "population"),
+    (["--offspring", "50", "--population", "10"], "offspring"),
+    (["--budget", "3", "--method", "reevaluate"], "budget"),
+    (["--generations", "-1"], "generations"),
+    (["--workers", "0"], "workers"),
+    (["--duration", "nan"], "duration"),
+    (["--duration", "1.1"], "duration"),
+    (["--population", "many"], "population"),
+])
+def test_bad_input_exits_2_with_one_line(flags, message, tmp_path):
+    result = subprocess.run([sys.executable, os.path.join(HERE, "reproduce.py"), *flags, "--out", str(tmp_path)],
+                            capture_output=True, text=True, cwd=HERE)
+    assert result.returncode == 2
+    assert len(result.stderr.strip().splitlines()) == 1 and message in result.stderr
+    assert "Traceback" not in result.stderr
+    assert not os.listdir(tmp_path)
+
+
+OUT_OF_RANGE = [
+    (["--seed", "-1"], "seed"), (["--seed", str(2**63)], "seed"), (["--duration", "3600.2"], "duration"),
+    (["--population", "100001"], "population"), (["--offspring", "0"], "offspring"),
+    (["--budget", "2001"], "budget"), (["--generations", "100001"], "generations"), (["--run", "-1"], "run"),
+    (["--runs", "10001"], "runs"), (["--workers", "0"], "workers"), (["--workers", "1025"], "workers"),
+    (["--tournament", "0"], "tournament"), (["--scheduler", "localhost"], "tcp://HOST:PORT"),
+    (["--scheduler", "tcp://10.0.0.1:99999"], "PORT"), (["--scheduler", "inproc://x"], "tcp://HOST:PORT"),
+]
+
+
+@pytest.mark.parametrize("flags, word", OUT_OF_RANGE)
+def test_out_of_range_values_are_refused_before_anything_is_made(flags, word, tmp_path, capsys):
+    stored = tmp_path / RUN_NAME.format("none")
+    stored.write_bytes(b"somebody's results")
+    before = snapshot(tmp_path)
+    assert reproduce.main([*TINY, "--method", "none", "--out", str(tmp_path), "--resume", *flags]) == 2
+    assert_one_line(capsys.readouterr().err, word)
+    assert snapshot(tmp_path) == before
+
+
+@pytest.mark.parametrize("argv, word", [
+    (["--study", "learning-delta", "--random", "0"], "random"), (["--study", "learning-delta", "--random", "2001"],
+                                                                  "random"),
+    (["--study", "longer-budget", "--iterations", "2001"], "iterations"),
+    (["--study", "learning-delta", "--workers", "0"], "workers"),
+    (["--show", str(DATA / "penguin.json"), "--seed", "-1"], "seed"),
+    (["--show", str(DATA / "penguin.json"), "--width", "5000"], "width"),
+    (["--show", str(DATA / "penguin.json"), "--duration", "3600.2"], "duration"),
+])
+def test_out_of_range_study_and_show_flags(argv, word, tmp_path, capsys):
+    run = tmp_path / "runs"
+    run.mkdir()
+    ResultsStore.create(str(run / RUN_NAME.format("none")), {"config": config_json(Config())}).close()
+    before = snapshot(tmp_path)
+    flags = ["--from", str(run)] if argv[0] == "--study" else ["--out", str(tmp_path / "show")]
+    assert reproduce.main([*argv, *flags]) == 2
+    assert_one_line(capsys.readouterr().err, word)
+    assert snapshot(tmp_path) == before
+
+
+def test_help_states_the_bounds():
+    text = " ".join(reproduce.parser().format_help().split())
+    for bound in ("0..2**63-1", f"1..{evolution.MAX_POPULATION}", f"1..{evolution.MAX_BUDGET}",
+                  f"0..{evolution.MAX_GENERATIONS}", f"up to {evolution.MAX_DURATION:g}",
+                  f"1..{execution.MAX_WORKERS}", "tcp://HOST:PORT"):
+        assert bound in text, bound
+
+
 def test_budget_below_the_reevaluations_names_the_flags_that_fix_it(tmp_path, capsys):
     assert reproduce.main(["--budget", "4", "--out", str(tmp_path)]) == 2
     err = capsys.readouterr().err
@@ -4777,19 +4813,6 @@ def test_budget_below_the_reevaluations_names_the_flags_that_fix_it(tmp_path, ca
     assert err.count("\n") == 1 and "use --budget 5 or more" in err and not os.listdir(tmp_path)
 
 
-def test_show_names_the_input_a_picture_or_a_replay_takes(tmp_path, capsys):
-    onegen = str(DATA / "one-generation" / "sine-flat-exact-10s-seed0.onegen.sqlite")
-    cases = [([str(DATA / "penguin.json"), "--grid"], ("--grid takes results files", "--pose or --montage")),
-             ([onegen, "--best"], ("a one-generation study file of this package, not a results file",
-                                   "--show takes a run's results file", "analysis.py reads")),
-             ([str(DATA / "one-generation"), "--grid"], ("--grid takes results files: none in",))]
-    for argv, words in cases:
-        assert reproduce.main(["--show", *argv, "--out", str(tmp_path / "out")]) == 2
-        err = capsys.readouterr().err
-        assert err.count("\n") == 1 and all(w in err for w in words), err
-    assert not (tmp_path / "out").exists()
-
-
 def test_help_lists_every_study_and_usage_lines_name_the_mode_once(capsys):
     text = reproduce.parser().format_help()
     assert all(name in text for name in (*studies.STUDIES, studies.ONE_GENERATION))
@@ -4798,67 +4821,27 @@ def test_help_lists_every_study_and_usage_lines_name_the_mode_once(capsys):
         assert usage.startswith(f"usage: python reproduce.py [-h] {mode} ") and usage.count(f"{mode} ") == 1, usage
 
 
-def test_resuming_a_finished_grid_projects_no_rate(tiny_runs, tmp_path, capsys):
-    folder = tmp_path / "runs"
-    shutil.copytree(tiny_runs[0], folder)
-    assert reproduce.main([*LOUD_TINY, "--method", "none,inherit", "--workers", "1", "--out", str(folder),
-                           "--resume"]) == 0
-    grid_lines = [line for line in capsys.readouterr().out.splitlines() if line.startswith("grid ")]
-    assert grid_lines and not any("robots/min" in line or "eta ?" in line for line in grid_lines), grid_lines
-    assert grid_lines[-1].endswith("robots 16/16  nothing left to learn")
-    assert grid_lines[0].endswith("no robot learned yet: no eta")
+### command.py: Ctrl-C while the program is still importing
+
+@pytest.mark.parametrize("program", ["reproduce.py", "analysis.py", "bench.py", "locomotion.py"])
+def test_ctrl_c_while_the_program_is_still_importing_gives_one_line_and_130(program, tmp_path):
+    process = subprocess.Popen([sys.executable, "-X", "importtime", os.path.join(HERE, program), "--help"],
+                               cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    lines = []
+    for line in process.stderr:  # -X importtime: a line as each module has loaded
+        lines.append(line)
+        if re.search(r"\|\s+numpy$", line):  # numpy is in; scipy and MuJoCo are still loading
+            process.send_signal(signal.SIGINT)
+            break
+    _, rest = process.communicate(timeout=60)
+    err = "".join(line for line in lines + rest.splitlines(keepends=True) if not line.startswith("import time:"))
+    assert process.returncode == 130
+    assert_one_line(err, f"{program}: stopped by Ctrl-C while starting")
+    assert not os.listdir(tmp_path)
 
 
-@pytest.mark.slow
-def test_restart_clears_one_study_and_keeps_the_other(experiment, tmp_path, capsys):
-    runs, _ = experiment
-    copy = copy_runs(runs, tmp_path / "runs")
-    for path in run_files(runs):
-        shutil.copy(database.study_path(path), copy)
-    before = {path: study_rows(path) for path in run_files(copy)}
-    other = ["--study", "longer-budget", "--robots", str(ROBOTS), "--iterations", str(ITERATIONS - 1), "--from",
-             str(copy), "--workers", "1", "--quiet"]
-    assert reproduce.main(other) == 2  # other parameters: refused, naming --restart, touching nothing
-    err = capsys.readouterr().err
-    assert err.count("\n") == 1 and "add --restart" in err and "learning-delta rows in the file are kept" in err
-    assert "delete" not in err and {path: study_rows(path) for path in before} == before
-    assert reproduce.main([*other, "--restart"]) == 0
-    (line,) = [line for line in capsys.readouterr().out.splitlines() if line.startswith("--restart")]
-    sine = [path for path in before if os.path.basename(path).startswith("sine-")]  # the study's runs by default
-    assert line == (f"--restart: removed the longer-budget rows of {len(sine)} study files ({len(sine) * ROBOTS} robots, "
-                    f"{len(sine) * ROBOTS * 2 * ITERATIONS} evaluations; started with --iterations {ITERATIONS} "
-                    f"--robots {ROBOTS}); their learning-delta rows are kept")
-    for path, old in before.items():
-        new = study_rows(path)
-        assert new["random_robots"] == old["random_robots"] and new["random_samples"] == old["random_samples"]
-        assert [r for r in new["meta"] if r[0] != "longer-budget"] == [r for r in old["meta"] if r[0] != "longer-budget"]
-        assert len(new["longer_samples"]) == ROBOTS * 2 * (ITERATIONS - 1)
-    assert reproduce.main(other) == 0  # the restarted study is resumed by the same command without --restart
-    assert reproduce.main(["--study", "one-generation", "--restart", "--out", str(tmp_path / "onegen")]) == 2
-    assert "--restart is for the studies of stored runs" in capsys.readouterr().err
+### command.py: every documented command runs (README.md's code blocks and `python ...` spans, every --help text)
 
-
-@pytest.mark.slow
-def test_longer_budget_below_the_reevaluations_studies_reevaluate_runs_too(experiment, tmp_path, capsys):
-    """A search from scratch reevaluates nothing: --iterations below a reevaluate run's --reevaluated is fine."""
-    runs, _ = experiment
-    copy = copy_runs(runs, tmp_path / "runs", keep=lambda name: name.startswith("sine-flat-reevaluate-run00"))
-    assert reproduce.main(["--study", "longer-budget", "--robots", "1", "--iterations", "1", "--from", str(copy),
-                           "--workers", "1", "--quiet"]) == 0  # ANALYSIS_TINY's --reevaluated is 2
-    assert len(study_rows(run_files(copy)[0])["longer_samples"]) == 2
-
-
-@pytest.mark.slow
-def test_analysis_names_the_folder_that_lacks_a_study(experiment, tmp_path, capsys):
-    runs, _ = experiment
-    bare = copy_runs(runs, tmp_path / "some folder")
-    assert analysis.main([str(bare), "--out", str(tmp_path / "out")]) == 0
-    out = capsys.readouterr().out
-    for study in studies.STUDIES:
-        assert f"python reproduce.py --study {study} --from '{bare}'" in out, out
-
-
-# ### Every documented command runs: README.md's code blocks and `python ...` spans, every --help text
 # The commands run in document order in one fresh folder (the repository's data/ copied into it), in this
 # process, as a user working through them would, with these substitutions (DOCUMENTED_TINY):
 # - runs: --population 2 --offspring 1 --generations 1 --budget 1 --reevaluated 1 --workers 1 --quiet, --runs N
@@ -4880,7 +4863,6 @@ def test_analysis_names_the_folder_that_lacks_a_study(experiment, tmp_path, caps
 # - not run: pip, pytest (this suite), Dask clusters (--scheduler, dask: test_dask_cluster_gives_identical_results),
 #   and, on a machine without OpenGL, --show and --strips.
 # Every command must exit with 0 (or print its --help): a traceback or a refusal fails the test.
-
 DOCUMENTED_TINY = {
     "run": ["--population", "2", "--offspring", "1", "--generations", "1", "--budget", "1", "--reevaluated", "1",
             "--workers", "1", "--quiet"],
