@@ -56,6 +56,15 @@ def add_out_flag(p: argparse.ArgumentParser, default: str | None, help: str) -> 
     p.add_argument("--out", default=default, metavar="DIR", help=help)
 
 
+def add_continue_flags(p: argparse.ArgumentParser, resume: str) -> None:
+    """--resume (its help: `resume`) and --allow-version-change: continuing a file made before."""
+    p.add_argument("--resume", action="store_true", help=resume)
+    p.add_argument("--allow-version-change", action="store_true",
+                   help="continue a file made with other versions of python, numpy, scipy or mujoco, or on another "
+                        "numeric platform (recorded in its file as meta 'version_changes'; results may then differ "
+                        "from an uninterrupted run's)")
+
+
 def executor_from(args):
     """execution.executor_for from the command line's --workers and --scheduler (misuse: UsageError)."""
     from execution import executor_for

@@ -31,13 +31,14 @@ Nothing lost, nothing crashes:
 from __future__ import annotations
 
 import contextlib
+import datetime
 import glob
 import json
 import os
 import pathlib
 import re
 import sqlite3
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 try:
     import fcntl  # POSIX: the write lock (see _lock)
@@ -105,13 +106,15 @@ class _Kind:
     version: int  # PRAGMA user_version
     what: str     # for messages: "results file", "study file"
     repair: str   # who may roll back its hot journal (InterruptedCommit's message)
+    continuing: str  # what continuing it is called in messages: "resuming", "continuing the study"
 
     @property
     def tables(self) -> set[str]:
         return set(re.findall(r"CREATE TABLE (\w+)", self.schema))
 
 
-RESULTS = _Kind(SCHEMA, APPLICATION_ID, SCHEMA_VERSION, "results file", "rerunning its command with --resume")
+RESULTS = _Kind(SCHEMA, APPLICATION_ID, SCHEMA_VERSION, "results file", "rerunning its command with --resume",
+                "resuming")
 
 NONDETERMINISTIC_TABLES = ("timings",)
 NONDETERMINISTIC_META = ("started", "command", "resumed", "version_changes")
@@ -151,6 +154,11 @@ def never_created(path: str) -> str:
 
 
 # ### Connections: every SQLite error becomes one StoreError line naming the file
+
+def now() -> str:
+    """The time stamps of meta rows ('started', 'resumed', a version change's 'at'): local, to the second."""
+    return datetime.datetime.now().isoformat(timespec="seconds")
+
 
 def _uri(path: str, mode: str) -> str:
     """An SQLite URI for `path`: characters such as #, ? and % in folder names are percent-escaped."""
@@ -484,6 +492,37 @@ class _Store:
             raise StoreError(f"{self.path}: its configuration is not a JSON object: damaged")
         return config
 
+    def made_with(self) -> dict:
+        """The versions (numeric_platform.versions: packages and numeric platform) the file was last written with:
+        its last recorded version change, else meta 'versions' ({} when neither was recorded)."""
+        meta = self.meta()
+        changes = parse_json(self.path, meta.get("version_changes", "[]"), "its meta version_changes")
+        made = changes[-1].get("to") if isinstance(changes, list) and changes and isinstance(changes[-1], dict) else \
+            parse_json(self.path, meta.get("versions", "{}"), "its meta versions")
+        return made if isinstance(made, dict) else {}
+
+    def version_change(self, current: dict, allow: bool, at: str | None = None) -> dict[str, str]:
+        """Continuing the file with the `current` versions: {} when it was last written with them; else, with
+        `allow` (--allow-version-change), the meta row 'version_changes' that records the change at time `at`,
+        and StoreError without it (the results could then differ from an uninterrupted run's)."""
+        made = self.made_with()
+        if made == current:
+            return {}
+        changed = ", ".join(f"{name} {made.get(name)} (now {version})" for name, version in current.items()
+                            if made.get(name) != version) if made else "versions it did not record"
+        if not allow:
+            raise StoreError(f"{self.path} was made with {changed}: {self.KIND.continuing} could change its results; "
+                             f"pass --allow-version-change to continue it anyway (recorded in the file)")
+        changes = parse_json(self.path, self.meta().get("version_changes", "[]"), "its meta version_changes")
+        return {"version_changes": json.dumps([*changes, {"at": at or now(), "from": made, "to": current}])}
+
+    def write_meta(self, rows: dict[str, str]) -> None:
+        """Meta rows written now, in one transaction (none: nothing written)."""
+        if not rows:
+            return
+        with transaction(self.db):
+            self.db.executemany("INSERT OR REPLACE INTO meta VALUES (?, ?)", sorted(rows.items()))
+
     def rules(self) -> int:
         """The meta row 'rules': the version of the rules the file was made under (evolution.RULES_VERSION; 1
         before it was recorded)."""
@@ -762,7 +801,8 @@ STUDY_TABLES = {  # the tables each study of a study file writes (besides its pa
     "longer-budget": ("longer_samples", "longer_robots"),
 }
 
-STUDY = _Kind(STUDY_SCHEMA, STUDY_APPLICATION_ID, STUDY_SCHEMA_VERSION, "study file", "rerunning the study")
+STUDY = _Kind(STUDY_SCHEMA, STUDY_APPLICATION_ID, STUDY_SCHEMA_VERSION, "study file", "rerunning the study",
+              "continuing the study")
 
 
 class StudyStore(_Store):
@@ -771,10 +811,17 @@ class StudyStore(_Store):
     KIND = STUDY
 
     @classmethod
-    def open_for(cls, run_path: str, run_config: dict) -> "StudyStore":
-        store, _ = cls.open_or_create(study_path(run_path), {"run_config": json.dumps(run_config, sort_keys=True)})
+    def open_for(cls, run_path: str, run_config: dict, versions: dict,
+                 allow_version_change: bool = False) -> "StudyStore":
+        """The run's study file, created with the run's configuration and `versions` (numeric_platform.versions),
+        or reopened when it belongs to the run and was last written with `versions` (or allow_version_change:
+        the change recorded)."""
+        meta = {"run_config": json.dumps(run_config, sort_keys=True), "versions": json.dumps(versions)}
+        store, created = cls.open_or_create(study_path(run_path), meta)
         with store.closed_on_error():
             store.check(run_config)
+            if not created:
+                store.write_meta(store.version_change(versions, allow_version_change))
         return store
 
     def check_meta(self) -> None:
@@ -909,9 +956,8 @@ CREATE TABLE samples (
 # `body`. Such files are read (robots() gives parent = body), never written.
 
 ONE_GENERATION = _Kind(ONE_GENERATION_SCHEMA, ONE_GENERATION_APPLICATION_ID, ONE_GENERATION_SCHEMA_VERSION,
-                       "one-generation study file", "rerunning the study")
-ONE_GENERATION_PILOT = _Kind(ONE_GENERATION_SCHEMA, ONE_GENERATION_APPLICATION_ID, PILOT_SCHEMA_VERSION,
-                             "one-generation study file", "rerunning the study")
+                       "one-generation study file", "rerunning the study", "continuing the study")
+ONE_GENERATION_PILOT = replace(ONE_GENERATION, version=PILOT_SCHEMA_VERSION)
 PILOT, TOURNAMENT = "pilot", "tournament"  # OneGenerationStore.design of schema 1 and 2
 
 
@@ -986,4 +1032,4 @@ class OneGenerationStore(_Store):
 
     def dump(self) -> dict[str, list[tuple]]:
         """Every deterministic row (the command line and versions left out), table by table (tests compare)."""
-        return _dump(self.db, skip_meta=("command", "versions", "started", "resumed"))
+        return _dump(self.db, skip_meta=(*NONDETERMINISTIC_META, "versions"))

@@ -19,7 +19,6 @@ from __future__ import annotations
 import argparse
 import contextlib
 import dataclasses
-import datetime
 import json
 import os
 import signal
@@ -37,12 +36,12 @@ if __name__ == "__main__":
 import render  # noqa: E402  (after the numeric platform)
 import studies  # noqa: E402
 from database import (InterruptedCommit, NotStarted, ResultsStore, StoreError, already_exists,  # noqa: E402
-                      check_not_being_written, never_created, parse_json, results_files)
+                      check_not_being_written, never_created, now, results_files)
 from evolution import (CONTROLLERS, LIMITS, MAX_BUDGET, MAX_DURATION, MAX_POPULATION, MAX_SEED,  # noqa: E402
                        METHODS, PAPER, PRESETS, Config, check_rules, config_json, evolution, new_meta, stored_config,
                        stored_genotype)
-from command import (FORMATS, Parser, UsageError, add_execution_flags, add_out_flag, executor_from,  # noqa: E402
-                     one_line_error)
+from command import (FORMATS, Parser, UsageError, add_continue_flags, add_execution_flags, add_out_flag,  # noqa: E402
+                     executor_from, one_line_error)
 from execution import evolve_grid  # noqa: E402
 from gp import ACQUISITIONS  # noqa: E402
 from simulation import SAMPLE_PERIOD  # noqa: E402
@@ -123,11 +122,7 @@ def parser() -> argparse.ArgumentParser:
     runs.add_argument("--run", type=int, default=None, metavar="I", help="only repetition I (for job arrays)")
     add_execution_flags(p)
     add_out_flag(p, None, "results folder (default: runs/PRESET)")
-    p.add_argument("--resume", action="store_true",
-                   help="continue existing results files from their last complete generation")
-    p.add_argument("--allow-version-change", action="store_true",
-                   help="--resume a run made with other versions of python, numpy, scipy or mujoco (recorded in "
-                        "its file as meta 'version_changes'; results may then differ from an uninterrupted run)")
+    add_continue_flags(p, "continue existing results files from their last complete generation")
     other = p.add_argument_group("other modes (each has its own --help)")
     other.add_argument("--study", metavar="NAME", help=f"{', '.join(studies.STUDIES)} (studies on stored runs) or "
                        f"{studies.ONE_GENERATION} (its own robots): python reproduce.py --study NAME --help")
@@ -182,6 +177,8 @@ def study_parser() -> argparse.ArgumentParser:
                      help=f"simulated seconds per evaluation (default {PAPER.duration:g})")
     one.add_argument("--seed", type=int, default=None, help="base seed (default 0)")
     add_out_flag(p, None, "one-generation: folder of the study file (default runs/one-generation)")
+    add_continue_flags(p, "what every study does anyway: an interrupted or extended study continues where it "
+                          "stopped when its command is rerun, with or without --resume")
     add_execution_flags(p)
     return p
 
@@ -344,25 +341,7 @@ def resume_meta(store: ResultsStore, config: Config, allow_version_change: bool,
         for individual, text in store.genotypes_born(config.generations):
             stored_genotype(store, individual, text)
     meta = {"resumed": now()}
-    made, current = made_with(store), versions()
-    if made != current:
-        changed = ", ".join(f"{name} {made.get(name)} (now {version})" for name, version in current.items()
-                            if made.get(name) != version)
-        if not allow_version_change:
-            raise StoreError(f"{path} was made with {changed}: resuming could change its results; pass "
-                             f"--allow-version-change to continue it anyway (recorded in the file)")
-        changes = parse_json(path, store.meta().get("version_changes", "[]"), "its meta version_changes")
-        meta["version_changes"] = json.dumps([*changes, {"at": meta["resumed"], "from": made, "to": current}])
-    return meta
-
-
-def made_with(store: ResultsStore) -> dict:
-    """The package versions the run was last continued with: meta "versions", or its last version change."""
-    meta = store.meta()
-    changes = parse_json(store.path, meta.get("version_changes", "[]"), "its meta version_changes")
-    made = changes[-1].get("to") if isinstance(changes, list) and changes and isinstance(changes[-1], dict) else \
-        parse_json(store.path, meta.get("versions", "{}"), "its meta versions")
-    return made if isinstance(made, dict) else {}
+    return {**meta, **store.version_change(versions(), allow_version_change, meta["resumed"])}
 
 
 def print_platform_warning() -> None:
@@ -370,10 +349,6 @@ def print_platform_warning() -> None:
     warning = numeric_platform.warning()
     if warning:
         print(warning, flush=True)
-
-
-def now() -> str:
-    return datetime.datetime.now().isoformat(timespec="seconds")
 
 
 # ### Summary
@@ -490,16 +465,16 @@ def _study_main(argv: list[str]) -> int:
         controller = args.controller or studies.CONTROLLERS[args.study]
         for path in paths:  # every file, before any work
             try:
-                config = studies.check_run(path, args.study, asked, args.restart)
+                config = studies.check_run(path, args.study, asked, args.restart, args.allow_version_change)
                 ready.append(path)
                 chosen += [path] if controller in ("all", config.controller) else []
             except InterruptedCommit as error:  # its run is for --resume to repair; study the others
                 print(f"skipped: {error}", flush=True)
         print_platform_warning()
         if args.restart:
-            print(studies.restart_study(args.study, chosen), flush=True)
+            print(studies.restart_study(args.study, chosen, args.allow_version_change), flush=True)
         with pool_context as pool:
-            studies.run_study(args.study, ready, asked, pool, log, controller)
+            studies.run_study(args.study, ready, asked, pool, log, controller, args.allow_version_change)
         return 0
     except ValueError as error:  # a parameter the run's configuration refuses
         return one_line_error("reproduce.py --study", UsageError(str(error)))
@@ -536,7 +511,9 @@ def one_generation_main(args, command: str) -> int:
     path = studies.one_generation_path(args.out or os.path.join("runs", studies.ONE_GENERATION), config)
     log = None if args.quiet else (lambda line: print(line, flush=True))
     print_platform_warning()
-    with executor_from(args) as workers, studies.open_one_generation(path, config, new_meta(config, command)) as store:
+    meta = new_meta(config, command)
+    with executor_from(args) as workers, \
+            studies.open_one_generation(path, config, meta, args.allow_version_change) as store:
         started = time.perf_counter()
         line = studies.one_generation(config, offspring, store, workers, log)
     if log:

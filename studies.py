@@ -54,6 +54,7 @@ from evolution import (BIRTH, CHOICE, METHODS, PAPER, RANDOM_CONTROLLERS, RULES_
 from execution import batch_progress, run_jobs
 from genotype import Genotype, from_json, gene_ids, mutate, to_json, top_down_distance, tree_edit_distance
 from gp import ACQUISITIONS
+from numeric_platform import versions
 from vocabulary import OK, UNSTABLE
 
 # ### The studies' parameters (their command-line flags) with the paper's values
@@ -182,26 +183,31 @@ STUDIES = {  # --study NAME -> the function that runs it on one run; its paramet
 
 # ### Running a study on a set of run files
 
-def run_study(study: str, paths: list[str], asked: dict, executor=None, log=None, controller: str = "all") -> None:
+def run_study(study: str, paths: list[str], asked: dict, executor=None, log=None, controller: str = "all",
+              allow_version_change: bool = False) -> None:
     """Run `study` with parameters `asked` (PARAMETERS[study]'s keys; None = the run's own value) on every
     run file of `controller` (or all), one after the other, each robot's work committed as it finishes.
-    Every file is checked before any work is done."""
-    chosen = [(path, config) for path, config in ((p, check_run(p, study, asked)) for p in paths)
+    Every file is checked before any work is done; a study file last written with other versions
+    (numeric_platform.versions) is continued only with `allow_version_change` (recorded in it)."""
+    chosen = [(path, config) for path, config in
+              ((p, check_run(p, study, asked, allow_version_change=allow_version_change)) for p in paths)
               if controller in ("all", config.controller)]
     if log and len(chosen) < len(paths):
         log(f"{study}: {len(paths) - len(chosen)} of {len(paths)} runs are not {controller} runs: skipped")
     for path, config in chosen:
         started = time.perf_counter()
-        with ResultsStore.open(path) as run, StudyStore.open_for(path, run.config()) as store:
+        with ResultsStore.open(path) as run, \
+                StudyStore.open_for(path, run.config(), versions(), allow_version_change) as store:
             line = STUDIES[study](config, run, store, parameters_for(asked, config), executor, log)
         if log:
             log(f"{study} {os.path.basename(path)}: {line} in {time.perf_counter() - started:.1f} s")
 
 
-def check_run(path: str, study: str, asked: dict, restart: bool = False) -> Config:
+def check_run(path: str, study: str, asked: dict, restart: bool = False, allow_version_change: bool = False) -> Config:
     """The run's Config, after checking that the run file and its study file (if any) can take the study
-    (`restart`: whatever parameters the study was started with, since restart_study removes it first).
-    ValueError when the run's configuration refuses the study's parameters."""
+    (`restart`: whatever parameters the study was started with, since restart_study removes it first; the
+    study file's versions: see run_study). ValueError when the run's configuration refuses the study's
+    parameters."""
     with ResultsStore.open(path) as run:
         stored, rules = run.config(), run.rules()
     check_rules(path, rules, "a study would mix the two")
@@ -219,15 +225,16 @@ def check_run(path: str, study: str, asked: dict, restart: bool = False) -> Conf
         try:
             store = StudyStore.open(study_path(path))
         except InterruptedCommit:  # a study killed in a commit: this command is its writer, so it rolls it back
-            store = StudyStore.open_for(path, stored)
+            store = StudyStore.open_for(path, stored, versions(), allow_version_change)
         with store:
             store.check(stored)
+            store.version_change(versions(), allow_version_change)  # refused here, before any work; recorded later
             if not restart:
                 store.parameters(study, parameters_for(asked, config))
     return config
 
 
-def restart_study(study: str, paths: list[str]) -> str:
+def restart_study(study: str, paths: list[str], allow_version_change: bool = False) -> str:
     """Remove `study`'s rows from the study file beside each run of `paths` (each file in one transaction; the
     other study's rows are kept), so that run_study starts it afresh: the line that says what was removed.
     All files are cleared before any work, so an interrupted restart resumes with the same command without
@@ -236,7 +243,8 @@ def restart_study(study: str, paths: list[str]) -> str:
     for path in paths:
         if not os.path.exists(study_path(path)):
             continue
-        with ResultsStore.open(path) as run, StudyStore.open_for(path, run.config()) as store:
+        with ResultsStore.open(path) as run, \
+                StudyStore.open_for(path, run.config(), versions(), allow_version_change) as store:
             removed = store.clear(study)
         if removed["parameters"] is not None:
             files += 1
@@ -299,13 +307,18 @@ def one_generation_path(out: str, config: Config) -> str:
     return os.path.join(out, name + ONE_GENERATION_SUFFIX)
 
 
-def open_one_generation(path: str, config: Config, meta: dict[str, str]) -> OneGenerationStore:
-    """The study's file: created with `meta`, or reopened when it was made with the same Config and rules."""
-    store, _ = OneGenerationStore.open_or_create(path, meta)
+def open_one_generation(path: str, config: Config, meta: dict[str, str],
+                        allow_version_change: bool = False) -> OneGenerationStore:
+    """The study's file: created with `meta`, or reopened when it was made with the same Config and rules and
+    last written with this process's versions (numeric_platform.versions; or `allow_version_change`: the
+    change recorded in it)."""
+    store, created = OneGenerationStore.open_or_create(path, meta)
     with store.closed_on_error():
         check_rules(path, store.rules(), "move it away to start afresh")
         if store.config() != json.loads(config_json(config)):
             raise StoreError(f"{path} was made with other settings or rules: move it away to start afresh")
+        if not created:
+            store.write_meta(store.version_change(versions(), allow_version_change))
     return store
 
 

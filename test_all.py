@@ -4172,7 +4172,7 @@ def test_resume_under_other_package_versions_needs_allowing_and_is_recorded(tiny
     assert resume_tiny(tmp_path, "none", "--allow-version-change") == 0
     store = ResultsStore.open(str(path))
     changes = json.loads(store.meta()["version_changes"])
-    assert reproduce.made_with(store) == reproduce.versions()  # the next resume needs no flag
+    assert store.made_with() == reproduce.versions()  # the next resume needs no flag
     store.close()
     assert [(c["from"], c["to"]) for c in changes] == [(made, reproduce.versions())]
     without_versions = {**dump(path), "meta": [r for r in dump(path)["meta"] if r[0] != "versions"]}
@@ -5103,3 +5103,48 @@ def test_every_documented_command_runs_at_tiny_sizes(tmp_path, monkeypatch, caps
     assert not failures, "documented commands that failed:\n" + "\n".join(failures) + "\n" + \
         capsys.readouterr().err
     assert len(ran) >= 40, report
+
+
+# ### database: study files and one-generation files are continued only with the versions they were made with
+
+@pytest.mark.slow
+def test_study_files_record_versions_and_continue_under_others_only_when_allowed(experiment, tmp_path, capsys):
+    runs, _ = experiment
+    copy = copy_runs(runs, tmp_path / "runs", keep=lambda name: name == os.path.basename(run_files(runs)[0]))
+    (path,) = run_files(copy)
+    shutil.copy(database.study_path(run_files(runs)[0]), database.study_path(path))
+    with database.StudyStore.open(database.study_path(path)) as store:
+        assert store.made_with() == reproduce.versions()  # recorded when the study file was made
+    for made, named in [({**reproduce.versions(), "numpy": "0.0.1"}, "numpy 0.0.1 (now"),
+                        (None, "versions it did not record")]:
+        set_meta(database.study_path(path), "versions", None if made is None else json.dumps(made))
+        before = snapshot(tmp_path)
+        assert reproduce.main([*LEARNING_DELTA, "--from", path]) == 2  # refused before any work
+        assert_one_line(capsys.readouterr().err, database.study_path(path), named, "--allow-version-change")
+        assert snapshot(tmp_path) == before
+    assert reproduce.main([*LEARNING_DELTA, "--from", path, "--allow-version-change"]) == 0
+    with database.StudyStore.open(database.study_path(path)) as store:
+        (change,) = json.loads(store.meta()["version_changes"])
+        assert (change["from"], change["to"]) == ({}, reproduce.versions())
+        assert store.made_with() == reproduce.versions()  # the next study needs no flag
+    assert reproduce.main([*LONGER_BUDGET, "--from", path]) == 0
+
+
+@pytest.mark.slow
+def test_one_generation_file_continues_under_other_versions_only_when_allowed(one_generation_study, tmp_path,
+                                                                               capsys):
+    folder, _ = one_generation_study
+    path = one_generation_file(tmp_path)
+    shutil.copy(one_generation_file(folder / "grown"), path)
+    made = {**reproduce.versions(), "scipy_blas": "SkylakeX"}
+    set_meta(str(path), "versions", json.dumps(made))
+    before = snapshot(tmp_path)
+    again = [*ONE_GENERATION, "--offspring", "5", "--out", str(tmp_path)]
+    assert reproduce.main(again) == 2
+    assert_one_line(capsys.readouterr().err, str(path), "scipy_blas SkylakeX (now", "--allow-version-change")
+    assert snapshot(tmp_path) == before
+    assert reproduce.main([*again, "--resume", "--allow-version-change"]) == 0
+    with database.OneGenerationStore.open(str(path)) as store:
+        (change,) = json.loads(store.meta()["version_changes"])
+        assert (change["from"], change["to"]) == (made, reproduce.versions()) and store.made_with() == change["to"]
+    assert one_generation_dump(path) == one_generation_dump(one_generation_file(folder / "grown"))  # rows unchanged
