@@ -764,7 +764,7 @@ def one_generation_files(patterns: list[str]) -> list[str]:
 # ### One run's study file (SPEC §11: learning delta, longer budget)
 
 STUDY_APPLICATION_ID = 0x52424F53  # "RBOS": marks a file as a study file of this package
-STUDY_SCHEMA_VERSION = 2  # bumped with the run files' schema 2; its tables are unchanged since 1
+STUDY_SCHEMA_VERSION = 3  # 3: each sample's reason (vocabulary.REASONS) instead of a failed flag; 2: as 1
 
 STUDY_SCHEMA = """
 CREATE TABLE meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);   -- run_config; each study's parameters
@@ -776,7 +776,7 @@ CREATE TABLE random_samples (          -- params: row idx of stream(config, gene
     individual INTEGER NOT NULL,       --   RANDOM_CONTROLLERS).random((random, 3 * hinges)), not stored
     idx INTEGER NOT NULL,
     fitness REAL NOT NULL,
-    failed INTEGER NOT NULL,
+    reason TEXT NOT NULL,              -- ok | fell | outlier | unstable (vocabulary.REASONS)
     PRIMARY KEY (individual, idx)
 );
 CREATE TABLE longer_robots (           -- longer budget: the chosen genotypes, committed with the parameters
@@ -789,7 +789,7 @@ CREATE TABLE longer_samples (          -- one search of one robot is committed i
     idx INTEGER NOT NULL,              -- evaluation order, 0..iterations-1
     params TEXT NOT NULL,              -- JSON list of 3*hinges numbers in [0, 1], genotype.gene_ids order
     fitness REAL NOT NULL,
-    failed INTEGER NOT NULL,
+    reason TEXT NOT NULL,              -- ok | fell | outlier | unstable (vocabulary.REASONS)
     PRIMARY KEY (robot, search, idx)
 );
 """
@@ -876,12 +876,13 @@ class StudyStore(_Store):
     def random_done(self) -> set[int]:
         return {i for (i,) in self.db.execute("SELECT individual FROM random_robots")}
 
-    def add_random(self, individual: int, episodes: list[tuple[float, bool]]) -> None:
+    def add_random(self, individual: int, episodes: list[tuple[float, str]]) -> None:
+        """One genotype's random controllers, (fitness, reason) in draw order, in one transaction."""
         with transaction(self.db):
             self.db.execute("INSERT INTO random_robots VALUES (?, ?)",
                             (individual, max((f for f, _ in episodes), default=0.0)))
             self.db.executemany("INSERT INTO random_samples VALUES (?, ?, ?, ?)",
-                                [(individual, k, f, int(failed)) for k, (f, failed) in enumerate(episodes)])
+                                [(individual, k, f, reason) for k, (f, reason) in enumerate(episodes)])
 
     def random_best(self) -> dict[int, float]:
         return dict(self.db.execute("SELECT individual, best FROM random_robots"))
@@ -899,11 +900,12 @@ class StudyStore(_Store):
     def longer_done(self) -> set[tuple[int, str]]:
         return set(self.db.execute("SELECT DISTINCT robot, search FROM longer_samples"))
 
-    def add_longer(self, robot: int, search: str, samples: list[tuple[np.ndarray, float, bool]]) -> None:
+    def add_longer(self, robot: int, search: str, samples: list[tuple[np.ndarray, float, str]]) -> None:
+        """One search of one robot, (params, fitness, reason) in evaluation order, in one transaction."""
         with transaction(self.db):
             self.db.executemany("INSERT INTO longer_samples VALUES (?, ?, ?, ?, ?, ?)",
-                                [(robot, search, k, json.dumps(x.tolist()), f, int(failed))
-                                 for k, (x, f, failed) in enumerate(samples)])
+                                [(robot, search, k, json.dumps(x.tolist()), f, reason)
+                                 for k, (x, f, reason) in enumerate(samples)])
 
     def longer_fitness(self) -> dict[tuple[int, str], np.ndarray]:
         """(robot, search) -> fitness in evaluation order, for every search stored."""
@@ -925,8 +927,9 @@ class StudyStore(_Store):
 
 ONE_GENERATION_SUFFIX = ".onegen.sqlite"
 ONE_GENERATION_APPLICATION_ID = 0x52424F47  # "RBOG"
-ONE_GENERATION_SCHEMA_VERSION = 2  # 2: a pool of parents drawn by tournament (robots.parent); 1: the pilot's
-PILOT_SCHEMA_VERSION = 1           # design, every random body bred once (read only: data/one-generation)
+ONE_GENERATION_SCHEMA_VERSION = 3  # 3: samples.reason (2 had a failed flag); 2: a pool of parents drawn by
+PILOT_SCHEMA_VERSION = 1           # tournament (robots.parent); 1: the pilot's design, every random body bred
+                                   # once (read only: data/one-generation)
 
 ONE_GENERATION_SCHEMA = """
 CREATE TABLE meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);   -- config, rules, versions, command
@@ -948,17 +951,18 @@ CREATE TABLE samples (
     kind TEXT NOT NULL,                -- own | reevaluated | inherited | random
     params TEXT NOT NULL,              -- JSON list of 3*hinges numbers in [0, 1], genotype.gene_ids order
     fitness REAL NOT NULL,
-    failed INTEGER NOT NULL,
+    reason TEXT NOT NULL,              -- ok | fell | outlier | unstable (vocabulary.REASONS)
     PRIMARY KEY (body, learner, idx)
 );
 """
-# Schema 1 (the pilot) had the same tables without robots.parent: offspring `body` was the child of pool body
-# `body`. Such files are read (robots() gives parent = body), never written.
+# Schema 1 (the pilot) had the same tables without robots.parent (offspring `body` was the child of pool body
+# `body`) and with samples.failed (1 if unstable) in place of samples.reason. Such files are read (robots()
+# gives parent = body, samples() what reason `failed` tells), never written.
 
 ONE_GENERATION = _Kind(ONE_GENERATION_SCHEMA, ONE_GENERATION_APPLICATION_ID, ONE_GENERATION_SCHEMA_VERSION,
                        "one-generation study file", "rerunning the study", "continuing the study")
 ONE_GENERATION_PILOT = replace(ONE_GENERATION, version=PILOT_SCHEMA_VERSION)
-PILOT, TOURNAMENT = "pilot", "tournament"  # OneGenerationStore.design of schema 1 and 2
+PILOT, TOURNAMENT = "pilot", "tournament"  # OneGenerationStore.design of schema 1 and of the others
 
 
 def _user_version(path: str) -> int | None:
@@ -1005,7 +1009,7 @@ class OneGenerationStore(_Store):
                             " :parent_distance, :parent_distance_authors)", row)
             self.db.executemany("INSERT INTO samples VALUES (?, ?, ?, ?, ?, ?, ?)",
                                 [(row["body"], row["learner"], s["idx"], s["kind"], json.dumps(s["params"]),
-                                  s["fitness"], int(s["failed"])) for s in samples])
+                                  s["fitness"], s["reason"]) for s in samples])
 
     def _robots(self, where: str = "", parameters=()) -> list[dict]:
         """robots rows as dicts; a pilot's file gets parent = body for its offspring (schema 1's design)."""
@@ -1025,10 +1029,13 @@ class OneGenerationStore(_Store):
         return self._robots()
 
     def samples(self, body: int, learner: str) -> list[dict]:
-        cursor = self.db.execute("SELECT idx, kind, params, fitness, failed FROM samples WHERE body = ? AND"
-                                 " learner = ? ORDER BY idx", (body, learner))
-        return [{"idx": idx, "kind": kind, "params": json.loads(params), "fitness": fitness, "failed": bool(failed)}
-                for idx, kind, params, fitness, failed in cursor]
+        """One learner's samples in registration order; a pilot's file (schema 1) recorded only whether each
+        failed: its reason is then UNSTABLE or None (not recorded)."""
+        reason = "reason" if self.design == TOURNAMENT else f"CASE WHEN failed THEN '{UNSTABLE}' END"
+        cursor = self.db.execute(f"SELECT idx, kind, params, fitness, {reason} FROM samples WHERE body = ? AND"
+                                 f" learner = ? ORDER BY idx", (body, learner))
+        return [{"idx": idx, "kind": kind, "params": json.loads(params), "fitness": fitness, "reason": reason}
+                for idx, kind, params, fitness, reason in cursor]
 
     def dump(self) -> dict[str, list[tuple]]:
         """Every deterministic row (the command line and versions left out), table by table (tests compare)."""

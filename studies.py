@@ -55,7 +55,6 @@ from execution import batch_progress, run_jobs
 from genotype import Genotype, from_json, gene_ids, mutate, to_json, top_down_distance, tree_edit_distance
 from gp import ACQUISITIONS
 from numeric_platform import versions
-from vocabulary import OK, UNSTABLE
 
 # ### The studies' parameters (their command-line flags) with the paper's values
 
@@ -126,7 +125,7 @@ def learning_delta(config: Config, run: ResultsStore, study: StudyStore, asked: 
             jobs.append((i, random_search, task))
 
     def store(i, samples):
-        study.add_random(i, [(s.fitness, s.failed) for s in samples])
+        study.add_random(i, [(s.fitness, s.reason) for s in samples])
     run_jobs(jobs, executor, store, batch_progress(log, "genotypes done"))
     return f"{len(first_seen)} genotypes up to generation {run.last_generation()} ({len(done)} stored before)"
 
@@ -154,7 +153,7 @@ def longer_budget(config: Config, run: ResultsStore, study: StudyStore, asked: d
     def store(key, result):
         robot, search = key
         samples = result if search == RANDOM else result.individual.samples
-        study.add_longer(robot, search, [(s.x, s.fitness, s.failed) for s in samples])
+        study.add_longer(robot, search, [(s.x, s.fitness, s.reason) for s in samples])
     run_jobs(jobs, executor, store, batch_progress(log, "searches done"))
     return (f"{len(chosen)} robots born up to generation {parameters['generation']}, {iterations} random + {iterations} BO "
             f"evaluations each ({len(done)} of {2 * len(chosen)} searches stored before)")
@@ -429,6 +428,6 @@ def robot_row(key: tuple[int, str], individual: Individual) -> tuple[dict, list[
 def stored_parent(store: OneGenerationStore, body: int) -> Individual:
     """Pool body `body` as generation 0 of a run holds it (id = body)."""
     row = store.robot(body, PARENT)
-    samples = tuple(Sample(np.array(s["params"], dtype=float), s["fitness"], s["kind"], UNSTABLE if s["failed"] else OK)
+    samples = tuple(Sample(np.array(s["params"], dtype=float), s["fitness"], s["kind"], s["reason"])
                     for s in store.samples(body, PARENT))
     return Individual(body, 0, None, from_json(row["genotype"]), row["fitness"], samples)

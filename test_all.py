@@ -5148,3 +5148,41 @@ def test_one_generation_file_continues_under_other_versions_only_when_allowed(on
         (change,) = json.loads(store.meta()["version_changes"])
         assert (change["from"], change["to"]) == (made, reproduce.versions()) and store.made_with() == change["to"]
     assert one_generation_dump(path) == one_generation_dump(one_generation_file(folder / "grown"))  # rows unchanged
+
+
+# ### database: the studies' files keep each sample's reason
+
+def test_study_files_keep_each_samples_reason(tmp_path):
+    reasons = list(simulation.REASONS)
+    meta = evolution.new_meta(Config(), "test")
+    with database.OneGenerationStore.create(str(tmp_path / "x.onegen.sqlite"), meta) as store:
+        row = {"body": 0, "learner": "parent", "parent": None, "genotype": "{}", "fitness": 1.0, "hinges": 1,
+               "parent_distance": None, "parent_distance_authors": None}
+        store.add_robot(row, [{"idx": k, "kind": "own", "params": [0.5] * 3, "fitness": float(k == 0),
+                               "reason": reason} for k, reason in enumerate(reasons)])
+        assert [s["reason"] for s in store.samples(0, "parent")] == reasons
+    run = tmp_path / "run.sqlite"
+    database.ResultsStore.create(str(run), meta).close()
+    with database.StudyStore.open_for(str(run), Config().__dict__, reproduce.versions()) as study:
+        study.add_random(7, [(float(k == 0), reason) for k, reason in enumerate(reasons)])
+        study.add_longer(0, "bo", [(np.full(3, 0.5), float(k == 0), reason) for k, reason in enumerate(reasons)])
+        dumped = study.dump()
+    assert [r[-1] for r in dumped["random_samples"]] == [r[-1] for r in dumped["longer_samples"]] == reasons
+
+
+@pytest.mark.slow
+def test_one_generation_study_stores_the_reasons_its_episodes_gave(one_generation_study):
+    folder, _ = one_generation_study
+    with database.OneGenerationStore.open(str(one_generation_file(folder / "grown"))) as store:
+        config = Config(**store.config())
+        for j in range(5):
+            baseline = store.robot(j, "random")
+            evaluate = body_evaluator(from_json(baseline["genotype"]), config)
+            for s in store.samples(j, "random")[:2]:  # replayed: the same fitness and reason
+                episode = evaluate(np.array(s["params"]))
+                assert (s["fitness"], s["reason"]) == (episode.fitness, episode.reason)
+            parent = store.samples(baseline["parent"], "parent")
+            inherited = [s for s in store.samples(j, "inherit") if s["kind"] == INHERITED]
+            assert sorted(s["reason"] for s in inherited) == sorted(s["reason"] for s in parent)  # the parent's
+            assert all(s["reason"] in simulation.REASONS for learner in ("none", "reevaluate", "inherit", "random")
+                       for s in store.samples(j, learner))
