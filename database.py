@@ -31,13 +31,14 @@ Nothing lost, nothing crashes:
 from __future__ import annotations
 
 import contextlib
+import datetime
 import glob
 import json
 import os
 import pathlib
 import re
 import sqlite3
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 try:
     import fcntl  # POSIX: the write lock (see _lock)
@@ -105,13 +106,15 @@ class _Kind:
     version: int  # PRAGMA user_version
     what: str     # for messages: "results file", "study file"
     repair: str   # who may roll back its hot journal (InterruptedCommit's message)
+    continuing: str  # what continuing it is called in messages: "resuming", "continuing the study"
 
     @property
     def tables(self) -> set[str]:
         return set(re.findall(r"CREATE TABLE (\w+)", self.schema))
 
 
-RESULTS = _Kind(SCHEMA, APPLICATION_ID, SCHEMA_VERSION, "results file", "rerunning its command with --resume")
+RESULTS = _Kind(SCHEMA, APPLICATION_ID, SCHEMA_VERSION, "results file", "rerunning its command with --resume",
+                "resuming")
 
 NONDETERMINISTIC_TABLES = ("timings",)
 NONDETERMINISTIC_META = ("started", "command", "resumed", "version_changes")
@@ -151,6 +154,11 @@ def never_created(path: str) -> str:
 
 
 # ### Connections: every SQLite error becomes one StoreError line naming the file
+
+def now() -> str:
+    """The time stamps of meta rows ('started', 'resumed', a version change's 'at'): local, to the second."""
+    return datetime.datetime.now().isoformat(timespec="seconds")
+
 
 def _uri(path: str, mode: str) -> str:
     """An SQLite URI for `path`: characters such as #, ? and % in folder names are percent-escaped."""
@@ -484,6 +492,37 @@ class _Store:
             raise StoreError(f"{self.path}: its configuration is not a JSON object: damaged")
         return config
 
+    def made_with(self) -> dict:
+        """The versions (numeric_platform.versions: packages and numeric platform) the file was last written with:
+        its last recorded version change, else meta 'versions' ({} when neither was recorded)."""
+        meta = self.meta()
+        changes = parse_json(self.path, meta.get("version_changes", "[]"), "its meta version_changes")
+        made = changes[-1].get("to") if isinstance(changes, list) and changes and isinstance(changes[-1], dict) else \
+            parse_json(self.path, meta.get("versions", "{}"), "its meta versions")
+        return made if isinstance(made, dict) else {}
+
+    def version_change(self, current: dict, allow: bool, at: str | None = None) -> dict[str, str]:
+        """Continuing the file with the `current` versions: {} when it was last written with them; else, with
+        `allow` (--allow-version-change), the meta row 'version_changes' that records the change at time `at`,
+        and StoreError without it (the results could then differ from an uninterrupted run's)."""
+        made = self.made_with()
+        if made == current:
+            return {}
+        changed = ", ".join(f"{name} {made.get(name)} (now {version})" for name, version in current.items()
+                            if made.get(name) != version) if made else "versions it did not record"
+        if not allow:
+            raise StoreError(f"{self.path} was made with {changed}: {self.KIND.continuing} could change its results; "
+                             f"pass --allow-version-change to continue it anyway (recorded in the file)")
+        changes = parse_json(self.path, self.meta().get("version_changes", "[]"), "its meta version_changes")
+        return {"version_changes": json.dumps([*changes, {"at": at or now(), "from": made, "to": current}])}
+
+    def write_meta(self, rows: dict[str, str]) -> None:
+        """Meta rows written now, in one transaction (none: nothing written)."""
+        if not rows:
+            return
+        with transaction(self.db):
+            self.db.executemany("INSERT OR REPLACE INTO meta VALUES (?, ?)", sorted(rows.items()))
+
     def rules(self) -> int:
         """The meta row 'rules': the version of the rules the file was made under (evolution.RULES_VERSION; 1
         before it was recorded)."""
@@ -725,7 +764,7 @@ def one_generation_files(patterns: list[str]) -> list[str]:
 # ### One run's study file (SPEC §11: learning delta, longer budget)
 
 STUDY_APPLICATION_ID = 0x52424F53  # "RBOS": marks a file as a study file of this package
-STUDY_SCHEMA_VERSION = 2  # bumped with the run files' schema 2; its tables are unchanged since 1
+STUDY_SCHEMA_VERSION = 3  # 3: each sample's reason (vocabulary.REASONS) instead of a failed flag; 2: as 1
 
 STUDY_SCHEMA = """
 CREATE TABLE meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);   -- run_config; each study's parameters
@@ -737,7 +776,7 @@ CREATE TABLE random_samples (          -- params: row idx of stream(config, gene
     individual INTEGER NOT NULL,       --   RANDOM_CONTROLLERS).random((random, 3 * hinges)), not stored
     idx INTEGER NOT NULL,
     fitness REAL NOT NULL,
-    failed INTEGER NOT NULL,
+    reason TEXT NOT NULL,              -- ok | fell | outlier | unstable (vocabulary.REASONS)
     PRIMARY KEY (individual, idx)
 );
 CREATE TABLE longer_robots (           -- longer budget: the chosen genotypes, committed with the parameters
@@ -750,7 +789,7 @@ CREATE TABLE longer_samples (          -- one search of one robot is committed i
     idx INTEGER NOT NULL,              -- evaluation order, 0..iterations-1
     params TEXT NOT NULL,              -- JSON list of 3*hinges numbers in [0, 1], genotype.gene_ids order
     fitness REAL NOT NULL,
-    failed INTEGER NOT NULL,
+    reason TEXT NOT NULL,              -- ok | fell | outlier | unstable (vocabulary.REASONS)
     PRIMARY KEY (robot, search, idx)
 );
 """
@@ -762,7 +801,8 @@ STUDY_TABLES = {  # the tables each study of a study file writes (besides its pa
     "longer-budget": ("longer_samples", "longer_robots"),
 }
 
-STUDY = _Kind(STUDY_SCHEMA, STUDY_APPLICATION_ID, STUDY_SCHEMA_VERSION, "study file", "rerunning the study")
+STUDY = _Kind(STUDY_SCHEMA, STUDY_APPLICATION_ID, STUDY_SCHEMA_VERSION, "study file", "rerunning the study",
+              "continuing the study")
 
 
 class StudyStore(_Store):
@@ -771,10 +811,17 @@ class StudyStore(_Store):
     KIND = STUDY
 
     @classmethod
-    def open_for(cls, run_path: str, run_config: dict) -> "StudyStore":
-        store, _ = cls.open_or_create(study_path(run_path), {"run_config": json.dumps(run_config, sort_keys=True)})
+    def open_for(cls, run_path: str, run_config: dict, versions: dict,
+                 allow_version_change: bool = False) -> "StudyStore":
+        """The run's study file, created with the run's configuration and `versions` (numeric_platform.versions),
+        or reopened when it belongs to the run and was last written with `versions` (or allow_version_change:
+        the change recorded)."""
+        meta = {"run_config": json.dumps(run_config, sort_keys=True), "versions": json.dumps(versions)}
+        store, created = cls.open_or_create(study_path(run_path), meta)
         with store.closed_on_error():
             store.check(run_config)
+            if not created:
+                store.write_meta(store.version_change(versions, allow_version_change))
         return store
 
     def check_meta(self) -> None:
@@ -829,12 +876,13 @@ class StudyStore(_Store):
     def random_done(self) -> set[int]:
         return {i for (i,) in self.db.execute("SELECT individual FROM random_robots")}
 
-    def add_random(self, individual: int, episodes: list[tuple[float, bool]]) -> None:
+    def add_random(self, individual: int, episodes: list[tuple[float, str]]) -> None:
+        """One genotype's random controllers, (fitness, reason) in draw order, in one transaction."""
         with transaction(self.db):
             self.db.execute("INSERT INTO random_robots VALUES (?, ?)",
                             (individual, max((f for f, _ in episodes), default=0.0)))
             self.db.executemany("INSERT INTO random_samples VALUES (?, ?, ?, ?)",
-                                [(individual, k, f, int(failed)) for k, (f, failed) in enumerate(episodes)])
+                                [(individual, k, f, reason) for k, (f, reason) in enumerate(episodes)])
 
     def random_best(self) -> dict[int, float]:
         return dict(self.db.execute("SELECT individual, best FROM random_robots"))
@@ -852,11 +900,12 @@ class StudyStore(_Store):
     def longer_done(self) -> set[tuple[int, str]]:
         return set(self.db.execute("SELECT DISTINCT robot, search FROM longer_samples"))
 
-    def add_longer(self, robot: int, search: str, samples: list[tuple[np.ndarray, float, bool]]) -> None:
+    def add_longer(self, robot: int, search: str, samples: list[tuple[np.ndarray, float, str]]) -> None:
+        """One search of one robot, (params, fitness, reason) in evaluation order, in one transaction."""
         with transaction(self.db):
             self.db.executemany("INSERT INTO longer_samples VALUES (?, ?, ?, ?, ?, ?)",
-                                [(robot, search, k, json.dumps(x.tolist()), f, int(failed))
-                                 for k, (x, f, failed) in enumerate(samples)])
+                                [(robot, search, k, json.dumps(x.tolist()), f, reason)
+                                 for k, (x, f, reason) in enumerate(samples)])
 
     def longer_fitness(self) -> dict[tuple[int, str], np.ndarray]:
         """(robot, search) -> fitness in evaluation order, for every search stored."""
@@ -878,8 +927,9 @@ class StudyStore(_Store):
 
 ONE_GENERATION_SUFFIX = ".onegen.sqlite"
 ONE_GENERATION_APPLICATION_ID = 0x52424F47  # "RBOG"
-ONE_GENERATION_SCHEMA_VERSION = 2  # 2: a pool of parents drawn by tournament (robots.parent); 1: the pilot's
-PILOT_SCHEMA_VERSION = 1           # design, every random body bred once (read only: data/one-generation)
+ONE_GENERATION_SCHEMA_VERSION = 3  # 3: samples.reason (2 had a failed flag); 2: a pool of parents drawn by
+PILOT_SCHEMA_VERSION = 1           # tournament (robots.parent); 1: the pilot's design, every random body bred
+                                   # once (read only: data/one-generation)
 
 ONE_GENERATION_SCHEMA = """
 CREATE TABLE meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);   -- config, rules, versions, command
@@ -901,18 +951,18 @@ CREATE TABLE samples (
     kind TEXT NOT NULL,                -- own | reevaluated | inherited | random
     params TEXT NOT NULL,              -- JSON list of 3*hinges numbers in [0, 1], genotype.gene_ids order
     fitness REAL NOT NULL,
-    failed INTEGER NOT NULL,
+    reason TEXT NOT NULL,              -- ok | fell | outlier | unstable (vocabulary.REASONS)
     PRIMARY KEY (body, learner, idx)
 );
 """
-# Schema 1 (the pilot) had the same tables without robots.parent: offspring `body` was the child of pool body
-# `body`. Such files are read (robots() gives parent = body), never written.
+# Schema 1 (the pilot) had the same tables without robots.parent (offspring `body` was the child of pool body
+# `body`) and with samples.failed (1 if unstable) in place of samples.reason. Such files are read (robots()
+# gives parent = body, samples() what reason `failed` tells), never written.
 
 ONE_GENERATION = _Kind(ONE_GENERATION_SCHEMA, ONE_GENERATION_APPLICATION_ID, ONE_GENERATION_SCHEMA_VERSION,
-                       "one-generation study file", "rerunning the study")
-ONE_GENERATION_PILOT = _Kind(ONE_GENERATION_SCHEMA, ONE_GENERATION_APPLICATION_ID, PILOT_SCHEMA_VERSION,
-                             "one-generation study file", "rerunning the study")
-PILOT, TOURNAMENT = "pilot", "tournament"  # OneGenerationStore.design of schema 1 and 2
+                       "one-generation study file", "rerunning the study", "continuing the study")
+ONE_GENERATION_PILOT = replace(ONE_GENERATION, version=PILOT_SCHEMA_VERSION)
+PILOT, TOURNAMENT = "pilot", "tournament"  # OneGenerationStore.design of schema 1 and of the others
 
 
 def _user_version(path: str) -> int | None:
@@ -959,7 +1009,7 @@ class OneGenerationStore(_Store):
                             " :parent_distance, :parent_distance_authors)", row)
             self.db.executemany("INSERT INTO samples VALUES (?, ?, ?, ?, ?, ?, ?)",
                                 [(row["body"], row["learner"], s["idx"], s["kind"], json.dumps(s["params"]),
-                                  s["fitness"], int(s["failed"])) for s in samples])
+                                  s["fitness"], s["reason"]) for s in samples])
 
     def _robots(self, where: str = "", parameters=()) -> list[dict]:
         """robots rows as dicts; a pilot's file gets parent = body for its offspring (schema 1's design)."""
@@ -979,11 +1029,14 @@ class OneGenerationStore(_Store):
         return self._robots()
 
     def samples(self, body: int, learner: str) -> list[dict]:
-        cursor = self.db.execute("SELECT idx, kind, params, fitness, failed FROM samples WHERE body = ? AND"
-                                 " learner = ? ORDER BY idx", (body, learner))
-        return [{"idx": idx, "kind": kind, "params": json.loads(params), "fitness": fitness, "failed": bool(failed)}
-                for idx, kind, params, fitness, failed in cursor]
+        """One learner's samples in registration order; a pilot's file (schema 1) recorded only whether each
+        failed: its reason is then UNSTABLE or None (not recorded)."""
+        reason = "reason" if self.design == TOURNAMENT else f"CASE WHEN failed THEN '{UNSTABLE}' END"
+        cursor = self.db.execute(f"SELECT idx, kind, params, fitness, {reason} FROM samples WHERE body = ? AND"
+                                 f" learner = ? ORDER BY idx", (body, learner))
+        return [{"idx": idx, "kind": kind, "params": json.loads(params), "fitness": fitness, "reason": reason}
+                for idx, kind, params, fitness, reason in cursor]
 
     def dump(self) -> dict[str, list[tuple]]:
         """Every deterministic row (the command line and versions left out), table by table (tests compare)."""
-        return _dump(self.db, skip_meta=("command", "versions", "started", "resumed"))
+        return _dump(self.db, skip_meta=(*NONDETERMINISTIC_META, "versions"))

@@ -3041,12 +3041,95 @@ def test_resume_under_other_package_versions_needs_allowing_and_is_recorded(tiny
     assert resume_tiny(tmp_path, "none", "--allow-version-change") == 0
     store = ResultsStore.open(str(path))
     changes = json.loads(store.meta()["version_changes"])
-    assert reproduce.made_with(store) == reproduce.versions()  # the next resume needs no flag
+    assert store.made_with() == reproduce.versions()  # the next resume needs no flag
     store.close()
     assert [(c["from"], c["to"]) for c in changes] == [(made, reproduce.versions())]
     without_versions = {**dump(path), "meta": [r for r in dump(path)["meta"] if r[0] != "versions"]}
     assert without_versions == {**tiny_runs[1]["none"],
                                 "meta": [r for r in tiny_runs[1]["none"]["meta"] if r[0] != "versions"]}
+
+
+### database.py: study files and one-generation files continue under other versions only when allowed
+
+@pytest.mark.slow
+def test_study_files_record_versions_and_continue_under_others_only_when_allowed(experiment, tmp_path, capsys):
+    runs, _ = experiment
+    copy = copy_runs(runs, tmp_path / "runs", keep=lambda name: name == os.path.basename(run_files(runs)[0]))
+    (path,) = run_files(copy)
+    shutil.copy(database.study_path(run_files(runs)[0]), database.study_path(path))
+    with database.StudyStore.open(database.study_path(path)) as store:
+        assert store.made_with() == reproduce.versions()  # recorded when the study file was made
+    for made, named in [({**reproduce.versions(), "numpy": "0.0.1"}, "numpy 0.0.1 (now"),
+                        (None, "versions it did not record")]:
+        set_meta(database.study_path(path), "versions", None if made is None else json.dumps(made))
+        before = snapshot(tmp_path)
+        assert reproduce.main([*LEARNING_DELTA, "--from", path]) == 2  # refused before any work
+        assert_one_line(capsys.readouterr().err, database.study_path(path), named, "--allow-version-change")
+        assert snapshot(tmp_path) == before
+    assert reproduce.main([*LEARNING_DELTA, "--from", path, "--allow-version-change"]) == 0
+    with database.StudyStore.open(database.study_path(path)) as store:
+        (change,) = json.loads(store.meta()["version_changes"])
+        assert (change["from"], change["to"]) == ({}, reproduce.versions())
+        assert store.made_with() == reproduce.versions()  # the next study needs no flag
+    assert reproduce.main([*LONGER_BUDGET, "--from", path]) == 0
+
+
+@pytest.mark.slow
+def test_one_generation_file_continues_under_other_versions_only_when_allowed(one_generation_study, tmp_path,
+                                                                               capsys):
+    folder, _ = one_generation_study
+    path = one_generation_file(tmp_path)
+    shutil.copy(one_generation_file(folder / "grown"), path)
+    made = {**reproduce.versions(), "scipy_blas": "SkylakeX"}
+    set_meta(str(path), "versions", json.dumps(made))
+    before = snapshot(tmp_path)
+    again = [*ONE_GENERATION, "--offspring", "5", "--out", str(tmp_path)]
+    assert reproduce.main(again) == 2
+    assert_one_line(capsys.readouterr().err, str(path), "scipy_blas SkylakeX (now", "--allow-version-change")
+    assert snapshot(tmp_path) == before
+    assert reproduce.main([*again, "--resume", "--allow-version-change"]) == 0
+    with database.OneGenerationStore.open(str(path)) as store:
+        (change,) = json.loads(store.meta()["version_changes"])
+        assert (change["from"], change["to"]) == (made, reproduce.versions()) and store.made_with() == change["to"]
+    assert one_generation_dump(path) == one_generation_dump(one_generation_file(folder / "grown"))  # rows unchanged
+
+
+### database.py: the studies' files keep each sample's reason
+
+def test_study_files_keep_each_samples_reason(tmp_path):
+    reasons = list(simulation.REASONS)
+    meta = evolution.new_meta(Config(), "test")
+    with database.OneGenerationStore.create(str(tmp_path / "x.onegen.sqlite"), meta) as store:
+        row = {"body": 0, "learner": "parent", "parent": None, "genotype": "{}", "fitness": 1.0, "hinges": 1,
+               "parent_distance": None, "parent_distance_authors": None}
+        store.add_robot(row, [{"idx": k, "kind": "own", "params": [0.5] * 3, "fitness": float(k == 0),
+                               "reason": reason} for k, reason in enumerate(reasons)])
+        assert [s["reason"] for s in store.samples(0, "parent")] == reasons
+    run = tmp_path / "run.sqlite"
+    database.ResultsStore.create(str(run), meta).close()
+    with database.StudyStore.open_for(str(run), Config().__dict__, reproduce.versions()) as study:
+        study.add_random(7, [(float(k == 0), reason) for k, reason in enumerate(reasons)])
+        study.add_longer(0, "bo", [(np.full(3, 0.5), float(k == 0), reason) for k, reason in enumerate(reasons)])
+        dumped = study.dump()
+    assert [r[-1] for r in dumped["random_samples"]] == [r[-1] for r in dumped["longer_samples"]] == reasons
+
+
+@pytest.mark.slow
+def test_one_generation_study_stores_the_reasons_its_episodes_gave(one_generation_study):
+    folder, _ = one_generation_study
+    with database.OneGenerationStore.open(str(one_generation_file(folder / "grown"))) as store:
+        config = Config(**store.config())
+        for j in range(5):
+            baseline = store.robot(j, "random")
+            evaluate = body_evaluator(from_json(baseline["genotype"]), config)
+            for s in store.samples(j, "random")[:2]:  # replayed: the same fitness and reason
+                episode = evaluate(np.array(s["params"]))
+                assert (s["fitness"], s["reason"]) == (episode.fitness, episode.reason)
+            parent = store.samples(baseline["parent"], "parent")
+            inherited = [s for s in store.samples(j, "inherit") if s["kind"] == INHERITED]
+            assert sorted(s["reason"] for s in inherited) == sorted(s["reason"] for s in parent)  # the parent's
+            assert all(s["reason"] in simulation.REASONS for learner in ("none", "reevaluate", "inherit", "random")
+                       for s in store.samples(j, learner))
 
 
 ### studies.py: a tiny real experiment, its studies and its analysis (once per module)
