@@ -414,12 +414,16 @@ def load_individual(store: ResultsStore, individual_id: int) -> Individual | Non
         return None
     genotype = stored_genotype(store, individual_id, row["genotype"])
     try:
-        samples = tuple(Sample(np.array(e["params"], dtype=float), e["fitness"], e["kind"], e["reason"])
-                        for e in store.evaluations(individual_id))
+        samples = stored_samples(store.evaluations(individual_id))
     except (TypeError, ValueError) as error:
         raise StoreError(f"{store.path}: individual {individual_id}'s evaluations are damaged ({error})") from None
     return Individual(row["id"], row["generation"], row["parent"], genotype, row["fitness"],
                       samples, row["parent_distance"], row["parent_distance_authors"])
+
+
+def stored_samples(rows: list[dict]) -> tuple[Sample, ...]:
+    """The Samples of stored sample rows (individual_rows' samples, as a store reads them back)."""
+    return tuple(Sample(np.array(r["params"], dtype=float), r["fitness"], r["kind"], r["reason"]) for r in rows)
 
 
 def stored_genotype(store: ResultsStore, individual_id: int, text: str) -> Genotype:

@@ -44,13 +44,12 @@ import os
 import time
 from dataclasses import dataclass
 
-import numpy as np
-
 from database import (ONE_GENERATION_SUFFIX, InterruptedCommit, OneGenerationStore, ResultsStore, StoreError,
                       StudyStore, check_not_being_written, study_path)
 from evolution import (BIRTH, CHOICE, METHODS, PAPER, RANDOM_CONTROLLERS, RULES_VERSION, SELECTION, STUDY_GENERATION,
                        Config, Individual, LearningTask, Sample, body_evaluator, check_rules, config_json,
-                       individual_rows, initial_task, learn, offspring_task, stored_config, stored_genotype, stream, tournament)
+                       individual_rows, initial_task, learn, offspring_task, stored_config, stored_genotype, stored_samples,
+                       stream, tournament)
 from execution import batch_progress, run_jobs
 from genotype import Genotype, from_json, gene_ids, mutate, to_json, top_down_distance, tree_edit_distance
 from gp import ACQUISITIONS
@@ -428,6 +427,5 @@ def robot_row(key: tuple[int, str], individual: Individual) -> tuple[dict, list[
 def stored_parent(store: OneGenerationStore, body: int) -> Individual:
     """Pool body `body` as generation 0 of a run holds it (id = body)."""
     row = store.robot(body, PARENT)
-    samples = tuple(Sample(np.array(s["params"], dtype=float), s["fitness"], s["kind"], s["reason"])
-                    for s in store.samples(body, PARENT))
-    return Individual(body, 0, None, from_json(row["genotype"]), row["fitness"], samples)
+    return Individual(body, 0, None, from_json(row["genotype"]), row["fitness"],
+                      stored_samples(store.samples(body, PARENT)))
