@@ -3419,7 +3419,8 @@ def test_longer_budget_below_the_reevaluations_studies_reevaluate_runs_too(exper
 ### studies.py: the one-generation study (the EA's first offspring generation, each offspring learned four ways)
 
 ONE_GENERATION_SEED = "4"  # offspring 1 has another parent under exact (tried seeds 1-12 under rules version 3;
-# none of them breeds a hinge-less offspring among 5, so the hinge-less branch below runs only where one is)
+# none of them breeds a hinge-less offspring among 5: test_one_generation_hingeless_offspring_is_kept_counted_and_
+# scores_zero makes one)
 ONE_GENERATION = ["--study", "one-generation", "--duration", "0.4", "--budget", "6", "--pool", "4",
                   "--seed", ONE_GENERATION_SEED, "--workers", "1", "--quiet"]
 
@@ -3578,6 +3579,35 @@ def test_one_generation_study_of_another_pool_is_another_file(one_generation_stu
     assert reproduce.main([*ONE_GENERATION, "--pool", "3", "--offspring", "1", "--out", str(tmp_path)]) == 2
     assert "other settings" in capsys.readouterr().err and one_generation_dump(renamed) == before
 
+
+
+@pytest.mark.slow
+def test_one_generation_hingeless_offspring_is_kept_counted_and_scores_zero(tmp_path, monkeypatch, capsys):
+    """No seed of the tiny study breeds a hinge-less offspring (one or two edits rarely strip 15-19 modules of
+    every hinge), so offspring 1's mutation is made to give a bare core: kept, learned four ways with no
+    evaluation, fitness 0 in every arm, counted by the study's line and by analysis.py."""
+    mutate_as_drawn, drawn = studies.mutate, []
+
+    def second_is_bare(parent, rng, controller):
+        child = mutate_as_drawn(parent, rng, controller)
+        drawn.append(child)
+        return Genotype(Node("core"), child.alternating, child.next_gene) if len(drawn) == 2 else child
+    monkeypatch.setattr(studies, "mutate", second_is_bare)
+    loud = [flag for flag in ONE_GENERATION if flag != "--quiet"]
+    assert reproduce.main([*loud, "--offspring", "3", "--out", str(tmp_path)]) == 0
+    assert "3 offspring (1 without hinges: fitness 0 in every arm)" in capsys.readouterr().out
+    with database.OneGenerationStore.open(str(one_generation_file(tmp_path))) as store:
+        for learner in ("none", "inherit", "reevaluate", "random"):
+            bare, other = store.robot(1, learner), store.robot(0, learner)
+            assert (bare["hinges"], bare["fitness"], store.samples(1, learner)) == (0, 0.0, [])
+            assert other["hinges"] > 0 and store.samples(0, learner)  # the others learn as before
+    assert analysis.main([str(tmp_path), "--out", str(tmp_path / "stats")]) == 0
+    _, rows = read_csv(tmp_path / "stats" / "one_generation.csv")
+    assert [int(r["offspring_hinges"]) == 0 for r in rows] == [False, True, False]
+    assert all(float(rows[1][arm]) == 0 for arm in ("none", "inherit", "reevaluate", "random"))
+    _, arms = read_csv(tmp_path / "stats" / "one_generation_arms.csv")
+    assert {r["arm"]: int(r["hingeless"]) for r in arms if r["arm"] not in ("pool", "parent")} == {
+        "none": 1, "inherit": 1, "reevaluate": 1, "random": 1}
 
 ### analysis.py: statistics against known values
 
