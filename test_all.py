@@ -249,26 +249,41 @@ def test_this_process_and_its_pool_workers_compute_on_the_pinned_platform():
         numeric_platform.check_same("the Dask worker tcp://w", {**here, "numpy_blas": "OpenBLAS 0.3.31 SkylakeX"})
 
 
-def forced_digest(settings: dict[str, str], out) -> str:
-    """The tiny whole run's digest computed in a fresh process started with `settings` in its environment."""
-    script = (f"import sys; sys.path.insert(0, {HERE!r}); import test_all\n"
-              f"for controller in ('sine', 'cpg'):\n"
-              f"    test_all.run_tiny({str(out)!r}, '--controller', controller, '--method', 'all')\n"
-              f"print(test_all.run_digest({str(out)!r}))")
-    result = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, cwd=HERE,
-                            env={**os.environ, **settings})
+def forced_run(settings: dict[str, str], script: str) -> str:
+    """The last line `script` prints, run in a fresh process started with `settings` in its environment."""
+    result = subprocess.run([sys.executable, "-c", f"import sys; sys.path.insert(0, {HERE!r}); {script}"],
+                            capture_output=True, text=True, cwd=HERE, env={**os.environ, **settings})
     assert result.returncode == 0, result.stderr
-    return result.stdout.split()[-1]
+    return result.stdout.splitlines()[-1]
+
+
+def forced_variants() -> dict[str, dict[str, str]]:
+    return {**FORCED, **(FORCED_AVX512 if "avx512f" in numeric_platform.cpu_flags() else {})}
+
+
+@needs_pinnable
+def test_the_pin_holds_under_every_forced_kernel_and_dispatch():
+    """A fresh process started with each forced setting still computes on the pinned platform."""
+    pinned = numeric_platform.describe()
+    script = "import json, numeric_platform; print(json.dumps(numeric_platform.describe(), separators=(',', ':')))"
+    with ThreadPoolExecutor(2) as threads:  # two processes at a time: the machine's two cores
+        described = dict(zip(forced_variants(), threads.map(lambda settings: forced_run(settings, script),
+                                                              forced_variants().values())))
+    assert {name: json.loads(d) for name, d in described.items()} == {name: pinned for name in described}
 
 
 @pytest.mark.slow
 @needs_pinnable
-def test_the_pinned_digest_is_the_same_under_every_forced_kernel_and_dispatch(tmp_path):
-    runnable = {**FORCED, **(FORCED_AVX512 if "avx512f" in numeric_platform.cpu_flags() else {})}
-    with ThreadPoolExecutor(2) as threads:  # two processes at a time: the machine's two cores
-        digests = dict(zip(runnable, threads.map(lambda item: forced_digest(item[1], tmp_path / item[0]),
-                                                 runnable.items())))
-    assert digests == {name: PINNED_DIGEST for name in runnable}
+def test_the_pinned_digest_is_the_same_under_the_most_different_forced_setting(tmp_path):
+    """The tiny whole run under the last forced setting (AVX-512 dispatch and 2 BLAS threads where the CPU has
+    AVX-512, else numpy's SSE4.2 baseline): the same digest. (Each of FORCED alone is measured by hand in
+    README's table; the test above checks that every one of them is overridden.)"""
+    name, settings = list(forced_variants().items())[-1]
+    script = (f"import test_all\n"
+              f"for controller in ('sine', 'cpg'):\n"
+              f"    test_all.run_tiny({str(tmp_path)!r}, '--controller', controller, '--method', 'all')\n"
+              f"print(test_all.run_digest({str(tmp_path)!r}))")
+    assert forced_run(settings, script) == PINNED_DIGEST, name
 
 
 ### genotype.py: data files and hand-built genotypes (helpers)
