@@ -249,26 +249,41 @@ def test_this_process_and_its_pool_workers_compute_on_the_pinned_platform():
         numeric_platform.check_same("the Dask worker tcp://w", {**here, "numpy_blas": "OpenBLAS 0.3.31 SkylakeX"})
 
 
-def forced_digest(settings: dict[str, str], out) -> str:
-    """The tiny whole run's digest computed in a fresh process started with `settings` in its environment."""
-    script = (f"import sys; sys.path.insert(0, {HERE!r}); import test_all\n"
-              f"for controller in ('sine', 'cpg'):\n"
-              f"    test_all.run_tiny({str(out)!r}, '--controller', controller, '--method', 'all')\n"
-              f"print(test_all.run_digest({str(out)!r}))")
-    result = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, cwd=HERE,
-                            env={**os.environ, **settings})
+def forced_run(settings: dict[str, str], script: str) -> str:
+    """The last line `script` prints, run in a fresh process started with `settings` in its environment."""
+    result = subprocess.run([sys.executable, "-c", f"import sys; sys.path.insert(0, {HERE!r}); {script}"],
+                            capture_output=True, text=True, cwd=HERE, env={**os.environ, **settings})
     assert result.returncode == 0, result.stderr
-    return result.stdout.split()[-1]
+    return result.stdout.splitlines()[-1]
+
+
+def forced_variants() -> dict[str, dict[str, str]]:
+    return {**FORCED, **(FORCED_AVX512 if "avx512f" in numeric_platform.cpu_flags() else {})}
+
+
+@needs_pinnable
+def test_the_pin_holds_under_every_forced_kernel_and_dispatch():
+    """A fresh process started with each forced setting still computes on the pinned platform."""
+    pinned = numeric_platform.describe()
+    script = "import json, numeric_platform; print(json.dumps(numeric_platform.describe(), separators=(',', ':')))"
+    with ThreadPoolExecutor(2) as threads:  # two processes at a time: the machine's two cores
+        described = dict(zip(forced_variants(), threads.map(lambda settings: forced_run(settings, script),
+                                                              forced_variants().values())))
+    assert {name: json.loads(d) for name, d in described.items()} == {name: pinned for name in described}
 
 
 @pytest.mark.slow
 @needs_pinnable
-def test_the_pinned_digest_is_the_same_under_every_forced_kernel_and_dispatch(tmp_path):
-    runnable = {**FORCED, **(FORCED_AVX512 if "avx512f" in numeric_platform.cpu_flags() else {})}
-    with ThreadPoolExecutor(2) as threads:  # two processes at a time: the machine's two cores
-        digests = dict(zip(runnable, threads.map(lambda item: forced_digest(item[1], tmp_path / item[0]),
-                                                 runnable.items())))
-    assert digests == {name: PINNED_DIGEST for name in runnable}
+def test_the_pinned_digest_is_the_same_under_the_most_different_forced_setting(tmp_path):
+    """The tiny whole run under the last forced setting (AVX-512 dispatch and 2 BLAS threads where the CPU has
+    AVX-512, else numpy's SSE4.2 baseline): the same digest. (Each of FORCED alone is measured by hand in
+    README's table; the test above checks that every one of them is overridden.)"""
+    name, settings = list(forced_variants().items())[-1]
+    script = (f"import test_all\n"
+              f"for controller in ('sine', 'cpg'):\n"
+              f"    test_all.run_tiny({str(tmp_path)!r}, '--controller', controller, '--method', 'all')\n"
+              f"print(test_all.run_digest({str(tmp_path)!r}))")
+    assert forced_run(settings, script) == PINNED_DIGEST, name
 
 
 ### genotype.py: data files and hand-built genotypes (helpers)
@@ -3419,7 +3434,8 @@ def test_longer_budget_below_the_reevaluations_studies_reevaluate_runs_too(exper
 ### studies.py: the one-generation study (the EA's first offspring generation, each offspring learned four ways)
 
 ONE_GENERATION_SEED = "4"  # offspring 1 has another parent under exact (tried seeds 1-12 under rules version 3;
-# none of them breeds a hinge-less offspring among 5, so the hinge-less branch below runs only where one is)
+# none of them breeds a hinge-less offspring among 5: test_one_generation_hingeless_offspring_is_kept_counted_and_
+# scores_zero makes one)
 ONE_GENERATION = ["--study", "one-generation", "--duration", "0.4", "--budget", "6", "--pool", "4",
                   "--seed", ONE_GENERATION_SEED, "--workers", "1", "--quiet"]
 
@@ -3578,6 +3594,35 @@ def test_one_generation_study_of_another_pool_is_another_file(one_generation_stu
     assert reproduce.main([*ONE_GENERATION, "--pool", "3", "--offspring", "1", "--out", str(tmp_path)]) == 2
     assert "other settings" in capsys.readouterr().err and one_generation_dump(renamed) == before
 
+
+
+@pytest.mark.slow
+def test_one_generation_hingeless_offspring_is_kept_counted_and_scores_zero(tmp_path, monkeypatch, capsys):
+    """No seed of the tiny study breeds a hinge-less offspring (one or two edits rarely strip 15-19 modules of
+    every hinge), so offspring 1's mutation is made to give a bare core: kept, learned four ways with no
+    evaluation, fitness 0 in every arm, counted by the study's line and by analysis.py."""
+    mutate_as_drawn, drawn = studies.mutate, []
+
+    def second_is_bare(parent, rng, controller):
+        child = mutate_as_drawn(parent, rng, controller)
+        drawn.append(child)
+        return Genotype(Node("core"), child.alternating, child.next_gene) if len(drawn) == 2 else child
+    monkeypatch.setattr(studies, "mutate", second_is_bare)
+    loud = [flag for flag in ONE_GENERATION if flag != "--quiet"]
+    assert reproduce.main([*loud, "--offspring", "3", "--out", str(tmp_path)]) == 0
+    assert "3 offspring (1 without hinges: fitness 0 in every arm)" in capsys.readouterr().out
+    with database.OneGenerationStore.open(str(one_generation_file(tmp_path))) as store:
+        for learner in ("none", "inherit", "reevaluate", "random"):
+            bare, other = store.robot(1, learner), store.robot(0, learner)
+            assert (bare["hinges"], bare["fitness"], store.samples(1, learner)) == (0, 0.0, [])
+            assert other["hinges"] > 0 and store.samples(0, learner)  # the others learn as before
+    assert analysis.main([str(tmp_path), "--out", str(tmp_path / "stats")]) == 0
+    _, rows = read_csv(tmp_path / "stats" / "one_generation.csv")
+    assert [int(r["offspring_hinges"]) == 0 for r in rows] == [False, True, False]
+    assert all(float(rows[1][arm]) == 0 for arm in ("none", "inherit", "reevaluate", "random"))
+    _, arms = read_csv(tmp_path / "stats" / "one_generation_arms.csv")
+    assert {r["arm"]: int(r["hingeless"]) for r in arms if r["arm"] not in ("pool", "parent")} == {
+        "none": 1, "inherit": 1, "reevaluate": 1, "random": 1}
 
 ### analysis.py: statistics against known values
 
