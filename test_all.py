@@ -1093,14 +1093,20 @@ def test_tree_edit_distance_properties():
         assert leaves and all(tree_edit_distance(g, remove_node(g, leaf)) == 1 for leaf in leaves)
 
 
+def random_small_trees(rng, most_adds: int) -> tuple[Genotype, Genotype]:
+    """Two genotypes grown from a bare core by 0..most_adds - 1 random-walk adds each."""
+    a, b = core(), core()
+    for _ in range(rng.integers(0, most_adds)):
+        a = random_walk_add(a, rng)
+    for _ in range(rng.integers(0, most_adds)):
+        b = random_walk_add(b, rng)
+    return a, b
+
+
 def test_tree_edit_distance_matches_oracle_on_small_trees():
     rng = np.random.default_rng(12)
     for _ in range(150):
-        a, b = core(), core()
-        for _ in range(rng.integers(0, 7)):
-            a = random_walk_add(a, rng)
-        for _ in range(rng.integers(0, 7)):
-            b = random_walk_add(b, rng)
+        a, b = random_small_trees(rng, 7)
         assert tree_edit_distance(a, b) == oracle_distance(a, b)
 
 
@@ -1175,11 +1181,7 @@ def test_top_down_distance_properties():
 def test_top_down_distance_matches_the_brute_force_alignment():
     rng = np.random.default_rng(18)
     for _ in range(150):
-        a, b = core(), core()
-        for _ in range(rng.integers(0, 8)):
-            a = random_walk_add(a, rng)
-        for _ in range(rng.integers(0, 8)):
-            b = random_walk_add(b, rng)
+        a, b = random_small_trees(rng, 8)
         assert top_down_distance(a, b) == _top_down_oracle(_as_tree(a.body), _as_tree(b.body))
 
 
