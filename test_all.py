@@ -249,9 +249,10 @@ def test_this_process_and_its_pool_workers_compute_on_the_pinned_platform():
         numeric_platform.check_same("the Dask worker tcp://w", {**here, "numpy_blas": "OpenBLAS 0.3.31 SkylakeX"})
 
 
-def forced_run(settings: dict[str, str], script: str) -> str:
-    """The last line `script` prints, run in a fresh process started with `settings` in its environment."""
-    result = subprocess.run([sys.executable, "-c", f"import sys; sys.path.insert(0, {HERE!r}); {script}"],
+def forced_run(settings: dict[str, str], script: str, *argv: str) -> str:
+    """The last line `script` prints, run with `argv` in a fresh process started with `settings` in its
+    environment."""
+    result = subprocess.run([sys.executable, "-c", f"import sys; sys.path.insert(0, {HERE!r})\n{script}", *argv],
                             capture_output=True, text=True, cwd=HERE, env={**os.environ, **settings})
     assert result.returncode == 0, result.stderr
     return result.stdout.splitlines()[-1]
@@ -274,16 +275,16 @@ def test_the_pin_holds_under_every_forced_kernel_and_dispatch():
 
 @pytest.mark.slow
 @needs_pinnable
-def test_the_pinned_digest_is_the_same_under_the_most_different_forced_setting(tmp_path):
-    """The tiny whole run under the last forced setting (AVX-512 dispatch and 2 BLAS threads where the CPU has
-    AVX-512, else numpy's SSE4.2 baseline): the same digest. (Each of FORCED alone is measured by hand in
-    README's table; the test above checks that every one of them is overridden.)"""
-    name, settings = list(forced_variants().items())[-1]
-    script = (f"import test_all\n"
-              f"for controller in ('sine', 'cpg'):\n"
-              f"    test_all.run_tiny({str(tmp_path)!r}, '--controller', controller, '--method', 'all')\n"
-              f"print(test_all.run_digest({str(tmp_path)!r}))")
-    assert forced_run(settings, script) == PINNED_DIGEST, name
+def test_the_pinned_digest_is_the_same_under_every_forced_kernel_and_dispatch(tmp_path):
+    """The tiny whole run in a fresh process under each forced setting: the pinned digest in every one."""
+    script = ("import test_all\n"
+              "for controller in ('sine', 'cpg'):\n"
+              "    test_all.run_tiny(sys.argv[1], '--controller', controller, '--method', 'all')\n"
+              "print(test_all.run_digest(sys.argv[1]))")
+    with ThreadPoolExecutor(2) as threads:  # two processes at a time: the machine's two cores
+        digests = dict(zip(forced_variants(), threads.map(
+            lambda item: forced_run(item[1], script, str(tmp_path / item[0])), forced_variants().items())))
+    assert digests == {name: PINNED_DIGEST for name in forced_variants()}
 
 
 ### genotype.py: data files and hand-built genotypes (helpers)
