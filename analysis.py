@@ -968,7 +968,6 @@ def learning_delta_tables(runs: list[Run]) -> tuple[list[dict], list[dict], list
     return per_run, aggregated, notes + no_study("learning-delta", without, len(runs))
 
 
-
 def longer_budget_table(runs: list[Run]) -> tuple[list[dict], list[str]]:
     curves: dict[tuple, list[np.ndarray]] = {}
     notes, without = [], []

@@ -795,7 +795,6 @@ CREATE TABLE longer_samples (          -- one search of one robot is committed i
 """
 
 
-
 STUDY_TABLES = {  # the tables each study of a study file writes (besides its parameters, meta row STUDY)
     "learning-delta": ("random_samples", "random_robots"),
     "longer-budget": ("longer_samples", "longer_robots"),

@@ -62,7 +62,6 @@ INSTABILITY_WARNINGS = (mujoco.mjtWarning.mjWARN_BADQACC, mujoco.mjtWarning.mjWA
 mujoco.set_mju_user_warning(lambda message: None)
 
 
-
 ### Frames of the modules (SPEC §1–2)
 # A module's frame has +x pointing away from its parent; its origin is on the parent's face.
 # The child frame at a face is the face's frame (genotype.FACE_FRAMES: translation along the face's
@@ -290,7 +289,6 @@ def compile_robot(tree: dict, terrain: "str | Terrain", physics: str = "paper") 
 
 
 ### Episode and fitness (SPEC §3)
-
 
 
 @dataclass(frozen=True)

@@ -206,15 +206,15 @@ def assert_one_line(err: str, *words: str) -> None:
 CPU_RUNS = numeric_platform.pinnable(platform.machine(), numeric_platform.cpu_flags())  # None: pinnable here
 needs_pinnable = pytest.mark.skipif(CPU_RUNS is not None, reason=f"this machine is not pinnable: {CPU_RUNS}")
 V3_FLAGS = set(numeric_platform.LEVEL_FLAGS) | {"sse4_2", "popcnt"}
-FORCED = {  # what a user or another CPU could make the kernels be, each in a fresh process
-    "OpenBLAS Prescott kernels": {"OPENBLAS_CORETYPE": "Prescott"},
+FORCED = {  # what a user or another CPU could make the kernels be, each in a fresh process; every kernel and
+    # every dispatch limit appears in one of them (two forced at once where they can be: fewer whole runs)
+    "OpenBLAS Prescott kernels, numpy dispatch at SSE4.2": {
+        "OPENBLAS_CORETYPE": "Prescott", "NPY_DISABLE_CPU_FEATURES": "X86_V3 X86_V4 AVX512_ICL AVX512_SPR"},
     "OpenBLAS Sandybridge kernels": {"OPENBLAS_CORETYPE": "Sandybridge"},
-    "numpy dispatch at SSE4.2": {"NPY_DISABLE_CPU_FEATURES": "X86_V3 X86_V4 AVX512_ICL AVX512_SPR"},
 }
 FORCED_AVX512 = {  # only where the CPU runs AVX-512
-    "OpenBLAS SkylakeX kernels": {"OPENBLAS_CORETYPE": "SkylakeX"},
-    "numpy dispatch up to AVX-512, 2 BLAS threads": {"NPY_ENABLE_CPU_FEATURES": "X86_V3 X86_V4",
-                                                     "OPENBLAS_NUM_THREADS": "2"},
+    "OpenBLAS SkylakeX kernels, numpy dispatch up to AVX-512, 2 BLAS threads": {
+        "OPENBLAS_CORETYPE": "SkylakeX", "NPY_ENABLE_CPU_FEATURES": "X86_V3 X86_V4", "OPENBLAS_NUM_THREADS": "2"},
 }
 
 
@@ -3598,7 +3598,6 @@ def test_one_generation_study_of_another_pool_is_another_file(one_generation_stu
     assert "other settings" in capsys.readouterr().err and one_generation_dump(renamed) == before
 
 
-
 @pytest.mark.slow
 def test_one_generation_hingeless_offspring_is_kept_counted_and_scores_zero(tmp_path, monkeypatch, capsys):
     """No seed of the tiny study breeds a hinge-less offspring (one or two edits rarely strip 15-19 modules of
@@ -3626,6 +3625,7 @@ def test_one_generation_hingeless_offspring_is_kept_counted_and_scores_zero(tmp_
     _, arms = read_csv(tmp_path / "stats" / "one_generation_arms.csv")
     assert {r["arm"]: int(r["hingeless"]) for r in arms if r["arm"] not in ("pool", "parent")} == {
         "none": 1, "inherit": 1, "reevaluate": 1, "random": 1}
+
 
 ### analysis.py: statistics against known values
 
@@ -4355,15 +4355,18 @@ def check_against_committed(names):
             assert row[key] == pytest.approx(float(stored[key]), abs=2e-6), (row["name"], key)
 
 
+EVERY_LABEL = ["sine-run00-best-id17", "cpg-run00-best-id32", "sine-run01-best-id31", "cpg-run01-best-id31",
+               "hand-snake-pitch10-sine", "hand-flippers-cpg"]  # one robot of every rule label
+
+
 def test_labelled_robots_keep_their_features_and_rule_labels():
     """One robot of every rule label, the runs' best among them: recomputed = data/locomotion/features.csv."""
-    check_against_committed(["sine-run00-best-id17", "cpg-run00-best-id32", "sine-run01-best-id31",
-                             "cpg-run01-best-id31", "hand-snake-pitch10-sine", "hand-flippers-cpg"])
+    check_against_committed(EVERY_LABEL)
 
 
 @pytest.mark.slow
 def test_every_labelled_robot_keeps_its_rule_label():
-    check_against_committed(list(committed_features()))
+    check_against_committed([name for name in committed_features() if name not in EVERY_LABEL])  # (the rest above)
 
 
 def test_confusion_table_counts_pairs():
