@@ -155,11 +155,6 @@ def never_created(path: str) -> str:
 
 # ### Connections: every SQLite error becomes one StoreError line naming the file
 
-def now() -> str:
-    """The time stamps of meta rows ('started', 'resumed', a version change's 'at'): local, to the second."""
-    return datetime.datetime.now().isoformat(timespec="seconds")
-
-
 def _uri(path: str, mode: str) -> str:
     """An SQLite URI for `path`: characters such as #, ? and % in folder names are percent-escaped."""
     return f"{pathlib.Path(os.path.abspath(path)).as_uri()}?mode={mode}"
@@ -394,6 +389,11 @@ class transaction:
                 self.db.execute("ROLLBACK")
             except StoreError:
                 pass  # the error being raised is the one to report; closing the connection rolls back too
+
+
+def now() -> str:
+    """The time stamps of meta rows ('started', 'resumed', a version change's 'at'): local, to the second."""
+    return datetime.datetime.now().isoformat(timespec="seconds")
 
 
 def _meta(db: sqlite3.Connection) -> dict[str, str]:
@@ -764,7 +764,7 @@ def one_generation_files(patterns: list[str]) -> list[str]:
 # ### One run's study file (SPEC §11: learning delta, longer budget)
 
 STUDY_APPLICATION_ID = 0x52424F53  # "RBOS": marks a file as a study file of this package
-STUDY_SCHEMA_VERSION = 3  # 3: each sample's reason (vocabulary.REASONS) instead of a failed flag; 2: as 1
+STUDY_SCHEMA_VERSION = 3  # 3: each sample's reason (vocabulary.REASONS); 1 and 2 stored only a failed flag
 
 STUDY_SCHEMA = """
 CREATE TABLE meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);   -- run_config; each study's parameters
