@@ -3,7 +3,7 @@ model, the GP against a naive dense implementation, statistics against known val
 regressions (same seed, same results; a resumed run equals an uninterrupted one; results do not
 depend on the number of workers) and smoke tests (tiny configurations end to end).
 
-    python -m pytest test_all.py              # everything (a few minutes on 2 cores)
+    python -m pytest test_all.py              # everything (about 13 minutes on 2 cores)
     python -m pytest test_all.py -m "not slow"  # the fast part while iterating
 
 Sections follow the modules, foundations first, each module's tests in one place under headings
@@ -12,9 +12,9 @@ package's layout (imports, SQL, doctests); helpers used by the tests of several 
 genotype; controllers; terrains; simulation (the robot model against Revolve2, episodes, the control
 schedule); gp (with the acquisition settings); evolution (a run's invariants, the pinned digest, selection,
 resume); execution (workers, Dask, stop signals, the grid on one pool); database (nothing lost: creation,
-hot journals, damaged files, one writer, versions); studies (with the one-generation study); analysis
-(statistics, tables, figures, bad input); locomotion; render; bench; reproduce and command (bad input,
-Ctrl-C while starting, every documented command).
+hot journals, damaged files, one writer, versions, the studies' reasons); studies (with the one-generation
+study); analysis (statistics, tables, figures, bad input); locomotion; render; bench; reproduce and command
+(bad input, Ctrl-C while starting, every documented command).
 """
 import numeric_platform  # noqa: F401  first: pins the numeric platform before numpy is loaded
 import reproduce  # noqa: E402
