@@ -721,15 +721,20 @@ def one_generation_summary(rows: list[dict]) -> list[dict]:
 
 
 def one_generation_arms(rows: list[dict], studies: list[OneGenerationStudy]) -> list[dict]:
-    """one_generation_arms.csv: per study, the pool, the offspring's parents and each arm: how many score 0."""
-    out = []
-    for study, study_rows in by_study(rows).items():
+    """one_generation_arms.csv: per study, the pool, the offspring's parents and each arm: how many score 0
+    (a study whose pool has learned but none of whose offspring has all four searches yet: its pool alone)."""
+    out, grouped = [], by_study(rows)
+    for s in studies:  # the studies without complete offspring after the others, in the order they were read
+        grouped.setdefault(tuple(s.fields[f] for f in STUDY_FIELDS), [])
+    for study, study_rows in grouped.items():
         pool = [body for s in studies if tuple(s.fields[f] for f in STUDY_FIELDS) == study for body in s.pool]
         arms = [("pool", [f for f, _ in pool], [h for _, h in pool]),
                 ("parent", [r["parent_fitness"] for r in study_rows], [r["parent_hinges"] for r in study_rows])]
         arms += [(arm, [r[arm] for r in study_rows], [r["offspring_hinges"] for r in study_rows])
                  for arm in (*METHODS, "random")]
         for arm, fitness, hinges in arms:
+            if not fitness:
+                continue
             fitness = np.array(fitness, dtype=float)
             zero = int(np.sum(fitness == 0))
             out.append({**dict(zip(STUDY_FIELDS, study)), "arm": arm, "n": len(fitness), "zero": zero,

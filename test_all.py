@@ -3954,6 +3954,24 @@ def naive_zsplit_p(d, alternative):
     return upper if alternative == "greater" else 2 * min(upper, 1 - upper)
 
 
+@pytest.mark.slow
+def test_one_generation_arms_report_a_pool_whose_offspring_are_not_in_yet(one_generation_study, tmp_path):
+    folder, _ = one_generation_study
+    path = tmp_path / "study" / one_generation_file(folder / "direct").name
+    os.makedirs(path.parent)
+    shutil.copy(one_generation_file(folder / "direct"), path)
+    with sqlite3.connect(path) as db:  # as a study stopped before any offspring had all four searches
+        db.execute("DELETE FROM samples WHERE learner != 'parent'")
+        db.execute("DELETE FROM robots WHERE learner != 'parent'")
+    db.close()
+    assert analysis.main([str(path.parent), "--out", str(tmp_path / "stats")]) == 0
+    _, arms = read_csv(tmp_path / "stats" / "one_generation_arms.csv")
+    with database.OneGenerationStore.open(str(path)) as store:
+        pool = [r["fitness"] for r in store.robots()]
+    assert [(r["arm"], int(r["n"]), int(r["zero"])) for r in arms] == [("pool", 4, pool.count(0.0))]
+    assert float(arms[0]["median"]) == np.median(pool)
+
+
 def test_one_generation_endpoints_against_independent_computations():
     rows = synthetic_offspring()
     endpoints = {r["endpoint"]: r for r in analysis.one_generation_endpoints(rows)}
