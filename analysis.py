@@ -76,7 +76,8 @@ reasons.csv: one row per cell, over the own evaluations of the individuals born 
     outlier = more than one outlier step, 0; unstable = the physics failed, 0)
 one_generation.csv: one row per offspring of the one-generation study (`python reproduce.py --study
 one-generation`; its *.onegen.sqlite files are read from the same folders and globs) whose four searches are all
-stored. A study is (controller, terrain, acquisition, duration, budget, pool, design); studies that differ only
+stored (with `--offspring M`, of offspring 0..M-1 only: an interim look at M stays the same while the study
+goes on). A study is (controller, terrain, acquisition, duration, budget, pool, design); studies that differ only
 in seed are pooled in the tables below; studies made under different rules are refused
     controller, terrain, acquisition, duration, budget, pool (P: bodies the parents were drawn from), design
     (tournament: parents drawn by the EA's tournament; pilot: schema-1 files, every random body bred once),
@@ -106,7 +107,7 @@ one_generation_endpoints.csv: per study, the README's pre-registered endpoints
     Mann-Whitney U of the two groups' paired differences, Holm-adjusted together), hypothesis, test, n, nonzero,
     n_near (E4: offspring at distance 1), n_far (at 3+), estimate (median paired difference; E4: median near -
     median far), ci_low, ci_high (bootstrap 95 %; E4: each group resampled), p, p_holm, verdict (holds: p_holm
-    < 0.05; not shown; E3: whether the interval includes 0)
+    < 0.05, with --interim < 0.001; not shown; E3: whether the interval includes 0)
 one_generation_power.csv: (--power M) per study and primary endpoint (E1, E2), from its stored paired
     differences (offspring of non-zero parents: a tournament picks a zero parent about 0.2 % of the time),
     by simulation (`shifted_population`: zero differences stay 0, the others made symmetric and shifted;
@@ -205,6 +206,7 @@ METHOD_PAIRS = (("none", "inherit"), ("none", "reevaluate"), ("inherit", "reeval
 PRIMARY_ENDPOINTS = (("E1", "none", "reevaluate"), ("E2", "none", "inherit"))  # b - a > 0, Holm together
 DISTANCE_ENDPOINTS = (("E4a", "none", "reevaluate"), ("E4b", "none", "inherit"))  # larger at distance 1 than 3+
 ALPHA = 0.05  # the endpoints' level (after Holm)
+INTERIM_ALPHA = 0.001  # --interim: their level at an interim look (Haybittle-Peto: the final test keeps ALPHA)
 POWER = 0.8  # --power: the power wanted
 POWER_TARGET = 0.1  # --power: the effect to detect, as a share of a tournament winner's median fitness
 POWER_ALPHA = ALPHA / 2  # Holm's first step over E1 and E2 (a lower bound of each endpoint's power)
@@ -563,8 +565,10 @@ class OneGenerationStudy:
                           sort_keys=True)
 
 
-def read_one_generation(paths: list[str]) -> tuple[list[OneGenerationStudy], list[str]]:
-    """Every study file, and a line for each left out (its writer killed in a commit) or unfinished."""
+def read_one_generation(paths: list[str], offspring: int | None = None) -> tuple[list[OneGenerationStudy], list[str]]:
+    """Every study file, and a line for each left out (its writer killed in a commit), unfinished or short;
+    `offspring` M: only offspring 0..M-1 (the first M tournaments: an interim look stays the same while the
+    study goes on)."""
     studies, notes = [], []
     for path in paths:
         try:
@@ -578,7 +582,7 @@ def read_one_generation(paths: list[str]) -> tuple[list[OneGenerationStudy], lis
         for robot in robots:
             if robot["learner"] == PARENT:
                 pool[robot["body"]] = (robot["fitness"], robot["hinges"])
-            else:
+            elif offspring is None or robot["body"] < offspring:
                 by_offspring.setdefault(robot["body"], {})[robot["learner"]] = robot
         fields = {"controller": config["controller"], "terrain": config["terrain"],
                   "acquisition": config["acquisition"], "duration": config["duration"], "budget": config["budget"],
@@ -596,6 +600,9 @@ def read_one_generation(paths: list[str]) -> tuple[list[OneGenerationStudy], lis
         if len(complete) < len(by_offspring):
             notes.append(f"one-generation study unfinished: {path}: {len(complete)} of {len(by_offspring)} offspring "
                          f"complete: rerun the study")
+        if offspring is not None and len(complete) < offspring:
+            notes.append(f"one-generation study short: {path}: asked for offspring 0..{offspring - 1}, "
+                         f"{len(complete)} of them complete")
         studies.append(OneGenerationStudy(path, config, rules, fields, [pool[k] for k in sorted(pool)], rows,
                                           {j: by_offspring[j][METHODS[0]]["genotype"] for j in complete},
                                           len(by_offspring) - len(complete)))
@@ -743,12 +750,13 @@ def one_generation_arms(rows: list[dict], studies: list[OneGenerationStudy]) -> 
     return out
 
 
-def verdict(p: float) -> str:
-    return "too few offspring" if math.isnan(p) else "holds" if p < ALPHA else "not shown"
+def verdict(p: float, alpha: float) -> str:
+    return "too few offspring" if math.isnan(p) else "holds" if p < alpha else "not shown"
 
 
-def one_generation_endpoints(rows: list[dict]) -> list[dict]:
-    """one_generation_endpoints.csv: the README's pre-registered endpoints E1-E4 of each study."""
+def one_generation_endpoints(rows: list[dict], alpha: float = ALPHA) -> list[dict]:
+    """one_generation_endpoints.csv: the README's pre-registered endpoints E1-E4 of each study, `alpha` the
+    level of their verdicts."""
     out = []
     for study, study_rows in by_study(rows).items():
         fields = {**dict(zip(STUDY_FIELDS, study)), "n_near": nan, "n_far": nan}
@@ -760,7 +768,7 @@ def one_generation_endpoints(rows: list[dict]) -> list[dict]:
             primary.append({**fields, "endpoint": endpoint, "hypothesis": f"{b} - {a} > 0",
                             "test": "one-sided Wilcoxon signed-rank, zsplit; Holm over E1, E2", "n": len(d),
                             "nonzero": nonzero, "estimate": median, "ci_low": low, "ci_high": high, "p": p})
-        adjust(primary)
+        adjust(primary, alpha)
         d = paired(study_rows, "random", "none")
         median, low, high = median_interval(d)
         p, nonzero = signed_rank(d)
@@ -780,16 +788,16 @@ def one_generation_endpoints(rows: list[dict]) -> list[dict]:
                              "of the two groups; Holm over E4a, E4b", "n": len(near) + len(far), "nonzero": nan,
                              "n_near": len(near), "n_far": len(far), "estimate": estimate, "ci_low": low,
                              "ci_high": high, "p": p})
-        adjust(near_far)
+        adjust(near_far, alpha)
         out += [*primary, e3, *near_far]
     return out
 
 
-def adjust(family: list[dict]) -> None:
-    """Holm-adjusted p and the verdict of each endpoint of one family (an undefined p counts as 1)."""
+def adjust(family: list[dict], alpha: float) -> None:
+    """Holm-adjusted p and the verdict at `alpha` of each endpoint of one family (an undefined p counts as 1)."""
     for row, p_holm in zip(family, holm([1.0 if math.isnan(row["p"]) else row["p"] for row in family])):
         row["p_holm"] = nan if math.isnan(row["p"]) else float(p_holm)
-        row["verdict"] = verdict(row["p_holm"])
+        row["verdict"] = verdict(row["p_holm"], alpha)
 
 
 # ### Power of the one-generation study (analysis.py --power M): from stored paired differences, by simulation
@@ -1357,6 +1365,10 @@ def parser() -> Parser:
                    f"{round(MIN_FIGURE_WIDTH * FIGURE_DPI)} px wide; needs --plots)")
     p.add_argument("--locomotion", action="store_true", help="also classify each run's best robot's gait "
                    "(locomotion.csv; replays one episode per run)")
+    p.add_argument("--offspring", type=int, default=None, metavar="M", help="one-generation studies: analyse "
+                   "offspring 0..M-1 only (default: all with their four searches), e.g. an interim look")
+    p.add_argument("--interim", action="store_true", help=f"an interim look at --offspring M: the endpoints "
+                   f"hold at p_holm < {INTERIM_ALPHA} (Haybittle-Peto), not {ALPHA}")
     p.add_argument("--power", type=int, default=None, metavar="M", help="one-generation studies: what M offspring "
                    "detect, and the M needed (one_generation_power.csv; simulates from the stored differences)")
     return p
@@ -1371,15 +1383,20 @@ def main(argv: list[str] | None = None) -> int:
             raise AnalysisError("--format is for the figures: add --plots")
         if args.power is not None and not 2 <= args.power <= MAX_POWER_OFFSPRING:
             raise AnalysisError(f"--power must be in 2..{MAX_POWER_OFFSPRING}, not {args.power}")
+        if args.interim and args.offspring is None:
+            raise AnalysisError("--interim is a look at the first offspring: add --offspring M")
+        if args.offspring is not None and args.offspring < 1:
+            raise AnalysisError(f"--offspring must be at least 1, not {args.offspring}")
         if args.dpi is not None and not args.plots:
             raise AnalysisError("--dpi is for the figures: add --plots")
         if args.dpi is not None and not DPI_RANGE[0] <= args.dpi <= DPI_RANGE[1]:
             raise AnalysisError(f"--dpi must be in {DPI_RANGE[0]}..{DPI_RANGE[1]}, not {args.dpi}")
         study_files = one_generation_files(args.paths)
-        if args.power is not None and not study_files:
-            raise AnalysisError(f"--power is for one-generation studies: no *.onegen.sqlite in {' '.join(args.paths)}")
+        for flag, value in (("--offspring", args.offspring), ("--power", args.power)):
+            if value is not None and not study_files:
+                raise AnalysisError(f"{flag} is for one-generation studies: no *.onegen.sqlite in {' '.join(args.paths)}")
         runs, interrupted = read_runs(args.paths, args.generation, allow_none=bool(study_files))
-        studies, study_notes = read_one_generation(study_files)
+        studies, study_notes = read_one_generation(study_files, args.offspring)
         check_same_rules(studies, runs)
         for line in interrupted + status_lines(runs, args.generation):
             print(line)
@@ -1405,7 +1422,8 @@ def main(argv: list[str] | None = None) -> int:
             rows, coinciding = one_generation_rows(studies)
             tables.update(one_generation=rows, one_generation_summary=one_generation_summary(rows),
                           one_generation_arms=one_generation_arms(rows, studies),
-                          one_generation_endpoints=one_generation_endpoints(rows))
+                          one_generation_endpoints=one_generation_endpoints(
+                              rows, INTERIM_ALPHA if args.interim else ALPHA))
             notes += study_notes + coinciding
             written.update(ONE_GENERATION_TABLES)
         if studies and args.power is not None:

@@ -35,6 +35,7 @@ PARENT_CHECK = 1.0  # s between a pool worker's checks that the process that sta
 WORKER_STOP_WAIT = 10.0  # s to wait for stopped pool workers to be gone
 CAPACITY_CHECK = 10.0  # s between looks at how many workers a Dask cluster has, when no task ends
 BATCH_PROGRESS = 20  # jobs in a batch from which run_jobs reports progress within it
+BATCH_PROGRESS_PERIOD = 600.0  # s: a batch's progress line at least this often (a study's tenth can take hours)
 IN_FLIGHT = 2  # learning tasks kept in flight per worker, so that one is queued whenever a worker frees up
 GRID_PROGRESS_PERIOD = 120.0  # s between grid progress lines (one is also printed whenever a run ends)
 
@@ -317,13 +318,16 @@ def submit(executor: Executor | None, function: Callable, task) -> Future:
 
 def batch_progress(log, label: str) -> Callable[[int, int], None] | None:
     """A progress(n, total) that logs `label` with an ETA every tenth of a batch of at least BATCH_PROGRESS
-    jobs (the initial population takes hours at paper scale); None without a log."""
+    jobs (the initial population takes hours at paper scale), and after a job that ends BATCH_PROGRESS_PERIOD
+    or more after the last line; None without a log."""
     if not log:
         return None
-    started = time.perf_counter()
+    started = last = time.perf_counter()
 
     def progress(n: int, total: int) -> None:
-        if total >= BATCH_PROGRESS and n % (total // 10) == 0:
-            seconds = time.perf_counter() - started
+        nonlocal last
+        now = time.perf_counter()
+        if total >= BATCH_PROGRESS and (n % (total // 10) == 0 or now - last >= BATCH_PROGRESS_PERIOD):
+            last, seconds = now, now - started
             log(f"  {label} {n}/{total}  {seconds:.1f} s  eta {format_duration(seconds / n * (total - n))}")
     return progress

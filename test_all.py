@@ -2625,6 +2625,24 @@ def test_keep_busy_fills_every_slot_and_pulls_jobs_as_results_come():
     assert handed == [0, 1, 2] and most[0] == 4
 
 
+def test_batch_progress_every_tenth_and_after_a_long_silence(monkeypatch):
+    clock = [0.0]
+    monkeypatch.setattr(execution.time, "perf_counter", lambda: clock[0])
+    lines = []
+    progress = execution.batch_progress(lines.append, "searches done")
+    for n in range(1, 101):  # 100 jobs of 10 s, then one of them takes the period and more
+        clock[0] += execution.BATCH_PROGRESS_PERIOD + 1 if n == 33 else 10.0
+        progress(n, 100)
+    assert [int(line.split()[2].split("/")[0]) for line in lines] == [10, 20, 30, 33, 40, 50, 60, 70, 80, 90, 100]
+    assert lines[0] == "  searches done 10/100  100.0 s  eta 15m00s"
+    assert execution.batch_progress(None, "x") is None
+    progress = execution.batch_progress(lines.append, "x")
+    for n in range(1, execution.BATCH_PROGRESS):  # a batch too small to report on, however slow
+        clock[0] += execution.BATCH_PROGRESS_PERIOD
+        progress(n, execution.BATCH_PROGRESS - 1)
+    assert len(lines) == 11
+
+
 def start_grid(folder, workers: int = 2):
     """A TINY grid of methods none and inherit in a subprocess, returned once both runs have stored robots."""
     process = subprocess.Popen([*REPRODUCE, *TINY, "--method", "none,inherit", "--workers", str(workers), "--out",
@@ -3972,6 +3990,50 @@ def test_one_generation_arms_report_a_pool_whose_offspring_are_not_in_yet(one_ge
     assert float(arms[0]["median"]) == np.median(pool)
 
 
+def test_one_generation_analysis_of_the_first_offspring_equals_the_study_stopped_there(one_generation_study, tmp_path,
+                                                                                    capsys):
+    """--offspring M analyses offspring 0..M-1 exactly as a file holding only them (an interim look does not move
+    while the study goes on); asking for more than are complete says so; misuse is one line."""
+    folder, _ = one_generation_study
+    full = one_generation_file(folder / "direct")
+    path = tmp_path / "stopped" / full.name
+    os.makedirs(path.parent)
+    shutil.copy(full, path)
+    with sqlite3.connect(path) as db:  # the study as it stood with offspring 0..2 (and offspring 3 half done)
+        for table in ("samples", "robots"):
+            db.execute(f"DELETE FROM {table} WHERE learner != 'parent' AND (body > 3 OR body = 3 AND learner "
+                       f"IN ('inherit', 'random'))")
+    db.close()
+    assert analysis.main([str(path.parent), "--out", str(tmp_path / "stopped-stats"), "--power", "10"]) == 0
+    assert "one-generation study unfinished" in capsys.readouterr().out
+    assert analysis.main([str(full), "--offspring", "3", "--out", str(tmp_path / "first"), "--power", "10"]) == 0
+    assert "unfinished" not in capsys.readouterr().out  # offspring 3 and 4 are not asked for
+    tables = sorted(name for name in os.listdir(tmp_path / "first") if name.endswith(".csv"))
+    assert "one_generation_endpoints.csv" in tables and "one_generation_power.csv" in tables
+    for name in tables:
+        first, stopped = read_csv(tmp_path / "first" / name), read_csv(tmp_path / "stopped-stats" / name)
+        assert first == stopped, name
+    _, rows = read_csv(tmp_path / "first" / "one_generation.csv")
+    assert [int(r["offspring"]) for r in rows] == [0, 1, 2]
+    assert analysis.main([str(full), "--offspring", "3", "--interim", "--out", str(tmp_path / "interim")]) == 0
+    header, interim = read_csv(tmp_path / "interim" / "one_generation_endpoints.csv")
+    _, final = read_csv(tmp_path / "first" / "one_generation_endpoints.csv")
+    for look, row in zip(interim, final):  # the same numbers, verdicts at the interim level
+        assert {k: look[k] for k in header if k != "verdict"} == {k: row[k] for k in header if k != "verdict"}
+        if row["endpoint"] != "E3" and row["p_holm"] != "nan":
+            assert look["verdict"] == ("holds" if float(row["p_holm"]) < analysis.INTERIM_ALPHA else "not shown")
+    assert analysis.main([str(full), "--offspring", "9", "--out", str(tmp_path / "all")]) == 0
+    assert f"one-generation study short: {full}: asked for offspring 0..8, 5 of them complete" in capsys.readouterr().out
+    _, rows = read_csv(tmp_path / "all" / "one_generation.csv")
+    assert [int(r["offspring"]) for r in rows] == [0, 1, 2, 3, 4]
+    for argv, message in (([str(full), "--offspring", "0"], "--offspring must be at least 1, not 0"),
+                          ([str(tmp_path / "first"), "--offspring", "3"], "--offspring is for one-generation studies"),
+                          ([str(full), "--interim"], "--interim is a look at the first offspring: add --offspring M")):
+        assert analysis.main([*argv, "--out", str(tmp_path / "x")]) == 2
+        err = capsys.readouterr().err
+        assert message in err and len(err.strip().splitlines()) == 1
+
+
 def test_one_generation_endpoints_against_independent_computations():
     rows = synthetic_offspring()
     endpoints = {r["endpoint"]: r for r in analysis.one_generation_endpoints(rows)}
@@ -3998,6 +4060,12 @@ def test_one_generation_endpoints_against_independent_computations():
         assert (row["n_near"], row["n_far"]) == (len(near), len(far))
         assert row["p"] == pytest.approx(mannwhitneyu(near, far, alternative="greater").pvalue)
         assert row["estimate"] == pytest.approx(np.median(near) - np.median(far))
+    for alpha in (analysis.ALPHA, analysis.INTERIM_ALPHA, 1e-7, 0.08):  # a verdict is p_holm against the level asked
+        for row in analysis.one_generation_endpoints(rows, alpha):
+            if row["endpoint"] != "E3":
+                assert row["verdict"] == ("holds" if row["p_holm"] < alpha else "not shown")
+    assert [r["verdict"] for r in analysis.one_generation_endpoints(rows, 1e-7)][:2] == ["not shown"] * 2
+    assert [r["verdict"] for r in analysis.one_generation_endpoints(rows, 0.08)][:2] == ["holds"] * 2
     summary = analysis.one_generation_summary(rows)
     zero_parents = next(r for r in summary if (r["split_by"], r["split"], r["b"]) == ("parent_fitness", "zero",
                                                                                     "reevaluate"))
