@@ -108,6 +108,8 @@ one_generation_endpoints.csv: per study, the README's pre-registered endpoints
     n_near (E4: offspring at distance 1), n_far (at 3+), estimate (median paired difference; E4: median near -
     median far), ci_low, ci_high (bootstrap 95 %; E4: each group resampled), p, p_holm, verdict (holds: p_holm
     < 0.05, with --interim < 0.001; not shown; E3: whether the interval includes 0)
+one_generation_findings.md: the endpoints as the README's findings tables (one per study setting, a column per
+    learner: estimate [95 % interval]; non-zero pairs or the two distance groups; p, p_holm: verdict)
 one_generation_power.csv: (--power M) per study and primary endpoint (E1, E2), from its stored paired
     differences (offspring of non-zero parents: a tournament picks a zero parent about 0.2 % of the time),
     by simulation (`shifted_population`: zero differences stay 0, the others made symmetric and shifted;
@@ -156,7 +158,7 @@ import numpy as np
 from scipy.stats import mannwhitneyu, wilcoxon
 
 from command import FORMATS, Parser, UsageError, one_line_error
-from database import (TOURNAMENT, InterruptedCommit, NotStarted, OneGenerationStore, ResultsStore, StoreError,
+from database import (PILOT, TOURNAMENT, InterruptedCommit, NotStarted, OneGenerationStore, ResultsStore, StoreError,
                       StudyStore, one_generation_files, results_files, study_path)
 from evolution import CONTROLLERS, METHODS, check_stored_config
 from studies import BO, PARENT, RANDOM, RANDOM_BASELINE, CONTROLLERS as STUDY_CONTROLLERS
@@ -793,6 +795,49 @@ def one_generation_endpoints(rows: list[dict], alpha: float = ALPHA) -> list[dic
     return out
 
 
+ENDPOINT_NAMES = {"E1": "E1 reevaluate − none > 0", "E2": "E2 inherit − none > 0",
+                  "E3": "E3 none − random (the paper: ≈ 0)", "E4a": "E4a reevaluate − none: larger at distance 1 than 3+",
+                  "E4b": "E4b inherit − none: larger at distance 1 than 3+"}
+FINDINGS = "one_generation_findings.md"  # the endpoints as the README quotes them
+DESIGNS = {TOURNAMENT: "parents by tournament", PILOT: "every pool body bred once (the pilot)"}
+
+
+def findings_markdown(endpoints: list[dict], alpha: float) -> str:
+    """one_generation_findings.md: one_generation_endpoints.csv as the README's findings tables (one per study
+    setting, a column per learner), so that the README quotes what this command writes."""
+    settings = {}
+    for row in endpoints:
+        key = tuple(row[f] for f in STUDY_FIELDS if f != "acquisition")
+        settings.setdefault(key, {}).setdefault(row["acquisition"], {})[row["endpoint"]] = row
+    blocks = []
+    for (controller, terrain, duration, budget, pool, design), learners in settings.items():
+        names = sorted(learners)  # authors, exact
+        lines = [f"**{controller}, {terrain}, {duration:g} s episodes, budget {budget}, pool {pool}, "
+                 f"{DESIGNS[design]}; holds: p_holm < {alpha:g}**", "",
+                 "| endpoint | " + " | ".join(f"`{a}` (M = {learners[a]['E1']['n']})" for a in names) + " |",
+                 "|---|" + "---|" * len(names)]
+        lines += [f"| {ENDPOINT_NAMES[e]} | " + " | ".join(finding(learners[a][e]) for a in names) + " |"
+                  for e in ENDPOINT_NAMES]
+        blocks.append("\n".join(lines) + "\n")
+    return "\n".join(blocks)
+
+
+def finding(row: dict) -> str:
+    """One endpoint of one learner: estimate [95 % interval]; its counts; p (and p_holm): verdict."""
+    def metres(x: float, sign: str = "") -> str:
+        text = f"{x:{sign}.3f}".lstrip("+-")
+        return "–" if math.isnan(x) else text if text == "0.000" else f"{x:{sign}.3f}".replace("-", "−")
+
+    def p_value(p: float) -> str:
+        return "undefined" if math.isnan(p) else f"{p:#.2g}".replace("-", "−")
+
+    counts = (f"{row['n_near']} at 1, {row['n_far']} at 3+" if row["endpoint"].startswith("E4")
+              else f"{row['nonzero']} of {row['n']} non-zero")
+    tests = f"p = {p_value(row['p'])}" + ("" if row["endpoint"] == "E3" else f", p_holm = {p_value(row['p_holm'])}")
+    return (f"{metres(row['estimate'], '+')} m [{metres(row['ci_low'])}, {metres(row['ci_high'])}]; {counts}; "
+            f"{tests}: {row['verdict']}")
+
+
 def adjust(family: list[dict], alpha: float) -> None:
     """Holm-adjusted p and the verdict at `alpha` of each endpoint of one family (an undefined p counts as 1)."""
     for row, p_holm in zip(family, holm([1.0 if math.isnan(row["p"]) else row["p"] for row in family])):
@@ -1419,11 +1464,10 @@ def main(argv: list[str] | None = None) -> int:
             tables["locomotion"] = locomotion_table(runs, log=lambda line: print(line, flush=True))
             written["locomotion"] = locomotion_columns()
         if studies:
-            rows, coinciding = one_generation_rows(studies)
+            rows, coinciding, alpha = *one_generation_rows(studies), INTERIM_ALPHA if args.interim else ALPHA
             tables.update(one_generation=rows, one_generation_summary=one_generation_summary(rows),
                           one_generation_arms=one_generation_arms(rows, studies),
-                          one_generation_endpoints=one_generation_endpoints(
-                              rows, INTERIM_ALPHA if args.interim else ALPHA))
+                          one_generation_endpoints=one_generation_endpoints(rows, alpha))
             notes += study_notes + coinciding
             written.update(ONE_GENERATION_TABLES)
         if studies and args.power is not None:
@@ -1434,6 +1478,9 @@ def main(argv: list[str] | None = None) -> int:
         os.makedirs(args.out, exist_ok=True)
         for name, columns in written.items():
             write_csv(os.path.join(args.out, f"{name}.csv"), columns, tables[name])
+        if studies:
+            with open(os.path.join(args.out, FINDINGS), "w") as file:
+                file.write(findings_markdown(tables["one_generation_endpoints"], alpha))
         figures = plot(args.out, tables, args.format or FORMATS[0], args.dpi or FIGURE_DPI) if args.plots else []
         what = [f"{len(runs)} runs in {len(tables['summary'])} cells"] if runs else []
         what += [f"{len(tables['one_generation'])} one-generation offspring"] if study_files else []

@@ -35,6 +35,7 @@ import os
 import pathlib
 import platform
 import re
+import shlex
 import shutil
 import signal
 import sqlite3
@@ -4018,6 +4019,8 @@ def test_one_generation_analysis_of_the_first_offspring_equals_the_study_stopped
     assert analysis.main([str(full), "--offspring", "3", "--interim", "--out", str(tmp_path / "interim")]) == 0
     header, interim = read_csv(tmp_path / "interim" / "one_generation_endpoints.csv")
     _, final = read_csv(tmp_path / "first" / "one_generation_endpoints.csv")
+    assert "holds: p_holm < 0.001**" in (tmp_path / "interim" / analysis.FINDINGS).read_text()
+    assert "holds: p_holm < 0.05**" in (tmp_path / "first" / analysis.FINDINGS).read_text()
     for look, row in zip(interim, final):  # the same numbers, verdicts at the interim level
         assert {k: look[k] for k in header if k != "verdict"} == {k: row[k] for k in header if k != "verdict"}
         if row["endpoint"] != "E3" and row["p_holm"] != "nan":
@@ -4155,6 +4158,25 @@ def test_pilot_files_are_read_and_refused_when_mixed(tmp_path, capsys):
     assert analysis.main([pilot[1], str(copy), "--out", str(tmp_path / "mixed")]) == 2
     error = capsys.readouterr().err.strip().splitlines()
     assert len(error) == 1 and "different rules" in error[0] and not os.path.exists(tmp_path / "mixed")
+
+
+def test_readme_findings_tables_are_what_analysis_writes_from_the_committed_rows(tmp_path, monkeypatch):
+    """Each `<!-- findings: python analysis.py ... -->` of README.md is followed by the one_generation_findings.md
+    that command writes (into a temporary --out) from the rows committed in data/."""
+    readme = pathlib.Path(HERE, "README.md").read_text()
+    marked = re.findall(r"<!-- findings: python analysis\.py (.+?) -->\n", readme)
+    assert marked, "README.md quotes no findings table"
+    monkeypatch.chdir(HERE)
+    for k, command in enumerate(marked):
+        argv = shlex.split(command)
+        argv[argv.index("--out") + 1] = str(tmp_path / str(k))
+        assert analysis.main(argv) == 0
+        written = (tmp_path / str(k) / analysis.FINDINGS).read_text()
+        quoted = readme.split(f"<!-- findings: python analysis.py {command} -->\n", 1)[1]
+        assert quoted.startswith(written), f"README.md's findings of `{command}` are not what it writes"
+    rows = [{"endpoint": "E4a", "estimate": -0.0004, "ci_low": -0.25, "ci_high": math.nan, "n_near": 5, "n_far": 8,
+             "p": 0.0123, "p_holm": 4.5e-7, "verdict": "holds"}]
+    assert analysis.finding(rows[0]) == "0.000 m [−0.250, –]; 5 at 1, 8 at 3+; p = 0.012, p_holm = 4.5e−07: holds"
 
 
 ### analysis.py: figures
