@@ -320,7 +320,7 @@ def strip(tree: dict, config: Config, record: GaitRecord, frames: int = STRIP_FR
     the robot over CYCLE_STEP-spaced moments from mid-episode (about one sine period); (3) from above,
     following the robot, moments as in row 1. The core (yellow) has a dark top and a magenta front face."""
     import xml.etree.ElementTree as ET
-    from render import scene_mjcf
+    from render import open_renderer, scene_mjcf
     mjcf = ET.fromstring(scene_mjcf(tree, config.terrain, config.physics, px, px))
     core = next(b for b in mjcf.iter("body") if b.get("name") == "core")
     core.extend(ET.fromstring(f"<body>{MARKERS}</body>"))
@@ -339,7 +339,7 @@ def strip(tree: dict, config: Config, record: GaitRecord, frames: int = STRIP_FR
     tracking.trackbodyid = model.body("core").id
     tracking.distance = 0.4 + 1.6 * reach  # m: the whole body in view
     image = np.zeros((3 * px, frames * px, 3), dtype=np.uint8)
-    with mujoco.Renderer(model, px, px) as renderer:
+    with open_renderer(model, px, px) as renderer:
         for row, (camera, view, picks) in enumerate(((fixed, SIDE, spread), (tracking, SIDE, cycle),
                                                       (tracking, TOP, spread))):
             camera.azimuth, camera.elevation = view
@@ -419,14 +419,18 @@ def main(argv: list[str] | None = None) -> int:
                 writer.writeheader()
                 writer.writerows(rows)
         else:
-            from render import write_png
-            os.makedirs(os.path.join(args.strips, "strips"), exist_ok=True)
-            for row in read_robots(os.path.join(args.strips, "robots.jsonl")):
-                tree, _, config = robot_inputs(row)
-                _, record = record_row(row)
-                write_png(os.path.join(args.strips, "strips", f"{row['name']}.png"), strip(tree, config, record))
-                if log:
-                    log(f"strips/{row['name']}.png")
+            from render import ShowError, choose_gl_backend, write_png
+            try:
+                choose_gl_backend()  # before the first context: MUJOCO_GL unset and no display picks egl or osmesa
+                os.makedirs(os.path.join(args.strips, "strips"), exist_ok=True)
+                for row in read_robots(os.path.join(args.strips, "robots.jsonl")):
+                    tree, _, config = robot_inputs(row)
+                    _, record = record_row(row)
+                    write_png(os.path.join(args.strips, "strips", f"{row['name']}.png"), strip(tree, config, record))
+                    if log:
+                        log(f"strips/{row['name']}.png")
+            except ShowError as error:
+                raise UsageError(str(error)) from None
         return 0
     except KeyError as error:
         return one_line_error("locomotion.py", UsageError(f"a robot or label row has no field {error}"))

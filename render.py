@@ -325,11 +325,7 @@ def film(subject: Subject, poses: Iterator[np.ndarray], width: int, height: int,
                                                       width, height))
     data = mujoco.MjData(model)
     camera = tracking_camera(model) if framing is None else None
-    try:
-        renderer = mujoco.Renderer(model, height, width)
-    except Exception as error:  # FatalError, ImportError, AttributeError...: whatever the backend raises
-        raise ShowError(f"MUJOCO_GL={os.environ.get('MUJOCO_GL', '')}: no OpenGL context ({error}); {NO_GL}") from None
-    with renderer:
+    with open_renderer(model, height, width) as renderer:
         for qpos in poses:
             data.qpos[:] = qpos
             mujoco.mj_forward(model, data)
@@ -388,6 +384,14 @@ def open_video(stem: str, fps: int, log) -> tuple[str, object]:
 
 
 ### OpenGL backend
+
+def open_renderer(model: mujoco.MjModel, height: int, width: int) -> mujoco.Renderer:
+    """mujoco.Renderer(model, height, width); ShowError (one line) when no OpenGL context can be made."""
+    try:
+        return mujoco.Renderer(model, height, width)
+    except Exception as error:  # FatalError, ImportError, RuntimeError...: whatever the backend raises
+        raise ShowError(f"MUJOCO_GL={os.environ.get('MUJOCO_GL', '')}: no OpenGL context ({error}); {NO_GL}") from None
+
 
 def choose_gl_backend() -> str:
     """MUJOCO_GL as set; else with a display MuJoCo's default (glfw); else the first of egl, osmesa that

@@ -4500,6 +4500,20 @@ def test_locomotion_command_line_errors_are_one_line(tmp_path, capsys):
     assert done.value.code == 0
 
 
+def test_strips_render_from_the_command_line_with_mujoco_gl_unset(gl_backend, tmp_path):
+    """`python locomotion.py --strips DIR` in a fresh process picks the OpenGL backend itself (as --show does),
+    and makes one strip per robot of DIR/robots.jsonl (it used to fail there with a traceback)."""
+    (tmp_path / "robots.jsonl").write_text((LOCOMOTION / "robots.jsonl").read_text().splitlines()[0] + "\n")
+    env = {k: v for k, v in os.environ.items() if k not in ("MUJOCO_GL", "PYOPENGL_PLATFORM")}
+    if os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"):
+        env["MUJOCO_GL"] = gl_backend  # with a display MuJoCo's default would do: keep the one that works here
+    done = subprocess.run([sys.executable, os.path.join(HERE, "locomotion.py"), "--strips", str(tmp_path)],
+                          env=env, capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    with open(tmp_path / "strips" / "hand-snake-pitch-sine.png", "rb") as file:
+        assert file.read(8) == b"\x89PNG\r\n\x1a\n"
+
+
 ### render.py: stored robots (helpers)
 
 RENDER_SIZE = ["--width", "160", "--height", "120"]
