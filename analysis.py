@@ -796,7 +796,8 @@ def one_generation_endpoints(rows: list[dict], alpha: float = ALPHA) -> list[dic
 
 
 ENDPOINT_NAMES = {"E1": "E1 reevaluate − none > 0", "E2": "E2 inherit − none > 0",
-                  "E3": "E3 none − random (the paper: ≈ 0)", "E4a": "E4a reevaluate − none: larger at distance 1 than 3+",
+                  "E3": "E3 none − random (the paper: ≈ 0)",
+                  "E4a": "E4a reevaluate − none: larger at distance 1 than 3+",
                   "E4b": "E4b inherit − none: larger at distance 1 than 3+"}
 FINDINGS = "one_generation_findings.md"  # the endpoints as the README quotes them
 DESIGNS = {TOURNAMENT: "parents by tournament", PILOT: "every pool body bred once (the pilot)"}
@@ -824,9 +825,11 @@ def findings_markdown(endpoints: list[dict], alpha: float) -> str:
 
 def finding(row: dict) -> str:
     """One endpoint of one learner: estimate [95 % interval]; its counts; p (and p_holm): verdict."""
-    def metres(x: float, sign: str = "") -> str:
-        text = f"{x:{sign}.3f}".lstrip("+-")
-        return "–" if math.isnan(x) else text if text == "0.000" else f"{x:{sign}.3f}".replace("-", "−")
+    def metres(x: float, sign: str = "") -> str:  # sign "+": a difference's estimate; 0.000 without sign
+        if math.isnan(x):
+            return "–"
+        text = f"{x:{sign}.3f}"
+        return "0.000" if float(text) == 0 else text.replace("-", "−")
 
     def p_value(p: float) -> str:
         return "undefined" if math.isnan(p) else f"{p:#.2g}".replace("-", "−")
@@ -1439,7 +1442,8 @@ def main(argv: list[str] | None = None) -> int:
         study_files = one_generation_files(args.paths)
         for flag, value in (("--offspring", args.offspring), ("--power", args.power)):
             if value is not None and not study_files:
-                raise AnalysisError(f"{flag} is for one-generation studies: no *.onegen.sqlite in {' '.join(args.paths)}")
+                raise AnalysisError(f"{flag} is for one-generation studies: no *.onegen.sqlite in "
+                                    f"{' '.join(args.paths)}")
         runs, interrupted = read_runs(args.paths, args.generation, allow_none=bool(study_files))
         studies, study_notes = read_one_generation(study_files, args.offspring)
         check_same_rules(studies, runs)
