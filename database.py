@@ -492,13 +492,17 @@ class _Store:
             raise StoreError(f"{self.path}: its configuration is not a JSON object: damaged")
         return config
 
+    def version_changes(self) -> list:
+        """The version changes recorded in meta 'version_changes', oldest first ([] when none)."""
+        changes = parse_json(self.path, self.meta().get("version_changes", "[]"), "its meta version_changes")
+        return changes if isinstance(changes, list) else []
+
     def made_with(self) -> dict:
         """The versions (numeric_platform.versions: packages and numeric platform) the file was last written with:
         its last recorded version change, else meta 'versions' ({} when neither was recorded)."""
-        meta = self.meta()
-        changes = parse_json(self.path, meta.get("version_changes", "[]"), "its meta version_changes")
-        made = changes[-1].get("to") if isinstance(changes, list) and changes and isinstance(changes[-1], dict) else \
-            parse_json(self.path, meta.get("versions", "{}"), "its meta versions")
+        changes = self.version_changes()
+        made = changes[-1].get("to") if changes and isinstance(changes[-1], dict) else \
+            parse_json(self.path, self.meta().get("versions", "{}"), "its meta versions")
         return made if isinstance(made, dict) else {}
 
     def version_change(self, current: dict, allow: bool, at: str | None = None) -> dict[str, str]:
@@ -513,8 +517,8 @@ class _Store:
         if not allow:
             raise StoreError(f"{self.path} was made with {changed}: {self.KIND.continuing} could change its results; "
                              f"pass --allow-version-change to continue it anyway (recorded in the file)")
-        changes = parse_json(self.path, self.meta().get("version_changes", "[]"), "its meta version_changes")
-        return {"version_changes": json.dumps([*changes, {"at": at or now(), "from": made, "to": current}])}
+        return {"version_changes": json.dumps([*self.version_changes(), {"at": at or now(), "from": made,
+                                                                          "to": current}])}
 
     def write_meta(self, rows: dict[str, str]) -> None:
         """Meta rows written now, in one transaction (none: nothing written)."""
