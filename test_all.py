@@ -4500,6 +4500,16 @@ def test_locomotion_command_line_errors_are_one_line(tmp_path, capsys):
     assert done.value.code == 0
 
 
+def test_strips_without_opengl_is_one_line_and_writes_nothing(tmp_path, capsys, monkeypatch):
+    def no_gl():
+        raise render.ShowError(render.NO_GL)
+    monkeypatch.setattr(render, "choose_gl_backend", no_gl)
+    (tmp_path / "robots.jsonl").write_text((LOCOMOTION / "robots.jsonl").read_text().splitlines()[0] + "\n")
+    assert locomotion.main(["--strips", str(tmp_path)]) == 2
+    (error,) = capsys.readouterr().err.strip().splitlines()
+    assert error == f"locomotion.py: error: {render.NO_GL}" and not (tmp_path / "strips").exists()
+
+
 def test_strips_render_from_the_command_line_with_mujoco_gl_unset(gl_backend, tmp_path):
     """`python locomotion.py --strips DIR` in a fresh process picks the OpenGL backend itself (as --show does),
     and makes one strip per robot of DIR/robots.jsonl (it used to fail there with a traceback)."""
