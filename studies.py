@@ -340,6 +340,9 @@ def one_generation(config: Config, offspring: int, store: OneGenerationStore, ex
     """Learn what is missing: the pool first (the tournaments need its fitness), then each offspring's four
     searches (a random baseline already made by the other learner's study beside it is copied)."""
     pool_size, done = config.population, store.done()
+    if log:
+        log(f"  {len(done)} of the {pool_size + 4 * offspring} searches stored (pool, then 4 per offspring): "
+            f"learning the others")
     jobs = [((k, PARENT), learn, initial_task(config, k)) for k in range(pool_size) if (k, PARENT) not in done]
     run_jobs(jobs, executor, lambda key, learned: store.add_robot(*robot_row(key, learned.individual)),
              batch_progress(log, "pool bodies learned"))

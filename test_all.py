@@ -3631,7 +3631,9 @@ def test_one_generation_hingeless_offspring_is_kept_counted_and_scores_zero(tmp_
     monkeypatch.setattr(studies, "mutate", second_is_bare)
     loud = [flag for flag in ONE_GENERATION if flag != "--quiet"]
     assert reproduce.main([*loud, "--offspring", "3", "--out", str(tmp_path)]) == 0
-    assert "3 offspring (1 without hinges: fitness 0 in every arm)" in capsys.readouterr().out
+    out = capsys.readouterr().out
+    assert "3 offspring (1 without hinges: fitness 0 in every arm)" in out
+    assert out.startswith("  0 of the 16 searches stored (pool, then 4 per offspring): learning the others\n")
     with database.OneGenerationStore.open(str(one_generation_file(tmp_path))) as store:
         for learner in ("none", "inherit", "reevaluate", "random"):
             bare, other = store.robot(1, learner), store.robot(0, learner)
