@@ -12,7 +12,8 @@
 
 The machine these figures are quoted for (README) is shared and noisy: every figure is a median or a
 ratio of runs made alternately in the same process. Misused flags or unusable input files give one line
-and exit code 2.
+and exit code 2. Start reading at BENCHMARKS: each benchmark NAME is main_NAME (its flags), which calls
+bench_NAME (the measurement, returning its figures; physics only reads committed rows).
 """
 import os
 import signal

@@ -25,7 +25,7 @@ from controllers import PHYSICS, SAMPLE_PERIOD, episode_targets, hinge_params, n
 from database import ResultsStore, StoreError
 from genotype import (Genotype, develop, from_json, gene_ids, mutate, params_vector, random_genotype, to_json,
                       top_down_distance, tree_edit_distance)
-from gp import ACQUISITIONS, INHERITED_NOISE, BayesianOptimizer
+from gp import ACQUISITIONS, INHERITED_NOISE, OWN_NOISE, BayesianOptimizer
 from terrains import TERRAINS
 from vocabulary import INHERITED, OK, OWN, REEVALUATED, UNSTABLE
 
@@ -202,6 +202,13 @@ def best_own_sample(samples) -> int:
     return max(own, key=lambda i: (samples[i].fitness, -i))
 
 
+def best_controller(individual: Individual) -> np.ndarray:
+    """The controller its fitness was measured with: the best own sample's x, or the genotype's own
+    controller if it has no own sample (a hinge-less body, never evaluated)."""
+    samples = individual.samples
+    return samples[best_own_sample(samples)].x if individual.own_samples else params_vector(individual.genotype)
+
+
 @dataclass(frozen=True)
 class LearningTask:
     """Everything a worker needs to learn one robot's controller (picklable)."""
@@ -246,7 +253,7 @@ def learn(task: LearningTask) -> Learned:
             tick = time.perf_counter()
             episode = evaluate(x)
             simulation_seconds += time.perf_counter() - tick
-            bo.tell(x, episode.fitness)
+            bo.tell(x, episode.fitness, noise=OWN_NOISE)
             samples.append(Sample(x, episode.fitness, task.first_kind if given else OWN, episode.reason))
             if best is None or episode.fitness > best.fitness:  # the earliest among equals
                 best = episode

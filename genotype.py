@@ -41,6 +41,7 @@ MAX_MODULES = 21  # modules development places, core included (authors' code; th
 MAX_GENOTYPE_SIZE = 21  # an add is kept only if the module count is at most this (authors: < 20 × 1.1)
 INITIAL_SIZE = (15, 19)  # random initial body: N₀ uniform in 15..19 (authors: rng.integers(15, 20)), adds until ≥ N₀
 P_BRICK = 0.7  # random-walk add: brick with p = 0.7, else hinge
+P_ALTERNATING = 0.5  # random initial body: the phase flag is set with p = 0.5
 HINGE_ROTATIONS = (0.0, math.pi / 2)  # rad; 0: the child pitches up and down, π/2: it swings sideways
 SINE_BODY_MUTATION_P = {"add": 0.45, "remove": 0.45, "phase": 0.10}
 CPG_BODY_MUTATION_P = {"add": 0.5, "remove": 0.5}  # the phase flag has no effect on a CPG: no clones
@@ -222,7 +223,7 @@ def body_mutation(genotype: Genotype, rng: np.random.Generator, controller: str)
     p = BODY_MUTATION_P[controller]
     while True:
         r = rng.random()
-        if r >= p["add"] + p["remove"]:
+        if r > p["add"] + p["remove"]:  # remove up to r = 0.9 inclusive, as the authors' `<= 0.9`
             return replace(genotype, alternating=not genotype.alternating), "phase"
         kind, offspring = "add" if r < p["add"] else "remove", genotype
         for _ in range(int(rng.integers(1, MAX_EDITS + 1))):
@@ -263,7 +264,7 @@ def random_genotype(rng: np.random.Generator) -> Genotype:
     adds from a bare core until the module count is at least N₀ (so 15..20: a mirrored add counts 2).
     No add is rejected, so collisions make developed bodies smaller than the genotype."""
     n_0 = int(rng.integers(INITIAL_SIZE[0], INITIAL_SIZE[1] + 1))
-    genotype = Genotype(Node("core"), alternating=bool(rng.random() < 0.5), next_gene=0)
+    genotype = Genotype(Node("core"), alternating=bool(rng.random() < P_ALTERNATING), next_gene=0)
     while genotype_size(genotype) < n_0:
         genotype = random_walk_add(genotype, rng)
     return genotype

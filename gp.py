@@ -29,6 +29,7 @@ OWN_NOISE = 1e-10       # kernel-diagonal noise of a robot's own evaluations, st
 INHERITED_NOISE = 2.0   # kernel-diagonal noise of samples inherited from the parent, standardised units
 KAPPA = 3.0             # UCB exploration weight κ, constant
 LENGTH_SCALE = 0.2      # Matérn length scale ℓ, fixed, in units of the [0, 1] parameter range
+VARIANCE_FLOOR = 1e-24  # the climb's σ² floor (σ ≥ 1e-12) at an exact point, where σ's gradient is undefined
 
 N_RANDOM_CANDIDATES = 10_000  # uniform random candidates per ask (as the authors' warm-up)
 N_LOCAL_CANDIDATES = 1_000    # candidates scattered around the registered points of highest mean
@@ -177,12 +178,12 @@ def ucb_with_gradient(post, Xs, kappa=KAPPA):
     With k = k(x, X), v = L\\k, w = Lᵀ\\v = (K + σ²I)⁻¹k and, for the Matérn 5/2 kernel,
     ∂k_i/∂x = −(5/(3ℓ²))·(1 + s_i)·exp(−s_i)·(x − x_i):
     ∂μ/∂x = Σ_i α_i ∂k_i/∂x and ∂σ/∂x = −Σ_i w_i ∂k_i/∂x / σ.
-    σ is floored at 1e-12 where it vanishes (at an exact point).
+    σ² is floored at VARIANCE_FLOOR where it vanishes (at an exact point).
     """
     k, s = cross_kernel(lifted(Xs, post.length_scale), post.P)       # (m, n) each
     V = k @ post.L_inv.T                                             # (m, n) v
     W = V @ post.L_inv                                               # (m, n) w
-    sigma = np.sqrt(np.maximum(1.0 - (V * V).sum(1), 1e-24))        # (m,)
+    sigma = np.sqrt(np.maximum(1.0 - (V * V).sum(1), VARIANCE_FLOOR))  # (m,)
     value = k @ post.alpha + kappa * sigma                           # (m,)
     dUCB_dk = post.alpha[None, :] - kappa * W / sigma[:, None]       # (m, n)
     C = dUCB_dk * (-5.0 / (3.0 * post.length_scale ** 2)) * (1.0 + s) * np.exp(-s)

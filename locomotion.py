@@ -270,12 +270,11 @@ def stored_row(path: str, individual: int, name: str) -> dict:
     """A robots.jsonl row for an individual of a results file, with its best own controller (as render.py
     replays it)."""
     from database import ResultsStore
-    from evolution import best_own_sample, load_individual
-    from genotype import params_vector, to_json
+    from evolution import best_controller, load_individual
+    from genotype import to_json
     with ResultsStore.open(path) as store:
         config, stored = store.config(), load_individual(store, individual)
-    samples = stored.samples
-    x = samples[best_own_sample(samples)].x if stored.own_samples else params_vector(stored.genotype)
+    x = best_controller(stored)
     return {"name": name, "source": f"{os.path.basename(path)} id {individual} (fitness {stored.fitness:.3f})",
             "controller": config["controller"], "terrain": config["terrain"], "duration": config["duration"],
             "genotype": json.loads(to_json(stored.genotype)), "x": [float(v) for v in x]}

@@ -37,7 +37,7 @@ short last row is centred. --format pdf or svg writes the picture as a
 PDF or SVG file instead (needs matplotlib, as the labels do: without it a PNG has no labels).
 
 Start reading at `show`: load_subject -> record (the episode, with a pose every frame) -> film -> files;
-pictures start at `picture`: subjects -> pose_image -> tiles -> write_picture.
+pictures start at `picture`: picture_subjects -> pose_image -> tiles -> write_picture.
 The command line (reproduce.py --show) fills a `ShowRequest`; `report` (and `picture_report`) turns what
 was shown into its lines.
 """
@@ -62,7 +62,7 @@ import numpy as np
 from command import FORMATS
 from controllers import episode_targets, n_control_calls
 from database import ONE_GENERATION_SUFFIX, RESULTS_SUFFIX, ResultsStore, StoreError, WrongKind, results_files
-from evolution import (CONTROLLERS, MAX_DURATION, MAX_SEED, METHODS, Config, best_own_sample, controller_targets,
+from evolution import (CONTROLLERS, MAX_DURATION, MAX_SEED, METHODS, Config, best_controller, controller_targets,
                        load_individual, stored_config)
 from genotype import (Genotype, check_tree, develop, from_json, gene_ids, params_vector,
                       parse_json, tree_body)
@@ -171,8 +171,7 @@ def stored_subject(path: str, individual: int | None, duration: float | None) ->
             raise ShowError(f"{path}: not a readable results file ({error})") from None
     if stored is None:
         raise ShowError(f"{path} has no individual {individual}")
-    samples = stored.samples
-    x = samples[best_own_sample(samples)].x if stored.own_samples else params_vector(stored.genotype)
+    x = best_controller(stored)
     name = f"{os.path.splitext(os.path.basename(path))[0]}-id{individual}"
     return genotype_subject(stored.genotype, x, replace(config, duration=duration or config.duration), name,
                             stored_fitness=stored.fitness, stored_duration=config.duration)

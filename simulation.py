@@ -47,6 +47,9 @@ HINGE_ATTACHMENT_OFFSET = 0.04915  # m; child face beyond the joint
 HINGE_KP = 5.0  # N·m/rad; position actuator
 HINGE_KV = 0.05  # N·m·s/rad; velocity actuator with target 0 (a damper)
 HINGE_ARMATURE = 0.02  # kg·m²
+HINGE_AXIS = "0 1 0"  # the joint's axis in the hinge frame: its local y
+# Elsewhere: the 1 ms RK4 step and the episode's clock in controllers.PHYSICS, the 0.1 m spawn
+# clearance in terrains.SPAWN_CLEARANCE, the ±π/3 target clip in controllers.JOINT_LIMIT.
 # The root body's geoms carry no mass: MuJoCo's default density of 1000 kg/m³ gives it (SPEC §2).
 
 FELL_OFF_Z = -1.0  # m; a core ending below this fell off the terrain: fitness 0
@@ -217,7 +220,7 @@ class _RobotBuilder:
                    HINGE_FRAME_MASS)
         element = ET.SubElement(parent.element, "body", name=name,
                                 pos=_numbers(p + R[:, 0] * HINGE_JOINT_OFFSET), quat=_numbers(_quat(R)))
-        ET.SubElement(element, "joint", name=name, type="hinge", axis="0 1 0",
+        ET.SubElement(element, "joint", name=name, type="hinge", axis=HINGE_AXIS,
                       range=_numbers([-JOINT_LIMIT, JOINT_LIMIT]), armature=_numbers([HINGE_ARMATURE]))
         body = _BodyBuilder(element, [])
         body.box(f"{name}_servo1", SERVO1_SIZE, np.eye(3), np.array([SERVO1_OFFSET, 0, 0]), SERVO1_MASS)
@@ -236,6 +239,7 @@ def robot_mjcf(tree: dict, terrain: "str | Terrain", physics: str = "paper") -> 
     ground = _terrain(terrain)
     mjcf = ET.Element("mujoco", model="robot")
     ET.SubElement(mjcf, "compiler", angle="radian", autolimits="true")
+    # Gravity, contacts and the solver are MuJoCo's defaults (SPEC §1–2): the option sets only the step.
     ET.SubElement(mjcf, "option", timestep=repr(settings.timestep), integrator=settings.integrator)
     asset = ET.SubElement(mjcf, "asset")
     worldbody = ET.SubElement(mjcf, "worldbody")
@@ -247,7 +251,7 @@ def robot_mjcf(tree: dict, terrain: "str | Terrain", physics: str = "paper") -> 
     for body in builder.bodies:  # the root body keeps density-derived mass (no inertial)
         body.set_inertial()
 
-    actuator = ET.SubElement(mjcf, "actuator")
+    actuator = ET.SubElement(mjcf, "actuator")  # no force or control limits (SPEC §2)
     for joint in builder.joints:
         ET.SubElement(actuator, "position", name=f"{joint}_position", joint=joint, kp=repr(HINGE_KP))
     for joint in builder.joints:

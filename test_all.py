@@ -146,6 +146,24 @@ def test_no_sql_outside_database():
             assert not imports_sqlite and not with_sql, f"SQL in {module}.py: {with_sql[:1]}"
 
 
+def test_readme_map_of_spec_rules_names_what_exists():
+    """README's "Where each rule of SPEC.md lives": every `module.name` in it exists, and every section of
+    SPEC.md that states a rule (§1-§11) has a row."""
+    readme = pathlib.Path(HERE, "README.md").read_text()
+    table = readme.split("**Where each rule of SPEC.md lives**")[1].split("\n\n")[1]
+    names = re.findall(r"`(\w+)\.(\w+(?:\.\w+)*)`", table)
+    assert len(names) > 50
+    for module, name in names:
+        if name == "py":
+            continue
+        assert module in MODULES, module
+        obj = importlib.import_module(module)
+        for part in name.split("."):
+            assert hasattr(obj, part), f"README's map names {module}.{name}, which does not exist"
+            obj = getattr(obj, part)
+    assert {int(n) for n in re.findall(r"^\| §(\d+) \|", table, re.MULTILINE)} == set(range(1, 12))
+
+
 @pytest.mark.parametrize("module", MODULES)
 def test_doctests_pass(module):
     result = doctest.testmod(importlib.import_module(module), optionflags=doctest.NORMALIZE_WHITESPACE)
@@ -693,6 +711,32 @@ def test_adds_keep_at_most_21_modules_and_k_is_1_or_2():
         child, kind = genotype.body_mutation(leaves, rng, "cpg")
         (added if kind == "add" else taken)[abs(n_nodes(child) - n_nodes(leaves))] += 1
     assert set(added) == set(taken) == {1, 2} and all(abs(c[1] - c[2]) < 0.25 * sum(c.values()) for c in (added, taken))
+
+
+class Scripted:
+    """A stand-in generator: random() gives the scripted r, integers() the lowest value (k = 1)."""
+
+    def __init__(self, r):
+        self.r = r
+
+    def random(self):
+        return self.r
+
+    def integers(self, low, high=None):
+        return low if high is not None else 0
+
+
+def test_the_sine_body_mutation_kind_follows_r_at_its_boundaries():
+    """The authors' mutate_body_start: add if r < 0.45, remove if r <= 0.9 (0.9 itself removes), else
+    the phase switch."""
+    g = core(front=brick(), back=hinge(0))
+    for r, kind in [(0.0, "add"), (np.nextafter(0.45, 0), "add"), (0.45, "remove"), (0.9, "remove"),
+                    (np.nextafter(0.9, 1), "phase"), (np.nextafter(1, 0), "phase")]:
+        child, made = genotype.body_mutation(g, Scripted(r), "sine")
+        assert made == kind, r
+        assert (child.alternating != g.alternating) == (kind == "phase")
+        assert n_nodes(child) - n_nodes(g) == {"add": 1, "remove": -1, "phase": 0}[kind]
+    assert genotype.body_mutation(g, Scripted(np.nextafter(1, 0)), "cpg")[1] == "remove"  # no phase for a CPG
 
 
 def test_random_walk_add_puts_one_fresh_leaf():
@@ -4577,7 +4621,7 @@ def test_replay_gives_every_stored_fitness_exactly(render_run):
         subject = render.stored_subject(render_run, individual, None)
         assert render.evaluate(subject).fitness == stored == subject.stored_fitness, individual
         samples = individuals[individual].samples
-        assert samples[render.best_own_sample(samples)].kind != "inherited"
+        assert samples[evolution.best_own_sample(samples)].kind != "inherited"
     best = render.stored_subject(render_run, None, None)
     assert best.stored_fitness == max(f for _, f in rows)
 
