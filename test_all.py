@@ -1312,7 +1312,9 @@ def test_cpg_oracle_siblings_are_grid_neighbours_but_not_connected():
     near = {(i, j) for i, j in itertools.combinations(range(len(poses)), 2)
             if sum(abs(a - b) for a, b in zip(poses[i][1], poses[j][1])) <= 2}
     connected = {(i, j) for i, j, _ in cpg_pairs(tree)}
-    assert connected < near  # every tree relative is near on the grid, not every grid neighbour is related
+    assert connected and connected < near  # every tree relative is near on the grid, not every grid neighbour
+    siblings = next((i, j) for (i, j) in near - connected if poses[i][1][0] == poses[j][1][0] == 2)
+    assert sum(abs(a - b) for a, b in zip(poses[siblings[0]][1], poses[siblings[1]][1])) == 2  # left and right
 
 
 def _cpg_hinge(gene, params, **children):
@@ -1728,7 +1730,8 @@ def test_penguin_displacement_on_plane_matches_revolve2(penguin_on_plane):
     start = np.array(PENGUIN["episode"]["start_core_position_m"])
     np.testing.assert_allclose(episode.trajectory[0], start, atol=1e-12)
     expected = PENGUIN["episode"]["xy_displacement_m"]["mujoco_" + mujoco.__version__]
-    assert abs(xy_displacement(episode) - expected) / expected < 1e-3, xy_displacement(episode)
+    assert abs(xy_displacement(episode) - expected) / expected < 1e-3, xy_displacement(episode)  # SPEC's bar
+    assert abs(xy_displacement(episode) - expected) < 1e-9, xy_displacement(episode)  # what the model achieves
 
 
 ### simulation.py: episodes
@@ -2443,7 +2446,10 @@ def test_dask_cluster_gives_identical_results(tmp_path):
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, host="127.0.0.1", dashboard_address=None,
                                   processes=True) as cluster:
         dask = run_tiny(tmp_path / "dask", "--method", "reevaluate", "--scheduler", cluster.scheduler_address)[0]
+        learned = cluster.scheduler.task_prefixes["learn"].state_counts["forgotten"]  # (this process's scheduler)
     assert dump(local) == dump(dask)
+    with ResultsStore.open(dask) as store:
+        assert learned == len(store.individual_ids()) > 0  # every robot learned on the cluster's workers
 
 
 @pytest.mark.slow
@@ -2634,9 +2640,19 @@ def test_evolve_grid_equals_evolve_run_by_run(tmp_path):
     os.makedirs(tmp_path / "grid")
     one, grid, lines = stores("one"), stores("grid"), []
     alone = [execution.evolve(c, s, None, log=None) for c, s in zip(configs, one)]
-    with ThreadPoolExecutor(2) as pool:
+
+    class Recording(ThreadPoolExecutor):  # the order tasks are handed out: (run's method, generation)
+        handed = []
+
+        def submit(self, function, task):
+            self.handed.append((task.config.method, task.generation))
+            return super().submit(function, task)
+    with Recording(2) as pool:
         together = execution.evolve_grid([(c, evolution.evolution(c, s, None)) for c, s in zip(configs, grid)],
                                          execution.Workers(pool, lambda: 2), lines.append)
+    methods = [method for method, _ in Recording.handed]
+    assert len(methods) == 3 * (3 + 2 * 2) and methods.index("inherit") < len(methods) - methods[::-1].index("none") - 1
+    assert Recording.handed[:4] == [("none", 0)] * 3 + [("inherit", 0)]  # run 1 fills the slot run 0 leaves
     assert [[i.id for i in p] for p in together] == [[i.id for i in p] for p in alone]
     assert [s.deterministic_dump() for s in grid] == [s.deterministic_dump() for s in one]
     assert [line.split("  ")[0] for line in lines] == ["grid 1/3 runs done", "grid 2/3 runs done", "grid 3/3 runs done"]
@@ -2665,9 +2681,9 @@ def test_keep_busy_fills_every_slot_and_pulls_jobs_as_results_come():
         execution.keep_busy(ready, execution.Workers(pool, lambda: 2), on_result, per_worker=2)
     assert sorted(handed) == list(range(10)) and most[0] == 4
     handed.clear()
-    more = iter(range(3))
+    more, most[0] = iter(range(3)), 0
     execution.keep_busy(ready, None, on_result, per_worker=2)  # in this process: one at a time, in order
-    assert handed == [0, 1, 2] and most[0] == 4
+    assert handed == [0, 1, 2] and most[0] == 1
 
 
 def test_batch_progress_every_tenth_and_after_a_long_silence(monkeypatch):
@@ -3328,8 +3344,19 @@ def test_longer_budget_bo_is_evolution_learn_from_scratch(experiment):
     robot, i = study.execute("SELECT robot, individual FROM longer_robots ORDER BY robot").fetchone()
     stored = study.execute("SELECT params, fitness FROM longer_samples WHERE robot = ? AND search = 'bo'"
                            " ORDER BY idx", (robot,)).fetchall()
-    learned = learn(studies.bo_search(config, robot, from_json(store.individual(i)["genotype"]), ITERATIONS))
+    genotype = from_json(store.individual(i)["genotype"])
+    learned = learn(studies.bo_search(config, robot, genotype, ITERATIONS))
     assert [(s.x.tolist(), s.fitness) for s in learned.individual.samples] == [(json.loads(p), f) for p, f in stored]
+    # from scratch, by hand: no prior, no first evaluation of the genotype's own controller, the study's own
+    # stream, ITERATIONS asks
+    bo = gp.BayesianOptimizer(3 * len(gene_ids(genotype)), stream(studies.search_config(config, ITERATIONS),
+                              evolution.STUDY_GENERATION, robot, evolution.LEARNING), config.acquisition)
+    evaluate, by_hand = evolution.body_evaluator(genotype, config), []
+    for _ in range(ITERATIONS):
+        x = bo.ask()
+        by_hand.append((x.tolist(), evaluate(x).fitness))
+        bo.tell(x, by_hand[-1][1])
+    assert by_hand == [(json.loads(p), f) for p, f in stored] and by_hand[0][0] != params_vector(genotype).tolist()
     chosen = [individual for _, individual in study.execute("SELECT robot, individual FROM longer_robots ORDER BY robot")]
     last, learned = store.last_generation(), store.learned_individuals()
     genotypes = {j: store.individual(j)["genotype"] for j in store.individual_ids()}
@@ -3946,13 +3973,17 @@ def test_locomotion_table_replays_each_runs_best_robot(experiment, tmp_path, cap
     for row in rows:
         path = next(p for p in run_files(runs) if os.path.basename(p).startswith(
             f"{row['controller']}-{row['terrain']}-{row['method']}-run{int(row['run']):02d}"))
-        store = ResultsStore.open(path)
-        fitness = store.fitness_by_id()
-        store.close()
-        best = max(fitness.values())
-        assert int(row["individual"]) == min(i for i, f in fitness.items() if f == best)
+        with ResultsStore.open(path) as store:
+            fitness, config = store.fitness_by_id(), Config(**store.config())
+            best = max(fitness.values())
+            individual = load_individual(store, min(i for i, f in fitness.items() if f == best))
+        assert int(row["individual"]) == individual.id
         assert float(row["fitness"]) == best  # the replay is the stored evaluation
-        features = {k: float(row[k]) for k in locomotion.FEATURES}
+        body = develop(individual.genotype)  # the same episode, built here from the stored individual
+        targets = evolution.controller_targets(individual.genotype, body, evolution.best_controller(individual), config)
+        features = locomotion.gait_features(compile_robot(body.tree, config.terrain, config.physics), targets,
+                                            config.duration)
+        assert {k: float(row[k]) for k in locomotion.FEATURES} == pytest.approx(features, rel=1e-6, abs=1e-9)
         assert row["label"] == locomotion.classify(features)
 
 
@@ -4038,7 +4069,7 @@ def test_one_generation_arms_report_a_pool_whose_offspring_are_not_in_yet(one_ge
 
 
 def test_one_generation_analysis_of_the_first_offspring_equals_the_study_stopped_there(one_generation_study, tmp_path,
-                                                                                    capsys):
+                                                                                    capsys, monkeypatch):
     """--offspring M analyses offspring 0..M-1 exactly as a file holding only them (an interim look does not move
     while the study goes on); asking for more than are complete says so; misuse is one line."""
     folder, _ = one_generation_study
@@ -4071,6 +4102,14 @@ def test_one_generation_analysis_of_the_first_offspring_equals_the_study_stopped
         assert {k: look[k] for k in header if k != "verdict"} == {k: row[k] for k in header if k != "verdict"}
         if row["endpoint"] != "E3" and row["p_holm"] != "nan":
             assert look["verdict"] == ("holds" if float(row["p_holm"]) < analysis.INTERIM_ALPHA else "not shown")
+    monkeypatch.setattr(analysis, "INTERIM_ALPHA", 0.99)  # 3 offspring show nothing at 0.001 or 0.05: a lax level
+    assert analysis.main([str(full), "--offspring", "3", "--interim", "--out", str(tmp_path / "lax")]) == 0
+    _, lax = read_csv(tmp_path / "lax" / "one_generation_endpoints.csv")
+    tested = [(look, row) for look, row in zip(lax, final) if row["endpoint"] != "E3" and row["p_holm"] != "nan"]
+    assert any(0.05 <= float(row["p_holm"]) < 0.99 for _, row in tested)  # where the two levels disagree
+    for look, row in tested:  # --interim tests at INTERIM_ALPHA, the final look at ALPHA
+        assert look["verdict"] == ("holds" if float(row["p_holm"]) < 0.99 else "not shown")
+        assert row["verdict"] == ("holds" if float(row["p_holm"]) < analysis.ALPHA else "not shown")
     assert analysis.main([str(full), "--offspring", "9", "--out", str(tmp_path / "all")]) == 0
     assert f"one-generation study short: {full}: asked for offspring 0..8, 5 of them complete" in capsys.readouterr().out
     _, rows = read_csv(tmp_path / "all" / "one_generation.csv")
@@ -4115,10 +4154,23 @@ def test_one_generation_endpoints_against_independent_computations():
                 assert row["verdict"] == ("holds" if row["p_holm"] < alpha else "not shown")
     assert [r["verdict"] for r in analysis.one_generation_endpoints(rows, 1e-7)][:2] == ["not shown"] * 2
     assert [r["verdict"] for r in analysis.one_generation_endpoints(rows, 0.08)][:2] == ["holds"] * 2
+    e3 = endpoints["E3"]
+    assert (e3["estimate"], e3["ci_low"], e3["ci_high"]) == analysis.median_interval(d3)
+    assert e3["verdict"] == ("interval includes 0" if e3["ci_low"] <= 0 <= e3["ci_high"] else "interval excludes 0")
+    for shift, verdict in ((10.0, "interval excludes 0"), (-np.median(d3), "interval includes 0")):
+        moved = [{**r, "none": r["none"] + shift} for r in rows]
+        assert next(r for r in analysis.one_generation_endpoints(moved, analysis.ALPHA)
+                    if r["endpoint"] == "E3")["verdict"] == verdict
     summary = analysis.one_generation_summary(rows)
     zero_parents = next(r for r in summary if (r["split_by"], r["split"], r["b"]) == ("parent_fitness", "zero",
                                                                                     "reevaluate"))
     assert zero_parents["n"] == sum(1 for r in rows if r["parent_fitness"] == 0)
+
+
+def exact_bootstrap_median_quantile(n: int, q: float) -> float:
+    """The q-quantile of the bootstrap median of 1, 2, ..., n (n odd): P(median <= k) = P(Bin(n, k/n) > n/2)."""
+    from scipy.stats import binom
+    return float(next(k for k in range(1, n + 1) if binom.sf(n // 2, n, k / n) >= q))
 
 
 def test_median_interval_and_signed_rank():
@@ -4126,6 +4178,15 @@ def test_median_interval_and_signed_rank():
     median, low, high = analysis.median_interval(values)
     assert median == 0.3 and 0.1 <= low <= median <= high <= 0.5
     assert analysis.median_interval(values) == (median, low, high)  # seeded
+    # 1..17: the exact bootstrap distribution of the median puts 0.8 % at or below 4, 3.6 % at or below 5 and
+    # 10.4 % at or below 6 (and symmetrically above), far enough from 2.5 % and 5 % for 10 000 resamples: the 95 %
+    # percentile interval is (5, 13), a 90 % one would be (6, 12)
+    n = np.arange(1.0, 18.0)
+    interval = (exact_bootstrap_median_quantile(17, 0.025), exact_bootstrap_median_quantile(17, 0.975))
+    assert interval == (5.0, 13.0) and exact_bootstrap_median_quantile(17, 0.05) == 6.0
+    assert analysis.median_interval(n) == (9.0, *interval)
+    assert analysis.median_difference_interval(n, np.full(17, 3.0)) == (6.0, 2.0, 10.0)    # median(a) - median(b)
+    assert analysis.median_difference_interval(np.full(17, 3.0), n) == (-6.0, -10.0, -2.0)
     assert math.isnan(analysis.signed_rank(np.zeros(4))[0]) and math.isnan(analysis.signed_rank(np.ones(1))[0])
     assert analysis.signed_rank(np.arange(1.0, 9.0)) == (pytest.approx(2 / 2**8), 8)  # all 8 positive: exact test
     with_zeros = np.array([0.0, 0.0, 0.3, -0.1, 0.2, 0.4, 0.5, -0.05, 0.6, 0.7, 0.8, 0.9, 1.0, 1.1, 1.2])
@@ -4175,11 +4236,26 @@ def test_one_generation_power_of_the_stored_rows(one_generation_study, tmp_path)
     assert tuple(header) == analysis.POWER_COLUMNS and [r["endpoint"] for r in rows] == ["E1", "E2"]
     for column in analysis.POWER_COLUMNS[len(analysis.STUDY_FIELDS):]:
         assert re.search(rf"(?<![\w.-]){re.escape(column)}(?![\w-])", documented_block("one_generation_power"))
-    for row in rows:
+    _, offspring = read_csv(tmp_path / "one_generation.csv")
+    used = [r for r in offspring if float(r["parent_fitness"]) != 0]  # zero-fitness parents left out
+    for row, (_, a, b) in zip(rows, analysis.PRIMARY_ENDPOINTS):
         assert int(row["offspring"]) == 100 and float(row["alpha"]) == analysis.ALPHA / 2
-        needed = float(row["offspring_needed"])
+        d = np.array([float(r[b]) - float(r[a]) for r in used])  # recomputed from the offspring's table
+        assert int(row["rows"]) == len(d) > 0 and float(row["zero_share"]) == pytest.approx(np.mean(d == 0))
+        shift, at_target, needed = (float(row[k]) for k in ("shift", "shift_target", "offspring_needed"))
+        if math.isfinite(shift):  # the smallest shift 100 offspring detect with POWER
+            assert analysis.signed_rank_power(analysis.shifted_population(d, shift), 100) >= analysis.POWER
+            assert analysis.signed_rank_power(analysis.shifted_population(d, 0.99 * shift), 100) < analysis.POWER
+            assert float(row["median_detected"]) == pytest.approx(np.median(analysis.shifted_population(d, shift)))
+        if math.isfinite(at_target):  # the shift whose median is the target, and the power 100 have there
+            assert np.median(analysis.shifted_population(d, at_target)) == pytest.approx(float(row["target"]))
+            assert float(row["power_at_target"]) == pytest.approx(
+                analysis.signed_rank_power(analysis.shifted_population(d, at_target), 100))
         if math.isfinite(needed):  # power reached at the target with `needed`, and so beyond it at 100
             assert (float(row["power_at_target"]) >= analysis.POWER) == (needed <= 100)
+        else:  # nan: more than MAX_POWER_OFFSPRING needed, or no shift reaches the target
+            assert not float(row["power_at_target"]) >= analysis.POWER
+    assert all(math.isfinite(float(r["shift"])) and math.isfinite(float(r["shift_target"])) for r in rows)
 
 
 def test_pilot_files_are_read_and_refused_when_mixed(tmp_path, capsys):
