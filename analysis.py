@@ -231,7 +231,7 @@ class AnalysisError(Exception):
     """Input that cannot be analysed: reported as one line, exit code 2."""
 
 
-# ### Statistics
+### Statistics
 
 def stars(p: float) -> str:
     """The paper's significance marks."""
@@ -287,7 +287,7 @@ def quartiles(values) -> dict:
             "std": float(np.std(values, ddof=1)) if len(values) > 1 else nan}
 
 
-# ### Reading the runs
+### Reading the runs
 
 @dataclass(frozen=True)
 class Run:
@@ -407,7 +407,7 @@ def by_cell(runs: list[Run]) -> dict[tuple, list[Run]]:
     return cells
 
 
-# ### Read-only queries on one run up to its analysed generation
+### Read-only queries on one run up to its analysed generation
 
 def performance_row(run: Run) -> dict:
     with ResultsStore.open(run.path) as store:
@@ -546,7 +546,7 @@ def scaled_improvements(run: Run) -> tuple[list[np.ndarray] | None, str | None]:
     return out, (f"longer-budget study: {run.name}: {', '.join(notes)}" if notes else None)
 
 
-# ### The one-generation study
+### The one-generation study
 
 @dataclass(frozen=True)
 class OneGenerationStudy:
@@ -848,7 +848,7 @@ def adjust(family: list[dict], alpha: float) -> None:
         row["verdict"] = verdict(row["p_holm"], alpha)
 
 
-# ### Power of the one-generation study (analysis.py --power M): from stored paired differences, by simulation
+### Power of the one-generation study (analysis.py --power M): from stored paired differences, by simulation
 # Model: a difference that is exactly 0 (both arms scored the same, mostly two zeros) stays 0; the non-zero
 # differences are made symmetric about 0 (each d_i - m and m - d_i, m their median: the null) and shifted by s.
 # A study of M offspring draws M differences from that population with replacement; E1 and E2 are one-sided
@@ -951,7 +951,7 @@ def one_generation_power(rows: list[dict], studies: list[OneGenerationStudy], m:
     return out
 
 
-# ### Tables
+### Tables
 
 def performance_tables(runs: list[Run]) -> tuple[list[dict], list[dict], list[dict]]:
     """runs.csv, summary.csv and comparisons.csv rows."""
@@ -1125,7 +1125,7 @@ def write_csv(path: str, columns: tuple[str, ...], rows: list[dict]) -> None:
             writer.writerow([row[c] for c in columns])
 
 
-# ### Figures (optional: matplotlib is imported only in `plot`)
+### Figures (optional: matplotlib is imported only in `plot`)
 
 def rows_of(rows: list[dict], cell: tuple) -> list[dict]:
     return [row for row in rows if tuple(row[f] for f in CELL_FIELDS) == cell]
@@ -1374,7 +1374,7 @@ def plot(out: str, tables: dict[str, list[dict]], format: str = "png", dpi: int 
     return written
 
 
-# ### Command line
+### Command line
 
 TABLES = {  # name -> columns, in the order they are written
     "runs": RUNS_COLUMNS, "summary": SUMMARY_COLUMNS, "comparisons": COMPARISON_COLUMNS,

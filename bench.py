@@ -47,13 +47,13 @@ import numpy as np
 from scipy.stats import spearmanr, wilcoxon
 
 import gp
-from controllers import JOINT_LIMIT, n_control_calls
+from controllers import JOINT_LIMIT, SAMPLE_PERIOD, n_control_calls, valid_duration
 from database import ResultsStore
 from evolution import PAPER, config_json, evolution
 from execution import Workers, evolve, evolve_grid, executor_for
 from genotype import (Genotype, Node, authors_keys, child_frame, develop, gene_ids, genotype_size, module_poses,
-                      mutation, random_genotype, top_down_distance, walk)
-from simulation import SAMPLE_PERIOD, compile_robot, episode_schedule, run_episode, valid_duration
+                      mutate_with_kind, random_genotype, top_down_distance, walk)
+from simulation import compile_robot, episode_schedule, run_episode
 from terrains import TERRAINS, terrain_mjcf
 
 
@@ -810,7 +810,7 @@ def drifting_pool(rng: np.random.Generator, controller: str, pool_size: int,
     selection: every generation each member is replaced by its offspring."""
     pool, triples = [random_genotype(rng) for _ in range(pool_size)], []
     for _ in range(generations):
-        offspring = [mutation(parent, rng, controller) for parent in pool]
+        offspring = [mutate_with_kind(parent, rng, controller) for parent in pool]
         triples += [(parent, child, kind) for parent, (child, kind) in zip(pool, offspring)]
         pool = [child for child, _ in offspring]
     return triples

@@ -38,7 +38,7 @@ def stop_quietly_while_starting(program: str) -> None:
                                                               "nothing was written", file=sys.stderr), os._exit(130)))
 
 
-# ### Flags several commands take
+### Flags several commands take
 
 def add_execution_flags(p: argparse.ArgumentParser) -> None:
     """--workers, --scheduler and --quiet: where learning tasks run, and whether progress is printed."""

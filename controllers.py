@@ -25,7 +25,8 @@ import numpy as np
 CONTROL_PERIOD = 0.05  # s; control at 20 Hz, first call at t ≈ CONTROL_PERIOD (Revolve2: 1.0 / 20, the same double)
 PAPER_TIMESTEP = 0.001  # s; the MuJoCo step of the paper's runs (SPEC §2): control instants are counted in it
 SINE_FREQUENCY = 4.0  # rad/s; F, so the phase advances 0.2 rad per control call
-JOINT_LIMIT = 1.047197551  # rad; targets are clipped to ±JOINT_LIMIT
+JOINT_LIMIT = 1.047197551  # rad; targets are clipped to ±JOINT_LIMIT (SPEC's literal, not math.pi / 3)
+N_PARAMS = 3  # controller parameters per genotype hinge, each in [0, 1]: sine (a, p, o), CPG three weights
 CPG_WEIGHT_RANGE = 4.0  # w = 8p − 4 ∈ [−4, 4]
 CPG_INITIAL_X = 0.5 * math.sqrt(2.0)  # x_i = +½√2 at the start (Revolve2's make_uniform_state(½√2) …
 CPG_INITIAL_Y = -0.5 * math.sqrt(2.0)  # … masks the y half with −1; the paper says both start at ½√2)
@@ -112,7 +113,7 @@ def n_control_calls(duration_s: float, timestep_s: float = PAPER_TIMESTEP) -> in
 
 def hinge_params(vector: np.ndarray, gene_ids, hinge_genes) -> np.ndarray:
     """(3·G,) parameters in gene_ids order -> (H, 3) per physical hinge (mirrored copies share)."""
-    by_gene = np.asarray(vector, dtype=float).reshape(len(gene_ids), 3)
+    by_gene = np.asarray(vector, dtype=float).reshape(len(gene_ids), N_PARAMS)
     row = {gene: i for i, gene in enumerate(gene_ids)}
     return by_gene[[row[gene] for gene in hinge_genes]]
 
@@ -123,7 +124,7 @@ def sine_targets(params: np.ndarray, mirrored: np.ndarray, alternating: bool,
                  n_calls: int) -> np.ndarray:
     """θ_k = A·sin(0.2·k + P + R) + O per hinge; A = a, P = 2π·p, O = o − 0.5, R = π for a
     mirrored copy under the alternating phase flag. Returns (n_calls, H)."""
-    params = np.asarray(params, dtype=float).reshape(-1, 3)  # (H, 3)
+    params = np.asarray(params, dtype=float).reshape(-1, N_PARAMS)  # (H, 3)
     A, P, O = params[:, 0], 2.0 * math.pi * params[:, 1], params[:, 2] - 0.5
     R = math.pi * (np.asarray(mirrored, dtype=bool) & bool(alternating))  # (H,)
     k = np.arange(n_calls)[:, None]  # (n_calls, 1)
@@ -167,7 +168,7 @@ def cpg_pairs(tree: dict) -> list[tuple[int, int, int]]:
 def cpg_weights(params: np.ndarray, pairs) -> np.ndarray:
     """The (2H, 2H) matrix W of ds/dt = W·s, s = (x_0 … x_{H−1}, y_0 … y_{H−1}), for the connected
     pairs (i, j, c) of cpg_pairs."""
-    w = 2.0 * CPG_WEIGHT_RANGE * np.asarray(params, dtype=float).reshape(-1, 3) - CPG_WEIGHT_RANGE  # (H, 3)
+    w = 2.0 * CPG_WEIGHT_RANGE * np.asarray(params, dtype=float).reshape(-1, N_PARAMS) - CPG_WEIGHT_RANGE  # (H, 3)
     H = len(w)
     W = np.zeros((2 * H, 2 * H))
     x, y = np.arange(H), H + np.arange(H)
@@ -203,7 +204,7 @@ def cpg_states(W: np.ndarray, n_calls: int, clip: bool = True) -> np.ndarray:
 
 def cpg_targets(params: np.ndarray, pairs, n_calls: int) -> np.ndarray:
     """Target_i = x_i · JOINT_LIMIT at every control call, x after the call's step. Returns (n_calls, H)."""
-    H = len(np.asarray(params).reshape(-1, 3))
+    H = len(np.asarray(params).reshape(-1, N_PARAMS))
     return cpg_states(cpg_weights(params, pairs), n_calls)[:, :H] * JOINT_LIMIT
 
 

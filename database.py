@@ -153,7 +153,7 @@ def never_created(path: str) -> str:
             f"afresh, or delete it")
 
 
-# ### Connections: every SQLite error becomes one StoreError line naming the file
+### Connections: every SQLite error becomes one StoreError line naming the file
 
 def _uri(path: str, mode: str) -> str:
     """An SQLite URI for `path`: characters such as #, ? and % in folder names are percent-escaped."""
@@ -221,7 +221,7 @@ def _connect(path: str, mode: str, kind: "_Kind") -> _Connection:
     return db
 
 
-# ### One writer per file: an exclusive lock held while the file is open for writing
+### One writer per file: an exclusive lock held while the file is open for writing
 # SQLite's own locks last one transaction only, so two processes could otherwise interleave robots of the
 # same run. flock on a separate FILE.lock (not on the database) never interferes with SQLite's fcntl locks;
 # the kernel releases it when its process dies (SIGKILL included), so a lock file left behind blocks nobody.
@@ -270,7 +270,7 @@ def check_not_being_written(path: str) -> None:
     _unlock(path, _lock(path))
 
 
-# ### Creating and opening files
+### Creating and opening files
 
 def _create(path: str, kind: _Kind, meta: dict[str, str], afresh: bool = False) -> tuple[_Connection, int | None]:
     """A new file with its schema and meta rows, and its write lock. It is built as PATH.part in the same
@@ -412,7 +412,7 @@ def parse_json(path: str, text, what: str):
         raise StoreError(f"{path}: {what} is not valid JSON ({error})") from None
 
 
-# ### One run's results file
+### One run's results file
 
 class _Store:
     """What every file of this package shares: its lifecycle and its meta rows. Open with `create` (a new
@@ -728,7 +728,7 @@ def _dump(db: sqlite3.Connection, skip_tables=(), skip_meta=()) -> dict[str, lis
     return dump
 
 
-# ### Finding run files
+### Finding run files
 
 RESULTS_SUFFIX = ".sqlite"
 STUDY_SUFFIX = ".study.sqlite"
@@ -765,7 +765,7 @@ def one_generation_files(patterns: list[str]) -> list[str]:
     return sorted({os.path.realpath(p): p for p in found}.values())
 
 
-# ### One run's study file (SPEC §11: learning delta, longer budget)
+### One run's study file (SPEC §11: learning delta, longer budget)
 
 STUDY_APPLICATION_ID = 0x52424F53  # "RBOS": marks a file as a study file of this package
 STUDY_SCHEMA_VERSION = 3  # 3: each sample's reason (vocabulary.REASONS); 1 and 2 stored only a failed flag
@@ -926,7 +926,7 @@ class StudyStore(_Store):
             (robot, search))]
 
 
-# ### The one-generation study's file (its own: it makes its robots rather than reading a run's)
+### The one-generation study's file (its own: it makes its robots rather than reading a run's)
 
 ONE_GENERATION_SUFFIX = ".onegen.sqlite"
 ONE_GENERATION_APPLICATION_ID = 0x52424F47  # "RBOG"

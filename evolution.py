@@ -21,10 +21,10 @@ from typing import TYPE_CHECKING, Callable, Generator
 
 import numpy as np
 
-from controllers import PHYSICS, SAMPLE_PERIOD, episode_targets, hinge_params, n_control_calls, valid_duration
+from controllers import N_PARAMS, PHYSICS, SAMPLE_PERIOD, episode_targets, hinge_params, n_control_calls, valid_duration
 from database import ResultsStore, StoreError
-from genotype import (Genotype, develop, from_json, gene_ids, mutate, params_vector, random_genotype, to_json,
-                      top_down_distance, tree_edit_distance)
+from genotype import (Genotype, develop, from_json, gene_ids, mutate, params_vector, random_genotype, search_dimension,
+                      to_json, top_down_distance, tree_edit_distance)
 from gp import ACQUISITIONS, INHERITED_NOISE, OWN_NOISE, BayesianOptimizer
 from terrains import TERRAINS
 from vocabulary import INHERITED, OK, OWN, REEVALUATED, UNSTABLE
@@ -32,11 +32,11 @@ from vocabulary import INHERITED, OK, OWN, REEVALUATED, UNSTABLE
 if TYPE_CHECKING:
     from simulation import Episode
 
-CONTROLLERS = ("sine", "cpg")
-METHODS = ("none", "inherit", "reevaluate")
+CONTROLLERS = ("sine", "cpg")  # the order of these tuples (and of TERRAINS) is part of every run's seed
+METHODS = ("none", "inherit", "reevaluate")  # (stream): append, never reorder
 
 
-# ### Configuration
+### Configuration
 
 # Bounds of the numbers a run takes: Config refuses anything outside (before any file is made), and
 # reproduce.py --help states them. Beyond them a run cannot work (a negative seed has no numpy SeedSequence)
@@ -148,7 +148,7 @@ PRESETS = {
 }
 
 
-# ### Random streams (SPEC §10): one per (run seed, generation, index, purpose)
+### Random streams (SPEC §10): one per (run seed, generation, index, purpose)
 # Every purpose of the package, the studies' included, is here, so that no two share a stream.
 
 SELECTION, BIRTH, LEARNING = 0, 1, 2  # the experiment: a generation's tournaments, an offspring, a learner
@@ -166,7 +166,173 @@ def stream(config: Config, generation: int, index: int, purpose: int) -> np.rand
     return np.random.default_rng([*run_seed, generation, index, purpose])
 
 
-# ### Individuals and their samples
+### The experiment (SPEC §9): one run, generation by generation
+
+def say(line: str) -> None:
+    """The default log of a run: one line, flushed (a SLURM log or `> file` gets each line as it comes)."""
+    print(line, flush=True)
+
+
+def evolution(config: Config, store: ResultsStore, log=say) -> Generator[Batch | None, Learned, list[Individual]]:
+    """One run (or its resumption), generation by generation, and the one writer of its store: yields the robots
+    a generation has to learn (a Batch), then is sent their Learned results one at a time, in any order, storing
+    each as it comes (and yielding None until the generation is complete); commits the generation and yields
+    the next Batch; returns the last population. Whoever sends decides where robots learn: execution.evolve
+    (one run) and execution.evolve_grid (many at once on one pool) drive the same loop."""
+    population, start = resume(store)
+    progress = Progress(config, store, log)
+    if population is None:  # generation 0: the initial random population, each robot learning
+        population = yield from learned([initial_task(config, i) for i in range(config.population)], store, progress)
+        complete_generation(store, 0, population, progress)
+    for generation in range(start, config.generations + 1):
+        rng = stream(config, generation, 0, SELECTION)
+        parents = [tournament(population, rng, config.tournament) for _ in range(config.offspring)]
+        first_id = config.population + (generation - 1) * config.offspring
+        tasks = [make_offspring(p, config, generation, j, first_id + j) for j, p in enumerate(parents)]
+        offspring = yield from learned(tasks, store, progress)  # read: [learn(task) for task in tasks]
+        population = survivors(population + offspring, config.offspring)
+        complete_generation(store, generation, population, progress)
+    return population
+
+
+@dataclass(frozen=True)
+class Batch:
+    """What one generation of one run still has to learn."""
+    generation: int
+    tasks: tuple[LearningTask, ...]  # largest bodies first, so that the last tasks to finish are short ones
+    stored: int                      # robots the run had stored before these (a resumed run's included)
+
+
+def learned(tasks: list[LearningTask], store: ResultsStore,
+            progress: Progress) -> Generator[Batch | None, Learned, list[Individual]]:
+    """The individuals of `tasks`, in their order: those already in the store (from an interrupted run) are
+    read back, the others yielded as one Batch to whoever learns them, who sends back each one's Learned:
+    stored as it comes."""
+    done = {}
+    for task in tasks:
+        stored = load_individual(store, task.id)
+        if stored is not None:
+            if to_json(stored.genotype) != to_json(task.genotype):
+                raise StoreError(f"{store.path}: stored individual {task.id} is not the one this code makes "
+                                 f"(made by another version?): cannot resume it")
+            done[task.id] = stored
+    pending = sorted((t for t in tasks if t.id not in done), key=lambda t: -develop(t.genotype).n_modules)
+    batch = Batch(pending[0].generation, tuple(pending), len(store.individual_ids())) if pending else None
+    while len(done) < len(tasks):
+        result = yield batch
+        save_individual(store, result)
+        progress.stored(result)
+        done[result.individual.id], batch = result.individual, None
+    return [done[task.id] for task in tasks]
+
+
+### Selection and replacement (SPEC §9)
+
+def tournament(population: list[Individual], rng: np.random.Generator, size: int) -> Individual:
+    """`size` contestants drawn with replacement; the fittest wins (the first drawn among equals)."""
+    contestants = [population[i] for i in rng.integers(len(population), size=size)]
+    return max(contestants, key=lambda individual: individual.fitness)
+
+
+def survivors(individuals: list[Individual], n_removed: int) -> list[Individual]:
+    """Remove the `n_removed` oldest; among the same age the less fit go first."""
+    oldest_first = sorted(individuals, key=lambda i: (i.generation, i.fitness, i.id))
+    return sorted(oldest_first[n_removed:], key=lambda i: i.id)
+
+
+### Making offspring (SPEC §5, §8): where the three methods differ
+
+def remap(x: np.ndarray, parent: Genotype, offspring: Genotype) -> np.ndarray:
+    """A parent's sample in the offspring's parameter space: removed hinges' parameters are dropped,
+    new hinges take the offspring genotype's values (SPEC §8)."""
+    parent_rows = {gene: row for row, gene in enumerate(gene_ids(parent))}
+    X, own = x.reshape(-1, N_PARAMS), params_vector(offspring).reshape(-1, N_PARAMS)  # (hinges, 3)
+    rows = [X[parent_rows[g]] if g in parent_rows else own[i] for i, g in enumerate(gene_ids(offspring))]
+    return np.concatenate(rows) if rows else np.empty(0)
+
+
+def initial_task(config: Config, index: int) -> LearningTask:
+    """Initial robots learn from scratch; evaluation 1 is their random genotype controller."""
+    genotype = random_genotype(stream(config, 0, index, BIRTH))
+    return LearningTask(config, index, 0, index, None, genotype, first=(params_vector(genotype),))
+
+
+def make_offspring(parent: Individual, config: Config, generation: int, index: int, id: int) -> LearningTask:
+    """Mutate the parent (controller, then body) and hand over its samples as the method says."""
+    genotype = mutate(parent.genotype, stream(config, generation, index, BIRTH), config.controller)
+    return offspring_task(parent, genotype, config.method, config, generation, index, id)
+
+
+def offspring_task(parent: Individual, genotype: Genotype, method: str, config: Config, generation: int,
+                   index: int, id: int) -> LearningTask:
+    """The learning task of the offspring `genotype` of `parent` under inheritance `method` (SPEC §8)."""
+    task = LearningTask(config, id, generation, index, parent.id, genotype,
+                        first=(params_vector(genotype),),  # no inheritance: evaluation 1 = genotype's controller
+                        parent_distance=tree_edit_distance(parent.genotype, genotype),
+                        parent_distance_authors=top_down_distance(parent.genotype, genotype))
+    own = parent.own_samples  # only the direct parent's own evaluations are inherited (nothing chained)
+    if not own:  # the parent had no hinges, so nothing to inherit: learn from scratch
+        return task
+    if method == "inherit":
+        prior = tuple(Sample(remap(s.x, parent.genotype, genotype), s.fitness, INHERITED, s.reason) for s in own)
+        return dataclasses.replace(task, prior=prior, first=())
+    if method == "reevaluate":
+        best = sorted(own, key=lambda s: -s.fitness)[:config.reevaluated]  # stable: earlier sample wins ties
+        return dataclasses.replace(task, first=tuple(remap(s.x, parent.genotype, genotype) for s in best),
+                                   first_kind=REEVALUATED)
+    return task
+
+
+### Learning one robot's controller (SPEC §7–8): runs in a worker
+
+def learn(task: LearningTask) -> Learned:
+    """Bayesian optimisation of one body's controller with a budget of `config.budget` evaluations."""
+    start = time.perf_counter()
+    config, genotype = task.config, task.genotype
+    evaluate = body_evaluator(genotype, config)
+    samples, simulation_seconds, best = [], 0.0, None
+    if evaluate is not None:  # a body without hinges scores 0 and spends nothing (SPEC §3)
+        samples = list(task.prior)
+        bo = BayesianOptimizer(search_dimension(genotype), stream(config, task.generation, task.index, LEARNING),
+                               config.acquisition)
+        for sample in task.prior:
+            bo.tell(sample.x, sample.fitness, noise=INHERITED_NOISE)
+        for i in range(config.budget):
+            given = i < len(task.first)  # the genotype's own controller, or one of the parent's best
+            x = task.first[i] if given else bo.ask()
+            tick = time.perf_counter()
+            episode = evaluate(x)
+            simulation_seconds += time.perf_counter() - tick
+            bo.tell(x, episode.fitness, noise=OWN_NOISE)
+            samples.append(Sample(x, episode.fitness, task.first_kind if given else OWN, episode.reason))
+            if best is None or episode.fitness > best.fitness:  # the earliest among equals
+                best = episode
+    own = [s.fitness for s in samples if s.kind != INHERITED]  # inherited values never count (SPEC §7)
+    individual = Individual(task.id, task.generation, task.parent, genotype, max(own, default=0.0),
+                            tuple(samples), task.parent_distance, task.parent_distance_authors)
+    return Learned(individual, time.perf_counter() - start, simulation_seconds,
+                   None if best is None else best.trajectory)
+
+
+def body_evaluator(genotype: Genotype, config: Config) -> Callable[[np.ndarray], Episode] | None:
+    """x (3·hinges,) -> Episode on the developed body, compiled once; None for a body without hinges."""
+    # simulation (MuJoCo) is imported where a body is simulated, not with this module: so analysis.py reads
+    # stored configurations (CONTROLLERS, check_stored_config) without loading MuJoCo
+    from simulation import compile_robot, run_episode
+    body = develop(genotype)
+    if not body.hinges:
+        return None
+    robot = compile_robot(body.tree, config.terrain, config.physics)  # once per body, reset per episode
+    return lambda x: run_episode(robot, controller_targets(genotype, body, x, config), config.duration)
+
+
+def controller_targets(genotype: Genotype, body, x: np.ndarray, config: Config) -> np.ndarray:
+    """The whole episode's (control calls, physical hinges) targets of parameters x (3·hinges,), gene_ids order."""
+    params = hinge_params(x, gene_ids(genotype), [hinge.gene for hinge in body.hinges])  # (H, 3): mirrored share
+    return episode_targets(config.controller, params, body, genotype.alternating, n_control_calls(config.duration))
+
+
+### Individuals and their samples
 
 @dataclass(frozen=True)
 class Sample:
@@ -233,168 +399,7 @@ class Learned:
     trajectory: np.ndarray | None = None  # (samples, 3) 5 Hz core trajectory of the best own evaluation
 
 
-# ### Learning one robot's controller (SPEC §7–8): runs in a worker
-
-def learn(task: LearningTask) -> Learned:
-    """Bayesian optimisation of one body's controller with a budget of `config.budget` evaluations."""
-    start = time.perf_counter()
-    config, genotype = task.config, task.genotype
-    evaluate = body_evaluator(genotype, config)
-    samples, simulation_seconds, best = [], 0.0, None
-    if evaluate is not None:  # a body without hinges scores 0 and spends nothing (SPEC §3)
-        samples = list(task.prior)
-        bo = BayesianOptimizer(3 * len(gene_ids(genotype)), stream(config, task.generation, task.index, LEARNING),
-                               config.acquisition)
-        for sample in task.prior:
-            bo.tell(sample.x, sample.fitness, noise=INHERITED_NOISE)
-        for i in range(config.budget):
-            given = i < len(task.first)  # the genotype's own controller, or one of the parent's best
-            x = task.first[i] if given else bo.ask()
-            tick = time.perf_counter()
-            episode = evaluate(x)
-            simulation_seconds += time.perf_counter() - tick
-            bo.tell(x, episode.fitness, noise=OWN_NOISE)
-            samples.append(Sample(x, episode.fitness, task.first_kind if given else OWN, episode.reason))
-            if best is None or episode.fitness > best.fitness:  # the earliest among equals
-                best = episode
-    own = [s.fitness for s in samples if s.kind != INHERITED]  # inherited values never count (SPEC §7)
-    individual = Individual(task.id, task.generation, task.parent, genotype, max(own, default=0.0),
-                            tuple(samples), task.parent_distance, task.parent_distance_authors)
-    return Learned(individual, time.perf_counter() - start, simulation_seconds,
-                   None if best is None else best.trajectory)
-
-
-def body_evaluator(genotype: Genotype, config: Config) -> Callable[[np.ndarray], Episode] | None:
-    """x (3·hinges,) -> Episode on the developed body, compiled once; None for a body without hinges."""
-    # simulation (MuJoCo) is imported where a body is simulated, not with this module: so analysis.py reads
-    # stored configurations (CONTROLLERS, check_stored_config) without loading MuJoCo
-    from simulation import compile_robot, run_episode
-    body = develop(genotype)
-    if not body.hinges:
-        return None
-    robot = compile_robot(body.tree, config.terrain, config.physics)  # once per body, reset per episode
-    return lambda x: run_episode(robot, controller_targets(genotype, body, x, config), config.duration)
-
-
-def controller_targets(genotype: Genotype, body, x: np.ndarray, config: Config) -> np.ndarray:
-    """The whole episode's (control calls, physical hinges) targets of parameters x (3·hinges,), gene_ids order."""
-    params = hinge_params(x, gene_ids(genotype), [hinge.gene for hinge in body.hinges])  # (H, 3): mirrored share
-    return episode_targets(config.controller, params, body, genotype.alternating, n_control_calls(config.duration))
-
-
-# ### Making offspring (SPEC §5, §8): where the three methods differ
-
-def remap(x: np.ndarray, parent: Genotype, offspring: Genotype) -> np.ndarray:
-    """A parent's sample in the offspring's parameter space: removed hinges' parameters are dropped,
-    new hinges take the offspring genotype's values (SPEC §8)."""
-    parent_rows = {gene: row for row, gene in enumerate(gene_ids(parent))}
-    X, own = x.reshape(-1, 3), params_vector(offspring).reshape(-1, 3)  # (hinges, 3)
-    rows = [X[parent_rows[g]] if g in parent_rows else own[i] for i, g in enumerate(gene_ids(offspring))]
-    return np.concatenate(rows) if rows else np.empty(0)
-
-
-def initial_task(config: Config, index: int) -> LearningTask:
-    """Initial robots learn from scratch; evaluation 1 is their random genotype controller."""
-    genotype = random_genotype(stream(config, 0, index, BIRTH))
-    return LearningTask(config, index, 0, index, None, genotype, first=(params_vector(genotype),))
-
-
-def make_offspring(parent: Individual, config: Config, generation: int, index: int, id: int) -> LearningTask:
-    """Mutate the parent (controller, then body) and hand over its samples as the method says."""
-    genotype = mutate(parent.genotype, stream(config, generation, index, BIRTH), config.controller)
-    return offspring_task(parent, genotype, config.method, config, generation, index, id)
-
-
-def offspring_task(parent: Individual, genotype: Genotype, method: str, config: Config, generation: int,
-                   index: int, id: int) -> LearningTask:
-    """The learning task of the offspring `genotype` of `parent` under inheritance `method` (SPEC §8)."""
-    task = LearningTask(config, id, generation, index, parent.id, genotype,
-                        first=(params_vector(genotype),),  # no inheritance: evaluation 1 = genotype's controller
-                        parent_distance=tree_edit_distance(parent.genotype, genotype),
-                        parent_distance_authors=top_down_distance(parent.genotype, genotype))
-    own = parent.own_samples  # only the direct parent's own evaluations are inherited (nothing chained)
-    if not own:  # the parent had no hinges, so nothing to inherit: learn from scratch
-        return task
-    if method == "inherit":
-        prior = tuple(Sample(remap(s.x, parent.genotype, genotype), s.fitness, INHERITED, s.reason) for s in own)
-        return dataclasses.replace(task, prior=prior, first=())
-    if method == "reevaluate":
-        best = sorted(own, key=lambda s: -s.fitness)[:config.reevaluated]  # stable: earlier sample wins ties
-        return dataclasses.replace(task, first=tuple(remap(s.x, parent.genotype, genotype) for s in best),
-                                   first_kind=REEVALUATED)
-    return task
-
-
-# ### Selection and replacement (SPEC §9)
-
-def tournament(population: list[Individual], rng: np.random.Generator, size: int) -> Individual:
-    """`size` contestants drawn with replacement; the fittest wins (the first drawn among equals)."""
-    contestants = [population[i] for i in rng.integers(len(population), size=size)]
-    return max(contestants, key=lambda individual: individual.fitness)
-
-
-def survivors(individuals: list[Individual], n_removed: int) -> list[Individual]:
-    """Remove the `n_removed` oldest; among the same age the less fit go first."""
-    oldest_first = sorted(individuals, key=lambda i: (i.generation, i.fitness, i.id))
-    return sorted(oldest_first[n_removed:], key=lambda i: i.id)
-
-
-# ### The experiment
-
-def evolution(config: Config, store: ResultsStore, log=print) -> Generator[Batch | None, Learned, list[Individual]]:
-    """One run (or its resumption), generation by generation, and the one writer of its store: yields the robots
-    a generation has to learn (a Batch), then is sent their Learned results one at a time, in any order, storing
-    each as it comes (and yielding None until the generation is complete); commits the generation and yields
-    the next Batch; returns the last population. Whoever sends decides where robots learn: execution.evolve
-    (one run) and execution.evolve_grid (many at once on one pool) drive the same loop."""
-    population, start = resume(store)
-    progress = Progress(config, store, log)
-    if population is None:  # generation 0: the initial random population, each robot learning
-        population = yield from learned([initial_task(config, i) for i in range(config.population)], store, progress)
-        complete_generation(store, 0, population, progress)
-    for generation in range(start, config.generations + 1):
-        rng = stream(config, generation, 0, SELECTION)
-        parents = [tournament(population, rng, config.tournament) for _ in range(config.offspring)]
-        first_id = config.population + (generation - 1) * config.offspring
-        tasks = [make_offspring(p, config, generation, j, first_id + j) for j, p in enumerate(parents)]
-        offspring = yield from learned(tasks, store, progress)
-        population = survivors(population + offspring, config.offspring)
-        complete_generation(store, generation, population, progress)
-    return population
-
-
-@dataclass(frozen=True)
-class Batch:
-    """What one generation of one run still has to learn."""
-    generation: int
-    tasks: tuple[LearningTask, ...]  # largest bodies first, so that the last tasks to finish are short ones
-    stored: int                      # robots the run had stored before these (a resumed run's included)
-
-
-def learned(tasks: list[LearningTask], store: ResultsStore,
-            progress: Progress) -> Generator[Batch | None, Learned, list[Individual]]:
-    """The individuals of `tasks`, in their order: those already in the store (from an interrupted run) are
-    read back, the others yielded as one Batch to whoever learns them, who sends back each one's Learned:
-    stored as it comes."""
-    done = {}
-    for task in tasks:
-        stored = load_individual(store, task.id)
-        if stored is not None:
-            if to_json(stored.genotype) != to_json(task.genotype):
-                raise StoreError(f"{store.path}: stored individual {task.id} is not the one this code makes "
-                                 f"(made by another version?): cannot resume it")
-            done[task.id] = stored
-    pending = sorted((t for t in tasks if t.id not in done), key=lambda t: -develop(t.genotype).n_modules)
-    batch = Batch(pending[0].generation, tuple(pending), len(store.individual_ids())) if pending else None
-    while len(done) < len(tasks):
-        result = yield batch
-        save_individual(store, result)
-        progress.stored(result)
-        done[result.individual.id], batch = result.individual, None
-    return [done[task.id] for task in tasks]
-
-
-# ### Storing and resuming
+### Storing and resuming (bookkeeping, not the paper's method)
 
 def individual_rows(individual: Individual) -> tuple[dict, list[dict]]:
     """What is stored of a learned robot, in a run's file and in a one-generation study's: its row (genotype,

@@ -25,7 +25,7 @@ from typing import Callable, Generator
 import numpy as np
 
 import evolution
-from evolution import Batch, Config, Individual, Learned, LearningTask, format_duration, learn
+from evolution import Batch, Config, Individual, Learned, LearningTask, format_duration, learn, say
 from database import ResultsStore
 
 MAX_WORKERS = 1024  # learning processes of one machine (--workers)
@@ -40,15 +40,15 @@ IN_FLIGHT = 2  # learning tasks kept in flight per worker, so that one is queued
 GRID_PROGRESS_PERIOD = 120.0  # s between grid progress lines (one is also printed whenever a run ends)
 
 
-# ### The grid on one pool: every run's generations interleaved
+### The grid on one pool: every run's generations interleaved
 
-def evolve(config: Config, store: ResultsStore, workers: Workers | None = None, log=print) -> list[Individual]:
+def evolve(config: Config, store: ResultsStore, workers: Workers | None = None, log=say) -> list[Individual]:
     """Run (or resume) one run of the experiment, committing to `store` as it goes; returns the last population."""
     return evolve_grid([(config, evolution.evolution(config, store, log))], workers, log)[0]
 
 
 def evolve_grid(runs: list[tuple[Config, Generator]], workers: Workers | None = None,
-                log=print) -> list[list[Individual] | None]:
+                log=say) -> list[list[Individual] | None]:
     """Run the grid's runs (each an `evolution` generator, not started, with its Config) sharing one pool of
     workers: up to IN_FLIGHT tasks per worker in flight, the earliest started run's first; a run is started only
     when the started ones have nothing left to hand out, and a run's next generation is made as soon as its last
@@ -154,7 +154,7 @@ class GridProgress:
                  f"{max(c.generations for c in self.configs)} (mean)  robots {done}/{total}  {pace}")
 
 
-# ### Running tasks: in this process, on a process pool or on a Dask cluster
+### Running tasks: in this process, on a process pool or on a Dask cluster
 
 @dataclass(frozen=True)
 class Workers:

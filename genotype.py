@@ -3,12 +3,14 @@ mutations as the authors' code makes them, its development into the body tree th
 builds (SPEC §1-2), and the tree edit distance and the authors' top-down distance between genotypes
 (SPEC §11).
 
-Start reading at `develop`: it walks the genotype breadth-first, gives every module a frame
-(a rotation matrix on the integer grid, core frame = robot frame) and a grid cell, builds the
-second copy of every mirrored-pair node as the reflection y -> -y of the first, and only then
-names the physical face and roll (`attach`) that realise each frame in the body-tree vocabulary
-of data/penguin.json. `mutate` and `random_genotype` are the evolutionary operators. `check_genotype`
-and `check_tree` refuse bodies no operator makes (from_json checks every genotype it reads).
+Start reading at `mutate`, an offspring's genotype (its controller mutated, then one body mutation:
+`body_mutation`), and `random_genotype`, an initial body; then `develop`: it walks the genotype
+breadth-first, gives every module a frame (a rotation matrix on the integer grid, core frame = robot
+frame) and a grid cell, builds the second copy of every mirrored-pair node as the reflection y -> -y of
+the first, and only then names the physical face and roll (`attach`) that realise each frame in the
+body-tree vocabulary of data/penguin.json. The distances follow; JSON and validation, at the end, are not
+the method: `check_genotype` and `check_tree` refuse bodies no operator makes (from_json checks every
+genotype it reads).
 
     rng = np.random.default_rng(1)
     parent = random_genotype(rng)
@@ -35,6 +37,9 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from controllers import N_PARAMS  # controller parameters per genotype hinge
+
+
 ### Numbers of SPEC §5
 
 MAX_MODULES = 21  # modules development places, core included (authors' code; the paper says 20)
@@ -48,7 +53,7 @@ CPG_BODY_MUTATION_P = {"add": 0.5, "remove": 0.5}  # the phase flag has no effec
 BODY_MUTATION_P = {"sine": SINE_BODY_MUTATION_P, "cpg": CPG_BODY_MUTATION_P}  # by controller
 MAX_EDITS = 2  # add / remove: k ∈ {1, 2} (authors' MAX_ADD_MODULES = MAX_DELETE_MODULES = 2; paper: "up to 3")
 PARAM_SIGMA = 0.1  # controller mutation: Gaussian noise on every parameter, clipped to [0, 1]
-N_PARAMS = 3  # controller parameters per genotype hinge
+
 
 ### Genotype slots, named in the robot frame
 
@@ -147,6 +152,11 @@ def params_of(genotype: Genotype) -> dict[int, tuple[float, ...]]:
 def gene_ids(genotype: Genotype) -> tuple[int, ...]:
     """Sorted identities of the genotype's hinges: the order of the BO search space."""
     return tuple(sorted(params_of(genotype)))
+
+
+def search_dimension(genotype: Genotype) -> int:
+    """D = N_PARAMS × the genotype's hinges: the dimension of its controller's BO search space (SPEC §7)."""
+    return N_PARAMS * len(gene_ids(genotype))
 
 
 def params_vector(genotype: Genotype) -> np.ndarray:
@@ -248,15 +258,15 @@ def _mutate_params(node: Node, rng: np.random.Generator) -> Node:
     return replace(node, params=params, children=children)
 
 
-def mutation(parent: Genotype, rng: np.random.Generator, controller: str) -> tuple[Genotype, str]:
+def mutate_with_kind(parent: Genotype, rng: np.random.Generator, controller: str) -> tuple[Genotype, str]:
     """The offspring (controller mutation, then exactly one body_mutation drawn for `controller`, "sine"
     or "cpg") and the kind of its body mutation: "add", "remove" or "phase"."""
     return body_mutation(replace(parent, body=_mutate_params(parent.body, rng)), rng, controller)
 
 
 def mutate(parent: Genotype, rng: np.random.Generator, controller: str) -> Genotype:
-    """The offspring of `parent` (see `mutation`)."""
-    return mutation(parent, rng, controller)[0]
+    """The offspring of `parent`: its controller mutated (PARAM_SIGMA), then one body mutation (SPEC §5)."""
+    return mutate_with_kind(parent, rng, controller)[0]
 
 
 def random_genotype(rng: np.random.Generator) -> Genotype:
@@ -449,7 +459,91 @@ def develop(genotype: Genotype) -> Body:
     return Body(root, hinges, len(occupied))
 
 
-### JSON (exact round trip: Python's float repr is exact)
+### Tree edit distance (SPEC §11): Zhang & Shasha (1989), unit costs, label = module type.
+# Ordered trees, children in insertion order; a mirrored pair is one genotype node; flags and phase ignored.
+
+
+def _postorder(root: Node) -> tuple[list[str], list[int]]:
+    """Labels and leftmost-leaf indices l(i) of the nodes in post-order, 1-based (index 0 unused)."""
+    labels, leftmost = [None], [None]
+
+    def visit(node):
+        first = None
+        for _, child in node.children:
+            leaf = visit(child)
+            first = leaf if first is None else first
+        labels.append(node.type)
+        leftmost.append(first if first is not None else len(labels) - 1)
+        return leftmost[-1]
+
+    visit(root)
+    return labels, leftmost
+
+
+def tree_edit_distance(a: Genotype, b: Genotype) -> int:
+    """Minimum number of node insertions, deletions and relabellings turning a's tree into b's."""
+    label_a, l_a = _postorder(a.body)
+    label_b, l_b = _postorder(b.body)
+    n, m = len(label_a) - 1, len(label_b) - 1
+    # keyroots: the root and every node with a left sibling = highest node for each l value
+    keyroots_a = sorted({l_a[i]: i for i in range(1, n + 1)}.values())
+    keyroots_b = sorted({l_b[j]: j for j in range(1, m + 1)}.values())
+    treedist = np.zeros((n + 1, m + 1), dtype=int)
+    for i in keyroots_a:
+        for j in keyroots_b:
+            # forestdist over the forests l(i)..x and l(j)..y; row/column 0 = empty forest
+            di, dj = l_a[i] - 1, l_b[j] - 1
+            fd = np.zeros((i - di + 1, j - dj + 1), dtype=int)
+            fd[:, 0] = np.arange(i - di + 1)
+            fd[0, :] = np.arange(j - dj + 1)
+            for x in range(l_a[i], i + 1):
+                for y in range(l_b[j], j + 1):
+                    delete, insert = fd[x - di - 1, y - dj] + 1, fd[x - di, y - dj - 1] + 1
+                    if l_a[x] == l_a[i] and l_b[y] == l_b[j]:  # both forests are whole trees
+                        relabel = fd[x - di - 1, y - dj - 1] + (label_a[x] != label_b[y])
+                        fd[x - di, y - dj] = treedist[x, y] = min(delete, insert, relabel)
+                    else:
+                        subtrees = fd[l_a[x] - 1 - di, l_b[y] - 1 - dj] + treedist[x, y]
+                        fd[x - di, y - dj] = min(delete, insert, subtrees)
+    return int(treedist[n, m])
+
+
+### Top-down distance (SPEC §11): the authors' measure for the parent-distance figure.
+# Selkow's (1977) top-down edit distance: an edit mapping that maps a node only if it maps its
+# parent, so a deleted node takes its subtree with it. Same trees as tree_edit_distance (label =
+# module type, children in insertion order, a mirrored pair is one node); it is never below it.
+
+
+def _n_nodes(node: Node) -> int:
+    return 1 + sum(_n_nodes(child) for _, child in node.children)
+
+
+def _top_down(x: Node, y: Node) -> int:
+    """Relabel cost of the roots plus the cheapest alignment of their ordered child lists."""
+    xs, ys = [c for _, c in x.children], [c for _, c in y.children]
+    size_x, size_y = [_n_nodes(c) for c in xs], [_n_nodes(c) for c in ys]
+    # D[i][j]: cost of aligning the first i children of x with the first j children of y
+    D = [[0] * (len(ys) + 1) for _ in range(len(xs) + 1)]
+    for i in range(1, len(xs) + 1):
+        D[i][0] = D[i - 1][0] + size_x[i - 1]
+    for j in range(1, len(ys) + 1):
+        D[0][j] = D[0][j - 1] + size_y[j - 1]
+    for i in range(1, len(xs) + 1):
+        for j in range(1, len(ys) + 1):
+            D[i][j] = min(D[i - 1][j] + size_x[i - 1],  # delete x's child subtree
+                          D[i][j - 1] + size_y[j - 1],  # insert y's child subtree
+                          D[i - 1][j - 1] + _top_down(xs[i - 1], ys[j - 1]))  # match the two children
+    return int(x.type != y.type) + D[len(xs)][len(ys)]
+
+
+def top_down_distance(a: Genotype, b: Genotype) -> int:
+    """Roots compared (relabel cost 1), ordered child lists aligned by a sequence dynamic programme:
+    delete a child subtree (cost = its node count), insert one (its node count) or match two
+    children (their distance, recursively)."""
+    return _top_down(a.body, b.body)
+
+
+### JSON (exact round trip: Python's float repr is exact); not the method from here on
 
 
 def _node_to_dict(node: Node) -> dict:
@@ -492,7 +586,8 @@ def from_json(text: str) -> Genotype:
 ### Validation: genotypes and body trees from files (SPEC §1, §5)
 
 NODE_KEYS = ("type", "rotation", "central", "gene", "params", "children")  # a genotype node's JSON keys (_node_to_dict)
-ROTATION_TOLERANCE = 1e-6  # rad: a body tree's rotation may be written rounded (penguin.json: 1.570796327)
+ROTATION_TOLERANCE = 1e-6  # quarter turns (≈ 1.6e-6 rad): a body tree's rotation may be written rounded
+# (penguin.json: 1.570796327)
 
 
 def parse_json(text: str, what: str):
@@ -629,87 +724,3 @@ def check_tree(tree) -> None:
     if len(set(cells)) < len(cells):
         twice = next(cell for cell in cells if cells.count(cell) > 1)
         raise ValueError(f"body tree: two modules in grid cell {twice}")
-
-
-### Tree edit distance (SPEC §11): Zhang & Shasha (1989), unit costs, label = module type.
-# Ordered trees, children in insertion order; a mirrored pair is one genotype node; flags and phase ignored.
-
-
-def _postorder(root: Node) -> tuple[list[str], list[int]]:
-    """Labels and leftmost-leaf indices l(i) of the nodes in post-order, 1-based (index 0 unused)."""
-    labels, leftmost = [None], [None]
-
-    def visit(node):
-        first = None
-        for _, child in node.children:
-            leaf = visit(child)
-            first = leaf if first is None else first
-        labels.append(node.type)
-        leftmost.append(first if first is not None else len(labels) - 1)
-        return leftmost[-1]
-
-    visit(root)
-    return labels, leftmost
-
-
-def tree_edit_distance(a: Genotype, b: Genotype) -> int:
-    """Minimum number of node insertions, deletions and relabellings turning a's tree into b's."""
-    label_a, l_a = _postorder(a.body)
-    label_b, l_b = _postorder(b.body)
-    n, m = len(label_a) - 1, len(label_b) - 1
-    # keyroots: the root and every node with a left sibling = highest node for each l value
-    keyroots_a = sorted({l_a[i]: i for i in range(1, n + 1)}.values())
-    keyroots_b = sorted({l_b[j]: j for j in range(1, m + 1)}.values())
-    treedist = np.zeros((n + 1, m + 1), dtype=int)
-    for i in keyroots_a:
-        for j in keyroots_b:
-            # forestdist over the forests l(i)..x and l(j)..y; row/column 0 = empty forest
-            di, dj = l_a[i] - 1, l_b[j] - 1
-            fd = np.zeros((i - di + 1, j - dj + 1), dtype=int)
-            fd[:, 0] = np.arange(i - di + 1)
-            fd[0, :] = np.arange(j - dj + 1)
-            for x in range(l_a[i], i + 1):
-                for y in range(l_b[j], j + 1):
-                    delete, insert = fd[x - di - 1, y - dj] + 1, fd[x - di, y - dj - 1] + 1
-                    if l_a[x] == l_a[i] and l_b[y] == l_b[j]:  # both forests are whole trees
-                        relabel = fd[x - di - 1, y - dj - 1] + (label_a[x] != label_b[y])
-                        fd[x - di, y - dj] = treedist[x, y] = min(delete, insert, relabel)
-                    else:
-                        subtrees = fd[l_a[x] - 1 - di, l_b[y] - 1 - dj] + treedist[x, y]
-                        fd[x - di, y - dj] = min(delete, insert, subtrees)
-    return int(treedist[n, m])
-
-
-### Top-down distance (SPEC §11): the authors' measure for the parent-distance figure.
-# Selkow's (1977) top-down edit distance: an edit mapping that maps a node only if it maps its
-# parent, so a deleted node takes its subtree with it. Same trees as tree_edit_distance (label =
-# module type, children in insertion order, a mirrored pair is one node); it is never below it.
-
-
-def _n_nodes(node: Node) -> int:
-    return 1 + sum(_n_nodes(child) for _, child in node.children)
-
-
-def _top_down(x: Node, y: Node) -> int:
-    """Relabel cost of the roots plus the cheapest alignment of their ordered child lists."""
-    xs, ys = [c for _, c in x.children], [c for _, c in y.children]
-    size_x, size_y = [_n_nodes(c) for c in xs], [_n_nodes(c) for c in ys]
-    # D[i][j]: cost of aligning the first i children of x with the first j children of y
-    D = [[0] * (len(ys) + 1) for _ in range(len(xs) + 1)]
-    for i in range(1, len(xs) + 1):
-        D[i][0] = D[i - 1][0] + size_x[i - 1]
-    for j in range(1, len(ys) + 1):
-        D[0][j] = D[0][j - 1] + size_y[j - 1]
-    for i in range(1, len(xs) + 1):
-        for j in range(1, len(ys) + 1):
-            D[i][j] = min(D[i - 1][j] + size_x[i - 1],  # delete x's child subtree
-                          D[i][j - 1] + size_y[j - 1],  # insert y's child subtree
-                          D[i - 1][j - 1] + _top_down(xs[i - 1], ys[j - 1]))  # match the two children
-    return int(x.type != y.type) + D[len(xs)][len(ys)]
-
-
-def top_down_distance(a: Genotype, b: Genotype) -> int:
-    """Roots compared (relabel cost 1), ordered child lists aligned by a sequence dynamic programme:
-    delete a child subtree (cost = its node count), insert one (its node count) or match two
-    children (their distance, recursively)."""
-    return _top_down(a.body, b.body)

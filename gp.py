@@ -3,7 +3,7 @@ Controller optimization).
 
 A robot learns its controller parameters x ∈ [0, 1]^D with an ask/tell loop:
 
-    bo = BayesianOptimizer(dim=D, rng=rng, acquisition="exact")       # or "authors"
+    bo = BayesianOptimizer(dim=D, rng=rng, acquisition="authors")     # the paper's; or "exact"
     for x, y in parent_samples: bo.tell(x, y, noise=INHERITED_NOISE)   # inherit samples only
     for _ in range(30): x = bo.ask(); bo.tell(x, evaluate(x))
 
@@ -13,8 +13,8 @@ Williams, *Gaussian Processes for Machine Learning* (2006), Algorithm 2.1, cited
 the lines that implement it. ask() maximises UCB in one of two ways (ACQUISITIONS): "exact", our
 maximiser, or "authors", bayes_opt 2.0.3's procedure as the paper's runs used it (with its
 keep-the-worst-local-optimum slip; bayes_opt_204_maximise_ucb is the corrected 2.0.4 procedure).
-Start reading at BayesianOptimizer.ask, then exact_maximise_ucb and bayes_opt_maximise_ucb, then
-fit_posterior.
+Start reading at BayesianOptimizer.ask, then authors_maximise_ucb (the paper's runs) and
+exact_maximise_ucb, then fit_posterior.
 """
 
 import numeric_platform  # noqa: F401  before numpy: pins the numeric platform (a no-op once numpy is loaded)
@@ -139,7 +139,7 @@ def fit_posterior(X, y, noise, length_scale=LENGTH_SCALE):
     y = (y - y_mean) / y_scale                                       # (n,) standardised
     K = kernel_matrix(X, length_scale)                               # (n, n)
     K[np.diag_indices_from(K)] += noise
-    L, jitter = robust_cholesky(K)                                   # R&W 2.1 line 2: L = chol(K + σ²I)
+    L, jitter = robust_cholesky(K)                                   # R&W 2.1 line 2: L = chol(K + diag(noise)), R&W's σₙ²I per point
     alpha = solve_triangular(L.T, solve_triangular(L, y, lower=True, check_finite=False),
                              lower=False, check_finite=False)       # R&W 2.1 line 3: α = Lᵀ\(L\y)
     L_inv = solve_triangular(L, np.eye(len(L)), lower=True, check_finite=False)  # for line 5
@@ -175,7 +175,7 @@ def ucb(post, Xs, kappa=KAPPA):
 def ucb_with_gradient(post, Xs, kappa=KAPPA):
     """UCB at a few points Xs (m, D) and its gradient with respect to each point (m, D).
 
-    With k = k(x, X), v = L\\k, w = Lᵀ\\v = (K + σ²I)⁻¹k and, for the Matérn 5/2 kernel,
+    With k = k(x, X), v = L\\k, w = Lᵀ\\v = (K + diag(noise))⁻¹k and, for the Matérn 5/2 kernel,
     ∂k_i/∂x = −(5/(3ℓ²))·(1 + s_i)·exp(−s_i)·(x − x_i):
     ∂μ/∂x = Σ_i α_i ∂k_i/∂x and ∂σ/∂x = −Σ_i w_i ∂k_i/∂x / σ.
     σ² is floored at VARIANCE_FLOOR where it vanishes (at an exact point).

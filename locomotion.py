@@ -67,10 +67,10 @@ import mujoco
 import numpy as np
 
 from command import Parser, UsageError, one_line_error
-from controllers import episode_targets, n_control_calls
+from controllers import CONTROL_PERIOD, episode_targets, n_control_calls
 from evolution import Config, controller_targets
 from genotype import develop, from_json, tree_body
-from simulation import CONTROL_PERIOD, CORE_SIZE, FELL_OFF_Z, Episode, Robot, compile_robot, run_episode
+from simulation import CORE_SIZE, FELL_OFF_Z, Episode, Robot, compile_robot, run_episode
 
 ### Thresholds of the rules (see the module docstring)
 

@@ -60,13 +60,13 @@ import mujoco
 import numpy as np
 
 from command import FORMATS
-from controllers import episode_targets, n_control_calls
+from controllers import CONTROL_PERIOD, SAMPLE_PERIOD, episode_targets, n_control_calls, valid_duration
 from database import ONE_GENERATION_SUFFIX, RESULTS_SUFFIX, ResultsStore, StoreError, WrongKind, results_files
 from evolution import (CONTROLLERS, MAX_DURATION, MAX_SEED, METHODS, Config, best_controller, controller_targets,
                        load_individual, stored_config)
 from genotype import (Genotype, check_tree, develop, from_json, gene_ids, params_vector,
                       parse_json, tree_body)
-from simulation import CONTROL_PERIOD, SAMPLE_PERIOD, Episode, Robot, compile_robot, robot_mjcf, run_episode, valid_duration
+from simulation import Episode, Robot, compile_robot, robot_mjcf, run_episode
 from terrains import TERRAINS
 
 ### Settings

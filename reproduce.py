@@ -39,12 +39,12 @@ from database import (InterruptedCommit, NotStarted, ResultsStore, StoreError, a
                       check_not_being_written, never_created, now, results_files)
 from evolution import (CONTROLLERS, LIMITS, MAX_BUDGET, MAX_DURATION, MAX_POPULATION, MAX_SEED,  # noqa: E402
                        METHODS, PAPER, PRESETS, Config, check_rules, config_json, evolution, new_meta, stored_config,
-                       stored_genotype)
+                       say, stored_genotype)
 from command import (FORMATS, Parser, UsageError, add_continue_flags, add_execution_flags, add_out_flag,  # noqa: E402
                      executor_from, one_line_error)
 from execution import evolve_grid  # noqa: E402
 from gp import ACQUISITIONS  # noqa: E402
-from simulation import SAMPLE_PERIOD  # noqa: E402
+from controllers import SAMPLE_PERIOD  # noqa: E402
 from terrains import TERRAINS  # noqa: E402
 
 versions = numeric_platform.versions
@@ -53,7 +53,7 @@ GRID_AXES = {"controller": CONTROLLERS, "terrain": TERRAINS, "method": METHODS} 
 MAX_RUNS = 10_000  # --runs: repetitions of each cell in one command (paper: 20)
 
 
-# ### Stopping: Ctrl-C, and what a cluster scheduler sends at a time limit
+### Stopping: Ctrl-C, and what a cluster scheduler sends at a time limit
 
 STOP_SIGNALS = tuple(getattr(signal, name) for name in ("SIGTERM", "SIGHUP") if hasattr(signal, name))
 
@@ -98,7 +98,7 @@ def stopped(program: str, interruption: BaseException, kept: str) -> int:
     return 128 + signum
 
 
-# ### Command line, built from the Config fields
+### Command line, built from the Config fields
 
 def parser() -> argparse.ArgumentParser:
     p = Parser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter, allow_abbrev=False)
@@ -249,7 +249,7 @@ def results_path(out: str, config: Config) -> str:
     return os.path.join(out, f"{config.controller}-{config.terrain}-{config.method}-run{config.run:02d}.sqlite")
 
 
-# ### Opening results files: refuse anything that could lose stored results
+### Opening results files: refuse anything that could lose stored results
 # check_store reads (and writes nothing) for every file of the command first; open_store then takes each
 # run's write lock when its turn comes. A resume's own meta rows go in with its first robot.
 
@@ -351,7 +351,7 @@ def print_platform_warning() -> None:
         print(warning, flush=True)
 
 
-# ### Summary
+### Summary
 
 def summary(rows: list[tuple[Config, str]]) -> str:
     lines = [f"{'controller':<10} {'terrain':<8} {'method':<10} {'run':>3} {'gens':>5} {'evals':>7} "
@@ -367,7 +367,7 @@ def summary(rows: list[tuple[Config, str]]) -> str:
     return "\n".join(lines)
 
 
-# ### One run of the grid in its file
+### One run of the grid in its file
 
 def run_in_file(config: Config, path: str, checked: bool | str, args, command: str, log, named: bool):
     """evolution.evolution of `config` in its results file, which is opened (its write lock taken) only when
@@ -391,7 +391,7 @@ def run_in_file(config: Config, path: str, checked: bool | str, args, command: s
     return population
 
 
-# ### Main
+### Main
 
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
@@ -409,7 +409,7 @@ def main(argv: list[str] | None = None) -> int:
             pool_context = executor_from(args)  # --workers and --scheduler checked (it connects when entered)
             checked = [check_store(path, config, args.resume, args.allow_version_change)  # every file first
                        for config, path in zip(configs, paths)]
-            log = None if args.quiet else (lambda line: print(line, flush=True))
+            log = None if args.quiet else say
             print_platform_warning()
             if args.resume:
                 for path in (p for p in paths if not os.path.exists(p)):
@@ -460,7 +460,7 @@ def _study_main(argv: list[str]) -> int:
         if not paths:
             raise UsageError(f"no results files in {' '.join(args.paths)}")
         pool_context = executor_from(args)  # --workers and --scheduler checked (it connects when entered)
-        log = None if args.quiet else (lambda line: print(line, flush=True))
+        log = None if args.quiet else say
         ready, chosen = [], []
         controller = args.controller or studies.CONTROLLERS[args.study]
         for path in paths:  # every file, before any work
@@ -509,7 +509,7 @@ def one_generation_main(args, command: str) -> int:
     except ValueError as error:
         raise UsageError(str(error)) from None
     path = studies.one_generation_path(args.out or os.path.join("runs", studies.ONE_GENERATION), config)
-    log = None if args.quiet else (lambda line: print(line, flush=True))
+    log = None if args.quiet else say
     print_platform_warning()
     meta = new_meta(config, command)
     with executor_from(args) as workers, \

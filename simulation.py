@@ -26,11 +26,11 @@ from typing import Callable
 import mujoco
 import numpy as np
 
-from controllers import (CONTROL_PERIOD, JOINT_LIMIT, PAPER_TIMESTEP, PHYSICS, SAMPLE_PERIOD, control_steps, due_steps,  # noqa: F401
-                         step_times, valid_duration)  # (the episode's clock: simulation.PHYSICS and the rest, as before)
+from controllers import (JOINT_LIMIT, PAPER_TIMESTEP, PHYSICS, SAMPLE_PERIOD, control_steps, due_steps, step_times,
+                         valid_duration)
 from genotype import FACE_FRAMES, FACES, child_frame
 from terrains import Terrain, terrain_mjcf
-from vocabulary import FELL, OK, OUTLIER, REASONS, UNSTABLE  # noqa: F401  (REASONS: simulation.REASONS)
+from vocabulary import FELL, OK, OUTLIER, UNSTABLE
 
 ### Constants of SPEC §2–3
 

@@ -51,11 +51,12 @@ from evolution import (BIRTH, CHOICE, METHODS, PAPER, RANDOM_CONTROLLERS, RULES_
                        individual_rows, initial_task, learn, offspring_task, stored_config, stored_genotype, stored_samples,
                        stream, tournament)
 from execution import batch_progress, run_jobs
-from genotype import Genotype, from_json, gene_ids, mutate, to_json, top_down_distance, tree_edit_distance
+from genotype import (Genotype, from_json, gene_ids, mutate, search_dimension, to_json, top_down_distance,
+                      tree_edit_distance)
 from gp import ACQUISITIONS
 from numeric_platform import versions
 
-# ### The studies' parameters (their command-line flags) with the paper's values
+### The studies' parameters (their command-line flags) with the paper's values
 
 PARAMETERS = {  # None: the run's own value (resolved per run by `parameters_for`)
     "learning-delta": {"random": None},                   # paper: the best of 30 (= the budget) random controllers
@@ -74,7 +75,7 @@ HELP = {
 RANDOM, BO = "random", "bo"  # the two searches of the longer-budget study (longer_samples.search)
 
 
-# ### Work done in the workers
+### Work done in the workers
 
 @dataclass(frozen=True)
 class RandomSearch:
@@ -92,7 +93,7 @@ def random_search(task: RandomSearch) -> list[Sample]:
     if evaluate is None:
         return []
     rng = stream(task.config, task.generation, task.index, RANDOM_CONTROLLERS)
-    X = rng.random((task.n, 3 * len(gene_ids(task.genotype))))  # (n, D) uniform in [0, 1]
+    X = rng.random((task.n, search_dimension(task.genotype)))  # (n, D) uniform in [0, 1]
     return [Sample(x, episode.fitness, RANDOM, episode.reason) for x, episode in ((x, evaluate(x)) for x in X)]
 
 
@@ -107,7 +108,7 @@ def bo_search(config: Config, robot: int, genotype: Genotype, iterations: int) -
     return LearningTask(search_config(config, iterations), robot, STUDY_GENERATION, robot, None, genotype, first=())
 
 
-# ### The studies: one function per study, each over one run
+### The studies: one function per study, each over one run
 
 def learning_delta(config: Config, run: ResultsStore, study: StudyStore, asked: dict, executor, log) -> str:
     """Random controllers for every genotype in the run's stored populations, first-seen generation first
@@ -179,7 +180,7 @@ STUDIES = {  # --study NAME -> the function that runs it on one run; its paramet
 }  # the physics-fidelity study compares settings, not stored runs: python bench.py physics
 
 
-# ### Running a study on a set of run files
+### Running a study on a set of run files
 
 def run_study(study: str, paths: list[str], asked: dict, executor=None, log=None, controller: str = "all",
               allow_version_change: bool = False) -> None:
@@ -262,7 +263,7 @@ def parameters_for(asked: dict, config: Config) -> dict:
     return {name: (config.budget if name == "random" and value is None else value) for name, value in asked.items()}
 
 
-# ### One generation (SPEC §8, §9, §11): the EA's first offspring generation, each offspring learned four ways
+### One generation (SPEC §8, §9, §11): the EA's first offspring generation, each offspring learned four ways
 # A pool of P random initial bodies learns from scratch exactly as generation 0 of a run with population P
 # does (evolution.initial_task: the birth and learning streams of generation 0, index k). Offspring j draws its
 # parent by the EA's tournament over the pool (size 5, with replacement, SPEC §9): the j-th tournament drawn

@@ -18,7 +18,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-TERRAINS = ("flat", "hills", "steps", "rugged")  # the paper's terrains; "plane" is extra
+TERRAINS = ("flat", "hills", "steps", "rugged")  # the paper's terrains; "plane" is extra. The order is part
+# of every run's seed (evolution.stream): append, never reorder
 
 SPAWN_CLEARANCE = 0.1  # m; lowest point of the robot's boxes above z = 0 at the start
 BASE_THICKNESS = 0.1  # m; solid ground below the surface (below the lowest vertex of a height field)

@@ -69,16 +69,17 @@ import locomotion
 import render
 import simulation
 import studies
+import vocabulary
 from analysis import a12, holm, magnitude, mann_whitney, stars
 from bench import episode_summary, read_rows
-from controllers import (CONTROL_PERIOD, JOINT_LIMIT, cpg_pairs, cpg_states, cpg_targets, cpg_weights,
+from controllers import (CONTROL_PERIOD, JOINT_LIMIT, PHYSICS, cpg_pairs, cpg_states, cpg_targets, cpg_weights,
     episode_targets, hinge_params, n_control_calls, sine_targets)
 from database import ResultsStore
 from evolution import Config, INHERITED, body_evaluator, config_json, learn, load_individual, stream
 from genotype import (Genotype, MAX_EDITS, MAX_MODULES, MIRROR, Node, child_frame, develop, from_json, gene_ids,
-    genotype_size, module_poses, mutate, mutation, params_of, params_vector, random_genotype, random_walk_add,
+    genotype_size, module_poses, mutate, mutate_with_kind, params_of, params_vector, random_genotype, random_walk_add,
     remove_node, to_json, top_down_distance, tree_edit_distance)
-from simulation import CORE_SIZE, PHYSICS, Robot, compile_robot, fitness, lowest_point, revolve2_number, run_episode
+from simulation import CORE_SIZE, Robot, compile_robot, fitness, lowest_point, revolve2_number, run_episode
 from terrains import TERRAINS, ridge_peaks, rugged_heights, terrain_mjcf
 
 HERE = os.path.dirname(os.path.abspath(__file__))
@@ -553,7 +554,7 @@ def test_mutation_chains():
         parent = random_genotype(rng)
         seen = set(gene_ids(parent))
         for _ in range(1000):
-            child, kind = mutation(parent, rng, ("sine", "cpg")[seed % 2])
+            child, kind = mutate_with_kind(parent, rng, ("sine", "cpg")[seed % 2])
             genotype.check_genotype(child)
             assert n_nodes(child) <= genotype.MAX_GENOTYPE_SIZE
             assert kind != "add" or genotype_size(child) <= genotype.MAX_GENOTYPE_SIZE
@@ -608,7 +609,7 @@ def test_a_remove_drawn_for_a_bare_core_is_kept_and_changes_nothing(controller):
     bare = core()
     kinds = Counter()
     for seed in range(200):
-        child, kind = mutation(bare, np.random.default_rng(seed), controller)
+        child, kind = mutate_with_kind(bare, np.random.default_rng(seed), controller)
         kinds[kind] += 1
         assert (child == bare) == (kind == "remove")
     assert abs(kinds["remove"] / 200 - genotype.BODY_MUTATION_P[controller]["remove"]) < 0.1
@@ -879,7 +880,7 @@ def test_cpg_offspring_never_get_the_phase_mutation():
     for parent in parents:
         for controller in kinds:
             for _ in range(20):
-                child, kind = mutation(parent, rng, controller)
+                child, kind = mutate_with_kind(parent, rng, controller)
                 kinds[controller][kind] += 1
                 assert (child.alternating != parent.alternating) == (kind == "phase")
                 bare = not parent.body.children  # a remove changes nothing
@@ -937,7 +938,7 @@ def test_seeded_regression():
         rng = np.random.default_rng(2025)
         lineage, kinds = [random_genotype(rng)], set()
         for _ in range(19):
-            offspring, kind = mutation(lineage[-1], rng, controller)
+            offspring, kind = mutate_with_kind(lineage[-1], rng, controller)
             lineage.append(offspring)
             kinds.add(kind)
         assert "remove" in kinds
@@ -1811,8 +1812,8 @@ def test_fitness_rules():
 
 ### simulation.py: Revolve2's control and sampling instants (SPEC §3): the precomputed schedule against its loop
 
-from controllers import PAPER_TIMESTEP, control_steps, step_times  # noqa: E402
-from simulation import SAMPLE_PERIOD, episode_schedule  # noqa: E402
+from controllers import PAPER_TIMESTEP, SAMPLE_PERIOD, control_steps, step_times  # noqa: E402
+from simulation import episode_schedule  # noqa: E402
 
 REVOLVE2_CONTROL_FREQUENCY, REVOLVE2_SAMPLING_FREQUENCY = 20, 5  # Hz: revolve2.standards.simulation_parameters
 FREE_BALL = f"""<mujoco><option timestep="{PAPER_TIMESTEP!r}" integrator="RK4"/>
@@ -2252,7 +2253,7 @@ def test_tiny_run_invariants(tmp_path, controller):
             assert all(len(e["params"]) == 3 * row["hinges"] for e in evaluations[i])
             assert all(0.0 <= p <= 1.0 for e in evaluations[i] for p in e["params"])
             # why each evaluation scored what it did; the best one's trajectory is stored
-            assert all(e["reason"] in simulation.REASONS and e["failed"] == (e["reason"] == "unstable")
+            assert all(e["reason"] in vocabulary.REASONS and e["failed"] == (e["reason"] == "unstable")
                        and (e["reason"] == "ok" or e["fitness"] == 0.0) for e in evaluations[i])
             assert (trajectories[i] is None) == (not own)
             if own:
@@ -3194,7 +3195,7 @@ def test_one_generation_file_continues_under_other_versions_only_when_allowed(on
 ### database.py: the studies' files keep each sample's reason
 
 def test_study_files_keep_each_samples_reason(tmp_path):
-    reasons = list(simulation.REASONS)
+    reasons = list(vocabulary.REASONS)
     meta = evolution.new_meta(Config(), "test")
     with database.OneGenerationStore.create(str(tmp_path / "x.onegen.sqlite"), meta) as store:
         row = {"body": 0, "learner": "parent", "parent": None, "genotype": "{}", "fitness": 1.0, "hinges": 1,
@@ -3225,7 +3226,7 @@ def test_one_generation_study_stores_the_reasons_its_episodes_gave(one_generatio
             parent = store.samples(baseline["parent"], "parent")
             inherited = [s for s in store.samples(j, "inherit") if s["kind"] == INHERITED]
             assert sorted(s["reason"] for s in inherited) == sorted(s["reason"] for s in parent)  # the parent's
-            assert all(s["reason"] in simulation.REASONS for learner in ("none", "reevaluate", "inherit", "random")
+            assert all(s["reason"] in vocabulary.REASONS for learner in ("none", "reevaluate", "inherit", "random")
                        for s in store.samples(j, learner))
 
 
@@ -3951,9 +3952,9 @@ def test_reasons_match_the_stored_evaluations(experiment):
     for row in rows:
         counts = expected[row["method"]]
         assert int(row["evaluations"]) == sum(counts.values())
-        for reason in simulation.REASONS:
+        for reason in vocabulary.REASONS:
             assert float(row[reason]) == pytest.approx(counts[reason] / sum(counts.values()))
-        assert sum(float(row[r]) for r in simulation.REASONS) == pytest.approx(1.0)
+        assert sum(float(row[r]) for r in vocabulary.REASONS) == pytest.approx(1.0)
 
 
 @pytest.mark.slow
