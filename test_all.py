@@ -69,6 +69,7 @@ import locomotion
 import render
 import simulation
 import studies
+import terrains
 import vocabulary
 from analysis import a12, holm, magnitude, mann_whitney, stars
 from bench import episode_summary, read_rows
@@ -1272,6 +1273,7 @@ def test_sine_targets_mirrored_pair():
     assert same[0, 2] == alternating[0, 2] == pytest.approx(0.5 + 0.1)  # P = π/2, O = 0.1
     clipped = sine_targets(np.array([[1.0, 0.25, 1.0]]), np.array([False]), False, 1)
     assert clipped[0, 0] == JOINT_LIMIT
+    assert sine_targets(np.array([[1.0, 0.75, 0.0]]), np.array([False]), False, 1)[0, 0] == -JOINT_LIMIT  # -1.5
 
 
 CPG_PAIRS = json.loads((DATA / "cpg_pairs.json").read_text())  # Revolve2 1.2.4's connected pairs, 5 bodies
@@ -1492,6 +1494,16 @@ def test_rugged_height_field():
     assert 0.035 < noise.std() < 0.055  # SPEC: ≈ 0.042 m
     lag = np.corrcoef(noise[:, :-1].ravel(), noise[:, 1:].ravel())[0, 1]
     assert abs(lag) < 0.5  # neighbouring vertices nearly uncorrelated
+    # SPEC §4's numbers written out: 10 octaves, persistence 0.5, lacunarity 2, 0.6 per vertex, scale 0.3, seed 0
+    permutation = np.tile(np.random.default_rng(0).permutation(256), 2)
+    col, row = np.meshgrid(np.arange(100), np.arange(100))
+    octaves = [0.5 ** o * terrains.perlin(0.6 * col * 2 ** o, 0.6 * row * 2 ** o, permutation) for o in range(10)]
+    fbm = sum(octaves) / sum(0.5 ** o for o in range(10))
+    np.testing.assert_array_equal(noise, (0.3 * fbm)[noise_rows][:, x >= 0.62])
+    lattice = np.arange(-3.0, 40.0)  # gradient noise: 0 on the integer lattice, smooth and bounded between
+    assert np.all(terrains.perlin(*np.meshgrid(lattice, lattice), permutation) == 0.0)
+    between = terrains.perlin(*np.random.default_rng(1).random((2, 10_000)) * 30, permutation)
+    assert np.abs(between).max() <= 1.0 and between.std() > 0.1
     height = _surface("rugged")  # the compiled surface passes through every vertex
     for j in range(1, 99, 7):
         for i in range(1, 99, 7):
@@ -1758,10 +1770,13 @@ def test_control_schedule_and_clipping(penguin_on_flat):
     duration = 0.2  # calls at 0.05, 0.10, 0.15 s
     targets = np.full((n_control_calls(duration), penguin_on_flat.n_hinges), 0.3)
     targets[-1] = 5.0
+    targets[-1, ::2] = -5.0
     run_episode(penguin_on_flat, targets, duration)
     assert n_control_calls(duration) == 3 and n_control_calls(30.0) == 599
     assert penguin_on_flat.data.time == pytest.approx(duration)
-    np.testing.assert_array_equal(penguin_on_flat.data.ctrl[penguin_on_flat.position_actuators], JOINT_LIMIT)
+    ctrl = penguin_on_flat.data.ctrl[penguin_on_flat.position_actuators]
+    np.testing.assert_array_equal(ctrl[::2], -JOINT_LIMIT)  # clipped on both sides
+    np.testing.assert_array_equal(ctrl[1::2], JOINT_LIMIT)
     with pytest.raises(ValueError):
         run_episode(penguin_on_flat, targets[:-1], duration)
 
@@ -1808,6 +1823,12 @@ def test_fitness_rules():
     judged = [simulation.judge(t) for t in (walk, one_jump, two_jumps, fell, np.concatenate([two_jumps[:-1], fell[-1:]]))]
     assert [reason for _, reason in judged] == ["ok", "ok", "outlier", "fell", "fell"]  # falling off is said first
     assert [f for f, _ in judged] == [fitness(t) for t in (walk, one_jump, two_jumps, fell, fell)]
+    # SPEC §3's numbers: steps of 1 and 2 (Q1 = 1, Q3 = 2, so the fences are 1 - 2.5 and 2 + 2.5 = 4.5)
+    along_x = lambda steps: np.c_[np.cumsum(steps), np.zeros(len(steps)), np.zeros(len(steps))]  # noqa: E731
+    base = [1.0] * 75 + [2.0] * 74
+    assert fitness(along_x(base + [4.4, 4.6])) == pytest.approx(231.0)  # 4.6 the one outlier: Tukey's 1.5 is not
+    assert fitness(along_x(base + [4.6, 4.6])) == 0.0                   # ... and 3.0 would keep this one
+    assert fitness(along_x([0.0] + [1.0] * 149 + [3.0])) == 0.0  # the step from the origin (0) is the 2nd outlier
 
 
 ### simulation.py: Revolve2's control and sampling instants (SPEC §3): the precomputed schedule against its loop
@@ -1931,7 +1952,7 @@ def random_problem(rng, dim, n):
     """Random inputs, targets with an offset and a scale, own and inherited noise mixed."""
     X = rng.random((n, dim))
     y = 5.0 + 3.0 * np.sin(3 * X).sum(1) + rng.normal(0, 0.5, n)
-    noise = rng.choice([gp.OWN_NOISE, gp.INHERITED_NOISE], size=n)
+    noise = rng.choice([1e-10, 2.0], size=n)  # SPEC §7's own and inherited noise, written out
     return X, y, noise
 
 
@@ -1942,10 +1963,15 @@ def test_posterior_equals_naive_dense(dim, n):
     rng = np.random.default_rng(dim * 100 + n)
     X, y, noise = random_problem(rng, dim, n)
     Xs = np.concatenate([rng.random((200, dim)), X + rng.normal(0, 0.05, X.shape)])
-    mu, sigma = told(dim, X, y, noise).predict(Xs)
+    bo = told(dim, X, y, noise)
+    mu, sigma = bo.predict(Xs)
     mu_ref, sigma_ref = naive_posterior(X, y, noise, Xs)
     np.testing.assert_allclose(mu, mu_ref, rtol=0, atol=1e-8)
     np.testing.assert_allclose(sigma, sigma_ref, rtol=0, atol=1e-8)
+    post = bo.posterior()  # the acquisition, κ = 3 (SPEC §7), in each of its three forms
+    np.testing.assert_allclose(gp.ucb(post, Xs), naive_ucb(X, y, noise, Xs), rtol=0, atol=1e-8)
+    np.testing.assert_allclose(gp.ucb_with_gradient(post, Xs)[0], naive_ucb(X, y, noise, Xs), rtol=0, atol=1e-8)
+    np.testing.assert_allclose(gp.negative_ucb_fitness_units(post, Xs), -(mu_ref + 3.0 * sigma_ref), rtol=0, atol=1e-8)
 
 
 def test_single_point_standardisation_uses_unit_scale():
@@ -1974,6 +2000,9 @@ def test_noisy_points_move_the_posterior_less():
         bo = told(4, np.vstack([X, x_new]), np.append(y, y_new), np.append(noise, noise_new))
         mu, sigma = bo.predict([x_new])
         moved[label] = (abs(mu[0] - before), sigma[0])
+        reference = naive_posterior(np.vstack([X, x_new]), np.append(y, y_new), np.append(noise, {"own": 1e-10,
+                                    "inherited": 2.0}[label]), [x_new])  # SPEC §7's noises, written out
+        np.testing.assert_allclose((mu[0], sigma[0]), (reference[0][0], reference[1][0]), rtol=0, atol=1e-8)
     assert moved["inherited"][0] < 0.8 * moved["own"][0]     # mean pulled less towards y_new
     assert moved["inherited"][1] > 10 * moved["own"][1]      # and less certain there
     assert moved["own"][0] == pytest.approx(abs(y_new - before), rel=1e-6)
@@ -2231,6 +2260,23 @@ def read_run(path):
     return config, individuals, evaluations, populations
 
 
+def replay_search(config: Config, i: int, row: dict, inherited: list[dict], own: list[dict]) -> None:
+    """Individual i's stored search, redone with gp alone: the inherited samples told with noise 2, then each
+    own evaluation told with noise 1e-10; every one not given in advance (the genotype's controller, or the
+    parent's best under reevaluate) is what ask() proposes from the robot's learning stream."""
+    generation = row["generation"]
+    index = i if generation == 0 else i - config.population - (generation - 1) * config.offspring
+    bo = gp.BayesianOptimizer(len(own[0]["params"]), stream(config, generation, index, evolution.LEARNING),
+                              config.acquisition)
+    for e in inherited:
+        bo.tell(np.array(e["params"]), e["fitness"], noise=2.0)
+    given = 0 if inherited else sum(e["kind"] == evolution.REEVALUATED for e in own) or 1
+    for k, e in enumerate(own):
+        if k >= given:
+            assert bo.ask().tolist() == e["params"], (i, k)
+        bo.tell(np.array(e["params"]), e["fitness"], noise=1e-10)
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("controller", ["sine", "cpg"])
 def test_tiny_run_invariants(tmp_path, controller):
@@ -2241,13 +2287,16 @@ def test_tiny_run_invariants(tmp_path, controller):
         store = ResultsStore.open(path)
         trajectories = {i: store.trajectory(i) for i in individuals}
         store.close()
-        method = config["method"]
+        method, checked = config["method"], Counter()
         assert config["controller"] == controller
         for i, row in individuals.items():
             own = [e for e in evaluations[i] if e["kind"] != evolution.INHERITED]
             inherited = [e for e in evaluations[i] if e["kind"] == evolution.INHERITED]
-            # the budget is spent exactly (or nothing at all without physical hinges)
-            assert len(own) in (0, config["budget"])
+            # the budget is spent exactly (nothing at all without physical hinges)
+            assert len(own) == (config["budget"] if develop(from_json(row["genotype"])).hinges else 0)
+            if own:  # the search by hand, with SPEC §7's literal noises: inherited samples told as noise-2 priors
+                replay_search(Config(**config), i, row, inherited, own)
+                checked["searches"] += 1
             # fitness is the best own evaluation; inherited values never count
             assert row["fitness"] == max((e["fitness"] for e in own), default=0.0)
             assert all(len(e["params"]) == 3 * row["hinges"] for e in evaluations[i])
@@ -2280,6 +2329,8 @@ def test_tiny_run_invariants(tmp_path, controller):
                 assert all(e["kind"] == evolution.REEVALUATED for e in own[:5])
             else:  # evaluation 1 is the offspring genotype's own controller
                 assert own[0]["params"] == params_vector(child_genotype).tolist()
+            checked["offspring"] += 1
+        assert checked["searches"] > config["population"] and checked["offspring"] > 0, checked
         # constant population size; each generation removes the oldest
         sizes = {len(p) for p in populations.values()}
         assert sizes == {config["population"]}
@@ -2361,6 +2412,18 @@ def test_tournament_draws_size_contestants_with_replacement_and_the_first_drawn_
         drawn = [population[i] for i in twin.integers(len(population), size=3)]
         best = max(d.fitness for d in drawn)
         assert evolution.tournament(population, rng, 3) is next(d for d in drawn if d.fitness == best)
+
+
+def test_best_controller_is_the_best_own_sample_never_an_inherited_one():
+    g = random_genotype(np.random.default_rng(0))
+    D = genotype.search_dimension(g)
+    inherited = evolution.Sample(np.full(D, 0.8), 9.9, evolution.INHERITED, "ok")
+    own = [evolution.Sample(np.full(D, v), f, kind, "ok") for v, f, kind in
+           [(0.1, 0.3, evolution.REEVALUATED), (0.2, 0.5, evolution.OWN), (0.3, 0.5, evolution.OWN)]]
+    individual = evolution.Individual(0, 1, None, g, 0.5, (inherited, *own))
+    np.testing.assert_array_equal(evolution.best_controller(individual), own[1].x)  # the earliest of equals
+    bare = evolution.Individual(1, 1, None, g, 0.0, (inherited,))  # no own sample: the genotype's controller
+    np.testing.assert_array_equal(evolution.best_controller(bare), params_vector(g))
 
 
 def test_survivors_remove_the_oldest_and_the_less_fit_first_within_an_age():
@@ -4994,15 +5057,20 @@ def test_bad_input_is_one_line_and_exit_2(tmp_path, capsys):
     text.write_text("hello")
     bad_tree = tmp_path / "tree.json"
     bad_tree.write_text('{"type": "core", "children": {"front": {"type": "wheel"}}}')
-    cases = [[tmp_path / "missing.sqlite"], [empty_run, "--individual", 999], [empty_run], [foreign_json], [text],
-             [bad_tree], [DATA / "penguin_revolve2.xml"], [empty_run, "--terrain", "hills"],
-             [DATA / "penguin.json", "--individual", 1], [DATA / "penguin.json", "--fps", 7],
-             [DATA / "penguin.json", "--params", "own"], [DATA / "penguin.json", "--terrain", "moon"],
-             [DATA / "penguin.json", "--duration", 0.3], [DATA / "penguin.json", "--duration", 0]]
-    for case in cases:
+    cases = [([tmp_path / "missing.sqlite"], "no such file"), ([empty_run, "--individual", 999], "has no individual 999"),
+             ([empty_run], "holds no individual yet"), ([foreign_json], "neither a genotype"),
+             ([text], "not a JSON file"), ([bad_tree], "is a 'wheel'"), ([DATA / "penguin_revolve2.xml"], "not a JSON file"),
+             ([empty_run, "--terrain", "hills"], "are for JSON files"),
+             ([DATA / "penguin.json", "--individual", 1], "are for results files"),
+             ([DATA / "penguin.json", "--fps", 7], "choose a divisor of 20"),
+             ([DATA / "penguin.json", "--params", "own"], "carries no controller parameters"),
+             ([DATA / "penguin.json", "--terrain", "moon"], "invalid choice: 'moon'"),
+             ([DATA / "penguin.json", "--duration", 0.3], "a positive multiple of 0.2 s"),
+             ([DATA / "penguin.json", "--duration", 0], "a positive multiple of 0.2 s")]
+    for case, word in cases:
         assert reproduce.main(["--show", *map(str, case), "--out", str(tmp_path / "out")]) == 2, case
         err = capsys.readouterr().err
-        assert err.count("\n") == 1 and err.startswith("reproduce.py --show: error: "), (case, err)
+        assert err.count("\n") == 1 and err.startswith("reproduce.py --show: error: ") and word in err, (case, err)
     assert not (tmp_path / "out").exists()
 
 
