@@ -31,6 +31,7 @@ CPG_WEIGHT_RANGE = 4.0  # w = 8p − 4 ∈ [−4, 4]
 CPG_INITIAL_X = 0.5 * math.sqrt(2.0)  # x_i = +½√2 at the start (Revolve2's make_uniform_state(½√2) …
 CPG_INITIAL_Y = -0.5 * math.sqrt(2.0)  # … masks the y half with −1; the paper says both start at ½√2)
 SAMPLE_PERIOD = 0.2  # s; core position recorded at 5 Hz (Revolve2: 1.0 / 5, the same double)
+PAPER_DURATION = 30.0  # s; one evaluation's episode in the paper (SPEC §3)
 
 
 ### The episode's clock (SPEC §2–3): physics step, control calls and trajectory samples

@@ -21,7 +21,7 @@ from typing import TYPE_CHECKING, Callable, Generator
 
 import numpy as np
 
-from controllers import N_PARAMS, PHYSICS, SAMPLE_PERIOD, episode_targets, hinge_params, n_control_calls, valid_duration
+from controllers import N_PARAMS, PAPER_DURATION, PHYSICS, SAMPLE_PERIOD, episode_targets, hinge_params, n_control_calls, valid_duration
 from database import ResultsStore, StoreError
 from genotype import (Genotype, develop, from_json, gene_ids, mutate, params_vector, random_genotype, search_dimension,
                       to_json, top_down_distance, tree_edit_distance)
@@ -65,7 +65,7 @@ class Config:
     offspring: int = field(default=20, metadata={"help": "offspring per generation (paper: 20)"})
     generations: int = field(default=500, metadata={"help": "generations after the initial population (paper: 500)"})
     budget: int = field(default=30, metadata={"help": "evaluations per robot (paper: 30)"})
-    duration: float = field(default=30.0, metadata={"help": "simulated seconds per evaluation (paper: 30)"})
+    duration: float = field(default=PAPER_DURATION, metadata={"help": "simulated seconds per evaluation (paper: 30)"})
     tournament: int = field(default=5, metadata={"help": "tournament size (paper: 5)"})
     reevaluated: int = field(default=5, metadata={"help": "parent's best samples re-run by method reevaluate (paper: 5)"})
     physics: str = field(default="paper", metadata={"help": "integrator setting: paper = RK4 at 1 ms (SPEC; the "

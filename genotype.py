@@ -290,9 +290,13 @@ def random_genotype(rng: np.random.Generator) -> Genotype:
 COS_SIN = ((1, 0), (0, 1), (-1, 0), (0, -1))  # (cos, sin) of k quarter turns, k = 0..3
 
 
-def _quarter_turns(rotation: float) -> int:
-    """A rotation in radians (a multiple of π/2) as a number of quarter turns, 0..3."""
-    return round(rotation / (math.pi / 2)) % 4
+def quarter_turns(rotation: float) -> int:
+    """A rotation in radians as a number of quarter turns, 0..3; ValueError unless it is a multiple of π/2
+    (within ROTATION_TOLERANCE, for rotations written rounded)."""
+    turns = rotation / (math.pi / 2)
+    if not (math.isfinite(turns) and abs(turns - round(turns)) <= ROTATION_TOLERANCE):
+        raise ValueError(f"rotation {rotation!r} is not a multiple of π/2")
+    return round(turns) % 4
 
 
 def _rz(quarter_turns: int) -> np.ndarray:
@@ -307,7 +311,7 @@ def _ry(quarter_turns: int) -> np.ndarray:
 
 def _roll(rotation: float) -> np.ndarray:
     """Rotation about local +x by `rotation` rad (a multiple of π/2)."""
-    c, s = COS_SIN[_quarter_turns(rotation)]
+    c, s = COS_SIN[quarter_turns(rotation)]
     return np.array([[1, 0, 0], [0, c, -s], [0, s, c]])
 
 
@@ -712,9 +716,10 @@ def check_tree(tree) -> None:
         if not root and "rotation" not in node:
             raise ValueError(f"body tree: {where} has no rotation")
         rotation = node.get("rotation", 0.0)
-        turns = rotation / (math.pi / 2) if _number(rotation) else math.nan
-        if not (math.isfinite(turns) and abs(turns - round(turns)) <= ROTATION_TOLERANCE):
-            raise ValueError(f"body tree: {where}'s rotation {rotation!r} is not a multiple of π/2")
+        try:
+            quarter_turns(rotation if _number(rotation) else math.nan)
+        except ValueError:
+            raise ValueError(f"body tree: {where}'s rotation {rotation!r} is not a multiple of π/2") from None
         for face in node.get("children", {}):
             if face not in FACES[node["type"]]:
                 raise ValueError(f"body tree: {where} (a {node['type']}) has no face {face!r}: "

@@ -17,7 +17,6 @@ and "hinge<i>_velocity"; free joint "root".
     episode.fitness, episode.reason, episode.trajectory
 """
 
-import math
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 from functools import lru_cache
@@ -26,8 +25,8 @@ from typing import Callable
 import mujoco
 import numpy as np
 
-from controllers import (JOINT_LIMIT, PAPER_TIMESTEP, PHYSICS, SAMPLE_PERIOD, control_steps, due_steps, step_times,
-                         valid_duration)
+from controllers import (JOINT_LIMIT, PAPER_DURATION, PAPER_TIMESTEP, PHYSICS, SAMPLE_PERIOD, control_steps, due_steps,
+                         step_times, valid_duration)
 from genotype import FACE_FRAMES, FACES, child_frame
 from terrains import Terrain, terrain_mjcf
 from vocabulary import FELL, OK, OUTLIER, UNSTABLE
@@ -75,10 +74,8 @@ mujoco.set_mju_user_warning(lambda message: None)
 
 def _face_frame(R: np.ndarray, centre: np.ndarray, face: str, distance: float,
                 child_rotation: float) -> tuple[np.ndarray, np.ndarray]:
-    """(R, p) of a child's frame at `face`, `distance` from the parent's centre (R, centre)."""
-    n = child_rotation / (math.pi / 2)
-    if abs(n - round(n)) > 1e-6:
-        raise ValueError(f"rotation {child_rotation} is not a multiple of π/2")
+    """(R, p) of a child's frame at `face`, `distance` from the parent's centre (R, centre); ValueError for a
+    rotation that is not a multiple of π/2 (genotype.quarter_turns)."""
     return child_frame(R, face, child_rotation), centre + (R @ FACE_FRAMES[face])[:, 0] * distance
 
 
@@ -366,7 +363,7 @@ def episode_schedule(duration_s: float, timestep_s: float = PAPER_TIMESTEP) -> S
     return Schedule(n_steps, calls, samples, tuple(chunks))
 
 
-def run_episode(robot: Robot, targets: np.ndarray, duration_s: float = 30.0,
+def run_episode(robot: Robot, targets: np.ndarray, duration_s: float = PAPER_DURATION,
                 on_period: Callable[[int, mujoco.MjData], None] | None = None) -> Episode:
     """Simulate from the spawn pose; targets (n_control_calls(duration_s), H) are clipped to the
     joint range; call k writes row k at step episode_schedule(…).control_steps[k] (targets 0
