@@ -61,8 +61,13 @@ class Terrain:
 ### Profiles (the geometry of SPEC §4 as functions)
 
 def ridge_peaks() -> np.ndarray:
-    """x of the hill peaks, which are also the x where each stair riser starts."""
+    """x of the hill peaks (m)."""
     return RIDGE_FIRST + RIDGE_PERIOD * np.arange(RIDGE_COUNT)
+
+
+def riser_starts() -> np.ndarray:
+    """x of the start of each of the STEP_COUNT risers (m): where the hills' first peaks are (SPEC §4)."""
+    return ridge_peaks()[:STEP_COUNT]
 
 
 def surface_height(name: str, x) -> np.ndarray:
@@ -74,7 +79,7 @@ def surface_height(name: str, x) -> np.ndarray:
         tent = RIDGE_HEIGHT * (1.0 - np.abs(x - ridge_peaks()) / RIDGE_HALF_BASE)
         return np.maximum(tent, 0.0).max(axis=-1)
     if name == "steps":
-        start = ridge_peaks()[:STEP_COUNT]
+        start = riser_starts()
         return (STEP_RISE * np.clip((x - start) / STEP_RAMP, 0.0, 1.0)).sum(axis=-1)
     raise ValueError(f"no 1-D profile for terrain {name!r}")
 
@@ -180,7 +185,7 @@ def _hills() -> tuple[list, list]:
 def _steps() -> tuple[list, list]:
     """Each riser is a wedge on top of the tread below; each tread is a box to the strip's end."""
     assets, geoms = [], [_ground(STRIP_X)]
-    for k, start in enumerate(ridge_peaks()[:STEP_COUNT]):
+    for k, start in enumerate(riser_starts()):
         low, high, end = STEP_RISE * k, STEP_RISE * (k + 1), start + STEP_RAMP
         asset, geom = _prism(f"ramp{k}", [(start, low), (end, high), (end, low)])
         assets.append(asset)
