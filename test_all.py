@@ -2260,12 +2260,10 @@ def read_run(path):
     return config, individuals, evaluations, populations
 
 
-def replay_search(config: Config, i: int, row: dict, inherited: list[dict], own: list[dict]) -> None:
-    """Individual i's stored search, redone with gp alone: the inherited samples told with noise 2, then each
-    own evaluation told with noise 1e-10; every one not given in advance (the genotype's controller, or the
-    parent's best under reevaluate) is what ask() proposes from the robot's learning stream."""
-    generation = row["generation"]
-    index = i if generation == 0 else i - config.population - (generation - 1) * config.offspring
+def replay_search(config: Config, generation: int, index: int, inherited: list[dict], own: list[dict]) -> None:
+    """A stored search, redone with gp alone: the inherited samples told with noise 2, then each own evaluation
+    told with noise 1e-10; every one not given in advance (the genotype's controller, or the parent's best under
+    reevaluate) is what ask() proposes from the learning stream of (generation, index)."""
     bo = gp.BayesianOptimizer(len(own[0]["params"]), stream(config, generation, index, evolution.LEARNING),
                               config.acquisition)
     for e in inherited:
@@ -2273,7 +2271,7 @@ def replay_search(config: Config, i: int, row: dict, inherited: list[dict], own:
     given = 0 if inherited else sum(e["kind"] == evolution.REEVALUATED for e in own) or 1
     for k, e in enumerate(own):
         if k >= given:
-            assert bo.ask().tolist() == e["params"], (i, k)
+            assert bo.ask().tolist() == e["params"], (generation, index, k)
         bo.tell(np.array(e["params"]), e["fitness"], noise=1e-10)
 
 
@@ -2295,7 +2293,9 @@ def test_tiny_run_invariants(tmp_path, controller):
             # the budget is spent exactly (nothing at all without physical hinges)
             assert len(own) == (config["budget"] if develop(from_json(row["genotype"])).hinges else 0)
             if own:  # the search by hand, with SPEC §7's literal noises: inherited samples told as noise-2 priors
-                replay_search(Config(**config), i, row, inherited, own)
+                g = row["generation"]  # offspring j of generation g has id population + (g - 1)·offspring + j
+                index = i if g == 0 else i - config["population"] - (g - 1) * config["offspring"]
+                replay_search(Config(**config), g, index, inherited, own)
                 checked["searches"] += 1
             # fitness is the best own evaluation; inherited values never count
             assert row["fitness"] == max((e["fitness"] for e in own), default=0.0)
@@ -2658,14 +2658,21 @@ def test_an_interruption_cancels_queued_jobs_and_keeps_finished_ones():
     def interrupt(n, total):  # Ctrl-C right after the first result was handed over
         time.sleep(0.3)  # meanwhile b finishes, c and d start, e waits in the queue
         raise KeyboardInterrupt
+    ran, submitted = [], []
     jobs = [("a", time.sleep, 0.0), ("b", time.sleep, 0.05), ("c", time.sleep, 1.0), ("d", time.sleep, 1.0),
-            ("e", time.sleep, 0.0)]
-    with ThreadPoolExecutor(2) as pool:
+            ("e", ran.append, "e")]
+
+    class Recording(ThreadPoolExecutor):
+        def submit(self, function, task):
+            submitted.append(task)
+            return super().submit(function, task)
+    with Recording(2) as pool:
         started = time.perf_counter()
         with pytest.raises(KeyboardInterrupt):
             execution.run_jobs(jobs, execution.Workers(pool, lambda: 2), lambda key, result: handed.append(key), interrupt)
         assert time.perf_counter() - started < 0.9  # c and d, still running, are not waited for
-    assert handed == ["a", "b"]  # b had finished: kept; e never started: cancelled
+    assert handed == ["a", "b"]  # b had finished: kept
+    assert "e" in submitted and ran == []  # e was queued behind c and d, and cancelled: it never ran
 
 
 ### execution.py: the grid on one pool (runs interleave on shared workers, results as one run at a time)
@@ -3352,11 +3359,16 @@ def test_learning_delta_matches_the_stored_samples(experiment):
                 (config["method"], str(config["run"]), str(g))]
         assert float(row["delta"]) == pytest.approx(np.mean(deltas)) and int(row["robots"]) == 4
     # the stored random controllers are the documented stream's draws, evaluated on the run's own body
-    i, idx, fitness = study.execute("SELECT individual, idx, fitness FROM random_samples ORDER BY 1, 2").fetchone()
-    row = store.individual(i)
-    genotype, cfg = from_json(row["genotype"]), Config(**config)
-    X = stream(cfg, row["generation"], i, evolution.RANDOM_CONTROLLERS).random((RANDOM, 3 * row["hinges"]))
-    assert body_evaluator(genotype, cfg)(X[idx]).fitness == fitness
+    generations = []
+    for order in ("1, 2", "1 DESC, 2 DESC"):  # the first sample of the first robot, the last of the last
+        query = f"SELECT individual, idx, fitness FROM random_samples ORDER BY {order}"
+        i, idx, fitness = study.execute(query).fetchone()
+        row = store.individual(i)
+        genotype, cfg = from_json(row["genotype"]), Config(**config)
+        X = stream(cfg, row["generation"], i, evolution.RANDOM_CONTROLLERS).random((RANDOM, 3 * row["hinges"]))
+        assert body_evaluator(genotype, cfg)(X[idx]).fitness == fitness
+        generations.append(row["generation"])
+    assert generations[0] == 0 < generations[1] and idx == RANDOM - 1  # the stream keys on the birth generation
     store.close()
     study.close()
     _, aggregated = read_csv(out / "learning_delta.csv")
@@ -3668,6 +3680,10 @@ def test_one_generation_study_is_the_eas_first_offspring_generation(one_generati
                 continue
             assert kinds["inherit"][:6] == ["inherited"] * 6 and kinds["reevaluate"][:5] == ["reevaluated"] * 5
             assert set(kinds["random"]) == {"random"} and set(kinds["none"]) == {"own"}
+            for method in ("none", "inherit", "reevaluate"):  # one learning stream, (generation 1, j), for all three
+                samples = store.samples(j, method)
+                replay_search(Config(**store.config()), 1, j, [s for s in samples if s["kind"] == "inherited"],
+                              [s for s in samples if s["kind"] != "inherited"])
             assert learners["random"]["fitness"] == max(s["fitness"] for s in store.samples(j, "random"))
         assert hingeless == sum(store.robot(j, "none")["hinges"] == 0 for j in range(5))
     finally:
@@ -3687,16 +3703,21 @@ def test_one_generation_exact_learner_shares_draws_and_baselines(one_generation_
         same = 0
         for j in range(5):
             children = {a: s.robot(j, "none") for a, s in stores.items()}
-            if children["authors"]["parent"] != children["exact"]["parent"]:
-                continue
-            same += 1
-            assert children["authors"]["genotype"] == children["exact"]["genotype"]  # the same mutation draws
-            # the exact study, made beside the authors', copied this baseline: what its own search makes
-            assert stores["authors"].robot(j, "random") == stores["exact"].robot(j, "random")
+            # every exact baseline is of the exact offspring (copied or made) and is what its own search makes
+            baseline = stores["exact"].robot(j, "random")
+            assert (baseline["parent"], baseline["genotype"]) == (children["exact"]["parent"],
+                                                                  children["exact"]["genotype"])
             genotype = from_json(children["exact"]["genotype"])
             made = studies.random_search(studies.RandomSearch(config, 1, j, genotype, 6))
             assert [(s["params"], s["fitness"]) for s in stores["exact"].samples(j, "random")] == [
                 (s.x.tolist(), s.fitness) for s in made]
+            if children["authors"]["parent"] != children["exact"]["parent"]:
+                assert baseline != stores["authors"].robot(j, "random")  # another body's baseline is not copied
+                continue
+            same += 1
+            assert children["authors"]["genotype"] == children["exact"]["genotype"]  # the same mutation draws
+            # the exact study, made beside the authors', copied this baseline
+            assert stores["authors"].robot(j, "random") == baseline
         assert 0 < same < 5  # some parents differ: the pool's fitness ranks differently under the two learners
     finally:
         for store in stores.values():
@@ -3737,6 +3758,11 @@ def test_one_generation_flags_are_checked(tmp_path, capsys):
     errors = capsys.readouterr().err.strip().splitlines()
     assert len(errors) == 9 and all(e.startswith(("reproduce.py --study: error: ", "analysis.py: error: "))
                                     for e in errors)
+    words = ["--from does not apply", "takes one --controller", "--pool is for --study one-generation",
+             "--pool must be in 1..100000, not 0", "--offspring must be in 1..100000, not 0",
+             "smaller than the 5 parent samples", "unrecognized arguments: --bodies 20",
+             "--power must be in 2..2000, not 1", "no *.onegen.sqlite in"]
+    assert all(word in error for word, error in zip(words, errors, strict=True)), errors
     assert not os.listdir(tmp_path)
 
 
@@ -3816,7 +3842,30 @@ def test_holm_hand_example():
     # sorted 0.01, 0.03, 0.04 -> 3·0.01, 2·0.03, max(1·0.04, 0.06): in input order
     assert holm([0.01, 0.04, 0.03]) == pytest.approx([0.03, 0.06, 0.06])
     assert holm([0.5, 0.6]) == pytest.approx([1.0, 1.0])  # capped at 1
+    assert holm([0.6, 0.7]) == pytest.approx([1.0, 1.0])  # 1.2 and 0.7 without the cap
     assert holm([0.02]) == pytest.approx([0.02])
+
+
+def test_performance_tables_of_two_separated_panels(monkeypatch):
+    """Two panels of 5 runs per method whose best fitnesses do not overlap: every exact two-sided
+    Mann-Whitney p is 2/252, Holm adjusts within a panel (3 comparisons: 6/252), never across panels."""
+    best = {"none": [0.0, 0.1, 0.2, 0.3, 0.4], "inherit": [1.0, 1.1, 1.2, 1.3, 1.4],
+            "reevaluate": [2.0, 2.1, 2.2, 2.3, 2.5]}
+    runs = {(c, "flat", m): [{"controller": c, "terrain": "flat", "method": m, "best_fitness": f} for f in best[m]]
+            for c in ("sine", "cpg") for m in best}
+    monkeypatch.setattr(analysis, "by_cell", lambda _: runs)
+    monkeypatch.setattr(analysis, "performance_row", lambda row: row)
+    rows, summary, comparisons = analysis.performance_tables([])
+    assert len(rows) == 30 and len(summary) == 6 and len(comparisons) == 6
+    for row in comparisons:
+        assert (row["p"], row["stars"]) == (pytest.approx(2 / 252), "**")
+        assert (row["p_holm"], row["stars_holm"]) == (pytest.approx(6 / 252), "*")
+        assert row["A12"] == 0.0 and row["magnitude"] == "large"  # a below b in every pair
+    cell = next(r for r in summary if (r["controller"], r["method"]) == ("cpg", "reevaluate"))
+    values = best["reevaluate"]
+    assert (cell["n"], cell["min"], cell["max"], cell["median"]) == (5, 2.0, 2.5, 2.2)
+    assert (cell["q1"], cell["q3"], cell["mean"]) == pytest.approx((2.1, 2.3, np.mean(values)))
+    assert cell["std"] == pytest.approx(np.std(values, ddof=1))
 
 
 def test_paper_stars():
@@ -4061,24 +4110,35 @@ def test_one_generation_tables_against_scipy(one_generation_study, tmp_path):
     assert tuple(header) == analysis.ONE_GENERATION_COLUMNS and len(rows) == 5
     assert [int(r["offspring"]) for r in rows] == list(range(5)) and {r["design"] for r in rows} == {"tournament"}
     _, summary = read_csv(tmp_path / "one_generation_summary.csv")
-    for split_by, split, chosen in [("all", "all", rows)] + [
-            ("distance_authors", s, [r for r in rows if analysis.distance_split(int(r["distance_authors"])) == s])
-            for s in analysis.DISTANCE_SPLITS]:
-        if not chosen:
-            continue
-        pair = next(r for r in summary if (r["split_by"], r["split"], r["a"], r["b"]) == (split_by, split, "none",
-                                                                                      "reevaluate"))
-        d = np.array([float(r["reevaluate"]) - float(r["none"]) for r in chosen])
-        assert float(pair["median"]) == np.median(d) and int(pair["n"]) == len(d)
-        assert int(pair["nonzero"]) == np.count_nonzero(d)
-        if np.count_nonzero(d) and len(d) > 1:
-            tied = np.count_nonzero(d) < len(d) or len(np.unique(np.abs(d))) < len(d)
-            assert float(pair["p"]) == pytest.approx(
-                wilcoxon(d, zero_method="zsplit", method="asymptotic" if tied else "exact").pvalue)
+    groups = [("all", "all", rows)] + [
+        ("distance_authors", s, [r for r in rows if analysis.distance_split(int(r["distance_authors"])) == s])
+        for s in analysis.DISTANCE_SPLITS] + [
+        ("parent_fitness", s, [r for r in rows if (float(r["parent_fitness"]) == 0) == (s == "zero")])
+        for s in ("zero", "non-zero")]
+    expected = {("paired difference", "none", "inherit"), ("paired difference", "none", "reevaluate"),
+                ("paired difference", "inherit", "reevaluate"), ("learning delta", "random", "none"),
+                ("learning delta", "random", "inherit"), ("learning delta", "random", "reevaluate")}
+    for split_by, split, chosen in groups:  # every row of every split: b - a recomputed from one_generation.csv
+        mine = [r for r in summary if (r["split_by"], r["split"]) == (split_by, split)]
+        assert {(r["comparison"], r["a"], r["b"]) for r in mine} == (expected if chosen else set()), (split_by, split)
+        assert len(mine) == len(expected if chosen else ())
+        for pair in mine:
+            d = np.array([float(r[pair["b"]]) - float(r[pair["a"]]) for r in chosen])
+            assert (int(pair["n"]), int(pair["nonzero"]), float(pair["median"])) == (len(d), np.count_nonzero(d),
+                                                                                     np.median(d))
+            assert (float(pair["ci_low"]), float(pair["ci_high"])) == analysis.median_interval(d)[1:]
+            if np.count_nonzero(d) and len(d) > 1:
+                tied = np.count_nonzero(d) < len(d) or len(np.unique(np.abs(d))) < len(d)
+                assert float(pair["p"]) == pytest.approx(
+                    wilcoxon(d, zero_method="zsplit", method="asymptotic" if tied else "exact").pvalue)
     _, arms = read_csv(tmp_path / "one_generation_arms.csv")
-    none = next(r for r in arms if r["arm"] == "none")
-    assert int(none["hingeless"]) == sum(int(r["offspring_hinges"]) == 0 for r in rows)
-    assert int(none["zero"]) == sum(float(r["none"]) == 0 for r in rows)
+    for arm in ("parent", "none", "inherit", "reevaluate", "random"):  # each arm's fitness, from the offspring rows
+        row = next(r for r in arms if r["arm"] == arm)
+        f = np.array([float(r["parent_fitness" if arm == "parent" else arm]) for r in rows])
+        hinges = [int(r["parent_hinges" if arm == "parent" else "offspring_hinges"]) for r in rows]
+        assert (int(row["n"]), int(row["zero"]), int(row["hingeless"])) == (len(f), np.sum(f == 0), hinges.count(0))
+        assert (float(row["median"]), float(row["mean"])) == pytest.approx((np.median(f), np.mean(f)))
+        assert float(row["share_zero"]) == pytest.approx(np.mean(f == 0))
     assert int(next(r for r in arms if r["arm"] == "pool")["n"]) == 4
     with open(tmp_path / "one_generation.png", "rb") as file:
         assert file.read(8) == b"\x89PNG\r\n\x1a\n"
