@@ -21,7 +21,8 @@ from typing import TYPE_CHECKING, Callable, Generator
 
 import numpy as np
 
-from controllers import N_PARAMS, PAPER_DURATION, PHYSICS, SAMPLE_PERIOD, episode_targets, hinge_params, n_control_calls, valid_duration
+from controllers import (N_PARAMS, PAPER_DURATION, PHYSICS, SAMPLE_PERIOD, episode_targets, hinge_params,
+                         n_control_calls, valid_duration)
 from database import ResultsStore, StoreError
 from genotype import (Genotype, develop, from_json, gene_ids, mutate, params_vector, random_genotype, search_dimension,
                       to_json, top_down_distance, tree_edit_distance)

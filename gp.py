@@ -139,7 +139,7 @@ def fit_posterior(X, y, noise, length_scale=LENGTH_SCALE):
     y = (y - y_mean) / y_scale                                       # (n,) standardised
     K = kernel_matrix(X, length_scale)                               # (n, n)
     K[np.diag_indices_from(K)] += noise
-    L, jitter = robust_cholesky(K)                                   # R&W 2.1 line 2: L = chol(K + diag(noise)), R&W's σₙ²I per point
+    L, jitter = robust_cholesky(K)  # R&W 2.1 line 2: L = chol(K + diag(noise)), R&W's σₙ²I per point
     alpha = solve_triangular(L.T, solve_triangular(L, y, lower=True, check_finite=False),
                              lower=False, check_finite=False)       # R&W 2.1 line 3: α = Lᵀ\(L\y)
     L_inv = solve_triangular(L, np.eye(len(L)), lower=True, check_finite=False)  # for line 5

@@ -5117,9 +5117,11 @@ def test_bad_input_is_one_line_and_exit_2(tmp_path, capsys):
     text.write_text("hello")
     bad_tree = tmp_path / "tree.json"
     bad_tree.write_text('{"type": "core", "children": {"front": {"type": "wheel"}}}')
-    cases = [([tmp_path / "missing.sqlite"], "no such file"), ([empty_run, "--individual", 999], "has no individual 999"),
+    cases = [([tmp_path / "missing.sqlite"], "no such file"),
+             ([empty_run, "--individual", 999], "has no individual 999"),
              ([empty_run], "holds no individual yet"), ([foreign_json], "neither a genotype"),
-             ([text], "not a JSON file"), ([bad_tree], "is a 'wheel'"), ([DATA / "penguin_revolve2.xml"], "not a JSON file"),
+             ([text], "not a JSON file"), ([bad_tree], "is a 'wheel'"),
+             ([DATA / "penguin_revolve2.xml"], "not a JSON file"),
              ([empty_run, "--terrain", "hills"], "are for JSON files"),
              ([DATA / "penguin.json", "--individual", 1], "are for results files"),
              ([DATA / "penguin.json", "--fps", 7], "choose a divisor of 20"),
