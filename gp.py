@@ -191,77 +191,6 @@ def ucb_with_gradient(post, Xs, kappa=KAPPA):
     return value, gradient
 
 
-### Maximiser "exact": screening, diverse and random starts, a joint climb, separate polishes
-
-def local_candidates(post, rng, n):
-    """n points scattered around the N_CENTRES registered points of highest posterior mean, at
-    distances 0.1ℓ…2ℓ (where UCB rises above its far-field value κ), clipped to [0, 1]^D."""
-    best = np.argsort(standardised_predict(post, post.X)[0])[::-1][:N_CENTRES]
-    centres = post.X[rng.choice(best, size=n)]                       # (n, D)
-    radius = post.length_scale * rng.uniform(0.1, 2.0, size=(n, 1))
-    direction = rng.standard_normal(centres.shape)
-    direction /= np.linalg.norm(direction, axis=1, keepdims=True)
-    return np.clip(centres + radius * direction, 0.0, 1.0)
-
-
-def diverse_best(points, values, k, separation, pool_size=START_POOL):
-    """Up to k of the pool_size best points (m, D), best value first, each at least `separation`
-    from the ones chosen before it (greedy): one per promising region instead of k from the slope
-    of the same peak. Returns (≤ k, D) in double precision."""
-    rest = max(len(values) - pool_size, 0)
-    best = np.argpartition(values, rest)[rest:]                      # the pool, unordered
-    pool = points[best[np.argsort(values[best])[::-1]]].astype(float)  # (pool_size, D) best first
-    free = np.ones(len(pool), dtype=bool)
-    chosen = []
-    while len(chosen) < k and free.any():
-        i = int(np.argmax(free))                                     # best point still free
-        chosen.append(i)
-        free &= ((pool - pool[i]) ** 2).sum(1) >= separation ** 2
-    return pool[chosen]
-
-
-def climb(post, starts, kappa, max_iter):
-    """L-BFGS-B on the sum of UCB over starts (k, D), analytic gradient, bounds [0, 1]: k
-    independent climbs in one run (its optimum is each start's optimum; the optimiser's overhead
-    is paid once per iteration, as in BoTorch's gen_candidates_scipy, but the step length and the
-    stopping test are shared, so k = 1 for precision). Stops after max_iter iterations, or when an
-    iteration gains less than LBFGSB_FTOL (relative), or the projected gradient is below
-    LBFGSB_GTOL. Returns the end points (k, D), clipped to [0, 1]^D."""
-    def negative_ucb_sum(flat):
-        value, gradient = ucb_with_gradient(post, flat.reshape(starts.shape), kappa)
-        return -value.sum(), -gradient.ravel()
-
-    result = minimize(negative_ucb_sum, starts.ravel(), jac=True, method="L-BFGS-B", bounds=Bounds(0.0, 1.0),
-                      options={"maxiter": max_iter, "ftol": LBFGSB_FTOL, "gtol": LBFGSB_GTOL})
-    return np.clip(result.x.reshape(starts.shape), 0.0, 1.0)
-
-
-def exact_maximise_ucb(post, rng, kappa=KAPPA):
-    """argmax of UCB over [0, 1]^D (SPEC §7 `exact`), deterministic given rng.
-
-    1. Screen N_RANDOM_CANDIDATES uniform random points (as many as bayes_opt's) and
-       N_LOCAL_CANDIDATES points near the registered points of highest mean (in D = 30 uniform
-       points all lie ≫ ℓ from the data, where UCB ≈ κ is flat), vectorised, in single precision.
-    2. Starts: the N_STARTS best screened points START_SEPARATION apart (diverse_best), and
-       N_RANDOM_STARTS uniform points (a narrow peak can hide between the screened ones; bayes_opt
-       finds such peaks from its random starts). Climb all of them together for
-       LBFGSB_ITER_JOINT iterations: enough to tell which basin each start is in.
-    3. Polish the N_POLISHED best distinct points so far (POLISH_SEPARATION apart), each in its
-       own L-BFGS-B run to a gain per iteration below LBFGSB_FTOL, and return the best point,
-       compared in double precision.
-    """
-    dim = post.X.shape[1]
-    candidates = np.concatenate([rng.random((N_RANDOM_CANDIDATES, dim), dtype=SCREEN_DTYPE),
-                                 local_candidates(post, rng, N_LOCAL_CANDIDATES).astype(SCREEN_DTYPE)])
-    screened = ucb(post, candidates, kappa)                          # (m,) single precision
-    starts = np.concatenate([diverse_best(candidates, screened, N_STARTS, START_SEPARATION),
-                             rng.random((N_RANDOM_STARTS, dim))])    # (k, D)
-    points = np.concatenate([starts, climb(post, starts, kappa, LBFGSB_ITER_JOINT)])  # (2k, D)
-    best = diverse_best(points, ucb(post, points, kappa), N_POLISHED, POLISH_SEPARATION)
-    points = np.concatenate([points] + [climb(post, x[None, :], kappa, LBFGSB_ITER_POLISH) for x in best])
-    return points[np.argmax(ucb(post, points, kappa))]
-
-
 ### Maximiser "authors": bayes_opt 2.0.3's UpperConfidenceBound.suggest, on our GP
 #
 # bayes_opt/acquisition.py of bayesian-optimization 2.0.3 (identical in 2.0.0-2.0.2; 2.0.4 changes
@@ -363,6 +292,77 @@ def bayes_opt_204_maximise_ucb(post, rng):
     """bayes_opt 2.0.4's procedure on our GP, keeping the best local optimum: the reference the
     `exact` maximiser must match or beat."""
     return bayes_opt_maximise_ucb(post, rng, keep="best")
+
+
+### Maximiser "exact": screening, diverse and random starts, a joint climb, separate polishes
+
+def local_candidates(post, rng, n):
+    """n points scattered around the N_CENTRES registered points of highest posterior mean, at
+    distances 0.1ℓ…2ℓ (where UCB rises above its far-field value κ), clipped to [0, 1]^D."""
+    best = np.argsort(standardised_predict(post, post.X)[0])[::-1][:N_CENTRES]
+    centres = post.X[rng.choice(best, size=n)]                       # (n, D)
+    radius = post.length_scale * rng.uniform(0.1, 2.0, size=(n, 1))
+    direction = rng.standard_normal(centres.shape)
+    direction /= np.linalg.norm(direction, axis=1, keepdims=True)
+    return np.clip(centres + radius * direction, 0.0, 1.0)
+
+
+def diverse_best(points, values, k, separation, pool_size=START_POOL):
+    """Up to k of the pool_size best points (m, D), best value first, each at least `separation`
+    from the ones chosen before it (greedy): one per promising region instead of k from the slope
+    of the same peak. Returns (≤ k, D) in double precision."""
+    rest = max(len(values) - pool_size, 0)
+    best = np.argpartition(values, rest)[rest:]                      # the pool, unordered
+    pool = points[best[np.argsort(values[best])[::-1]]].astype(float)  # (pool_size, D) best first
+    free = np.ones(len(pool), dtype=bool)
+    chosen = []
+    while len(chosen) < k and free.any():
+        i = int(np.argmax(free))                                     # best point still free
+        chosen.append(i)
+        free &= ((pool - pool[i]) ** 2).sum(1) >= separation ** 2
+    return pool[chosen]
+
+
+def climb(post, starts, kappa, max_iter):
+    """L-BFGS-B on the sum of UCB over starts (k, D), analytic gradient, bounds [0, 1]: k
+    independent climbs in one run (its optimum is each start's optimum; the optimiser's overhead
+    is paid once per iteration, as in BoTorch's gen_candidates_scipy, but the step length and the
+    stopping test are shared, so k = 1 for precision). Stops after max_iter iterations, or when an
+    iteration gains less than LBFGSB_FTOL (relative), or the projected gradient is below
+    LBFGSB_GTOL. Returns the end points (k, D), clipped to [0, 1]^D."""
+    def negative_ucb_sum(flat):
+        value, gradient = ucb_with_gradient(post, flat.reshape(starts.shape), kappa)
+        return -value.sum(), -gradient.ravel()
+
+    result = minimize(negative_ucb_sum, starts.ravel(), jac=True, method="L-BFGS-B", bounds=Bounds(0.0, 1.0),
+                      options={"maxiter": max_iter, "ftol": LBFGSB_FTOL, "gtol": LBFGSB_GTOL})
+    return np.clip(result.x.reshape(starts.shape), 0.0, 1.0)
+
+
+def exact_maximise_ucb(post, rng, kappa=KAPPA):
+    """argmax of UCB over [0, 1]^D (SPEC §7 `exact`), deterministic given rng.
+
+    1. Screen N_RANDOM_CANDIDATES uniform random points (as many as bayes_opt's) and
+       N_LOCAL_CANDIDATES points near the registered points of highest mean (in D = 30 uniform
+       points all lie ≫ ℓ from the data, where UCB ≈ κ is flat), vectorised, in single precision.
+    2. Starts: the N_STARTS best screened points START_SEPARATION apart (diverse_best), and
+       N_RANDOM_STARTS uniform points (a narrow peak can hide between the screened ones; bayes_opt
+       finds such peaks from its random starts). Climb all of them together for
+       LBFGSB_ITER_JOINT iterations: enough to tell which basin each start is in.
+    3. Polish the N_POLISHED best distinct points so far (POLISH_SEPARATION apart), each in its
+       own L-BFGS-B run to a gain per iteration below LBFGSB_FTOL, and return the best point,
+       compared in double precision.
+    """
+    dim = post.X.shape[1]
+    candidates = np.concatenate([rng.random((N_RANDOM_CANDIDATES, dim), dtype=SCREEN_DTYPE),
+                                 local_candidates(post, rng, N_LOCAL_CANDIDATES).astype(SCREEN_DTYPE)])
+    screened = ucb(post, candidates, kappa)                          # (m,) single precision
+    starts = np.concatenate([diverse_best(candidates, screened, N_STARTS, START_SEPARATION),
+                             rng.random((N_RANDOM_STARTS, dim))])    # (k, D)
+    points = np.concatenate([starts, climb(post, starts, kappa, LBFGSB_ITER_JOINT)])  # (2k, D)
+    best = diverse_best(points, ucb(post, points, kappa), N_POLISHED, POLISH_SEPARATION)
+    points = np.concatenate([points] + [climb(post, x[None, :], kappa, LBFGSB_ITER_POLISH) for x in best])
+    return points[np.argmax(ucb(post, points, kappa))]
 
 
 ### Ask/tell optimiser
