@@ -1488,8 +1488,8 @@ def main(argv: list[str] | None = None) -> int:
         figures = plot(args.out, tables, args.format or FORMATS[0], args.dpi or FIGURE_DPI) if args.plots else []
         what = [f"{len(runs)} runs in {len(tables['summary'])} cells"] if runs else []
         what += [f"{len(tables['one_generation'])} one-generation offspring"] if study_files else []
-        print(f"analysed {' and '.join(what)}; wrote {len(written)} tables"
-              f"{f' and {len(figures)} figures' if figures else ''} to {args.out}")
+        drawn = f" and {len(figures)} figure{'s' * (len(figures) != 1)}" if figures else ""
+        print(f"analysed {' and '.join(what)}; wrote {len(written)} tables{drawn} to {args.out}")
         return 0
     except (AnalysisError, StoreError, UsageError, OSError) as error:  # OSError: e.g. an unwritable --out
         return one_line_error("analysis.py", error)
