@@ -9,7 +9,7 @@ that `python reproduce.py --study ...` (studies.py) wrote beside them. A run is 
 `--generation` (default: the generations it was configured with, 500 in the paper) or its last complete
 generation if it has not got that far; incomplete runs, missing runs (a cell without a run index that other
 cells have), runs interrupted during a commit (a hot journal: their --resume repairs them; this only reads) and
-unfinished studies are listed on stdout. Empty, foreign or damaged input, the same run twice, or runs
+unfinished studies are listed on stdout. Empty, foreign or damaged input, the same run or one-generation study twice, or runs
 made with different settings (`physics`, budget, population, ...: anything but controller, terrain, method,
 run, seed, generations) stop with a one-line error, exit code 2. Start reading at `main`.
 
@@ -620,6 +620,18 @@ def check_same_rules(studies: list[OneGenerationStudy], runs: list[Run]) -> None
         listed = ", ".join(f"version {version} in {path}" for version, path in found.items())
         raise AnalysisError(f"one-generation studies and runs made under different rules (evolution.RULES_VERSION) "
                             f"must not be analysed together ({listed}): analyse them separately")
+
+
+def check_distinct_studies(studies: list[OneGenerationStudy]) -> None:
+    """Refuse the same study twice (equal settings and design: a copy, or one file from two folders): its
+    offspring would count twice."""
+    seen = {}
+    for study in studies:
+        key = json.dumps([study.config, study.fields["design"]], sort_keys=True)
+        if key in seen:
+            raise AnalysisError(f"{seen[key]} and {study.path} hold the same one-generation study (same settings, "
+                                f"seed and design): pass one of them")
+        seen[key] = study.path
 
 
 def one_generation_rows(studies: list[OneGenerationStudy]) -> tuple[list[dict], list[str]]:
@@ -1447,6 +1459,7 @@ def main(argv: list[str] | None = None) -> int:
         runs, interrupted = read_runs(args.paths, args.generation, allow_none=bool(study_files))
         studies, study_notes = read_one_generation(study_files, args.offspring)
         check_same_rules(studies, runs)
+        check_distinct_studies(studies)
         for line in interrupted + status_lines(runs, args.generation):
             print(line)
         runs = analysable(runs)

@@ -3779,6 +3779,18 @@ def test_one_generation_study_of_another_pool_is_another_file(one_generation_stu
 
 
 @pytest.mark.slow
+def test_the_same_one_generation_study_twice_is_refused(one_generation_study, tmp_path, capsys):
+    folder, _ = one_generation_study
+    source = one_generation_file(folder / "direct")
+    shutil.copy(source, tmp_path / "copy.onegen.sqlite")  # the same study under another name: it would count twice
+    capsys.readouterr()
+    assert analysis.main([str(source), str(tmp_path), "--out", str(tmp_path / "stats")]) == 2
+    assert "hold the same one-generation study" in capsys.readouterr().err and not (tmp_path / "stats").exists()
+    # the two learners' studies of one folder differ only in the learner: both are analysed
+    assert analysis.main([str(folder / "grown"), "--out", str(tmp_path / "stats")]) == 0
+
+
+@pytest.mark.slow
 def test_one_generation_hingeless_offspring_is_kept_counted_and_scores_zero(tmp_path, monkeypatch, capsys):
     """No seed of the tiny study breeds a hinge-less offspring (one or two edits rarely strip 15-19 modules of
     every hinge), so offspring 1's mutation is made to give a bare core: kept, learned four ways with no
