@@ -9,9 +9,9 @@ that `python reproduce.py --study ...` (studies.py) wrote beside them. A run is 
 `--generation` (default: the generations it was configured with, 500 in the paper) or its last complete
 generation if it has not got that far; incomplete runs, missing runs (a cell without a run index that other
 cells have), runs interrupted during a commit (a hot journal: their --resume repairs them; this only reads) and
-unfinished studies are listed on stdout. Empty, foreign or damaged input, the same run or one-generation study twice, or runs
-made with different settings (`physics`, budget, population, ...: anything but controller, terrain, method,
-run, seed, generations) stop with a one-line error, exit code 2. Start reading at `main`.
+unfinished studies are listed on stdout. Empty, foreign or damaged input, the same run or one-generation study
+twice, or runs made with different settings (`physics`, budget, population, ...: anything but controller,
+terrain, method, run, seed, generations) stop with a one-line error, exit code 2. Start reading at `main`.
 
 Tables (CSV, one header row, floats in full precision, `nan` where undefined). A cell is (controller,
 terrain, method), a panel is (controller, terrain).
