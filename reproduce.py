@@ -235,13 +235,18 @@ def grid(args) -> list[Config]:
 
 
 def choices(args, name: str, allowed: tuple[str, ...]) -> list[str]:
-    value = getattr(args, name) or ("all" if name == "method" else getattr(PRESETS[args.preset], name))
+    """The values of a grid axis flag (`--method none,inherit`, `all`, or the preset's), each a known one, once."""
+    value = getattr(args, name)
+    if value is None:
+        value = "all" if name == "method" else getattr(PRESETS[args.preset], name)
     if value == "all":
         return list(allowed)
     chosen = [v.strip() for v in value.split(",")]
     for v in chosen:
         if v not in allowed:
             raise UsageError(f"--{name} {v!r}: choose from {', '.join(allowed)} or all")
+        if chosen.count(v) > 1:
+            raise UsageError(f"--{name} {value!r} names {v} twice: name each once")
     return chosen
 
 

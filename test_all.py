@@ -5267,6 +5267,9 @@ def test_benchmark_help_prints_its_flags_and_runs_nothing(name, monkeypatch, cap
 @pytest.mark.parametrize("flags, message", [
     (["--terrain", "moon"], "moon"),
     (["--method", "inherit,copy"], "copy"),
+    (["--method", "none,inherit,none"], "names none twice"),  # refused before the first run, not after
+    (["--controller", "sine,sine"], "names sine twice"),
+    (["--terrain", ""], "choose from"),
     (["--controller", "neat"], "neat"),
     (["--population", "0"], "population"),
     (["--offspring", "50", "--population", "10"], "offspring"),
