@@ -52,6 +52,7 @@ LIMITS = {  # field: (lowest, highest) allowed
     "offspring": (1, MAX_POPULATION), "generations": (0, MAX_GENERATIONS), "budget": (1, MAX_BUDGET),
     "tournament": (1, MAX_POPULATION), "reevaluated": (1, MAX_BUDGET),
 }
+MAX_RUNS = 10_000  # repetitions of each cell in one command: reproduce.py --runs, bench.py grid --runs (paper: 20)
 
 
 @dataclass(frozen=True)

@@ -181,11 +181,16 @@ def executor_for(workers: int, scheduler: str | None = None):
         except ImportError:
             raise ValueError("--scheduler needs the optional extra: pip install distributed") from None
         return _dask_executor(_dask_client(Client, scheduler))
-    if not 1 <= workers <= MAX_WORKERS:
-        raise ValueError(f"--workers must be in 1..{MAX_WORKERS}, not {workers}")
+    check_workers(workers)
     if workers == 1:
         return contextlib.nullcontext(IN_PROCESS)
     return _process_pool(workers)
+
+
+def check_workers(workers: int) -> None:
+    """ValueError unless 1 <= workers <= MAX_WORKERS: the learning processes --workers may ask for."""
+    if not 1 <= workers <= MAX_WORKERS:
+        raise ValueError(f"--workers must be in 1..{MAX_WORKERS}, not {workers}")
 
 
 def _dask_client(Client, scheduler: str):

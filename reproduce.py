@@ -37,9 +37,9 @@ import render  # noqa: E402  (after the numeric platform)
 import studies  # noqa: E402
 from database import (InterruptedCommit, NotStarted, ResultsStore, StoreError, already_exists,  # noqa: E402
                       check_not_being_written, never_created, now, results_files)
-from evolution import (CONTROLLERS, LIMITS, MAX_BUDGET, MAX_DURATION, MAX_POPULATION, MAX_SEED,  # noqa: E402
-                       METHODS, PAPER, PRESETS, Config, check_rules, config_json, evolution, new_meta, stored_config,
-                       say, stored_genotype)
+from evolution import (CONTROLLERS, LIMITS, MAX_BUDGET, MAX_DURATION, MAX_POPULATION, MAX_RUNS,  # noqa: E402
+                       MAX_SEED, METHODS, PAPER, PRESETS, Config, check_rules, config_json, evolution, new_meta,
+                       stored_config, say, stored_genotype)
 from command import (FORMATS, Parser, UsageError, add_continue_flags, add_execution_flags, add_out_flag,  # noqa: E402
                      executor_from, one_line_error)
 from execution import evolve_grid  # noqa: E402
@@ -50,7 +50,6 @@ from terrains import TERRAINS  # noqa: E402
 versions = numeric_platform.versions
 
 GRID_AXES = {"controller": CONTROLLERS, "terrain": TERRAINS, "method": METHODS}  # accept "a,b" or "all"
-MAX_RUNS = 10_000  # --runs: repetitions of each cell in one command (paper: 20)
 
 
 ### Stopping: Ctrl-C, and what a cluster scheduler sends at a time limit
