@@ -573,6 +573,8 @@ def main_grid(argv: list[str]) -> None:
 # episode file): learned_paper, learned_fast, fast_best_under_paper (fast's best controller re-run
 # under paper), paper_seconds, fast_seconds. The bar: Spearman ≥ 0.9 on every terrain, no more
 # failures than paper, ≥ 3× less time.
+# A row cut short (as a study stopped while writing leaves its last one), with extra fields or with a value the
+# figures cannot use (COLUMN_KINDS) is refused: one line naming its file and line, exit code 2, the file untouched.
 
 SETTINGS = ("paper", "fast")  # the reference first: compared setting = SETTINGS[1]
 SPEARMAN_BAR = 0.9  # rank correlation of fitness on every terrain
@@ -662,20 +664,62 @@ def physics_inputs(paths: list[str]) -> tuple[list[str], list[str]]:
     return unique(episodes), unique(learning)
 
 
-def read_rows(path: str) -> list[dict]:
-    """Rows of a CSV written by bench_physics, with numbers and flags parsed back."""
-    def value(text: str):
-        if text in ("True", "False"):
-            return text == "True"
+def _number(value) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool)
+
+
+INTEGER = ("an integer", lambda value: isinstance(value, int) and not isinstance(value, bool))
+COLUMN_KINDS = {  # column: (what the summaries need of its values, test of the parsed value)
+    **dict.fromkeys(("body", "controller_index", "hinges"), INTEGER),
+    **dict.fromkeys(("failed", "zeroed"), ("True or False", lambda value: isinstance(value, bool))),
+    **dict.fromkeys(("fitness", "learned_paper", "learned_fast", "fast_best_under_paper"), ("a number", _number)),
+    **dict.fromkeys(("wall_s", "cpu_s", "paper_seconds", "fast_seconds"),  # the summaries divide by them
+                    ("a positive number of seconds", lambda value: _number(value) and value > 0)),
+}
+
+
+def csv_value(text: str):
+    """A CSV field as bench_physics wrote it: a flag, an integer, a float, or else the text."""
+    if text in ("True", "False"):
+        return text == "True"
+    try:
+        return int(text)
+    except ValueError:
         try:
-            return int(text)
+            return float(text)
         except ValueError:
-            try:
-                return float(text)
-            except ValueError:
-                return text
+            return text
+
+
+def parsed_row(row: dict, header: list[str]) -> dict:
+    """A row of csv.DictReader with its values parsed (csv_value); ValueError for a row that is cut short, has
+    more fields than the header, or holds a value the summaries cannot use (COLUMN_KINDS)."""
+    if None in row:
+        raise ValueError(f"{len(header) + len(row[None])} fields, its header has {len(header)}")
+    if None in row.values():
+        raise ValueError(f"{sum(v is not None for v in row.values())} fields, its header has {len(header)} (cut "
+                         f"short, as a study stopped while writing leaves its last row: delete that line to use the "
+                         f"others)")
+    parsed = {column: csv_value(text) for column, text in row.items()}
+    for column, (kind, test) in COLUMN_KINDS.items():
+        if column in parsed and not test(parsed[column]):
+            raise ValueError(f"{column} {row[column]!r} is not {kind}")
+    return parsed
+
+
+def read_rows(path: str) -> list[dict]:
+    """Rows of a CSV written by bench_physics, with numbers and flags parsed back; UsageError naming the file
+    and line of a row that cannot be read (parsed_row) and of a file that is not CSV."""
     with open(path, newline="") as handle:
-        return [{k: value(v) for k, v in row.items()} for row in csv.DictReader(handle)]
+        reader, rows = csv.DictReader(handle), []
+        try:
+            for row in reader:
+                rows.append(parsed_row(row, reader.fieldnames))
+        except (UnicodeDecodeError, csv.Error) as error:
+            raise command.UsageError(f"{path} line {reader.line_num}: not a CSV file ({error})") from None
+        except ValueError as error:
+            raise command.UsageError(f"{path} line {reader.line_num}: {error}") from None
+    return rows
 
 
 def report(episodes: dict, learning: dict | None) -> str:

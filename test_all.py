@@ -5250,6 +5250,33 @@ def test_benchmark_help_prints_its_flags_and_runs_nothing(name, monkeypatch, cap
     assert err.count("\n") == 1 and ("--no-such-flag" in err or "required: --from" in err), err
 
 
+def _physics_rows_with(line: int, column: str, value: str) -> str:
+    """The header and first 6 episode rows of the committed study, `column` of CSV line `line` set to `value`."""
+    with open(PHYSICS_STUDY[0], newline="") as handle:
+        rows = list(csv.reader(handle))[:7]
+    rows[line - 1][rows[0].index(column)] = value
+    return "".join(",".join(row) + "\r\n" for row in rows)
+
+
+BAD_PHYSICS_ROWS = {  # what a study file may hold that the figures cannot use: (its text, words of the one line)
+    "truncated last row": (_physics_rows_with(7, "terrain", "flat")[:-40], ["line 7", "13 fields", "cut short"]),
+    "non-numeric fitness": (_physics_rows_with(3, "fitness", "abc"), ["line 3", "fitness 'abc' is not a number"]),
+    "two extra fields": (_physics_rows_with(4, "cpu_s", "1.5,x,y"), ["line 4", "16 fields, its header has 14"]),
+    "zero time": (_physics_rows_with(3, "wall_s", "0"), ["line 3", "wall_s '0' is not a positive number"]),
+    "flag neither True nor False": (_physics_rows_with(5, "failed", "maybe"), ["line 5", "failed 'maybe'"]),
+}
+
+
+@pytest.mark.parametrize("case", BAD_PHYSICS_ROWS)
+def test_bench_physics_refuses_unusable_rows_naming_file_and_line_and_keeps_the_file(case, tmp_path, capsys):
+    text, words = BAD_PHYSICS_ROWS[case]
+    path = tmp_path / "bodies.csv"
+    path.write_bytes(text.encode())
+    assert bench.main(["physics", "--from", str(path)]) == 2
+    assert_one_line(capsys.readouterr().err, f"bench.py physics: error: {path} line ", *words)
+    assert path.read_bytes() == text.encode()  # the stored rows are left as they were
+
+
 ### reproduce.py: bad input is one line, exit 2, nothing made; the bounds in --help
 
 @pytest.mark.parametrize("flags, message", [
