@@ -47,10 +47,10 @@ import numpy as np
 from scipy.stats import spearmanr, wilcoxon
 
 import gp
-from controllers import JOINT_LIMIT, SAMPLE_PERIOD, n_control_calls, valid_duration
+from controllers import JOINT_LIMIT, SAMPLE_PERIOD, n_control_calls
 from database import ResultsStore
-from evolution import PAPER, config_json, evolution
-from execution import Workers, evolve, evolve_grid, executor_for
+from evolution import LIMITS, MAX_DURATION, MAX_GENERATIONS, MAX_POPULATION, MAX_RUNS, PAPER, config_json, evolution
+from execution import Workers, check_workers, evolve, evolve_grid, executor_for
 from genotype import (Genotype, Node, authors_keys, child_frame, develop, gene_ids, genotype_size, module_poses,
                       mutate_with_kind, random_genotype, top_down_distance, walk)
 from simulation import compile_robot, episode_schedule, run_episode
@@ -132,12 +132,15 @@ def main_sim(argv: list[str]) -> None:
                          "terrain, against a bare mj_step loop; height fields against boxes and prisms")
     p.add_argument("--repeats", type=int, default=5, help="timed episodes per figure, median (default 5)")
     p.add_argument("--duration", type=float, default=DURATION,
-                   help=f"simulated seconds per episode, a multiple of {SAMPLE_PERIOD} (default {DURATION:g})")
+                   help=f"simulated seconds per episode, a multiple of {SAMPLE_PERIOD} up to {MAX_DURATION:g} "
+                        f"(default {DURATION:g})")
     args = p.parse_args(argv)
     if args.repeats < 1:
         raise command.UsageError(f"--repeats must be at least 1, not {args.repeats}")
-    if not valid_duration(args.duration):
-        raise command.UsageError(f"--duration {args.duration}: a positive multiple of {SAMPLE_PERIOD} s")
+    try:  # the duration as a run's Config checks it: a multiple of SAMPLE_PERIOD up to MAX_DURATION
+        dataclasses.replace(PAPER, duration=args.duration)
+    except ValueError as error:
+        p.error(str(error))
     bench_sim(args.repeats, args.duration)
 
 
@@ -541,14 +544,15 @@ def main_grid(argv: list[str]) -> None:
         p.add_argument(f"--{name}", type=int, default=default, help=f"default {default}")
     p.add_argument("--duration", type=float, default=1.0, help="simulated seconds per evaluation (default 1)")
     args = p.parse_args(argv)
-    try:  # the flags as the runs' Config checks them
+    try:  # the flags as the runs' Config and reproduce.py's --workers check them
         dataclasses.replace(PAPER, population=args.population, offspring=args.offspring, budget=args.budget,
                             generations=args.generations, duration=args.duration)
+        check_workers(args.workers)
     except ValueError as error:
         p.error(str(error))
-    for name in ("runs", "workers", "repeats"):
-        if getattr(args, name) < 1:
-            p.error(f"--{name} must be at least 1, not {getattr(args, name)}")
+    check_limits(args, {"runs": (1, MAX_RUNS)})  # reproduce.py's --runs
+    if args.repeats < 1:
+        p.error(f"--repeats must be at least 1, not {args.repeats}")
     bench_grid(args.runs, args.population, args.offspring, args.generations, args.budget, args.duration,
                args.workers, args.repeats)
 
@@ -1015,14 +1019,22 @@ def main_bodies(argv: list[str]) -> None:
     for name, default in {"bodies": 500, "pool": 50, "generations": 20, "seed": 0}.items():
         p.add_argument(f"--{name}", type=int, default=default, help=f"default {default}")
     args = p.parse_args(argv)
-    if min(args.bodies, args.pool, args.generations) < 1:
-        raise command.UsageError("--bodies, --pool and --generations must be at least 1")
+    check_limits(args, {"bodies": (1, MAX_POPULATION), "pool": (1, MAX_POPULATION),  # initial bodies: a population
+                        "generations": (1, MAX_GENERATIONS), "seed": LIMITS["seed"]})  # a run's bounds (evolution.py)
     bench_bodies(args.bodies, args.pool, args.generations, args.seed)
 
 
 # ==================================================================================================
 # Command line
 # ==================================================================================================
+
+def check_limits(args, limits: dict[str, tuple[int, int]]) -> None:
+    """UsageError for the first flag outside its (lowest, highest) (bounds of evolution.py, as reproduce.py
+    applies them), in the words of Config's refusal."""
+    for name, (lowest, highest) in limits.items():
+        if not lowest <= getattr(args, name) <= highest:
+            raise command.UsageError(f"--{name} must be in {lowest}..{highest}, not {getattr(args, name)}")
+
 
 BENCHMARKS = {"sim": main_sim, "gp": main_gp, "experiment": main_experiment, "grid": main_grid,
               "physics": main_physics, "bodies": main_bodies, "platform": main_platform}  # name -> its command line (argv after the name)

@@ -5277,6 +5277,39 @@ def test_bench_physics_refuses_unusable_rows_naming_file_and_line_and_keeps_the_
     assert path.read_bytes() == text.encode()  # the stored rows are left as they were
 
 
+@pytest.mark.parametrize("argv, words", [
+    (["bodies", "--seed", "-1"], ["--seed must be in 0..9223372036854775807, not -1"]),
+    (["bodies", "--seed", str(evolution.MAX_SEED + 1)], ["--seed must be in 0.."]),
+    (["bodies", "--bodies", str(evolution.MAX_POPULATION + 1)], [f"--bodies must be in 1..{evolution.MAX_POPULATION}"]),
+    (["bodies", "--pool", str(evolution.MAX_POPULATION + 1)], [f"--pool must be in 1..{evolution.MAX_POPULATION}"]),
+    (["bodies", "--generations", str(evolution.MAX_GENERATIONS + 1)], ["--generations must be in 1.."]),
+    (["grid", "--workers", "5000", "--runs", "1"], [f"--workers must be in 1..{execution.MAX_WORKERS}, not 5000"]),
+    (["grid", "--runs", str(evolution.MAX_RUNS + 1)], [f"--runs must be in 1..{evolution.MAX_RUNS}"]),
+    (["sim", "--duration", "1e9"], ["--duration", f"up to {evolution.MAX_DURATION:g} s"]),
+    (["sim", "--duration", str(evolution.MAX_DURATION + 0.2)], ["--duration", "not 3600.2"]),  # a multiple of 0.2
+])
+def test_bench_flags_out_of_reproduces_bounds_give_one_line_before_any_work(argv, words, monkeypatch, capsys):
+    for work in ("bench_sim", "bench_gp", "bench_experiment", "bench_grid", "bench_bodies", "bench_platform"):
+        monkeypatch.setattr(bench, work, lambda *args, **kwargs: pytest.fail(f"{argv} ran {work}"))
+    assert bench.main(argv) == 2
+    assert_one_line(capsys.readouterr().err, f"bench.py {argv[0]}: error: ", *words)
+
+
+def test_bench_flags_at_reproduces_bounds_are_taken(monkeypatch):
+    ran = []
+    for work in ("bench_sim", "bench_grid", "bench_bodies"):
+        monkeypatch.setattr(bench, work, lambda *args, work=work: ran.append((work, args)))
+    top = {"--bodies": evolution.MAX_POPULATION, "--pool": evolution.MAX_POPULATION,
+           "--generations": evolution.MAX_GENERATIONS, "--seed": evolution.MAX_SEED}
+    for argv in (["sim", "--duration", f"{evolution.MAX_DURATION:g}"], ["bodies", "--seed", "0"],
+                 ["grid", "--workers", str(execution.MAX_WORKERS), "--runs", str(evolution.MAX_RUNS)],
+                 ["bodies", *(str(word) for flag_value in top.items() for word in flag_value)]):
+        assert bench.main(argv) == 0, argv
+    assert ran == [("bench_sim", (5, evolution.MAX_DURATION)), ("bench_bodies", (500, 50, 20, 0)),
+                   ("bench_grid", (evolution.MAX_RUNS, 6, 3, 2, 6, 1.0, execution.MAX_WORKERS, 3)),
+                   ("bench_bodies", tuple(top.values()))]
+
+
 ### reproduce.py: bad input is one line, exit 2, nothing made; the bounds in --help
 
 @pytest.mark.parametrize("flags, message", [
