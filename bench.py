@@ -47,10 +47,10 @@ import numpy as np
 from scipy.stats import spearmanr, wilcoxon
 
 import gp
-from controllers import JOINT_LIMIT, SAMPLE_PERIOD, n_control_calls, valid_duration
+from controllers import JOINT_LIMIT, SAMPLE_PERIOD, n_control_calls
 from database import ResultsStore
-from evolution import PAPER, config_json, evolution
-from execution import Workers, evolve, evolve_grid, executor_for
+from evolution import LIMITS, MAX_DURATION, MAX_GENERATIONS, MAX_POPULATION, MAX_RUNS, PAPER, config_json, evolution
+from execution import Workers, check_workers, evolve, evolve_grid, executor_for
 from genotype import (Genotype, Node, authors_keys, child_frame, develop, gene_ids, genotype_size, module_poses,
                       mutate_with_kind, random_genotype, top_down_distance, walk)
 from simulation import compile_robot, episode_schedule, run_episode
@@ -132,12 +132,15 @@ def main_sim(argv: list[str]) -> None:
                          "terrain, against a bare mj_step loop; height fields against boxes and prisms")
     p.add_argument("--repeats", type=int, default=5, help="timed episodes per figure, median (default 5)")
     p.add_argument("--duration", type=float, default=DURATION,
-                   help=f"simulated seconds per episode, a multiple of {SAMPLE_PERIOD} (default {DURATION:g})")
+                   help=f"simulated seconds per episode, a multiple of {SAMPLE_PERIOD} up to {MAX_DURATION:g} "
+                        f"(default {DURATION:g})")
     args = p.parse_args(argv)
     if args.repeats < 1:
         raise command.UsageError(f"--repeats must be at least 1, not {args.repeats}")
-    if not valid_duration(args.duration):
-        raise command.UsageError(f"--duration {args.duration}: a positive multiple of {SAMPLE_PERIOD} s")
+    try:  # the duration as a run's Config checks it: a multiple of SAMPLE_PERIOD up to MAX_DURATION
+        dataclasses.replace(PAPER, duration=args.duration)
+    except ValueError as error:
+        p.error(str(error))
     bench_sim(args.repeats, args.duration)
 
 
@@ -541,14 +544,15 @@ def main_grid(argv: list[str]) -> None:
         p.add_argument(f"--{name}", type=int, default=default, help=f"default {default}")
     p.add_argument("--duration", type=float, default=1.0, help="simulated seconds per evaluation (default 1)")
     args = p.parse_args(argv)
-    try:  # the flags as the runs' Config checks them
+    try:  # the flags as the runs' Config and reproduce.py's --workers check them
         dataclasses.replace(PAPER, population=args.population, offspring=args.offspring, budget=args.budget,
                             generations=args.generations, duration=args.duration)
+        check_workers(args.workers)
     except ValueError as error:
         p.error(str(error))
-    for name in ("runs", "workers", "repeats"):
-        if getattr(args, name) < 1:
-            p.error(f"--{name} must be at least 1, not {getattr(args, name)}")
+    check_limits(args, {"runs": (1, MAX_RUNS)})  # reproduce.py's --runs
+    if args.repeats < 1:
+        p.error(f"--repeats must be at least 1, not {args.repeats}")
     bench_grid(args.runs, args.population, args.offspring, args.generations, args.budget, args.duration,
                args.workers, args.repeats)
 
@@ -573,6 +577,8 @@ def main_grid(argv: list[str]) -> None:
 # episode file): learned_paper, learned_fast, fast_best_under_paper (fast's best controller re-run
 # under paper), paper_seconds, fast_seconds. The bar: Spearman ≥ 0.9 on every terrain, no more
 # failures than paper, ≥ 3× less time.
+# A row cut short (as a study stopped while writing leaves its last one), with extra fields or with a value the
+# figures cannot use (COLUMN_KINDS) is refused: one line naming its file and line, exit code 2, the file untouched.
 
 SETTINGS = ("paper", "fast")  # the reference first: compared setting = SETTINGS[1]
 SPEARMAN_BAR = 0.9  # rank correlation of fitness on every terrain
@@ -662,20 +668,62 @@ def physics_inputs(paths: list[str]) -> tuple[list[str], list[str]]:
     return unique(episodes), unique(learning)
 
 
-def read_rows(path: str) -> list[dict]:
-    """Rows of a CSV written by bench_physics, with numbers and flags parsed back."""
-    def value(text: str):
-        if text in ("True", "False"):
-            return text == "True"
+def _number(value) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool)
+
+
+INTEGER = ("an integer", lambda value: isinstance(value, int) and not isinstance(value, bool))
+COLUMN_KINDS = {  # column: (what the summaries need of its values, test of the parsed value)
+    **dict.fromkeys(("body", "controller_index", "hinges"), INTEGER),
+    **dict.fromkeys(("failed", "zeroed"), ("True or False", lambda value: isinstance(value, bool))),
+    **dict.fromkeys(("fitness", "learned_paper", "learned_fast", "fast_best_under_paper"), ("a number", _number)),
+    **dict.fromkeys(("wall_s", "cpu_s", "paper_seconds", "fast_seconds"),  # the summaries divide by them
+                    ("a positive number of seconds", lambda value: _number(value) and value > 0)),
+}
+
+
+def csv_value(text: str):
+    """A CSV field as bench_physics wrote it: a flag, an integer, a float, or else the text."""
+    if text in ("True", "False"):
+        return text == "True"
+    try:
+        return int(text)
+    except ValueError:
         try:
-            return int(text)
+            return float(text)
         except ValueError:
-            try:
-                return float(text)
-            except ValueError:
-                return text
+            return text
+
+
+def parsed_row(row: dict, header: list[str]) -> dict:
+    """A row of csv.DictReader with its values parsed (csv_value); ValueError for a row that is cut short, has
+    more fields than the header, or holds a value the summaries cannot use (COLUMN_KINDS)."""
+    if None in row:
+        raise ValueError(f"{len(header) + len(row[None])} fields, its header has {len(header)}")
+    if None in row.values():
+        raise ValueError(f"{sum(v is not None for v in row.values())} fields, its header has {len(header)} (cut "
+                         f"short, as a study stopped while writing leaves its last row: delete that line to use the "
+                         f"others)")
+    parsed = {column: csv_value(text) for column, text in row.items()}
+    for column, (kind, test) in COLUMN_KINDS.items():
+        if column in parsed and not test(parsed[column]):
+            raise ValueError(f"{column} {row[column]!r} is not {kind}")
+    return parsed
+
+
+def read_rows(path: str) -> list[dict]:
+    """Rows of a CSV written by bench_physics, with numbers and flags parsed back; UsageError naming the file
+    and line of a row that cannot be read (parsed_row) and of a file that is not CSV."""
     with open(path, newline="") as handle:
-        return [{k: value(v) for k, v in row.items()} for row in csv.DictReader(handle)]
+        reader, rows = csv.DictReader(handle), []
+        try:
+            for row in reader:
+                rows.append(parsed_row(row, reader.fieldnames))
+        except (UnicodeDecodeError, csv.Error) as error:
+            raise command.UsageError(f"{path} line {reader.line_num}: not a CSV file ({error})") from None
+        except ValueError as error:
+            raise command.UsageError(f"{path} line {reader.line_num}: {error}") from None
+    return rows
 
 
 def report(episodes: dict, learning: dict | None) -> str:
@@ -971,14 +1019,22 @@ def main_bodies(argv: list[str]) -> None:
     for name, default in {"bodies": 500, "pool": 50, "generations": 20, "seed": 0}.items():
         p.add_argument(f"--{name}", type=int, default=default, help=f"default {default}")
     args = p.parse_args(argv)
-    if min(args.bodies, args.pool, args.generations) < 1:
-        raise command.UsageError("--bodies, --pool and --generations must be at least 1")
+    check_limits(args, {"bodies": (1, MAX_POPULATION), "pool": (1, MAX_POPULATION),  # initial bodies: a population
+                        "generations": (1, MAX_GENERATIONS), "seed": LIMITS["seed"]})  # a run's bounds (evolution.py)
     bench_bodies(args.bodies, args.pool, args.generations, args.seed)
 
 
 # ==================================================================================================
 # Command line
 # ==================================================================================================
+
+def check_limits(args, limits: dict[str, tuple[int, int]]) -> None:
+    """UsageError for the first flag outside its (lowest, highest) (bounds of evolution.py, as reproduce.py
+    applies them), in the words of Config's refusal."""
+    for name, (lowest, highest) in limits.items():
+        if not lowest <= getattr(args, name) <= highest:
+            raise command.UsageError(f"--{name} must be in {lowest}..{highest}, not {getattr(args, name)}")
+
 
 BENCHMARKS = {"sim": main_sim, "gp": main_gp, "experiment": main_experiment, "grid": main_grid,
               "physics": main_physics, "bodies": main_bodies, "platform": main_platform}  # name -> its command line (argv after the name)
