@@ -610,6 +610,12 @@ def _number(value) -> bool:
     return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
 
 
+def valid_params(params) -> bool:
+    """Whether `params` (a tuple or list) are one hinge's N_PARAMS finite numbers in [0, 1]."""
+    return (isinstance(params, (tuple, list)) and len(params) == N_PARAMS
+            and all(_number(p) and 0.0 <= p <= 1.0 for p in params))
+
+
 def _check_node_dicts(root, keys: tuple[str, ...] | None, what: str, limit: int, unit: str) -> None:
     """Iteratively (no recursion on untrusted depth): every node a dict (with only `keys`, type and rotation
     among them, if given) whose "children" is a dict of nodes, at most `limit` nodes in all (so depth
@@ -683,8 +689,7 @@ def check_genotype(genotype: Genotype) -> None:
             if gene in genes:
                 raise ValueError(f"genotype: {where}'s gene {gene} is used twice")
             genes.add(gene)
-            if (not isinstance(params, tuple) or len(params) != N_PARAMS
-                    or not all(_number(p) and 0.0 <= p <= 1.0 for p in params)):
+            if not isinstance(params, tuple) or not valid_params(params):
                 raise ValueError(f"genotype: {where}'s params {params!r} are not {N_PARAMS} numbers in [0, 1]")
         elif node.gene is not None or node.params is not None:
             raise ValueError(f"genotype: {where} is a {node.type} with a gene or params")

@@ -58,18 +58,21 @@ if __name__ == "__main__":
 
 import argparse
 import csv
+import io
 import json
 import re
 from collections import Counter
+from contextlib import nullcontext
 from dataclasses import dataclass, replace
+from textwrap import shorten
 
 import mujoco
 import numpy as np
 
 from command import Parser, UsageError, one_line_error
-from controllers import CONTROL_PERIOD, episode_targets, n_control_calls
+from controllers import CONTROL_PERIOD, N_PARAMS, episode_targets, n_control_calls
 from evolution import Config, controller_targets
-from genotype import develop, from_json, tree_body
+from genotype import check_tree, develop, from_json, gene_ids, parse_json, tree_body, valid_params
 from simulation import CORE_SIZE, FELL_OFF_Z, Episode, Robot, compile_robot, run_episode
 
 ### Thresholds of the rules (see the module docstring)
@@ -79,6 +82,7 @@ ROLL_REV_PER_10S = 1.0  # rev per 10 s analysed; the core turns over at least on
 WALK_CORE_GROUND = 0.25  # share of periods; a walker's core touches the ground less than a quarter of the time
 WORM_ELONGATION = 2.0  # ratio; a worm's body is at least twice as long along travel as across it
 LABELS = ("rolling", "swimming", "walking", "worm", "other")
+SPLITS = ("tune", "held-out")  # labels.csv: the half the rules were revised on, and the half kept for the test
 
 ### Feature settings
 
@@ -90,6 +94,8 @@ MIN_EPISODE_S = SETTLE_S + MIN_ANALYSED_S  # s; 5 s: the shortest episode whose 
 MODULE_NAME = re.compile(r"^(core|brick\d+|hinge\d+)")  # simulation.py's geom names -> module
 FEATURES = ("analysed_s", "speed_m_s", "core_rev", "core_ground", "ground_modules", "contact_switch_hz", "elongation",
             "lateral_sway_m", "fell_off")
+FEATURE_COLUMNS = ("name", *FEATURES, "fitness", "failed", "rule")  # --features CSV (feature_rows)
+VALIDATE_COLUMNS = (*FEATURE_COLUMNS, "hand", "split")  # DIR/features.csv of --validate
 
 
 ### Recording one episode
@@ -235,7 +241,81 @@ def classify(f: dict) -> str:
 ### The labelled robots: one JSON object per line of robots.jsonl
 # {"name", "source", "controller", "terrain", "duration", and either "genotype" (genotype.to_json as an
 #  object) + "x" (3·hinges parameters, gene_ids order), or "tree" (a body tree) + "params" ((H, 3) rows in
-#  hinge order) + "alternating"}
+#  hinge order) + "alternating"}; parameters in [0, 1]; "name" unique in the file and a file name (strips/NAME.png).
+# read_robots checks every row before any is simulated (`check_robot`).
+
+ROBOT_FIELDS = ("name", "controller", "terrain", "duration")  # every row's, besides its body's two
+NOT_IN_NAMES = "/\\\0"  # a name is a file name (strips/NAME.png): no path separator, no NUL
+PNG_START = b"\x89PNG\r\n\x1a\n"  # how every PNG file begins (render.write_png's strips)
+
+
+def read_text(path: str) -> str:
+    """The UTF-8 text of a file; ValueError naming the line of its first byte that is not UTF-8."""
+    with open(path, "rb") as file:
+        data = file.read()
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError as error:
+        line = data.count(b"\n", 0, error.start) + 1
+        raise ValueError(f"{path} line {line}: not UTF-8 text") from None
+
+
+def check_name(name) -> None:
+    """ValueError unless `name` can name a robot's strip, strips/NAME.png."""
+    if not isinstance(name, str) or name in ("", ".", "..") or any(c in NOT_IN_NAMES for c in name):
+        raise ValueError(f"name {name!r} is not a file name (a non-empty string without / or \\, not . or ..)")
+
+
+def check_controller(values, hinges: int, nested: bool) -> None:
+    """ValueError unless `values` are `hinges` × N_PARAMS numbers in [0, 1] (genotype.valid_params): one list
+    per hinge (nested: a tree's params) or one flat list (a genotype's x)."""
+    problem = None
+    if not isinstance(values, list):
+        problem = f"got {shorten(json.dumps(values), 60)}"
+    elif len(values) != (hinges if nested else hinges * N_PARAMS):
+        problem = f"got a list of {len(values)}"
+    else:
+        groups = values if nested else [values[k:k + N_PARAMS] for k in range(0, len(values), N_PARAMS)]
+        bad = [k for k, group in enumerate(groups) if not (isinstance(group, list) and valid_params(group))]
+        if bad:
+            problem = f"hinge {bad[0]} has {shorten(json.dumps(groups[bad[0]]), 60)}"
+    if problem:
+        layout = f"a list of {N_PARAMS} per hinge" if nested else "one flat list, gene_ids order"
+        raise ValueError(f"expected {hinges} hinges × {N_PARAMS} numbers in [0, 1] ({layout}), {problem}")
+
+
+def check_robot(row) -> None:
+    """ValueError naming the field unless `row` is a robots.jsonl row (the format above) that `record_row` can
+    simulate and label."""
+    if not isinstance(row, dict):
+        raise ValueError("not a JSON object")
+    body = ("genotype", "x") if "genotype" in row else ("tree", "params")
+    missing = [key for key in (*ROBOT_FIELDS, *body) if key not in row]
+    if missing:
+        raise ValueError(f"no field {', '.join(missing)} (a row has {', '.join(ROBOT_FIELDS)}, and genotype + x "
+                         f"or tree + params)")
+    check_name(row["name"])
+    duration = row["duration"]
+    if not isinstance(duration, (int, float)) or isinstance(duration, bool):
+        raise ValueError(f"duration {duration!r} is not a number of seconds")
+    try:
+        Config(controller=row["controller"], terrain=row["terrain"], duration=float(duration))
+    except ValueError as error:  # worded for its flags: "--duration must be ..." names the field here
+        raise ValueError(str(error).removeprefix("--")) from None
+    check_episode_length(float(duration), row["name"])
+    if "genotype" in row:
+        genotype = from_json(json.dumps(row["genotype"]))  # ValueError "genotype: ..."
+        hinges, nested = len(gene_ids(genotype)), False
+    else:
+        check_tree(row["tree"])  # ValueError "body tree: ..."
+        hinges, nested = len(tree_body(row["tree"]).hinges), True
+        if not isinstance(row.get("alternating", False), bool):
+            raise ValueError(f"alternating {row['alternating']!r} is not true or false")
+    try:
+        check_controller(row[body[1]], hinges, nested)
+    except ValueError as error:
+        raise ValueError(f"{body[1]}: {error}") from None
+
 
 def robot_inputs(row: dict) -> tuple[dict, np.ndarray, Config]:
     """(body tree, targets, config) of a robots.jsonl row: the targets every learning evaluation uses."""
@@ -259,8 +339,22 @@ def record_row(row: dict) -> tuple[Episode, GaitRecord]:
 
 
 def read_robots(path: str) -> list[dict]:
-    with open(path) as file:
-        robots = [json.loads(line) for line in file if line.strip()]
+    """The rows of a robots.jsonl file, each checked by `check_robot`, names unique: ValueError naming the file
+    and line (and the field) of the first bad row."""
+    robots, lines = [], {}
+    for number, line in enumerate(io.StringIO(read_text(path), newline=None), 1):
+        if not line.strip():
+            continue
+        where = f"{path} line {number}"
+        row = parse_json(line, where)  # ValueError "PATH line N: not valid JSON (...)"
+        try:
+            check_robot(row)
+        except ValueError as error:
+            raise ValueError(f"{where}: {error}") from None
+        if row["name"] in lines:
+            raise ValueError(f"{where}: name {row['name']!r} is already on line {lines[row['name']]}")
+        lines[row["name"]] = number
+        robots.append(row)
     if not robots:
         raise ValueError(f"{path} holds no robot")
     return robots
@@ -293,11 +387,34 @@ def feature_rows(robots: list[dict], log=None) -> list[dict]:
     return rows
 
 
-def write_csv(path: str, rows: list[dict]) -> None:
-    with open(path, "w", newline="") as file:
-        writer = csv.DictWriter(file, fieldnames=list(rows[0]))
+def write_csv(path: str | None, rows: list[dict], columns: tuple[str, ...]) -> None:
+    """`rows` as CSV with the header `columns` to `path` (None: stdout)."""
+    with open(path, "w", newline="") if path else nullcontext(sys.stdout) as file:
+        writer = csv.DictWriter(file, fieldnames=columns)
         writer.writeheader()
         writer.writerows(rows)
+
+
+def check_output(path: str, inputs: list[str], starts: tuple[bytes, ...], kind: str) -> None:
+    """UsageError, before any work, unless writing `path` loses nothing: it is none of `inputs`, and it is new
+    or a file that begins with one of `starts` (`kind`, a previous output of this command: rerunning replaces
+    it)."""
+    if not os.path.lexists(path):
+        return
+    if os.path.exists(path) and any(os.path.exists(i) and os.path.samefile(path, i) for i in inputs):
+        raise UsageError(f"{path} is an input of this command: not overwriting it")
+    if not os.path.isfile(path):
+        raise UsageError(f"{path} exists and is not a file: not overwriting it")
+    with open(path, "rb") as file:
+        head = file.read(max(len(start) for start in starts))
+    if not any(head.startswith(start) for start in starts):
+        raise UsageError(f"{path} exists and is not {kind}: not overwriting it (move it away first)")
+
+
+def csv_starts(columns: tuple[str, ...]) -> tuple[bytes, ...]:
+    """How a CSV that write_csv wrote with `columns` begins (its header line, as written or saved with \\n)."""
+    header = ",".join(columns).encode()
+    return header + b"\r\n", header + b"\n"
 
 
 ### Strips of frames to label by eye
@@ -310,6 +427,11 @@ MARKERS = ('<geom name="mark_top" type="box" size="0.03 0.03 0.004" pos="0 0 0.0
            '<geom name="mark_front" type="box" size="0.004 0.03 0.03" pos="0.0445 0 0" rgba="0.9 0.1 0.9 1" '
            'contype="0" conaffinity="0" group="2"/>')  # visual only: a dark top face and a magenta front face
 SIDE, TOP = (90.0, -15.0), (90.0, -89.0)  # (azimuth, elevation) deg; side: +x (the fitness direction) to the right
+
+
+def strip_path(folder: str, name: str) -> str:
+    """FOLDER/strips/NAME.png: the strip of robot NAME (a file name: read_robots checks it)."""
+    return os.path.join(folder, "strips", f"{name}.png")
 
 
 def strip(tree: dict, config: Config, record: GaitRecord, frames: int = STRIP_FRAMES,
@@ -352,13 +474,26 @@ def strip(tree: dict, config: Config, record: GaitRecord, frames: int = STRIP_FR
 
 ### Validation against hand labels (data/locomotion: robots.jsonl, labels.csv, strips/)
 
+LABEL_COLUMNS = ("name", "label", "split")  # labels.csv's, besides notes
+
+
 def read_labels(path: str) -> dict[str, dict]:
-    """name -> {"label", "split", "notes"} of labels.csv; split is "tune" or "held-out"."""
-    with open(path, newline="") as file:
-        labels = {row["name"]: row for row in csv.DictReader(file)}
-    for name, row in labels.items():
+    """name -> {"label", "split", "notes"} of labels.csv: ValueError naming the file and line of a label not in
+    LABELS, a split not in SPLITS, or a name labelled twice."""
+    reader = csv.DictReader(io.StringIO(read_text(path), newline=""))
+    missing = [column for column in LABEL_COLUMNS if column not in (reader.fieldnames or ())]
+    if missing:
+        raise ValueError(f"{path} line 1: no column {', '.join(missing)} (the header is name,label,split,notes)")
+    labels, lines = {}, {}
+    for row in reader:
+        where, name = f"{path} line {reader.line_num}", row["name"]
         if row["label"] not in LABELS:
-            raise ValueError(f"{path}: {name}: label {row['label']!r} is not one of {', '.join(LABELS)}")
+            raise ValueError(f"{where}: {name}: label {row['label']!r} is not one of {', '.join(LABELS)}")
+        if row["split"] not in SPLITS:
+            raise ValueError(f"{where}: {name}: split {row['split']!r} is not one of {', '.join(SPLITS)}")
+        if name in lines:
+            raise ValueError(f"{where}: {name} is labelled already on line {lines[name]}")
+        labels[name], lines[name] = row, reader.line_num
     return labels
 
 
@@ -384,8 +519,7 @@ def validate(folder: str, log=None) -> tuple[list[dict], str]:
     rows = [{**row, "hand": labels[row["name"]]["label"], "split": labels[row["name"]]["split"]}
             for row in feature_rows(robots, log)]
     tables = []
-    for title, chosen in (("all", rows), ("tune", [r for r in rows if r["split"] == "tune"]),
-                          ("held-out", [r for r in rows if r["split"] == "held-out"])):
+    for title, chosen in (("all", rows), *((split, [r for r in rows if r["split"] == split]) for split in SPLITS)):
         tables.append(f"### {title} ({len(chosen)} robots)\n\n" + confusion([(r["hand"], r["rule"]) for r in chosen]))
     return rows, "\n\n".join(tables)
 
@@ -400,32 +534,40 @@ def main(argv: list[str] | None = None) -> int:
     mode.add_argument("--features", metavar="ROBOTS", help="a robots.jsonl file: one CSV row of features per robot")
     mode.add_argument("--strips", metavar="DIR", help="render DIR/strips/NAME.png for every robot of "
                       "DIR/robots.jsonl (needs OpenGL: MUJOCO_GL=egl or osmesa)")
-    p.add_argument("--out", metavar="CSV", help="--features: output file (default: stdout)")
+    p.add_argument("--out", metavar="CSV", help="--features: output file (default: stdout); not an input, nor an "
+                   "existing file other than an earlier --features CSV (which is replaced)")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
     try:
         args = p.parse_args(sys.argv[1:] if argv is None else argv)
+        if args.out and not args.features:
+            raise UsageError("--out is for --features (--validate writes DIR/features.csv, --strips DIR/strips/)")
         log = None if args.quiet else (lambda line: print(line, file=sys.stderr, flush=True))
         if args.validate:
+            out = os.path.join(args.validate, "features.csv")
+            check_output(out, [os.path.join(args.validate, name) for name in ("robots.jsonl", "labels.csv")],
+                         csv_starts(VALIDATE_COLUMNS), "a features.csv of --validate")
             rows, tables = validate(args.validate, log)
-            write_csv(os.path.join(args.validate, "features.csv"), rows)
+            write_csv(out, rows, VALIDATE_COLUMNS)
             print(tables)
         elif args.features:
-            rows = feature_rows(read_robots(args.features), log)
             if args.out:
-                write_csv(args.out, rows)
-            else:
-                writer = csv.DictWriter(sys.stdout, fieldnames=list(rows[0]))
-                writer.writeheader()
-                writer.writerows(rows)
+                check_output(args.out, [args.features], csv_starts(FEATURE_COLUMNS), "a CSV of --features")
+                if not os.path.isdir(os.path.dirname(args.out) or "."):
+                    raise UsageError(f"--out {args.out}: no such folder")
+            write_csv(args.out, feature_rows(read_robots(args.features), log), FEATURE_COLUMNS)
         else:
             from render import ShowError, choose_gl_backend, write_png
+            robots_path = os.path.join(args.strips, "robots.jsonl")
+            robots = read_robots(robots_path)
+            for row in robots:
+                check_output(strip_path(args.strips, row["name"]), [robots_path], (PNG_START,), "a PNG")
             try:
                 choose_gl_backend()  # before the first context: MUJOCO_GL unset and no display picks egl or osmesa
                 os.makedirs(os.path.join(args.strips, "strips"), exist_ok=True)
-                for row in read_robots(os.path.join(args.strips, "robots.jsonl")):
+                for row in robots:
                     tree, _, config = robot_inputs(row)
                     _, record = record_row(row)
-                    write_png(os.path.join(args.strips, "strips", f"{row['name']}.png"), strip(tree, config, record))
+                    write_png(strip_path(args.strips, row["name"]), strip(tree, config, record))
                     if log:
                         log(f"strips/{row['name']}.png")
             except ShowError as error:

@@ -4746,6 +4746,126 @@ def test_locomotion_command_line_errors_are_one_line(tmp_path, capsys):
     assert done.value.code == 0
 
 
+def robot_line(kind="tree", **changes) -> str:
+    """A robots.jsonl line of data/locomotion (the first robot: a body tree; the last: a genotype), 5 s long,
+    with `changes`."""
+    lines = (LOCOMOTION / "robots.jsonl").read_text().splitlines()
+    row = json.loads(lines[0] if kind == "tree" else lines[-1])
+    return json.dumps({**row, "duration": locomotion.MIN_EPISODE_S, **changes})
+
+
+def one_locomotion_error(capsys) -> str:
+    """The one line main reported (nothing on stdout), without its `locomotion.py: error: ` prefix."""
+    out, err = capsys.readouterr()
+    assert out == "" and err.count("\n") == 1 and err.startswith("locomotion.py: error: "), err
+    return err.removeprefix("locomotion.py: error: ").strip()
+
+
+BAD_ROBOT_LINES = [  # (line 2 of a robots.jsonl whose line 1 is good, words of the error)
+    ("[1, 2]", "not a JSON object"), ("5", "not a JSON object"), ("null", "not a JSON object"),
+    ('"s"', "not a JSON object"), ("{", "not valid JSON"), ("NaN", "NaN"), (b"\xff\xfe{}", "not UTF-8 text"),
+    (robot_line(name="b", tree=[1]), "body tree: body is not a JSON object"),
+    (robot_line(name="b", params=[[2, 2, 2]] * 8), "params: expected 8 hinges × 3 numbers in [0, 1]"),
+    (robot_line(name="b", params=[[None] * 3] * 8), "hinge 0 has [null, null, null]"),
+    (robot_line(name="b", params=[0.5, 0.5, 0.5]), "params: expected 8 hinges × 3 numbers in [0, 1] (a list of 3 "
+                                                 "per hinge), got a list of 3"),
+    (robot_line("genotype", name="b", x=[0.5]), "x: expected 6 hinges × 3 numbers in [0, 1]"),
+    (robot_line("genotype", name="b", x=[1.5] * 18), "x: expected 6 hinges × 3 numbers in [0, 1]"),
+    (robot_line("genotype", name="b", genotype=[1]), "genotype: not a JSON object"),
+    (robot_line(name="b", alternating="yes"), "alternating 'yes' is not true or false"),
+    (robot_line(name="b", duration="x"), "duration 'x' is not a number"),
+    (robot_line(name="b", duration=5.1), "duration must be a positive multiple of 0.2 s"),
+    (robot_line(name="b", controller="pid"), "controller 'pid': choose from"),
+    (robot_line(name=None), "name None is not a file name"), (robot_line(name=""), "name '' is not a file name"),
+    (robot_line(name=".."), "name '..' is not a file name"),
+    (robot_line(name="../../../escape"), "name '../../../escape' is not a file name"),
+    (robot_line(), "name 'hand-snake-pitch-sine' is already on line 1"),
+    (json.dumps({"name": "b"}), "no field controller, terrain, duration, tree, params"),
+]
+
+
+@pytest.mark.parametrize("line, words", BAD_ROBOT_LINES, ids=[words for _, words in BAD_ROBOT_LINES])
+def test_locomotion_features_refuse_a_bad_robot_line_naming_it(tmp_path, capsys, monkeypatch, line, words):
+    """Each robots.jsonl row is checked before any robot is simulated: one line naming file, line and field."""
+    monkeypatch.setattr(locomotion, "record_gait", lambda *args: pytest.fail("simulated before checking"))
+    path = tmp_path / "robots.jsonl"
+    path.write_bytes(robot_line().encode() + b"\n" + (line if isinstance(line, bytes) else line.encode()) + b"\n")
+    assert locomotion.main(["--features", str(path), "--quiet"]) == 2
+    error = one_locomotion_error(capsys)
+    assert error.startswith(f"{path} line 2: ") and words in error and "--duration" not in error, error
+
+
+def test_locomotion_out_never_overwrites_an_input_or_another_kind_of_file(tmp_path, capsys, monkeypatch):
+    """--features --out refuses, before any work, the input itself and an existing file that is not an earlier
+    --features CSV (a results file, another CSV); a missing folder too. An earlier output is replaced."""
+    robots = tmp_path / "robots.jsonl"
+    robots.write_text(robot_line() + "\n")
+    run = tmp_path / "run.sqlite"
+    run.write_bytes(b"SQLite format 3\x00" + bytes(range(256)) * 4)  # a results file's first bytes
+    other = tmp_path / "other.csv"
+    other.write_text("name,label\nx,worm\n")
+    with monkeypatch.context() as patched:
+        patched.setattr(locomotion, "record_gait", lambda *args: pytest.fail("simulated before refusing"))
+        for out, words in ((robots, "is an input of this command"), (run, "is not a CSV of --features"),
+                           (other, "is not a CSV of --features"), (tmp_path, "is not a file"),
+                           (tmp_path / "no" / "gaits.csv", "no such folder")):
+            before = out.read_bytes() if out.is_file() else None
+            assert locomotion.main(["--features", str(robots), "--out", str(out), "--quiet"]) == 2
+            assert words in one_locomotion_error(capsys) and (out.read_bytes() if out.is_file() else None) == before
+    gaits = tmp_path / "gaits.csv"
+    assert locomotion.main(["--features", str(robots), "--out", str(gaits), "--quiet"]) == 0
+    first = gaits.read_text()
+    assert first.splitlines()[0] == ",".join(locomotion.FEATURE_COLUMNS)
+    assert locomotion.main(["--features", str(robots), "--out", str(gaits), "--quiet"]) == 0  # a rerun replaces it
+    assert gaits.read_text() == first
+
+
+def test_locomotion_validate_and_strips_refuse_out_and_keep_other_files(tmp_path, capsys, monkeypatch):
+    """--validate and --strips write fixed paths: --out is refused, and so is an existing DIR/features.csv that
+    --validate did not write or a DIR/strips/NAME.png that is not a PNG (before any work)."""
+    monkeypatch.setattr(locomotion, "record_gait", lambda *args: pytest.fail("simulated before refusing"))
+    monkeypatch.setattr(render, "choose_gl_backend", lambda: pytest.fail("rendering before refusing"))
+    (tmp_path / "robots.jsonl").write_text(robot_line() + "\n")
+    (tmp_path / "labels.csv").write_text("name,label,split,notes\nhand-snake-pitch-sine,worm,tune,\n")
+    for mode in ("--validate", "--strips"):
+        assert locomotion.main([mode, str(tmp_path), "--out", str(tmp_path / "x.csv")]) == 2
+        assert "--out is for --features" in one_locomotion_error(capsys) and not (tmp_path / "x.csv").exists()
+    (tmp_path / "features.csv").write_text("my own notes\n")
+    assert locomotion.main(["--validate", str(tmp_path), "--quiet"]) == 2
+    assert "features.csv exists and is not a features.csv of --validate" in one_locomotion_error(capsys)
+    (tmp_path / "strips").mkdir()
+    (tmp_path / "strips" / "hand-snake-pitch-sine.png").write_text("my own notes\n")
+    assert locomotion.main(["--strips", str(tmp_path), "--quiet"]) == 2
+    assert "hand-snake-pitch-sine.png exists and is not a PNG" in one_locomotion_error(capsys)
+    assert {p.read_text() for p in (tmp_path / "features.csv", tmp_path / "strips" / "hand-snake-pitch-sine.png")} \
+        == {"my own notes\n"}
+
+
+def test_strips_refuse_a_name_that_leaves_the_strips_folder(tmp_path, capsys, monkeypatch):
+    monkeypatch.setattr(render, "choose_gl_backend", lambda: pytest.fail("rendering before refusing"))
+    folder = tmp_path / "a" / "b"
+    folder.mkdir(parents=True)
+    (folder / "robots.jsonl").write_text(robot_line(name="../../../escape") + "\n")
+    assert locomotion.main(["--strips", str(folder), "--quiet"]) == 2
+    assert "line 1: name '../../../escape' is not a file name" in one_locomotion_error(capsys)
+    assert sorted(p.name for p in tmp_path.rglob("*")) == ["a", "b", "robots.jsonl"]
+
+
+@pytest.mark.parametrize("rows, words", [
+    ("hand-snake-pitch-sine,worm,banana,\n", "line 2: hand-snake-pitch-sine: split 'banana' is not one of tune, "
+                                              "held-out"),
+    ("hand-snake-pitch-sine,worm,tune,\nhand-snake-pitch-sine,other,held-out,\n",
+     "line 3: hand-snake-pitch-sine is labelled already on line 2"),
+], ids=["unknown split", "a name twice"])
+def test_locomotion_labels_refuse_an_unknown_split_or_a_name_twice(tmp_path, capsys, monkeypatch, rows, words):
+    monkeypatch.setattr(locomotion, "record_gait", lambda *args: pytest.fail("simulated before checking"))
+    (tmp_path / "robots.jsonl").write_text(robot_line() + "\n")
+    (tmp_path / "labels.csv").write_text("name,label,split,notes\n" + rows)
+    assert locomotion.main(["--validate", str(tmp_path), "--quiet"]) == 2
+    assert one_locomotion_error(capsys) == f"{tmp_path / 'labels.csv'} {words}"
+    assert not (tmp_path / "features.csv").exists()
+
+
 def test_strips_without_opengl_is_one_line_and_writes_nothing(tmp_path, capsys, monkeypatch):
     def no_gl():
         raise render.ShowError(render.NO_GL)
