@@ -340,10 +340,12 @@ def draw_offspring(config: Config, pool: list[Individual], n: int) -> list[Offsp
 def one_generation(config: Config, offspring: int, store: OneGenerationStore, executor=None, log=None) -> str:
     """Learn what is missing: the pool first (the tournaments need its fitness), then each offspring's four
     searches (a random baseline already made by the other learner's study beside it is copied)."""
-    pool_size, done = config.population, store.done()
+    pool_size, stored_before = config.population, store.done()
+    done = {(j, learner) for j, learner in stored_before if learner == PARENT or j < offspring}  # what is asked
+    beyond = len(stored_before) - len(done)  # searches of offspring M.. of a larger --offspring before: kept
     if log:
         log(f"  {len(done)} of the {pool_size + 4 * offspring} searches stored (pool, then 4 per offspring): "
-            f"learning the others")
+            f"learning the others" + (f" ({beyond} of offspring {offspring}.. kept)" if beyond else ""))
     jobs = [((k, PARENT), learn, initial_task(config, k)) for k in range(pool_size) if (k, PARENT) not in done]
     run_jobs(jobs, executor, lambda key, learned: store.add_robot(*robot_row(key, learned.individual)),
              batch_progress(log, "pool bodies learned"))
@@ -373,6 +375,7 @@ def one_generation(config: Config, offspring: int, store: OneGenerationStore, ex
     hingeless = sum(1 for c in children if not gene_ids(c.genotype))
     return (f"pool {pool_size}, {offspring} offspring ({hingeless} without hinges: fitness 0 in every arm); "
             f"{len(done)} of {pool_size + 4 * offspring} searches stored before"
+            + (f" ({beyond} of offspring {offspring}.. kept)" if beyond else "")
             + (f", {len(copied)} random baselines copied from the other learner's study" if copied else ""))
 
 

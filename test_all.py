@@ -3779,6 +3779,22 @@ def test_one_generation_study_of_another_pool_is_another_file(one_generation_stu
 
 
 @pytest.mark.slow
+def test_one_generation_study_asked_for_fewer_offspring_counts_those_and_keeps_the_rest(one_generation_study,
+                                                                                       tmp_path, capsys):
+    folder, _ = one_generation_study
+    path = tmp_path / one_generation_file(folder / "direct").name
+    shutil.copy(one_generation_file(folder / "direct"), path)  # 4 pool bodies and offspring 0..4
+    before = one_generation_dump(path)
+    capsys.readouterr()
+    flags = [flag for flag in ONE_GENERATION if flag != "--quiet"]
+    assert reproduce.main([*flags, "--offspring", "3", "--out", str(tmp_path)]) == 0
+    printed = capsys.readouterr().out
+    assert "16 of the 16 searches stored (pool, then 4 per offspring): learning the others (8 of offspring 3.. kept)" \
+        in printed and "16 of 16 searches stored before (8 of offspring 3.. kept)" in printed
+    assert one_generation_dump(path) == before
+
+
+@pytest.mark.slow
 def test_the_same_one_generation_study_twice_is_refused(one_generation_study, tmp_path, capsys):
     folder, _ = one_generation_study
     source = one_generation_file(folder / "direct")
