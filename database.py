@@ -105,7 +105,7 @@ class _Kind:
     application_id: int
     version: int  # PRAGMA user_version
     what: str     # for messages: "results file", "study file"
-    repair: str   # who may roll back its hot journal (InterruptedCommit's message)
+    repair: str   # who rolls back its hot journal or makes it afresh (InterruptedCommit's, NotStarted's message)
     continuing: str  # what continuing it is called in messages: "resuming", "continuing the study"
 
     @property
@@ -148,9 +148,9 @@ def already_exists(path: str) -> str:
     return f"{path} already exists: pass --resume to continue it, or choose another --out"
 
 
-def never_created(path: str) -> str:
-    return (f"{path} was never completely created (its creation was interrupted): pass --resume to start it "
-            f"afresh, or delete it")
+def never_created(path: str, kind: _Kind | None = None) -> str:
+    return (f"{path} was never completely created (its creation was interrupted): "
+            f"{(kind or RESULTS).repair} starts it afresh, or delete it")
 
 
 ### Connections: every SQLite error becomes one StoreError line naming the file
@@ -334,7 +334,7 @@ def _open(path: str, kind: _Kind, writable: bool) -> _Connection:
     db = _connect(path, "rw" if writable else "ro", kind)
     try:
         if db.execute("PRAGMA page_count").fetchone()[0] == 0:  # empty, or a creation rolled back
-            raise NotStarted(never_created(path))
+            raise NotStarted(never_created(path, kind))
         found_id = db.execute("PRAGMA application_id").fetchone()[0]
         found_version = db.execute("PRAGMA user_version").fetchone()[0]
         if found_id != kind.application_id:
@@ -352,7 +352,7 @@ def _open(path: str, kind: _Kind, writable: bool) -> _Connection:
             data = [t for t in sorted(kind.tables - {"meta"})
                     if db.execute(f"SELECT EXISTS (SELECT 1 FROM {t})").fetchone()[0]]
             if not data:
-                raise NotStarted(never_created(path))
+                raise NotStarted(never_created(path, kind))
             raise StoreError(f"{path}: no meta rows (configuration) beside data in {data[0]}: damaged")
     except BaseException:
         db.close()

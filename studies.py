@@ -44,8 +44,8 @@ import os
 import time
 from dataclasses import dataclass
 
-from database import (ONE_GENERATION_SUFFIX, InterruptedCommit, OneGenerationStore, ResultsStore, StoreError,
-                      StudyStore, check_not_being_written, study_path)
+from database import (ONE_GENERATION_SUFFIX, InterruptedCommit, NotStarted, OneGenerationStore, ResultsStore,
+                      StoreError, StudyStore, check_not_being_written, study_path)
 from evolution import (BIRTH, CHOICE, METHODS, PAPER, RANDOM_CONTROLLERS, RULES_VERSION, SELECTION, STUDY_GENERATION,
                        Config, Individual, LearningTask, Sample, body_evaluator, check_rules, config_json,
                        individual_rows, initial_task, learn, offspring_task, stored_config, stored_genotype, stored_samples,
@@ -223,7 +223,8 @@ def check_run(path: str, study: str, asked: dict, restart: bool = False, allow_v
     if os.path.exists(study_path(path)):
         try:
             store = StudyStore.open(study_path(path))
-        except InterruptedCommit:  # a study killed in a commit: this command is its writer, so it rolls it back
+        except (InterruptedCommit, NotStarted):  # killed in a commit (or in its creation): this command is its
+            # writer, so it rolls it back (or makes it afresh)
             store = StudyStore.open_for(path, stored, versions(), allow_version_change)
         with store:
             store.check(stored)

@@ -3023,7 +3023,8 @@ def test_half_created_files_are_refused_by_readers(tmp_path, capsys):
     for command in (lambda: reproduce.main(["--study", "learning-delta", "--from", str(tmp_path), "--quiet"]),
                     lambda: reproduce.main(["--show", str(path), "--out", str(tmp_path / "out")])):
         assert command() == 2
-        assert_one_line(capsys.readouterr().err, str(path), "never completely created")
+        assert_one_line(capsys.readouterr().err, str(path), "never completely created",
+                        "rerunning its command with --resume starts it afresh")
     assert analysis.main([str(tmp_path), "--out", str(tmp_path / "out")]) == 2  # left out, and nothing else
     assert f"holds no run: {path}" in capsys.readouterr().out
     assert os.listdir(tmp_path) == [path.name] and path.read_bytes() == b""
@@ -3558,6 +3559,8 @@ def test_study_command_line_errors(tmp_path, capsys):
 def test_learning_delta_defaults_to_the_budget_and_different_counts_are_not_pooled(experiment, tmp_path, capsys):
     runs, _ = experiment
     default = copy_runs(runs, tmp_path / "default", keep=lambda name: name.startswith("sine-flat-none"))
+    assert not os.path.exists(database.study_path(run_files(default)[0]))
+    open(database.study_path(run_files(default)[0]), "wb").close()  # a study killed while creating its file
     assert reproduce.main(["--study", "learning-delta", "--from", str(default), "--workers", "1", "--quiet"]) == 0
     for path in run_files(default):
         study = database.StudyStore.open(database.study_path(path))
