@@ -157,7 +157,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.stats import mannwhitneyu, wilcoxon
 
-from command import FORMATS, Parser, UsageError, one_line_error
+from command import FORMATS, Parser, UsageError, one_line_error, out_folder
 from database import (PILOT, TOURNAMENT, InterruptedCommit, NotStarted, OneGenerationStore, ResultsStore, StoreError,
                       StudyStore, one_generation_files, results_files, study_path)
 from evolution import CONTROLLERS, METHODS, check_stored_config
@@ -1437,6 +1437,7 @@ def parser() -> Parser:
 def main(argv: list[str] | None = None) -> int:
     try:
         args = parser().parse_args(argv)
+        out_folder(args.out)  # refused before any input is read
         if args.generation is not None and args.generation < 0:
             raise AnalysisError(f"--generation must not be negative, not {args.generation}")
         if args.format and not args.plots:

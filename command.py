@@ -56,6 +56,18 @@ def add_out_flag(p: argparse.ArgumentParser, default: str | None, help: str) -> 
     p.add_argument("--out", default=default, metavar="DIR", help=help)
 
 
+def out_folder(out: str | None, default: str | None = None) -> str | None:
+    """The folder --out names (`default` without the flag): UsageError, before any work, for an empty name or
+    a path that exists and is not a folder."""
+    if out is None:
+        return default
+    if not out.strip():
+        raise UsageError("--out is empty: name a folder")
+    if os.path.exists(out) and not os.path.isdir(out):
+        raise UsageError(f"--out {out} exists and is not a folder")
+    return out
+
+
 def add_continue_flags(p: argparse.ArgumentParser, resume: str) -> None:
     """--resume (its help: `resume`) and --allow-version-change: continuing a file made before."""
     p.add_argument("--resume", action="store_true", help=resume)

@@ -659,8 +659,10 @@ def check_picture(args: ShowRequest) -> None:
                         "--controller or --params")
     if kind == "montage" and args.terrain:
         raise ShowError("--montage shows every terrain: no --terrain")
-    if args.columns is not None and (kind == "pose" or args.columns < 1):
-        raise ShowError("--columns must be at least 1, for --montage or --grid")
+    if args.columns is not None and kind == "pose":
+        raise ShowError("--columns is for the tiles of --montage or --grid: --pose is one picture")
+    if args.columns is not None and args.columns < 1:
+        raise ShowError(f"--columns must be at least 1, not {args.columns}")
     if args.format not in (None, *FORMATS):
         raise ShowError(f"--format {args.format}: choose from {', '.join(FORMATS)}")
     if args.format in ("pdf", "svg"):

@@ -41,7 +41,7 @@ from evolution import (CONTROLLERS, LIMITS, MAX_BUDGET, MAX_DURATION, MAX_POPULA
                        MAX_SEED, METHODS, PAPER, PRESETS, Config, check_rules, config_json, evolution, new_meta,
                        stored_config, say, stored_genotype)
 from command import (FORMATS, Parser, UsageError, add_continue_flags, add_execution_flags, add_out_flag,  # noqa: E402
-                     executor_from, one_line_error)
+                     executor_from, one_line_error, out_folder)
 from execution import evolve_grid  # noqa: E402
 from gp import ACQUISITIONS  # noqa: E402
 from controllers import SAMPLE_PERIOD  # noqa: E402
@@ -407,7 +407,7 @@ def main(argv: list[str] | None = None) -> int:
         try:
             args = parser().parse_args(argv)
             configs = grid(args)
-            out = args.out or os.path.join("runs", args.preset)
+            out = out_folder(args.out, os.path.join("runs", args.preset))
             command = " ".join(["python reproduce.py", *argv])
             paths = [results_path(out, c) for c in configs]
             pool_context = executor_from(args)  # --workers and --scheduler checked (it connects when entered)
@@ -512,7 +512,7 @@ def one_generation_main(args, command: str) -> int:
                                                PAPER.budget if args.budget is None else args.budget)
     except ValueError as error:
         raise UsageError(str(error)) from None
-    path = studies.one_generation_path(args.out or os.path.join("runs", studies.ONE_GENERATION), config)
+    path = studies.one_generation_path(out_folder(args.out, os.path.join("runs", studies.ONE_GENERATION)), config)
     log = None if args.quiet else say
     print_platform_warning()
     meta = new_meta(config, command)

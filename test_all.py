@@ -5240,6 +5240,10 @@ def test_picture_misuse_is_one_line_and_exit_2(tmp_path, capsys):
         assert reproduce.main(["--show", *case, "--out", str(tmp_path / "out")]) == 2, case
         err = capsys.readouterr().err
         assert err.count("\n") == 1 and err.startswith("reproduce.py --show: error: "), (case, err)
+    for case, word in (([penguin, "--pose", "--columns", "2"], "--pose is one picture"),
+                       ([penguin, "--montage", "--columns", "0"], "at least 1, not 0")):  # each says what is wrong
+        assert reproduce.main(["--show", *case, "--out", str(tmp_path / "out")]) == 2
+        assert word in capsys.readouterr().err
     assert not (tmp_path / "out").exists()
 
 
@@ -5486,6 +5490,19 @@ def test_bad_input_exits_2_with_one_line(flags, message, tmp_path):
     assert len(result.stderr.strip().splitlines()) == 1 and message in result.stderr
     assert "Traceback" not in result.stderr
     assert not os.listdir(tmp_path)
+
+
+def test_an_empty_or_file_out_is_refused_before_any_work(tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)  # where the default --out would go
+    file = tmp_path / "file"
+    file.write_text("kept")
+    pilot = str(DATA / "one-generation")
+    for main, argv in ((reproduce.main, ["--out", ""]), (reproduce.main, ["--out", str(file)]),
+                       (reproduce.main, ["--study", "one-generation", "--out", ""]),
+                       (analysis.main, [pilot, "--out", ""]), (analysis.main, [pilot, "--out", str(file)])):
+        assert main(argv) == 2, argv
+        assert_one_line(capsys.readouterr().err, "--out")
+    assert file.read_text() == "kept" and os.listdir(tmp_path) == ["file"]
 
 
 OUT_OF_RANGE = [
