@@ -330,7 +330,7 @@ def _open(path: str, kind: _Kind, writable: bool) -> _Connection:
     a file whose creation was interrupted; InterruptedCommit for a hot journal when not `writable` (opened
     writable, SQLite rolls it back)."""
     if not os.path.isfile(path):
-        raise StoreError(f"{path}: no such {kind.what}")
+        raise StoreError(f"{path}: {'a folder, not a' if os.path.isdir(path) else 'no such'} {kind.what}")
     db = _connect(path, "rw" if writable else "ro", kind)
     try:
         if db.execute("PRAGMA page_count").fetchone()[0] == 0:  # empty, or a creation rolled back

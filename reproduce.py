@@ -318,8 +318,9 @@ def existing(path: str) -> str:
             pass
     except NotStarted:
         return never_created(path)
-    except StoreError:
-        pass
+    except StoreError as error:
+        if os.path.isdir(path):  # no --resume continues that
+            return str(error)
     return already_exists(path)
 
 

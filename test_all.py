@@ -5505,6 +5505,14 @@ def test_an_empty_or_file_out_is_refused_before_any_work(tmp_path, monkeypatch, 
     assert file.read_text() == "kept" and os.listdir(tmp_path) == ["file"]
 
 
+def test_a_folder_in_place_of_a_results_file_is_named_as_such(tmp_path, capsys):
+    (tmp_path / "sine-flat-none-run00.sqlite").mkdir()
+    for resume in ([], ["--resume"]):
+        assert reproduce.main([*TINY, "--method", "none", "--out", str(tmp_path), *resume]) == 2
+        assert_one_line(capsys.readouterr().err, "sine-flat-none-run00.sqlite: a folder, not a results file")
+    assert os.listdir(tmp_path) == ["sine-flat-none-run00.sqlite"]
+
+
 OUT_OF_RANGE = [
     (["--seed", "-1"], "seed"), (["--seed", str(2**63)], "seed"), (["--duration", "3600.2"], "duration"),
     (["--population", "100001"], "population"), (["--offspring", "0"], "offspring"),
