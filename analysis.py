@@ -1458,6 +1458,9 @@ def main(argv: list[str] | None = None) -> int:
                 raise AnalysisError(f"{flag} is for one-generation studies: no *.onegen.sqlite in "
                                     f"{' '.join(args.paths)}")
         runs, interrupted = read_runs(args.paths, args.generation, allow_none=bool(study_files))
+        for flag, given in (("--generation", args.generation is not None), ("--locomotion", args.locomotion)):
+            if given and not runs:
+                raise AnalysisError(f"{flag} is for runs: no results file in {' '.join(args.paths)}")
         studies, study_notes = read_one_generation(study_files, args.offspring)
         check_same_rules(studies, runs)
         check_distinct_studies(studies)

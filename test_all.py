@@ -3798,13 +3798,16 @@ def test_one_generation_study_asked_for_fewer_offspring_counts_those_and_keeps_t
 
 
 @pytest.mark.slow
-def test_the_same_one_generation_study_twice_is_refused(one_generation_study, tmp_path, capsys):
+def test_the_same_one_generation_study_twice_or_a_runs_flag_is_refused(one_generation_study, tmp_path, capsys):
     folder, _ = one_generation_study
     source = one_generation_file(folder / "direct")
     shutil.copy(source, tmp_path / "copy.onegen.sqlite")  # the same study under another name: it would count twice
     capsys.readouterr()
     assert analysis.main([str(source), str(tmp_path), "--out", str(tmp_path / "stats")]) == 2
     assert "hold the same one-generation study" in capsys.readouterr().err and not (tmp_path / "stats").exists()
+    for flag in (["--generation", "1"], ["--locomotion"]):  # not silently ignored
+        assert analysis.main([str(source), *flag, "--out", str(tmp_path / "stats")]) == 2
+        assert f"{flag[0]} is for runs" in capsys.readouterr().err and not (tmp_path / "stats").exists()
     # the two learners' studies of one folder differ only in the learner: both are analysed
     assert analysis.main([str(folder / "grown"), "--out", str(tmp_path / "stats")]) == 0
 
