@@ -226,8 +226,9 @@ def load_subject(args: "ShowRequest") -> Subject:
     if not os.path.isfile(args.source):
         raise ShowError(f"{args.source}: no such file")
     if is_sqlite(args.source):
-        if args.terrain or args.controller or args.params:
-            raise ShowError("--terrain, --controller and --params are for JSON files: a stored robot uses its run's")
+        if args.terrain or args.controller or args.params or args.seed is not None:
+            raise ShowError("--terrain, --controller, --params and --seed are for JSON files: a stored robot uses "
+                            "its run's")
         try:
             return stored_subject(args.source, args.individual, args.duration)
         except WrongKind as error:  # a study file, a one-generation file, or somebody else's database
@@ -242,7 +243,7 @@ def load_subject(args: "ShowRequest") -> Subject:
                         duration=args.duration or Config.duration)
     except ValueError as error:
         raise ShowError(str(error)) from None
-    return json_subject(args.source, config, args.params, args.seed)
+    return json_subject(args.source, config, args.params, 0 if args.seed is None else args.seed)
 
 
 def periods_per_frame(fps: int) -> int:
@@ -429,7 +430,7 @@ class ShowRequest:
     terrain: str | None = None      # JSON file: terrain (default flat)
     controller: str | None = None   # JSON file: controller (default sine)
     params: str | None = None       # JSON file: own | random | zero (default: a genotype's own; a body tree: random)
-    seed: int = 0                   # --params random: generator seed
+    seed: int | None = None         # --params random: generator seed (default 0)
     pose: bool = False              # picture: the body at spawn, framed whole
     montage: bool = False           # picture: the body at spawn on each terrain, one tile each
     grid: bool = False              # picture: each run's best body at spawn, one tile per results file
@@ -468,7 +469,7 @@ def show(args: ShowRequest, log=print) -> Shown:
     if args.duration is not None and not (valid_duration(args.duration) and args.duration <= MAX_DURATION):
         raise ShowError(f"--duration {args.duration}: a positive multiple of {SAMPLE_PERIOD} s (the fitness samples) "
                         f"up to {MAX_DURATION:g} s")
-    if not 0 <= args.seed <= MAX_SEED:
+    if args.seed is not None and not 0 <= args.seed <= MAX_SEED:
         raise ShowError(f"--seed must be in 0..{MAX_SEED}, not {args.seed}")
     subject = load_subject(args)
     backend = choose_gl_backend()

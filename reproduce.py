@@ -202,7 +202,7 @@ def show_parser() -> argparse.ArgumentParser:
     p.add_argument("--controller", choices=CONTROLLERS, help="JSON file: controller (default sine)")
     p.add_argument("--params", choices=("own", "random", "zero"), help="JSON file: controller parameters "
                    "(default: a genotype's own; a body tree: random)")
-    p.add_argument("--seed", type=int, default=0, help="--params random: generator seed (default 0)")
+    p.add_argument("--seed", type=int, default=None, help="--params random: generator seed (default 0)")
     pictures = p.add_argument_group("pictures: bodies at spawn, no episode (--width and --height per tile)")
     kind = pictures.add_mutually_exclusive_group()
     kind.add_argument("--pose", action="store_true", help="FILE-pose.png: the body at spawn, framed whole")

@@ -5281,6 +5281,7 @@ def test_bad_input_is_one_line_and_exit_2(tmp_path, capsys):
              ([text], "not a JSON file"), ([bad_tree], "is a 'wheel'"),
              ([DATA / "penguin_revolve2.xml"], "not a JSON file"),
              ([empty_run, "--terrain", "hills"], "are for JSON files"),
+             ([empty_run, "--seed", 5], "--seed are for JSON files"),
              ([DATA / "penguin.json", "--individual", 1], "are for results files"),
              ([DATA / "penguin.json", "--fps", 7], "choose a divisor of 20"),
              ([DATA / "penguin.json", "--params", "own"], "carries no controller parameters"),
