@@ -31,6 +31,7 @@ import io
 import itertools
 import json
 import math
+import multiprocessing
 import os
 import pathlib
 import platform
@@ -44,7 +45,7 @@ import sys
 import tempfile
 import time
 from collections import Counter
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor
 from dataclasses import replace
 from functools import lru_cache
 
@@ -4736,7 +4737,10 @@ def check_against_committed(names):
     committed = committed_features()
     robots = [r for r in locomotion.read_robots(str(LOCOMOTION / "robots.jsonl")) if r["name"] in names]
     assert len(robots) == len(names)
-    for row in locomotion.feature_rows(robots):
+    with ProcessPoolExecutor(2, mp_context=multiprocessing.get_context("spawn")) as pool:  # the machine's two cores
+        rows = [row for half in pool.map(locomotion.feature_rows, (robots[0::2], robots[1::2])) for row in half]
+    assert sorted(row["name"] for row in rows) == sorted(names)
+    for row in rows:
         stored = committed[row["name"]]
         assert row["rule"] == stored["rule"], row["name"]
         for key in (*locomotion.FEATURES, "fitness"):
@@ -5819,6 +5823,9 @@ def test_every_documented_command_runs_at_tiny_sizes(tmp_path, monkeypatch, caps
         "\n".join([labels[0], *(row for row in labels[1:] if row.split(",")[0] in names)]) + "\n")
     (tmp_path / "genotype.json").write_text(to_json(random_genotype(np.random.default_rng(0))))
     monkeypatch.chdir(tmp_path)
+    # that they run is the point, not their statistics: fewer simulated studies and bootstrap resamples
+    monkeypatch.setattr(analysis, "POWER_RESAMPLES", 50)
+    monkeypatch.setattr(analysis, "BOOTSTRAP_RESAMPLES", 200)
     gl = opengl_available()
     failures, ran, skipped, seen = [], [], [], set()
     for where, argv in documented_commands():
