@@ -2276,10 +2276,19 @@ def replay_search(config: Config, generation: int, index: int, inherited: list[d
         bo.tell(np.array(e["params"]), e["fitness"], noise=1e-10)
 
 
+@pytest.fixture(scope="module")
+def tiny_whole_run(tmp_path_factory):
+    """The TINY runs of every method under both controllers, in one folder (read, never written, by its tests)."""
+    folder = tmp_path_factory.mktemp("tiny-whole")
+    for controller in ("sine", "cpg"):
+        run_tiny(folder, "--controller", controller, "--method", "all")
+    return folder
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("controller", ["sine", "cpg"])
-def test_tiny_run_invariants(tmp_path, controller):
-    paths = run_tiny(tmp_path, "--controller", controller, "--method", "all")
+def test_tiny_run_invariants(tiny_whole_run, controller):
+    paths = [path for path in run_files(tiny_whole_run) if os.path.basename(path).startswith(f"{controller}-")]
     assert len(paths) == 3
     for path in paths:
         config, individuals, evaluations, populations = read_run(path)
@@ -2376,10 +2385,8 @@ def run_digest(out) -> str:
 
 
 @pytest.mark.slow
-def test_pinned_digest_of_a_tiny_whole_run(tmp_path):
-    for controller in ("sine", "cpg"):
-        run_tiny(tmp_path, "--controller", controller, "--method", "all")
-    digest = run_digest(tmp_path)
+def test_pinned_digest_of_a_tiny_whole_run(tiny_whole_run):
+    digest = run_digest(tiny_whole_run)
     assert digest == PINNED_DIGEST, f"the results changed: the new digest is {digest}"
 
 
