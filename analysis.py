@@ -1435,6 +1435,7 @@ def parser() -> Parser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    command.simulator_notice()
     try:
         args = parser().parse_args(argv)
         out_folder(args.out)  # refused before any input is read

@@ -1042,6 +1042,7 @@ ALL = ("sim", "gp", "experiment")  # what `all` runs
 
 
 def main(argv=None) -> int:
+    command.simulator_notice()
     p = command.Parser(prog="python bench.py", description=__doc__,
                          formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("benchmark", choices=(*BENCHMARKS, "all"), nargs="?", default="all",

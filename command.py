@@ -38,6 +38,14 @@ def stop_quietly_while_starting(program: str) -> None:
                                                               "nothing was written", file=sys.stderr), os._exit(130)))
 
 
+def simulator_notice() -> None:
+    """The one line every command prints (on stderr) when the installed MuJoCo is not the authors'."""
+    import numeric_platform
+    notice = numeric_platform.simulator_notice()
+    if notice:
+        print(notice, file=sys.stderr, flush=True)
+
+
 ### Flags several commands take
 
 def add_execution_flags(p: argparse.ArgumentParser) -> None:

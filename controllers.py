@@ -123,14 +123,18 @@ def hinge_params(vector: np.ndarray, gene_ids, hinge_genes) -> np.ndarray:
 
 def sine_targets(params: np.ndarray, mirrored: np.ndarray, alternating: bool,
                  n_calls: int) -> np.ndarray:
-    """θ_k = A·sin(0.2·k + P + R) + O per hinge; A = a, P = 2π·p, O = o − 0.5, R = π for a
-    mirrored copy under the alternating phase flag. Returns (n_calls, H)."""
+    """θ_k = A·sin(t_k + (P + R)) + O per hinge; A = a, P = p·2·π, O = o − 0.5, R = π for a mirrored
+    copy under the alternating phase flag, t_0 = 0 and t_{k+1} = t_k + 0.05·4 (the fork's sine brain
+    adds dt·FREQUENCY after each call). Computed in the fork's order of operations, with the C
+    library's sin (math.sin), so that its targets are the fork's bit for bit. Returns (n_calls, H)."""
     params = np.asarray(params, dtype=float).reshape(-1, N_PARAMS)  # (H, 3)
-    A, P, O = params[:, 0], 2.0 * math.pi * params[:, 1], params[:, 2] - 0.5
-    R = math.pi * (np.asarray(mirrored, dtype=bool) & bool(alternating))  # (H,)
-    k = np.arange(n_calls)[:, None]  # (n_calls, 1)
-    theta = A * np.sin(CONTROL_PERIOD * SINE_FREQUENCY * k + P + R) + O
-    return np.clip(theta, -JOINT_LIMIT, JOINT_LIMIT)
+    A, P, O = params[:, 0], params[:, 1] * 2 * math.pi, params[:, 2] - 0.5
+    R = np.where(np.asarray(mirrored, dtype=bool) & bool(alternating), math.pi, 0.0)  # (H,)
+    step = CONTROL_PERIOD * SINE_FREQUENCY  # rad per call: 0.05 · 4 = 0.2
+    t = np.add.accumulate(np.concatenate([[0.0], np.full(max(n_calls - 1, 0), step)]))[:n_calls]  # 0, 0.2, 0.2 + 0.2, …
+    phase = P + R  # (H,)
+    sine = np.array([[math.sin(t_k + phase_i) for phase_i in phase] for t_k in t]).reshape(n_calls, len(phase))
+    return np.clip(A * sine + O, -JOINT_LIMIT, JOINT_LIMIT)
 
 
 ### CPG (SPEC §6: as the authors' code and Revolve2's CPG network ran it)

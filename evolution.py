@@ -113,8 +113,10 @@ class Config:
 # acquisition maximiser; 3: the body rules of the authors' code (SPEC §5: initial bodies of N₀ ∈ 15..19
 # without rejection, k ∈ {1, 2} edits, adds kept up to 21 modules and 21 placed, the four re-attachment
 # rules without a side check, `central` flags never updated, children in insertion order, a bare core's
-# remove kept) and their CPG (SPEC §6).
-RULES_VERSION = 3
+# remove kept) and their CPG (SPEC §6); 4: the authors' simulator (their four height-field terrains, their
+# frame: the robot and the field under Revolve2's 180° yaw, fitness along world +y, Revolve2's order of bodies,
+# its spawn box, the fork's sine brain's arithmetic) and their BodyDeveloper (SPEC §1, §3-§5).
+RULES_VERSION = 4
 
 FIELD_TYPES = {"int": (int,), "float": (int, float), "str": (str,)}  # Config's annotations (strings here)
 

@@ -527,6 +527,7 @@ def validate(folder: str, log=None) -> tuple[list[dict], str]:
 ### Command line
 
 def main(argv: list[str] | None = None) -> int:
+    command.simulator_notice()
     p = Parser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter, allow_abbrev=False)
     mode = p.add_mutually_exclusive_group(required=True)
     mode.add_argument("--validate", metavar="DIR", help="robots.jsonl + labels.csv in DIR: features, rule labels "

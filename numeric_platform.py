@@ -90,6 +90,23 @@ def pinned(described: dict[str, str]) -> bool:
                     for copy in ("numpy_blas", "scipy_blas")))
 
 
+AUTHORS_MUJOCO = "2.3.7"  # the MuJoCo of the authors' runs: their fork's episodes reproduce bit for bit under it
+
+
+def simulator_notice() -> str | None:
+    """One line for a user whose MuJoCo is not the authors' (None when it is): another MuJoCo moves every
+    episode (README: Install). Reads the installed version without loading MuJoCo."""
+    from importlib.metadata import PackageNotFoundError, version
+    try:
+        installed = version("mujoco")
+    except PackageNotFoundError:
+        return None  # the command that needs it says so when it loads it
+    if installed == AUTHORS_MUJOCO:
+        return None
+    return (f"simulator: MuJoCo {installed}, not the authors' {AUTHORS_MUJOCO}: episodes, and so these numbers, are "
+            f"not the authors' simulator's; files record the version and are not mixed across it (README: Install)")
+
+
 def warning() -> str | None:
     """One line for a user whose numbers are not the pinned platform's (None when they are)."""
     described = describe()

@@ -350,10 +350,11 @@ def resume_meta(store: ResultsStore, config: Config, allow_version_change: bool,
 
 
 def print_platform_warning() -> None:
-    """One line when this machine's numbers are not the pinned platform's (numeric_platform.py)."""
-    warning = numeric_platform.warning()
-    if warning:
-        print(warning, flush=True)
+    """One line when this machine's numbers are not the pinned platform's (numeric_platform.py), and one
+    when its MuJoCo is not the authors'."""
+    for warning in (numeric_platform.warning(), numeric_platform.simulator_notice()):
+        if warning:
+            print(warning, flush=True)
 
 
 ### Summary

@@ -18,6 +18,7 @@ and "hinge<i>_velocity"; free joint "root".
 """
 
 import xml.etree.ElementTree as ET
+from collections import deque
 from dataclasses import dataclass
 from functools import lru_cache
 from typing import Callable
@@ -28,7 +29,7 @@ import numpy as np
 from controllers import (JOINT_LIMIT, PAPER_DURATION, PAPER_TIMESTEP, PHYSICS, SAMPLE_PERIOD, control_steps, due_steps,
                          step_times, valid_duration)
 from genotype import FACE_FRAMES, FACES, child_frame
-from terrains import Terrain, terrain_mjcf
+from terrains import SCENE_QUAT, Terrain, terrain, terrain_mjcf
 from vocabulary import FELL, OK, OUTLIER, UNSTABLE
 
 ### Constants of SPEC §2–3
@@ -48,7 +49,7 @@ HINGE_KV = 0.05  # N·m·s/rad; velocity actuator with target 0 (a damper)
 HINGE_ARMATURE = 0.02  # kg·m²
 HINGE_AXIS = "0 1 0"  # the joint's axis in the hinge frame: its local y
 # Elsewhere: the 1 ms RK4 step and the episode's clock in controllers.PHYSICS, the 0.1 m spawn
-# clearance in terrains.SPAWN_CLEARANCE, the ±π/3 target clip in controllers.JOINT_LIMIT.
+# height in terrains.SPAWN_HEIGHT, the ±π/3 target clip in controllers.JOINT_LIMIT.
 # The root body's geoms carry no mass: MuJoCo's default density of 1000 kg/m³ gives it (SPEC §2).
 
 FELL_OFF_Z = -1.0  # m; a core ending below this fell off the terrain: fitness 0
@@ -176,20 +177,38 @@ class _BodyBuilder:
         self.element.insert(0, ET.Element("inertial", revolve2_inertial(self.boxes)))  # MJCF: before joints, geoms
 
 
-class _RobotBuilder:
-    """Walks the body tree depth-first, numbering bricks and hinges in pre-order."""
+def _preorder_hinges(tree: dict) -> dict[int, int]:
+    """id(hinge node) -> its number: depth-first pre-order, children in dict order (the controller's
+    columns, Revolve2's find_modules_of_type order)."""
+    numbers, stack = {}, [tree]
+    while stack:
+        node = stack.pop()
+        if node["type"] == "hinge":
+            numbers[id(node)] = len(numbers)
+        stack += reversed(list(node.get("children", {}).values()))
+    return numbers
 
-    def __init__(self, worldbody: ET.Element):
+
+class _RobotBuilder:
+    """Builds the MuJoCo bodies in the order Revolve2 builds its rigid bodies: breadth-first from the
+    core, each module's children in its faces' order (FACES: Revolve2's attachment points), a box
+    joining its body when its module is reached, a hinge's servo starting a new body. MuJoCo's order
+    of bodies and geoms is then Revolve2's, and so are its sums over them."""
+
+    def __init__(self, worldbody: ET.Element, tree: dict):
         self.n_bricks = 0
-        self.n_hinges = 0
-        self.joints: list[str] = []  # hinge joint names, pre-order
+        self.hinge_number = _preorder_hinges(tree)
+        self.joints: list[str] = []  # hinge joint names in MuJoCo's (Revolve2's) body order
         self.bodies: list[_BodyBuilder] = []  # the hinge bodies (all but the root)
-        root = ET.SubElement(worldbody, "body", name="core", pos="0 0 0")
+        root = ET.SubElement(worldbody, "body", name="core", pos="0 0 0", quat=_numbers(SCENE_QUAT))
         ET.SubElement(root, "freejoint", name="root")
         self.root = _BodyBuilder(root, [])
+        queue = deque([(tree, self.root, np.eye(3), np.zeros(3))])
+        while queue:
+            queue.extend(self.module(*queue.popleft()))
 
-    def module(self, node: dict, body: _BodyBuilder, R: np.ndarray, p: np.ndarray) -> None:
-        """Add `node`, whose frame in `body` is (R, p), and its subtree."""
+    def module(self, node: dict, body: _BodyBuilder, R: np.ndarray, p: np.ndarray) -> list:
+        """Add `node`, whose frame in `body` is (R, p); return its children to build, in faces' order."""
         kind = node["type"]
         if kind == "core":
             body.box("core", (CORE_SIZE,) * 3, R, p, mass=0.0)  # always on the root: density mass
@@ -199,19 +218,19 @@ class _RobotBuilder:
             body.box(f"brick{self.n_bricks}", (BRICK_SIZE,) * 3, R, centre, BRICK_MASS)
             self.n_bricks += 1
         elif kind == "hinge":
-            body, R, centre, reach = self.hinge(body, R, p), np.eye(3), np.zeros(3), HINGE_ATTACHMENT_OFFSET
+            body = self.hinge(f"hinge{self.hinge_number[id(node)]}", body, R, p)
+            R, centre, reach = np.eye(3), np.zeros(3), HINGE_ATTACHMENT_OFFSET
         else:
             raise ValueError(f"unknown module type {kind!r}")
-        for face, child in node.get("children", {}).items():
+        children = node.get("children", {})
+        for face in children:
             if face not in FACES[kind]:
                 raise ValueError(f"a {kind} has no face {face!r}")
-            R_child, p_child = _face_frame(R, centre, face, reach, child.get("rotation", 0.0))
-            self.module(child, body, R_child, p_child)
+        return [(children[face], body, *_face_frame(R, centre, face, reach, children[face].get("rotation", 0.0)))
+                for face in FACES[kind] if face in children]
 
-    def hinge(self, parent: _BodyBuilder, R: np.ndarray, p: np.ndarray) -> _BodyBuilder:
+    def hinge(self, name: str, parent: _BodyBuilder, R: np.ndarray, p: np.ndarray) -> _BodyBuilder:
         """The frame box joins the parent's body; the joint starts a new body holding the servo."""
-        name = f"hinge{self.n_hinges}"
-        self.n_hinges += 1
         self.joints.append(name)
         parent.box(f"{name}_frame", HINGE_FRAME_SIZE, R, p + R[:, 0] * HINGE_FRAME_OFFSET,
                    HINGE_FRAME_MASS)
@@ -226,32 +245,32 @@ class _RobotBuilder:
         return body
 
 
-def _terrain(terrain: "str | Terrain") -> Terrain:
-    return terrain_mjcf(terrain) if isinstance(terrain, str) else terrain
+def _terrain(ground: "str | Terrain") -> Terrain:
+    return terrain(ground) if isinstance(ground, str) else ground
 
 
-def robot_mjcf(tree: dict, terrain: "str | Terrain", physics: str = "paper") -> str:
-    """The whole scene (terrain + robot at the origin, core at z = 0) as an MJCF string."""
+def robot_mjcf(tree: dict, ground: "str | Terrain", physics: str = "paper") -> str:
+    """The whole scene as an MJCF string: the terrain, and the robot with its core at the origin under
+    Revolve2's identity pose (terrains.SCENE_QUAT, a 180° yaw), as in the fork's scenes. A field's
+    heights are not in it: compile_robot writes them into the compiled model."""
     settings = PHYSICS[physics]
-    ground = _terrain(terrain)
+    assets, geoms = terrain_mjcf(_terrain(ground))
     mjcf = ET.Element("mujoco", model="robot")
     ET.SubElement(mjcf, "compiler", angle="radian", autolimits="true")
     # Gravity, contacts and the solver are MuJoCo's defaults (SPEC §1–2): the option sets only the step.
     ET.SubElement(mjcf, "option", timestep=repr(settings.timestep), integrator=settings.integrator)
     asset = ET.SubElement(mjcf, "asset")
     worldbody = ET.SubElement(mjcf, "worldbody")
-    asset.extend(ET.fromstring(f"<asset>{ground.assets}</asset>"))
-    worldbody.extend(ET.fromstring(f"<worldbody>{ground.worldbody}</worldbody>"))
+    asset.extend(ET.fromstring(f"<asset>{assets}</asset>"))
+    worldbody.extend(ET.fromstring(f"<worldbody>{geoms}</worldbody>"))
 
-    builder = _RobotBuilder(worldbody)
-    builder.module(tree, builder.root, np.eye(3), np.zeros(3))
+    builder = _RobotBuilder(worldbody, tree)
     for body in builder.bodies:  # the root body keeps density-derived mass (no inertial)
         body.set_inertial()
 
-    actuator = ET.SubElement(mjcf, "actuator")  # no force or control limits (SPEC §2)
+    actuator = ET.SubElement(mjcf, "actuator")  # no force or control limits (SPEC §2); per joint, as Revolve2
     for joint in builder.joints:
         ET.SubElement(actuator, "position", name=f"{joint}_position", joint=joint, kp=repr(HINGE_KP))
-    for joint in builder.joints:
         ET.SubElement(actuator, "velocity", name=f"{joint}_velocity", joint=joint, kv=repr(HINGE_KV))
     return ET.tostring(mjcf, encoding="unicode")
 
@@ -268,22 +287,30 @@ class Robot:
     core: int  # body id of the core: data.xpos[core] is what the trajectory records
 
 
-def lowest_point(model: mujoco.MjModel, data: mujoco.MjData) -> float:
-    """Lowest z over the corners of the robot's boxes (geoms not on the world body)."""
+def revolve2_aabb_z(model: mujoco.MjModel, data: mujoco.MjData) -> tuple[float, float]:
+    """(lowest, highest) z of the robot's boxes (geoms not on the world body) as Revolve2's
+    MultiBodySystem.calculate_aabb takes them: two corners per box, its centre ± its rotated
+    half-size, not all eight (a box turned about x or y may reach lower than these two)."""
     robot = model.geom_bodyid > 0
     R = data.geom_xmat[robot].reshape(-1, 3, 3)  # (n, 3, 3)
-    reach = (np.abs(R[:, 2, :]) * model.geom_size[robot]).sum(axis=1)  # half-extent along z
-    return float((data.geom_xpos[robot, 2] - reach).min())
+    reach = np.einsum("nj,nj->n", R[:, 2, :], model.geom_size[robot])  # z of R·(half-size)
+    corners = np.concatenate([data.geom_xpos[robot, 2] + reach, data.geom_xpos[robot, 2] - reach])
+    return float(corners.min()), float(corners.max())
 
 
-def compile_robot(tree: dict, terrain: "str | Terrain", physics: str = "paper") -> Robot:
-    """Compile body + terrain (a name of terrains.py, or a Terrain) once; the spawn pose lifts the
-    lowest box corner to the terrain's clearance above z = 0."""
-    model = mujoco.MjModel.from_xml_string(robot_mjcf(tree, terrain, physics))
+def compile_robot(tree: dict, ground: "str | Terrain", physics: str = "paper") -> Robot:
+    """Compile body + terrain (a name of terrains.py, or a Terrain) once, write the field's heights
+    into hfield_data as the fork does, and lift the spawn pose as Revolve2's translate_z_aabb does:
+    by −(centre z) + (size z)/2 of the T-pose's bounding box, onto the terrain's spawn height."""
+    ground = _terrain(ground)
+    model = mujoco.MjModel.from_xml_string(robot_mjcf(tree, ground, physics))
+    if ground.heights is not None:
+        model.hfield_data[:] = ground.heights.ravel()
     data = mujoco.MjData(model)
     root = model.joint("root").qposadr[0]
     mujoco.mj_forward(model, data)
-    model.qpos0[root + 2] += _terrain(terrain).spawn_clearance - lowest_point(model, data)
+    low, high = revolve2_aabb_z(model, data)
+    model.qpos0[root + 2] = ground.spawn_height + (-((high + low) / 2.0) + (high - low) / 2.0)
     n_hinges = model.nu // 2
     position = np.array([model.actuator(f"hinge{i}_position").id for i in range(n_hinges)], dtype=int)
     return Robot(model, data, n_hinges, position, slice(root, root + 3), model.body("core").id)
@@ -320,17 +347,18 @@ def outlier_count(trajectory: np.ndarray) -> int:
 
 
 def judge(trajectory: np.ndarray) -> tuple[float, str]:
-    """(fitness, reason) of a finished trajectory: x(end) − x(0) of the core and OK, or 0 and FELL if it
-    fell off, or 0 and OUTLIER if the trajectory has more than MAX_OUTLIERS outlier steps."""
+    """(fitness, reason) of a finished trajectory: y(end) − y(0) of the core (the fork's
+    forward_displacement: world +y, toward the core's right face) and OK, or 0 and FELL if it fell
+    off, or 0 and OUTLIER if the trajectory has more than MAX_OUTLIERS outlier steps."""
     if trajectory[-1, 2] < FELL_OFF_Z:
         return 0.0, FELL
     if outlier_count(trajectory) > MAX_OUTLIERS:
         return 0.0, OUTLIER
-    return float(trajectory[-1, 0] - trajectory[0, 0]), OK
+    return float(trajectory[-1, 1] - trajectory[0, 1]), OK
 
 
 def fitness(trajectory: np.ndarray) -> float:
-    """x(end) − x(0) of the core, or 0 if it fell off or the trajectory has > 1 outlier step (judge)."""
+    """y(end) − y(0) of the core, or 0 if it fell off or the trajectory has > 1 outlier step (judge)."""
     return judge(trajectory)[0]
 
 

@@ -1,16 +1,17 @@
-"""The four terrains of the paper (SPEC §4) plus an infinite plane, as MJCF fragments.
+"""The paper's four terrains as the authors built them (SPEC §4): MuJoCo height fields, made by the
+functions of their fork's `revolve2.standards.terrains` (`flat_thin()`, `hills(height=0.2)`,
+`steps(height=0.25)` and the rugged `thin_crater((10, 10), 0.3, 0, 0.1)`), plus an infinite plane.
 
-Everything extends forward along +x with the centre line at y = 0; the surface is z = 0 at the
-spawn point. Start at terrain_mjcf. Collision cost decides the representation: flat ground is
-one box whose top is z = 0; the hill ridges and the stair ramps are convex prisms (meshes
-extruded along y) on boxes, which are exactly the piecewise-linear profiles of SPEC §4 and far
-cheaper than a height field; only rugged, which needs one, is a height field (2-D Perlin fBm
-computed here in numpy with a fixed seed). surface_height(name, x) gives the profile of the
-prism terrains and rugged_heights() the rugged grid, for tests and for the height-field
-variants that `python bench.py sim` measures against.
+Start at `terrain`. A Terrain is the field's grid of heights as the fork writes it into MuJoCo's
+`hfield_data` after compiling (not normalised to [0, 1]: MuJoCo multiplies it by the elevation scale
+size[2]), its size and its place. The scene is the fork's world: the field, like the robot, carries
+Revolve2's identity pose, the quaternion (0, 0, 0, 1) that MuJoCo reads as (w, x, y, z), a 180° yaw.
+So the field's local x and y are the world's −x and −y, its last rows lie at the start (world y ≈ −1)
+and the robot travels along world +y (SPEC §3). The rugged noise is the `noise` package's `pnoise2`,
+computed here in NumPy in the same single-precision arithmetic (its C code, `_perlin.c`).
 
-    >>> terrain_mjcf("flat").worldbody.count("<geom")
-    1
+    >>> terrain("hills").heights.shape, terrain("hills").size
+    ((50, 50), (3.0, 10.0, 100.0, 0.1))
 """
 
 import functools
@@ -21,210 +22,211 @@ import numpy as np
 TERRAINS = ("flat", "hills", "steps", "rugged")  # the paper's terrains; "plane" is extra. The order is part
 # of every run's seed (evolution.stream): append, never reorder
 
-SPAWN_CLEARANCE = 0.1  # m; lowest point of the robot's boxes above z = 0 at the start
-BASE_THICKNESS = 0.1  # m; solid ground below the surface (below the lowest vertex of a height field)
+SCENE_QUAT = (0.0, 0.0, 0.0, 1.0)  # MuJoCo (w, x, y, z) of Revolve2's identity pose: a 180° yaw about z.
+# The robot's root body and the terrain's geom both carry it, as in the fork's scenes.
+SPAWN_HEIGHT = 0.1  # m; the fork's Pose(position=(0, 0, 0.1)): the robot's lowest point above z = 0 at the start
+BASE_THICKNESS = 0.1  # m; every field's base_thickness: solid ground below its zero level
 
-FLAT_X = (-1.0, 39.0)  # m; flat strip length
-STRIP_X = (-1.0, 19.0)  # m; hills, steps and rugged length
-STRIP_HALF_WIDTH = 3.0  # m; flat, hills, steps: y ∈ [−3, 3]
+# The fork's field functions place the field's centre at y = half-length − 1 (Pose(position=(0, size.y − 1, 0))),
+# so every field starts 1 m behind the spawn point (world y = −1) and runs forward 2·half-length − 1 m.
+STRIP_HALF_WIDTH = 3.0  # m; flat, hills and steps: Vector2([3.0, length]), x ∈ [−3, 3]
 
-RIDGE_COUNT = 10  # hills
-RIDGE_HEIGHT = 0.2  # m
-RIDGE_HALF_BASE = 0.408  # m
-RIDGE_FIRST = 0.633  # m; x of the first peak / first riser
-RIDGE_PERIOD = 2.041  # m; distance between peaks / risers
+FLAT_HALF_LENGTH = 20.0  # m; flat_thin(length=20.0): y ∈ [−1, 39]
+FLAT_VERTICES = 10  # per side, all heights 0
+FLAT_ELEVATION = 1.0  # m per unit (size z)
 
-STEP_COUNT = 9  # risers of the staircase
-STEP_RISE = 0.25  # m per riser
-STEP_RAMP = 0.408  # m; horizontal length of each riser ramp
+PROFILE_HALF_LENGTH = 10.0  # m; hills and steps (length=10.0): y ∈ [−1, 19]
+PROFILE_VERTICES = 50  # num_edges per side: 20 / 49 ≈ 0.408 m between vertices along y
+PROFILE_ELEVATION = 100.0  # m per unit: the functions divide the height by 100 and scale by 100
+PROFILE_PERIOD = PROFILE_VERTICES / 20  # vertices: a ridge or a riser where j % 2.5 == 0 (every 5th vertex)
+HILL_HEIGHT = 0.2  # m; hills(height=0.2): one-vertex ridges, triangular over ±0.408 m
+STEP_HEIGHT = 0.25  # m; steps(height=0.25): each riser lifts the rest of the field
+PROFILE_FLAT_END = 0.9  # hills: vertices j > 0.9·num_edges are 0 (the start end: no ridge under the robot)
+STEP_FLAT_START = 0.03  # steps: vertices j < 0.03·num_edges take no riser
 
-RUGGED_HALF_WIDTH = 10.0  # m; rugged height field y ∈ [−10, 10]
-RUGGED_VERTICES = 100  # per side of the square height field
-RUGGED_NOISE_STEP = 0.6  # noise units per vertex
-RUGGED_OCTAVES = 10
-RUGGED_PERSISTENCE = 0.5
-RUGGED_LACUNARITY = 2.0
-RUGGED_SCALE = 0.3  # m per unit of (normalised) fBm
-RUGGED_SEED = 0  # fixed: the same terrain in every evaluation and every run
-RUGGED_FLAT_X = 0.62  # m; vertices with x < this are flattened to 0 (start zone)
-RUGGED_WALL_ROWS = (34, 64)  # vertex rows of the walls: y ≈ −3.13 and y ≈ +2.93
-RUGGED_WALL_HEIGHT = 0.6  # m
+RUGGED_SIZE = (10.0, 10.0)  # m; thin_crater(size=(10, 10)): half-extents, x and y ∈ [−10, 10] about its centre
+RUGGED_RUGGEDNESS = 0.3  # m per unit of noise; with curviness 0 also the field's elevation scale
+RUGGED_CURVINESS = 0.0  # the bowl's weight: none
+RUGGED_GRANULARITY = 0.1  # granularity_multiplier: int(100 · 10 · 0.1) = 100 vertices per side
+RUGGED_EDGES_PER_M = 100  # the function's NUM_EDGES ("arbitrary constant to get a nice number of edges")
+RUGGED_DENSITY = 1.5  # rugged_heightmap(density=1.5)
+RUGGED_C1 = 4.0  # rugged_heightmap's C1: noise coordinates j / num_edges · C1 · size · density = 0.6 · j
+RUGGED_OCTAVES = 10  # pnoise2(..., octaves=10); persistence 0.5 and lacunarity 2.0 are pnoise2's defaults
+RUGGED_WALL_WIDTH = 3.0  # m; wanted_size: two walls, 3 m apart (world x ≈ ±3), along the whole field
+RUGGED_WALL_UNITS = 2.0  # the walls' value: 2 · 0.3 = 0.6 m high
+RUGGED_FLAT_END = 0.9  # vertices j > 0.9·num_edges are 0: a flat start zone (world y < 0.62)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Terrain:
-    assets: str  # MJCF inside <asset>
-    worldbody: str  # MJCF inside <worldbody>
-    spawn_clearance: float = SPAWN_CLEARANCE  # m; lowest robot point above z = 0 at the start
+    name: str
+    heights: np.ndarray | None  # (nrow, ncol) float32, MuJoCo's hfield_data as the fork writes it; None: a plane
+    size: tuple  # hfield size: x and y half-extents (m), elevation scale (m per unit), base thickness (m)
+    pos: tuple  # m; the field's centre in the world frame
+    spawn_height: float = SPAWN_HEIGHT  # m; the robot's lowest point above z = 0 at the start
 
 
-### Profiles (the geometry of SPEC §4 as functions)
+### The fork's height maps: heights[x][y] as its functions build them (x: first index, y: second)
 
-def ridge_peaks() -> np.ndarray:
-    """x of the hill peaks (m)."""
-    return RIDGE_FIRST + RIDGE_PERIOD * np.arange(RIDGE_COUNT)
-
-
-def riser_starts() -> np.ndarray:
-    """x of the start of each of the STEP_COUNT risers (m): where the hills' first peaks are (SPEC §4)."""
-    return ridge_peaks()[:STEP_COUNT]
+def flat_heights() -> np.ndarray:
+    """flat_thin(): a 10 × 10 field of zeros."""
+    return np.zeros((FLAT_VERTICES, FLAT_VERTICES))
 
 
-def surface_height(name: str, x) -> np.ndarray:
-    """Height of the flat, hills or steps surface at x (any y on the strip)."""
-    x = np.asarray(x, dtype=float)[..., None]
-    if name == "flat":
-        return np.zeros(x.shape[:-1])
-    if name == "hills":
-        tent = RIDGE_HEIGHT * (1.0 - np.abs(x - ridge_peaks()) / RIDGE_HALF_BASE)
-        return np.maximum(tent, 0.0).max(axis=-1)
-    if name == "steps":
-        start = riser_starts()
-        return (STEP_RISE * np.clip((x - start) / STEP_RAMP, 0.0, 1.0)).sum(axis=-1)
-    raise ValueError(f"no 1-D profile for terrain {name!r}")
+def _periodic(j: int) -> bool:
+    """Every PROFILE_PERIOD-th vertex (j % 2.5 == 0, as the fork tests it): where a ridge or a riser is."""
+    return j % PROFILE_PERIOD == 0.0
 
 
-### Perlin fBm noise (Perlin 2002, "Improving noise"), 2-D
-
-def _fade(t):
-    return t * t * t * (t * (t * 6.0 - 15.0) + 10.0)
-
-
-def perlin(x: np.ndarray, y: np.ndarray, permutation: np.ndarray) -> np.ndarray:
-    """One octave of 2-D gradient noise at points (x, y); gradients (±1, ±1), (±1, 0), (0, ±1)."""
-    gradients = np.array([[1, 1], [-1, 1], [1, -1], [-1, -1], [1, 0], [-1, 0], [0, 1], [0, -1]],
-                         dtype=float)
-    xi, yi = np.floor(x).astype(int), np.floor(y).astype(int)
-    xf, yf = x - xi, y - yi
-
-    def corner(dx, dy):
-        hashed = permutation[(permutation[(xi + dx) & 255] + yi + dy) & 255]
-        g = gradients[hashed & 7]
-        return g[..., 0] * (xf - dx) + g[..., 1] * (yf - dy)
-
-    u, v = _fade(xf), _fade(yf)
-    bottom = corner(0, 0) + u * (corner(1, 0) - corner(0, 0))
-    top = corner(0, 1) + u * (corner(1, 1) - corner(0, 1))
-    return bottom + v * (top - bottom)
+def hills_heights() -> np.ndarray:
+    """hills(height=0.2): along y, one vertex of HILL_HEIGHT every 5 vertices, none at the start end."""
+    row = [HILL_HEIGHT / PROFILE_ELEVATION if _periodic(j) and not j > PROFILE_VERTICES * PROFILE_FLAT_END
+           else 0.0 for j in range(PROFILE_VERTICES)]
+    return np.tile(row, (PROFILE_VERTICES, 1))
 
 
-def fbm(x: np.ndarray, y: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-    """Fractal sum of RUGGED_OCTAVES octaves, normalised by the sum of the amplitudes."""
-    permutation = np.tile(rng.permutation(256), 2)
-    total, amplitude, frequency, amplitudes = np.zeros_like(x), 1.0, 1.0, 0.0
-    for _ in range(RUGGED_OCTAVES):
-        total += amplitude * perlin(x * frequency, y * frequency, permutation)
-        amplitudes += amplitude
-        amplitude *= RUGGED_PERSISTENCE
-        frequency *= RUGGED_LACUNARITY
-    return total / amplitudes
+def steps_heights() -> np.ndarray:
+    """steps(height=0.25): along y a staircase, one riser every 5 vertices, built from j = 0 and then
+    reversed, so that the field climbs from the start end."""
+    row, height = [], 0.0
+    for j in range(PROFILE_VERTICES):
+        if not j < PROFILE_VERTICES * STEP_FLAT_START and _periodic(j):
+            height += STEP_HEIGHT / PROFILE_ELEVATION  # summed as the fork sums it
+        row.append(height)
+    return np.tile(row[::-1], (PROFILE_VERTICES, 1))
 
 
-def rugged_heights() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The rugged height field: vertex x (ncol,), y (nrow,) and heights (nrow, ncol), walls included."""
-    x = np.linspace(*STRIP_X, RUGGED_VERTICES)
-    y = np.linspace(-RUGGED_HALF_WIDTH, RUGGED_HALF_WIDTH, RUGGED_VERTICES)
-    col, row = np.meshgrid(np.arange(RUGGED_VERTICES), np.arange(RUGGED_VERTICES))
-    noise = fbm(col * RUGGED_NOISE_STEP, row * RUGGED_NOISE_STEP, np.random.default_rng(RUGGED_SEED))
-    heights = RUGGED_SCALE * noise  # (nrow, ncol): row ↔ y, column ↔ x
-    heights[:, x < RUGGED_FLAT_X] = 0.0
-    heights[list(RUGGED_WALL_ROWS), :] = RUGGED_WALL_HEIGHT
-    return x, y, heights
+def rugged_heights() -> np.ndarray:
+    """thin_crater((10, 10), 0.3, 0, 0.1): pnoise2 at (0.6·y, 0.6·x) (as numpy.fromfunction's
+    `lambda y, x` calls it), mixed with the bowl at weight 0 as the fork mixes it, then the start end
+    flattened and the two walls raised."""
+    n = int(RUGGED_EDGES_PER_M * RUGGED_SIZE[0] * RUGGED_GRANULARITY)  # 100 per side
+    first, second = np.meshgrid(np.arange(n, dtype=float), np.arange(n, dtype=float), indexing="ij")
+    noise = pnoise2(second / n * RUGGED_C1 * RUGGED_SIZE[0] * RUGGED_DENSITY,
+                    first / n * RUGGED_C1 * RUGGED_SIZE[1] * RUGGED_DENSITY, RUGGED_OCTAVES)
+    bowl = 0.0  # the bowl term carries weight RUGGED_CURVINESS = 0: (0.3·noise + 0·bowl) / (0.3 + 0)
+    heights = (RUGGED_RUGGEDNESS * noise + RUGGED_CURVINESS * bowl) / (RUGGED_RUGGEDNESS + RUGGED_CURVINESS)
+    heights[:, np.arange(n) > n * RUGGED_FLAT_END] = 0.0
+    walls = [i for i in range(n) if i in (n / 2 - (RUGGED_WALL_WIDTH / 2) / RUGGED_SIZE[0] * n,
+                                          n / 2 + (RUGGED_WALL_WIDTH / 2) / RUGGED_SIZE[0] * n)]
+    heights[walls, :] = RUGGED_WALL_UNITS  # rows 35 and 65 of the first index
+    return heights
 
 
-### MJCF pieces
-
-def _numbers(values) -> str:
-    return " ".join(f"{v:.9g}" for v in np.ravel(values))
-
-
-def _box(name: str, x: tuple, y: tuple, z: tuple) -> str:
-    """An axis-aligned box spanning the given (low, high) ranges."""
-    lo, hi = np.array([x[0], y[0], z[0]]), np.array([x[1], y[1], z[1]])
-    return (f'<geom name="{name}" type="box" pos="{_numbers((lo + hi) / 2)}" '
-            f'size="{_numbers((hi - lo) / 2)}"/>')
+def hfield_data(heights: np.ndarray) -> np.ndarray:
+    """The fork's _set_heightmap_values: hfield_data[y·len(heights) + x] = heights[x][y], in MuJoCo's
+    single precision; returned as MuJoCo's (nrow, ncol) grid (rows along the field's local y)."""
+    return np.ascontiguousarray(np.asarray(heights, dtype=np.float32).T)
 
 
-def _prism(name: str, profile_xz: list) -> tuple[str, str]:
-    """A convex polygon in the x–z plane extruded over the strip width: (asset, geom)."""
-    vertices = [(px, sy * STRIP_HALF_WIDTH, pz) for px, pz in profile_xz for sy in (-1, 1)]
-    return (f'<mesh name="{name}" vertex="{_numbers(vertices)}"/>',
-            f'<geom name="{name}" type="mesh" mesh="{name}"/>')
+### pnoise2 of the `noise` package (Casey Duncan, 1.2.2: _perlin.c, _noise.h), in float32 as its C code
+
+PERM = np.array([  # Ken Perlin's permutation (_noise.h PERM, its first 256 entries; the table repeats them)
+    151, 160, 137, 91, 90, 15, 131, 13, 201, 95, 96, 53, 194, 233, 7, 225, 140, 36, 103, 30, 69, 142, 8, 99, 37,
+    240, 21, 10, 23, 190, 6, 148, 247, 120, 234, 75, 0, 26, 197, 62, 94, 252, 219, 203, 117, 35, 11, 32, 57, 177,
+    33, 88, 237, 149, 56, 87, 174, 20, 125, 136, 171, 168, 68, 175, 74, 165, 71, 134, 139, 48, 27, 166, 77, 146,
+    158, 231, 83, 111, 229, 122, 60, 211, 133, 230, 220, 105, 92, 41, 55, 46, 245, 40, 244, 102, 143, 54, 65, 25,
+    63, 161, 1, 216, 80, 73, 209, 76, 132, 187, 208, 89, 18, 169, 200, 196, 135, 130, 116, 188, 159, 86, 164, 100,
+    109, 198, 173, 186, 3, 64, 52, 217, 226, 250, 124, 123, 5, 202, 38, 147, 118, 126, 255, 82, 85, 212, 207, 206,
+    59, 227, 47, 16, 58, 17, 182, 189, 28, 42, 223, 183, 170, 213, 119, 248, 152, 2, 44, 154, 163, 70, 221, 153,
+    101, 155, 167, 43, 172, 9, 129, 22, 39, 253, 19, 98, 108, 110, 79, 113, 224, 232, 178, 185, 112, 104, 218, 246,
+    97, 228, 251, 34, 242, 193, 238, 210, 144, 12, 191, 179, 162, 241, 81, 51, 145, 235, 249, 14, 239, 107, 49, 192,
+    214, 31, 181, 199, 106, 157, 184, 84, 204, 176, 115, 121, 50, 45, 127, 4, 150, 254, 138, 236, 205, 93, 222, 114,
+    67, 29, 24, 72, 243, 141, 128, 195, 78, 66, 215, 61, 156, 180] * 2)
+GRAD2 = np.array([[1, 1], [-1, 1], [1, -1], [-1, -1], [1, 0], [-1, 0], [1, 0], [-1, 0],  # GRAD3's (x, y)
+                  [0, 1], [0, -1], [0, 1], [0, -1], [1, 0], [-1, 0], [0, -1], [0, 1]], dtype=np.float32)
+F = np.float32  # the C code's `float`
 
 
-def _heightfield(name: str, x: np.ndarray, y: np.ndarray, heights: np.ndarray) -> tuple[str, str]:
-    """A height field over the grid x (ncol,) × y (nrow,), BASE_THICKNESS below its lowest vertex."""
-    low, high = heights.min(), heights.max()
-    span = (high - low) or 1.0  # an all-flat field still needs a positive elevation scale
-    elevation = (heights - low) / span  # MuJoCo stores [0, 1] and scales by size[2]
-    elevation = elevation[::-1]  # MJCF elevation lists the row at +y first
-    centre = ((x[0] + x[-1]) / 2, (y[0] + y[-1]) / 2, low)
-    size = ((x[-1] - x[0]) / 2, (y[-1] - y[0]) / 2, span, BASE_THICKNESS)
-    return (f'<hfield name="{name}" nrow="{len(y)}" ncol="{len(x)}" size="{_numbers(size)}" '
-            f'elevation="{_numbers(elevation)}"/>',
-            f'<geom name="{name}" type="hfield" hfield="{name}" pos="{_numbers(centre)}"/>')
+def _lerp(t, a, b):
+    return a + t * (b - a)
 
 
-def _ground(x_range: tuple) -> str:
-    """The flat strip: a box whose top face is z = 0."""
-    return _box("ground", x_range, (-STRIP_HALF_WIDTH, STRIP_HALF_WIDTH), (-BASE_THICKNESS, 0.0))
+def _grad2(hash_, x, y):
+    g = GRAD2[hash_ & 15]
+    return x * g[..., 0] + y * g[..., 1]
 
 
-def _hills() -> tuple[list, list]:
-    assets, geoms = [], [_ground(STRIP_X)]
-    for k, peak in enumerate(ridge_peaks()):
-        xs = [x for x in (peak - RIDGE_HALF_BASE, peak, peak + RIDGE_HALF_BASE) if x < STRIP_X[1]]
-        xs += [STRIP_X[1]] if xs[-1] < peak + RIDGE_HALF_BASE else []  # the last ridge is cut at the end
-        profile = [(x, float(surface_height("hills", x))) for x in xs] + [(xs[-1], 0.0)]
-        asset, geom = _prism(f"ridge{k}", profile)
-        assets.append(asset)
-        geoms.append(geom)
-    return assets, geoms
+def noise2(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """One octave of 2-D Perlin noise at float32 points, as _perlin.c's noise2 (repeat 1024, base 0:
+    no coordinate here reaches the repeat)."""
+    floor_x, floor_y = np.floor(x), np.floor(y)
+    i, j = floor_x.astype(np.int64), floor_y.astype(np.int64)
+    ii, jj = (i + 1) & 255, (j + 1) & 255
+    i, j = i & 255, j & 255
+    x, y = x - floor_x, y - floor_y
+    fx = x * x * x * (x * (x * F(6) - F(15)) + F(10))
+    fy = y * y * y * (y * (y * F(6) - F(15)) + F(10))
+    A, B = PERM[i], PERM[ii]
+    AA, AB, BA, BB = PERM[A + j], PERM[A + jj], PERM[B + j], PERM[B + jj]
+    one = F(1)
+    return _lerp(fy, _lerp(fx, _grad2(PERM[AA], x, y), _grad2(PERM[BA], x - one, y)),
+                 _lerp(fx, _grad2(PERM[AB], x, y - one), _grad2(PERM[BB], x - one, y - one)))
 
 
-def _steps() -> tuple[list, list]:
-    """Each riser is a wedge on top of the tread below; each tread is a box to the strip's end."""
-    assets, geoms = [], [_ground(STRIP_X)]
-    for k, start in enumerate(riser_starts()):
-        low, high, end = STEP_RISE * k, STEP_RISE * (k + 1), start + STEP_RAMP
-        asset, geom = _prism(f"ramp{k}", [(start, low), (end, high), (end, low)])
-        assets.append(asset)
-        geoms += [geom, _box(f"tread{k + 1}", (end, STRIP_X[1]),
-                             (-STRIP_HALF_WIDTH, STRIP_HALF_WIDTH), (low, high))]
-    return assets, geoms
+def pnoise2(x, y, octaves: int, persistence: float = 0.5, lacunarity: float = 2.0) -> np.ndarray:
+    """noise.pnoise2: the coordinates taken as float (Python's double rounded to single), octaves summed
+    in float, total / sum of amplitudes returned as a double."""
+    x, y = np.asarray(x, dtype=F), np.asarray(y, dtype=F)
+    frequency, amplitude, amplitudes, total = F(1), F(1), F(0), np.zeros_like(x)
+    for _ in range(octaves):
+        total = total + noise2(x * frequency, y * frequency) * amplitude
+        amplitudes = amplitudes + amplitude
+        frequency, amplitude = frequency * F(lacunarity), amplitude * F(persistence)
+    return (total / amplitudes).astype(float)
 
 
-def _rugged() -> tuple[list, list]:
-    asset, geom = _heightfield("rugged", *rugged_heights())
-    return [asset], [geom]
+### The terrains
 
-
-def _profile_heightfield(name: str) -> tuple[list, list]:
-    """Flat, hills or steps as a height field (only for the speed comparison of `python bench.py sim`).
-    Hills and steps: 99 columns over the strip put a vertex within 0.4 mm of every kink of the
-    profile (spacing 20/98 m ≈ RIDGE_PERIOD / 10), so the surface is the same to that tolerance."""
-    x = np.linspace(*FLAT_X, 2) if name == "flat" else np.linspace(*STRIP_X, 99)
-    y = np.array([-STRIP_HALF_WIDTH, STRIP_HALF_WIDTH])
-    asset, geom = _heightfield(name, x, y, np.tile(surface_height(name, x), (2, 1)))
-    return [asset], [geom]
+def _field(name: str, heights: np.ndarray, half_width: float, half_length: float, elevation: float) -> Terrain:
+    return Terrain(name, hfield_data(heights), (half_width, half_length, elevation, BASE_THICKNESS),
+                   (0.0, half_length - 1.0, 0.0))
 
 
 @functools.lru_cache(maxsize=None)  # deterministic, so built once per process
-def terrain_mjcf(name: str, heightfield: bool = False) -> Terrain:
-    """MJCF fragments of a terrain; deterministic. `heightfield=True` builds flat, hills and steps
-    as height fields instead of boxes and prisms (same surface; for measuring collision cost)."""
-    if name == "plane":  # infinite plane, the reference fixture's ground: no spawn drop
-        return Terrain("", '<geom name="ground" type="plane" size="0 0 1"/>', spawn_clearance=0.0)
-    if heightfield and name in ("flat", "hills", "steps"):
-        assets, geoms = _profile_heightfield(name)
-    elif name == "flat":
-        assets, geoms = [], [_ground(FLAT_X)]
-    elif name == "hills":
-        assets, geoms = _hills()
-    elif name == "steps":
-        assets, geoms = _steps()
-    elif name == "rugged":
-        assets, geoms = _rugged()
-    else:
-        raise ValueError(f"unknown terrain {name!r}; expected one of {TERRAINS + ('plane',)}")
-    return Terrain("\n".join(assets), "\n".join(geoms))
+def terrain(name: str) -> Terrain:
+    """A terrain of TERRAINS by name (or "plane": the reference fixtures' infinite plane, no spawn drop)."""
+    if name == "flat":
+        return _field(name, flat_heights(), STRIP_HALF_WIDTH, FLAT_HALF_LENGTH, FLAT_ELEVATION)
+    if name == "hills":
+        return _field(name, hills_heights(), STRIP_HALF_WIDTH, PROFILE_HALF_LENGTH, PROFILE_ELEVATION)
+    if name == "steps":
+        return _field(name, steps_heights(), STRIP_HALF_WIDTH, PROFILE_HALF_LENGTH, PROFILE_ELEVATION)
+    if name == "rugged":
+        return _field(name, rugged_heights(), RUGGED_SIZE[0], RUGGED_SIZE[1],
+                      RUGGED_RUGGEDNESS + RUGGED_CURVINESS)
+    if name == "plane":
+        return Terrain(name, None, (0.0, 0.0, 1.0), (0.0, 0.0, 0.0), spawn_height=0.0)
+    raise ValueError(f"unknown terrain {name!r}; expected one of {TERRAINS + ('plane',)}")
+
+
+def _numbers(values) -> str:
+    return " ".join(repr(float(v)) for v in np.ravel(values))
+
+
+def terrain_mjcf(ground: Terrain) -> tuple[str, str]:
+    """(asset, worldbody) MJCF of a terrain. A field's heights are not in the MJCF (MuJoCo 2.3.7 has no
+    `elevation` attribute): the compiled model gets them in hfield_data, as the fork writes them."""
+    geom = f'name="terrain" pos="{_numbers(ground.pos)}" quat="{_numbers(SCENE_QUAT)}"'
+    if ground.heights is None:
+        return "", f'<geom {geom} type="plane" size="{_numbers(ground.size)}"/>'
+    nrow, ncol = ground.heights.shape
+    return (f'<hfield name="terrain" nrow="{nrow}" ncol="{ncol}" size="{_numbers(ground.size)}"/>',
+            f'<geom {geom} type="hfield" hfield="terrain"/>')
+
+
+def world_y_of_rows(ground: Terrain) -> np.ndarray:
+    """World y (m) of each row of a field's grid: row r lies at local y = −Y + 2Y·r/(nrow − 1), and the
+    180° yaw puts local y at world y = pos.y − local y."""
+    half_length = ground.size[1]
+    local = -half_length + 2.0 * half_length * np.arange(ground.heights.shape[0]) / (ground.heights.shape[0] - 1)
+    return ground.pos[1] - local
+
+
+def world_x_of_columns(ground: Terrain) -> np.ndarray:
+    """World x (m) of each column of a field's grid (the 180° yaw: world x = pos.x − local x)."""
+    half_width = ground.size[0]
+    local = -half_width + 2.0 * half_width * np.arange(ground.heights.shape[1]) / (ground.heights.shape[1] - 1)
+    return ground.pos[0] - local
+
+

@@ -81,8 +81,8 @@ from evolution import Config, INHERITED, body_evaluator, config_json, learn, loa
 from genotype import (Genotype, MAX_EDITS, MAX_MODULES, MIRROR, Node, child_frame, develop, from_json, gene_ids,
     genotype_size, module_poses, mutate, mutate_with_kind, params_of, params_vector, random_genotype, random_walk_add,
     remove_node, to_json, top_down_distance, tree_edit_distance)
-from simulation import CORE_SIZE, Robot, compile_robot, fitness, lowest_point, revolve2_number, run_episode
-from terrains import TERRAINS, ridge_peaks, rugged_heights, terrain_mjcf
+from simulation import CORE_SIZE, Robot, compile_robot, fitness, revolve2_aabb_z, revolve2_number, run_episode
+from terrains import TERRAINS, terrain
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 
@@ -1427,12 +1427,37 @@ def test_episode_targets_and_hinge_params():
         episode_targets("ann", params, body, True, 10)
 
 
-### terrains.py: measured on the compiled MuJoCo geometry with rays (SPEC §4)
+### terrains.py: the authors' height fields (SPEC §4), against MuJoCo's own compiled copy of them
 
-def _surface(terrain_name):
-    terrain = terrain_mjcf(terrain_name)
-    model = mujoco.MjModel.from_xml_string(
-        f"<mujoco><asset>{terrain.assets}</asset><worldbody>{terrain.worldbody}</worldbody></mujoco>")
+AUTHORS_TERRAINS = np.load(DATA / "authors_terrains.npz")
+AUTHORS_EPISODES = json.loads((DATA / "authors_episodes.json").read_text())
+
+
+@pytest.mark.parametrize("name", TERRAINS)
+def test_terrain_is_the_authors_field_bit_for_bit(name):
+    """The heights as the fork wrote them into hfield_data, its size, place and yaw, as MuJoCo 2.3.7
+    compiled them in the fork's scene (data/authors_terrains.npz)."""
+    ground = terrain(name)
+    np.testing.assert_array_equal(ground.heights, AUTHORS_TERRAINS[f"{name}_data"])
+    assert ground.heights.dtype == np.float32
+    assert ground.size == tuple(AUTHORS_TERRAINS[f"{name}_size"])
+    assert ground.pos == tuple(AUTHORS_TERRAINS[f"{name}_pos"])
+    assert terrains.SCENE_QUAT == tuple(AUTHORS_TERRAINS[f"{name}_quat"])
+
+
+@pytest.mark.parametrize("name", TERRAINS)
+def test_compiled_field_holds_the_written_heights(name):
+    robot = compile_robot(PENGUIN["body"], name)
+    np.testing.assert_array_equal(robot.model.hfield_data, terrain(name).heights.ravel())
+    np.testing.assert_array_equal(robot.model.hfield_size[0], terrain(name).size)
+
+
+def _surface(name):
+    """z of the compiled terrain's surface under (x, y) of the world, by a ray from above (−inf: none);
+    the terrain alone, its heights written as compile_robot writes them."""
+    assets, geoms = terrains.terrain_mjcf(terrain(name))
+    model = mujoco.MjModel.from_xml_string(f"<mujoco><asset>{assets}</asset><worldbody>{geoms}</worldbody></mujoco>")
+    model.hfield_data[:] = terrain(name).heights.ravel()
     data = mujoco.MjData(model)
     mujoco.mj_forward(model, data)
     geom = np.zeros(1, dtype=np.int32)
@@ -1443,73 +1468,76 @@ def _surface(terrain_name):
     return height
 
 
-def test_flat_strip_extent():
+def test_flat_field_extent():
     height = _surface("flat")
-    for x, y in [(-0.99, 0), (0, 2.99), (0, -2.99), (38.99, 0), (20, 1)]:
+    for x, y in [(0, -0.99), (2.99, 0), (-2.99, 0), (0, 38.99), (1, 20)]:
         assert height(x, y) == pytest.approx(0.0, abs=1e-12)
-    for x, y in [(0, 3.01), (0, -3.01), (-1.01, 0), (39.01, 0)]:
+    for x, y in [(3.01, 0), (-3.01, 0), (0, -1.01), (0, 39.01)]:
         assert height(x, y) == -np.inf  # nothing there: a robot can fall off
 
 
-MESH_TOLERANCE = 1e-6  # m; MuJoCo stores mesh vertices in single precision
+VERTEX_SPACING = 20 / 49  # m; hills and steps: 50 vertices over 20 m along y
 
 
-def test_hills_ridges():
+def test_hills_ridges_along_world_y():
+    """Ten one-vertex ridges of 0.2 m, every fifth vertex from the far end; none within 0.9 of the field's
+    rows, so the first stands at world y = 19 − 45·20/49 ≈ 0.633 m."""
     height = _surface("hills")
-    peaks = 0.633 + 2.041 * np.arange(10)
-    np.testing.assert_allclose(ridge_peaks(), peaks)
-    for y in (-2.9, 0.0, 2.9):
-        for peak in peaks[:9]:
-            assert height(peak, y) == pytest.approx(0.2, abs=MESH_TOLERANCE)
-            assert height(peak - 0.204, y) == pytest.approx(0.1, abs=MESH_TOLERANCE)  # triangular flanks
-            assert height(peak + 0.204, y) == pytest.approx(0.1, abs=MESH_TOLERANCE)
-            assert height(peak + 1.0, y) == pytest.approx(0.0, abs=MESH_TOLERANCE)  # flat between ridges
-    assert height(0.0, 0.0) == pytest.approx(0.0, abs=MESH_TOLERANCE)
-    assert height(18.9, 0.0) == pytest.approx(0.2 * (1 - (19.002 - 18.9) / 0.408), abs=MESH_TOLERANCE)  # cut at x = 19
-    assert height(0.0, 3.1) == -np.inf
+    peaks = 19.0 - VERTEX_SPACING * np.arange(5, 46, 5)  # (and one on the far edge, y = 19)
+    assert peaks.min() == pytest.approx(0.633, abs=1e-3)
+    for x in (-2.9, 0.0, 2.9):
+        for peak in peaks:
+            assert height(x, peak + 1e-7) == pytest.approx(0.2, abs=1e-6)  # (a ray exactly on a vertex row may slip)
+            assert height(x, peak - VERTEX_SPACING / 2) == pytest.approx(0.1, abs=1e-6)  # triangular flanks
+            assert height(x, peak + 2 * VERTEX_SPACING) == pytest.approx(0.0, abs=1e-6)
+    assert height(0.0, 0.0) == pytest.approx(0.0, abs=1e-12)
 
 
-def test_steps_staircase():
+def test_steps_climb_from_the_start():
     height = _surface("steps")
-    starts = 0.633 + 2.041 * np.arange(9)
-    assert height(0.0, 0.0) == pytest.approx(0.0, abs=MESH_TOLERANCE)
-    assert height(0.6, 0.0) == pytest.approx(0.0, abs=MESH_TOLERANCE)
-    for k, start in enumerate(starts):
-        assert height(start + 0.204, 1.0) == pytest.approx(0.25 * k + 0.125, abs=MESH_TOLERANCE)  # mid-ramp
-        assert height(start + 0.408 + 0.8, -1.0) == pytest.approx(0.25 * (k + 1), abs=MESH_TOLERANCE)  # tread
-    assert height(18.0, 0.0) == pytest.approx(2.25, abs=MESH_TOLERANCE)
-    assert height(18.99, 2.9) == pytest.approx(2.25, abs=MESH_TOLERANCE)
+    assert height(0.0, 0.0) == pytest.approx(0.0, abs=1e-12)
+    treads = [height(1.0, 19.0 - VERTEX_SPACING * (j + 0.5)) for j in range(49)]  # mid-cell, far end first
+    assert treads[-1] == pytest.approx(0.0, abs=1e-6) and max(treads) == pytest.approx(2.25, abs=1e-6)
+    assert all(later <= earlier + 1e-9 for earlier, later in zip(treads, treads[1:]))  # higher further on
+    assert sorted(set(np.round(treads, 6)))[:3] == [0.0, 0.125, 0.25]  # ramps between 0.25 m treads
 
 
-def test_rugged_height_field():
-    x, y, heights = rugged_heights()
-    assert heights.shape == (100, 100) and x[0] == -1 and x[-1] == 19 and y[0] == -10 and y[-1] == 10
-    np.testing.assert_array_equal(heights, rugged_heights()[2])  # deterministic
-    walls = [int(np.argmin(np.abs(y - w))) for w in (-3.13, 2.93)]
-    np.testing.assert_allclose(y[walls], [-3.13, 2.93], atol=0.005)
-    np.testing.assert_array_equal(heights[walls], 0.6)
-    noise_rows = np.setdiff1d(np.arange(100), walls)
-    assert np.all(heights[noise_rows][:, x < 0.62] == 0.0)  # flat start zone
-    noise = heights[noise_rows][:, x >= 0.62]
-    assert np.abs(noise).max() < 0.2 and noise.min() < -0.1 and noise.max() > 0.1
-    assert 0.035 < noise.std() < 0.055  # SPEC: ≈ 0.042 m
-    lag = np.corrcoef(noise[:, :-1].ravel(), noise[:, 1:].ravel())[0, 1]
-    assert abs(lag) < 0.5  # neighbouring vertices nearly uncorrelated
-    # SPEC §4's numbers written out: 10 octaves, persistence 0.5, lacunarity 2, 0.6 per vertex, scale 0.3, seed 0
-    permutation = np.tile(np.random.default_rng(0).permutation(256), 2)
-    col, row = np.meshgrid(np.arange(100), np.arange(100))
-    octaves = [0.5 ** o * terrains.perlin(0.6 * col * 2 ** o, 0.6 * row * 2 ** o, permutation) for o in range(10)]
-    fbm = sum(octaves) / sum(0.5 ** o for o in range(10))
-    np.testing.assert_array_equal(noise, (0.3 * fbm)[noise_rows][:, x >= 0.62])
-    lattice = np.arange(-3.0, 40.0)  # gradient noise: 0 on the integer lattice, smooth and bounded between
-    assert np.all(terrains.perlin(*np.meshgrid(lattice, lattice), permutation) == 0.0)
-    between = terrains.perlin(*np.random.default_rng(1).random((2, 10_000)) * 30, permutation)
-    assert np.abs(between).max() <= 1.0 and between.std() > 0.1
-    height = _surface("rugged")  # the compiled surface passes through every vertex
-    for j in range(1, 99, 7):
-        for i in range(1, 99, 7):
-            assert height(x[i], y[j]) == pytest.approx(heights[j, i], abs=1e-6)
-    assert height(5.0, y[walls[0]]) == pytest.approx(0.6, abs=1e-6)
+def test_rugged_field_walls_and_start_zone():
+    ground = terrain("rugged")
+    height = _surface("rugged")
+    x, y = terrains.world_x_of_columns(ground), terrains.world_y_of_rows(ground)
+    walls = [int(np.argmin(np.abs(x - w))) for w in (2.93, -3.13)]
+    assert walls == [35, 65]
+    np.testing.assert_array_equal(ground.heights[:, walls] * ground.size[2], np.float32(2.0) * 0.3)
+    start = y < 0.62
+    assert start.sum() == 9 and np.all(ground.heights[np.ix_(start, np.setdiff1d(np.arange(100), walls))] == 0)
+    noise = ground.heights[~start][:, np.setdiff1d(np.arange(100), walls)] * ground.size[2]
+    assert noise.min() == pytest.approx(-0.1458, abs=1e-4) and noise.max() == pytest.approx(0.1355, abs=1e-4)
+    for r in range(3, 90, 5):  # the compiled surface passes through every vertex (mj_ray finds those above 0)
+        for c in [c for c in range(2, 99, 7) if ground.heights[r, c] > 0]:
+            assert height(x[c], y[r]) == pytest.approx(ground.heights[r, c] * 0.3, abs=1e-6)
+    assert height(x[35], 5.0) == pytest.approx(0.6, abs=1e-6)
+
+
+def test_pnoise2_is_gradient_noise():
+    """0 on the integer lattice (one octave), bounded and not flat between; its fBm is normalised by the
+    sum of the amplitudes, so that 10 octaves stay within [−1, 1]."""
+    lattice = np.arange(-3.0, 40.0, dtype=np.float32)
+    assert np.all(terrains.noise2(*np.meshgrid(lattice, lattice)) == 0.0)
+    points = np.random.default_rng(1).random((2, 10_000)).astype(np.float32) * 30
+    one = terrains.noise2(*points)
+    assert np.abs(one).max() <= 1.0 and one.std() > 0.1
+    fbm = terrains.pnoise2(*points, 10)
+    assert np.abs(fbm).max() <= 1.0 and 0.05 < fbm.std() < one.std()
+
+
+def test_pnoise2_equals_the_noise_package():
+    """The C package itself, where it is installed (an optional test oracle: pip install noise)."""
+    noise = pytest.importorskip("noise", reason="the noise package (pip install noise) is the oracle of this test")
+    points = np.random.default_rng(2).random((2, 500)) * 60
+    ours = terrains.pnoise2(points[0], points[1], 10)
+    theirs = [noise.pnoise2(float(a), float(b), 10) for a, b in points.T]
+    np.testing.assert_array_equal(ours, theirs)
 
 
 ### simulation.py: the robot model against the Revolve2 oracle (SPEC §2)
@@ -1707,9 +1735,43 @@ def test_hinge_order_is_depth_first_preorder_and_axes_follow_rotation():
 def test_spawn_lowest_point_and_joints_at_zero(terrain, clearance):
     robot = compile_robot(PENGUIN["body"], terrain)
     model, data = spawned(robot)
-    assert abs(lowest_point(model, data) - clearance) < 1e-12
+    assert abs(revolve2_aabb_z(model, data)[0] - clearance) < 1e-12
     np.testing.assert_array_equal(data.qpos[7:], 0.0)
     np.testing.assert_allclose(data.body("core").xpos[:2], 0.0)
+
+
+def fork_penguin_targets(n_hinges, n_calls):
+    """The controller of data/authors_episodes.json as its text says, written out here: amplitude 0.8,
+    offset 0, phase (i·π/2) mod 2π for hinge i, t advanced by 0.05·4 after every call."""
+    targets, t = np.empty((n_calls, n_hinges)), 0.0
+    for k in range(n_calls):
+        targets[k] = [0.8 * math.sin(t + (i * math.pi / 2) % (2 * math.pi)) + 0 for i in range(n_hinges)]
+        t += 0.05 * 4
+    return np.clip(targets, -JOINT_LIMIT, JOINT_LIMIT)
+
+
+# The penguin's episodes under MuJoCo 4.0.1 (this package's model, fields and loop): how far they move
+# from the authors' 2.3.7 episodes (data/authors_episodes.json) is printed by the test.
+PENGUIN_ON_FIELDS_401 = {"flat": 1.094514368645756, "hills": 0.14207906670689605, "steps": 0.5506522264833589,
+                         "rugged": 0.8507074197878463}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("episode", AUTHORS_EPISODES["episodes"], ids=lambda e: e["terrain"])
+def test_penguin_episode_is_the_authors_fork_bit_for_bit(episode):
+    """The penguin on each of the authors' terrains, 30 s, by this package's model, terrain and episode
+    loop: under MuJoCo 2.3.7 the core's first and last positions and the fitness are the authors' fork's,
+    bit for bit; under another MuJoCo the test pins that version's own episode and prints the difference."""
+    robot = compile_robot(PENGUIN["body"], episode["terrain"])
+    result = run_episode(robot, fork_penguin_targets(robot.n_hinges, n_control_calls(30.0)), 30.0)
+    assert result.trajectory[0].tolist() == episode["begin_pos"]
+    if mujoco.__version__ == numeric_platform.AUTHORS_MUJOCO:
+        assert result.trajectory[-1].tolist() == episode["end_pos"]
+        assert result.fitness == episode["forward_displacement_y"] and result.reason == "ok"
+    else:
+        print(f"MuJoCo {mujoco.__version__}: {result.fitness!r} m against the authors' "
+              f"{episode['forward_displacement_y']!r} m ({result.fitness / episode['forward_displacement_y'] - 1:+.1%})")
+        assert result.fitness == PENGUIN_ON_FIELDS_401[episode["terrain"]], result.fitness
 
 
 def xy_displacement(episode):
