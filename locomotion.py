@@ -73,7 +73,7 @@ from command import Parser, UsageError, one_line_error
 from controllers import CONTROL_PERIOD, N_PARAMS, episode_targets, n_control_calls
 from evolution import Config, controller_targets
 from genotype import check_tree, develop, from_json, gene_ids, parse_json, tree_body, valid_params
-from simulation import CORE_SIZE, FELL_OFF_Z, Episode, Robot, compile_robot, run_episode
+from simulation import CORE_SIZE, FELL_OFF_Z, Episode, Robot, compile_robot, run_episode, scene_model
 
 ### Thresholds of the rules (see the module docstring)
 
@@ -135,7 +135,7 @@ def record_gait(robot: Robot, targets: np.ndarray, duration_s: float) -> tuple[E
         rows["xyz"].append(data.xpos[core].copy())
         rows["modules"].append(data.geom_xpos[centre_geom].copy())
         touching = np.zeros(len(modules), dtype=bool)
-        pairs = data.contact.geom[:data.ncon]  # (ncon, 2)
+        pairs = zip(data.contact.geom1[:data.ncon], data.contact.geom2[:data.ncon])  # (MuJoCo 2.3.7 has no .geom)
         for a, b in pairs:
             if ground[a] != ground[b]:
                 touching[module_of_geom[b if ground[a] else a]] = True
@@ -445,7 +445,7 @@ def strip(tree: dict, config: Config, record: GaitRecord, frames: int = STRIP_FR
     mjcf = ET.fromstring(scene_mjcf(tree, config.terrain, config.physics, px, px))
     core = next(b for b in mjcf.iter("body") if b.get("name") == "core")
     core.extend(ET.fromstring(f"<body>{MARKERS}</body>"))
-    model = mujoco.MjModel.from_xml_string(ET.tostring(mjcf, encoding="unicode"))
+    model = scene_model(ET.tostring(mjcf, encoding="unicode"), config.terrain)
     data = mujoco.MjData(model)
     reach = np.linalg.norm(record.module_xyz - record.core_xyz[:, None, :], axis=2).max()  # m
     n = len(record.qpos)

@@ -66,7 +66,7 @@ from evolution import (CONTROLLERS, MAX_DURATION, MAX_SEED, METHODS, Config, bes
                        load_individual, stored_config)
 from genotype import (Genotype, check_tree, develop, from_json, gene_ids, params_vector,
                       parse_json, tree_body)
-from simulation import Episode, Robot, compile_robot, robot_mjcf, run_episode
+from simulation import Episode, Robot, compile_robot, robot_mjcf, run_episode, scene_model
 from terrains import TERRAINS
 
 ### Settings
@@ -321,8 +321,8 @@ def film(subject: Subject, poses: Iterator[np.ndarray], width: int, height: int,
          scene_option: mujoco.MjvOption | None = None, framing: float | None = None) -> Iterator[np.ndarray]:
     """(height, width, 3) uint8 images of the poses, rendered in the decorated scene by the tracking camera,
     or (`framing` a margin, e.g. FRAME_MARGIN) by framing_camera fitted to the first pose with that margin."""
-    model = mujoco.MjModel.from_xml_string(scene_mjcf(subject.tree, subject.config.terrain, subject.config.physics,
-                                                      width, height))
+    model = scene_model(scene_mjcf(subject.tree, subject.config.terrain, subject.config.physics, width, height),
+                        subject.config.terrain)
     data = mujoco.MjData(model)
     camera = tracking_camera(model) if framing is None else None
     with open_renderer(model, height, width) as renderer:

@@ -298,14 +298,22 @@ def revolve2_aabb_z(model: mujoco.MjModel, data: mujoco.MjData) -> tuple[float, 
     return float(corners.min()), float(corners.max())
 
 
+def scene_model(mjcf: str, ground: "str | Terrain") -> mujoco.MjModel:
+    """The compiled scene, the field's heights written into hfield_data after compiling, as the fork's
+    _set_heightmap_values does (render.py and locomotion.py compile decorated copies of a scene this way)."""
+    model = mujoco.MjModel.from_xml_string(mjcf)
+    ground = _terrain(ground)
+    if ground.heights is not None:
+        model.hfield_data[:] = ground.heights.ravel()
+    return model
+
+
 def compile_robot(tree: dict, ground: "str | Terrain", physics: str = "paper") -> Robot:
     """Compile body + terrain (a name of terrains.py, or a Terrain) once, write the field's heights
     into hfield_data as the fork does, and lift the spawn pose as Revolve2's translate_z_aabb does:
     by −(centre z) + (size z)/2 of the T-pose's bounding box, onto the terrain's spawn height."""
     ground = _terrain(ground)
-    model = mujoco.MjModel.from_xml_string(robot_mjcf(tree, ground, physics))
-    if ground.heights is not None:
-        model.hfield_data[:] = ground.heights.ravel()
+    model = scene_model(robot_mjcf(tree, ground, physics), ground)
     data = mujoco.MjData(model)
     root = model.joint("root").qposadr[0]
     mujoco.mj_forward(model, data)

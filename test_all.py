@@ -1542,7 +1542,7 @@ def test_pnoise2_equals_the_noise_package():
 
 ### simulation.py: the robot model against the Revolve2 oracle (SPEC §2)
 
-REVOLVE2_TO_OURS = np.diag([-1.0, -1.0, 1.0])  # Revolve2's frame is ours rotated 180° about z
+REVOLVE2_TO_OURS = np.eye(3)  # Revolve2's world is ours: the same 180° yaw of the robot (terrains.SCENE_QUAT)
 
 
 def penguin_fixture_targets(n_hinges, n_calls):
@@ -1578,8 +1578,9 @@ def revolve2_hinge_joints(robot, revolve2):
     R, p = core.xmat.reshape(3, 3), core.xpos
     theirs = [j for j in range(ref_model.njnt) if ref_model.jnt_type[j] == mujoco.mjtJoint.mjJNT_HINGE]
     joints = []
+    ours = data.body("core").xmat.reshape(3, 3)
     for i in range(robot.n_hinges):
-        anchor = data.joint(f"hinge{i}").xanchor - data.body("core").xpos
+        anchor = ours.T @ (data.joint(f"hinge{i}").xanchor - data.body("core").xpos)
         distance, j = min((np.linalg.norm(R.T @ (ref_data.xanchor[j] - p) - anchor), j) for j in theirs)
         assert distance < 1e-9
         joints.append(j)
@@ -1596,9 +1597,9 @@ def revolve2_body_pairs(robot, revolve2):
     pairs = [(robot.core, core.id)]
     pairs += [(model.body(f"hinge{i}").id, ref_model.jnt_bodyid[j])
               for i, j in enumerate(revolve2_hinge_joints(robot, revolve2))]
-    R = core.xmat.reshape(3, 3)
+    R, ours_core = core.xmat.reshape(3, 3), data.body("core").xmat.reshape(3, 3)
     for ours, theirs in pairs:
-        np.testing.assert_allclose(data.xmat[ours].reshape(3, 3), R.T @ ref_data.xmat[theirs].reshape(3, 3),
+        np.testing.assert_allclose(ours_core.T @ data.xmat[ours].reshape(3, 3), R.T @ ref_data.xmat[theirs].reshape(3, 3),
                                    atol=1e-12)
     return pairs
 
@@ -1721,11 +1722,12 @@ def test_hinge_order_is_depth_first_preorder_and_axes_follow_rotation():
             "attachment": {"type": "hinge", "rotation": math.pi / 2}}},
         "left": {"type": "hinge", "rotation": 0.0}}}
     model, data = spawned(compile_robot(tree, "plane"))
-    core = data.body("core").xpos
+    core, yaw = data.body("core").xpos, data.body("core").xmat.reshape(3, 3)
+    np.testing.assert_array_equal(yaw, np.diag([-1.0, -1.0, 1.0]))  # Revolve2's identity pose: a 180° yaw
     joint = lambda i: data.joint(f"hinge{i}")
-    np.testing.assert_allclose(joint(0).xanchor - core, [0.0445 + 0.034525, 0, 0], atol=1e-12)
-    np.testing.assert_allclose(joint(1).xanchor - core, [0.0445 + 2 * 0.034525 + 0.04915, 0, 0], atol=1e-12)
-    np.testing.assert_allclose(joint(2).xanchor - core, [0, 0.0445 + 0.034525, 0], atol=1e-12)
+    np.testing.assert_allclose(yaw.T @ (joint(0).xanchor - core), [0.0445 + 0.034525, 0, 0], atol=1e-12)
+    np.testing.assert_allclose(yaw.T @ (joint(1).xanchor - core), [0.0445 + 2 * 0.034525 + 0.04915, 0, 0], atol=1e-12)
+    np.testing.assert_allclose(yaw.T @ (joint(2).xanchor - core), [0, 0.0445 + 0.034525, 0], atol=1e-12)
     np.testing.assert_allclose(np.abs(joint(0).xaxis), [0, 1, 0], atol=1e-12)  # pitches up and down
     np.testing.assert_allclose(np.abs(joint(1).xaxis), [0, 0, 1], atol=1e-12)  # rolled π/2: swings sideways
     np.testing.assert_allclose(np.abs(joint(2).xaxis), [1, 0, 0], atol=1e-12)
@@ -1825,7 +1827,7 @@ def test_episode_repeats_bit_identically(penguin_on_flat):
     again = run_episode(penguin_on_flat, targets, duration)
     assert first.trajectory.shape == (11, 3) and not first.failed
     np.testing.assert_array_equal(first.trajectory, again.trajectory)
-    assert first.fitness == again.fitness == first.trajectory[-1, 0] - first.trajectory[0, 0]
+    assert first.fitness == again.fitness == first.trajectory[-1, 1] - first.trajectory[0, 1]  # along world +y
     assert not np.array_equal(first.trajectory, other.trajectory)
 
 
@@ -1846,11 +1848,11 @@ def test_control_schedule_and_clipping(penguin_on_flat):
 
 def test_robot_pushed_off_the_strip_scores_zero():
     robot = compile_robot(PENGUIN["body"], "flat")
-    robot.model.qpos0[robot.root_qpos.start + 1] = 3.6  # beside the strip (y ∈ [−3, 3])
-    robot.model.opt.gravity[0] = 3.0  # and pushed forward while it falls
+    robot.model.qpos0[robot.root_qpos.start] = 3.6  # beside the strip (x ∈ [−3, 3])
+    robot.model.opt.gravity[1] = 3.0  # and pushed forward (+y) while it falls
     duration = 1.6
     episode = run_episode(robot, np.zeros((n_control_calls(duration), robot.n_hinges)), duration)
-    assert episode.trajectory[-1, 2] < -1.0 and episode.trajectory[-1, 0] > 1.0
+    assert episode.trajectory[-1, 2] < -1.0 and episode.trajectory[-1, 1] > 1.0
     assert episode.fitness == 0.0 and not episode.failed and episode.reason == simulation.FELL
 
 
@@ -1871,12 +1873,12 @@ def test_unstable_model_is_flagged_not_raised(tmp_path, monkeypatch):
 def test_fitness_rules():
     t = np.linspace(0.0, 1.0, 151)
     # a smooth forward walk; its first sample one regular step from the origin
-    walk = np.stack([t + t[1], 0.1 * np.sin(7 * t), np.full_like(t, 0.05)], axis=1)
+    walk = np.stack([0.1 * np.sin(7 * t), t + t[1], np.full_like(t, 0.05)], axis=1)  # forward: world +y
     assert fitness(walk) == pytest.approx(1.0)
     one_jump, two_jumps = walk.copy(), walk.copy()
-    one_jump[80:, 0] += 0.5
-    two_jumps[80:, 0] += 0.5
-    two_jumps[120:, 0] += 0.5
+    one_jump[80:, 1] += 0.5
+    two_jumps[80:, 1] += 0.5
+    two_jumps[120:, 1] += 0.5
     assert fitness(one_jump) == pytest.approx(1.5)  # a single outlier step is tolerated
     assert fitness(two_jumps) == 0.0
     fell = walk.copy()
@@ -1887,7 +1889,7 @@ def test_fitness_rules():
     assert [reason for _, reason in judged] == ["ok", "ok", "outlier", "fell", "fell"]  # falling off is said first
     assert [f for f, _ in judged] == [fitness(t) for t in (walk, one_jump, two_jumps, fell, fell)]
     # SPEC §3's numbers: steps of 1 and 2 (Q1 = 1, Q3 = 2, so the fences are 1 - 2.5 and 2 + 2.5 = 4.5)
-    along_x = lambda steps: np.c_[np.cumsum(steps), np.zeros(len(steps)), np.zeros(len(steps))]  # noqa: E731
+    along_x = lambda steps: np.c_[np.zeros(len(steps)), np.cumsum(steps), np.zeros(len(steps))]  # noqa: E731
     base = [1.0] * 75 + [2.0] * 74
     assert fitness(along_x(base + [4.4, 4.6])) == pytest.approx(231.0)  # 4.6 the one outlier: Tukey's 1.5 is not
     assert fitness(along_x(base + [4.6, 4.6])) == 0.0                   # ... and 3.0 would keep this one
@@ -4783,7 +4785,8 @@ def test_a_body_holding_still_is_other():
             "children": {"attachment": {"type": "brick", "rotation": 0.0}}}}}
     robot = compile_robot(tree, "flat")
     f = locomotion.gait_features(robot, np.zeros((n_control_calls(2.0), 1)), 2.0)
-    assert f["speed_m_s"] < 1e-3 and f["core_rev"] < 0.01 and f["core_ground"] == 1.0
+    # dropped 0.1 m onto the field (SPEC §3), it settles by a few millimetres
+    assert f["speed_m_s"] < 5e-3 and f["core_rev"] < 0.01 and f["core_ground"] == 1.0
     assert locomotion.classify(f) == "other"
 
 
