@@ -1,6 +1,6 @@
 """Benchmarks: every speed target of the package, measured side by side in one run, medians.
 
-    python bench.py sim          # episode time per terrain, ratio to a bare mj_step loop, height fields vs boxes
+    python bench.py sim          # episode time per terrain, ratio to a bare mj_step loop, the authors' fields vs boxes
     python bench.py gp           # ask() cost and share of learning, exact vs authors; UCB and BO vs bayes_opt 2.0.4
     python bench.py experiment   # --workers 2 vs 1, time outside the simulator, core-hours of a paper run
     python bench.py grid         # busy fraction of the workers: a grid run by run vs on one pool
@@ -54,7 +54,7 @@ from execution import Workers, check_workers, evolve, evolve_grid, executor_for
 from genotype import (Genotype, Node, authors_keys, child_frame, develop, gene_ids, genotype_size, module_poses,
                       mutate_with_kind, random_genotype, top_down_distance, walk)
 from simulation import compile_robot, episode_schedule, run_episode
-from terrains import TERRAINS, terrain_mjcf
+from terrains import TERRAINS
 
 
 # ==================================================================================================
@@ -68,8 +68,10 @@ from terrains import TERRAINS, terrain_mjcf
 # For every terrain: the time of run_episode (Revolve2's control instants, precomputed, stepped in
 # chunks with mj_step(nstep=…)), of a bare loop of single mujoco.mj_step calls that writes the same
 # targets at the same steps (identical physics), and their ratio (target ≤ 1.05). Times are CPU
-# seconds of this process (the machine is shared), medians of alternating runs. Flat, hills and steps are also timed as height fields of the same surface, to show
-# what the boxes and prisms save.
+# seconds of this process (the machine is shared), medians of alternating runs. Beside each of the
+# authors' height fields, the box floor of rules version 3 (one box for flat, prisms on boxes for hills
+# and steps; its rugged was already a field), rebuilt here only for this comparison: what the authors'
+# fields cost.
 
 PENGUIN = pathlib.Path(__file__).with_name("data") / "penguin.json"
 DURATION = 30.0  # s
@@ -106,30 +108,77 @@ def _median_times(first, second, repeats: int) -> tuple[float, float]:
     return statistics.median(t for t, _ in times), statistics.median(t for _, t in times)
 
 
+### The box floors of rules version 3 (this comparison only): flat one box, hills and steps convex prisms
+# extruded along the strip on boxes, their ridges and risers where the authors' field has them (world +y)
+
+def _box(name: str, lo, hi) -> str:
+    lo, hi = np.array(lo, dtype=float), np.array(hi, dtype=float)
+    numbers = lambda v: " ".join(f"{x:.9g}" for x in v)  # noqa: E731
+    return f'<geom name="{name}" type="box" pos="{numbers((lo + hi) / 2)}" size="{numbers((hi - lo) / 2)}"/>'
+
+
+def _prism(name: str, profile_yz) -> tuple[str, str]:
+    vertices = " ".join(f"{sx * 3.0:.9g} {y:.9g} {z:.9g}" for y, z in profile_yz for sx in (-1, 1))
+    return f'<mesh name="{name}" vertex="{vertices}"/>', f'<geom name="{name}" type="mesh" mesh="{name}"/>'
+
+
+def box_floor(name: str) -> tuple[str, str]:
+    """(assets, geoms) of rules version 3's box floor for flat, hills or steps, along world +y."""
+    spacing, length = 20 / 49, 19.0 if name != "flat" else 39.0
+    assets, geoms = [], [_box("ground", (-3, -1, -0.1), (3, length, 0))]
+    starts = 19.0 - spacing * np.arange(5, 46, 5)[::-1]  # the field's ridge / riser rows, nearest first
+    for k, y in enumerate(starts if name != "flat" else []):
+        if name == "hills":
+            asset, geom = _prism(f"ridge{k}", [(y - spacing, 0.0), (y, 0.2), (y + spacing, 0.0)])
+        else:
+            low, high = 0.25 * k, 0.25 * (k + 1)
+            asset, geom = _prism(f"ramp{k}", [(y - spacing, low), (y, high), (y, low)])
+            geoms.append(_box(f"tread{k + 1}", (-3, y, low), (3, 19.0, high)))
+        assets.append(asset)
+        geoms.append(geom)
+    return "\n".join(assets), "\n".join(geoms)
+
+
+def box_floor_robot(tree: dict, name: str):
+    """The body on rules version 3's box floor: the scene of simulation.robot_mjcf with its ground replaced."""
+    import xml.etree.ElementTree as ET
+    from simulation import robot_mjcf, spawned
+    from terrains import SPAWN_HEIGHT
+    mjcf = ET.fromstring(robot_mjcf(tree, "plane"))
+    worldbody, asset = mjcf.find("worldbody"), mjcf.find("asset")
+    worldbody.remove(worldbody.find("geom"))
+    assets, geoms = box_floor(name)
+    asset.extend(ET.fromstring(f"<asset>{assets}</asset>"))
+    for index, geom in enumerate(ET.fromstring(f"<worldbody>{geoms}</worldbody>")):
+        worldbody.insert(index, geom)
+    return spawned(mujoco.MjModel.from_xml_string(ET.tostring(mjcf, encoding="unicode")), SPAWN_HEIGHT)
+
+
 def bench_sim(repeats: int = 5, duration: float = DURATION, out=print) -> dict:
-    """Print and return {terrain: (episode s, bare-loop s, ratio, fitness)} for the penguin body."""
+    """Print and return {terrain: (episode s, bare-loop s, ratio, fitness)} for the penguin body, on the
+    authors' fields and on rules version 3's box floors."""
     tree = json.loads(PENGUIN.read_text())["body"]
-    variants = [(name, terrain_mjcf(name)) for name in TERRAINS]
-    variants += [(f"{name}-hfield", terrain_mjcf(name, heightfield=True)) for name in ("flat", "hills", "steps")]
+    variants = [(name, lambda name=name: compile_robot(tree, name)) for name in TERRAINS]
+    variants += [(f"{name}-boxes", lambda name=name: box_floor_robot(tree, name)) for name in ("flat", "hills", "steps")]
     results = {}
-    for label, terrain in variants:
-        robot = compile_robot(tree, terrain)
+    for label, make in variants:
+        robot = make()
         targets = penguin_targets(robot.n_hinges, n_control_calls(duration))
         episode_s, bare_s = _median_times(lambda: run_episode(robot, targets, duration),
                                           lambda: bare_step_loop(robot, targets, duration), repeats)
         fitness = run_episode(robot, targets, duration).fitness
         results[label] = (episode_s, bare_s, episode_s / bare_s, fitness)
-        out(f"terrain {label:13s} episode {episode_s:6.3f} s  bare mj_step loop {bare_s:6.3f} s  "
+        out(f"terrain {label:12s} episode {episode_s:6.3f} s  bare mj_step loop {bare_s:6.3f} s  "
             f"ratio {episode_s / bare_s:5.3f}  fitness {fitness:+.4f} m", flush=True)
     for name in ("flat", "hills", "steps"):
-        out(f"height field / prisms+boxes on {name}: "
-            f"{results[name + '-hfield'][0] / results[name][0]:.2f}x episode time")
+        out(f"the authors' height field / rules version 3's boxes on {name}: "
+            f"{results[name][0] / results[name + '-boxes'][0]:.2f}x episode time")
     return results
 
 
 def main_sim(argv: list[str]) -> None:
     p = command.Parser(prog="python bench.py sim", description="episode time of the penguin body on every "
-                         "terrain, against a bare mj_step loop; height fields against boxes and prisms")
+                         "terrain, against a bare mj_step loop; the authors' height fields against rules version 3's boxes")
     p.add_argument("--repeats", type=int, default=5, help="timed episodes per figure, median (default 5)")
     p.add_argument("--duration", type=float, default=DURATION,
                    help=f"simulated seconds per episode, a multiple of {SAMPLE_PERIOD} up to {MAX_DURATION:g} "

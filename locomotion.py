@@ -424,9 +424,10 @@ FRAME_PX = 120  # px; each frame is square
 CYCLE_START, CYCLE_STEP = 0.5, 0.2  # row 2 starts at this share of the episode, frames this many s apart
 MARKERS = ('<geom name="mark_top" type="box" size="0.03 0.03 0.004" pos="0 0 0.0445" rgba="0.1 0.1 0.1 1" '
            'contype="0" conaffinity="0" group="2"/>'
-           '<geom name="mark_front" type="box" size="0.004 0.03 0.03" pos="0.0445 0 0" rgba="0.9 0.1 0.9 1" '
-           'contype="0" conaffinity="0" group="2"/>')  # visual only: a dark top face and a magenta front face
-SIDE, TOP = (90.0, -15.0), (90.0, -89.0)  # (azimuth, elevation) deg; side: +x (the fitness direction) to the right
+           '<geom name="mark_front" type="box" size="0.03 0.004 0.03" pos="0 -0.0445 0" rgba="0.9 0.1 0.9 1" '
+           'contype="0" conaffinity="0" group="2"/>')  # visual only: a dark top face and a magenta face toward
+# the direction of travel (the core's right face, SPEC §3)
+SIDE, TOP = (180.0, -15.0), (180.0, -89.0)  # (azimuth, elevation) deg; side: world +y (the fitness direction) to the right
 
 
 def strip_path(folder: str, name: str) -> str:
@@ -439,7 +440,8 @@ def strip(tree: dict, config: Config, record: GaitRecord, frames: int = STRIP_FR
     """(3·px, frames·px, 3) image of an episode, three rows of `frames` frames: (1) from the side by a fixed
     camera that sees the whole path, moments spread over the episode; (2) from the side, close, following
     the robot over CYCLE_STEP-spaced moments from mid-episode (about one sine period); (3) from above,
-    following the robot, moments as in row 1. The core (yellow) has a dark top and a magenta front face."""
+    following the robot, moments as in row 1. The core (yellow) has a dark top and a magenta face toward the
+    direction of travel."""
     import xml.etree.ElementTree as ET
     from render import open_renderer, scene_mjcf
     mjcf = ET.fromstring(scene_mjcf(tree, config.terrain, config.physics, px, px))

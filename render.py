@@ -75,7 +75,7 @@ FPS = 20  # frames per simulated second by default: one per control period (the 
 WIDTH, HEIGHT = 640, 480  # px
 MAX_FRAME = 4096  # px: the largest --width and --height (an offscreen buffer beyond it rarely exists)
 CAMERA_DISTANCE = 1.2  # m from the robot's centre of mass (tracking camera)
-CAMERA_AZIMUTH = 60.0  # deg; 90 = side view with +x (the fitness direction) to the right
+CAMERA_AZIMUTH = 150.0  # deg; 180 = side view with world +y (the fitness direction) to the right
 CAMERA_ELEVATION = -25.0  # deg; looking down
 SHADOW_MAP = 2048  # px; MuJoCo's 4096 costs 4x the frame time in CPU rendering
 MULTISAMPLES = 0  # no anti-aliasing: CPU (osmesa / Mesa EGL) frames 3x faster; the video encoder smooths anyway

@@ -309,16 +309,20 @@ def scene_model(mjcf: str, ground: "str | Terrain") -> mujoco.MjModel:
 
 
 def compile_robot(tree: dict, ground: "str | Terrain", physics: str = "paper") -> Robot:
-    """Compile body + terrain (a name of terrains.py, or a Terrain) once, write the field's heights
-    into hfield_data as the fork does, and lift the spawn pose as Revolve2's translate_z_aabb does:
-    by −(centre z) + (size z)/2 of the T-pose's bounding box, onto the terrain's spawn height."""
+    """Compile body + terrain (a name of terrains.py, or a Terrain) once, the field's heights written
+    into hfield_data as the fork does (scene_model), and the robot lifted onto its spawn pose (spawned)."""
     ground = _terrain(ground)
-    model = scene_model(robot_mjcf(tree, ground, physics), ground)
+    return spawned(scene_model(robot_mjcf(tree, ground, physics), ground), ground.spawn_height)
+
+
+def spawned(model: mujoco.MjModel, spawn_height: float) -> Robot:
+    """The robot of a compiled scene, its spawn pose lifted as Revolve2's translate_z_aabb lifts it: by
+    −(centre z) + (size z)/2 of the T-pose's bounding box (revolve2_aabb_z), onto `spawn_height`."""
     data = mujoco.MjData(model)
     root = model.joint("root").qposadr[0]
     mujoco.mj_forward(model, data)
     low, high = revolve2_aabb_z(model, data)
-    model.qpos0[root + 2] = ground.spawn_height + (-((high + low) / 2.0) + (high - low) / 2.0)
+    model.qpos0[root + 2] = spawn_height + (-((high + low) / 2.0) + (high - low) / 2.0)
     n_hinges = model.nu // 2
     position = np.array([model.actuator(f"hinge{i}_position").id for i in range(n_hinges)], dtype=int)
     return Robot(model, data, n_hinges, position, slice(root, root + 3), model.body("core").id)

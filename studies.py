@@ -300,6 +300,10 @@ def one_generation_config(controller: str, terrain: str, acquisition: str, durat
     return config
 
 
+PLANNED_OFFSPRING = "planned_offspring"  # meta row: the study's planned M, the largest --offspring it was given;
+# analysis.py says "interim, n of M" until offspring 0..M−1 all have their four searches
+
+
 def one_generation_path(out: str, config: Config) -> str:
     """OUT/CONTROLLER-TERRAIN-ACQUISITION-DURs-budgetB-poolP-seedS.onegen.sqlite: another P is another study."""
     name = (f"{config.controller}-{config.terrain}-{config.acquisition}-{config.duration:g}s-budget{config.budget}"
@@ -342,6 +346,8 @@ def one_generation(config: Config, offspring: int, store: OneGenerationStore, ex
     """Learn what is missing: the pool first (the tournaments need its fitness), then each offspring's four
     searches (a random baseline already made by the other learner's study beside it is copied)."""
     pool_size, stored_before = config.population, store.done()
+    planned = max(offspring, int(store.meta().get(PLANNED_OFFSPRING, 0)))  # M of the plan: the largest asked
+    store.write_meta({PLANNED_OFFSPRING: str(planned)})
     done = {(j, learner) for j, learner in stored_before if learner == PARENT or j < offspring}  # what is asked
     beyond = len(stored_before) - len(done)  # searches of offspring M.. of a larger --offspring before: kept
     if log:

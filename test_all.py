@@ -227,6 +227,17 @@ def assert_one_line(err: str, *words: str) -> None:
 
 CPU_RUNS = numeric_platform.pinnable(platform.machine(), numeric_platform.cpu_flags())  # None: pinnable here
 needs_pinnable = pytest.mark.skipif(CPU_RUNS is not None, reason=f"this machine is not pinnable: {CPU_RUNS}")
+
+# The digest of a tiny whole run of every controller and method. Any change of the EA, the random
+# streams, the genotype's operators, the learner or the physics changes it: that is its purpose. When a
+# change of results is intended, recompute it (run this test: it prints the new digest on failure),
+# paste it here, and say in the commit message what changed and why. One digest per supported MuJoCo:
+# the authors' 2.3.7 (Python up to 3.11) and the current one (requirements.txt).
+PINNED_DIGESTS = {"2.3.7": "504d6fe784e766b63daec2f41bc58aa53ba6ed37a775fd5442a0201fb9d5f3c9",
+                  "4.0.1": "504d6fe784e766b63daec2f41bc58aa53ba6ed37a775fd5442a0201fb9d5f3c9"}
+PINNED_DIGEST = PINNED_DIGESTS.get(mujoco.__version__)
+needs_pinned_mujoco = pytest.mark.skipif(PINNED_DIGEST is None, reason=f"no digest is pinned for MuJoCo "
+                                         f"{mujoco.__version__}: requirements.txt names the supported ones")
 V3_FLAGS = set(numeric_platform.LEVEL_FLAGS) | {"sse4_2", "popcnt"}
 FORCED = {  # what a user or another CPU could make the kernels be, each in a fresh process; every kernel and
     # every dispatch limit appears in one of them (two forced at once where they can be: fewer whole runs)
@@ -297,6 +308,7 @@ def test_the_pin_holds_under_every_forced_kernel_and_dispatch():
 
 @pytest.mark.slow
 @needs_pinnable
+@needs_pinned_mujoco
 def test_the_pinned_digest_is_the_same_under_every_forced_kernel_and_dispatch(tmp_path):
     """The tiny whole run in a fresh process under each forced setting: the pinned digest in every one."""
     script = ("import test_all\n"
@@ -2430,13 +2442,6 @@ def remapped(params, parent_genotype, child_genotype):
 
 ### evolution.py: same seed, same results: the pinned digest of a tiny whole run
 
-# The digest of a tiny whole run of every controller and method. Any change of the EA, the random
-# streams, the genotype's operators, the learner or the physics changes it: that is its purpose. When a
-# change of results is intended, recompute it (run this test: it prints the new digest on failure),
-# paste it here, and say in the commit message what changed and why.
-PINNED_DIGEST = "504d6fe784e766b63daec2f41bc58aa53ba6ed37a775fd5442a0201fb9d5f3c9"
-
-
 def run_digest(out) -> str:
     """sha256 of the deterministic contents of every run file in `out` (package versions left out)."""
     digest = hashlib.sha256()
@@ -2449,6 +2454,7 @@ def run_digest(out) -> str:
 
 
 @pytest.mark.slow
+@needs_pinned_mujoco
 def test_pinned_digest_of_a_tiny_whole_run(tiny_whole_run):
     digest = run_digest(tiny_whole_run)
     assert digest == PINNED_DIGEST, f"the results changed: the new digest is {digest}"
