@@ -101,13 +101,15 @@ one_generation_arms.csv: per study and arm (pool: the random bodies; parent: the
     the study's fields; arm, n, zero (how many score exactly 0), share_zero, hingeless (without hinges), median,
     mean of the fitness
 one_generation_endpoints.csv: per study, the README's pre-registered endpoints
-    the study's fields; endpoint (E1: reevaluate - none > 0, E2: inherit - none > 0, one-sided signed-rank
+    the study's fields; look ("final, M of M" once offspring 0..M-1 of the study's planned M all have their
+    four searches, else "interim, n of M"); endpoint (E1: reevaluate - none > 0, E2: inherit - none > 0, one-sided signed-rank
     zsplit, Holm-adjusted together; E3: none - random, its median and interval, two-sided signed-rank; E4a,
     E4b: reevaluate - none and inherit - none larger at the authors' distance 1 than at 3+, one-sided
     Mann-Whitney U of the two groups' paired differences, Holm-adjusted together), hypothesis, test, n, nonzero,
     n_near (E4: offspring at distance 1), n_far (at 3+), estimate (median paired difference; E4: median near -
     median far), ci_low, ci_high (bootstrap 95 %; E4: each group resampled), p, p_holm, verdict (holds: p_holm
-    < 0.05, with --interim < 0.001; not shown; E3: whether the interval includes 0)
+    < 0.05 at the planned M, with --interim < 0.001; not shown; "not final" for an unfinished study without
+    --interim; E3: whether the interval includes 0)
 one_generation_findings.md: the endpoints as the README's findings tables (one per study setting, a column per
     learner: estimate [95 % interval]; non-zero pairs or the two distance groups; p, p_holm: verdict)
 one_generation_power.csv: (--power M) per study and primary endpoint (E1, E2), from its stored paired
@@ -161,7 +163,7 @@ from command import FORMATS, Parser, UsageError, one_line_error, out_folder
 from database import (PILOT, TOURNAMENT, InterruptedCommit, NotStarted, OneGenerationStore, ResultsStore, StoreError,
                       StudyStore, one_generation_files, results_files, study_path)
 from evolution import CONTROLLERS, METHODS, check_stored_config
-from studies import BO, PARENT, RANDOM, RANDOM_BASELINE, CONTROLLERS as STUDY_CONTROLLERS
+from studies import BO, PARENT, PLANNED_OFFSPRING, RANDOM, RANDOM_BASELINE, CONTROLLERS as STUDY_CONTROLLERS
 from terrains import TERRAINS
 from vocabulary import REASONS
 
@@ -198,8 +200,8 @@ ONE_GENERATION_COLUMNS = (*STUDY_FIELDS, "seed", "rules", "offspring", "parent",
 ONE_GENERATION_SUMMARY_COLUMNS = (*STUDY_FIELDS, "split_by", "split", "comparison", "a", "b", "n", "nonzero",
                                   "median", "ci_low", "ci_high", "p")
 ARM_COLUMNS = (*STUDY_FIELDS, "arm", "n", "zero", "share_zero", "hingeless", "median", "mean")
-ENDPOINT_COLUMNS = (*STUDY_FIELDS, "endpoint", "hypothesis", "test", "n", "nonzero", "n_near", "n_far", "estimate",
-                    "ci_low", "ci_high", "p", "p_holm", "verdict")
+ENDPOINT_COLUMNS = (*STUDY_FIELDS, "look", "endpoint", "hypothesis", "test", "n", "nonzero", "n_near", "n_far",
+                    "estimate", "ci_low", "ci_high", "p", "p_holm", "verdict")
 POWER_COLUMNS = (*STUDY_FIELDS, "endpoint", "a", "b", "rows", "zero_share", "offspring", "alpha", "power", "shift",
                  "median_detected", "target", "shift_target", "power_at_target", "offspring_needed")
 DISTANCE_SPLITS = ("0", "1", "2", "3+")  # the authors' top-down distance to the parent (distance_split)
@@ -559,6 +561,8 @@ class OneGenerationStudy:
     offspring: list[dict]           # one_generation.csv rows (but `coincides`) of the offspring with all four searches
     genotypes: dict[int, str]       # offspring index -> genotype JSON, of those rows
     unfinished: int                 # offspring with some of their four searches missing
+    planned: int | None             # the study's planned M (meta planned_offspring; None: not recorded)
+    final: bool                     # offspring 0..M-1 of the plan all analysed with their four searches
 
     @property
     def counterpart(self) -> str:
@@ -580,6 +584,8 @@ def read_one_generation(paths: list[str], offspring: int | None = None) -> tuple
             continue
         with store:
             config, rules, design, robots = store.config(), store.rules(), store.design, store.robots()
+            planned = store.meta().get(PLANNED_OFFSPRING)
+        planned = int(planned) if planned is not None and planned.isdigit() else None
         pool, by_offspring = {}, {}
         for robot in robots:
             if robot["learner"] == PARENT:
@@ -599,16 +605,40 @@ def read_one_generation(paths: list[str], offspring: int | None = None) -> tuple
                          "distance_authors": child["parent_distance_authors"], "parent_hinges": parent[1],
                          "offspring_hinges": child["hinges"], **{m: learners[m]["fitness"] for m in METHODS},
                          "random": learners[RANDOM_BASELINE]["fitness"]})
-        if len(complete) < len(by_offspring):
-            notes.append(f"one-generation study unfinished: {path}: {len(complete)} of {len(by_offspring)} offspring "
-                         f"complete: rerun the study")
+        final = planned is not None and set(range(planned)) <= set(complete)
+        of_plan = f"the planned {planned}" if planned is not None else "an unrecorded number of planned"
+        if not final and offspring is None:
+            done = sum(1 for j in complete if planned is None or j < planned)
+            notes.append(f"one-generation study unfinished: {path}: {done} of {of_plan} offspring complete "
+                         f"(`{config['acquisition']}`): its verdicts are {NOT_FINAL}; rerun the study to go on")
+        elif not final:
+            notes.append(f"one-generation study at an interim look: {path}: offspring 0..{offspring - 1} of "
+                         f"{of_plan} (`{config['acquisition']}`)")
         if offspring is not None and len(complete) < offspring:
             notes.append(f"one-generation study short: {path}: asked for offspring 0..{offspring - 1}, "
                          f"{len(complete)} of them complete")
         studies.append(OneGenerationStudy(path, config, rules, fields, [pool[k] for k in sorted(pool)], rows,
                                           {j: by_offspring[j][METHODS[0]]["genotype"] for j in complete},
-                                          len(by_offspring) - len(complete)))
+                                          len(by_offspring) - len(complete), planned, final))
     return studies, notes
+
+
+def study_looks(studies: list[OneGenerationStudy]) -> dict[tuple, str]:
+    """STUDY_FIELDS key -> "final, M of M" when every study of the key is final (its planned M complete), else
+    "interim, n of M" (n offspring analysed of the planned M; M summed over pooled seeds; "?" not recorded)."""
+    groups = {}
+    for study in studies:
+        groups.setdefault(tuple(study.fields[f] for f in STUDY_FIELDS), []).append(study)
+    looks = {}
+    for key, group in groups.items():
+        n = sum(len(s.offspring) for s in group)
+        planned = "?" if any(s.planned is None for s in group) else sum(s.planned for s in group)
+        looks[key] = f"final, {n} of {planned}" if all(s.final for s in group) else f"interim, {n} of {planned}"
+    return looks
+
+
+def is_final(look: str) -> bool:
+    return look.startswith("final")
 
 
 def check_same_rules(studies: list[OneGenerationStudy], runs: list[Run]) -> None:
@@ -764,16 +794,26 @@ def one_generation_arms(rows: list[dict], studies: list[OneGenerationStudy]) -> 
     return out
 
 
-def verdict(p: float, alpha: float) -> str:
-    return "too few offspring" if math.isnan(p) else "holds" if p < alpha else "not shown"
+NOT_FINAL = "not final"  # the verdict of an unfinished study's endpoint, unless judged at the interim boundary
 
 
-def one_generation_endpoints(rows: list[dict], alpha: float = ALPHA) -> list[dict]:
+def verdict(p: float, alpha: float | None) -> str:
+    """At `alpha` (None: the study is not final and no interim look was asked for: no verdict yet)."""
+    if math.isnan(p):
+        return "too few offspring"
+    return NOT_FINAL if alpha is None else "holds" if p < alpha else "not shown"
+
+
+def one_generation_endpoints(rows: list[dict], alpha: float = ALPHA, looks: dict[tuple, str] | None = None,
+                             interim: bool = False) -> list[dict]:
     """one_generation_endpoints.csv: the README's pre-registered endpoints E1-E4 of each study, `alpha` the
-    level of their verdicts."""
+    level of their verdicts; `looks` (study_looks) says which studies are final: an unfinished one's verdicts
+    are NOT_FINAL unless `interim` (a pre-registered interim look, judged at `alpha` = INTERIM_ALPHA)."""
     out = []
     for study, study_rows in by_study(rows).items():
-        fields = {**dict(zip(STUDY_FIELDS, study)), "n_near": nan, "n_far": nan}
+        look = (looks or {}).get(study, f"final, {len(study_rows)} of {len(study_rows)}")
+        level = alpha if is_final(look) or interim else None
+        fields = {**dict(zip(STUDY_FIELDS, study)), "look": look, "n_near": nan, "n_far": nan}
         primary = []
         for endpoint, a, b in PRIMARY_ENDPOINTS:
             d = paired(study_rows, a, b)
@@ -782,7 +822,7 @@ def one_generation_endpoints(rows: list[dict], alpha: float = ALPHA) -> list[dic
             primary.append({**fields, "endpoint": endpoint, "hypothesis": f"{b} - {a} > 0",
                             "test": "one-sided Wilcoxon signed-rank, zsplit; Holm over E1, E2", "n": len(d),
                             "nonzero": nonzero, "estimate": median, "ci_low": low, "ci_high": high, "p": p})
-        adjust(primary, alpha)
+        adjust(primary, level)
         d = paired(study_rows, "random", "none")
         median, low, high = median_interval(d)
         p, nonzero = signed_rank(d)
@@ -790,7 +830,7 @@ def one_generation_endpoints(rows: list[dict], alpha: float = ALPHA) -> list[dic
               "test": "median with bootstrap 95 % interval; two-sided Wilcoxon signed-rank, zsplit", "n": len(d),
               "nonzero": nonzero, "estimate": median, "ci_low": low, "ci_high": high, "p": p, "p_holm": nan,
               "verdict": ("too few offspring" if math.isnan(low) else "interval includes 0" if low <= 0 <= high
-                          else "interval excludes 0")}
+                          else "interval excludes 0") + ("" if level is not None or math.isnan(low) else f" ({NOT_FINAL})")}
         near_far = []
         for endpoint, a, b in DISTANCE_ENDPOINTS:
             near = paired([r for r in study_rows if r["distance_authors"] == 1], a, b)
@@ -802,7 +842,7 @@ def one_generation_endpoints(rows: list[dict], alpha: float = ALPHA) -> list[dic
                              "of the two groups; Holm over E4a, E4b", "n": len(near) + len(far), "nonzero": nan,
                              "n_near": len(near), "n_far": len(far), "estimate": estimate, "ci_low": low,
                              "ci_high": high, "p": p})
-        adjust(near_far, alpha)
+        adjust(near_far, level)
         out += [*primary, e3, *near_far]
     return out
 
@@ -815,7 +855,7 @@ FINDINGS = "one_generation_findings.md"  # the endpoints as the README quotes th
 DESIGNS = {TOURNAMENT: "parents by tournament", PILOT: "every pool body bred once (the pilot)"}
 
 
-def findings_markdown(endpoints: list[dict], alpha: float) -> str:
+def findings_markdown(endpoints: list[dict], alpha: float, interim: bool = False) -> str:
     """one_generation_findings.md: one_generation_endpoints.csv as the README's findings tables (one per study
     setting, a column per learner), so that the README quotes what this command writes."""
     settings = {}
@@ -825,9 +865,12 @@ def findings_markdown(endpoints: list[dict], alpha: float) -> str:
     blocks = []
     for (controller, terrain, duration, budget, pool, design), learners in settings.items():
         names = sorted(learners)  # authors, exact
+        looks = {a: learners[a]["E1"]["look"] for a in names}
+        rule = (f"holds: p_holm < {alpha:g} (the interim boundary)" if interim else
+                f"holds: p_holm < {alpha:g} at the planned M; {NOT_FINAL} before it")
         lines = [f"**{controller}, {terrain}, {duration:g} s episodes, budget {budget}, pool {pool}, "
-                 f"{DESIGNS[design]}; holds: p_holm < {alpha:g}**", "",
-                 "| endpoint | " + " | ".join(f"`{a}` (M = {learners[a]['E1']['n']})" for a in names) + " |",
+                 f"{DESIGNS[design]}; {rule}**", "",
+                 "| endpoint | " + " | ".join(f"`{a}` ({looks[a]} offspring)" for a in names) + " |",
                  "|---|" + "---|" * len(names)]
         lines += [f"| {ENDPOINT_NAMES[e]} | " + " | ".join(finding(learners[a][e]) for a in names) + " |"
                   for e in ENDPOINT_NAMES]
@@ -853,8 +896,9 @@ def finding(row: dict) -> str:
             f"{tests}: {row['verdict']}")
 
 
-def adjust(family: list[dict], alpha: float) -> None:
-    """Holm-adjusted p and the verdict at `alpha` of each endpoint of one family (an undefined p counts as 1)."""
+def adjust(family: list[dict], alpha: float | None) -> None:
+    """Holm-adjusted p and the verdict at `alpha` of each endpoint of one family (an undefined p counts as 1;
+    alpha None: no verdict yet)."""
     for row, p_holm in zip(family, holm([1.0 if math.isnan(row["p"]) else row["p"] for row in family])):
         row["p_holm"] = nan if math.isnan(row["p"]) else float(p_holm)
         row["verdict"] = verdict(row["p_holm"], alpha)
@@ -1294,11 +1338,13 @@ def plot_longer_budget(plt, rows: list[dict], runs: list[dict]):
     return figure
 
 
-def plot_one_generation(plt, rows: list[dict], summary: list[dict]):
+def plot_one_generation(plt, rows: list[dict], summary: list[dict], endpoints: list[dict] = ()):
     """Per study (a row of panels): the learning delta of each method on the same offspring (boxes), and the
     median paired difference against none, for all offspring and by the authors' top-down distance to the
-    parent, with its 95 % interval."""
+    parent, with its 95 % interval; the title says whether the study is final or an interim (its endpoints'
+    look)."""
     studies = list(by_study(rows))
+    looks = {tuple(e[f] for f in STUDY_FIELDS): e["look"] for e in endpoints}
     figure, axes = plt.subplots(len(studies), 2, squeeze=False, figsize=(8, 3 * len(studies)))
     for (left, right), study in zip(axes, studies):
         fields = dict(zip(STUDY_FIELDS, study))
@@ -1308,8 +1354,8 @@ def plot_one_generation(plt, rows: list[dict], summary: list[dict]):
         left.axhline(0.0, color="grey", linewidth=0.8)
         left.set_ylabel("fitness − best random (m)")
         left.set_title(f"{fields['controller']}, {fields['terrain']}, acquisition {fields['acquisition']}, "
-                       f"{fields['duration']:g} s, pool {fields['pool']} ({fields['design']}): {len(mine)} offspring",
-                       fontsize=8)
+                       f"{fields['duration']:g} s, pool {fields['pool']} ({fields['design']}): "
+                       f"{looks.get(study, f'{len(mine)} offspring')} offspring", fontsize=8)
         for k, (a, b) in enumerate(pair for pair in METHOD_PAIRS if pair[0] == "none"):
             cells = [s for s in summary if tuple(s[f] for f in STUDY_FIELDS) == study and s["a"] == a
                      and s["b"] == b and s["comparison"] == "paired difference"
@@ -1355,7 +1401,7 @@ FIGURES = {  # file (as --format png names it) -> (table it draws, function)
                             lambda plt, tables: plot_parent_distance(plt, tables["parent_distance"])),
     "locomotion.png": ("locomotion", lambda plt, tables: plot_locomotion(plt, tables["locomotion"])),
     "one_generation.png": ("one_generation", lambda plt, tables: plot_one_generation(
-        plt, tables["one_generation"], tables["one_generation_summary"])),
+        plt, tables["one_generation"], tables["one_generation_summary"], tables["one_generation_endpoints"])),
 }
 
 
@@ -1487,9 +1533,10 @@ def main(argv: list[str] | None = None) -> int:
             written["locomotion"] = locomotion_columns()
         if studies:
             rows, coinciding, alpha = *one_generation_rows(studies), INTERIM_ALPHA if args.interim else ALPHA
+            looks = study_looks(studies)
             tables.update(one_generation=rows, one_generation_summary=one_generation_summary(rows),
                           one_generation_arms=one_generation_arms(rows, studies),
-                          one_generation_endpoints=one_generation_endpoints(rows, alpha))
+                          one_generation_endpoints=one_generation_endpoints(rows, alpha, looks, args.interim))
             notes += study_notes + coinciding
             written.update(ONE_GENERATION_TABLES)
         if studies and args.power is not None:
@@ -1502,7 +1549,7 @@ def main(argv: list[str] | None = None) -> int:
             write_csv(os.path.join(args.out, f"{name}.csv"), columns, tables[name])
         if studies:
             with open(os.path.join(args.out, FINDINGS), "w") as file:
-                file.write(findings_markdown(tables["one_generation_endpoints"], alpha))
+                file.write(findings_markdown(tables["one_generation_endpoints"], alpha, args.interim))
         figures = plot(args.out, tables, args.format or FORMATS[0], args.dpi or FIGURE_DPI) if args.plots else []
         what = [f"{len(runs)} runs in {len(tables['summary'])} cells"] if runs else []
         what += [f"{len(tables['one_generation'])} one-generation offspring"] if study_files else []

@@ -1770,6 +1770,7 @@ PENGUIN_ON_FIELDS_401 = {"flat": 1.094514368645756, "hills": 0.14207906670689605
                          "rugged": 0.8507074197878463}
 
 
+@pytest.mark.mujoco_version
 @pytest.mark.slow
 @pytest.mark.parametrize("episode", AUTHORS_EPISODES["episodes"], ids=lambda e: e["terrain"])
 def test_penguin_episode_is_the_authors_fork_bit_for_bit(episode):
@@ -2453,6 +2454,7 @@ def run_digest(out) -> str:
     return digest.hexdigest()
 
 
+@pytest.mark.mujoco_version
 @pytest.mark.slow
 @needs_pinned_mujoco
 def test_pinned_digest_of_a_tiny_whole_run(tiny_whole_run):
@@ -4304,20 +4306,56 @@ def test_one_generation_arms_report_a_pool_whose_offspring_are_not_in_yet(one_ge
     assert float(arms[0]["median"]) == np.median(pool)
 
 
+def stopped_copy(full, tmp_path):
+    """A copy of the tiny study (planned M = 5) as it stood with offspring 0..2 complete and offspring 3 half done."""
+    path = tmp_path / "stopped" / full.name
+    os.makedirs(path.parent)
+    shutil.copy(full, path)
+    with sqlite3.connect(path) as db:
+        for table in ("samples", "robots"):
+            db.execute(f"DELETE FROM {table} WHERE learner != 'parent' AND (body > 3 OR body = 3 AND learner "
+                       f"IN ('inherit', 'random'))")
+    db.close()
+    return path
+
+
+@pytest.mark.slow
+def test_a_study_stopped_part_way_says_interim_and_holds_nothing(one_generation_study, tmp_path, capsys, monkeypatch):
+    """Offspring 0..2 of the planned 5: every output says "interim, 3 of 5" and no verdict holds, even at a level
+    that the numbers would pass (ALPHA made lax), until the plan is complete or --interim asks for the look."""
+    folder, _ = one_generation_study
+    path = stopped_copy(one_generation_file(folder / "direct"), tmp_path)
+    assert database.OneGenerationStore.open(str(path)).meta()[studies.PLANNED_OFFSPRING] == "5"
+    monkeypatch.setattr(analysis, "ALPHA", 0.99)
+    assert analysis.main([str(path), "--out", str(tmp_path / "stats")]) == 0
+    printed = capsys.readouterr().out
+    assert "3 of the planned 5 offspring complete (`authors`): its verdicts are not final" in printed
+    _, endpoints = read_csv(tmp_path / "stats" / "one_generation_endpoints.csv")
+    assert {row["look"] for row in endpoints} == {"interim, 3 of 5"}
+    assert not [row for row in endpoints if row["verdict"].startswith(("holds", "not shown"))]
+    assert {row["verdict"] for row in endpoints if row["endpoint"] != "E3"} <= {analysis.NOT_FINAL, "too few offspring"}
+    findings = (tmp_path / "stats" / analysis.FINDINGS).read_text()
+    assert "`authors` (interim, 3 of 5 offspring)" in findings and ": holds" not in findings
+    plt = pytest.importorskip("matplotlib.pyplot", reason="the figure's title needs the optional extra matplotlib")
+    rows = analysis.one_generation_rows(analysis.read_one_generation([str(path)])[0])[0]
+    figure = analysis.plot_one_generation(plt, rows, analysis.one_generation_summary(rows), endpoints_of(endpoints))
+    assert "interim, 3 of 5 offspring" in figure.axes[0].get_title()
+    plt.close(figure)
+
+
+def endpoints_of(csv_rows):
+    """Endpoint rows read back from CSV, with the study fields' types as analysis.py makes them."""
+    return [{**row, "duration": float(row["duration"]), "budget": int(row["budget"]), "pool": int(row["pool"])}
+            for row in csv_rows]
+
+
 def test_one_generation_analysis_of_the_first_offspring_equals_the_study_stopped_there(one_generation_study, tmp_path,
                                                                                     capsys, monkeypatch):
     """--offspring M analyses offspring 0..M-1 exactly as a file holding only them (an interim look does not move
     while the study goes on); asking for more than are complete says so; misuse is one line."""
     folder, _ = one_generation_study
     full = one_generation_file(folder / "direct")
-    path = tmp_path / "stopped" / full.name
-    os.makedirs(path.parent)
-    shutil.copy(full, path)
-    with sqlite3.connect(path) as db:  # the study as it stood with offspring 0..2 (and offspring 3 half done)
-        for table in ("samples", "robots"):
-            db.execute(f"DELETE FROM {table} WHERE learner != 'parent' AND (body > 3 OR body = 3 AND learner "
-                       f"IN ('inherit', 'random'))")
-    db.close()
+    path = stopped_copy(full, tmp_path)
     assert analysis.main([str(path.parent), "--out", str(tmp_path / "stopped-stats"), "--power", "10"]) == 0
     assert "one-generation study unfinished" in capsys.readouterr().out
     assert analysis.main([str(full), "--offspring", "3", "--out", str(tmp_path / "first"), "--power", "10"]) == 0
@@ -4331,21 +4369,28 @@ def test_one_generation_analysis_of_the_first_offspring_equals_the_study_stopped
     assert [int(r["offspring"]) for r in rows] == [0, 1, 2]
     assert analysis.main([str(full), "--offspring", "3", "--interim", "--out", str(tmp_path / "interim")]) == 0
     header, interim = read_csv(tmp_path / "interim" / "one_generation_endpoints.csv")
-    _, final = read_csv(tmp_path / "first" / "one_generation_endpoints.csv")
-    assert "holds: p_holm < 0.001**" in (tmp_path / "interim" / analysis.FINDINGS).read_text()
-    assert "holds: p_holm < 0.05**" in (tmp_path / "first" / analysis.FINDINGS).read_text()
-    for look, row in zip(interim, final):  # the same numbers, verdicts at the interim level
+    _, first = read_csv(tmp_path / "first" / "one_generation_endpoints.csv")
+    assert "holds: p_holm < 0.001 (the interim boundary)**" in (tmp_path / "interim" / analysis.FINDINGS).read_text()
+    assert "holds: p_holm < 0.05 at the planned M" in (tmp_path / "first" / analysis.FINDINGS).read_text()
+    for look, row in zip(interim, first):  # the same numbers; verdicts at the interim level, or none yet
         assert {k: look[k] for k in header if k != "verdict"} == {k: row[k] for k in header if k != "verdict"}
+        assert look["look"] == row["look"] == "interim, 3 of 5"
         if row["endpoint"] != "E3" and row["p_holm"] != "nan":
             assert look["verdict"] == ("holds" if float(row["p_holm"]) < analysis.INTERIM_ALPHA else "not shown")
+            assert row["verdict"] == analysis.NOT_FINAL  # 3 of the planned 5: no verdict without --interim
     monkeypatch.setattr(analysis, "INTERIM_ALPHA", 0.99)  # 3 offspring show nothing at 0.001 or 0.05: a lax level
+    monkeypatch.setattr(analysis, "ALPHA", 0.99)
     assert analysis.main([str(full), "--offspring", "3", "--interim", "--out", str(tmp_path / "lax")]) == 0
+    assert analysis.main([str(full), "--out", str(tmp_path / "whole")]) == 0  # offspring 0..4 of 5: final
     _, lax = read_csv(tmp_path / "lax" / "one_generation_endpoints.csv")
-    tested = [(look, row) for look, row in zip(lax, final) if row["endpoint"] != "E3" and row["p_holm"] != "nan"]
-    assert any(0.05 <= float(row["p_holm"]) < 0.99 for _, row in tested)  # where the two levels disagree
-    for look, row in tested:  # --interim tests at INTERIM_ALPHA, the final look at ALPHA
-        assert look["verdict"] == ("holds" if float(row["p_holm"]) < 0.99 else "not shown")
-        assert row["verdict"] == ("holds" if float(row["p_holm"]) < analysis.ALPHA else "not shown")
+    _, whole = read_csv(tmp_path / "whole" / "one_generation_endpoints.csv")
+    tested = [row for row in lax if row["endpoint"] != "E3" and row["p_holm"] != "nan"]
+    assert any(float(row["p_holm"]) < 0.99 for row in tested)
+    for row in tested:  # --interim judges at INTERIM_ALPHA
+        assert row["verdict"] == ("holds" if float(row["p_holm"]) < 0.99 else "not shown")
+    assert all(row["look"] == "final, 5 of 5" for row in whole)
+    for row in (r for r in whole if r["endpoint"] != "E3" and r["p_holm"] != "nan"):  # the final look at ALPHA
+        assert row["verdict"] == ("holds" if float(row["p_holm"]) < 0.99 else "not shown")
     assert analysis.main([str(full), "--offspring", "9", "--out", str(tmp_path / "all")]) == 0
     assert f"one-generation study short: {full}: asked for offspring 0..8, 5 of them complete" in capsys.readouterr().out
     _, rows = read_csv(tmp_path / "all" / "one_generation.csv")
