@@ -846,7 +846,6 @@ def main_platform(argv: list[str]) -> None:
 MUTATION_SIZE_BINS = 7  # offspring with 0, 1, …, 5 and 6 or more modules changed
 DISTANCE_BINS = 6  # top-down distance 0, 1, …, 4 and 5 or more
 AUTHORS_MAX_GRID = 20  # the authors' developer stops placing once its cell list holds more than 20 cells
-AUTHORS_CORE_FACES = {"right": "front", "left": "back", "front": "left", "back": "right"}  # SPEC §5's table
 AUTHORS_NOT_STRAIGHT = {"left": "up", "up": "left", "right": "down", "down": "right"}  # a central module rolled 90°
 AUTHORS_MIRROR_ROLLED = {"up": "down", "down": "up"}  # a mirrored copy below a rolled spine
 AUTHORS_MIRROR = {"left": "right", "right": "left"}  # a mirrored copy
@@ -907,7 +906,8 @@ def authors_development(genotype: Genotype) -> tuple[dict[tuple[int, int, int], 
     tables: a central module below an odd number of rolled central hinges through AUTHORS_NOT_STRAIGHT
     (mirrored or not), a mirrored copy through AUTHORS_MIRROR_ROLLED below such hinges, else
     AUTHORS_MIRROR; when a pair's first copy is not placed the second is built unmirrored (their loop
-    skips the toggle). Their robot is ours turned 90° about z."""
+    skips the toggle). Their faces are the physical faces, as genotype.develop's (which is now
+    their developer too: this transcription is kept as an independent check of it)."""
     cells = {(0, 0, 0): "core"}
     tried, placed = Counter(), Counter()  # genotype path -> copies tried, copies placed
     queue = deque([(genotype.body, (), np.eye(3, dtype=int), (0, 0, 0), False, True)])  # ..., mirror, straight
@@ -923,7 +923,6 @@ def authors_development(genotype: Genotype) -> tuple[dict[tuple[int, int, int], 
                     face = AUTHORS_NOT_STRAIGHT.get(direction, direction)
                 else:
                     face = (AUTHORS_MIRROR_ROLLED if not straight else AUTHORS_MIRROR).get(direction, direction) if mirror else direction
-                face = AUTHORS_CORE_FACES[face] if node.type == "core" else face
                 child_frame_ = child_frame(frame, face, rotation)
                 child_cell = tuple(int(v) for v in np.add(cell, child_frame_[:, 0]))
                 if child_cell in cells or len(cells) > AUTHORS_MAX_GRID:
@@ -937,7 +936,8 @@ def authors_development(genotype: Genotype) -> tuple[dict[tuple[int, int, int], 
 
 
 def mirror_symmetric(cells: dict[tuple[int, int, int], str]) -> bool:
-    return all(cells.get((x, -y, z)) == kind for (x, y, z), kind in cells.items())
+    """Whether the cells are symmetric under x -> -x, the plane of the core's pair (front, back)."""
+    return all(cells.get((-x, y, z)) == kind for (x, y, z), kind in cells.items())
 
 
 def random_body_figures(rng: np.random.Generator, n: int) -> dict:

@@ -1,16 +1,17 @@
-"""Body genotype: a direct tree encoding with left/right symmetry (SPEC §5), its
-mutations as the authors' code makes them, its development into the body tree that simulation.py
-builds (SPEC §1-2), and the tree edit distance and the authors' top-down distance between genotypes
-(SPEC §11).
+"""Body genotype: a direct tree encoding with mirrored pairs (SPEC §5), its mutations as the
+authors' code makes them, its development into the body tree that simulation.py builds (SPEC §1-2)
+as the authors' BodyDeveloper develops it, the authors' serialized form, and the tree edit distance
+and the authors' top-down distance between genotypes (SPEC §11).
 
 Start reading at `mutate`, an offspring's genotype (its controller mutated, then one body mutation:
-`body_mutation`), and `random_genotype`, an initial body; then `develop`: it walks the genotype
-breadth-first, gives every module a frame (a rotation matrix on the integer grid, core frame = robot
-frame) and a grid cell, builds the second copy of every mirrored-pair node as the reflection y -> -y of
-the first, and only then names the physical face and roll (`attach`) that realise each frame in the
-body-tree vocabulary of data/penguin.json. The distances follow; JSON and validation, at the end, are not
-the method: `check_genotype` and `check_tree` refuse bodies no operator makes (from_json checks every
-genotype it reads).
+`body_mutation`), and `random_genotype`, an initial body; then `develop`: the authors' developer,
+breadth-first, each copy of a mirrored pair placed on its own on the physical face their direction
+tables give (`correct_direction`), on Revolve2's integer grid (`attach`), in the body-tree
+vocabulary of data/penguin.json (the core's frame is Revolve2's; the authors' core key `right` is on
+its physical right face, the direction of travel). `from_authors` and `to_authors` read and write
+the authors' serialized genotypes. The distances follow; JSON and validation, at the end, are not
+the method: `check_genotype` and `check_tree` refuse bodies no operator makes (from_json and
+from_authors check every genotype they read).
 
     rng = np.random.default_rng(1)
     parent = random_genotype(rng)
@@ -19,7 +20,7 @@ genotype it reads).
     tree_edit_distance(parent, child)
 
 Every node stores `central`, set when it is created (on the mirror plane, i.e. not below a mirrored
-pair) and never updated: it decides the node's slots and how development builds it. A remove can
+pair) and never updated: it decides the node's slots and how development reads them. A remove can
 move a node to the other side without changing it (SPEC §5), as in the authors' code. A node's
 children are kept in insertion order (a new or re-attached child goes at the end), and every walk
 over them (development, pre-order numbering, the distances, JSON) uses that order.
@@ -32,6 +33,7 @@ hinge, and a child's new hinge has an id the parent never had.
 """
 import json
 import math
+import uuid
 from collections import deque
 from dataclasses import dataclass, replace
 
@@ -55,16 +57,17 @@ MAX_EDITS = 2  # add / remove: k ∈ {1, 2} (authors' MAX_ADD_MODULES = MAX_DELE
 PARAM_SIGMA = 0.1  # controller mutation: Gaussian noise on every parameter, clipped to [0, 1]
 
 
-### Genotype slots, named in the robot frame
+### Genotype slots
 
-PAIR = "sides"  # the mirrored-pair slot: its node is built twice, left copy first
+PAIR = "sides"  # the mirrored-pair slot: its node is built once per direction of its authors' key
 CORE_SLOTS = ("front", "back", PAIR)
 CENTRAL_BRICK_SLOTS = ("front", "up", "down", PAIR)
 BRICK_SLOTS = ("front", "left", "right", "up", "down")  # brick off the mirror plane
 HINGE_SLOTS = ("attachment",)
-# The authors' keys of our slots (SPEC §5's table), for the remove's re-attachment rules: their core's
-# (right) is our front (world +x), its (left) our back, its pair (front, back) our sides; a central
-# brick's pair (left, right) is our sides; other slots have the same name.
+# The authors' keys of our slots (SPEC §5), for development, the remove's re-attachment rules and
+# their serialized form: their core's (right) is our front (the physical right face, the direction
+# of travel), its (left) our back, its pair (front, back) our sides; a central brick's pair
+# (left, right) is our sides; other slots have the same name.
 CORE_KEYS = {"front": "right", "back": "left", PAIR: "front,back"}
 CENTRAL_BRICK_KEYS = {"front": "front", "up": "up", "down": "down", PAIR: "left,right"}
 
@@ -324,23 +327,15 @@ FACES = {  # physical faces that take children (the genotype's core slots use fr
     "brick": ("front", "left", "right", "up", "down"),
     "hinge": ("attachment",),
 }
-MIRROR = np.diag([1, -1, 1])  # y -> -y: the robot's mirror plane, and a module's local y flip
+
+
+MIRROR = np.diag([-1, 1, 1])  # x -> -x: the plane of the core's pair (the authors' front,back), where
+# a mirrored copy goes; their developer makes many bodies mirror images across it, not all (SPEC §5)
 
 
 def child_frame(frame: np.ndarray, face: str, rotation: float) -> np.ndarray:
     """Frame of a child attached at `face` of a module with `frame`, rolled by `rotation`."""
     return frame @ FACE_FRAMES[face] @ _roll(rotation)
-
-
-def attach(parent_type: str, parent_frame: np.ndarray, frame: np.ndarray) -> tuple[str, float]:
-    """The physical face and roll (body-tree vocabulary) that give a child `frame`: the face
-    pointing along the child's +x, and the roll from that face's frame to the child's."""
-    for face in FACES[parent_type]:
-        face_frame = parent_frame @ FACE_FRAMES[face]
-        if np.array_equal(face_frame[:, 0], frame[:, 0]):
-            roll = face_frame.T @ frame
-            return face, COS_SIN.index((roll[1, 1], roll[2, 1])) * math.pi / 2
-    raise ValueError(f"no face of a {parent_type} points along {frame[:, 0]}")
 
 
 def module_poses(tree: dict) -> list[tuple[dict, tuple[int, int, int], np.ndarray]]:
@@ -358,7 +353,11 @@ def module_poses(tree: dict) -> list[tuple[dict, tuple[int, int, int], np.ndarra
     return poses
 
 
-### Development (SPEC §5)
+### Development (SPEC §5): the authors' BodyDeveloper (body_genotype_direct.py, branch alife2025)
+# Their tables, by their names: a face name (their key's direction) -> the physical face it is put on.
+NOT_STRAIGHT_DIRECTION = {"left": "up", "up": "left", "right": "down", "down": "right"}  # a central parent, not straight
+TO_MAKE_IT_EVEN_MORE_COMPLICATED = {"up": "down", "down": "up"}  # a mirrored parent, not straight
+REVERSE_DIRECTION = {"left": "right", "right": "left"}  # a mirrored parent, straight
 
 
 @dataclass(frozen=True)
@@ -366,7 +365,7 @@ class Hinge:
     """One physical hinge: its genotype hinge, whether it is a mirrored copy, its grid cell."""
 
     gene: int
-    mirrored: bool
+    mirrored: bool  # built with module_mirror: the sine's phase offset π falls on it when `alternating`
     cell: tuple[int, int, int]
 
 
@@ -379,13 +378,11 @@ class Body:
 
 @dataclass(frozen=True)
 class _Placed:
-    """One placed copy of a genotype node."""
+    """One placed module: its body-tree node, frame (3, 3) and grid cell."""
 
-    node: dict  # its body-tree node
-    frame: np.ndarray  # (3, 3)
+    node: dict
+    frame: np.ndarray
     cell: tuple[int, int, int]
-    names: np.ndarray  # (3, 3) the frame its genotype slots are named in: a central node's spine, else `frame`
-    mirrored: bool  # reflected an odd number of times: its slots name the mirror images of their faces
 
 
 def tree_body(tree: dict) -> Body:
@@ -396,71 +393,70 @@ def tree_body(tree: dict) -> Body:
     return Body(tree, hinges, len(poses))
 
 
-def _reflected(local: np.ndarray, mirrored: bool) -> np.ndarray:
-    """A face-and-roll transform in a module's frame, or on a mirrored copy its mirror image M L M (local y
-    flipped). The reflected copy of a frame R through any plane is a proper rotation (y -> -y: R' = M R M),
-    and the transforms below it are the reflected ones: a hinge's joint axis (local y) reverses, so equal
-    joint targets give mirror-image motions."""
-    return MIRROR @ local @ MIRROR if mirrored else local
+def reverse_rotation(rotation: float) -> float:
+    """A mirrored copy's rotation (the authors' reverse_rotation): π/2 <-> 3π/2, 0 and π kept."""
+    return (-quarter_turns(rotation) % 4) * (math.pi / 2)
 
 
-def _child_copies(parent: _Placed, parent_central: bool, slot: str, child: Node) -> list:
-    """(frame, names, mirrored) of the copies of `child` in `slot` on one copy of its parent: one, or
-    two below a mirrored pair (first copy, then its reflection). A central parent's slots name
-    directions of its spine (its frame without the rolls of spine hinges; local y = ±world y on the
-    plane): front = onward, up/down = ±local z, sides = the lateral pair, first copy on the robot's
-    left (+y) whichever way the spine faces. An off-plane parent's slots are its own faces. On a
-    mirrored parent copy every transform is reflected, so the copy's subtree is the reflection of
-    its twin's."""
-    if parent_central and slot == PAIR:
-        side = "right" if parent.names[1, 1] < 0 else "left"
-        faces = ((side, False), (side, True))  # (face, reflected once more)
-    else:
-        faces = ((slot, False),)
-    copies = []
-    for face, flip in faces:
-        mirrored = parent.mirrored != flip
-        frame = parent.names @ _reflected(FACE_FRAMES[face] @ _roll(child.rotation), mirrored)
-        names = parent.names @ _reflected(FACE_FRAMES[face], mirrored) if child.central else frame
-        copies.append((frame, names, mirrored))
-    return copies
+def attach(parent: _Placed, face: str, rotation: float) -> tuple[np.ndarray, tuple[int, int, int]]:
+    """Frame and grid cell of a child put on `face` of a placed module, rolled by `rotation`: the
+    cell Revolve2's Body.grid_position gives it (exact, on integer frames)."""
+    frame = child_frame(parent.frame, face, rotation)
+    return frame, tuple(int(v) for v in np.add(parent.cell, frame[:, 0]))
+
+
+def correct_direction(parent: Node, direction: str, mirror: bool, straight: bool) -> str:
+    """The physical face the authors put a child on, from its key's `direction` and the parent's
+    flags: a central parent that is not straight swaps left/right with up/down (a rolled spine);
+    else a mirrored parent swaps up/down when not straight, left/right when straight."""
+    if parent.central and not straight:
+        return NOT_STRAIGHT_DIRECTION.get(direction, direction)
+    if mirror and not straight:
+        return TO_MAKE_IT_EVEN_MORE_COMPLICATED.get(direction, direction)
+    if mirror:
+        return REVERSE_DIRECTION.get(direction, direction)
+    return direction
 
 
 def develop(genotype: Genotype) -> Body:
-    """Breadth-first placement on the integer grid, children in insertion order, one cell per module.
-    A genotype node is placed (every copy, or none) only if its cells are free and distinct (a copy
-    on y = 0 would meet its twin) and the body stays within MAX_MODULES; otherwise it and its
-    subtree are skipped. A node's flag, not its place, says how its slots are read (SPEC §5): an
-    off-plane node that a remove moved onto a single slot is built once with its own faces (so the
-    body is asymmetric); a central node moved into the core's pair is built twice, the second copy
-    the reflection of the first. Without moved nodes the occupied cells are mirror-symmetric, first
-    copies at y > 0, mirrored copies at y < 0."""
-    eye = np.eye(3, dtype=int)
+    """The authors' BodyDeveloper.develop. A queue of (node, placed module, module_mirror, straight),
+    the core first (False, True); for each popped node, its children in insertion order, and for each
+    child every direction of its authors' key ("front,back": front, then back): the child's copy is
+    put on the face correct_direction gives, with its rotation reversed if direction_mirror; it is
+    kept unless its cell is taken or 21 cells are (their `len(grid) > 20`, tested before appending),
+    and only a kept copy toggles direction_mirror, so when a pair's first copy fails the second is
+    built unmirrored. A kept copy is queued with direction_mirror and straight, flipped if the child
+    is a central node with rotation ≠ 0 (a rolled spine hinge) and again if its key is the core's
+    down (never: the core has no down slot). Each module's children stay in the order they were put,
+    as in Revolve2's child dict, so the tree's pre-order of hinges is Revolve2's."""
     root = {"type": "core", "rotation": 0.0}
-    occupied = {(0, 0, 0)}
+    grid = {(0, 0, 0)}
     hinge_of = {}  # id(body-tree node) -> Hinge
-    queue = deque([(genotype.body, [_Placed(root, eye, (0, 0, 0), eye, False)])])  # (node, its copies)
+    queue = deque([(genotype.body, _Placed(root, np.eye(3, dtype=int), (0, 0, 0)), False, True)])
     while queue:
-        node, copies = queue.popleft()
+        node, parent, mirror, straight = queue.popleft()
+        keys = authors_keys(node)
         for slot, child in node.children:
-            placements = [(parent, *copy) for parent in copies for copy in _child_copies(parent, node.central, slot, child)]
-            cells = [tuple(int(v) for v in np.add(parent.cell, frame[:, 0])) for parent, frame, _, _ in placements]
-            if (occupied.intersection(cells) or len(set(cells)) < len(cells)
-                    or len(occupied) + len(cells) > MAX_MODULES):
-                continue
-            placed = []
-            for (parent, frame, names, mirrored), cell in zip(placements, cells):
-                face, rotation = attach(parent.node["type"], parent.frame, frame)
+            direction_mirror = mirror
+            for direction in keys[slot].split(","):
+                face = correct_direction(node, direction, mirror, straight)
+                rotation = reverse_rotation(child.rotation) if direction_mirror else child.rotation
+                frame, cell = attach(parent, face, rotation)
+                if cell in grid or len(grid) >= MAX_MODULES:
+                    continue  # first-face-fails: direction_mirror is not toggled
+                grid.add(cell)
                 tree_node = {"type": child.type, "rotation": rotation}
                 if child.type == "hinge":
                     tree_node["gene"] = child.gene
-                    hinge_of[id(tree_node)] = Hinge(child.gene, mirrored, cell)
+                    hinge_of[id(tree_node)] = Hinge(child.gene, direction_mirror, cell)
                 parent.node.setdefault("children", {})[face] = tree_node
-                placed.append(_Placed(tree_node, frame, cell, names, mirrored))
-            occupied.update(cells)
-            queue.append((child, placed))
+                child_straight = straight if child.rotation == 0.0 or not child.central else not straight
+                if node.type == "core" and direction == "down":
+                    child_straight = not child_straight
+                queue.append((child, _Placed(tree_node, frame, cell), direction_mirror, child_straight))
+                direction_mirror = not direction_mirror
     hinges = tuple(hinge_of[id(n)] for n, _, _ in module_poses(root) if n["type"] == "hinge")
-    return Body(root, hinges, len(occupied))
+    return Body(root, hinges, len(grid))
 
 
 ### Tree edit distance (SPEC §11): Zhang & Shasha (1989), unit costs, label = module type.
@@ -585,6 +581,82 @@ def from_json(text: str) -> Genotype:
     genotype = Genotype(_node_from_dict(data["body"]), data["alternating"], data["next_gene"])
     check_genotype(genotype)
     return genotype
+
+
+### The authors' serialized genotypes (their CoreGenotype.serialize(), as their database stores it)
+
+AUTHORS_NODE_KEYS = ("type", "rotation", "central", "children", "brain_index", "reverse_phase")
+AUTHORS_PHASE_CODES = {0: False, 1: True}  # the core's reverse_phase: 0 -> 0, 1 -> π (2, 3 are never drawn)
+DEFAULT_PARAMS = (0.5,) * N_PARAMS  # a hinge's controller parameters when none are given: mid-range
+# (the serialized body carries none: the authors keep them in the brain genotype)
+
+
+def _flag(value, where: str) -> bool:
+    if value not in (0, 1) or isinstance(value, float):
+        raise ValueError(f"authors' genotype: {where}'s central flag {value!r} is not 0 or 1")
+    return bool(value)
+
+
+def _gene(value, where: str) -> int:
+    try:
+        return uuid.UUID(value).int
+    except (TypeError, ValueError, AttributeError):
+        raise ValueError(f"authors' genotype: {where}'s brain_index {value!r} is not a UUID") from None
+
+
+def _node_from_authors(data: dict, where: str, params: dict) -> Node:
+    """Our node of an authors' node: their keys through the inverse of authors_keys, in their order."""
+    central = _flag(data.get("central", 0), where)
+    kind = data["type"]
+    if kind not in ("core", "brick", "hinge"):
+        raise ValueError(f"authors' genotype: {where} is a {kind!r}, not a core, brick or hinge")
+    slot_of = {key: slot for slot, key in authors_keys(Node(kind, central=central)).items()}
+    children = []
+    for key, child in data["children"].items():
+        if key not in slot_of:
+            raise ValueError(f"authors' genotype: {where} (a{' central' if central else 'n off-plane'} {kind}) "
+                             f"has no key {key!r}: {', '.join(slot_of)}")
+        children.append((slot_of[key], _node_from_authors(child, f"{where}/{key}", params)))
+    gene = _gene(data.get("brain_index"), where) if kind == "hinge" else None
+    node_params = tuple(params.get(gene, DEFAULT_PARAMS)) if kind == "hinge" else None
+    return Node(kind, data["rotation"], gene, node_params, tuple(children), central)
+
+
+def from_authors(serialized: dict, controller: str, params: dict | None = None) -> Genotype:
+    """Our genotype of an authors' serialized one: slots by the inverse of authors_keys (children in
+    their order), central flags, gene = the hinge's brain_index UUID as an integer, alternating = the
+    core's reverse_phase code (1 = π), next_gene one above the largest gene. Hinge parameters from
+    `params` (gene -> N_PARAMS values), else DEFAULT_PARAMS. `controller` ("sine" or "cpg") is checked
+    only: the genotype is the same under both (the phase flag is inert under the CPG). ValueError
+    naming what is wrong, then check_genotype's checks."""
+    if controller not in BODY_MUTATION_P:
+        raise ValueError(f"authors' genotype: controller {controller!r} is not {' or '.join(BODY_MUTATION_P)}")
+    _check_node_dicts(serialized, AUTHORS_NODE_KEYS, "authors' genotype", MAX_GENOTYPE_SIZE, "nodes")
+    code = serialized.get("reverse_phase")
+    if code not in AUTHORS_PHASE_CODES or isinstance(code, (bool, float)):
+        raise ValueError(f"authors' genotype: the core's reverse_phase {code!r} is not 0 or 1")
+    body = _node_from_authors(serialized, "body", params or {})
+    genes = [node.gene for _, node, _ in walk(body) if node.type == "hinge"]
+    genotype = Genotype(body, AUTHORS_PHASE_CODES[code], max(genes, default=-1) + 1)
+    check_genotype(genotype)
+    return genotype
+
+
+def _node_to_authors(node: Node) -> dict:
+    data = {"type": node.type, "rotation": node.rotation, "central": int(node.central), "children": {}}
+    keys = authors_keys(node)
+    for slot, child in node.children:
+        data["children"][keys[slot]] = _node_to_authors(child)
+    if node.type == "hinge":
+        data["brain_index"] = str(uuid.UUID(int=node.gene))
+    return data
+
+
+def to_authors(genotype: Genotype) -> dict:
+    """The authors' serialized form of `genotype` (from_authors' inverse, without the parameters)."""
+    data = _node_to_authors(genotype.body)
+    data["reverse_phase"] = int(genotype.alternating)
+    return data
 
 
 ### Validation: genotypes and body trees from files (SPEC §1, §5)

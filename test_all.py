@@ -78,7 +78,7 @@ from controllers import (CONTROL_PERIOD, JOINT_LIMIT, PHYSICS, cpg_pairs, cpg_st
     episode_targets, hinge_params, n_control_calls, sine_targets)
 from database import ResultsStore
 from evolution import Config, INHERITED, body_evaluator, config_json, learn, load_individual, stream
-from genotype import (Genotype, MAX_EDITS, MAX_MODULES, MIRROR, Node, child_frame, develop, from_json, gene_ids,
+from genotype import (Genotype, MAX_EDITS, MAX_MODULES, Node, child_frame, develop, from_json, gene_ids,
     genotype_size, module_poses, mutate, mutate_with_kind, params_of, params_vector, random_genotype, random_walk_add,
     remove_node, to_json, top_down_distance, tree_edit_distance)
 from simulation import CORE_SIZE, Robot, compile_robot, fitness, lowest_point, revolve2_number, run_episode
@@ -358,25 +358,12 @@ def check_body(g):
     cells = [cell for _, cell, _ in poses]
     assert len(poses) == body.n_modules <= MAX_MODULES
     assert len(set(cells)) == len(cells)  # one module per cell
-    any_moved, one_sided = moved(g)
-    # mirror symmetry in the core frame: types and positions under y -> -y, unless an off-plane node was
-    # moved onto a single slot (it is built once, with its own faces)
-    by_cell = {cell: (node, frame) for node, cell, frame in poses}
-    for node, (x, y, z), frame in poses:
+    for node, _, _ in poses:
         assert round(node["rotation"] / (math.pi / 2)) * math.pi / 2 == pytest.approx(node["rotation"])
-        if one_sided:
-            continue
-        twin, twin_frame = by_cell[(x, -y, z)]
-        assert twin["type"] == node["type"]
-        assert np.array_equal(twin_frame[:, 0], MIRROR @ frame[:, 0])
-        if node["type"] == "hinge" and y != 0:  # exact reflection: equal targets, mirror motions
-            assert np.array_equal(twin_frame, MIRROR @ frame @ MIRROR)
     # hinge list: pre-order of the tree, genes and cells of the tree nodes
     hinge_nodes = [(node, cell) for node, cell, _ in poses if node["type"] == "hinge"]
     assert [h.gene for h in body.hinges] == [node["gene"] for node, _ in hinge_nodes]
     assert [h.cell for h in body.hinges] == [cell for _, cell in hinge_nodes]
-    if not any_moved:
-        assert all(h.mirrored == (h.cell[1] < 0) for h in body.hinges)
     # every physical hinge maps to exactly one parameter set, none is orphaned
     genes = gene_ids(g)
     n_genotype_hinges = sum(n.type == "hinge" for _, n, _ in genotype.walk(g.body))
@@ -436,70 +423,92 @@ def test_module_poses_of_penguin_are_distinct_cells():
     assert len(poses) == 1 + 6 + 12 and len({cell for _, cell, _ in poses}) == len(poses)
 
 
-### genotype.py: development on hand-built genotypes
+### genotype.py: development on hand-built genotypes (each checked against the authors'
+# BodyDeveloper run on Revolve2's own body classes: the same tree, faces, rotations, order, cells)
 
 def test_mirrored_hinge_rotation_and_faces():
+    """The core's pair (their key front,back) puts the first copy on the physical front (+x), the
+    mirrored one on the back with its rotation reversed (π/2 -> 3π/2)."""
     body = develop(core(sides=hinge(0, math.pi / 2, attachment=brick())))
     children = body.tree["children"]
-    assert list(children) == ["left", "right"]
-    assert children["left"]["rotation"] == pytest.approx(math.pi / 2)
-    assert children["right"]["rotation"] == pytest.approx(3 * math.pi / 2)
-    assert [(h.gene, h.mirrored, h.cell) for h in body.hinges] == [(0, False, (0, 1, 0)), (0, True, (0, -1, 0))]
-    assert body.tree["children"]["left"]["gene"] == 0
+    assert list(children) == ["front", "back"]
+    assert children["front"]["rotation"] == pytest.approx(math.pi / 2)
+    assert children["back"]["rotation"] == pytest.approx(3 * math.pi / 2)
+    assert [(h.gene, h.mirrored, h.cell) for h in body.hinges] == [(0, False, (1, 0, 0)),
+                                                                   (0, True, (-1, 0, 0))]
+    assert children["front"]["gene"] == 0
+
+
+def test_core_keys_are_the_physical_faces():
+    """Our core slots front/back are the authors' right/left keys, on the physical right (-y, the
+    direction of travel) and left faces."""
+    body = check_body(core(front=brick(), back=hinge(0)))
+    assert list(body.tree["children"]) == ["right", "left"]
+    assert [h.cell for h in body.hinges] == [(0, 1, 0)]
 
 
 def test_pair_stays_lateral_below_a_rolled_spine_hinge():
-    """core front -> hinge(π/2) -> central brick with sides and up: sides at y = ±1, up at z = +1."""
+    """core right -> hinge(π/2) -> central brick with sides and up: below the rolled (not straight)
+    spine the pair's left/right go on the brick's up/down faces, which the roll turned sideways, and
+    its up on its left face, which points up."""
     g = core(front=hinge(0, math.pi / 2, attachment=brick(sides=brick(), up=brick())))
     body = check_body(g)
     cells = {cell: node["type"] for node, cell, _ in module_poses(body.tree)}
-    assert cells == {(0, 0, 0): "core", (1, 0, 0): "hinge", (2, 0, 0): "brick",
-                     (2, 1, 0): "brick", (2, -1, 0): "brick", (2, 0, 1): "brick"}
-    spine_brick = body.tree["children"]["front"]["children"]["attachment"]
-    assert spine_brick["rotation"] == pytest.approx(3 * math.pi / 2)  # undoes the hinge's roll
+    assert cells == {(0, 0, 0): "core", (0, -1, 0): "hinge", (0, -2, 0): "brick",
+                     (1, -2, 0): "brick", (-1, -2, 0): "brick", (0, -2, 1): "brick"}
+    spine_brick = body.tree["children"]["right"]["children"]["attachment"]
+    assert spine_brick["rotation"] == 0.0
+    assert list(spine_brick["children"]) == ["up", "down", "left"]
 
 
-def test_back_spine_pair_first_copy_is_on_the_left():
+def test_pair_of_a_brick_on_the_back_spine_starts_on_its_own_left():
+    """The authors' pair left,right is the module's own left first: on the back spine (the core's
+    left face, +y) that is -x."""
     body = check_body(core(back=brick(sides=hinge(0))))
-    assert [(h.mirrored, h.cell) for h in body.hinges] == [(False, (-1, 1, 0)), (True, (-1, -1, 0))]
+    assert [(h.mirrored, h.cell) for h in body.hinges] == [(False, (-1, 1, 0)), (True, (1, 1, 0))]
 
 
-def test_collision_skips_the_node_and_its_subtree():
-    # core sides: brick at (0, 1, 0) facing +y; its right face points +x: (1, 1, 0); that brick's
-    # right face points -y: (1, 0, 0), where both copies would meet, so it is not placed.
-    g = core(sides=brick(right=brick(right=brick(front=hinge(0)))))
+def test_first_face_fails_builds_the_second_copy_unmirrored():
+    """An off-plane brick moved onto the core's back holds (1, 1, 0), where the first copy of the
+    pair of the front copy of a central brick moved into the core's pair would go: that copy is
+    skipped without toggling the mirror flag, so the second copy is built unmirrored; on the
+    mirrored (back) copy the pair is built mirrored first, then unmirrored."""
+    g = core(back=brick(central=False, right=brick(central=False)),
+             sides=brick(central=True, sides=hinge(0)))
     body = check_body(g)
-    assert body.n_modules == 5 and body.hinges == ()
-    # breadth-first, children in insertion order: the front brick's pair takes (1, ±1, 0) before the side
-    # brick's child; with the core's children the other way round, the side bricks' children come first
-    g = core(front=brick(sides=hinge(0)), sides=brick(right=brick()))
-    body = check_body(g)
-    assert body.n_modules == 6 and [h.cell for h in body.hinges] == [(1, 1, 0), (1, -1, 0)]
-    g = core(sides=brick(right=brick()), front=brick(sides=hinge(0)))
+    assert body.n_modules == 8
+    assert [(h.mirrored, h.cell) for h in body.hinges] == [(False, (1, -1, 0)), (True, (-1, 1, 0)),
+                                                           (False, (-1, -1, 0))]
+
+
+def test_collision_skips_the_copy_and_its_subtree():
+    """Breadth-first, children in insertion order: the core's pair bricks put their right children
+    on (±1, -1, 0) before the right spine brick's pair, which therefore is not placed, with its
+    subtree; with the core's children the other way round the spine brick's pair comes first."""
+    g = core(sides=brick(right=brick()), front=brick(sides=hinge(0, attachment=brick())))
     body = check_body(g)
     assert body.n_modules == 6 and body.hinges == ()
-    assert list(body.tree["children"]) == ["left", "right", "front"]  # the body tree keeps the order too
+    assert list(body.tree["children"]) == ["front", "back", "right"]  # the tree keeps the order
+    g = core(front=brick(sides=hinge(0, attachment=brick())), sides=brick(right=brick()))
+    body = check_body(g)
+    assert body.n_modules == 8 and [h.cell for h in body.hinges] == [(1, -1, 0), (-1, -1, 0)]
 
 
 def test_moved_nodes_develop_by_their_flags():
-    """SPEC §5: the flag, not the place, says how a node's slots are read. An off-plane brick on the
-    core's back (moved there by a remove) is built once with its own faces: its left child lies on one
-    side only. A central brick in the core's pair is built twice as mirror images, its own pair four times."""
+    """SPEC §5: the flag, not the place, says how a node's slots are read. An off-plane brick on
+    the core's back (moved there by a remove) is built once with its own faces. A π/2 hinge moved
+    into the core's pair (flag central) flips `straight` below both copies: the mirrored copy reads
+    up as down (to_make_it_even_more_complicated), so its brick's up child goes down."""
     g = core(back=brick(central=False, left=hinge(0, central=False)))
     body = check_body(g)
     cells = {cell: node["type"] for node, cell, _ in module_poses(body.tree)}
-    assert cells == {(0, 0, 0): "core", (-1, 0, 0): "brick", (-1, -1, 0): "hinge"}  # the back brick's left is -y
+    assert cells == {(0, 0, 0): "core", (0, 1, 0): "brick", (-1, 1, 0): "hinge"}  # its left: -x
     assert [(h.gene, h.mirrored) for h in body.hinges] == [(0, False)]
-    central = check_body(core(back=brick(sides=hinge(0))))  # the same place created central: a pair
-    assert sorted(h.cell for h in central.hinges) == [(-1, -1, 0), (-1, 1, 0)]
-    g = core(sides=brick(central=True, front=brick(), up=hinge(0), sides=hinge(1)))
-    body = check_body(g)
-    assert body.n_modules == genotype_size(g) == 1 + 2 * (1 + 1 + 1 + 2)
-    hinges = {(h.gene, h.cell): h.mirrored for h in body.hinges}
-    assert hinges == {(0, (0, 1, 1)): False, (0, (0, -1, 1)): True,  # up is up in both copies
-                      (1, (-1, 1, 0)): False, (1, (1, 1, 0)): True, (1, (-1, -1, 0)): True, (1, (1, -1, 0)): False}
-    assert {cell for node, cell, _ in module_poses(body.tree) if node["type"] == "brick"} == {
-        (0, 1, 0), (0, -1, 0), (0, 2, 0), (0, -2, 0)}  # front is onward from each copy
+    g = core(back=brick(front=hinge(0, math.pi / 2, attachment=brick(up=brick()))))
+    g = remove_node(g, ("back",))
+    assert g.body.child("sides").central
+    cells = {cell for node, cell, _ in module_poses(check_body(g).tree) if cell[2]}
+    assert cells == {(2, 0, 1), (-2, 0, -1)}
 
 
 def brick_chain(n):
@@ -511,12 +520,122 @@ def brick_chain(n):
 
 
 def test_module_cap():
-    """At most 21 modules, core included (the authors' developer; the paper says 20)."""
+    """At most 21 modules, core included (the authors' `len(grid) > 20` before appending; the paper
+    says 20), tested copy by copy: a pair's first copy can be the 21st module and its twin not."""
     assert MAX_MODULES == 21
     assert check_body(core(front=brick_chain(30))).n_modules == MAX_MODULES
-    # 3 central modules + 9 mirrored pairs = 21: all placed; 4 + 9 pairs: the 9th pair would make 22
-    assert check_body(core(front=brick_chain(2), sides=brick_chain(9))).n_modules == 21
-    assert check_body(core(front=brick_chain(3), sides=brick_chain(9))).n_modules == 20
+    body = check_body(core(front=brick_chain(3), sides=brick_chain(9)))
+    xs = [cell[0] for _, cell, _ in module_poses(body.tree)]
+    assert body.n_modules == 21 and (max(xs), min(xs)) == (9, -8)
+
+
+### genotype.py: the authors' serialized genotypes and the bodies their developer built from them
+# data/authors_bodies.json: 300 genotypes (150 sine, 150 CPG runs) and every module the authors'
+# developer placed (see its "about"). Axis: the reference rotated the hinge's local y, an integer
+# Vector3([0, 1, 0]), up the parent chain with pyrr as Body.grid_position does (rotate by the
+# module's orientation, then by its attachment point's, round); pyrr's apply_to_vector forms
+# v × q̄ in the vector's dtype, so the first product, by the hinge's own roll, is truncated to
+# integers: a roll of ±π/2 (q = (sin π/4, 0, 0, cos π/4)) leaves (0, 0, 0), a roll of 0 or π
+# the exact axis; the later rotations are exact on integers.
+
+AUTHORS_BODIES = json.loads((DATA / "authors_bodies.json").read_text())["bodies"]
+
+
+def _xyzw_product(a, b):
+    """pyrr's quaternion.cross (Hamilton product, components x, y, z, w)."""
+    ax, ay, az, aw = a
+    bx, by, bz, bw = b
+    return np.array([bx * aw + by * az - bz * ay + bw * ax, -bx * az + by * aw + bz * ax + bw * ay,
+                     bx * ay - by * ax + bz * aw + bw * az, -bx * ax - by * ay - bz * az + bw * aw])
+
+
+def reference_axis(attachment_frame, roll):
+    """The reference's axis of a hinge: its local y rolled as pyrr rotates an integer vector by
+    Quaternion.from_eulers([roll, 0, 0]) (the inner product v × q̄ truncated to integers), then
+    turned by the exact frame of the face it sits on; int() truncation."""
+    q = np.array([math.sin(roll / 2), 0.0, 0.0, math.cos(roll / 2)])
+    inner = np.trunc(_xyzw_product(np.array([0, 1, 0, 0]), q * [-1, -1, -1, 1]))
+    rolled = _xyzw_product(q, inner)[:3]
+    return [int(v) for v in attachment_frame @ rolled]
+
+
+def measured_modules(body, alternating, controller):
+    """Every module of a developed body as the reference lists it, sorted as the file sorts them."""
+    modules, hinges = [], iter(body.hinges)
+
+    def visit(node, cell, attachment):
+        if node["type"] == "hinge":
+            h = next(hinges)
+            assert (h.gene, h.cell) == (node["gene"], cell)
+            flipped = controller == "sine" and alternating and h.mirrored
+            axis = reference_axis(attachment, node["rotation"])
+            modules.append(["hinge", list(cell), axis, h.gene, flipped])
+        else:
+            modules.append([node["type"], list(cell)])
+        frame = attachment @ genotype._roll(node["rotation"])
+        for face, child in node.get("children", {}).items():
+            child_attachment = frame @ genotype.FACE_FRAMES[face]
+            child_cell = tuple(int(v) for v in np.add(cell, child_attachment[:, 0]))
+            visit(child, child_cell, child_attachment)
+
+    visit(body.tree, (0, 0, 0), np.eye(3, dtype=int))
+    return sorted(modules, key=json.dumps)
+
+
+def test_reference_axis_is_the_exact_axis_unless_the_hinge_is_rolled_a_quarter_turn():
+    for k in range(4):
+        exact = genotype._roll(k * math.pi / 2)[:, 1].tolist()
+        measured = reference_axis(np.eye(3, dtype=int), k * math.pi / 2)
+        assert measured == (exact if k % 2 == 0 else [0, 0, 0])
+
+
+def test_every_reference_genotype_develops_into_the_authors_body():
+    """All 300: module types, grid cells, hinge axes (measured as the reference measured them),
+    genes and phase flips are the authors' BodyDeveloper's."""
+    assert len(AUTHORS_BODIES) == 300
+    for case in AUTHORS_BODIES:
+        g = genotype.from_authors(case["genotype"], case["controller"])
+        body = develop(g)
+        assert measured_modules(body, g.alternating, case["controller"]) == case["modules"]
+        assert body.n_modules == len(case["modules"])
+
+
+def test_authors_genotypes_round_trip_and_keep_their_order():
+    for case in AUTHORS_BODIES:
+        g = genotype.from_authors(case["genotype"], case["controller"])
+        assert json.dumps(genotype.to_authors(g)) == json.dumps(case["genotype"])  # their order
+        assert genotype.from_authors(genotype.to_authors(g), case["controller"]) == g
+        assert set(params_of(g).values()) <= {genotype.DEFAULT_PARAMS}
+    g = genotype.from_authors(AUTHORS_BODIES[0]["genotype"], "sine", params={1: (0.1, 0.2, 0.3)})
+    default = genotype.DEFAULT_PARAMS
+    assert params_of(g) == {0: default, 1: (0.1, 0.2, 0.3), 2: default}
+    assert (g.alternating, g.next_gene) == (False, 3)
+
+
+def _authors_case(edit):
+    data = json.loads(json.dumps(AUTHORS_BODIES[0]["genotype"]))
+    edit(data)
+    return data
+
+
+@pytest.mark.parametrize("edit, word", [
+    (lambda d: d.update(reverse_phase=2), "reverse_phase"),
+    (lambda d: d.pop("reverse_phase"), "reverse_phase"),
+    (lambda d: d["children"]["left"].update(brain_index="not-a-uuid"), "brain_index"),
+    (lambda d: d["children"]["left"].pop("brain_index"), "brain_index"),
+    (lambda d: d["children"].update(up=d["children"].pop("left")), "no key 'up'"),
+    (lambda d: d["children"]["right"].update(central=2), "central"),
+    (lambda d: d["children"]["right"].update(type="wheel"), "wheel"),
+    (lambda d: d["children"]["right"].update(rotation=1.0), "rotation"),
+    (lambda d: d["children"]["right"].update(colour="red"), "colour"),
+    (lambda d: d["children"]["left"]["children"]["attachment"].update(
+        brain_index=d["children"]["left"]["brain_index"]), "used twice"),
+])
+def test_bad_authors_genotypes_are_refused_with_a_message(edit, word):
+    with pytest.raises(ValueError, match=re.escape(word)):
+        genotype.from_authors(_authors_case(edit), "sine")
+    with pytest.raises(ValueError, match="controller"):
+        genotype.from_authors(AUTHORS_BODIES[0]["genotype"], "wheel")
 
 
 ### genotype.py: random bodies and mutation chains
@@ -847,28 +966,19 @@ def test_mutation_sizes_on_a_drifting_pool(controller):
 
 
 def test_the_authors_developer_transcribed_in_bench():
-    """bench.authors_development, the authors' BodyDeveloper on our genotype: random bodies are
-    mirror-symmetric unless a copy was placed without its twin, and their cells are mostly ours (without
-    rolled spine hinges, pairs on the back spine or copies placed alone: always); a π/2 hinge moved
-    into the core's pair (flag central) gives a body whose brick's up child goes up in one copy and
-    down in the other: a body our development, which reflects the first copy, cannot express."""
+    """bench.authors_development, a second transcription of the authors' BodyDeveloper (cells only),
+    places the cells genotype.develop places, on random bodies and on the ends of mutation lineages
+    (moved nodes); a π/2 hinge moved into the core's pair (flag central) gives a body whose brick's
+    up child goes up in one copy and down in the other."""
     rng = np.random.default_rng(9)
-    same = Counter()
-    for _ in range(200):
-        g = random_genotype(rng)
-        cells, half_placed = bench.authors_development(g)
-        assert (bench.mirror_symmetric(cells) or half_placed) and len(cells) <= MAX_MODULES
-        conventions = half_placed or any(n.central and (n.type == "hinge" and n.rotation or  # spine rolls, or the
-                                                        path[:1] == ("back",) and n.child("sides"))  # first copy's side
-                                         for path, n, _ in genotype.walk(g.body))
-        same[conventions, cells == {cell: node["type"] for node, cell, _ in module_poses(develop(g).tree)}] += 1
-    assert same[False, False] == 0 and same[False, True] > 10 and same[True, True] > 100, same
+    bodies = [random_genotype(rng) for _ in range(200)]
+    bodies += [_lineage(seed, 60, "sine")[-1] for seed in range(10)]
+    for g in bodies:
+        cells, _ = bench.authors_development(g)
+        assert cells == {cell: node["type"] for node, cell, _ in module_poses(develop(g).tree)}
     g = remove_node(core(back=brick(front=hinge(0, math.pi / 2, attachment=brick(up=brick())))), ("back",))
     cells, half_placed = bench.authors_development(g)
     assert half_placed == 0 and not bench.mirror_symmetric(cells)
-    assert {cell for cell in cells if cell[2]} == {(0, 2, 1), (0, -2, -1)}
-    ours = {cell for node, cell, _ in module_poses(check_body(g).tree) if cell[2]}
-    assert ours == {(0, 2, 1), (0, -2, 1)}
     assert bench.moved_nodes(g) == {"off-plane on the plane": False, "central in the pair": True}
 
 
@@ -1236,9 +1346,27 @@ def test_top_down_distance_matches_the_brute_force_alignment():
 
 ### genotype.py: cross-check with the robot model (simulation.py, through the interface contract)
 
+def mirror_image_body(body) -> bool:
+    """Whether every module but the core has a twin under x -> -x, of its type and pointing the
+    mirrored way, every hinge's joint axis the twin's reflected as an axis of rotation (a -> -M a:
+    equal targets give mirror-image motions; on the plane: an axis along x, it pitches)."""
+    M = genotype.MIRROR
+    poses = {cell: (node, frame) for node, cell, frame in module_poses(body.tree)[1:]}
+    for (x, y, z), (node, frame) in poses.items():
+        twin = poses.get((-x, y, z))
+        if twin is None or twin[0]["type"] != node["type"]:
+            return False
+        if not np.array_equal(twin[1][:, 0], M @ frame[:, 0]):
+            return False
+        if node["type"] == "hinge" and not np.array_equal(twin[1][:, 1], -M @ frame[:, 1]):
+            return False
+    return True
+
+
 def test_equal_targets_give_mirror_image_motion():
-    """Bodies whose central hinges all pitch are mirror-symmetric in motion too: with equal
-    targets on every hinge the core never leaves the mirror plane."""
+    """Mirror-image bodies (the authors' developer makes many, not all: quirks and removes break the
+    symmetry) are mirror-symmetric in motion too: with equal targets on every hinge the core never
+    leaves the plane x = 0 of the core's pair."""
     from controllers import n_control_calls
     from simulation import compile_robot, run_episode
 
@@ -1246,17 +1374,15 @@ def test_equal_targets_give_mirror_image_motion():
     duration_s, checked = 2.0, 0
     while checked < 3:
         body = develop(random_genotype(rng))
-        sideways_on_plane = [node for node, cell, frame in module_poses(body.tree)
-                             if node["type"] == "hinge" and cell[1] == 0 and frame[1, 1] == 0]
-        if sideways_on_plane or not body.hinges:
+        if not mirror_image_body(body) or not body.hinges:
             continue
         k = np.arange(n_control_calls(duration_s))[:, None]  # (n_calls, 1)
         targets = np.repeat(0.8 * np.sin(0.2 * k), len(body.hinges), axis=1)  # (n_calls, H)
         trajectory = run_episode(compile_robot(body.tree, "flat"), targets, duration_s).trajectory
         # contacts between the robot's own parts are solved in a fixed order, so rounding differences
         # between the two sides can grow (4e-6 m in 2 s for one body of this seed); a one-sided body drifts by mm
-        assert np.abs(trajectory[:, 1]).max() < 1e-5
-        assert np.abs(trajectory[:, [0, 2]] - trajectory[0, [0, 2]]).max() > 1e-3  # it did move
+        assert np.abs(trajectory[:, 0]).max() < 1e-5
+        assert np.abs(trajectory[:, [1, 2]] - trajectory[0, [1, 2]]).max() > 1e-3  # it did move
         checked += 1
 
 
