@@ -1481,7 +1481,6 @@ def parser() -> Parser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    command.simulator_notice()
     try:
         args = parser().parse_args(argv)
         out_folder(args.out)  # refused before any input is read
@@ -1555,6 +1554,7 @@ def main(argv: list[str] | None = None) -> int:
         what += [f"{len(tables['one_generation'])} one-generation offspring"] if study_files else []
         drawn = f" and {len(figures)} figure{'s' * (len(figures) != 1)}" if figures else ""
         print(f"analysed {' and '.join(what)}; wrote {len(written)} tables{drawn} to {args.out}")
+        command.simulator_notice()  # after the work: a refusal stays one line
         return 0
     except (AnalysisError, StoreError, UsageError, OSError) as error:  # OSError: e.g. an unwritable --out
         return one_line_error("analysis.py", error)

@@ -1091,7 +1091,6 @@ ALL = ("sim", "gp", "experiment")  # what `all` runs
 
 
 def main(argv=None) -> int:
-    command.simulator_notice()
     p = command.Parser(prog="python bench.py", description=__doc__,
                          formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("benchmark", choices=(*BENCHMARKS, "all"), nargs="?", default="all",
@@ -1110,6 +1109,7 @@ def main(argv=None) -> int:
         for benchmark in ALL if args.benchmark == "all" else (args.benchmark,):
             name = f"bench.py {benchmark}"
             BENCHMARKS[benchmark](args.rest)
+        command.simulator_notice()  # after the figures: a refusal stays one line
         return 0
     except (command.UsageError, OSError) as error:  # OSError: e.g. a --from file that cannot be read
         return command.one_line_error(name, error)

@@ -529,7 +529,6 @@ def validate(folder: str, log=None) -> tuple[list[dict], str]:
 ### Command line
 
 def main(argv: list[str] | None = None) -> int:
-    command.simulator_notice()
     p = Parser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter, allow_abbrev=False)
     mode = p.add_mutually_exclusive_group(required=True)
     mode.add_argument("--validate", metavar="DIR", help="robots.jsonl + labels.csv in DIR: features, rule labels "
@@ -575,6 +574,7 @@ def main(argv: list[str] | None = None) -> int:
                         log(f"strips/{row['name']}.png")
             except ShowError as error:
                 raise UsageError(str(error)) from None
+        command.simulator_notice()  # after the work: a refusal stays one line
         return 0
     except KeyError as error:
         return one_line_error("locomotion.py", UsageError(f"a robot or label row has no field {error}"))

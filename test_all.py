@@ -1047,13 +1047,14 @@ def test_json_keeps_the_order_and_the_flags_and_reads_old_files():
 def test_seeded_regression():
     """A fixed seed gives a fixed genotype, body and offspring (sha256 of the JSON). Re-pinned for
     RULES_VERSION 3: initial bodies of N₀ ∈ 15..19 without rejection, 1–2 edits, the authors'
-    re-attachment rules and 21-module limits, flags and insertion order in the JSON."""
+    re-attachment rules and 21-module limits, flags and insertion order in the JSON; the body's for
+    RULES_VERSION 4 (the authors' BodyDeveloper: genotype and lineage unchanged)."""
     rng = np.random.default_rng(2025)
     g = random_genotype(rng)
     child = mutate(g, rng, "sine")
     assert (genotype_size(g), gene_ids(g), g.alternating) == (18, (0, 1, 2, 3, 4), True)
     assert _sha256(to_json(g)) == "d4d9f4427d0d2c0ca515b187055de87e8e68c66484f76469f9bd0b58cc07b648"
-    assert _sha256(json.dumps(develop(g).tree)) == "eb4d62d3e0bc27f8ee40648f4a5bdb3c157ce3d250fa9a928bbe9487d9154896"
+    assert _sha256(json.dumps(develop(g).tree)) == "6ae62559129d564f79832e3895b2c6679d831f234bd7114d226314f7996b7df6"
     assert _sha256(to_json(child)) == "55d036f79ab98b8a719881e2c09a4a45197e55133eb5ec0f079964cdff16173c"
     # a 20-offspring lineage per controller, each with removes in it
     for controller, expected in (
@@ -1390,7 +1391,7 @@ def test_equal_targets_give_mirror_image_motion():
             continue
         k = np.arange(n_control_calls(duration_s))[:, None]  # (n_calls, 1)
         targets = np.repeat(0.8 * np.sin(0.2 * k), len(body.hinges), axis=1)  # (n_calls, H)
-        trajectory = run_episode(compile_robot(body.tree, "flat"), targets, duration_s).trajectory
+        trajectory = run_episode(compile_robot(body.tree, "plane"), targets, duration_s).trajectory  # a symmetric ground
         # contacts between the robot's own parts are solved in a fixed order, so rounding differences
         # between the two sides can grow (4e-6 m in 2 s for one body of this seed); a one-sided body drifts by mm
         assert np.abs(trajectory[:, 0]).max() < 1e-5
@@ -4432,7 +4433,7 @@ def test_one_generation_arms_report_a_pool_whose_offspring_are_not_in_yet(one_ge
     assert float(arms[0]["median"]) == np.median(pool)
 
 
-def stopped_copy(full, tmp_path):
+def stopped_study_copy(full, tmp_path):
     """A copy of the tiny study (planned M = 5) as it stood with offspring 0..2 complete and offspring 3 half done."""
     path = tmp_path / "stopped" / full.name
     os.makedirs(path.parent)
@@ -4450,7 +4451,7 @@ def test_a_study_stopped_part_way_says_interim_and_holds_nothing(one_generation_
     """Offspring 0..2 of the planned 5: every output says "interim, 3 of 5" and no verdict holds, even at a level
     that the numbers would pass (ALPHA made lax), until the plan is complete or --interim asks for the look."""
     folder, _ = one_generation_study
-    path = stopped_copy(one_generation_file(folder / "direct"), tmp_path)
+    path = stopped_study_copy(one_generation_file(folder / "direct"), tmp_path)
     assert database.OneGenerationStore.open(str(path)).meta()[studies.PLANNED_OFFSPRING] == "5"
     monkeypatch.setattr(analysis, "ALPHA", 0.99)
     assert analysis.main([str(path), "--out", str(tmp_path / "stats")]) == 0
@@ -4481,7 +4482,7 @@ def test_one_generation_analysis_of_the_first_offspring_equals_the_study_stopped
     while the study goes on); asking for more than are complete says so; misuse is one line."""
     folder, _ = one_generation_study
     full = one_generation_file(folder / "direct")
-    path = stopped_copy(full, tmp_path)
+    path = stopped_study_copy(full, tmp_path)
     assert analysis.main([str(path.parent), "--out", str(tmp_path / "stopped-stats"), "--power", "10"]) == 0
     assert "one-generation study unfinished" in capsys.readouterr().out
     assert analysis.main([str(full), "--offspring", "3", "--out", str(tmp_path / "first"), "--power", "10"]) == 0
@@ -4960,10 +4961,9 @@ def test_rocking_and_yaw_wobble_are_not_rolling():
 def test_a_body_holding_still_is_other():
     tree = {"type": "core", "rotation": 0.0, "children": {"front": {"type": "hinge", "rotation": 0.0,
             "children": {"attachment": {"type": "brick", "rotation": 0.0}}}}}
-    robot = compile_robot(tree, "flat")
+    robot = compile_robot(tree, "plane")  # no drop: the classifier's case, not the terrain's
     f = locomotion.gait_features(robot, np.zeros((n_control_calls(2.0), 1)), 2.0)
-    # dropped 0.1 m onto the field (SPEC §3), it settles by a few millimetres
-    assert f["speed_m_s"] < 5e-3 and f["core_rev"] < 0.01 and f["core_ground"] == 1.0
+    assert f["speed_m_s"] < 1e-3 and f["core_rev"] < 0.01 and f["core_ground"] == 1.0
     assert locomotion.classify(f) == "other"
 
 
@@ -5000,12 +5000,19 @@ EVERY_LABEL = ["sine-run00-best-id17", "cpg-run00-best-id32", "sine-run01-best-i
                "hand-snake-pitch10-sine", "hand-flippers-cpg"]  # one robot of every rule label
 
 
+needs_authors_mujoco = pytest.mark.skipif(mujoco.__version__ != numeric_platform.AUTHORS_MUJOCO, reason=(
+    f"data/locomotion/features.csv was measured under the authors' MuJoCo {numeric_platform.AUTHORS_MUJOCO}, "
+    f"not {mujoco.__version__}"))
+
+
+@needs_authors_mujoco
 def test_labelled_robots_keep_their_features_and_rule_labels():
     """One robot of every rule label, the runs' best among them: recomputed = data/locomotion/features.csv."""
     check_against_committed(EVERY_LABEL)
 
 
 @pytest.mark.slow
+@needs_authors_mujoco
 def test_every_labelled_robot_keeps_its_rule_label():
     check_against_committed([name for name in committed_features() if name not in EVERY_LABEL])  # (the rest above)
 
