@@ -642,6 +642,22 @@ def from_authors(serialized: dict, controller: str, params: dict | None = None) 
     return genotype
 
 
+def authors_brain(serialized: str) -> dict[int, tuple[float, ...]]:
+    """The authors' serialized brain (their database's `serialized_brain`: "UUID:a,p,o;UUID:a,p,o;...") as
+    from_authors' `params`: gene -> its N_PARAMS values. ValueError naming a malformed entry."""
+    params = {}
+    for entry in serialized.split(";"):
+        key, _, values = entry.partition(":")
+        try:
+            gene, numbers = uuid.UUID(key.strip()).int, tuple(float(v) for v in values.split(","))
+        except ValueError:
+            raise ValueError(f"authors' brain: {entry[:60]!r} is not UUID:a,p,o") from None
+        if len(numbers) != N_PARAMS or not valid_params(numbers):
+            raise ValueError(f"authors' brain: {entry[:60]!r} needs {N_PARAMS} values in [0, 1]")
+        params[gene] = numbers
+    return params
+
+
 def _node_to_authors(node: Node) -> dict:
     data = {"type": node.type, "rotation": node.rotation, "central": int(node.central), "children": {}}
     keys = authors_keys(node)

@@ -18,6 +18,9 @@ evaluation was: the fitness printed is recomputed and equals the stored one. A g
 controller parameters (--params own), a body tree (penguin.json vocabulary, or a file whose "body"
 is one) with uniform random parameters from --seed (--params random) since it carries none; both
 with the phase flag of the genotype (a body tree: off). --params zero sets every parameter to 0.
+A genotype of the authors' own database is shown too: their serialized body (the JSON of a body row),
+or an object {"serialized_body": ..., "serialized_brain": "UUID:a,p,o;..."} holding a body row and its
+brain's row, whose parameters it then runs (without a brain: 0.5 each).
 
 Output, in --out (default runs/show): NAME.png (the last frame) and NAME.mp4, or NAME.gif when
 imageio has no ffmpeg, or a folder NAME-frames/ of PNG files without imageio (the extras imageio and
@@ -64,7 +67,7 @@ from controllers import CONTROL_PERIOD, SAMPLE_PERIOD, episode_targets, n_contro
 from database import ONE_GENERATION_SUFFIX, RESULTS_SUFFIX, ResultsStore, StoreError, WrongKind, results_files
 from evolution import (CONTROLLERS, MAX_DURATION, MAX_SEED, METHODS, Config, best_controller, controller_targets,
                        load_individual, stored_config)
-from genotype import (Genotype, check_tree, develop, from_json, gene_ids, params_vector,
+from genotype import (Genotype, authors_brain, check_tree, develop, from_authors, from_json, gene_ids, params_vector,
                       parse_json, tree_body)
 from simulation import Episode, Robot, compile_robot, robot_mjcf, run_episode, scene_model
 from terrains import TERRAINS
@@ -196,8 +199,16 @@ def json_subject(path: str, config: Config, mode: str | None, seed: int) -> Subj
     rng = np.random.default_rng(seed)
     name = f"{os.path.splitext(os.path.basename(path))[0]}-{config.terrain}-{config.controller}"
     try:
+        genotype = None
         if isinstance(data, dict) and {"alternating", "next_gene", "body"} <= data.keys():
             genotype = from_json(json.dumps(data))
+        elif isinstance(data, dict) and "serialized_body" in data:  # a row of the authors' database
+            body = data["serialized_body"]
+            brain = authors_brain(data["serialized_brain"]) if data.get("serialized_brain") else None
+            genotype = from_authors(json.loads(body) if isinstance(body, str) else body, config.controller, brain)
+        elif isinstance(data, dict) and "reverse_phase" in data:  # the authors' serialized body alone
+            genotype = from_authors(data, config.controller)
+        if genotype is not None:
             x = controller_params(mode or "own", len(gene_ids(genotype)), params_vector(genotype), rng).ravel()
             return genotype_subject(genotype, x, config, name)
         tree = data.get("body", data) if isinstance(data, dict) else None

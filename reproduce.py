@@ -187,7 +187,8 @@ def show_parser() -> argparse.ArgumentParser:
     p = Parser(prog="python reproduce.py", description=render.__doc__,
                formatter_class=argparse.RawDescriptionHelpFormatter, allow_abbrev=False)
     p.add_argument("--show", dest="source", required=True, metavar="FILE", help="a results file (.sqlite), a "
-                   "genotype JSON (genotype.to_json) or a body tree JSON (data/penguin.json vocabulary)")
+                   "genotype JSON, a body tree JSON (data/penguin.json vocabulary), or a genotype of the authors' "
+                   "database (their serialized body, or {\"serialized_body\": ..., \"serialized_brain\": ...})")
     which = p.add_mutually_exclusive_group()
     which.add_argument("--individual", type=int, metavar="ID", help="results file: the individual with this id")
     which.add_argument("--best", action="store_true", help="results file: the fittest individual (the default)")

@@ -23,6 +23,7 @@ import ast
 import contextlib
 import csv
 import dataclasses
+import uuid
 import doctest
 import glob
 import hashlib
@@ -1385,18 +1386,20 @@ def test_equal_targets_give_mirror_image_motion():
 
     rng = np.random.default_rng(3)
     duration_s, checked = 2.0, 0
-    while checked < 3:
+    for _ in range(400):
         body = develop(random_genotype(rng))
-        if not mirror_image_body(body) or not body.hinges:
+        if checked == 3 or not mirror_image_body(body) or not body.hinges:
             continue
         k = np.arange(n_control_calls(duration_s))[:, None]  # (n_calls, 1)
         targets = np.repeat(0.8 * np.sin(0.2 * k), len(body.hinges), axis=1)  # (n_calls, H)
         trajectory = run_episode(compile_robot(body.tree, "plane"), targets, duration_s).trajectory  # a symmetric ground
+        if np.abs(trajectory[:, [1, 2]] - trajectory[0, [1, 2]]).max() < 1e-3:
+            continue  # a body that barely moves shows nothing
         # contacts between the robot's own parts are solved in a fixed order, so rounding differences
         # between the two sides can grow (4e-6 m in 2 s for one body of this seed); a one-sided body drifts by mm
         assert np.abs(trajectory[:, 0]).max() < 1e-5
-        assert np.abs(trajectory[:, [1, 2]] - trajectory[0, [1, 2]]).max() > 1e-3  # it did move
         checked += 1
+    assert checked == 3
 
 
 ### controllers.py: sine targets, the CPG network against Revolve2's, episode targets (SPEC §6)
@@ -1668,6 +1671,33 @@ def test_pnoise2_is_gradient_noise():
     assert np.abs(one).max() <= 1.0 and one.std() > 0.1
     fbm = terrains.pnoise2(*points, 10)
     assert np.abs(fbm).max() <= 1.0 and 0.05 < fbm.std() < one.std()
+
+
+def test_a_genotype_of_the_authors_database_is_shown_as_their_body_with_their_brain(tmp_path):
+    """--show of an authors' body row, alone or with its brain row: the authors' developed body, the brain's
+    parameters (0.5 each without one); a malformed brain is refused by name."""
+    entry = json.loads((DATA / "authors_bodies.json").read_text())["bodies"][0]
+    serialized = entry["genotype"]
+    genes = genotype.gene_ids(genotype.from_authors(serialized, "sine"))
+    values = [(round(0.1 * (k + 1), 1), 0.25, 0.75) for k in range(len(genes))]
+    brain = ";".join(f"{uuid.UUID(int=g)}:{','.join(map(str, v))}" for g, v in zip(genes, values))
+    config = dataclasses.replace(evolution.PAPER, duration=0.4)
+    (tmp_path / "body.json").write_text(json.dumps(serialized))
+    (tmp_path / "row.json").write_text(json.dumps({"serialized_body": json.dumps(serialized), "serialized_brain": brain}))
+    alone = render.json_subject(str(tmp_path / "body.json"), config, None, 0)
+    with_brain = render.json_subject(str(tmp_path / "row.json"), config, None, 0)
+    expected = develop(genotype.from_authors(serialized, "sine")).tree
+    assert alone.tree == with_brain.tree == expected
+    params = genotype.authors_brain(brain)
+    assert [params[g] for g in genes] == values
+    own = genotype.params_vector(genotype.from_authors(serialized, "sine", params))
+    assert not np.array_equal(alone.targets, with_brain.targets)
+    assert with_brain.targets.shape == (n_control_calls(0.4), len(develop(genotype.from_authors(serialized, "sine")).hinges))
+    assert own.tolist() == [v for triple in values for v in triple]
+    with pytest.raises(ValueError, match="is not UUID:a,p,o"):
+        genotype.authors_brain("not-a-uuid:0.1,0.2,0.3")
+    with pytest.raises(ValueError, match="needs 3 values"):
+        genotype.authors_brain(f"{uuid.UUID(int=0)}:0.1,0.2")
 
 
 def test_pnoise2_equals_the_noise_package():
