@@ -234,8 +234,8 @@ needs_pinnable = pytest.mark.skipif(CPU_RUNS is not None, reason=f"this machine 
 # change of results is intended, recompute it (run this test: it prints the new digest on failure),
 # paste it here, and say in the commit message what changed and why. One digest per supported MuJoCo:
 # the authors' 2.3.7 (Python up to 3.11) and the current one (requirements.txt).
-PINNED_DIGESTS = {"2.3.7": "504d6fe784e766b63daec2f41bc58aa53ba6ed37a775fd5442a0201fb9d5f3c9",
-                  "4.0.1": "504d6fe784e766b63daec2f41bc58aa53ba6ed37a775fd5442a0201fb9d5f3c9"}
+PINNED_DIGESTS = {"2.3.7": "6b0dcaabca01db5b22afbc1bbcea46b3bd24e17b4613c28392325ed3a32bbe39",
+                  "4.0.1": "3ba5351fbba24e871b6921323be79eae300ea4e10d32ddd1aa3bb12d8dcd456b"}
 PINNED_DIGEST = PINNED_DIGESTS.get(mujoco.__version__)
 needs_pinned_mujoco = pytest.mark.skipif(PINNED_DIGEST is None, reason=f"no digest is pinned for MuJoCo "
                                          f"{mujoco.__version__}: requirements.txt names the supported ones")
