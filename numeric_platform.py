@@ -95,7 +95,7 @@ AUTHORS_MUJOCO = "2.3.7"  # the MuJoCo of the authors' runs: their fork's episod
 
 def simulator_notice() -> str | None:
     """One line for a user whose MuJoCo is not the authors' (None when it is): another MuJoCo moves every
-    episode (README: Install). Reads the installed version without loading MuJoCo."""
+    episode (README: Quickstart). Reads the installed version without loading MuJoCo."""
     from importlib.metadata import PackageNotFoundError, version
     try:
         installed = version("mujoco")
@@ -104,7 +104,7 @@ def simulator_notice() -> str | None:
     if installed == AUTHORS_MUJOCO:
         return None
     return (f"simulator: MuJoCo {installed}, not the authors' {AUTHORS_MUJOCO}: episodes, and so these numbers, are "
-            f"not the authors' simulator's; files record the version and are not mixed across it (README: Install)")
+            f"not the authors' simulator's; files record the version and are not mixed across it (README: Quickstart)")
 
 
 def warning() -> str | None:
