@@ -443,7 +443,7 @@ def strip(tree: dict, config: Config, record: GaitRecord, frames: int = STRIP_FR
     following the robot, moments as in row 1. The core (yellow) has a dark top and a magenta face toward the
     direction of travel."""
     import xml.etree.ElementTree as ET
-    from render import open_renderer, scene_mjcf
+    from render import open_renderer, scene_mjcf, struct_array
     mjcf = ET.fromstring(scene_mjcf(tree, config.terrain, config.physics, px, px))
     core = next(b for b in mjcf.iter("body") if b.get("name") == "core")
     core.extend(ET.fromstring(f"<body>{MARKERS}</body>"))
@@ -455,7 +455,7 @@ def strip(tree: dict, config: Config, record: GaitRecord, frames: int = STRIP_FR
     cycle = np.minimum(round(CYCLE_START * n) + np.arange(frames) * round(CYCLE_STEP / CONTROL_PERIOD), n - 1)
     path = record.core_xyz
     fixed = mujoco.MjvCamera()
-    fixed.lookat[:] = (path.min(axis=0) + path.max(axis=0)) / 2
+    struct_array(fixed.lookat)[:] = (path.min(axis=0) + path.max(axis=0)) / 2
     fixed.distance = 0.6 + 1.6 * reach + 1.2 * np.ptp(path[:, :2], axis=0).max()  # m: the whole path in view
     tracking = mujoco.MjvCamera()
     tracking.type = mujoco.mjtCamera.mjCAMERA_TRACKING

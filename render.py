@@ -46,6 +46,7 @@ was shown into its lines.
 """
 from __future__ import annotations
 
+import contextlib
 import importlib
 import itertools
 import json
@@ -105,7 +106,7 @@ GROUND_TEXTURE = ('<texture name="grid" type="2d" builtin="checker" width="512" 
 SUN = '<light name="sun" directional="true" pos="0 0 5" dir="-0.3 0.4 -1" diffuse="0.6 0.6 0.6"/>'
 
 PROBE = ("import mujoco; m = mujoco.MjModel.from_xml_string('<mujoco/>'); "
-         "r = mujoco.Renderer(m, 8, 8); r.update_scene(mujoco.MjData(m)); r.render(); r.close()")
+         "r = mujoco.Renderer(m, 8, 8); r.update_scene(mujoco.MjData(m)); r.render(); getattr(r, 'close', int)()")
 GL_BACKENDS = ("egl", "osmesa")  # tried in this order when MUJOCO_GL is unset and there is no display
 NO_GL = ("no OpenGL backend could start: install libosmesa6 (CPU; apt-get install libosmesa6) or an EGL "
          "driver (libegl1), or set MUJOCO_GL=egl|osmesa|glfw")
@@ -322,7 +323,7 @@ def framing_camera(model: mujoco.MjModel, data: mujoco.MjData, margin: float) ->
         lookat = lookat + distance * (right * (across.max() + across.min()) / 2 + up * (upward.max() + upward.min()) / 2)
     camera = mujoco.MjvCamera()
     camera.type = mujoco.mjtCamera.mjCAMERA_FREE
-    camera.lookat[:] = lookat
+    struct_array(camera.lookat)[:] = lookat
     camera.distance = distance
     camera.azimuth, camera.elevation = CAMERA_AZIMUTH, CAMERA_ELEVATION
     return camera
@@ -344,7 +345,9 @@ def film(subject: Subject, poses: Iterator[np.ndarray], width: int, height: int,
                 camera = framing_camera(model, data, framing)
                 # the near clipping plane (a fraction of the terrain-sized extent) must not cut a close body
                 model.vis.map.znear = min(model.vis.map.znear, NEAR_PLANE * camera.distance / model.stat.extent)
-            renderer.update_scene(data, camera, scene_option)
+            # mjv_updateScene itself: MuJoCo 2.3.7's Renderer.update_scene drops a scene option (its `or`)
+            mujoco.mjv_updateScene(model, data, scene_option or mujoco.MjvOption(), None, camera,
+                                   mujoco.mjtCatBit.mjCAT_ALL, renderer.scene)
             yield renderer.render()
 
 
@@ -396,12 +399,29 @@ def open_video(stem: str, fps: int, log) -> tuple[str, object]:
 
 ### OpenGL backend
 
-def open_renderer(model: mujoco.MjModel, height: int, width: int) -> mujoco.Renderer:
-    """mujoco.Renderer(model, height, width); ShowError (one line) when no OpenGL context can be made."""
+def struct_array(array: np.ndarray) -> np.ndarray:
+    """A writable view, with the right strides, of a fixed-size array inside a MuJoCo struct (MjvCamera.lookat,
+    MjvOption.geomgroup): MuJoCo 2.3.7's bindings, built for numpy 1, give these stride 0 under numpy 2, so
+    that writing one element writes them all. The array itself where its strides are right."""
+    if array.ndim != 1 or array.strides == (array.itemsize,):
+        return array
+    address = array.__array_interface__["data"][0]
+    return np.ctypeslib.as_array((np.ctypeslib.as_ctypes_type(array.dtype) * array.size).from_address(address))
+
+
+@contextlib.contextmanager
+def open_renderer(model: mujoco.MjModel, height: int, width: int) -> Iterator[mujoco.Renderer]:
+    """mujoco.Renderer(model, height, width), closed on exit where the MuJoCo has close() (2.3.7's renderer
+    has neither close() nor the context-manager protocol); ShowError (one line) when no OpenGL context can
+    be made."""
     try:
-        return mujoco.Renderer(model, height, width)
+        renderer = mujoco.Renderer(model, height, width)
     except Exception as error:  # FatalError, ImportError, RuntimeError...: whatever the backend raises
         raise ShowError(f"MUJOCO_GL={os.environ.get('MUJOCO_GL', '')}: no OpenGL context ({error}); {NO_GL}") from None
+    try:
+        yield renderer
+    finally:
+        getattr(renderer, "close", lambda: None)()
 
 
 def choose_gl_backend() -> str:
@@ -419,8 +439,11 @@ def choose_gl_backend() -> str:
             continue
         if probe.returncode == 0:
             os.environ.update(MUJOCO_GL=backend, PYOPENGL_PLATFORM=backend)
-            # mujoco read MUJOCO_GL (unset) when first imported: let it choose again.
-            importlib.reload(sys.modules["mujoco.rendering.classic.gl_context"])
+            # mujoco read MUJOCO_GL (unset) when first imported: let it choose again (the module's name
+            # in MuJoCo 3 and later; mujoco.gl_context in 2.3.7)
+            for name in ("mujoco.rendering.classic.gl_context", "mujoco.gl_context"):
+                if name in sys.modules:
+                    importlib.reload(sys.modules[name])
             return backend
     raise ShowError(NO_GL)
 

@@ -5235,7 +5235,7 @@ def gl_backend():
     """The OpenGL backend render.py picks; skips (saying why) only where none can start."""
     try:
         backend = render.choose_gl_backend()
-        with mujoco.Renderer(mujoco.MjModel.from_xml_string("<mujoco/>"), 8, 8):
+        with render.open_renderer(mujoco.MjModel.from_xml_string("<mujoco/>"), 8, 8):
             pass
     except Exception as error:  # noqa: BLE001 (any failure to make a context means no GL here)
         pytest.skip(f"no OpenGL backend can start (MUJOCO_GL={os.environ.get('MUJOCO_GL')}): {error}. "
@@ -5309,7 +5309,7 @@ def test_frame_shows_the_robot_in_the_middle(gl_backend):
     subject = render.load_subject(show_args(DATA / "penguin.json", "--duration", 1.0))
     spawn = compile_robot(subject.tree, subject.config.terrain, subject.config.physics).model.qpos0
     empty_option = mujoco.MjvOption()
-    empty_option.geomgroup[render.ROBOT_GEOM_GROUP] = 0
+    render.struct_array(empty_option.geomgroup)[render.ROBOT_GEOM_GROUP] = 0
     (with_robot,) = render.film(subject, iter([spawn]), 160, 120)
     (empty,) = render.film(subject, iter([spawn]), 160, 120, empty_option)
     assert with_robot.shape == (120, 160, 3) and with_robot.dtype == np.uint8
@@ -5392,8 +5392,8 @@ def robot_pixels(subject, framing: float | None = render.FRAME_MARGIN):
     """(height, width) bool: the robot's pixels in the picture of its spawn pose by the framing camera (None:
     the video's tracking camera), the terrain hidden so that no shadow counts."""
     no_terrain, empty = mujoco.MjvOption(), mujoco.MjvOption()
-    no_terrain.geomgroup[TERRAIN_GEOM_GROUP] = empty.geomgroup[TERRAIN_GEOM_GROUP] = 0
-    empty.geomgroup[render.ROBOT_GEOM_GROUP] = 0
+    render.struct_array(no_terrain.geomgroup)[TERRAIN_GEOM_GROUP] = render.struct_array(empty.geomgroup)[TERRAIN_GEOM_GROUP] = 0
+    render.struct_array(empty.geomgroup)[render.ROBOT_GEOM_GROUP] = 0
     spawn = compiled_spawn(subject)
     (with_robot,) = render.film(subject, iter([spawn]), *PICTURE_SIZE, no_terrain, framing)
     (without,) = render.film(subject, iter([spawn]), *PICTURE_SIZE, empty, framing)
@@ -6079,7 +6079,7 @@ def run_documented(program: str, args: list[str]) -> int:
 def opengl_available() -> bool:
     try:
         render.choose_gl_backend()
-        with mujoco.Renderer(mujoco.MjModel.from_xml_string("<mujoco/>"), 8, 8):
+        with render.open_renderer(mujoco.MjModel.from_xml_string("<mujoco/>"), 8, 8):
             return True
     except Exception:  # noqa: BLE001 (any failure to make a context means no GL here)
         return False
