@@ -138,6 +138,7 @@ from __future__ import annotations
 
 import os
 import signal
+import importlib.util
 import sys
 
 import numeric_platform  # noqa: F401  first of the package: pins the numeric platform before numpy is loaded
@@ -1410,13 +1411,17 @@ def figure_path(out: str, name: str, format: str) -> str:
     return os.path.join(out, f"{os.path.splitext(name)[0]}.{format}")
 
 
+PLOTS_EXTRA = ("--plots needs the optional extra matplotlib: pip install -r requirements-extras.txt (or pip install "
+               "matplotlib); without --plots the tables are written")
+
+
 def plot(out: str, tables: dict[str, list[dict]], format: str = "png", dpi: int = FIGURE_DPI) -> list[str]:
     """The figures whose tables have rows, as `format` files (FORMATS) in `out` at `dpi` dots per inch (a
     PNG's pixels: its inches x dpi; at least 1000 px wide by default); returns their paths."""
     try:
         import matplotlib
     except ImportError:
-        raise AnalysisError("--plots needs the optional extra: pip install matplotlib") from None
+        raise AnalysisError(PLOTS_EXTRA) from None
     matplotlib.use("Agg")  # files only, no display
     import matplotlib.pyplot as plt
     written = []
@@ -1494,6 +1499,8 @@ def main(argv: list[str] | None = None) -> int:
             raise AnalysisError("--interim is a look at the first offspring: add --offspring M")
         if args.offspring is not None and args.offspring < 1:
             raise AnalysisError(f"--offspring must be at least 1, not {args.offspring}")
+        if args.plots and importlib.util.find_spec("matplotlib") is None:  # before any work, not after the tables
+            raise AnalysisError(PLOTS_EXTRA)
         if args.dpi is not None and not args.plots:
             raise AnalysisError("--dpi is for the figures: add --plots")
         if args.dpi is not None and not DPI_RANGE[0] <= args.dpi <= DPI_RANGE[1]:

@@ -20,6 +20,7 @@ import argparse
 import contextlib
 import dataclasses
 import json
+import importlib.util
 import os
 import signal
 import sys
@@ -350,6 +351,15 @@ def resume_meta(store: ResultsStore, config: Config, allow_version_change: bool,
     return {**meta, **store.version_change(versions(), allow_version_change, meta["resumed"])}
 
 
+def next_steps(out: str) -> str:
+    """The run's last line: the analysis (with --plots where matplotlib is installed, else how to get it)."""
+    plots = importlib.util.find_spec("matplotlib") is not None
+    analyse = f"python analysis.py {out} --out {os.path.join(out, 'stats')}" + (" --plots" if plots else "")
+    extras = "" if plots else "; for its figures and videos: pip install -r requirements-extras.txt"
+    return (f"next: {analyse}   (statistics as CSV{', figures as PNG' if plots else ''}); python reproduce.py --show "
+            f"FILE --best   (a video of the best robot){extras}")
+
+
 def print_platform_warning() -> None:
     """One line when this machine's numbers are not the pinned platform's (numeric_platform.py), and one
     when its MuJoCo is not the authors'."""
@@ -426,8 +436,7 @@ def main(argv: list[str] | None = None) -> int:
             with pool_context as pool:
                 evolve_grid(runs, pool, log)  # one pool for the whole grid; each run in its own file
             print(summary(list(zip(configs, paths))))
-            print(f"next: python analysis.py {out} --out {os.path.join(out, 'stats')} --plots   "
-                  f"(statistics as CSV); python reproduce.py --show FILE --best   (a video of the best robot)")
+            print(next_steps(out))
             return 0
         except (UsageError, StoreError, OSError) as error:  # OSError: e.g. an --out that cannot be created
             return one_line_error("reproduce.py", error)

@@ -27,7 +27,7 @@ import uuid
 import doctest
 import glob
 import hashlib
-import importlib
+import importlib.util
 import io
 import itertools
 import json
@@ -4374,9 +4374,37 @@ def test_locomotion_table_replays_each_runs_best_robot(experiment, tmp_path, cap
 ### analysis.py: the one-generation study's tables, endpoints and power
 
 @pytest.mark.slow
-def test_one_generation_tables_against_scipy(one_generation_study, tmp_path):
+def test_one_generation_figure_is_drawn(one_generation_study, tmp_path):
+    pytest.importorskip("matplotlib", reason="--plots needs the optional extra matplotlib (requirements-extras.txt)")
     folder, _ = one_generation_study
     assert analysis.main([str(folder / "direct"), "--out", str(tmp_path), "--plots"]) == 0
+    with open(tmp_path / "one_generation.png", "rb") as file:
+        assert file.read(8) == b"\x89PNG\r\n\x1a\n"
+
+
+def test_the_runs_next_step_asks_for_plots_only_where_matplotlib_is(monkeypatch):
+    find_spec = importlib.util.find_spec
+    assert "--plots" in reproduce.next_steps("runs/quick") or find_spec("matplotlib") is None
+    monkeypatch.setattr(importlib.util, "find_spec", lambda name, *a: None if name == "matplotlib" else find_spec(name, *a))
+    line = reproduce.next_steps("runs/quick")
+    assert line.startswith("next: python analysis.py runs/quick --out runs/quick/stats   (statistics as CSV)")
+    assert "--plots" not in line and line.endswith("pip install -r requirements-extras.txt")
+
+
+@pytest.mark.slow
+def test_plots_without_matplotlib_is_refused_before_any_work(one_generation_study, tmp_path, capsys, monkeypatch):
+    folder, _ = one_generation_study
+    find_spec = importlib.util.find_spec
+    monkeypatch.setattr(importlib.util, "find_spec", lambda name, *a: None if name == "matplotlib" else find_spec(name, *a))
+    assert analysis.main([str(folder / "direct"), "--out", str(tmp_path / "stats"), "--plots"]) == 2
+    assert capsys.readouterr().err.strip() == f"analysis.py: error: {analysis.PLOTS_EXTRA}"
+    assert not (tmp_path / "stats").exists()  # refused before the tables: nothing written
+
+
+@pytest.mark.slow
+def test_one_generation_tables_against_scipy(one_generation_study, tmp_path):
+    folder, _ = one_generation_study
+    assert analysis.main([str(folder / "direct"), "--out", str(tmp_path)]) == 0
     header, rows = read_csv(tmp_path / "one_generation.csv")
     assert tuple(header) == analysis.ONE_GENERATION_COLUMNS and len(rows) == 5
     assert [int(r["offspring"]) for r in rows] == list(range(5)) and {r["design"] for r in rows} == {"tournament"}
@@ -4411,8 +4439,6 @@ def test_one_generation_tables_against_scipy(one_generation_study, tmp_path):
         assert (float(row["median"]), float(row["mean"])) == pytest.approx((np.median(f), np.mean(f)))
         assert float(row["share_zero"]) == pytest.approx(np.mean(f == 0))
     assert int(next(r for r in arms if r["arm"] == "pool")["n"]) == 4
-    with open(tmp_path / "one_generation.png", "rb") as file:
-        assert file.read(8) == b"\x89PNG\r\n\x1a\n"
     for name, columns in analysis.ONE_GENERATION_TABLES.items():  # the study's fields are documented once
         assert tuple(read_csv(tmp_path / f"{name}.csv")[0]) == columns
         for column in columns if name == "one_generation" else columns[len(analysis.STUDY_FIELDS):]:
