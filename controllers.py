@@ -225,3 +225,8 @@ def episode_targets(controller: str, params: np.ndarray, body, alternating: bool
     if controller == "cpg":
         return cpg_targets(params, cpg_pairs(body.tree), n_calls)
     raise ValueError(f"unknown controller {controller!r} (expected 'sine' or 'cpg')")
+
+
+if __name__ == "__main__":
+    import command
+    command.not_a_command("controllers")

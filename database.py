@@ -1043,3 +1043,8 @@ class OneGenerationStore(_Store):
     def dump(self) -> dict[str, list[tuple]]:
         """Every deterministic row (the command line and versions left out), table by table (tests compare)."""
         return _dump(self.db, skip_meta=(*NONDETERMINISTIC_META, "versions"))
+
+
+if __name__ == "__main__":
+    import command
+    command.not_a_command("database")

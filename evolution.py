@@ -528,3 +528,8 @@ def format_duration(seconds: float) -> str:
         return "?"
     hours, rest = divmod(int(round(seconds)), 3600)
     return f"{hours}h{rest // 60:02d}m" if hours else f"{rest // 60}m{rest % 60:02d}s"
+
+
+if __name__ == "__main__":
+    import command
+    command.not_a_command("evolution")

@@ -336,3 +336,8 @@ def batch_progress(log, label: str) -> Callable[[int, int], None] | None:
             last, seconds = now, now - started
             log(f"  {label} {n}/{total}  {seconds:.1f} s  eta {format_duration(seconds / n * (total - n))}")
     return progress
+
+
+if __name__ == "__main__":
+    import command
+    command.not_a_command("execution")

@@ -822,3 +822,8 @@ def check_tree(tree) -> None:
     if len(set(cells)) < len(cells):
         twice = next(cell for cell in cells if cells.count(cell) > 1)
         raise ValueError(f"body tree: two modules in grid cell {twice}")
+
+
+if __name__ == "__main__":
+    import command
+    command.not_a_command("genotype")

@@ -416,3 +416,8 @@ class BayesianOptimizer:
         post = self.posterior()
         mu, sigma = standardised_predict(post, X)
         return post.y_mean + post.y_scale * mu, post.y_scale * sigma
+
+
+if __name__ == "__main__":
+    import command
+    command.not_a_command("gp")

@@ -731,3 +731,8 @@ def picture_report(shown: Picture) -> list[str]:
     width, height = shown.size
     tiles = f"{len(shown.tiles)} tiles" if len(shown.tiles) > 1 else shown.tiles[0]
     return lines + [f"wrote {shown.path} (--{shown.kind}: {tiles}, {width}x{height} px, MUJOCO_GL={shown.backend})"]
+
+
+if __name__ == "__main__":
+    import command
+    command.not_a_command("render")

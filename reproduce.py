@@ -539,8 +539,14 @@ def one_generation_main(args, command: str) -> int:
 
 
 def show_main(argv: list[str]) -> int:
+    if "-h" in argv or "--help" in argv:  # also `--show --help`, which argparse reads as --show missing its FILE
+        show_parser().print_help()
+        return 0
     try:
         args = show_parser().parse_args(argv)
+        if not args.grid and any(c in args.source for c in "*?[") and not os.path.exists(args.source):
+            raise UsageError(f"{args.source}: a pattern of several results files is for --grid (each run's best body, "
+                             f"one tile each): add --grid, or name one file")
         request = render.ShowRequest(**vars(args))
         log = lambda line: print(line, file=sys.stderr)  # noqa: E731
         if request.picture:

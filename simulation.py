@@ -438,3 +438,8 @@ def run_episode(robot: Robot, targets: np.ndarray, duration_s: float = PAPER_DUR
             if _unstable(data, trajectory[sample]):
                 return Episode(0.0, UNSTABLE, trajectory)
     return Episode(*judge(trajectory), trajectory)
+
+
+if __name__ == "__main__":
+    import command
+    command.not_a_command("simulation")

@@ -443,3 +443,8 @@ def stored_parent(store: OneGenerationStore, body: int) -> Individual:
     row = store.robot(body, PARENT)
     return Individual(body, 0, None, from_json(row["genotype"]), row["fitness"],
                       stored_samples(store.samples(body, PARENT)))
+
+
+if __name__ == "__main__":
+    import command
+    command.not_a_command("studies")

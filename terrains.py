@@ -230,3 +230,8 @@ def world_x_of_columns(ground: Terrain) -> np.ndarray:
     return ground.pos[0] - local
 
 
+
+
+if __name__ == "__main__":
+    import command
+    command.not_a_command("terrains")

@@ -4382,6 +4382,25 @@ def test_one_generation_figure_is_drawn(one_generation_study, tmp_path):
         assert file.read(8) == b"\x89PNG\r\n\x1a\n"
 
 
+@pytest.mark.parametrize("module", ["render", "genotype", "controllers", "gp", "evolution", "terrains", "simulation",
+                                    "database", "execution", "studies", "vocabulary"])
+def test_a_module_run_by_mistake_says_what_to_run_instead(module):
+    done = subprocess.run([sys.executable, f"{module}.py"], cwd=HERE, capture_output=True, text=True, timeout=120)
+    assert done.returncode == 2 and done.stdout == ""
+    (line,) = done.stderr.strip().splitlines()
+    assert line.startswith(f"{module}.py is a module of the package, not a command: run python reproduce.py")
+    assert ("--show FILE" in line) == (module == "render") and ("--study NAME" in line) == (module == "studies")
+
+
+def test_show_help_and_a_glob_without_grid_are_answered(capsys):
+    assert reproduce.main(["--show", "--help"]) == 0
+    assert capsys.readouterr().out.startswith("usage: python reproduce.py")
+    assert reproduce.main(["--show", "runs/nowhere/*.sqlite"]) == 2
+    assert capsys.readouterr().err.strip() == (
+        "reproduce.py --show: error: runs/nowhere/*.sqlite: a pattern of several results files is for --grid (each "
+        "run's best body, one tile each): add --grid, or name one file")
+
+
 def test_the_runs_next_step_asks_for_plots_only_where_matplotlib_is(monkeypatch):
     find_spec = importlib.util.find_spec
     assert "--plots" in reproduce.next_steps("runs/quick") or find_spec("matplotlib") is None

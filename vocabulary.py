@@ -12,3 +12,8 @@ INHERITED = "inherited"      # the parent's sample with the parent's value, a no
 OK, FELL, OUTLIER, UNSTABLE = "ok", "fell", "outlier", "unstable"
 REASONS = (OK, FELL, OUTLIER, UNSTABLE)  # OK (scored), FELL (fell off: 0), OUTLIER (> 1 outlier step: 0),
                                          # UNSTABLE (physics failed: 0)
+
+
+if __name__ == "__main__":
+    import command
+    command.not_a_command("vocabulary")
