@@ -351,6 +351,28 @@ def resume_meta(store: ResultsStore, config: Config, allow_version_change: bool,
     return {**meta, **store.version_change(versions(), allow_version_change, meta["resumed"])}
 
 
+EPISODE_PACE = 0.11  # s of CPU per simulated second of an episode: the one-generation study's pool (random bodies
+# learning on the authors' flat field, MuJoCo 2.3.7; 2 workers on the development machine's 2 cores, other jobs beside)
+LONG_WORK = 600  # s of wall time: a command that will take longer first says what it will do and about how long
+
+
+def cost_line(episodes: int, duration: float, workers: int | None) -> str | None:
+    """What long work will do and about how long it takes (None when it takes less than LONG_WORK)."""
+    cpu = episodes * duration * EPISODE_PACE  # s
+    wall = cpu / workers if workers else None
+    if (wall if wall is not None else cpu) < LONG_WORK:
+        return None
+    on = f", about {wall / 3600:.1f} h of wall time on {workers} workers" if wall else " (on the cluster's workers)"
+    return (f"this will simulate up to {episodes} episodes of {duration:g} s: about {cpu / 3600:.1f} CPU-hours{on} "
+            f"(at {EPISODE_PACE} s of CPU per simulated second, measured on the flat field; other terrains about 1.1x)")
+
+
+def print_cost(episodes: int, duration: float, args) -> None:
+    line = cost_line(episodes, duration, None if args.scheduler else args.workers)
+    if line and not args.quiet:
+        print(line, flush=True)
+
+
 def next_steps(out: str) -> str:
     """The run's last line: the analysis (with --plots where matplotlib is installed, else how to get it)."""
     plots = importlib.util.find_spec("matplotlib") is not None
@@ -428,6 +450,8 @@ def main(argv: list[str] | None = None) -> int:
                        for config, path in zip(configs, paths)]
             log = None if args.quiet else say
             print_platform_warning()
+            print_cost(sum(c.evaluations for c, read in zip(configs, checked) if read != COMPLETE),
+                       max(c.duration for c in configs), args)
             if args.resume:
                 for path in (p for p in paths if not os.path.exists(p)):
                     print(f"{path}: no such results file yet: --resume starts it as a new run", flush=True)
@@ -530,6 +554,8 @@ def one_generation_main(args, command: str) -> int:
     meta = new_meta(config, command)
     with executor_from(args) as workers, \
             studies.open_one_generation(path, config, meta, args.allow_version_change) as store:
+        asked = {(j, learner) for j, learner in store.done() if learner == studies.PARENT or j < offspring}
+        print_cost((pool + 4 * offspring - len(asked)) * config.budget, config.duration, args)
         started = time.perf_counter()
         line = studies.one_generation(config, offspring, store, workers, log)
     if log:

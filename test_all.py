@@ -4401,6 +4401,22 @@ def test_show_help_and_a_glob_without_grid_are_answered(capsys):
         "run's best body, one tile each): add --grid, or name one file")
 
 
+def test_long_work_says_first_what_it_will_do_and_how_long():
+    pace = reproduce.EPISODE_PACE
+    assert reproduce.cost_line(100, 6.0, 2) is None  # 66 s of CPU: no line
+    episodes = 19_500  # the one-generation study at M = 150: (50 + 4 · 150) · 30
+    line = reproduce.cost_line(episodes, 30.0, 2)
+    cpu = episodes * 30.0 * pace / 3600
+    assert line == (f"this will simulate up to 19500 episodes of 30 s: about {cpu:.1f} CPU-hours, about {cpu / 2:.1f} h of "
+                    f"wall time on 2 workers (at {pace} s of CPU per simulated second, measured on the flat field; other "
+                    f"terrains about 1.1x)")
+    assert reproduce.cost_line(episodes, 30.0, None).endswith(
+        f"about {cpu:.1f} CPU-hours (on the cluster's workers) (at {pace} s of CPU per simulated second, measured on "
+        f"the flat field; other terrains about 1.1x)")
+    threshold = reproduce.LONG_WORK / (30.0 * pace) * 2  # episodes whose wall time on 2 workers is LONG_WORK
+    assert reproduce.cost_line(int(threshold) - 1, 30.0, 2) is None and reproduce.cost_line(int(threshold) + 1, 30.0, 2)
+
+
 def test_the_runs_next_step_asks_for_plots_only_where_matplotlib_is(monkeypatch):
     find_spec = importlib.util.find_spec
     assert "--plots" in reproduce.next_steps("runs/quick") or find_spec("matplotlib") is None
