@@ -1340,35 +1340,42 @@ def plot_longer_budget(plt, rows: list[dict], runs: list[dict]):
 
 
 def plot_one_generation(plt, rows: list[dict], summary: list[dict], endpoints: list[dict] = ()):
-    """Per study (a row of panels): the learning delta of each method on the same offspring (boxes), and the
-    median paired difference against none, for all offspring and by the authors' top-down distance to the
-    parent, with its 95 % interval; the title says whether the study is final or an interim (its endpoints'
-    look)."""
+    """Per study (a row of panels, one learner each, the same scales down a column): the learning delta of each
+    method on the same offspring (boxes, every offspring beyond the whiskers a point); the median paired
+    difference against none for all offspring and at the authors' top-down distances 1, 2 and 3+ (E1, E2, E4);
+    and at distance 0 on its own scale (few offspring, wide intervals). Bars are bootstrap 95 % intervals of the
+    median. Each row's title says whether the study is final or an interim (its endpoints' look)."""
     studies = list(by_study(rows))
     looks = {tuple(e[f] for f in STUDY_FIELDS): e["look"] for e in endpoints}
-    figure, axes = plt.subplots(len(studies), 2, squeeze=False, figsize=(8, 3 * len(studies)))
-    for (left, right), study in zip(axes, studies):
+    figure, axes = plt.subplots(len(studies), 3, squeeze=False, sharey="col", figsize=(10, 3.2 * len(studies)),
+                                gridspec_kw={"width_ratios": (3, 3, 1)})
+    for (left, right, zero), study in zip(axes, studies):
         fields = dict(zip(STUDY_FIELDS, study))
         mine = by_study(rows)[study]
-        left.boxplot([[r[m] - r["random"] for r in mine] for m in METHODS], showfliers=False)
+        left.boxplot([[r[m] - r["random"] for r in mine] for m in METHODS],
+                     flierprops={"marker": ".", "markersize": 3, "markerfacecolor": "black"})
         left.set_xticks(range(1, len(METHODS) + 1), METHODS)
         left.axhline(0.0, color="grey", linewidth=0.8)
         left.set_ylabel("fitness − best random (m)")
         left.set_title(f"{fields['controller']}, {fields['terrain']}, acquisition {fields['acquisition']}, "
                        f"{fields['duration']:g} s, pool {fields['pool']} ({fields['design']}): "
-                       f"{looks.get(study, f'{len(mine)} offspring')} offspring", fontsize=8)
+                       f"{looks.get(study, f'{len(mine)} offspring')} offspring", fontsize=8, loc="left")
         for k, (a, b) in enumerate(pair for pair in METHOD_PAIRS if pair[0] == "none"):
             cells = [s for s in summary if tuple(s[f] for f in STUDY_FIELDS) == study and s["a"] == a
                      and s["b"] == b and s["comparison"] == "paired difference"
                      and s["split_by"] in ("all", "distance_authors")]
-            x = np.arange(len(cells)) + (k - 0.5) * 0.3
-            median = np.array([c["median"] for c in cells])
-            error = np.array([[c["median"] - c["ci_low"] for c in cells], [c["ci_high"] - c["median"] for c in cells]])
-            right.errorbar(x, median, yerr=error, fmt="o", color=COLOURS[b], label=f"{b} − {a}", capsize=3)
-            right.set_xticks(range(len(cells)), [f"{c['split']}\n(n={c['n']})" for c in cells], fontsize=7)
-        right.axhline(0.0, color="grey", linewidth=0.8)
+            for panel, shown in ((right, [c for c in cells if c["split"] != "0"]), (zero, [c for c in cells if c["split"] == "0"])):
+                x = np.arange(len(shown)) + (k - 0.5) * 0.3
+                median = np.array([c["median"] for c in shown])
+                error = np.array([[c["median"] - c["ci_low"] for c in shown], [c["ci_high"] - c["median"] for c in shown]])
+                panel.errorbar(x, median, yerr=error.reshape(2, -1), fmt="o", color=COLOURS[b], label=f"{b} − {a}",
+                               capsize=3)
+                panel.set_xticks(range(len(shown)), [f"{c['split']}\n(n={c['n']})" for c in shown], fontsize=7)
+        for panel in (right, zero):
+            panel.axhline(0.0, color="grey", linewidth=0.8)
         right.set_xlabel("authors' top-down distance to the parent")
-        right.set_ylabel("median paired difference (m)")
+        right.set_ylabel("median paired difference (m)\nbars: bootstrap 95 % interval", fontsize=8)
+        zero.set_xlabel("distance 0")
         right.legend(fontsize=7)
     return figure
 

@@ -4557,7 +4557,7 @@ def test_a_study_stopped_part_way_says_interim_and_holds_nothing(one_generation_
     plt = pytest.importorskip("matplotlib.pyplot", reason="the figure's title needs the optional extra matplotlib")
     rows = analysis.one_generation_rows(analysis.read_one_generation([str(path)])[0])[0]
     figure = analysis.plot_one_generation(plt, rows, analysis.one_generation_summary(rows), endpoints_of(endpoints))
-    assert "interim, 3 of 5 offspring" in figure.axes[0].get_title()
+    assert "interim, 3 of 5 offspring" in figure.axes[0].get_title(loc="left")
     plt.close(figure)
 
 
