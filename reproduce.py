@@ -582,6 +582,7 @@ def show_main(argv: list[str]) -> int:
     except (render.ShowError, UsageError, OSError) as error:  # OSError: e.g. an --out that cannot be created
         return one_line_error("reproduce.py --show", error)
     print("\n".join(lines))
+    command.simulator_notice()  # after the work: a refusal stays one line
     return code
 
 

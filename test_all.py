@@ -4401,6 +4401,29 @@ def test_show_help_and_a_glob_without_grid_are_answered(capsys):
         "run's best body, one tile each): add --grid, or name one file")
 
 
+@pytest.mark.slow
+def test_every_command_says_in_one_line_when_its_mujoco_is_not_the_authors(tmp_path, capsys, monkeypatch):
+    """Under another MuJoCo (here pretended: 9.9.9) reproduce.py, analysis.py and bench.py print the notice once;
+    under the authors' they print none."""
+    import importlib.metadata
+    real = importlib.metadata.version
+
+    def outputs():
+        assert reproduce.main([*TINY, "--method", "none", "--workers", "1", "--out", str(tmp_path / "run")]) == 0
+        assert analysis.main([str(DATA / "one-generation"), "--out", str(tmp_path / "stats")]) == 0
+        assert bench.main(["bodies", "--bodies", "5", "--pool", "3", "--generations", "1"]) == 0
+        printed = capsys.readouterr()
+        return printed.out + printed.err
+
+    monkeypatch.setattr(importlib.metadata, "version", lambda name: "2.3.7" if name == "mujoco" else real(name))
+    assert "simulator: MuJoCo" not in outputs()
+    shutil.rmtree(tmp_path / "run")
+    monkeypatch.setattr(importlib.metadata, "version", lambda name: "9.9.9" if name == "mujoco" else real(name))
+    notice = numeric_platform.simulator_notice()
+    assert notice.startswith("simulator: MuJoCo 9.9.9, not the authors' 2.3.7: ")
+    assert outputs().splitlines().count(notice) == 3
+
+
 def test_long_work_says_first_what_it_will_do_and_how_long():
     pace = reproduce.EPISODE_PACE
     assert reproduce.cost_line(100, 6.0, 2) is None  # 66 s of CPU: no line
