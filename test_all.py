@@ -41,6 +41,7 @@ import shlex
 import shutil
 import signal
 import sqlite3
+import struct
 import subprocess
 import sys
 import tempfile
@@ -4720,20 +4721,25 @@ def test_pilot_files_are_read_and_refused_when_mixed(tmp_path, capsys):
     assert len(error) == 1 and "different rules" in error[0] and not os.path.exists(tmp_path / "mixed")
 
 
+def documents() -> list[pathlib.Path]:
+    """README.md, then docs/*.md in name order: the documents whose commands and quoted tables the tests check."""
+    return [pathlib.Path(HERE, "README.md"), *sorted(pathlib.Path(HERE, "docs").glob("*.md"))]
+
+
 def test_readme_findings_tables_are_what_analysis_writes_from_the_committed_rows(tmp_path, monkeypatch):
-    """Each `<!-- findings: python analysis.py ... -->` of README.md is followed by the one_generation_findings.md
-    that command writes (into a temporary --out) from the rows committed in data/."""
-    readme = pathlib.Path(HERE, "README.md").read_text()
-    marked = re.findall(r"<!-- findings: python analysis\.py (.+?) -->\n", readme)
-    assert marked, "README.md quotes no findings table"
+    """Each `<!-- findings: python analysis.py ... -->` of README.md and docs/*.md is followed by the
+    one_generation_findings.md that command writes (into a temporary --out) from the rows committed in data/."""
+    marked = [(document, command) for document in documents()
+              for command in re.findall(r"<!-- findings: python analysis\.py (.+?) -->\n", document.read_text())]
+    assert any(document.name == "README.md" for document, _ in marked), "README.md quotes no findings table"
     monkeypatch.chdir(HERE)
-    for k, command in enumerate(marked):
+    for k, (document, command) in enumerate(marked):
         argv = shlex.split(command)
         argv[argv.index("--out") + 1] = str(tmp_path / str(k))
         assert analysis.main(argv) == 0
         written = (tmp_path / str(k) / analysis.FINDINGS).read_text()
-        quoted = readme.split(f"<!-- findings: python analysis.py {command} -->\n", 1)[1]
-        assert quoted.startswith(written), f"README.md's findings of `{command}` are not what it writes"
+        quoted = document.read_text().split(f"<!-- findings: python analysis.py {command} -->\n", 1)[1]
+        assert quoted.startswith(written), f"{document.name}'s findings of `{command}` are not what it writes"
     rows = [{"endpoint": "E4a", "estimate": -0.0004, "ci_low": -0.25, "ci_high": math.nan, "n_near": 5, "n_far": 8,
              "p": 0.0123, "p_holm": 4.5e-7, "verdict": "holds"}]
     assert analysis.finding(rows[0]) == "0.000 m [−0.250, –]; 5 at 1, 8 at 3+; p = 0.012, p_holm = 4.5e−07: holds"
@@ -5493,6 +5499,43 @@ def test_montage_is_the_pose_on_each_terrain_in_four_labelled_tiles(gl_backend, 
     assert extent(robot_pixels(subject, render.MONTAGE_MARGIN)) > 0.5  # the body fills its tile
 
 
+EXAMPLE_MONTAGE = DATA / "figures" / "penguin-flat-sine-montage.png"  # docs/analysis.md's --montage example
+EXAMPLES_RENDERED_WITH = ("2.3.7", "osmesa")  # the MuJoCo and OpenGL backend data/figures/ was rendered with
+
+
+def png_software(path) -> str | None:
+    """The PNG's tEXt "Software" value (matplotlib writes its version there), or None."""
+    data, at = pathlib.Path(path).read_bytes(), 8
+    while at < len(data):
+        (length,), tag = struct.unpack(">I", data[at:at + 4]), data[at + 4:at + 8]
+        key, _, value = data[at + 8:at + 8 + length].partition(b"\0")
+        if tag == b"tEXt" and key == b"Software":
+            return value.decode()
+        at += 12 + length
+    return None
+
+
+def test_the_committed_example_montage_is_what_its_documented_command_renders(gl_backend, tmp_path):
+    """data/figures/penguin-flat-sine-montage.png, byte for byte, is what docs/analysis.md's --montage command
+    renders now (into another folder): it fails when the examples go stale (the body rules, the terrains, the
+    camera or the labels changed). Other renderers draw other pixels, so it compares only under the MuJoCo,
+    OpenGL backend and matplotlib the example was made with, and says so otherwise."""
+    matplotlib = pytest.importorskip("matplotlib", reason="the labels need the optional extra 'matplotlib'")
+    made_with = (mujoco.__version__, gl_backend, f"Matplotlib version{matplotlib.__version__}, https://matplotlib.org/")
+    if made_with != (*EXAMPLES_RENDERED_WITH, png_software(EXAMPLE_MONTAGE)):
+        pytest.skip(f"the examples were rendered with MuJoCo {EXAMPLES_RENDERED_WITH[0]}, MUJOCO_GL="
+                    f"{EXAMPLES_RENDERED_WITH[1]} and {png_software(EXAMPLE_MONTAGE)}; here: {made_with}")
+    (command,) = [span for span in re.findall(r"`python (reproduce\.py [^`]+)`", (pathlib.Path(HERE) / "docs" /
+                  "analysis.md").read_text()) if "--montage" in span]
+    argv = shlex.split(command)[1:]
+    assert argv[:2] == ["--show", "data/penguin.json"], command
+    argv[argv.index("--out") + 1] = str(tmp_path)
+    shown = render.picture(show_args(DATA / "penguin.json", *argv[2:]), log=print)
+    assert pathlib.Path(shown.path).name == EXAMPLE_MONTAGE.name
+    assert pathlib.Path(shown.path).read_bytes() == EXAMPLE_MONTAGE.read_bytes(), \
+        "data/figures/ is stale: remake its pictures by docs/analysis.md's commands (--out outside the repository)"
+
+
 @pytest.mark.slow
 def test_grid_has_one_labelled_tile_per_run_best_in_the_papers_order(experiment, gl_backend, tmp_path, capsys):
     pytest.importorskip("matplotlib", reason="the labels need the optional extra 'matplotlib'")
@@ -5892,7 +5935,7 @@ def test_ctrl_c_while_the_program_is_still_importing_gives_one_line_and_130(prog
     assert not os.listdir(tmp_path)
 
 
-### command.py: every documented command runs (README.md's code blocks and `python ...` spans, every --help text)
+### command.py: every documented command runs (README.md's and docs/*.md's code blocks and `python ...` spans, every --help text)
 
 # The commands run in document order in one fresh folder (the repository's data/ copied into it), in this
 # process, as a user working through them would, with these substitutions (DOCUMENTED_TINY):
@@ -5957,20 +6000,22 @@ def shell_words(script: str, env: dict | None = None) -> list[list[str]]:
 
 
 def readme_texts() -> list[tuple[str, str, bool]]:
-    """(where, shell text, whole script) of README.md: each line of its code blocks (a block that is a script,
-    #!, whole) and each `python ...` code span outside them, in document order."""
-    texts, block = [], None
-    for number, line in enumerate(pathlib.Path(HERE, "README.md").read_text().splitlines(), 1):
-        if line.startswith("```"):
-            if block is not None and block and block[0][1].startswith("#!"):
-                texts.append((f"README.md:{block[0][0]}", "\n".join(text for _, text in block), True))
+    """(where, shell text, whole script) of README.md and then docs/*.md (documents()): each line of their code
+    blocks (a block that is a script, #!, whole) and each `python ...` code span outside them, in document order."""
+    texts = []
+    for document in documents():
+        name, block = document.relative_to(HERE).as_posix(), None
+        for number, line in enumerate(document.read_text().splitlines(), 1):
+            if line.startswith("```"):
+                if block is not None and block and block[0][1].startswith("#!"):
+                    texts.append((f"{name}:{block[0][0]}", "\n".join(text for _, text in block), True))
+                elif block is not None:
+                    texts += [(f"{name}:{n}", text, False) for n, text in block if text.strip()]
+                block = None if block is not None else []
             elif block is not None:
-                texts += [(f"README.md:{n}", text, False) for n, text in block if text.strip()]
-            block = None if block is not None else []
-        elif block is not None:
-            block.append((number, line))
-        else:
-            texts += [(f"README.md:{number}", span, False) for span in re.findall(r"`(python [^`]+)`", line)]
+                block.append((number, line))
+            else:
+                texts += [(f"{name}:{number}", span, False) for span in re.findall(r"`(python [^`]+)`", line)]
     return texts
 
 
@@ -6086,7 +6131,7 @@ def opengl_available() -> bool:
 
 
 def test_documented_commands_are_found():
-    """The collection itself: README's and the --help texts' commands, placeholders and `...` resolved."""
+    """The collection itself: README's, docs/*.md's and the --help texts' commands, placeholders and `...` resolved."""
     commands = documented_commands()
     argvs = [" ".join(argv) for _, argv in commands if argv]
     assert "reproduce.py --preset paper --controller all --terrain all --method all --runs 20 --resume" in argvs
