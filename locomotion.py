@@ -8,7 +8,7 @@ labels of data/locomotion (robots.jsonl: how to rebuild each robot; labels.csv: 
 strips/NAME.png before the rules were run).
 
     python locomotion.py --validate data/locomotion            # confusion tables: hand label × rule label
-    python locomotion.py --features data/locomotion/robots.jsonl --out gaits.csv   # one CSV row per robot
+    python locomotion.py --features data/locomotion/robots.jsonl --out runs/gaits.csv   # one CSV row per robot
     python locomotion.py --strips data/locomotion              # re-render the strips (needs OpenGL)
 
 Features, over the episode after its first SETTLE_S (the drop from the spawn height); d is the direction

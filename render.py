@@ -3,7 +3,7 @@ snapshot and a video, filmed offscreen (mujoco.Renderer) by a camera that follow
 paper, pictures of bodies at spawn.
 
     python reproduce.py --show runs/quick/sine-flat-none-run00.sqlite             # the run's best robot
-    python reproduce.py --show RESULTS.sqlite --individual 12 --out renders       # one stored robot
+    python reproduce.py --show RESULTS.sqlite --individual 12 --out runs/renders  # one stored robot
     python reproduce.py --show RESULTS.sqlite --duration 10 --fps 10 --width 320 --height 240
     python reproduce.py --show data/penguin.json --terrain hills --controller cpg  # a body tree, random controller
     python reproduce.py --show genotype.json --terrain rugged                     # a genotype.to_json file, its own controller
