@@ -6112,8 +6112,8 @@ def help_texts() -> list[tuple[str, str, bool]]:
     texts = []
     for main, argv in commands:
         out = io.StringIO()
-        with contextlib.redirect_stdout(out), pytest.raises(SystemExit):
-            main(argv)
+        with contextlib.redirect_stdout(out), contextlib.suppress(SystemExit):  # argparse's --help exits
+            assert main(argv) == 0  # (--show's help is printed by show_main, which returns)
         where = f"{main.__module__}.py {' '.join(argv)}"
         texts += [(where, line.strip(), False) for line in out.getvalue().splitlines()
                   if line.strip().startswith("python ")]
