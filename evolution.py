@@ -484,7 +484,7 @@ def complete_generation(store: ResultsStore, generation: int, population: list[I
     seconds, simulated = progress.lap()
     store.complete_generation(generation, [i.id for i in population], progress.evaluations,
                               float(fitness.max()), float(fitness.mean()), seconds, simulated)
-    progress.line(generation, fitness, seconds)
+    progress.line(generation, fitness, store.best_and_born(generation)[0], seconds)
 
 
 class Progress:
@@ -509,7 +509,9 @@ class Progress:
         self.tick, self.simulated_before = now, self.simulated
         return timing
 
-    def line(self, generation: int, fitness: np.ndarray, seconds: float) -> None:
+    def line(self, generation: int, fitness: np.ndarray, best: float, seconds: float) -> None:
+        """gen G/N, own evaluations so far, the best fitness so far (the paper's measure, as the summary table's),
+        the population's mean, the generation's wall time and the run's ETA."""
         now = self.tick
         if generation == 0:
             self.started = now  # the ETA extrapolates offspring generations only
@@ -519,8 +521,8 @@ class Progress:
         eta = (now - self.started) / self.generations_timed * remaining if self.generations_timed else float("nan")
         eta = 0.0 if remaining == 0 else eta
         if self.log:
-            self.log(f"gen {generation}/{self.config.generations}  evals {self.evaluations}  best {fitness.max():.3f}"
-                     f"  mean {fitness.mean():.3f}  {seconds:.1f} s/gen  eta {format_duration(eta)}")
+            self.log(f"gen {generation}/{self.config.generations}  evals {self.evaluations}  best so far "
+                     f"{best:.3f} m  pop. mean {fitness.mean():.3f} m  {seconds:.1f} s/gen  eta {format_duration(eta)}")
 
 
 def format_duration(seconds: float) -> str:

@@ -393,16 +393,27 @@ def print_platform_warning() -> None:
 ### Summary
 
 def summary(rows: list[tuple[Config, str]]) -> str:
-    lines = [f"{'controller':<10} {'terrain':<8} {'method':<10} {'run':>3} {'gens':>5} {'evals':>7} "
-             f"{'best':>7} {'mean':>7}  file"]
+    """The runs' table: generations, evaluations made (of those planned), the best fitness so far and the last
+    population's mean (m); then why evaluations fall short, and that one run per cell compares nothing."""
+    lines = [f"{'controller':<10} {'terrain':<8} {'method':<10} {'run':>3} {'gens':>5} {'evals':>15} "
+             f"{'best so far':>11} {'pop. mean':>9}  file"]
+    short, cells = False, {}
     for config, path in rows:
         with ResultsStore.open(path) as store:
             last = store.last_generation()
             best, _ = store.best_and_born(last)
             generation = store.generation_summary(last)
         evaluations, mean = generation["evaluations"], generation["mean"]
+        short |= last == config.generations and evaluations < config.evaluations
+        cells[(config.controller, config.terrain, config.method)] = cells.get((config.controller, config.terrain,
+                                                                             config.method), 0) + 1
         lines.append(f"{config.controller:<10} {config.terrain:<8} {config.method:<10} {config.run:>3} {last:>5} "
-                     f"{evaluations:>7} {best:>7.3f} {mean:>7.3f}  {path}")
+                     f"{f'{evaluations} of {config.evaluations}':>15} {best:>9.3f} m {mean:>7.3f} m  {path}")
+    if short:
+        lines.append("fewer evaluations than planned: a body without hinges scores 0 and spends none (SPEC §3)")
+    if max(cells.values()) == 1 and len(cells) > 1:
+        lines.append("one run per method: this table compares nothing (the paper's statistics: --runs 20, then "
+                     "python analysis.py)")
     return "\n".join(lines)
 
 
@@ -455,10 +466,16 @@ def main(argv: list[str] | None = None) -> int:
             if args.resume:
                 for path in (p for p in paths if not os.path.exists(p)):
                     print(f"{path}: no such results file yet: --resume starts it as a new run", flush=True)
-            runs = [(config, run_in_file(config, path, read, args, command, log, named=len(configs) > 1))
-                    for config, path, read in zip(configs, paths, checked)]
-            with pool_context as pool:
-                evolve_grid(runs, pool, log)  # one pool for the whole grid; each run in its own file
+            if all(read == COMPLETE for read in checked):
+                for path in paths:
+                    print(f"{path}: complete already", flush=True)
+                print(f"the grid is complete already: {len(configs)} run{'s' * (len(configs) != 1)}, nothing left to "
+                      f"learn", flush=True)
+            else:
+                runs = [(config, run_in_file(config, path, read, args, command, log, named=len(configs) > 1))
+                        for config, path, read in zip(configs, paths, checked)]
+                with pool_context as pool:
+                    evolve_grid(runs, pool, log)  # one pool for the whole grid; each run in its own file
             print(summary(list(zip(configs, paths))))
             print(next_steps(out))
             return 0

@@ -3334,6 +3334,25 @@ def test_a_write_that_fails_leaves_the_file_as_it_was(tiny_runs, tmp_path, capsy
 
 
 @pytest.mark.slow
+def test_the_summary_says_best_so_far_in_metres_the_evaluations_made_and_that_one_run_compares_nothing(tiny_runs):
+    folder, _ = tiny_runs
+    configs = []
+    for method in ("none", "inherit"):
+        with ResultsStore.open(str(folder / RUN_NAME.format(method))) as store:
+            configs.append(evolution.stored_config(store.config()))
+    table = reproduce.summary([(c, str(folder / RUN_NAME.format(c.method))) for c in configs]).splitlines()
+    assert "best so far" in table[0] and "pop. mean" in table[0]
+    rows = table[1:3]
+    made = [int(line.split()[5]) for line in rows]  # "E of P": evaluations made of those planned
+    assert [line.split()[6:8] for line in rows] == [["of", str(c.evaluations)] for c in configs]
+    assert all(line.count(" m ") == 2 for line in rows)  # both fitness columns in metres
+    short = "fewer evaluations than planned: a body without hinges scores 0 and spends none (SPEC §3)"
+    assert (short in table) == any(e < c.evaluations for e, c in zip(made, configs))
+    assert table[-1].startswith("one run per method: this table compares nothing")
+    single = reproduce.summary([(configs[0], str(folder / RUN_NAME.format("none")))])
+    assert "compares nothing" not in single  # a single run is no table of methods
+
+
 def test_a_complete_run_resumes_from_a_read_only_place_with_exit_0(tiny_runs, tmp_path, capsys, monkeypatch):
     path = tmp_path / RUN_NAME.format("none")  # e.g. a job array resubmitted after its finished runs were archived
     shutil.copy(tiny_runs[0] / RUN_NAME.format("none"), path)
@@ -3341,7 +3360,9 @@ def test_a_complete_run_resumes_from_a_read_only_place_with_exit_0(tiny_runs, tm
     monkeypatch.setattr(os, "access", lambda p, mode, access=os.access: mode != os.W_OK and access(p, mode))
     monkeypatch.setattr(database, "_lock", lambda p: (_ for _ in ()).throw(PermissionError(13, "read-only", p)))
     assert resume_tiny(tmp_path) == 0
-    assert f"{path}: complete already" in capsys.readouterr().out
+    out = capsys.readouterr().out
+    assert f"{path}: complete already" in out and "the grid is complete already: 1 run, nothing left to learn" in out
+    assert "runs done" not in out  # no grid progress line for a grid with nothing to do
     assert snapshot(tmp_path) == before
 
 
