@@ -25,6 +25,7 @@ import os
 import signal
 import sys
 import threading
+import textwrap
 import time
 from concurrent.futures import BrokenExecutor
 
@@ -175,12 +176,63 @@ def study_parser() -> argparse.ArgumentParser:
                      help=f"the learner's acquisition maximiser (default {PAPER.acquisition})")
     one.add_argument("--duration", type=float, default=None, metavar="S",
                      help=f"simulated seconds per evaluation (default {PAPER.duration:g})")
-    one.add_argument("--seed", type=int, default=None, help="base seed (default 0)")
+    one.add_argument("--seed", type=int, default=None, metavar="SEED", help="base seed (default 0)")
     add_out_flag(p, None, "one-generation: folder of the study file (default runs/one-generation)")
     add_continue_flags(p, "what every study does anyway: an interrupted or extended study continues where it "
                           "stopped when its command is rerun, with or without --resume")
     add_execution_flags(p)
     return p
+
+
+STUDY_HELP = {  # --study NAME --help: what the study does, for its user, and an example
+    "learning-delta": (
+        "The paper's learning delta: every genotype of the stored populations gets uniformly random controllers "
+        "(as many as the run's budget) on its own body and terrain; analysis.py subtracts their best from the "
+        "robot's learned fitness. Results go beside each run, in RUN.study.sqlite (the run's own file is only "
+        "read); rerunning the command continues where it stopped.",
+        "python reproduce.py --study learning-delta --from runs/paper --workers 8"),
+    "longer-budget": (
+        "The paper's longer budget: genotypes drawn from each stored run each get random controllers and Bayesian "
+        "optimisation from scratch for many more evaluations; analysis.py turns the two best-so-far curves into the "
+        "scaled improvement. Results go beside each run, in RUN.study.sqlite; rerunning the command continues it.",
+        "python reproduce.py --study longer-budget --from runs/paper --robots 20 --iterations 500"),
+    studies.ONE_GENERATION: (
+        "The paper's mechanism in the EA's first offspring generation: a pool of P random bodies learned from "
+        "scratch, M offspring of the EA's tournament winners, each learned under none, inherit and reevaluate and "
+        "beside the best of as many random controllers. It costs (P + 4 M) x budget episodes and says so first. "
+        "Its file is OUT/CONTROLLER-TERRAIN-ACQUISITION-DURs-budgetB-poolP-seedS.onegen.sqlite: rerunning the "
+        "command continues it robot by robot, a larger --offspring extends it. Then: python analysis.py OUT --out "
+        "OUT/stats.",
+        "python reproduce.py --study one-generation --pool 50 --offspring 150 --out runs/one-generation"),
+}
+STUDY_FLAGS = {  # the flags of each study's own --help (parsing takes them all, and refuses the misplaced ones)
+    "learning-delta": ("paths", "restart", "random", "controller"),
+    "longer-budget": ("paths", "restart", "robots", "iterations", "controller"),
+    studies.ONE_GENERATION: ("controller", "pool", "offspring", "budget", "terrain", "acquisition", "duration",
+                             "seed", "out"),
+}
+
+
+def study_help(study: str | None) -> str:
+    """--study NAME --help: that study's description, example and flags, each with its default (all studies
+    listed when NAME is not one)."""
+    if study not in STUDY_HELP:
+        return study_parser().format_usage() + "\n" + "\n\n".join(
+            f"--study {name}: {text}\n    {example}" for name, (text, example) in STUDY_HELP.items()) + \
+            "\n\npython reproduce.py --study NAME --help lists that study's flags.\n"
+    text, example = STUDY_HELP[study]
+    help_of = {action.dest: action for action in study_parser()._actions}
+    lines = [f"usage: python reproduce.py --study {study} [flags]", "", textwrap.fill(text, 100), "",
+             f"    {example}", "", "flags:"]
+    controller = ("the robots' controller (default sine)" if study == studies.ONE_GENERATION else
+                  f"only the runs of this controller (default {studies.CONTROLLERS[study]})")
+    for dest in (*STUDY_FLAGS[study], "resume", "allow_version_change", "workers", "scheduler", "quiet"):
+        action = help_of[dest]
+        name = action.option_strings[-1] + (f" {action.metavar}" if action.metavar else
+                                            f" {{{','.join(action.choices)}}}" if action.choices else "")
+        words = controller if dest == "controller" else action.help.replace("%%", "%")
+        lines.append(textwrap.fill(words, 100, initial_indent=f"  {name:<28} ", subsequent_indent=" " * 31))
+    return "\n".join(lines) + "\n"
 
 
 def show_parser() -> argparse.ArgumentParser:
@@ -495,6 +547,11 @@ def study_main(argv: list[str]) -> int:
 
 
 def _study_main(argv: list[str]) -> int:
+    if "-h" in argv or "--help" in argv:  # the named study's own help
+        named = [a.split("=", 1)[1] for a in argv if a.startswith("--study=")] + \
+                [argv[k + 1] for k, a in enumerate(argv[:-1]) if a == "--study"]
+        print(study_help(named[0] if named else None), end="")
+        return 0
     try:
         args = study_parser().parse_args(argv)
         if args.study == studies.ONE_GENERATION:

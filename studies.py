@@ -283,8 +283,9 @@ def parameters_for(asked: dict, config: Config) -> dict:
 
 ONE_GENERATION = "one-generation"
 PARENT, RANDOM_BASELINE = "parent", "random"  # robots.learner besides the three METHODS: a pool body, a baseline
-POOL, OFFSPRING = 50, 300  # --pool and --offspring defaults (paper's population 200: tournament pressure does not
-                           # depend on the pool's size; M = 300 as README's decision rule gave from the first batch)
+POOL, OFFSPRING = 50, 150  # --pool and --offspring defaults (paper's population 200: tournament pressure does not
+                           # depend on the pool's size; M = 150 as pre-registered for the study on the authors'
+                           # simulator, docs/one-generation-study.md)
 
 
 def one_generation_config(controller: str, terrain: str, acquisition: str, duration: float, seed: int, pool: int,

@@ -4414,6 +4414,23 @@ def test_a_module_run_by_mistake_says_what_to_run_instead(module):
     assert ("--show FILE" in line) == (module == "render") and ("--study NAME" in line) == (module == "studies")
 
 
+@pytest.mark.parametrize("study", ["learning-delta", "longer-budget", "one-generation"])
+def test_each_study_has_its_own_help_with_its_flags_and_defaults(study, capsys):
+    assert reproduce.main(["--study", study, "--help"]) == 0
+    text = capsys.readouterr().out
+    assert text.startswith(f"usage: python reproduce.py --study {study} [flags]")
+    flags = set(re.findall(r"^  (--[a-z-]+)", text, re.M))
+    own = {"learning-delta": {"--from", "--restart", "--random"}, "longer-budget": {"--from", "--restart", "--robots",
+           "--iterations"}, "one-generation": {"--pool", "--offspring", "--budget", "--terrain", "--acquisition",
+           "--duration", "--seed", "--out"}}
+    assert flags == own[study] | {"--controller", "--resume", "--allow-version-change", "--workers", "--scheduler",
+                                  "--quiet"}
+    assert not re.search(r"\b(database|studies|evolution|genotype|execution)\.\w|run_study|STUDY_SCHEMA", text)
+    assert len(text.splitlines()) < 50
+    if study == "one-generation":
+        assert f"(default {studies.OFFSPRING};" in text and f"(default {studies.POOL};" in text
+
+
 def test_show_help_and_a_glob_without_grid_are_answered(capsys):
     assert reproduce.main(["--show", "--help"]) == 0
     assert capsys.readouterr().out.startswith("usage: python reproduce.py")
