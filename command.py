@@ -38,19 +38,6 @@ def stop_quietly_while_starting(program: str) -> None:
                                                               "nothing was written", file=sys.stderr), os._exit(130)))
 
 
-RUN_INSTEAD = {  # a module run by mistake (python MODULE.py): what to run instead
-    "render": "python reproduce.py --show FILE (python reproduce.py --show FILE --help for its flags)",
-    "studies": "python reproduce.py --study NAME (python reproduce.py --study NAME --help)",
-}
-
-
-def not_a_command(module: str) -> None:
-    """The one line of a module of the package run as a program, and exit code 2."""
-    instead = RUN_INSTEAD.get(module, "python reproduce.py (or analysis.py, bench.py, locomotion.py; each with --help)")
-    print(f"{module}.py is a module of the package, not a command: run {instead}", file=sys.stderr)
-    sys.exit(2)
-
-
 def simulator_notice() -> None:
     """The one line every command prints (on stderr) when the installed MuJoCo is not the authors'."""
     import numeric_platform

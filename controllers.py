@@ -227,6 +227,8 @@ def episode_targets(controller: str, params: np.ndarray, body, alternating: bool
     raise ValueError(f"unknown controller {controller!r} (expected 'sine' or 'cpg')")
 
 
-if __name__ == "__main__":
-    import command
-    command.not_a_command("controllers")
+if __name__ == "__main__":  # run by mistake: say what to run instead (exit 2, as for any misuse)
+    import sys
+    print("controllers.py is a module of the package, not a command: "
+          "run python reproduce.py (or analysis.py, bench.py, locomotion.py; each with --help)", file=sys.stderr)
+    sys.exit(2)

@@ -1045,6 +1045,8 @@ class OneGenerationStore(_Store):
         return _dump(self.db, skip_meta=(*NONDETERMINISTIC_META, "versions"))
 
 
-if __name__ == "__main__":
-    import command
-    command.not_a_command("database")
+if __name__ == "__main__":  # run by mistake: say what to run instead (exit 2, as for any misuse)
+    import sys
+    print("database.py is a module of the package, not a command: "
+          "run python reproduce.py (or analysis.py, bench.py, locomotion.py; each with --help)", file=sys.stderr)
+    sys.exit(2)

@@ -532,6 +532,8 @@ def format_duration(seconds: float) -> str:
     return f"{hours}h{rest // 60:02d}m" if hours else f"{rest // 60}m{rest % 60:02d}s"
 
 
-if __name__ == "__main__":
-    import command
-    command.not_a_command("evolution")
+if __name__ == "__main__":  # run by mistake: say what to run instead (exit 2, as for any misuse)
+    import sys
+    print("evolution.py is a module of the package, not a command: "
+          "run python reproduce.py (or analysis.py, bench.py, locomotion.py; each with --help)", file=sys.stderr)
+    sys.exit(2)

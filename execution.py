@@ -338,6 +338,8 @@ def batch_progress(log, label: str) -> Callable[[int, int], None] | None:
     return progress
 
 
-if __name__ == "__main__":
-    import command
-    command.not_a_command("execution")
+if __name__ == "__main__":  # run by mistake: say what to run instead (exit 2, as for any misuse)
+    import sys
+    print("execution.py is a module of the package, not a command: "
+          "run python reproduce.py (or analysis.py, bench.py, locomotion.py; each with --help)", file=sys.stderr)
+    sys.exit(2)

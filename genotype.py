@@ -824,6 +824,8 @@ def check_tree(tree) -> None:
         raise ValueError(f"body tree: two modules in grid cell {twice}")
 
 
-if __name__ == "__main__":
-    import command
-    command.not_a_command("genotype")
+if __name__ == "__main__":  # run by mistake: say what to run instead (exit 2, as for any misuse)
+    import sys
+    print("genotype.py is a module of the package, not a command: "
+          "run python reproduce.py (or analysis.py, bench.py, locomotion.py; each with --help)", file=sys.stderr)
+    sys.exit(2)

@@ -418,6 +418,8 @@ class BayesianOptimizer:
         return post.y_mean + post.y_scale * mu, post.y_scale * sigma
 
 
-if __name__ == "__main__":
-    import command
-    command.not_a_command("gp")
+if __name__ == "__main__":  # run by mistake: say what to run instead (exit 2, as for any misuse)
+    import sys
+    print("gp.py is a module of the package, not a command: "
+          "run python reproduce.py (or analysis.py, bench.py, locomotion.py; each with --help)", file=sys.stderr)
+    sys.exit(2)

@@ -733,6 +733,8 @@ def picture_report(shown: Picture) -> list[str]:
     return lines + [f"wrote {shown.path} (--{shown.kind}: {tiles}, {width}x{height} px, MUJOCO_GL={shown.backend})"]
 
 
-if __name__ == "__main__":
-    import command
-    command.not_a_command("render")
+if __name__ == "__main__":  # run by mistake: say what to run instead (exit 2, as for any misuse)
+    import sys
+    print("render.py is a module of the package, not a command: "
+          "run python reproduce.py --show FILE (python reproduce.py --show FILE --help for its flags)", file=sys.stderr)
+    sys.exit(2)

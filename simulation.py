@@ -440,6 +440,8 @@ def run_episode(robot: Robot, targets: np.ndarray, duration_s: float = PAPER_DUR
     return Episode(*judge(trajectory), trajectory)
 
 
-if __name__ == "__main__":
-    import command
-    command.not_a_command("simulation")
+if __name__ == "__main__":  # run by mistake: say what to run instead (exit 2, as for any misuse)
+    import sys
+    print("simulation.py is a module of the package, not a command: "
+          "run python reproduce.py (or analysis.py, bench.py, locomotion.py; each with --help)", file=sys.stderr)
+    sys.exit(2)

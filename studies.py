@@ -446,6 +446,8 @@ def stored_parent(store: OneGenerationStore, body: int) -> Individual:
                       stored_samples(store.samples(body, PARENT)))
 
 
-if __name__ == "__main__":
-    import command
-    command.not_a_command("studies")
+if __name__ == "__main__":  # run by mistake: say what to run instead (exit 2, as for any misuse)
+    import sys
+    print("studies.py is a module of the package, not a command: "
+          "run python reproduce.py --study NAME (python reproduce.py --study NAME --help)", file=sys.stderr)
+    sys.exit(2)

@@ -232,6 +232,8 @@ def world_x_of_columns(ground: Terrain) -> np.ndarray:
 
 
 
-if __name__ == "__main__":
-    import command
-    command.not_a_command("terrains")
+if __name__ == "__main__":  # run by mistake: say what to run instead (exit 2, as for any misuse)
+    import sys
+    print("terrains.py is a module of the package, not a command: "
+          "run python reproduce.py (or analysis.py, bench.py, locomotion.py; each with --help)", file=sys.stderr)
+    sys.exit(2)

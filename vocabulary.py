@@ -14,6 +14,8 @@ REASONS = (OK, FELL, OUTLIER, UNSTABLE)  # OK (scored), FELL (fell off: 0), OUTL
                                          # UNSTABLE (physics failed: 0)
 
 
-if __name__ == "__main__":
-    import command
-    command.not_a_command("vocabulary")
+if __name__ == "__main__":  # run by mistake: say what to run instead (exit 2, as for any misuse)
+    import sys
+    print("vocabulary.py is a module of the package, not a command: "
+          "run python reproduce.py (or analysis.py, bench.py, locomotion.py; each with --help)", file=sys.stderr)
+    sys.exit(2)
