@@ -403,8 +403,9 @@ def resume_meta(store: ResultsStore, config: Config, allow_version_change: bool,
     return {**meta, **store.version_change(versions(), allow_version_change, meta["resumed"])}
 
 
-EPISODE_PACE = 0.11  # s of CPU per simulated second of an episode: the one-generation study's pool (random bodies
-# learning on the authors' flat field, MuJoCo 2.3.7; 2 workers on the development machine's 2 cores, other jobs beside)
+EPISODE_PACE = 0.12  # s of CPU per simulated second of an episode: the one-generation study's pool (50 random bodies
+# learning on the authors' flat field, MuJoCo 2.3.7: 2 613 s of wall time on 2 workers for about 1 440 episodes of 30 s,
+# on the development machine's 2 cores with other jobs beside)
 LONG_WORK = 600  # s of wall time: a command that will take longer first says what it will do and about how long
 
 
