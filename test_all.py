@@ -5470,14 +5470,14 @@ def test_show_stored_robot_writes_png_and_video(render_run, gl_backend, tmp_path
     assert png.read_bytes().startswith(b"\x89PNG") and png.stat().st_size > 1000
     videos = [p for p in tmp_path.iterdir() if p.suffix in (".mp4", ".gif") or p.is_dir()]
     assert len(videos) == 1 and (videos[0].is_dir() or videos[0].stat().st_size > 1000)
-    imageio = pytest.importorskip("imageio.v2")
+    imageio = pytest.importorskip("imageio.v2", reason="the optional extra imageio (requirements-extras.txt) is not installed")
     assert imageio.imread(png).shape == (120, 160, 3)
     if videos[0].suffix == ".mp4":
         assert imageio.get_reader(videos[0]).count_frames() == 21  # 1 s at 20 fps, t = 0 included
 
 
 def test_png_writer_round_trips_through_an_independent_decoder(tmp_path):
-    imageio = pytest.importorskip("imageio.v2")
+    imageio = pytest.importorskip("imageio.v2", reason="the optional extra imageio (requirements-extras.txt) is not installed")
     image = np.random.default_rng(0).integers(0, 256, size=(7, 5, 3), dtype=np.uint8)
     render.write_png(str(tmp_path / "a.png"), image)
     assert np.array_equal(imageio.imread(tmp_path / "a.png"), image)
@@ -5486,7 +5486,7 @@ def test_png_writer_round_trips_through_an_independent_decoder(tmp_path):
 @pytest.mark.parametrize("missing, written", [("imageio_ffmpeg", ".gif"), ("imageio", "-frames")])
 def test_video_falls_back_visibly_without_an_encoder(missing, written, tmp_path, monkeypatch):
     if missing == "imageio_ffmpeg":
-        pytest.importorskip("imageio")
+        pytest.importorskip("imageio", reason="the optional extra imageio (requirements-extras.txt) is not installed")
     monkeypatch.setitem(sys.modules, missing, None)  # import raises ImportError
     if missing == "imageio":
         monkeypatch.setitem(sys.modules, "imageio.v2", None)
@@ -5512,7 +5512,7 @@ def picture_args(*argv):
 
 def decoded(path):
     """(height, width, 3) uint8 of a PNG, through an independent decoder."""
-    imageio = pytest.importorskip("imageio.v2")
+    imageio = pytest.importorskip("imageio.v2", reason="the optional extra imageio (requirements-extras.txt) is not installed")
     return imageio.imread(path)[:, :, :3]
 
 
