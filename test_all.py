@@ -3057,15 +3057,16 @@ def test_a_grid_stopped_mid_way_resumes_to_the_uninterrupted_grid(stop, tiny_run
         assert dump(path) == tiny_runs[1][method]
 
 
-def test_resuming_a_finished_grid_projects_no_rate(tiny_runs, tmp_path, capsys):
+def test_resuming_a_finished_grid_says_it_is_complete_and_projects_no_rate(tiny_runs, tmp_path, capsys):
     folder = tmp_path / "runs"
     shutil.copytree(tiny_runs[0], folder)
     assert reproduce.main([*LOUD_TINY, "--method", "none,inherit", "--workers", "1", "--out", str(folder),
                            "--resume"]) == 0
-    grid_lines = [line for line in capsys.readouterr().out.splitlines() if line.startswith("grid ")]
-    assert grid_lines and not any("robots/min" in line or "eta ?" in line for line in grid_lines), grid_lines
-    assert grid_lines[-1].endswith("robots 16/16  nothing left to learn")
-    assert grid_lines[0].endswith("no robot learned yet: no eta")
+    lines = capsys.readouterr().out.splitlines()
+    assert "the grid is complete already: 2 runs, nothing left to learn" in lines
+    assert [line for line in lines if line.endswith("complete already")] == [
+        f"{folder / RUN_NAME.format(m)}: complete already" for m in ("none", "inherit")]
+    assert not [line for line in lines if line.startswith("grid ") or "robots/min" in line or "eta" in line]
 
 
 ### database.py: helpers for nothing lost (every refusal: one line, exit 2, files byte-identical)
