@@ -435,9 +435,12 @@ def bench_gp(seeds=20, functions=tuple(TEST_FUNCTIONS), per_cell=25, repeats=30,
 def main_gp(argv=None):
     p = command.Parser(prog="python bench.py gp", description="both acquisition settings: ask() cost, (a) UCB "
                                 "against bayes_opt 2.0.4, (b) BO on standard test functions")
-    p.add_argument("--seeds", type=int, default=20, help="BO runs per test function and maximiser, (b); 0: skip (b)")
-    p.add_argument("--functions", default=",".join(TEST_FUNCTIONS), help="comma list of test functions, (b)")
-    p.add_argument("--per-cell", type=int, default=25, help="random posteriors per (D, n), (a); 0: skip (a)")
+    p.add_argument("--seeds", type=int, default=20, help="BO runs per test function and maximiser in the "
+                   "comparison on test functions (default 20; 0: skip it)")
+    p.add_argument("--functions", default=",".join(TEST_FUNCTIONS), help="comma list of test functions (default: "
+                   f"all {len(TEST_FUNCTIONS)}: " + ", ".join(TEST_FUNCTIONS) + ")")
+    p.add_argument("--per-cell", type=int, default=25, help="random posteriors per (D, n) in the comparison of "
+                   "the UCB maximisers (default 25; 0: skip it)")
     p.add_argument("--repeats", type=int, default=30, help="timed asks at n = 60 (default 30)")
     p.add_argument("--timed", type=int, default=5, help="inheriting robots whose 30 asks are timed, per "
                    "acquisition (default 5); 0: skip the timings")
@@ -509,7 +512,8 @@ def main_experiment(argv: list[str]) -> None:
     p.add_argument("--offspring", type=int, default=10, help="population = offspring (default 10)")
     p.add_argument("--budget", type=int, default=30, help="evaluations per robot (default 30)")
     p.add_argument("--duration", type=float, default=10.0, help="simulated seconds per evaluation (default 10)")
-    p.add_argument("--method", default="inherit", choices=("none", "inherit", "reevaluate"))
+    p.add_argument("--method", default="inherit", choices=("none", "inherit", "reevaluate"),
+                   help="the offspring's inheritance method (default inherit)")
     args = p.parse_args(argv)
     try:  # the flags as the run's Config checks them
         dataclasses.replace(PAPER, population=args.offspring, offspring=args.offspring, budget=args.budget,
@@ -865,7 +869,8 @@ def bench_platform(repeats: int = 5, out=print) -> dict:
 
 def main_platform(argv: list[str]) -> None:
     p = command.Parser(prog="python bench.py platform", description="pinned numeric platform vs this machine's own")
-    p.add_argument("--repeats", type=int, default=5, help="processes per platform, started alternately")
+    p.add_argument("--repeats", type=int, default=5, help="processes per platform, started alternately "
+                   "(default 5)")
     args = p.parse_args(argv)
     if args.repeats < 1:
         raise command.UsageError(f"--repeats must be at least 1, not {args.repeats}")
