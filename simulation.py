@@ -1,14 +1,18 @@
 """Modular robots in MuJoCo: from a body tree to a compiled model (SPEC §1–2), and one episode
 of a (control calls × hinges) target array to a fitness (SPEC §3).
 
-The model is the one Revolve2 compiled for the authors: its inertia formula (revolve2_inertia) and
-the six significant digits its robot description went through (revolve2_number); the episode calls
-the controller and samples the core at the steps Revolve2's loop chooses (episode_schedule).
-Start at compile_robot, then run_episode. A body tree is a dict in the module vocabulary of
-data/penguin.json: {"type": "core" | "brick" | "hinge", "rotation": radians,
-"children": {face: node}}; other keys are ignored. Hinges are numbered in depth-first pre-order
-of the tree (children in dict order), which is the order of joints, actuators and of the columns
-of the target array. MuJoCo names: body/geom "core", geoms "brick<b>", "hinge<i>_frame",
+The scene is the one the authors' fork built: Revolve2's model (its inertia formula, revolve2_inertia,
+and the six significant digits its robot description went through, revolve2_number), its bodies and
+geoms in Revolve2's order (breadth-first, _RobotBuilder), the robot and the terrain under Revolve2's
+180° yaw, its spawn box (spawned) and the authors' height fields written into the compiled model
+(scene_model); the episode calls the controller and samples the core at the steps Revolve2's loop
+chooses (episode_schedule), and scores its displacement along world +y (judge). Under MuJoCo 2.3.7 the
+fork's episodes come out bit for bit. Start at compile_robot, then run_episode. A body tree is a dict
+in the module vocabulary of data/penguin.json: {"type": "core" | "brick" | "hinge", "rotation":
+radians, "children": {face: node}}; other keys are ignored. Hinges are numbered in depth-first
+pre-order of the tree (children in dict order: Revolve2's find_modules_of_type), the order of the
+columns of the target array and of the names below; MuJoCo's joints and actuators are in its body
+order. MuJoCo names: body/geom "core", geoms "brick<b>" (numbered as built), "hinge<i>_frame",
 "hinge<i>_servo1", "hinge<i>_servo2"; body and joint "hinge<i>"; actuators "hinge<i>_position"
 and "hinge<i>_velocity"; free joint "root".
 
