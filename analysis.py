@@ -1226,11 +1226,15 @@ def footnote(figure, text: str, colour: str = "black") -> None:
 
 
 def plot_performance(plt, runs: list[dict], comparisons: list[dict]):
-    """Boxplots of each run's best fitness per method, a bracket with the paper's stars over each p < 0.05."""
+    """Boxplots of each run's best fitness per method, every run a point beside its box and n under it, a bracket
+    with the paper's stars over each p < 0.05 (one run per method: points only, no comparison)."""
     figure, panels = panel_grid(plt, runs, "best fitness (m)")
     for ax, c, t, methods in panels:
         data = [[row["best_fitness"] for row in rows_of(runs, (c, t, m))] for m in methods]
-        ax.boxplot(data, tick_labels=methods)
+        ax.boxplot(data, tick_labels=[f"{m}\n(n={len(d)})" for m, d in zip(methods, data)])
+        for k, (m, d) in enumerate(zip(methods, data), 1):  # every run, spread a little across its box
+            ax.scatter(k + np.linspace(-0.15, 0.15, len(d)) if len(d) > 1 else [k], d, s=12, color=COLOURS[m],
+                       zorder=3)
         top, span = max(map(max, data)), float(np.ptp(np.concatenate(data))) or 1.0
         significant = [row for row in comparisons if (row["controller"], row["terrain"]) == (c, t)
                        and row["stars"] != "ns"]
@@ -1266,8 +1270,10 @@ def plot_fitness(plt, rows: list[dict]):
                                 color=COLOURS[m], alpha=0.2)
             ax.set_title(f"{c}, {t}: {title}", fontsize=8)
             ax.set_xlabel("generation")
+            ax.set_ylabel("fitness (m)")
             ax.xaxis.set_major_locator(plt.MaxNLocator(integer=True))
-    legend_outside(figure, panels[0][0][0], "mean of runs,\nband 25-75 %")
+    one_run = all(row.get("runs", 2) == 1 for row in rows)  # (rows made by hand may lack the count)
+    legend_outside(figure, panels[0][0][0], "one run per method" if one_run else "mean of runs,\nband 25-75 %")
     footnote(figure, FITNESS_NOTE)
     return figure
 
@@ -1304,6 +1310,8 @@ def plot_parent_distance(plt, rows: list[dict]):
         ax.set_xticks(range(len(DISTANCES)), DISTANCES)
         ax.set_xlabel("distance to the parent\n(authors' top-down tree distance)")
     legend_outside(figure, panels[0][0])
+    footnote(figure, "Each offspring counted once (its birth), not once per generation it lives as the authors' figure "
+                     "counts; parent_distance.csv has both countings (*_alive: the authors').")
     return figure
 
 
