@@ -13,126 +13,8 @@ unfinished studies are listed on stdout. Empty, foreign or damaged input, the sa
 twice, or runs made with different settings (`physics`, budget, population, ...: anything but controller,
 terrain, method, run, seed, generations) stop with a one-line error, exit code 2. Start reading at `main`.
 
-Tables (CSV, one header row, floats in full precision, `nan` where undefined). A cell is (controller,
-terrain, method), a panel is (controller, terrain).
-
-runs.csv: one row per run
-    controller, terrain, method, run, seed, physics; generations (configured), last_generation (last complete
-    one stored), generation (analysed: min(--generation or generations, last_generation)), complete (1 if
-    last_generation = generations); best_fitness (max fitness of the individuals born up to `generation`),
-    individuals (how many were born up to it), evaluations (own evaluations spent up to it); path
-summary.csv: one row per cell, statistics of best_fitness over its runs
-    controller, terrain, method, n, median, q1, q3 (25th and 75th percentiles, linear), min, max, mean, std
-    (sample standard deviation, ddof 1; nan for one run)
-comparisons.csv: one row per pair of methods in a panel (method_a before method_b in evolution.METHODS)
-    controller, terrain, method_a, method_b, n_a, n_b, median_a, median_b;
-    U (Mann-Whitney U statistic of method_a), p (two-sided, scipy.stats.mannwhitneyu's default: exact when a
-    sample has at most 8 runs and there are no ties, else normal approximation with continuity correction),
-    stars (the paper's: * p < 0.05, ** p < 0.01, *** p < 0.001, ns otherwise);
-    p_holm (Holm-Bonferroni over the pairs of the panel: the family is the 3 pairwise tests of one
-    (controller, terrain), fewer when a method is missing), stars_holm (the same thresholds on p_holm);
-    A12 (Vargha-Delaney effect size: P(a > b) + P(a = b) / 2 for a run a of method_a and b of method_b),
-    magnitude (of |A12 - 0.5|, symmetric: negligible for A12 in (0.44, 0.56), small within (0.36, 0.64),
-    medium within (0.29, 0.71), large beyond);
-    note ("fewer than 5 runs per method: effect sizes unreliable" when n_a or n_b < 5, else empty)
-fitness_runs.csv: one row per run and generation 0..`generation`, of its population's fitness
-    controller, terrain, method, run, generation, robots (population members), best, mean, median (of the
-    members' fitness: best is the population's current best, which falls when survivor selection removes the
-    oldest), best_so_far (max fitness of every individual born up to that generation: the paper's performance
-    measure, never falling)
-fitness.csv: one row per cell and generation, over its runs that have that generation
-    controller, terrain, method, generation, runs; best_mean, best_q1, best_q3 (mean across runs of
-    fitness_runs.csv's best, and its 25th and 75th percentiles across runs, linear); mean_mean, mean_q1,
-    mean_q3 (the same of mean); median_mean, median_q1, median_q3 (the same of median); best_so_far_mean,
-    best_so_far_q1, best_so_far_q3 (the same of best_so_far)
-learning_delta_runs.csv: one row per run and generation (needs --study learning-delta)
-    controller, terrain, method, run, generation, robots (population members), delta (population mean of
-    fitness - best of the study's random controllers on the same body)
-learning_delta.csv: one row per cell and generation, over runs
-    controller, terrain, method, generation, runs, mean, std (sample standard deviation, ddof 1)
-longer_budget.csv: one row per cell and iteration t (needs --study longer-budget), and rows with controller
-    and terrain `all` pooling every robot of a method
-    controller, terrain, method, iteration (1..iterations), robots, mean, q25, q75 of the scaled improvement
-    (BO best-so-far(t) - random best-so-far(t)) / best of all 2 x iterations evaluations, divided as the
-    authors divide also when that best is negative (robots whose best is exactly 0 are left out and counted
-    on stdout)
-parent_distance.csv: one row per cell and distance, summed over runs (offspring born up to `generation`)
-    controller, terrain, method, distance (to the parent: 0, 1, 2, 3, 4, 5+); offspring and fitter (offspring
-    with fitness > their parent's) at that Zhang-Shasha tree edit distance (unit costs); offspring_authors and
-    fitter_authors at that distance of the authors' top-down measure (a deleted or inserted subtree costs its
-    size; the paper's figure); offspring_alive, fitter_alive, offspring_authors_alive, fitter_authors_alive:
-    the same four counts weighted as the authors' figure counts, an offspring once per generation 0..`generation`
-    it is a population member in, when its parent is among the population members of that generation or of
-    the 10 before it (AUTHORS_WINDOW)
-
-locomotion.csv: one row per run (--locomotion: replays each run's best robot, one episode per run)
-    controller, terrain, method, run, individual (the fittest born up to `generation`, lowest id among equals),
-    fitness, label (locomotion.classify: rolling, swimming, walking, worm or other), and the features it is
-    made from (analysed_s, speed_m_s, core_rev, core_ground, ground_modules, contact_switch_hz, elongation,
-    lateral_sway_m, fell_off: locomotion.py's docstring defines each)
-reasons.csv: one row per cell, over the own evaluations of the individuals born up to `generation` in its runs
-    controller, terrain, method, evaluations (how many), ok, fell, outlier, unstable (the share of evaluations
-    that scored for that reason: ok = a displacement was scored; fell = the core fell off the terrain, 0;
-    outlier = more than one outlier step, 0; unstable = the physics failed, 0)
-one_generation.csv: one row per offspring of the one-generation study (`python reproduce.py --study
-one-generation`; its *.onegen.sqlite files are read from the same folders and globs) whose four searches are all
-stored (with `--offspring M`, of offspring 0..M-1 only: an interim look at M stays the same while the study
-goes on). A study is (controller, terrain, acquisition, duration, budget, pool, design); studies that differ only
-in seed are pooled in the tables below; studies made under different rules are refused
-    controller, terrain, acquisition, duration, budget, pool (P: bodies the parents were drawn from), design
-    (tournament: parents drawn by the EA's tournament; pilot: schema-1 files, every random body bred once),
-    seed, rules (evolution.RULES_VERSION it was made under), offspring (index j), parent (its pool index),
-    parent_fitness, distance (Zhang-Shasha tree edit distance to the parent), distance_authors (the authors'
-    top-down distance), parent_hinges, offspring_hinges; none, inherit, reevaluate (the offspring's fitness
-    learned under each method), random (best of `budget` uniformly random controllers on it; every arm is 0 for
-    an offspring without hinges); coincides (1 if the study of the other learner with the same settings among
-    the files has offspring j with the same parent and genotype, 0 if with another, nan if it is not there)
-one_generation_summary.csv: per study and split, two kinds of rows; each is about the paired values b - a
-    the study's fields; split_by (all; distance_authors: the authors' top-down distance 0, 1, 2, 3+;
-    parent_fitness: zero or non-zero), split; comparison (paired difference: a and b are two methods, b - a
-    their fitness difference on the same offspring; learning delta: a = random, b a method, b - a = fitness -
-    random best), a, b, n (offspring), nonzero (pairs with b != a), median (of b - a), ci_low, ci_high
-    (bootstrap 95 % interval of the median: 10 000 resamples of the offspring, percentiles 2.5 and 97.5,
-    seed 0), p (two-sided Wilcoxon signed-rank test of b - a with zero_method "zsplit": zero differences keep
-    their ranks, half on each side; exact without zeros or ties up to 50 pairs, else the normal approximation;
-    nan when every difference is 0 or n < 2)
-one_generation_arms.csv: per study and arm (pool: the random bodies; parent: the offspring's parents, once per
-    offspring; none, inherit, reevaluate, random: the offspring under each)
-    the study's fields; arm, n, zero (how many score exactly 0), share_zero, hingeless (without hinges), median,
-    mean of the fitness
-one_generation_endpoints.csv: per study, the README's pre-registered endpoints
-    the study's fields; look ("final, M of M" once offspring 0..M-1 of the study's planned M all have their
-    four searches, else "interim, n of M"); endpoint (E1: reevaluate - none > 0, E2: inherit - none > 0, one-sided signed-rank
-    zsplit, Holm-adjusted together; E3: none - random, its median and interval, two-sided signed-rank; E4a,
-    E4b: reevaluate - none and inherit - none larger at the authors' distance 1 than at 3+, one-sided
-    Mann-Whitney U of the two groups' paired differences, Holm-adjusted together), hypothesis, test, n, nonzero,
-    n_near (E4: offspring at distance 1), n_far (at 3+), estimate (median paired difference; E4: median near -
-    median far), ci_low, ci_high (bootstrap 95 %; E4: each group resampled), p, p_holm, verdict (holds: p_holm
-    < 0.05 at the planned M, with --interim < 0.001; not shown; "not final" for an unfinished study without
-    --interim; E3: whether the interval includes 0)
-one_generation_findings.md: the endpoints as the README's findings tables (one per study setting, a column per
-    learner: estimate [95 % interval]; non-zero pairs or the two distance groups; p, p_holm: verdict)
-one_generation_power.csv: (--power M) per study and primary endpoint (E1, E2), from its stored paired
-    differences (offspring of non-zero parents: a tournament picks a zero parent about 0.2 % of the time),
-    by simulation (`shifted_population`: zero differences stay 0, the others made symmetric and shifted;
-    2 000 simulated studies per point, one-sided signed-rank zsplit at alpha / 2 = 0.025, Holm's first step
-    over E1 and E2, a lower bound of the power under Holm)
-    the study's fields; endpoint, a, b, rows (differences used), zero_share (of them), offspring (M), alpha,
-    power (0.8), shift (the smallest shift M offspring detect with that power), median_detected (the median
-    paired difference at that shift: what M detects), target (10 % of the median fitness of a tournament's
-    winner over the study's pool), shift_target (the shift whose median is the target), power_at_target (of M
-    offspring), offspring_needed (the smallest M with 80 % power at the target, up to 2 000; nan: more)
-
-Figures (--plots, needs matplotlib; --format png, pdf or svg; --dpi N, default 200: every PNG at least 1000 px
-wide; legends and notes beside and below the panels, never over the data): performance.png (boxplots per panel
-with the paper's stars), fitness.png (per panel, the best so far beside the population's current best per
-generation: mean across runs with the band between the 25th and 75th percentiles across runs; a note that each
-method starts from its own initial population), learning_delta.png (mean +- std across runs per generation),
-longer_budget.png (pooled scaled improvement, mean and 25-75 % band; a note names a method of the analysed runs
-without longer-budget rows), parent_distance.png (bars per distance of the authors' measure: all offspring pale,
-the fitter ones dark), locomotion.png (--locomotion: a count of runs per gait), one_generation.png (per study:
-learning delta per method; median paired differences
-against none with their 95 % intervals, all and by the authors' top-down distance to the parent).
+Every table's columns and every figure are defined in docs/analysis.md ("Every column"); a table is built
+by the function named after it (runs.csv: performance_tables, one_generation*.csv: one_generation_tables, ...).
 """
 from __future__ import annotations
 
@@ -1477,8 +1359,33 @@ def analyse(runs: list[Run]) -> tuple[dict[str, list[dict]], list[str]]:
     return tables, delta_notes + longer_notes
 
 
+HELP = """The paper's statistics of stored runs as CSV tables, and its figures.
+
+    python analysis.py runs/quick --out runs/quick/stats                       # the tables
+    python analysis.py 'cluster/*/sine-*.sqlite' --out results/sine --generation 250 --plots
+    python analysis.py data/one-generation-fields --out /tmp/og --plots          # the one-generation study
+
+Reads, never writes, the runs (and the studies beside them) named by folders, files or quoted globs, up to
+--generation or as far as each run has got; unfinished runs and studies are listed. Runs made with other
+settings than each other (anything but controller, terrain, method, run, seed, generations) are refused in
+one line (exit code 2).
+
+Writes into --out, one header row each, every column defined in docs/analysis.md:
+  runs.csv, summary.csv       each run's best fitness (m); per cell median, quartiles, mean, std
+  comparisons.csv             methods pairwise per panel: Mann-Whitney U, the paper's stars, Holm, A12
+  fitness_runs.csv, fitness.csv   the best so far and the population's best, mean, median per generation
+  parent_distance.csv         offspring and fitter offspring per tree edit distance to the parent
+  reasons.csv                 the share of evaluations scored ok, fell, outlier, unstable
+  learning_delta*.csv, longer_budget.csv   the studies of stored runs (python reproduce.py --study ...)
+  locomotion.csv              with --locomotion: each run's best robot's gait
+  one_generation*.csv, one_generation_findings.md   the one-generation study: its endpoints, arms, power
+With --plots (pip install matplotlib) also performance.png, fitness.png, learning_delta.png,
+longer_budget.png, parent_distance.png, locomotion.png, one_generation.png.
+"""
+
+
 def parser() -> Parser:
-    p = Parser(prog="python analysis.py", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = Parser(prog="python analysis.py", description=HELP, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("paths", nargs="+", metavar="DIR_OR_GLOB", help="results files: folders, files or quoted globs")
     p.add_argument("--out", required=True, metavar="DIR", help="folder for the CSV tables (and figures)")
     p.add_argument("--generation", type=int, default=None, metavar="N",
@@ -1487,8 +1394,7 @@ def parser() -> Parser:
     p.add_argument("--format", choices=FORMATS, default=None, help="the figures' file format (default png; "
                    "needs --plots)")
     p.add_argument("--dpi", type=int, default=None, metavar="N", help=f"the figures' dots per inch, "
-                   f"{DPI_RANGE[0]}..{DPI_RANGE[1]} (default {FIGURE_DPI}: every PNG at least "
-                   f"{round(MIN_FIGURE_WIDTH * FIGURE_DPI)} px wide; needs --plots)")
+                   f"{DPI_RANGE[0]}..{DPI_RANGE[1]} (default {FIGURE_DPI}; needs --plots)")
     p.add_argument("--locomotion", action="store_true", help="also classify each run's best robot's gait "
                    "(locomotion.csv; replays one episode per run)")
     p.add_argument("--offspring", type=int, default=None, metavar="M", help="one-generation studies: analyse "

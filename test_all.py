@@ -4211,14 +4211,15 @@ def test_every_table_has_its_documented_columns(experiment):
         block = documented_block(name)
         for column in columns:
             assert re.search(rf"(?<![\w.-]){re.escape(column)}(?![\w-])", block), \
-                f"{name}.csv column {column} is not documented in its entry of analysis.py's docstring"
+                f"{name}.csv column {column} is not documented in its entry of docs/analysis.md's Every column"
 
 
 def documented_block(table: str) -> str:
-    """The entry of `table`.csv in analysis.py's docstring: from `TABLE.csv:` to the next entry."""
-    doc = analysis.__doc__
+    """The entry of `table`.csv in docs/analysis.md's "Every column": from `TABLE.csv:` to the next entry."""
+    doc = (pathlib.Path(HERE) / "docs" / "analysis.md").read_text()
+    doc = doc[doc.index("\n## Every column"):]
     start = doc.index(f"\n{table}.csv:")
-    following = re.search(r"\n(\S+\.csv:|Figures)", doc[start + 1:])
+    following = re.search(r"\n(\S+\.csv:|Figures|```)", doc[start + 1:])
     return doc[start: start + 1 + following.start()] if following else doc[start:]
 
 
@@ -5672,6 +5673,15 @@ def test_the_committed_example_montage_is_what_its_documented_command_renders(gl
         "data/figures/ is stale: remake its pictures by docs/analysis.md's commands (--out outside the repository)"
 
 
+def test_the_committed_examples_were_made_under_the_pinned_rules():
+    """data/figures/made-from.json names the tiny run's digest the examples were made under: re-pinning the
+    digest (the rules changed) without remaking the examples from a fresh quick run fails here."""
+    made_from = json.loads((DATA / "figures" / "made-from.json").read_text())
+    assert made_from["tiny_run_digest"] == PINNED_DIGESTS[made_from["mujoco"]], \
+        "data/figures/ is stale: remake it by docs/analysis.md's commands, then update made-from.json"
+    assert (made_from["mujoco"], made_from["MUJOCO_GL"]) == EXAMPLES_RENDERED_WITH
+
+
 @pytest.mark.slow
 def test_grid_has_one_labelled_tile_per_run_best_in_the_papers_order(experiment, gl_backend, tmp_path, capsys):
     pytest.importorskip("matplotlib", reason="the labels need the optional extra 'matplotlib'")
@@ -6137,17 +6147,18 @@ def shell_words(script: str, env: dict | None = None) -> list[list[str]]:
 
 def readme_texts() -> list[tuple[str, str, bool]]:
     """(where, shell text, whole script) of README.md and then docs/*.md (documents()): each line of their code
-    blocks (a block that is a script, #!, whole) and each `python ...` code span outside them, in document order."""
+    blocks (a block that is a script, #!, whole; a ```text block is prose, skipped) and each `python ...` code
+    span outside them, in document order."""
     texts = []
     for document in documents():
-        name, block = document.relative_to(HERE).as_posix(), None
+        name, block, prose = document.relative_to(HERE).as_posix(), None, False
         for number, line in enumerate(document.read_text().splitlines(), 1):
             if line.startswith("```"):
                 if block is not None and block and block[0][1].startswith("#!"):
                     texts.append((f"{name}:{block[0][0]}", "\n".join(text for _, text in block), True))
-                elif block is not None:
+                elif block is not None and not prose:
                     texts += [(f"{name}:{n}", text, False) for n, text in block if text.strip()]
-                block = None if block is not None else []
+                block, prose = (None, False) if block is not None else ([], line.strip() == "```text")
             elif block is not None:
                 block.append((number, line))
             else:
