@@ -70,6 +70,7 @@ import mujoco
 import numpy as np
 
 from command import Parser, UsageError, one_line_error
+from database import StoreError
 from controllers import CONTROL_PERIOD, N_PARAMS, episode_targets, n_control_calls
 from evolution import Config, controller_targets
 from genotype import check_tree, develop, from_json, gene_ids, parse_json, tree_body, valid_params
@@ -374,6 +375,64 @@ def stored_row(path: str, individual: int, name: str) -> dict:
             "genotype": json.loads(to_json(stored.genotype)), "x": [float(v) for v in x]}
 
 
+### Gathering good movers (the validation set: data/locomotion/robots.jsonl)
+
+TOP_SHARE = 0.25  # a source's robots whose fitness is in its top quarter are gathered
+LEARNED_ARMS = ("parent", "none", "inherit", "reevaluate")  # a one-generation study's learned searches
+
+
+def top_quarter(candidates: list[tuple[float, dict]]) -> list[dict]:
+    """The rows whose fitness is positive and at least the (1 - TOP_SHARE) quantile of all the candidates'
+    (linear), in the candidates' order."""
+    if not candidates:
+        return []
+    threshold = float(np.quantile([fitness for fitness, _ in candidates], 1 - TOP_SHARE))
+    return [row for fitness, row in candidates if fitness > 0 and fitness >= threshold]
+
+
+def run_movers(path: str) -> list[dict]:
+    """The top quarter of a results file's robots (every individual born), each with its best own controller."""
+    from database import ResultsStore
+    with ResultsStore.open(path) as store:
+        fitness = {i: store.individual(i)["fitness"] for i in store.individual_ids()}
+    run = os.path.basename(path).removesuffix(".sqlite")
+    return top_quarter([(f, stored_row(path, i, f"{run}-id{i}")) for i, f in sorted(fitness.items())])
+
+
+def study_movers(path: str) -> list[dict]:
+    """The top quarter of a one-generation study's bodies (pool bodies and offspring), each with its best learned
+    search (of LEARNED_ARMS; the earliest arm among equals) and that search's best own sample."""
+    from database import OneGenerationStore
+    from evolution import stored_config
+    from vocabulary import INHERITED
+    with OneGenerationStore.open(path) as store:
+        config = stored_config(store.config())
+        best: dict[tuple[bool, int], dict] = {}
+        for robot in store.robots():
+            key = (robot["learner"] != "parent", robot["body"])
+            if robot["learner"] in LEARNED_ARMS and robot["hinges"] and (
+                    key not in best or robot["fitness"] > best[key]["fitness"]):
+                best[key] = robot
+        candidates = []
+        for (offspring, body), robot in sorted(best.items()):
+            own = [s for s in store.samples(body, robot["learner"]) if s["kind"] != INHERITED]
+            x = max(own, key=lambda s: (s["fitness"], -s["idx"]))["params"]
+            name = f"onegen-{'offspring' if offspring else 'pool'}{body}-{robot['learner']}"
+            candidates.append((robot["fitness"], {
+                "name": name, "source": f"{os.path.basename(path)} {name} (fitness {robot['fitness']:.3f})",
+                "controller": config.controller, "terrain": config.terrain, "duration": config.duration,
+                "genotype": json.loads(robot["genotype"]), "x": x}))
+    return top_quarter(candidates)
+
+
+def gather(paths: list[str]) -> list[dict]:
+    """robots.jsonl rows of the good movers of every results file and one-generation study file named (folders,
+    files or quoted globs): each source's top quarter (top_quarter)."""
+    from database import one_generation_files, results_files
+    rows = [row for path in results_files(paths) for row in run_movers(path)]
+    return rows + [row for path in one_generation_files(paths) for row in study_movers(path)]
+
+
 def feature_rows(robots: list[dict], log=None) -> list[dict]:
     """One CSV row per robot: its name, features, fitness and the rule label."""
     rows = []
@@ -528,7 +587,7 @@ def validate(folder: str, log=None) -> tuple[list[dict], str]:
 
 ### Command line
 
-def main(argv: list[str] | None = None) -> int:
+def parser() -> Parser:
     p = Parser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter, allow_abbrev=False)
     mode = p.add_mutually_exclusive_group(required=True)
     mode.add_argument("--validate", metavar="DIR", help="robots.jsonl + labels.csv in DIR: features, rule labels "
@@ -536,50 +595,86 @@ def main(argv: list[str] | None = None) -> int:
     mode.add_argument("--features", metavar="ROBOTS", help="a robots.jsonl file: one CSV row of features per robot")
     mode.add_argument("--strips", metavar="DIR", help="render DIR/strips/NAME.png for every robot of "
                       "DIR/robots.jsonl (needs OpenGL: MUJOCO_GL=egl or osmesa)")
-    p.add_argument("--out", metavar="CSV", help="--features: output file (default: stdout); not an input, nor an "
-                   "existing file other than an earlier --features CSV (which is replaced)")
+    mode.add_argument("--gather", nargs="+", metavar="DIR_OR_GLOB", help="results and one-generation study files: "
+                      "a robots.jsonl row for each robot in the top quarter of its file's (written to --out)")
+    p.add_argument("--out", metavar="FILE", help="--features: the CSV (default: stdout); --gather: the robots.jsonl "
+                   "(default: stdout); not an input, nor an existing file other than an earlier one of its kind")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
     try:
-        args = p.parse_args(sys.argv[1:] if argv is None else argv)
-        if args.out and not args.features:
-            raise UsageError("--out is for --features (--validate writes DIR/features.csv, --strips DIR/strips/)")
+        args = parser().parse_args(sys.argv[1:] if argv is None else argv)
+        if args.out and not (args.features or args.gather):
+            raise UsageError("--out is for --features and --gather (--validate writes DIR/features.csv, --strips "
+                             "DIR/strips/)")
         log = None if args.quiet else (lambda line: print(line, file=sys.stderr, flush=True))
-        if args.validate:
-            out = os.path.join(args.validate, "features.csv")
-            check_output(out, [os.path.join(args.validate, name) for name in ("robots.jsonl", "labels.csv")],
-                         csv_starts(VALIDATE_COLUMNS), "a features.csv of --validate")
-            rows, tables = validate(args.validate, log)
-            write_csv(out, rows, VALIDATE_COLUMNS)
-            print(tables)
-        elif args.features:
-            if args.out:
-                check_output(args.out, [args.features], csv_starts(FEATURE_COLUMNS), "a CSV of --features")
-                if not os.path.isdir(os.path.dirname(args.out) or "."):
-                    raise UsageError(f"--out {args.out}: no such folder")
-            write_csv(args.out, feature_rows(read_robots(args.features), log), FEATURE_COLUMNS)
-        else:
-            from render import ShowError, choose_gl_backend, write_png
-            robots_path = os.path.join(args.strips, "robots.jsonl")
-            robots = read_robots(robots_path)
-            for row in robots:
-                check_output(strip_path(args.strips, row["name"]), [robots_path], (PNG_START,), "a PNG")
-            try:
-                choose_gl_backend()  # before the first context: MUJOCO_GL unset and no display picks egl or osmesa
-                os.makedirs(os.path.join(args.strips, "strips"), exist_ok=True)
-                for row in robots:
-                    tree, _, config = robot_inputs(row)
-                    _, record = record_row(row)
-                    write_png(strip_path(args.strips, row["name"]), strip(tree, config, record))
-                    if log:
-                        log(f"strips/{row['name']}.png")
-            except ShowError as error:
-                raise UsageError(str(error)) from None
+        mode = next(name for name in ("validate", "features", "strips", "gather") if getattr(args, name))
+        {"validate": validate_main, "features": features_main, "strips": strips_main, "gather": gather_main}[mode](
+            args, log)
         command.simulator_notice()  # after the work: a refusal stays one line
         return 0
     except KeyError as error:
         return one_line_error("locomotion.py", UsageError(f"a robot or label row has no field {error}"))
-    except (UsageError, OSError, ValueError) as error:  # json.JSONDecodeError is a ValueError
+    except (UsageError, StoreError, OSError, ValueError) as error:  # json.JSONDecodeError is a ValueError
         return one_line_error("locomotion.py", error)
+
+
+def validate_main(args, log) -> None:
+    out = os.path.join(args.validate, "features.csv")
+    check_output(out, [os.path.join(args.validate, name) for name in ("robots.jsonl", "labels.csv")],
+                 csv_starts(VALIDATE_COLUMNS), "a features.csv of --validate")
+    rows, tables = validate(args.validate, log)
+    write_csv(out, rows, VALIDATE_COLUMNS)
+    print(tables)
+
+
+def checked_out(args, inputs: list[str], starts: tuple[bytes, ...], kind: str) -> None:
+    """--out, refused before any work if it is an input, in no folder, or another kind of file."""
+    if args.out:
+        check_output(args.out, inputs, starts, kind)
+        if not os.path.isdir(os.path.dirname(args.out) or "."):
+            raise UsageError(f"--out {args.out}: no such folder")
+
+
+def features_main(args, log) -> None:
+    checked_out(args, [args.features], csv_starts(FEATURE_COLUMNS), "a CSV of --features")
+    write_csv(args.out, feature_rows(read_robots(args.features), log), FEATURE_COLUMNS)
+
+
+def gather_main(args, log) -> None:
+    checked_out(args, [], (b'{"name": ',), "a robots.jsonl of --gather")
+    rows = gather(args.gather)
+    if not rows:
+        raise UsageError(f"no robot to gather in {' '.join(args.gather)}")
+    text = "".join(json.dumps(row) + "\n" for row in rows)
+    if args.out:
+        with open(args.out, "w") as file:
+            file.write(text)
+    else:
+        sys.stdout.write(text)
+    if log:
+        log(f"gathered {len(rows)} robots")
+
+
+def strips_main(args, log) -> None:
+    from render import ShowError, choose_gl_backend, write_png
+    robots_path = os.path.join(args.strips, "robots.jsonl")
+    robots = read_robots(robots_path)
+    for row in robots:
+        check_output(strip_path(args.strips, row["name"]), [robots_path], (PNG_START,), "a PNG")
+    try:
+        choose_gl_backend()  # before the first context: MUJOCO_GL unset and no display picks egl or osmesa
+        os.makedirs(os.path.join(args.strips, "strips"), exist_ok=True)
+        for row in robots:
+            tree, _, config = robot_inputs(row)
+            _, record = record_row(row)
+            write_png(strip_path(args.strips, row["name"]), strip(tree, config, record))
+            if log:
+                log(f"strips/{row['name']}.png")
+    except ShowError as error:
+        raise UsageError(str(error)) from None
 
 
 if __name__ == "__main__":

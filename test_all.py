@@ -5190,6 +5190,38 @@ def test_every_labelled_robot_keeps_its_rule_label():
     check_against_committed([name for name in committed_features() if name not in EVERY_LABEL])  # (the rest above)
 
 
+def test_top_quarter_keeps_the_movers_at_or_above_the_sources_75th_percentile():
+    candidates = [(float(f), {"name": f"r{f}"}) for f in (-1, 0, 0, 0, 1, 2, 3, 4)]  # 75th percentile: 2.25
+    assert [row["name"] for row in locomotion.top_quarter(candidates)] == ["r3", "r4"]
+    assert locomotion.top_quarter([(0.0, {"name": "still"})] * 4) == []  # a robot that does not move is no mover
+    assert locomotion.top_quarter([]) == []
+
+
+@pytest.mark.slow
+def test_gathered_movers_replay_their_stored_fitness(one_generation_study, experiment, tmp_path, capsys):
+    """--gather takes each source's top quarter (a run's individuals; a study's bodies, each by its best learned
+    search) and writes rows whose episode is the stored one: the fitness replays exactly."""
+    folder, _ = one_generation_study
+    runs, _ = experiment
+    out = tmp_path / "robots.jsonl"
+    assert locomotion.main(["--gather", str(runs), str(folder / "direct"), "--out", str(out), "--quiet"]) == 0
+    rows = [json.loads(line) for line in out.read_text().splitlines()]
+    study = [row for row in rows if row["name"].startswith("onegen-")]
+    assert study and len(study) < len(rows)
+    for row in rows:
+        stored = float(re.search(r"\(fitness (-?[0-9.]+)\)", row["source"]).group(1))
+        tree, targets, config = locomotion.robot_inputs(row)
+        episode = run_episode(compile_robot(tree, config.terrain, config.physics), targets, config.duration)
+        assert round(episode.fitness, 3) == stored and episode.fitness > 0, row["name"]
+    for path in run_files(runs):
+        store = ResultsStore.open(path)
+        fitness = sorted(store.individual(i)["fitness"] for i in store.individual_ids())
+        store.close()
+        gathered = [row for row in rows if row["name"].startswith(os.path.basename(path)[:-len(".sqlite")])]
+        assert len(gathered) == sum(f > 0 and f >= np.quantile(fitness, 0.75) for f in fitness)
+    assert locomotion.main(["--gather", str(runs), "--out", str(runs / os.listdir(runs)[0])]) == 2  # not overwritten
+
+
 def test_confusion_table_counts_pairs():
     table = locomotion.confusion([("rolling", "rolling"), ("worm", "swimming"), ("worm", "worm")])
     assert "| worm | 0 | 1 | 0 | 1 | 0 | 2 |" in table and "agreement 2/3 = 67%" in table
