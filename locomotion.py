@@ -494,13 +494,29 @@ def strip_path(folder: str, name: str) -> str:
     return os.path.join(folder, "strips", f"{name}.png")
 
 
+def orientation_trace(record: GaitRecord, width: int, height: int) -> np.ndarray:
+    """(height, width, 3) band: over the whole episode (left to right), the height of the core's top (yellow)
+    and of its magenta face (magenta) as the world sees their direction: +1 at the band's top edge (pointing
+    up), -1 at its bottom (pointing down), a grey line at 0. A body rolling over makes the curves swing from
+    edge to edge again and again; one that rocks keeps them near where they started."""
+    band = np.full((height, width, 3), 40, dtype=np.uint8)
+    band[height // 2] = 90
+    columns = np.linspace(0, width - 1, len(record.core_R)).round().astype(int)
+    for axis, sign, colour in ((2, 1.0, (230, 200, 40)), (1, -1.0, (230, 30, 230))):  # top: +z, magenta face: -y
+        rows = ((1 - sign * record.core_R[:, 2, axis]) / 2 * (height - 1)).round().astype(int)
+        for k in range(len(columns)):
+            low, high = sorted((rows[k], rows[max(k - 1, 0)]))
+            band[low:high + 1, columns[k]] = colour
+    return band
+
+
 def strip(tree: dict, config: Config, record: GaitRecord, frames: int = STRIP_FRAMES,
           px: int = FRAME_PX) -> np.ndarray:
-    """(3·px, frames·px, 3) image of an episode, three rows of `frames` frames: (1) from the side by a fixed
-    camera that sees the whole path, moments spread over the episode; (2) from the side, close, following
-    the robot over CYCLE_STEP-spaced moments from mid-episode (about one sine period); (3) from above,
-    following the robot, moments as in row 1. The core (yellow) has a dark top and a magenta face toward the
-    direction of travel."""
+    """(3·px + px/2, frames·px, 3) image of an episode, three rows of `frames` frames and a trace: (1) from the
+    side by a fixed camera that sees the whole path, moments spread over the episode; (2) from the side, close,
+    following the robot over CYCLE_STEP-spaced moments from mid-episode (about one sine period); (3) from above,
+    following the robot, moments as in row 1; (4) orientation_trace, over the whole episode. The core (yellow)
+    has a dark top and a magenta face toward the direction of travel."""
     import xml.etree.ElementTree as ET
     from render import open_renderer, scene_mjcf, struct_array
     mjcf = ET.fromstring(scene_mjcf(tree, config.terrain, config.physics, px, px))
@@ -516,16 +532,17 @@ def strip(tree: dict, config: Config, record: GaitRecord, frames: int = STRIP_FR
     fixed = mujoco.MjvCamera()
     struct_array(fixed.lookat)[:] = (path.min(axis=0) + path.max(axis=0)) / 2
     fixed.distance = 0.6 + 1.6 * reach + 1.2 * np.ptp(path[:, :2], axis=0).max()  # m: the whole path in view
-    tracking = mujoco.MjvCamera()
-    tracking.type = mujoco.mjtCamera.mjCAMERA_TRACKING
-    tracking.trackbodyid = model.body("core").id
-    tracking.distance = 0.4 + 1.6 * reach  # m: the whole body in view
-    image = np.zeros((3 * px, frames * px, 3), dtype=np.uint8)
+    following = mujoco.MjvCamera()  # looks at the core in every frame (MuJoCo's tracking camera lags behind a
+    following.distance = 0.4 + 1.6 * reach  # robot that moves far between frames); m: the whole body in view
+    image = np.zeros((3 * px + px // 2, frames * px, 3), dtype=np.uint8)
+    image[3 * px:] = orientation_trace(record, frames * px, px // 2)
     with open_renderer(model, px, px) as renderer:
-        for row, (camera, view, picks) in enumerate(((fixed, SIDE, spread), (tracking, SIDE, cycle),
-                                                      (tracking, TOP, spread))):
+        for row, (camera, view, picks) in enumerate(((fixed, SIDE, spread), (following, SIDE, cycle),
+                                                      (following, TOP, spread))):
             camera.azimuth, camera.elevation = view
             for column, k in enumerate(picks):
+                if camera is following:
+                    struct_array(following.lookat)[:] = record.core_xyz[k]
                 data.qpos[:] = record.qpos[k]
                 mujoco.mj_forward(model, data)
                 renderer.update_scene(data, camera)

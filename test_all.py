@@ -5222,6 +5222,21 @@ def test_gathered_movers_replay_their_stored_fitness(one_generation_study, exper
     assert locomotion.main(["--gather", str(runs), "--out", str(runs / os.listdir(runs)[0])]) == 2  # not overwritten
 
 
+def test_orientation_trace_draws_the_cores_top_at_the_edge_it_points_to():
+    """Row 4 of a strip: an upright core's top (yellow) runs along the band's top edge; a core rolling about its
+    x axis swings it from edge to edge, its magenta (-y) face a quarter turn behind."""
+    angles = np.linspace(0, 4 * np.pi, 200)  # two turns about the core's x axis
+    rolling = np.array([[[1, 0, 0], [0, np.cos(a), -np.sin(a)], [0, np.sin(a), np.cos(a)]] for a in angles])
+    height, yellow, magenta = 21, [230, 200, 40], [230, 30, 230]
+    for R, top_rows in ((np.repeat(np.eye(3)[None], 200, axis=0), {0}), (rolling, {0, height - 1})):
+        record = locomotion.GaitRecord(10.0, ("core",), R, np.zeros((200, 3)), np.zeros((200, 1, 3)),
+                                       np.zeros((200, 1), dtype=bool), np.zeros((200, 1)))
+        band = locomotion.orientation_trace(record, 100, height)
+        drawn = {row for row in range(height) if (band[row] == yellow).all(axis=1).any()}
+        assert top_rows <= drawn and (len(drawn) == 1) == (len(top_rows) == 1)
+        assert (band[height // 2] == magenta).all(axis=1).any()  # an upright core's -y face is level: row 10
+
+
 def test_confusion_table_counts_pairs():
     table = locomotion.confusion([("rolling", "rolling"), ("worm", "swimming"), ("worm", "worm")])
     assert "| worm | 0 | 1 | 0 | 1 | 0 | 2 |" in table and "agreement 2/3 = 67%" in table
