@@ -427,10 +427,19 @@ def study_movers(path: str) -> list[dict]:
 
 def gather(paths: list[str]) -> list[dict]:
     """robots.jsonl rows of the good movers of every results file and one-generation study file named (folders,
-    files or quoted globs): each source's top quarter (top_quarter)."""
+    files or quoted globs): each source's top quarter (top_quarter), each episode once (an offspring whose
+    mutation changed nothing its body or controller uses repeats its parent's episode)."""
     from database import one_generation_files, results_files
     rows = [row for path in results_files(paths) for row in run_movers(path)]
-    return rows + [row for path in one_generation_files(paths) for row in study_movers(path)]
+    rows += [row for path in one_generation_files(paths) for row in study_movers(path)]
+    seen, once = set(), []
+    for row in rows:
+        tree, targets, config = robot_inputs(row)  # the episode: body, every actuator target, terrain, length
+        episode = (json.dumps(tree), targets.tobytes(), config.terrain, config.duration)
+        if episode not in seen:
+            seen.add(episode)
+            once.append(row)
+    return once
 
 
 def feature_rows(robots: list[dict], log=None) -> list[dict]:

@@ -5218,7 +5218,9 @@ def test_gathered_movers_replay_their_stored_fitness(one_generation_study, exper
         fitness = sorted(store.individual(i)["fitness"] for i in store.individual_ids())
         store.close()
         gathered = [row for row in rows if row["name"].startswith(os.path.basename(path)[:-len(".sqlite")])]
-        assert len(gathered) == sum(f > 0 and f >= np.quantile(fitness, 0.75) for f in fitness)
+        assert 0 < len(gathered) <= sum(f > 0 and f >= np.quantile(fitness, 0.75) for f in fitness)
+    episodes = [locomotion.robot_inputs(row)[1].tobytes() for row in rows]
+    assert len(set(episodes)) == len(episodes)  # each episode once (a repeated parent's is left out)
     assert locomotion.main(["--gather", str(runs), "--out", str(runs / os.listdir(runs)[0])]) == 2  # not overwritten
 
 
