@@ -42,11 +42,11 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.stats import mannwhitneyu, wilcoxon
 
-from command import FORMATS, Parser, UsageError, one_line_error, out_folder
+from command import FORMATS, Parser, UsageError, one_line_error, out_folder, refuse_broken
 from database import (PILOT, TOURNAMENT, InterruptedCommit, NotStarted, OneGenerationStore, ResultsStore, StoreError,
                       StudyStore, one_generation_files, results_files, study_path)
-from evolution import CONTROLLERS, METHODS, check_stored_config
-from studies import BO, PARENT, PLANNED_OFFSPRING, RANDOM, RANDOM_BASELINE, CONTROLLERS as STUDY_CONTROLLERS
+from evolution import CONTROLLERS, METHODS, stored_config
+from studies import BO, PARENT, PLANNED_OFFSPRING, RANDOM, RANDOM_BASELINE, RUNS_CONTROLLER
 from terrains import TERRAINS
 from vocabulary import REASONS
 
@@ -213,7 +213,7 @@ def read_runs(patterns: list[str], generation: int | None, allow_none: bool = Fa
         with store:
             config, rules, last = store.config(), store.rules(), store.last_generation()
         try:
-            check_stored_config(config, FREE_FIELDS + ("physics",))
+            stored_config(config, FREE_FIELDS + ("physics",))  # settings checked, compared as stored
         except ValueError as error:
             raise AnalysisError(f"{path}: {error}: damaged") from None
         target = config["generations"] if generation is None else generation
@@ -998,7 +998,7 @@ def no_study(study: str, without: list[Run], n_runs: int) -> list[str]:
     examples = ", ".join(run.name for run in without[:3]) + (", ..." if len(without) > 3 else "")
     folders = sorted({os.path.dirname(run.path) or "." for run in without})
     controllers = {run.config["controller"] for run in without}
-    default = STUDY_CONTROLLERS[study]
+    default = RUNS_CONTROLLER[study]
     controller = "" if default == "all" or controllers == {default} else \
         f" --controller {controllers.pop() if len(controllers) == 1 else 'all'}"
     return [f"no {study} study for {len(without)} of {n_runs} runs ({examples}): python reproduce.py --study "
@@ -1406,35 +1406,43 @@ def parser() -> Parser:
     return p
 
 
+def flag_rules(args):
+    """(holds, refusal) of the flags on their own, in the order they are checked, before any input is read."""
+    yield args.generation is None or args.generation >= 0, f"--generation must not be negative, not {args.generation}"
+    yield not args.format or args.plots, "--format is for the figures: add --plots"
+    yield (args.power is None or 2 <= args.power <= MAX_POWER_OFFSPRING,
+           f"--power must be in 2..{MAX_POWER_OFFSPRING}, not {args.power}")
+    yield (not args.interim or args.offspring is not None,
+           "--interim is a look at the first offspring: add --offspring M")
+    yield args.offspring is None or args.offspring >= 1, f"--offspring must be at least 1, not {args.offspring}"
+    yield not args.plots or importlib.util.find_spec("matplotlib") is not None, PLOTS_EXTRA  # before any work
+    yield args.dpi is None or args.plots, "--dpi is for the figures: add --plots"
+    yield (args.dpi is None or DPI_RANGE[0] <= args.dpi <= DPI_RANGE[1],
+           f"--dpi must be in {DPI_RANGE[0]}..{DPI_RANGE[1]}, not {args.dpi}")
+
+
+def study_flag_rules(args, study_files: list[str]):
+    """(holds, refusal) of the one-generation studies' flags against the inputs named."""
+    for flag, value in (("--offspring", args.offspring), ("--power", args.power)):
+        yield (value is None or bool(study_files),
+               f"{flag} is for one-generation studies: no *.onegen.sqlite in {' '.join(args.paths)}")
+
+
+def run_flag_rules(args, runs: list[Run]):
+    """(holds, refusal) of the runs' flags against the runs read."""
+    for flag, given in (("--generation", args.generation is not None), ("--locomotion", args.locomotion)):
+        yield not given or bool(runs), f"{flag} is for runs: no results file in {' '.join(args.paths)}"
+
+
 def main(argv: list[str] | None = None) -> int:
     try:
         args = parser().parse_args(argv)
         out_folder(args.out)  # refused before any input is read
-        if args.generation is not None and args.generation < 0:
-            raise AnalysisError(f"--generation must not be negative, not {args.generation}")
-        if args.format and not args.plots:
-            raise AnalysisError("--format is for the figures: add --plots")
-        if args.power is not None and not 2 <= args.power <= MAX_POWER_OFFSPRING:
-            raise AnalysisError(f"--power must be in 2..{MAX_POWER_OFFSPRING}, not {args.power}")
-        if args.interim and args.offspring is None:
-            raise AnalysisError("--interim is a look at the first offspring: add --offspring M")
-        if args.offspring is not None and args.offspring < 1:
-            raise AnalysisError(f"--offspring must be at least 1, not {args.offspring}")
-        if args.plots and importlib.util.find_spec("matplotlib") is None:  # before any work, not after the tables
-            raise AnalysisError(PLOTS_EXTRA)
-        if args.dpi is not None and not args.plots:
-            raise AnalysisError("--dpi is for the figures: add --plots")
-        if args.dpi is not None and not DPI_RANGE[0] <= args.dpi <= DPI_RANGE[1]:
-            raise AnalysisError(f"--dpi must be in {DPI_RANGE[0]}..{DPI_RANGE[1]}, not {args.dpi}")
+        refuse_broken(flag_rules(args), AnalysisError)
         study_files = one_generation_files(args.paths)
-        for flag, value in (("--offspring", args.offspring), ("--power", args.power)):
-            if value is not None and not study_files:
-                raise AnalysisError(f"{flag} is for one-generation studies: no *.onegen.sqlite in "
-                                    f"{' '.join(args.paths)}")
+        refuse_broken(study_flag_rules(args, study_files), AnalysisError)
         runs, interrupted = read_runs(args.paths, args.generation, allow_none=bool(study_files))
-        for flag, given in (("--generation", args.generation is not None), ("--locomotion", args.locomotion)):
-            if given and not runs:
-                raise AnalysisError(f"{flag} is for runs: no results file in {' '.join(args.paths)}")
+        refuse_broken(run_flag_rules(args, runs), AnalysisError)
         studies, study_notes = read_one_generation(study_files, args.offspring)
         check_same_rules(studies, runs)
         check_distinct_studies(studies)
@@ -1443,41 +1451,12 @@ def main(argv: list[str] | None = None) -> int:
         runs = analysable(runs)
         if not runs and not studies:
             raise AnalysisError("no run has a complete generation yet: nothing to analyse")
-        if args.locomotion and runs:  # every run has the same duration (check_comparable)
-            import locomotion  # simulates (MuJoCo): loaded only for --locomotion
-            try:
-                locomotion.check_episode_length(runs[0].config["duration"], "--locomotion")
-            except ValueError as error:
-                raise AnalysisError(f"{error}, or leave out --locomotion") from None
-        tables, notes, written = {name: [] for name in (*TABLES, "locomotion", *ONE_GENERATION_TABLES,
-                                                        *POWER_TABLES)}, [], {}
-        if runs:
-            analysed, notes = analyse(runs)
-            tables.update(analysed)
-            written.update(TABLES)
-        if runs and args.locomotion:
-            tables["locomotion"] = locomotion_table(runs, log=lambda line: print(line, flush=True))
-            written["locomotion"] = locomotion_columns()
-        if studies:
-            rows, coinciding, alpha = *one_generation_rows(studies), INTERIM_ALPHA if args.interim else ALPHA
-            looks = study_looks(studies)
-            tables.update(one_generation=rows, one_generation_summary=one_generation_summary(rows),
-                          one_generation_arms=one_generation_arms(rows, studies),
-                          one_generation_endpoints=one_generation_endpoints(rows, alpha, looks, args.interim))
-            notes += study_notes + coinciding
-            written.update(ONE_GENERATION_TABLES)
-        if studies and args.power is not None:
-            tables["one_generation_power"] = one_generation_power(tables["one_generation"], studies, args.power)
-            written.update(POWER_TABLES)
+        if args.locomotion and runs:
+            check_locomotion_episodes(runs)
+        tables, written, notes = every_table(runs, studies, study_notes, args)
         for line in notes:
             print(line)
-        os.makedirs(args.out, exist_ok=True)
-        for name, columns in written.items():
-            write_csv(os.path.join(args.out, f"{name}.csv"), columns, tables[name])
-        if studies:
-            with open(os.path.join(args.out, FINDINGS), "w") as file:
-                file.write(findings_markdown(tables["one_generation_endpoints"], alpha, args.interim))
-        figures = plot(args.out, tables, args.format or FORMATS[0], args.dpi or FIGURE_DPI) if args.plots else []
+        figures = write_outputs(args, tables, written, bool(studies))
         what = [f"{len(runs)} runs in {len(tables['summary'])} cells"] if runs else []
         what += [f"{len(tables['one_generation'])} one-generation offspring"] if study_files else []
         drawn = f" and {len(figures)} figure{'s' * (len(figures) != 1)}" if figures else ""
@@ -1486,6 +1465,52 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     except (AnalysisError, StoreError, UsageError, OSError) as error:  # OSError: e.g. an unwritable --out
         return one_line_error("analysis.py", error)
+
+
+def check_locomotion_episodes(runs: list[Run]) -> None:
+    """Refuse --locomotion on episodes too short to label (every run has the same duration: check_comparable)."""
+    import locomotion  # simulates (MuJoCo): loaded only for --locomotion
+    try:
+        locomotion.check_episode_length(runs[0].config["duration"], "--locomotion")
+    except ValueError as error:
+        raise AnalysisError(f"{error}, or leave out --locomotion") from None
+
+
+def every_table(runs: list[Run], studies, study_notes: list[str], args) -> tuple[dict, dict, list[str]]:
+    """(tables by name, the columns of those to write, notes) of the runs' and the studies' analyses."""
+    tables, notes, written = {name: [] for name in (*TABLES, "locomotion", *ONE_GENERATION_TABLES,
+                                                    *POWER_TABLES)}, [], {}
+    if runs:
+        analysed, notes = analyse(runs)
+        tables.update(analysed)
+        written.update(TABLES)
+    if runs and args.locomotion:
+        tables["locomotion"] = locomotion_table(runs, log=lambda line: print(line, flush=True))
+        written["locomotion"] = locomotion_columns()
+    if studies:
+        rows, coinciding = one_generation_rows(studies)
+        alpha, looks = INTERIM_ALPHA if args.interim else ALPHA, study_looks(studies)
+        tables.update(one_generation=rows, one_generation_summary=one_generation_summary(rows),
+                      one_generation_arms=one_generation_arms(rows, studies),
+                      one_generation_endpoints=one_generation_endpoints(rows, alpha, looks, args.interim))
+        notes += study_notes + coinciding
+        written.update(ONE_GENERATION_TABLES)
+    if studies and args.power is not None:
+        tables["one_generation_power"] = one_generation_power(tables["one_generation"], studies, args.power)
+        written.update(POWER_TABLES)
+    return tables, written, notes
+
+
+def write_outputs(args, tables: dict, written: dict, studies: bool) -> list[str]:
+    """Write the tables (and the findings of the studies, and with --plots the figures) into --out; the figures."""
+    os.makedirs(args.out, exist_ok=True)
+    for name, columns in written.items():
+        write_csv(os.path.join(args.out, f"{name}.csv"), columns, tables[name])
+    if studies:
+        with open(os.path.join(args.out, FINDINGS), "w") as file:
+            file.write(findings_markdown(tables["one_generation_endpoints"], INTERIM_ALPHA if args.interim else ALPHA,
+                                         args.interim))
+    return plot(args.out, tables, args.format or FORMATS[0], args.dpi or FIGURE_DPI) if args.plots else []
 
 
 if __name__ == "__main__":

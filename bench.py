@@ -1,14 +1,10 @@
 """Benchmarks: every speed target of the package, measured side by side in one run, medians.
 
-    python bench.py sim          # episode time per terrain, ratio to a bare mj_step loop, the authors' fields vs boxes
-    python bench.py gp           # ask() cost and share of learning, exact vs authors; UCB and BO vs bayes_opt 2.0.4
-    python bench.py experiment   # --workers 2 vs 1, time outside the simulator, core-hours of a paper run
-    python bench.py grid         # busy fraction of the workers: a grid run by run vs on one pool
-    python bench.py physics --from data/physics-study/*.csv   # the physics-fidelity study's figures
-    python bench.py platform     # the pinned numeric platform's cost: its kernels vs this machine's own
-    python bench.py bodies       # random bodies, mutation sizes, parent distances, moved nodes (SPEC §5, §11)
-    python bench.py all          # sim, gp and experiment (the default), each at its default sizes
+    python bench.py              # lists the benchmarks, what each measures and how long it takes
+    python bench.py sim          # one benchmark at its default sizes
     python bench.py experiment --help                          # a benchmark's own flags (prints them, runs nothing)
+    python bench.py physics --from data/physics-study/*.csv   # the physics-fidelity study's figures
+    python bench.py all          # sim, gp and experiment, each at its default sizes
 
 The machine these figures are quoted for (README) is shared and noisy: every figure is a median or a
 ratio of runs made alternately in the same process. Misused flags or unusable input files give one line
@@ -52,7 +48,7 @@ from database import ResultsStore
 from evolution import LIMITS, MAX_DURATION, MAX_GENERATIONS, MAX_POPULATION, MAX_RUNS, PAPER, config_json, evolution
 from execution import Workers, check_workers, evolve, evolve_grid, executor_for
 from genotype import (Genotype, Node, authors_keys, child_frame, develop, gene_ids, genotype_size, module_poses,
-                      mutate_with_kind, random_genotype, top_down_distance, walk)
+                      mutate, random_genotype, top_down_distance, walk)
 from simulation import compile_robot, episode_schedule, run_episode
 from terrains import TERRAINS
 
@@ -551,6 +547,11 @@ class CountingPool(ProcessPoolExecutor):
             self.task_seconds += getattr(future.result(), "seconds", 0.0)  # the warm-up's sleeps: none
 
 
+def run_of(config, store):
+    """The Runner of one run in `store`, silent."""
+    return lambda learn_all: evolution(config, store, learn_all, log=None)
+
+
 def timed_grid(configs: list, pool: CountingPool, workers: int, folder: str, shared: bool) -> dict:
     """Run `configs` in fresh files in `folder`, one at a time or on one pool: wall s, busy fraction, dumps."""
     with contextlib.ExitStack() as files:
@@ -558,7 +559,7 @@ def timed_grid(configs: list, pool: CountingPool, workers: int, folder: str, sha
                                                           {"config": config_json(c)})) for c in configs]
         on, before, started = Workers(pool, lambda: workers), pool.task_seconds, time.perf_counter()
         if shared:
-            evolve_grid([(c, evolution(c, s, log=None)) for c, s in zip(configs, stores)], on, log=None)
+            evolve_grid([(c, run_of(c, s)) for c, s in zip(configs, stores)], on, log=None)
         else:
             for config, store in zip(configs, stores):
                 evolve(config, store, on, log=None)
@@ -721,7 +722,7 @@ def physics_inputs(paths: list[str]) -> tuple[list[str], list[str]]:
     return unique(episodes), unique(learning)
 
 
-def _number(value) -> bool:
+def _real_number(value) -> bool:
     return isinstance(value, (int, float)) and not isinstance(value, bool)
 
 
@@ -729,9 +730,9 @@ INTEGER = ("an integer", lambda value: isinstance(value, int) and not isinstance
 COLUMN_KINDS = {  # column: (what the summaries need of its values, test of the parsed value)
     **dict.fromkeys(("body", "controller_index", "hinges"), INTEGER),
     **dict.fromkeys(("failed", "zeroed"), ("True or False", lambda value: isinstance(value, bool))),
-    **dict.fromkeys(("fitness", "learned_paper", "learned_fast", "fast_best_under_paper"), ("a number", _number)),
+    **dict.fromkeys(("fitness", "learned_paper", "learned_fast", "fast_best_under_paper"), ("a number", _real_number)),
     **dict.fromkeys(("wall_s", "cpu_s", "paper_seconds", "fast_seconds"),  # the summaries divide by them
-                    ("a positive number of seconds", lambda value: _number(value) and value > 0)),
+                    ("a positive number of seconds", lambda value: _real_number(value) and value > 0)),
 }
 
 
@@ -911,7 +912,7 @@ def drifting_pool(rng: np.random.Generator, controller: str, pool_size: int,
     selection: every generation each member is replaced by its offspring."""
     pool, triples = [random_genotype(rng) for _ in range(pool_size)], []
     for _ in range(generations):
-        offspring = [mutate_with_kind(parent, rng, controller) for parent in pool]
+        offspring = [mutate(parent, rng, controller) for parent in pool]
         triples += [(parent, child, kind) for parent, (child, kind) in zip(pool, offspring)]
         pool = [child for child, _ in offspring]
     return triples
@@ -1090,20 +1091,44 @@ def check_limits(args, limits: dict[str, tuple[int, int]]) -> None:
             raise command.UsageError(f"--{name} must be in {lowest}..{highest}, not {getattr(args, name)}")
 
 
-BENCHMARKS = {"sim": main_sim, "gp": main_gp, "experiment": main_experiment, "grid": main_grid,
-              "physics": main_physics, "bodies": main_bodies, "platform": main_platform}  # name -> its command line (argv after the name)
+EXPERIMENT_CPU, GRID_CPU = "?", "?"  # TEMP until measured
+BENCHMARKS = {  # name: (its command line, argv after the name; what it measures; CPU time at its default sizes)
+    "sim": (main_sim, "episode time per terrain, ratio to a bare mj_step loop, the authors' fields vs boxes",
+            "4 min"),
+    "gp": (main_gp, "ask() cost and share of learning, exact vs authors; UCB and BO vs bayes_opt 2.0.4", "8 min"),
+    "experiment": (main_experiment, "--workers 2 vs 1, time outside the simulator, core-hours of a paper run",
+                   EXPERIMENT_CPU),
+    "grid": (main_grid, "busy fraction of the workers: a grid run by run vs on one pool", GRID_CPU),
+    "physics": (main_physics, "the physics-fidelity study's figures, from its committed rows (--from)", "1 s"),
+    "platform": (main_platform, "the pinned numeric platform's cost: its kernels vs this machine's own", "1 min"),
+    "bodies": (main_bodies, "random bodies, mutation sizes, parent distances, moved nodes (SPEC §5, §11)", "4 s"),
+}
 ALL = ("sim", "gp", "experiment")  # what `all` runs
+MEASURED_WITH = ("CPU time of all its processes (/usr/bin/time), MuJoCo 2.3.7, on the 2-core development machine "
+                 "beside other work: docs/measured.md")
+
+
+def listing() -> str:
+    """What `python bench.py` prints: each benchmark, what it measures and how long it takes."""
+    lines = ["python bench.py NAME runs one benchmark at its default sizes (NAME --help: its flags):", ""]
+    lines += [f"  {name:<11} {cpu:>7}  {what}" for name, (_, what, cpu) in BENCHMARKS.items()]
+    lines += [f"  {'all':<11} {'':>7}  {', '.join(ALL)}, one after another", "", f"Times: {MEASURED_WITH}."]
+    return "\n".join(lines) + "\n"
 
 
 def main(argv=None) -> int:
     p = command.Parser(prog="python bench.py", description=__doc__,
                          formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("benchmark", choices=(*BENCHMARKS, "all"), nargs="?", default="all",
-                   help=f"which benchmark (default: all = {', '.join(ALL)}); BENCHMARK --help for its flags")
+    p.add_argument("benchmark", choices=(*BENCHMARKS, "all"), nargs="?", default=None,
+                   help=f"which benchmark (none: list them, with their times; all = {', '.join(ALL)}); "
+                        f"BENCHMARK --help for its flags")
     p.add_argument("rest", nargs=argparse.REMAINDER, help=argparse.SUPPRESS)
     name = "bench.py"
     try:
         args = p.parse_args(argv)
+        if args.benchmark is None:
+            print(listing(), end="")
+            return 0
         if args.benchmark == "all":
             if args.rest in (["--help"], ["-h"]):
                 p.print_help()
@@ -1113,7 +1138,7 @@ def main(argv=None) -> int:
                                            f"its flags, e.g. python bench.py gp --seeds 5")
         for benchmark in ALL if args.benchmark == "all" else (args.benchmark,):
             name = f"bench.py {benchmark}"
-            BENCHMARKS[benchmark](args.rest)
+            BENCHMARKS[benchmark][0](args.rest)
         command.simulator_notice()  # after the figures: a refusal stays one line
         return 0
     except (command.UsageError, OSError) as error:  # OSError: e.g. a --from file that cannot be read

@@ -24,6 +24,14 @@ class Parser(argparse.ArgumentParser):
         raise UsageError(message)
 
 
+def refuse_broken(rules, error: type[Exception] = UsageError) -> None:
+    """Raise `error(refusal)` for the first (holds, refusal) of `rules` that does not hold (a command's flag rules,
+    each written as one `yield`, in the order they are checked)."""
+    for holds, refusal in rules:
+        if not holds:
+            raise error(refusal)
+
+
 def one_line_error(program: str, error: Exception) -> int:
     """Report misuse or an unusable file as `PROGRAM: error: ...` on one line; the exit code (2)."""
     named = isinstance(error, OSError) and error.filename

@@ -212,9 +212,11 @@ class _Connection(sqlite3.Connection):
 
 
 def _connect(path: str, mode: str, kind: "_Kind") -> _Connection:
-    """A connection in explicit-transaction mode (BEGIN ... COMMIT in `transaction` only)."""
+    """A connection in explicit-transaction mode (BEGIN ... COMMIT in `transaction` only). A run's loop may write
+    from another thread than the one that opened its file (execution.InTurn), never two at once."""
     try:
-        db = sqlite3.connect(_uri(path, mode), uri=True, isolation_level=None, factory=_Connection)
+        db = sqlite3.connect(_uri(path, mode), uri=True, isolation_level=None, factory=_Connection,
+                             check_same_thread=False)
     except sqlite3.Error as error:
         raise StoreError(f"{path}: cannot open it ({error})") from None
     db.path, db.what, db.repair = path, kind.what, kind.repair

@@ -17,7 +17,7 @@ import json
 import math
 import time
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Callable, Generator
+from typing import TYPE_CHECKING, Callable
 
 import numpy as np
 
@@ -118,27 +118,21 @@ class Config:
 # its spawn box, the fork's sine brain's arithmetic) and their BodyDeveloper (SPEC §1, §3-§5).
 RULES_VERSION = 4
 
-FIELD_TYPES = {"int": (int,), "float": (int, float), "str": (str,)}  # Config's annotations (strings here)
+FIELD_TYPE = {"int": int, "float": float, "str": str}  # Config's annotations (strings here) -> their type
 
 
-def check_stored_config(stored: dict, needed: tuple[str, ...] = ()) -> None:
-    """ValueError unless every Config field in `stored` (a results file's configuration, parsed) has
-    Config's type and the fields `needed` are there. The values themselves are Config's to judge:
-    analysis.py compares runs' settings rather than running them."""
+def stored_config(stored: dict, needed: tuple[str, ...] = ()) -> Config:
+    """The Config a results file's configuration describes (a field it lacks takes Config's default, unless it is
+    `needed`): ValueError for a field that is missing, of the wrong type (an int is a float too), unknown or out
+    of range."""
     for f in dataclasses.fields(Config):
         if f.name not in stored:
             if f.name in needed:
                 raise ValueError(f"its configuration has no {f.name}")
             continue
-        value = stored[f.name]
-        if isinstance(value, bool) or not isinstance(value, FIELD_TYPES[f.type]):
+        value, kind = stored[f.name], FIELD_TYPE[f.type]
+        if isinstance(value, bool) or not isinstance(value, (int, float) if kind is float else kind):
             raise ValueError(f"its configuration's {f.name} is {value!r}, not of type {f.type}")
-
-
-def stored_config(stored: dict) -> Config:
-    """The Config a results file's configuration describes (a field it lacks takes Config's default):
-    ValueError for a field that is unknown, of the wrong type or out of range."""
-    check_stored_config(stored)
     unknown = sorted(set(stored) - {f.name for f in dataclasses.fields(Config)})
     if unknown:
         raise ValueError(f"its configuration has fields this code does not know: {', '.join(unknown)}")
@@ -177,41 +171,39 @@ def say(line: str) -> None:
     print(line, flush=True)
 
 
-def evolution(config: Config, store: ResultsStore, log=say) -> Generator[Batch | None, Learned, list[Individual]]:
-    """One run (or its resumption), generation by generation, and the one writer of its store: yields the robots
-    a generation has to learn (a Batch), then is sent their Learned results one at a time, in any order, storing
-    each as it comes (and yielding None until the generation is complete); commits the generation and yields
-    the next Batch; returns the last population. Whoever sends decides where robots learn: execution.evolve
-    (one run) and execution.evolve_grid (many at once on one pool) drive the same loop."""
+def learn_here(tasks: list[LearningTask], keep: Callable[[Learned], None]) -> None:
+    """Learn each robot in this process, one after another, keeping each as it is learned."""
+    for task in tasks:
+        keep(learn(task))
+
+
+def evolution(config: Config, store: ResultsStore, learn_all: LearnAll = learn_here, log=say) -> list[Individual]:
+    """One run (or its resumption), generation by generation, and the one writer of its store; returns the last
+    population. `learn_all(tasks, keep)` learns the robots of a generation and hands each Learned to `keep` as
+    it comes, in any order: in this process by default; execution.py's on a pool, a cluster, or a grid's
+    shared pool (where the runs' loops take turns)."""
     population, start = resume(store)
     progress = Progress(config, store, log)
     if population is None:  # generation 0: the initial random population, each robot learning
-        population = yield from learned([initial_task(config, i) for i in range(config.population)], store, progress)
+        tasks = [initial_task(config, i) for i in range(config.population)]
+        population = learned(tasks, store, learn_all, progress)
         complete_generation(store, 0, population, progress)
     for generation in range(start, config.generations + 1):
         rng = stream(config, generation, 0, SELECTION)
         parents = [tournament(population, rng, config.tournament) for _ in range(config.offspring)]
         first_id = config.population + (generation - 1) * config.offspring
         tasks = [make_offspring(p, config, generation, j, first_id + j) for j, p in enumerate(parents)]
-        offspring = yield from learned(tasks, store, progress)  # read: [learn(task) for task in tasks]
+        offspring = learned(tasks, store, learn_all, progress)
         population = survivors(population + offspring, config.offspring)
         complete_generation(store, generation, population, progress)
     return population
 
 
-@dataclass(frozen=True)
-class Batch:
-    """What one generation of one run still has to learn."""
-    generation: int
-    tasks: tuple[LearningTask, ...]  # largest bodies first, so that the last tasks to finish are short ones
-    stored: int                      # robots the run had stored before these (a resumed run's included)
-
-
-def learned(tasks: list[LearningTask], store: ResultsStore,
-            progress: Progress) -> Generator[Batch | None, Learned, list[Individual]]:
+def learned(tasks: list[LearningTask], store: ResultsStore, learn_all: LearnAll,
+            progress: Progress) -> list[Individual]:
     """The individuals of `tasks`, in their order: those already in the store (from an interrupted run) are
-    read back, the others yielded as one Batch to whoever learns them, who sends back each one's Learned:
-    stored as it comes."""
+    read back, the others learned (largest bodies first, so that the last to finish are short ones) and
+    stored as each comes."""
     done = {}
     for task in tasks:
         stored = load_individual(store, task.id)
@@ -220,13 +212,14 @@ def learned(tasks: list[LearningTask], store: ResultsStore,
                 raise StoreError(f"{store.path}: stored individual {task.id} is not the one this code makes "
                                  f"(made by another version?): cannot resume it")
             done[task.id] = stored
-    pending = sorted((t for t in tasks if t.id not in done), key=lambda t: -develop(t.genotype).n_modules)
-    batch = Batch(pending[0].generation, tuple(pending), len(store.individual_ids())) if pending else None
-    while len(done) < len(tasks):
-        result = yield batch
+
+    def keep(result: Learned) -> None:
         save_individual(store, result)
         progress.stored(result)
-        done[result.individual.id], batch = result.individual, None
+        done[result.individual.id] = result.individual
+    pending = sorted((t for t in tasks if t.id not in done), key=lambda t: -develop(t.genotype).n_modules)
+    if pending:
+        learn_all(pending, keep)
     return [done[task.id] for task in tasks]
 
 
@@ -263,7 +256,7 @@ def initial_task(config: Config, index: int) -> LearningTask:
 
 def make_offspring(parent: Individual, config: Config, generation: int, index: int, id: int) -> LearningTask:
     """Mutate the parent (controller, then body) and hand over its samples as the method says."""
-    genotype = mutate(parent.genotype, stream(config, generation, index, BIRTH), config.controller)
+    genotype, _ = mutate(parent.genotype, stream(config, generation, index, BIRTH), config.controller)
     return offspring_task(parent, genotype, config.method, config, generation, index, id)
 
 
@@ -321,7 +314,7 @@ def learn(task: LearningTask) -> Learned:
 def body_evaluator(genotype: Genotype, config: Config) -> Callable[[np.ndarray], Episode] | None:
     """x (3·hinges,) -> Episode on the developed body, compiled once; None for a body without hinges."""
     # simulation (MuJoCo) is imported where a body is simulated, not with this module: so analysis.py reads
-    # stored configurations (CONTROLLERS, check_stored_config) without loading MuJoCo
+    # stored configurations (CONTROLLERS, stored_config) without loading MuJoCo
     from simulation import compile_robot, run_episode
     body = develop(genotype)
     if not body.hinges:
@@ -401,6 +394,9 @@ class Learned:
     seconds: float             # wall time of the whole learning task
     simulation_seconds: float  # of which inside run_episode
     trajectory: np.ndarray | None = None  # (samples, 3) 5 Hz core trajectory of the best own evaluation
+
+
+LearnAll = Callable[[list[LearningTask], Callable[[Learned], None]], None]  # learn_all(tasks, keep): see evolution
 
 
 ### Storing and resuming (bookkeeping, not the paper's method)

@@ -1,10 +1,11 @@
 """Where learning tasks run: in this process, on a process pool or on a Dask cluster; and a grid of runs on
 one pool, every run's generations interleaved, with the results of running them one after another.
 
-Start reading at `evolve_grid` (and `evolve`, one run): it steps each run's `evolution.evolution` (which
-stores every robot and generation: the experiment is there) and hands the robots they ask for to the
-workers. `keep_busy` is the one loop that hands tasks to workers, `run_jobs` a fixed list of them (the
-studies), and `executor_for` makes the `Workers` they run on; results never depend on which.
+Start reading at `evolve_grid` (and `evolve`, one run): each run's loop, `evolution.evolution` (which
+stores every robot and generation: the experiment is there), runs in a thread of its own in turn with the
+others (`InTurn`), and the robots its `learn_all` asks for are handed to the workers. `keep_busy` is the one
+loop that hands tasks to workers, `run_jobs` a fixed list of them (the studies), and `executor_for` makes the
+`Workers` they run on; results never depend on which.
 """
 from __future__ import annotations
 
@@ -14,18 +15,19 @@ import contextlib
 import math
 import multiprocessing
 import os
+import queue
 import re
 import signal
 import threading
 import time
 from concurrent.futures import FIRST_COMPLETED, Executor, Future, ProcessPoolExecutor, wait
 from dataclasses import dataclass, field
-from typing import Callable, Generator
+from typing import Callable
 
 import numpy as np
 
 import evolution
-from evolution import Batch, Config, Individual, Learned, LearningTask, format_duration, learn, say
+from evolution import Config, Individual, LearnAll, Learned, LearningTask, format_duration, learn, say
 from database import ResultsStore
 
 MAX_WORKERS = 1024  # learning processes of one machine (--workers)
@@ -42,31 +44,99 @@ GRID_PROGRESS_PERIOD = 120.0  # s between grid progress lines (one is also print
 
 ### The grid on one pool: every run's generations interleaved
 
+Runner = Callable[[LearnAll], "list[Individual] | None"]  # one run: runner(learn_all) runs its evolution loop
+
+
 def evolve(config: Config, store: ResultsStore, workers: Workers | None = None, log=say) -> list[Individual]:
     """Run (or resume) one run of the experiment, committing to `store` as it goes; returns the last population."""
-    return evolve_grid([(config, evolution.evolution(config, store, log))], workers, log)[0]
+    return evolve_grid([(config, lambda learn_all: evolution.evolution(config, store, learn_all, log))],
+                       workers, log)[0]
 
 
-def evolve_grid(runs: list[tuple[Config, Generator]], workers: Workers | None = None,
+def evolve_grid(runs: list[tuple[Config, Runner]], workers: Workers | None = None,
                 log=say) -> list[list[Individual] | None]:
-    """Run the grid's runs (each an `evolution` generator, not started, with its Config) sharing one pool of
-    workers: up to IN_FLIGHT tasks per worker in flight, the earliest started run's first; a run is started only
-    when the started ones have nothing left to hand out, and a run's next generation is made as soon as its last
-    robot is learned. Each run stores its robots as they come and commits each generation as it ends, so
-    results are those of running the runs one after another. Returns each run's last population (None: none ran)."""
-    grid = Grid([steps for _, steps in runs], GridProgress([config for config, _ in runs], log))
+    """Run the grid's runs (each a Config and the Runner of its loop, not started) sharing one pool of workers:
+    up to IN_FLIGHT tasks per worker in flight, the earliest started run's first; a run is started only when the
+    started ones have nothing left to hand out, and a run's next generation is made as soon as its last robot is
+    learned. Each run's loop stores its robots as they come and commits each generation as it ends, so results
+    are those of running the runs one after another. Returns each run's last population (None: none ran)."""
+    grid = Grid([InTurn(runner) for _, runner in runs], GridProgress([config for config, _ in runs], log))
     try:
         keep_busy(grid.jobs, workers, grid.learned, IN_FLIGHT)
-    finally:  # a stop or an error: every started run's generator is closed (its file too, if it opened it)
+    finally:  # a stop or an error: every started run is stopped where it waits (its file closed, if it opened it)
         for index in grid.queued:
-            grid.runs[index].close()
+            grid.runs[index].stop()
     return grid.populations
+
+
+class Stopped(BaseException):
+    """Raised inside a run's loop, where it waits for a robot, when the grid stops (like GeneratorExit)."""
+
+
+class InTurn:
+    """One run's loop in a thread of its own that runs only in turn with the caller: `start()` and `send(learned)`
+    return when the loop waits again, with the tasks of a new generation (a list), [] (it waits for more robots
+    of the current one) or its end (Ended). So the runs of a grid take turns in one thread's order, exactly as if
+    that thread ran them, and each run's file is written by one thread at a time."""
+
+    def __init__(self, runner: Runner):
+        self.runner, self.running = runner, False
+        self.to_run, self.from_run = queue.SimpleQueue(), queue.SimpleQueue()
+
+    def start(self):
+        self.running = True
+        threading.Thread(target=self._loop, daemon=True).start()
+        return self._turn()
+
+    def send(self, learned: Learned):
+        self.to_run.put(learned)
+        return self._turn()
+
+    def stop(self) -> None:
+        """Stop the loop where it waits, and wait until it has (a no-op once it ended)."""
+        if self.running:
+            self.to_run.put(None)
+        while self.running:  # a turn cut short by an interruption of the caller answers first
+            self._turn()
+
+    def _turn(self):
+        kind, value = self.from_run.get()
+        if kind == "tasks":
+            return value
+        self.running = False
+        if kind == "raised":
+            raise value
+        return Ended(value)
+
+    def _loop(self) -> None:  # in the run's thread
+        try:
+            self.from_run.put(("ended", self.runner(self._learn_all)))
+        except Stopped:
+            self.from_run.put(("ended", None))
+        except BaseException as error:  # noqa: BLE001 (raised in the caller's thread, where it belongs)
+            self.from_run.put(("raised", error))
+
+    def _learn_all(self, tasks: list[LearningTask], keep: Callable[[Learned], None]) -> None:
+        self.from_run.put(("tasks", list(tasks)))
+        for n in range(len(tasks), 0, -1):
+            learned = self.to_run.get()
+            if learned is None:
+                raise Stopped
+            keep(learned)
+            if n > 1:
+                self.from_run.put(("tasks", []))
+
+
+@dataclass(frozen=True)
+class Ended:
+    """A run's loop returned: its last population (None: it stopped, or had nothing to run)."""
+    population: list[Individual] | None
 
 
 @dataclass
 class Grid:
     """The grid's state, changed only by `jobs` (which hands out tasks, starting runs) and `learned`."""
-    runs: list[Generator]  # each run's evolution(...), by index in the grid
+    runs: list[InTurn]  # each run's loop, by index in the grid
     progress: GridProgress
     started: int = 0  # runs started so far: runs[started] is the next to start
     queued: dict[int, list[LearningTask]] = field(default_factory=dict)  # run -> tasks not handed out yet, for
@@ -87,31 +157,28 @@ class Grid:
                     break
                 index, self.started = self.started, self.started + 1
                 self.queued[index] = []
-                self.step(index, None)  # its first batch, or its end
+                self.turn(index, self.runs[index].start())  # its first generation's tasks, or its end
                 continue
             task = self.queued[index].pop(0)
             jobs.append(((index, task.id), learn, task))
         return jobs
 
     def learned(self, key: tuple[int, int], result: Learned) -> None:
-        """Send a learned robot to its run, which stores it; the last of a generation commits the generation
+        """Hand a learned robot to its run, which stores it; the last of a generation commits the generation
         and makes the next."""
         index, _ = key
         self.progress.robot_done(index)
-        self.step(index, result)
+        self.turn(index, self.runs[index].send(result))
 
-    def step(self, index: int, sent: Learned | None) -> None:
-        """Advance run `index` by `sent`: queue the tasks of the batch it yields, or note its end."""
-        try:
-            batch = self.runs[index].send(sent)
-        except StopIteration as end:
-            self.populations[index] = end.value
+    def turn(self, index: int, made) -> None:
+        """What run `index` did in its turn: queue the tasks of a new generation, or note its end."""
+        if isinstance(made, Ended):
+            self.populations[index] = made.population
             del self.queued[index]
             self.progress.run_done(index)
-            return
-        if batch is not None:
-            self.progress.batch(index, batch)
-            self.queued[index] += batch.tasks
+        elif made:
+            self.progress.batch(index, made)
+            self.queued[index] += made
 
 
 class GridProgress:
@@ -125,8 +192,11 @@ class GridProgress:
         self.finished = self.learned = 0       # runs ended; robots learned by this command
         self.started = self.printed = time.perf_counter()
 
-    def batch(self, index: int, batch: Batch) -> None:
-        self.robots[index], self.generations[index] = batch.stored, max(batch.generation - 1, 0)
+    def batch(self, index: int, tasks: list[LearningTask]) -> None:
+        """A run's generation has `tasks` left to learn: the robots stored before them, and its complete ones."""
+        config, generation = self.configs[index], tasks[0].generation
+        self.robots[index] = config.population + generation * config.offspring - len(tasks)
+        self.generations[index] = max(generation - 1, 0)
 
     def robot_done(self, index: int) -> None:
         self.robots[index] += 1

@@ -15,7 +15,7 @@ from_authors check every genotype they read).
 
     rng = np.random.default_rng(1)
     parent = random_genotype(rng)
-    child = mutate(parent, rng, "sine")  # the body mutations depend on the controller
+    child, kind = mutate(parent, rng, "sine")  # the body mutations depend on the controller
     body = develop(child)            # body.tree -> simulation.compile_robot, body.hinges -> controllers
     tree_edit_distance(parent, child)
 
@@ -261,15 +261,10 @@ def _mutate_params(node: Node, rng: np.random.Generator) -> Node:
     return replace(node, params=params, children=children)
 
 
-def mutate_with_kind(parent: Genotype, rng: np.random.Generator, controller: str) -> tuple[Genotype, str]:
-    """The offspring (controller mutation, then exactly one body_mutation drawn for `controller`, "sine"
-    or "cpg") and the kind of its body mutation: "add", "remove" or "phase"."""
+def mutate(parent: Genotype, rng: np.random.Generator, controller: str) -> tuple[Genotype, str]:
+    """The offspring of `parent` (SPEC §5): its controller mutated (PARAM_SIGMA), then exactly one body mutation
+    drawn for `controller` ("sine" or "cpg"); and that body mutation's kind: "add", "remove" or "phase"."""
     return body_mutation(replace(parent, body=_mutate_params(parent.body, rng)), rng, controller)
-
-
-def mutate(parent: Genotype, rng: np.random.Generator, controller: str) -> Genotype:
-    """The offspring of `parent`: its controller mutated (PARAM_SIGMA), then one body mutation (SPEC §5)."""
-    return mutate_with_kind(parent, rng, controller)[0]
 
 
 def random_genotype(rng: np.random.Generator) -> Genotype:
@@ -694,14 +689,14 @@ def parse_json(text: str, what: str):
         raise ValueError(f"{what}: not valid JSON ({error})") from None
 
 
-def _number(value) -> bool:
+def _finite_number(value) -> bool:
     return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
 
 
 def valid_params(params) -> bool:
     """Whether `params` (a tuple or list) are one hinge's N_PARAMS finite numbers in [0, 1]."""
     return (isinstance(params, (tuple, list)) and len(params) == N_PARAMS
-            and all(_number(p) and 0.0 <= p <= 1.0 for p in params))
+            and all(_finite_number(p) and 0.0 <= p <= 1.0 for p in params))
 
 
 def _check_node_dicts(root, keys: tuple[str, ...] | None, what: str, limit: int, unit: str) -> None:
@@ -729,69 +724,81 @@ def _check_node_dicts(root, keys: tuple[str, ...] | None, what: str, limit: int,
         stack += [(child, f"{where}/{slot}") for slot, child in children.items()]
 
 
+MAY_HOLD = {  # module type: (its place, its rotations, whether it has a gene and parameters) (SPEC §1)
+    "core": ("root", (0.0,), False),
+    "brick": ("below", (0.0,), False),
+    "hinge": ("below", HINGE_ROTATIONS, True),
+}
+
+
 def check_genotype(genotype: Genotype) -> None:
-    """ValueError (naming the node, e.g. body/front/sides) unless `genotype` is one the operators could have
-    made: a core root, bricks and hinges below it in the slots of their type and flag (slots(), each once,
-    in any order), hinge rotations 0 or π/2 and the others' 0, every hinge with a unique integer gene below
-    next_gene and N_PARAMS finite parameters in [0, 1], no gene or parameters elsewhere, at most
-    MAX_GENOTYPE_SIZE nodes (an add keeps at most that many modules, a remove deletes nodes; so depth
-    below it), and `central` flags that adds and removes can leave: the core central, no central node
-    below an off-plane one (a node is created off the plane below one, and a remove moves a node only
-    up its own branch), and none in a brick's mirrored pair (only the core's pair can receive a moved
-    central node: a spine brick's front child, SPEC §5 rule iii). A moved node's stale flag is accepted,
-    and so is a module count above MAX_GENOTYPE_SIZE (a remove that moves a central node into the
-    core's pair doubles its subtree)."""
-    if not isinstance(genotype, Genotype) or not isinstance(genotype.body, Node):
-        raise ValueError("genotype: not a Genotype")
-    if not isinstance(genotype.alternating, bool):
-        raise ValueError(f"genotype: alternating is {genotype.alternating!r}, not true or false")
-    next_gene = genotype.next_gene
-    if isinstance(next_gene, bool) or not isinstance(next_gene, int) or next_gene < 0:
-        raise ValueError(f"genotype: next_gene is {next_gene!r}, not a non-negative integer")
+    """ValueError naming the first rule broken (and the node, e.g. body/front/sides) unless `genotype` is one
+    the operators could have made: the rules are `_genotype_rules` and, for every node, `_node_rules`. At most
+    MAX_GENOTYPE_SIZE nodes (an add keeps at most that many modules, a remove deletes nodes; so depth below it);
+    a module count above it is accepted (a remove that moves a central node into the core's pair doubles its
+    subtree), and so is a moved node's stale `central` flag."""
+    _first_broken(_genotype_rules(genotype), "genotype: ")
     genes, stack, count = set(), [(genotype.body, None, None, "body")], 0  # (node, parent, its slot, where)
     while stack:
         node, parent, slot, where = stack.pop()
         count += 1
         if count > MAX_GENOTYPE_SIZE:
             raise ValueError(f"genotype: more than {MAX_GENOTYPE_SIZE} nodes")
-        root = parent is None
-        if not isinstance(node, Node) or node.type not in (("core",) if root else ("brick", "hinge")):
-            kind = node.type if isinstance(node, Node) else type(node).__name__
-            raise ValueError(f"genotype: {where} is a {kind!r}, not {'the core' if root else 'a brick or hinge'}")
-        if not isinstance(node.central, bool):
-            raise ValueError(f"genotype: {where}'s central flag is {node.central!r}, not true or false")
-        if root and not node.central:
-            raise ValueError("genotype: the core is not central")
-        if node.central and not root and not parent.central:
-            raise ValueError(f"genotype: {where} is central below an off-plane node")
-        if node.central and slot == PAIR and parent.type != "core":
-            raise ValueError(f"genotype: {where} is central in a brick's mirrored pair")
-        allowed = HINGE_ROTATIONS if node.type == "hinge" else (0.0,)
-        if not _number(node.rotation) or node.rotation not in allowed:
-            raise ValueError(f"genotype: {where}'s rotation {node.rotation!r} is not "
-                             f"{' or '.join(f'{r!r}' for r in allowed)}")
+        _first_broken(_node_rules(node, parent, slot, where, genes, genotype.next_gene), "genotype: ")
         if node.type == "hinge":
-            gene, params = node.gene, node.params
-            if isinstance(gene, bool) or not isinstance(gene, int) or not 0 <= gene < next_gene:
-                raise ValueError(f"genotype: {where}'s gene {gene!r} is not an integer in 0..next_gene-1")
-            if gene in genes:
-                raise ValueError(f"genotype: {where}'s gene {gene} is used twice")
-            genes.add(gene)
-            if not isinstance(params, tuple) or not valid_params(params):
-                raise ValueError(f"genotype: {where}'s params {params!r} are not {N_PARAMS} numbers in [0, 1]")
-        elif node.gene is not None or node.params is not None:
-            raise ValueError(f"genotype: {where} is a {node.type} with a gene or params")
-        options = slots(node.type, node.central)
-        slot_names = [s for s, _ in node.children] if isinstance(node.children, tuple) else None
-        if slot_names is None or any(not isinstance(c, tuple) or len(c) != 2 for c in node.children):
-            raise ValueError(f"genotype: {where}'s children are not (slot, node) pairs")
-        for s in slot_names:
-            if s not in options:
-                raise ValueError(f"genotype: {where} (a{' central' if node.central else 'n off-plane'} "
-                                 f"{node.type}) has no slot {s!r}: {', '.join(options)}")
-        if len(set(slot_names)) < len(slot_names):
-            raise ValueError(f"genotype: {where}'s slots {slot_names} are repeated")
+            genes.add(node.gene)
         stack += [(child, node, s, f"{where}/{s}") for s, child in node.children]
+
+
+def _first_broken(rules, prefix: str) -> None:
+    """ValueError prefix + refusal of the first (holds, refusal) of `rules` that does not hold."""
+    for holds, refusal in rules:
+        if not holds:
+            raise ValueError(prefix + refusal)
+
+
+def _genotype_rules(g: Genotype):
+    """(holds, refusal) of what a genotype is, in order (each assumes the ones before it hold)."""
+    yield isinstance(g, Genotype) and isinstance(g.body, Node), "not a Genotype"
+    yield isinstance(g.alternating, bool), f"alternating is {g.alternating!r}, not true or false"
+    yield (not isinstance(g.next_gene, bool) and isinstance(g.next_gene, int) and g.next_gene >= 0,
+           f"next_gene is {g.next_gene!r}, not a non-negative integer")
+
+
+def _node_rules(node: Node, parent: Node | None, slot: str | None, where: str, genes: set, next_gene: int):
+    """(holds, refusal) of what a node of a genotype is, in order (each assumes the ones before it hold):
+    its type in its place (MAY_HOLD); `central` flags that adds and removes can leave (the core central, no
+    central node below an off-plane one: a node is created off the plane below one, and a remove moves a node
+    only up its own branch; none in a brick's mirrored pair: only the core's pair can receive a moved central
+    node, a spine brick's front child, SPEC §5 rule iii); its rotation; a hinge's gene unique and below
+    next_gene, its N_PARAMS parameters in [0, 1], nothing of either elsewhere; children in the slots of its
+    type and flag (slots()), each once, in any order."""
+    place = "root" if parent is None else "below"
+    kind = node.type if isinstance(node, Node) else type(node).__name__
+    yield (isinstance(node, Node) and MAY_HOLD.get(node.type, ("",))[0] == place,
+           f"{where} is a {kind!r}, not {'the core' if place == 'root' else 'a brick or hinge'}")
+    _, rotations, has_gene = MAY_HOLD[node.type]
+    yield isinstance(node.central, bool), f"{where}'s central flag is {node.central!r}, not true or false"
+    yield parent is not None or node.central, "the core is not central"
+    yield parent is None or parent.central or not node.central, f"{where} is central below an off-plane node"
+    yield (not (node.central and slot == PAIR and parent.type != "core"),
+           f"{where} is central in a brick's mirrored pair")
+    yield (_finite_number(node.rotation) and node.rotation in rotations,
+           f"{where}'s rotation {node.rotation!r} is not {' or '.join(f'{r!r}' for r in rotations)}")
+    if has_gene:
+        yield (not isinstance(node.gene, bool) and isinstance(node.gene, int) and 0 <= node.gene < next_gene,
+               f"{where}'s gene {node.gene!r} is not an integer in 0..next_gene-1")
+        yield node.gene not in genes, f"{where}'s gene {node.gene} is used twice"
+        yield (isinstance(node.params, tuple) and valid_params(node.params),
+               f"{where}'s params {node.params!r} are not {N_PARAMS} numbers in [0, 1]")
+    yield has_gene or node.gene is None and node.params is None, f"{where} is a {node.type} with a gene or params"
+    yield (isinstance(node.children, tuple) and all(isinstance(c, tuple) and len(c) == 2 for c in node.children),
+           f"{where}'s children are not (slot, node) pairs")
+    options, names = slots(node.type, node.central), [s for s, _ in node.children]
+    wrong = next((s for s in names if s not in options), None)
+    yield wrong is None, (f"{where} (a{' central' if node.central else 'n off-plane'} {node.type}) has no slot "
+                          f"{wrong!r}: {', '.join(options)}")
+    yield len(set(names)) == len(names), f"{where}'s slots {names} are repeated"
 
 
 def check_tree(tree) -> None:
@@ -810,7 +817,7 @@ def check_tree(tree) -> None:
             raise ValueError(f"body tree: {where} has no rotation")
         rotation = node.get("rotation", 0.0)
         try:
-            quarter_turns(rotation if _number(rotation) else math.nan)
+            quarter_turns(rotation if _finite_number(rotation) else math.nan)
         except ValueError:
             raise ValueError(f"body tree: {where}'s rotation {rotation!r} is not a multiple of π/2") from None
         for face in node.get("children", {}):

@@ -39,11 +39,11 @@ import render  # noqa: E402  (after the numeric platform)
 import studies  # noqa: E402
 from database import (InterruptedCommit, NotStarted, ResultsStore, StoreError, already_exists,  # noqa: E402
                       check_not_being_written, never_created, now, results_files)
-from evolution import (CONTROLLERS, LIMITS, MAX_BUDGET, MAX_DURATION, MAX_POPULATION, MAX_RUNS,  # noqa: E402
-                       MAX_SEED, METHODS, PAPER, PRESETS, Config, check_rules, config_json, evolution, new_meta,
-                       stored_config, say, stored_genotype)
+from evolution import (CONTROLLERS, FIELD_TYPE, LIMITS, MAX_BUDGET, MAX_DURATION, MAX_POPULATION,  # noqa: E402
+                       MAX_RUNS, MAX_SEED, METHODS, PAPER, PRESETS, Config, check_rules, config_json, evolution,
+                       new_meta, stored_config, say, stored_genotype)
 from command import (FORMATS, Parser, UsageError, add_continue_flags, add_execution_flags, add_out_flag,  # noqa: E402
-                     executor_from, one_line_error, out_folder)
+                     executor_from, one_line_error, out_folder, refuse_broken)
 from execution import evolve_grid  # noqa: E402
 from gp import ACQUISITIONS  # noqa: E402
 from controllers import SAMPLE_PERIOD  # noqa: E402
@@ -113,7 +113,7 @@ def parser() -> argparse.ArgumentParser:
         elif f.name == "run":
             continue  # --run and --runs below
         else:
-            kind = {"int": int, "float": float, "str": str}[f.type]  # annotations are strings here
+            kind = FIELD_TYPE[f.type]
             p.add_argument(f"--{f.name}", type=kind, default=None, metavar=kind.__name__.upper(),
                            help=f"{f.metadata['help']} (preset quick: {getattr(PRESETS['quick'], f.name)}"
                                 f"{bounds(f.name)})")
@@ -142,42 +142,56 @@ def bounds(name: str) -> str:
     return f"; {lowest}..{'2**63-1' if highest == MAX_SEED else highest}"
 
 
-def study_parser() -> argparse.ArgumentParser:
-    """python reproduce.py --study NAME --from RUNS [its parameters]: studies.run_study."""
-    p = Parser(prog="python reproduce.py", description=studies.__doc__,
-               formatter_class=argparse.RawDescriptionHelpFormatter, allow_abbrev=False)
-    p.add_argument("--study", required=True, choices=(*studies.STUDIES, studies.ONE_GENERATION),
-                   help="which study: the first two study stored runs, one-generation makes its own robots")
-    p.add_argument("--from", dest="paths", nargs="+", metavar="DIR_OR_GLOB",
-                   help="run files: folders, files or quoted globs (the studies of stored runs)")
-    p.add_argument("--restart", action="store_true",
-                   help="remove this study's rows from each run's study file (RUN.study.sqlite; the other study's "
-                        "rows are kept) and start it afresh, e.g. with other parameters; an interrupted restart "
-                        "resumes with the same command without --restart")
-    names = {name: study for study, parameters in studies.PARAMETERS.items() for name in parameters}
-    for name, study in names.items():
-        paper = studies.PARAMETERS[study][name]
-        p.add_argument(f"--{name}", type=int, default=None, metavar="N",
-                       help=studies.HELP[name] + (f" (paper: {paper})" if paper is not None else ""))
-    p.add_argument("--controller", choices=(*CONTROLLERS, "all"), default=None,
-                   help="only the runs of this controller (default: " +
-                        "; ".join(f"{s}: {c}" for s, c in studies.CONTROLLERS.items()) +
-                        "); one-generation: the robots' controller (default sine)")
-    one = p.add_argument_group("one-generation: a pool of P random bodies, M offspring drawn by the EA's tournament, "
-                               "each learned under each method")
-    one.add_argument("--pool", type=int, default=None, metavar="P", help=f"random initial bodies the parents are "
-                     f"drawn from (default {studies.POOL}; another P is another study file)")
-    one.add_argument("--offspring", type=int, default=None, metavar="M", help=f"offspring (default "
-                     f"{studies.OFFSPRING}; a larger M later extends the same study, its first offspring unchanged)")
-    one.add_argument("--budget", type=int, default=None, metavar="N",
-                     help=f"evaluations per search (default {PAPER.budget}, the paper's)")
-    one.add_argument("--terrain", choices=TERRAINS, default=None, help="default flat")
-    one.add_argument("--acquisition", choices=ACQUISITIONS, default=None,
-                     help=f"the learner's acquisition maximiser (default {PAPER.acquisition})")
-    one.add_argument("--duration", type=float, default=None, metavar="S",
-                     help=f"simulated seconds per evaluation (default {PAPER.duration:g})")
-    one.add_argument("--seed", type=int, default=None, metavar="SEED", help="base seed (default 0)")
-    add_out_flag(p, None, "one-generation: folder of the study file (default runs/one-generation)")
+def study_parser(study: str | None = None) -> argparse.ArgumentParser:
+    """python reproduce.py --study NAME --from RUNS [its parameters]: studies.run_study. With `study`: the parser
+    of that study's own --help (its description, example and flags alone; parsing uses the whole one)."""
+    if study is None:
+        p = Parser(prog="python reproduce.py", description=studies.__doc__,
+                   formatter_class=argparse.RawDescriptionHelpFormatter, allow_abbrev=False)
+        p.add_argument("--study", required=True, choices=(*studies.STUDIES, studies.ONE_GENERATION),
+                       help="which study: the first two study stored runs, one-generation makes its own robots")
+    else:
+        text, example = STUDY_HELP[study]
+        p = Parser(prog="python reproduce.py", usage=f"python reproduce.py --study {study} [flags]",
+                   description=f"{textwrap.fill(text, 100)}\n\n    {example}",
+                   formatter_class=argparse.RawDescriptionHelpFormatter)
+    own = (lambda dest: True) if study is None else (lambda dest: dest in STUDY_FLAGS[study])
+
+    def flag(group, dest: str, *names: str, **how) -> None:
+        if own(dest):
+            group.add_argument(*names, dest=dest, **how)
+    flag(p, "paths", "--from", nargs="+", metavar="DIR_OR_GLOB",
+         help="run files: folders, files or quoted globs (the studies of stored runs)")
+    flag(p, "restart", "--restart", action="store_true",
+         help="remove this study's rows from each run's study file (RUN.study.sqlite; the other study's rows are "
+              "kept) and start it afresh, e.g. with other parameters; an interrupted restart resumes with the same "
+              "command without --restart")
+    names = {name: parameters[name] for parameters in studies.PARAMETERS.values() for name in parameters}
+    for name, paper in names.items():
+        flag(p, name, f"--{name}", type=int, default=None, metavar="N",
+             help=studies.HELP[name] + (f" (paper: {paper})" if paper is not None else ""))
+    runs_of = {name: f"only the runs of this controller (default {c})" for name, c in studies.RUNS_CONTROLLER.items()}
+    controller = {**runs_of, studies.ONE_GENERATION: "the robots' controller (default sine)"}.get(study, (
+        "only the runs of this controller (default: " + "; ".join(f"{s}: {c}" for s, c in
+                                                                   studies.RUNS_CONTROLLER.items()) +
+        "); one-generation: the robots' controller (default sine)"))
+    flag(p, "controller", "--controller", choices=(*CONTROLLERS, "all"), default=None, help=controller)
+    one = p if study else p.add_argument_group("one-generation: a pool of P random bodies, M offspring drawn by "
+                                               "the EA's tournament, each learned under each method")
+    flag(one, "pool", "--pool", type=int, default=None, metavar="P", help=f"random initial bodies the parents are "
+         f"drawn from (default {studies.POOL}; another P is another study file)")
+    flag(one, "offspring", "--offspring", type=int, default=None, metavar="M", help=f"offspring (default "
+         f"{studies.OFFSPRING}; a larger M later extends the same study, its first offspring unchanged)")
+    flag(one, "budget", "--budget", type=int, default=None, metavar="N",
+         help=f"evaluations per search (default {PAPER.budget}, the paper's)")
+    flag(one, "terrain", "--terrain", choices=TERRAINS, default=None, help="default flat")
+    flag(one, "acquisition", "--acquisition", choices=ACQUISITIONS, default=None,
+         help=f"the learner's acquisition maximiser (default {PAPER.acquisition})")
+    flag(one, "duration", "--duration", type=float, default=None, metavar="S",
+         help=f"simulated seconds per evaluation (default {PAPER.duration:g})")
+    flag(one, "seed", "--seed", type=int, default=None, metavar="SEED", help="base seed (default 0)")
+    if own("out"):
+        add_out_flag(p, None, "one-generation: folder of the study file (default runs/one-generation)")
     add_continue_flags(p, "what every study does anyway: an interrupted or extended study continues where it "
                           "stopped when its command is rerun, with or without --resume")
     add_execution_flags(p)
@@ -216,23 +230,11 @@ STUDY_FLAGS = {  # the flags of each study's own --help (parsing takes them all,
 def study_help(study: str | None) -> str:
     """--study NAME --help: that study's description, example and flags, each with its default (all studies
     listed when NAME is not one)."""
-    if study not in STUDY_HELP:
-        return study_parser().format_usage() + "\n" + "\n\n".join(
-            f"--study {name}: {text}\n    {example}" for name, (text, example) in STUDY_HELP.items()) + \
-            "\n\npython reproduce.py --study NAME --help lists that study's flags.\n"
-    text, example = STUDY_HELP[study]
-    help_of = {action.dest: action for action in study_parser()._actions}
-    lines = [f"usage: python reproduce.py --study {study} [flags]", "", textwrap.fill(text, 100), "",
-             f"    {example}", "", "flags:"]
-    controller = ("the robots' controller (default sine)" if study == studies.ONE_GENERATION else
-                  f"only the runs of this controller (default {studies.CONTROLLERS[study]})")
-    for dest in (*STUDY_FLAGS[study], "resume", "allow_version_change", "workers", "scheduler", "quiet"):
-        action = help_of[dest]
-        name = action.option_strings[-1] + (f" {action.metavar}" if action.metavar else
-                                            f" {{{','.join(action.choices)}}}" if action.choices else "")
-        words = controller if dest == "controller" else action.help.replace("%%", "%")
-        lines.append(textwrap.fill(words, 100, initial_indent=f"  {name:<28} ", subsequent_indent=" " * 31))
-    return "\n".join(lines) + "\n"
+    if study in STUDY_HELP:
+        return study_parser(study).format_help()
+    return study_parser().format_usage() + "\n" + "\n\n".join(
+        f"--study {name}: {text}\n    {example}" for name, (text, example) in STUDY_HELP.items()) + \
+        "\n\npython reproduce.py --study NAME --help lists that study's flags.\n"
 
 
 def show_parser() -> argparse.ArgumentParser:
@@ -473,25 +475,27 @@ def summary(rows: list[tuple[Config, str]]) -> str:
 ### One run of the grid in its file
 
 def run_in_file(config: Config, path: str, checked: bool | str, args, command: str, log, named: bool):
-    """evolution.evolution of `config` in its results file, which is opened (its write lock taken) only when
-    the grid starts the run, and closed when the run ends or stops. `named`: the run's lines carry its name
+    """The Runner of `config`'s loop in its results file, which is opened (its write lock taken) only when the
+    grid starts the run, and closed when the run ends or stops. `named`: the run's lines carry its name
     (several runs interleave)."""
-    store = None if checked == COMPLETE else open_store(path, config, args.resume, command,
-                                                         args.allow_version_change, checked)
-    if store is None:
-        print(f"{path}: complete already", flush=True)
-        return None
-    name = os.path.basename(path)[:-len(".sqlite")]
-    if log:
-        log(f"run {path}: {config.controller} {config.terrain} {config.method} run {config.run}, "
-            f"{config.evaluations} evaluations")
-    run_log = (lambda line: log(f"{name} {line}")) if log and named else log
-    started = time.perf_counter()
-    with store:
-        population = yield from evolution(config, store, run_log)
-    if log:
-        log(f"{name + ' ' if named else ''}done in {time.perf_counter() - started:.0f} s")
-    return population
+    def runner(learn_all):
+        store = None if checked == COMPLETE else open_store(path, config, args.resume, command,
+                                                             args.allow_version_change, checked)
+        if store is None:
+            print(f"{path}: complete already", flush=True)
+            return None
+        name = os.path.basename(path)[:-len(".sqlite")]
+        if log:
+            log(f"run {path}: {config.controller} {config.terrain} {config.method} run {config.run}, "
+                f"{config.evaluations} evaluations")
+        run_log = (lambda line: log(f"{name} {line}")) if log and named else log
+        started = time.perf_counter()
+        with store:
+            population = evolution(config, store, learn_all, run_log)
+        if log:
+            log(f"{name + ' ' if named else ''}done in {time.perf_counter() - started:.0f} s")
+        return population
+    return runner
 
 
 ### Main
@@ -516,15 +520,7 @@ def main(argv: list[str] | None = None) -> int:
             print_platform_warning()
             print_cost(sum(c.evaluations for c, read in zip(configs, checked) if read != COMPLETE),
                        max(c.duration for c in configs), args)
-            if args.resume:
-                for path in (p for p in paths if not os.path.exists(p)):
-                    print(f"{path}: no such results file yet: --resume starts it as a new run", flush=True)
-            if all(read == COMPLETE for read in checked):
-                for path in paths:
-                    print(f"{path}: complete already", flush=True)
-                print(f"the grid is complete already: {len(configs)} run{'s' * (len(configs) != 1)}, nothing left to "
-                      f"learn", flush=True)
-            else:
+            if not grid_is_complete(paths, checked, args.resume):
                 runs = [(config, run_in_file(config, path, read, args, command, log, named=len(configs) > 1))
                         for config, path, read in zip(configs, paths, checked)]
                 with pool_context as pool:
@@ -537,6 +533,21 @@ def main(argv: list[str] | None = None) -> int:
         except (KeyboardInterrupt, BrokenExecutor) as interruption:
             return stopped("reproduce.py", interruption, "every robot learned so far is stored: rerun the same "
                            "command with --resume")
+
+
+def grid_is_complete(paths: list[str], checked: list, resume: bool) -> bool:
+    """Whether every run of the grid is complete already (then each says so); with --resume, each file not
+    there yet is named as a new run first."""
+    if resume:
+        for path in (p for p in paths if not os.path.exists(p)):
+            print(f"{path}: no such results file yet: --resume starts it as a new run", flush=True)
+    if any(read != COMPLETE for read in checked):
+        return False
+    for path in paths:
+        print(f"{path}: complete already", flush=True)
+    print(f"the grid is complete already: {len(paths)} run{'s' * (len(paths) != 1)}, nothing left to learn",
+          flush=True)
+    return True
 
 
 ONE_GENERATION_FLAGS = ("pool", "offspring", "budget", "terrain", "acquisition", "duration", "seed", "out")
@@ -557,39 +568,20 @@ def _study_main(argv: list[str]) -> int:
         args = study_parser().parse_args(argv)
         if args.study == studies.ONE_GENERATION:
             return one_generation_main(args, " ".join(["python reproduce.py", *argv]))
-        for name in ONE_GENERATION_FLAGS:
-            if getattr(args, name) is not None:
-                raise UsageError(f"--{name} is for --study {studies.ONE_GENERATION}")
-        if not args.paths:
-            raise UsageError(f"--study {args.study} needs --from: the run files to study")
-        asked = {}
-        for name, default in studies.PARAMETERS[args.study].items():
-            value = default if getattr(args, name) is None else getattr(args, name)
-            if value is not None and not 1 <= value <= MAX_BUDGET:
-                raise UsageError(f"--{name} must be in 1..{MAX_BUDGET}, not {value}")
-            asked[name] = value
-        for name in {n for parameters in studies.PARAMETERS.values() for n in parameters} - asked.keys():
-            if getattr(args, name) is not None:
-                raise UsageError(f"--{name} does not apply to --study {args.study}")
+        asked = study_parameters(args)
+        refuse_broken(study_flag_rules(args, asked))
         paths = results_files(args.paths)
         if not paths:
             raise UsageError(f"no results files in {' '.join(args.paths)}")
         pool_context = executor_from(args)  # --workers and --scheduler checked (it connects when entered)
-        log = None if args.quiet else say
-        ready, chosen = [], []
-        controller = args.controller or studies.CONTROLLERS[args.study]
-        for path in paths:  # every file, before any work
-            try:
-                config = studies.check_run(path, args.study, asked, args.restart, args.allow_version_change)
-                ready.append(path)
-                chosen += [path] if controller in ("all", config.controller) else []
-            except InterruptedCommit as error:  # its run is for --resume to repair; study the others
-                print(f"skipped: {error}", flush=True)
+        controller = args.controller or studies.RUNS_CONTROLLER[args.study]
+        ready, chosen = studied_runs(args, paths, asked, controller)
         print_platform_warning()
         if args.restart:
             print(studies.restart_study(args.study, chosen, args.allow_version_change), flush=True)
         with pool_context as pool:
-            studies.run_study(args.study, ready, asked, pool, log, controller, args.allow_version_change)
+            studies.run_study(args.study, ready, asked, pool, None if args.quiet else say, controller,
+                              args.allow_version_change)
         return 0
     except ValueError as error:  # a parameter the run's configuration refuses
         return one_line_error("reproduce.py --study", UsageError(str(error)))
@@ -599,22 +591,42 @@ def _study_main(argv: list[str]) -> int:
         return stopped("reproduce.py --study", interruption, "every finished robot is stored: rerun the same command")
 
 
+def study_parameters(args) -> dict:
+    """The study's parameters (studies.PARAMETERS): the flag's value, else the study's default."""
+    return {name: default if getattr(args, name) is None else getattr(args, name)
+            for name, default in studies.PARAMETERS[args.study].items()}
+
+
+def study_flag_rules(args, asked: dict):
+    """(holds, refusal) of a study of stored runs' flags, in the order they are checked."""
+    for name in ONE_GENERATION_FLAGS:
+        yield getattr(args, name) is None, f"--{name} is for --study {studies.ONE_GENERATION}"
+    yield bool(args.paths), f"--study {args.study} needs --from: the run files to study"
+    for name, value in asked.items():
+        yield value is None or 1 <= value <= MAX_BUDGET, f"--{name} must be in 1..{MAX_BUDGET}, not {value}"
+    for name in {n for parameters in studies.PARAMETERS.values() for n in parameters} - asked.keys():
+        yield getattr(args, name) is None, f"--{name} does not apply to --study {args.study}"
+
+
+def studied_runs(args, paths: list[str], asked: dict, controller: str) -> tuple[list[str], list[str]]:
+    """Every run file checked before any work: (those the study reads, those of `controller` among them); a run
+    interrupted during a commit is skipped, saying so (its --resume repairs it)."""
+    ready, chosen = [], []
+    for path in paths:
+        try:
+            config = studies.check_run(path, args.study, asked, args.restart, args.allow_version_change)
+            ready.append(path)
+            chosen += [path] if controller in ("all", config.controller) else []
+        except InterruptedCommit as error:
+            print(f"skipped: {error}", flush=True)
+    return ready, chosen
+
+
 def one_generation_main(args, command: str) -> int:
     """--study one-generation: make (or extend) the study file and learn what is missing."""
-    for name in ("paths", *(n for parameters in studies.PARAMETERS.values() for n in parameters)):
-        if getattr(args, name) is not None:
-            raise UsageError(f"--{'from' if name == 'paths' else name} does not apply to --study {args.study}")
-    if args.restart:
-        raise UsageError(f"--restart is for the studies of stored runs ({', '.join(studies.STUDIES)}); a "
-                         f"{args.study} study file holds that study alone: to start it afresh, move the file "
-                         f"away, or choose another --out or --seed")
-    if args.controller == "all":
-        raise UsageError(f"--study {args.study} takes one --controller: {' or '.join(CONTROLLERS)}")
     pool = studies.POOL if args.pool is None else args.pool
     offspring = studies.OFFSPRING if args.offspring is None else args.offspring
-    for name, value in (("pool", pool), ("offspring", offspring)):
-        if not 1 <= value <= MAX_POPULATION:
-            raise UsageError(f"--{name} must be in 1..{MAX_POPULATION}, not {value}")
+    refuse_broken(one_generation_flag_rules(args, pool, offspring))
     try:
         config = studies.one_generation_config(args.controller or "sine", args.terrain or "flat",
                                                args.acquisition or PAPER.acquisition,
@@ -637,6 +649,19 @@ def one_generation_main(args, command: str) -> int:
         log(f"{studies.ONE_GENERATION} {path}: {line} in {time.perf_counter() - started:.0f} s")
     print(f"next: python analysis.py {path} --out {os.path.join(os.path.dirname(path), 'stats')}")
     return 0
+
+
+def one_generation_flag_rules(args, pool: int, offspring: int):
+    """(holds, refusal) of --study one-generation's flags, in the order they are checked."""
+    for name in ("paths", *(n for parameters in studies.PARAMETERS.values() for n in parameters)):
+        flag = "--from" if name == "paths" else f"--{name}"
+        yield getattr(args, name) is None, f"{flag} does not apply to --study {args.study}"
+    yield not args.restart, (f"--restart is for the studies of stored runs ({', '.join(studies.STUDIES)}); a "
+                             f"{args.study} study file holds that study alone: to start it afresh, move the file "
+                             f"away, or choose another --out or --seed")
+    yield args.controller != "all", f"--study {args.study} takes one --controller: {' or '.join(CONTROLLERS)}"
+    for name, value in (("pool", pool), ("offspring", offspring)):
+        yield 1 <= value <= MAX_POPULATION, f"--{name} must be in 1..{MAX_POPULATION}, not {value}"
 
 
 def show_main(argv: list[str]) -> int:

@@ -111,7 +111,8 @@ def _urdf_number(value: float) -> float:
     return float(f"{value:.{URDF_DIGITS - 1}e}")
 
 
-def _numbers(values) -> str:
+def _saved(values) -> str:
+    """An MJCF attribute's numbers as Revolve2's saved robot description has them (revolve2_number)."""
     return " ".join(repr(revolve2_number(v)) for v in np.ravel(values))
 
 
@@ -159,8 +160,8 @@ def revolve2_inertial(boxes) -> dict[str, str]:
     full = upper + np.triu(upper, 1).T  # (3, 3) as MuJoCo's URDF parser rebuilds it
     principal, axes, quat = np.empty(3), np.empty(9), np.empty(4)
     mujoco.mju_eig3(principal, axes, quat, full.ravel())
-    return {"pos": _numbers(C), "quat": _numbers(quat), "mass": _numbers([_urdf_number(M)]),
-            "diaginertia": _numbers(principal)}
+    return {"pos": _saved(C), "quat": _saved(quat), "mass": _saved([_urdf_number(M)]),
+            "diaginertia": _saved(principal)}
 
 
 ### Body tree -> MJCF
@@ -172,8 +173,8 @@ class _BodyBuilder:
     boxes: list
 
     def box(self, name: str, size, R: np.ndarray, p: np.ndarray, mass: float) -> None:
-        ET.SubElement(self.element, "geom", name=name, type="box", size=_numbers(np.array(size) / 2),
-                      pos=_numbers(p), quat=_numbers(_quat(R)))
+        ET.SubElement(self.element, "geom", name=name, type="box", size=_saved(np.array(size) / 2),
+                      pos=_saved(p), quat=_saved(_quat(R)))
         self.boxes.append((np.array(size, dtype=float), R, p, mass))
 
     def set_inertial(self) -> None:
@@ -204,7 +205,7 @@ class _RobotBuilder:
         self.hinge_number = _preorder_hinges(tree)
         self.joints: list[str] = []  # hinge joint names in MuJoCo's (Revolve2's) body order
         self.bodies: list[_BodyBuilder] = []  # the hinge bodies (all but the root)
-        root = ET.SubElement(worldbody, "body", name="core", pos="0 0 0", quat=_numbers(SCENE_QUAT))
+        root = ET.SubElement(worldbody, "body", name="core", pos="0 0 0", quat=_saved(SCENE_QUAT))
         ET.SubElement(root, "freejoint", name="root")
         self.root = _BodyBuilder(root, [])
         queue = deque([(tree, self.root, np.eye(3), np.zeros(3))])
@@ -239,9 +240,9 @@ class _RobotBuilder:
         parent.box(f"{name}_frame", HINGE_FRAME_SIZE, R, p + R[:, 0] * HINGE_FRAME_OFFSET,
                    HINGE_FRAME_MASS)
         element = ET.SubElement(parent.element, "body", name=name,
-                                pos=_numbers(p + R[:, 0] * HINGE_JOINT_OFFSET), quat=_numbers(_quat(R)))
+                                pos=_saved(p + R[:, 0] * HINGE_JOINT_OFFSET), quat=_saved(_quat(R)))
         ET.SubElement(element, "joint", name=name, type="hinge", axis=HINGE_AXIS,
-                      range=_numbers([-JOINT_LIMIT, JOINT_LIMIT]), armature=_numbers([HINGE_ARMATURE]))
+                      range=_saved([-JOINT_LIMIT, JOINT_LIMIT]), armature=_saved([HINGE_ARMATURE]))
         body = _BodyBuilder(element, [])
         body.box(f"{name}_servo1", SERVO1_SIZE, np.eye(3), np.array([SERVO1_OFFSET, 0, 0]), SERVO1_MASS)
         body.box(f"{name}_servo2", SERVO2_SIZE, np.eye(3), np.array([SERVO2_OFFSET, 0, 0]), SERVO2_MASS)
@@ -371,11 +372,6 @@ def judge(trajectory: np.ndarray) -> tuple[float, str]:
     if outlier_count(trajectory) > MAX_OUTLIERS:
         return 0.0, OUTLIER
     return float(trajectory[-1, 1] - trajectory[0, 1]), OK
-
-
-def fitness(trajectory: np.ndarray) -> float:
-    """y(end) − y(0) of the core, or 0 if it fell off or the trajectory has > 1 outlier step (judge)."""
-    return judge(trajectory)[0]
 
 
 @dataclass(frozen=True)

@@ -62,7 +62,7 @@ PARAMETERS = {  # None: the run's own value (resolved per run by `parameters_for
     "learning-delta": {"random": None},                   # paper: the best of 30 (= the budget) random controllers
     "longer-budget": {"robots": 20, "iterations": 500},   # paper: 20 genotypes per run, 500 + 500 evaluations
 }
-CONTROLLERS = {  # the runs a study takes by default (--controller): the paper's longer budget used the sine runs
+RUNS_CONTROLLER = {  # the runs a study takes by default (--controller): the paper's longer budget used the sine runs
     "learning-delta": "all",
     "longer-budget": "sine",
 }
@@ -339,7 +339,7 @@ def draw_offspring(config: Config, pool: list[Individual], n: int) -> list[Offsp
     """The first `n` offspring: tournament j (the EA's, evolution.tournament) picks the parent, one mutation."""
     rng = stream(config, 1, 0, SELECTION)
     parents = [tournament(pool, rng, config.tournament) for _ in range(n)]
-    return [Offspring(j, parent, mutate(parent.genotype, stream(config, 1, j, BIRTH), config.controller))
+    return [Offspring(j, parent, mutate(parent.genotype, stream(config, 1, j, BIRTH), config.controller)[0])
             for j, parent in enumerate(parents)]
 
 

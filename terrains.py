@@ -200,18 +200,19 @@ def terrain(name: str) -> Terrain:
     raise ValueError(f"unknown terrain {name!r}; expected one of {TERRAINS + ('plane',)}")
 
 
-def _numbers(values) -> str:
+def _floats(values) -> str:
+    """An MJCF attribute's numbers, each exactly (repr)."""
     return " ".join(repr(float(v)) for v in np.ravel(values))
 
 
 def terrain_mjcf(ground: Terrain) -> tuple[str, str]:
     """(asset, worldbody) MJCF of a terrain. A field's heights are not in the MJCF (MuJoCo 2.3.7 has no
     `elevation` attribute): the compiled model gets them in hfield_data, as the fork writes them."""
-    geom = f'name="terrain" pos="{_numbers(ground.pos)}" quat="{_numbers(SCENE_QUAT)}"'
+    geom = f'name="terrain" pos="{_floats(ground.pos)}" quat="{_floats(SCENE_QUAT)}"'
     if ground.heights is None:
-        return "", f'<geom {geom} type="plane" size="{_numbers(ground.size)}"/>'
+        return "", f'<geom {geom} type="plane" size="{_floats(ground.size)}"/>'
     nrow, ncol = ground.heights.shape
-    return (f'<hfield name="terrain" nrow="{nrow}" ncol="{ncol}" size="{_numbers(ground.size)}"/>',
+    return (f'<hfield name="terrain" nrow="{nrow}" ncol="{ncol}" size="{_floats(ground.size)}"/>',
             f'<geom {geom} type="hfield" hfield="terrain"/>')
 
 

@@ -81,9 +81,9 @@ from controllers import (CONTROL_PERIOD, JOINT_LIMIT, PHYSICS, cpg_pairs, cpg_st
 from database import ResultsStore
 from evolution import Config, INHERITED, body_evaluator, config_json, learn, load_individual, stream
 from genotype import (Genotype, MAX_EDITS, MAX_MODULES, Node, child_frame, develop, from_json, gene_ids,
-    genotype_size, module_poses, mutate, mutate_with_kind, params_of, params_vector, random_genotype, random_walk_add,
+    genotype_size, module_poses, mutate, params_of, params_vector, random_genotype, random_walk_add,
     remove_node, to_json, top_down_distance, tree_edit_distance)
-from simulation import CORE_SIZE, Robot, compile_robot, fitness, revolve2_aabb_z, revolve2_number, run_episode
+from simulation import CORE_SIZE, Robot, compile_robot, judge, revolve2_aabb_z, revolve2_number, run_episode
 from terrains import TERRAINS, terrain
 
 HERE = os.path.dirname(os.path.abspath(__file__))
@@ -699,7 +699,7 @@ def test_mutation_chains():
         parent = random_genotype(rng)
         seen = set(gene_ids(parent))
         for _ in range(1000):
-            child, kind = mutate_with_kind(parent, rng, ("sine", "cpg")[seed % 2])
+            child, kind = mutate(parent, rng, ("sine", "cpg")[seed % 2])
             genotype.check_genotype(child)
             assert n_nodes(child) <= genotype.MAX_GENOTYPE_SIZE
             assert kind != "add" or genotype_size(child) <= genotype.MAX_GENOTYPE_SIZE
@@ -717,7 +717,7 @@ def _lineage(seed, n, controller="sine"):
     g = random_genotype(rng)
     out = [g]
     for _ in range(n - 1):
-        g = mutate(g, rng, controller)
+        g, _ = mutate(g, rng, controller)
         out.append(g)
     return out
 
@@ -754,7 +754,7 @@ def test_a_remove_drawn_for_a_bare_core_is_kept_and_changes_nothing(controller):
     bare = core()
     kinds = Counter()
     for seed in range(200):
-        child, kind = mutate_with_kind(bare, np.random.default_rng(seed), controller)
+        child, kind = mutate(bare, np.random.default_rng(seed), controller)
         kinds[kind] += 1
         assert (child == bare) == (kind == "remove")
     assert abs(kinds["remove"] / 200 - genotype.BODY_MUTATION_P[controller]["remove"]) < 0.1
@@ -901,7 +901,7 @@ def test_controller_mutation_noise_and_clipping():
     before = params_vector(g)
     deltas = []
     for _ in range(300):
-        child = mutate(g, rng, "sine")
+        child, _ = mutate(g, rng, "sine")
         after = np.array([params_of(child)[k] for k in gene_ids(g) if k in params_of(child)])
         kept = np.array([params_of(g)[k] for k in gene_ids(g) if k in params_of(child)])
         assert np.all((0 <= after) & (after <= 1))
@@ -914,10 +914,10 @@ def test_controller_mutation_noise_and_clipping():
 def test_same_seed_same_offspring():
     parent = random_genotype(np.random.default_rng(8))
     assert random_genotype(np.random.default_rng(8)) == parent
-    a = mutate(parent, np.random.default_rng(9), "sine")
-    b = mutate(parent, np.random.default_rng(9), "sine")
+    a, _ = mutate(parent, np.random.default_rng(9), "sine")
+    b, _ = mutate(parent, np.random.default_rng(9), "sine")
     assert a == b and to_json(a) == to_json(b)
-    assert mutate(parent, np.random.default_rng(10), "sine") != a
+    assert mutate(parent, np.random.default_rng(10), "sine")[0] != a
 
 
 ### genotype.py: the authors' rules (SPEC §5, §11): remove, mutations per controller, mutation sizes, their developer
@@ -1016,7 +1016,7 @@ def test_cpg_offspring_never_get_the_phase_mutation():
     for parent in parents:
         for controller in kinds:
             for _ in range(20):
-                child, kind = mutate_with_kind(parent, rng, controller)
+                child, kind = mutate(parent, rng, controller)
                 kinds[controller][kind] += 1
                 assert (child.alternating != parent.alternating) == (kind == "phase")
                 bare = not parent.body.children  # a remove changes nothing
@@ -1063,7 +1063,7 @@ def test_seeded_regression():
     RULES_VERSION 4 (the authors' BodyDeveloper: genotype and lineage unchanged)."""
     rng = np.random.default_rng(2025)
     g = random_genotype(rng)
-    child = mutate(g, rng, "sine")
+    child, _ = mutate(g, rng, "sine")
     assert (genotype_size(g), gene_ids(g), g.alternating) == (18, (0, 1, 2, 3, 4), True)
     assert _sha256(to_json(g)) == "d4d9f4427d0d2c0ca515b187055de87e8e68c66484f76469f9bd0b58cc07b648"
     assert _sha256(json.dumps(develop(g).tree)) == "6ae62559129d564f79832e3895b2c6679d831f234bd7114d226314f7996b7df6"
@@ -1075,7 +1075,7 @@ def test_seeded_regression():
         rng = np.random.default_rng(2025)
         lineage, kinds = [random_genotype(rng)], set()
         for _ in range(19):
-            offspring, kind = mutate_with_kind(lineage[-1], rng, controller)
+            offspring, kind = mutate(lineage[-1], rng, controller)
             lineage.append(offspring)
             kinds.add(kind)
         assert "remove" in kinds
@@ -1171,7 +1171,7 @@ def test_valid_genotypes_and_trees_pass_the_checks():
     for k in range(40):
         g = random_genotype(rng)
         for _ in range(4):
-            g = genotype.mutate(g, rng, ("sine", "cpg")[k % 2])
+            g, _ = genotype.mutate(g, rng, ("sine", "cpg")[k % 2])
         genotype.check_genotype(g)
         assert from_json(to_json(g)) == g
         genotype.check_tree(develop(g).tree)
@@ -2051,30 +2051,47 @@ def test_unstable_model_is_flagged_not_raised(tmp_path, monkeypatch):
     assert not (tmp_path / "MUJOCO_LOG.TXT").exists()  # flagged in the episode, not littered into the folder
 
 
-def test_fitness_rules():
+def forward_walk() -> np.ndarray:
+    """A smooth walk 1 m forward (world +y) with wobble, its first sample one regular step from the origin."""
     t = np.linspace(0.0, 1.0, 151)
-    # a smooth forward walk; its first sample one regular step from the origin
-    walk = np.stack([0.1 * np.sin(7 * t), t + t[1], np.full_like(t, 0.05)], axis=1)  # forward: world +y
-    assert fitness(walk) == pytest.approx(1.0)
-    one_jump, two_jumps = walk.copy(), walk.copy()
-    one_jump[80:, 1] += 0.5
-    two_jumps[80:, 1] += 0.5
-    two_jumps[120:, 1] += 0.5
-    assert fitness(one_jump) == pytest.approx(1.5)  # a single outlier step is tolerated
-    assert fitness(two_jumps) == 0.0
-    fell = walk.copy()
+    return np.stack([0.1 * np.sin(7 * t), t + t[1], np.full_like(t, 0.05)], axis=1)
+
+
+def jumped(trajectory: np.ndarray, *at: int) -> np.ndarray:
+    """`trajectory` with a 0.5 m forward jump at each sample index of `at`."""
+    jumps = trajectory.copy()
+    for k in at:
+        jumps[k:, 1] += 0.5
+    return jumps
+
+
+def test_fitness_is_the_cores_signed_displacement_along_world_y():
+    walk = forward_walk()
+    assert judge(walk) == (pytest.approx(1.0), "ok")
+    assert judge(-walk * [1, 1, -1])[0] == pytest.approx(-1.0)  # backward scores negative
+
+
+def test_one_outlier_step_is_tolerated_and_two_score_zero():
+    assert judge(jumped(forward_walk(), 80)) == (pytest.approx(1.5), "ok")
+    assert judge(jumped(forward_walk(), 80, 120)) == (0.0, "outlier")
+
+
+def test_falling_off_scores_zero_and_is_the_reason_given_first():
+    fell = forward_walk()
     fell[-1, 2] = -1.01
-    assert fitness(fell) == 0.0
-    assert fitness(-walk * [1, 1, -1]) == pytest.approx(-1.0)  # signed
-    judged = [simulation.judge(t) for t in (walk, one_jump, two_jumps, fell, np.concatenate([two_jumps[:-1], fell[-1:]]))]
-    assert [reason for _, reason in judged] == ["ok", "ok", "outlier", "fell", "fell"]  # falling off is said first
-    assert [f for f, _ in judged] == [fitness(t) for t in (walk, one_jump, two_jumps, fell, fell)]
-    # SPEC §3's numbers: steps of 1 and 2 (Q1 = 1, Q3 = 2, so the fences are 1 - 2.5 and 2 + 2.5 = 4.5)
-    along_x = lambda steps: np.c_[np.zeros(len(steps)), np.cumsum(steps), np.zeros(len(steps))]  # noqa: E731
+    assert judge(fell) == (0.0, "fell")
+    fell_with_jumps = jumped(forward_walk(), 80, 120)
+    fell_with_jumps[-1, 2] = -1.01
+    assert judge(fell_with_jumps) == (0.0, "fell")
+
+
+def test_outlier_fences_are_quartiles_plus_minus_2_5_iqr_of_steps_from_the_origin():
+    """SPEC §3's numbers: steps of 1 and 2 (Q1 = 1, Q3 = 2, so the fences are 1 - 2.5 and 2 + 2.5 = 4.5)."""
+    along_y = lambda steps: np.c_[np.zeros(len(steps)), np.cumsum(steps), np.zeros(len(steps))]  # noqa: E731
     base = [1.0] * 75 + [2.0] * 74
-    assert fitness(along_x(base + [4.4, 4.6])) == pytest.approx(231.0)  # 4.6 the one outlier: Tukey's 1.5 is not
-    assert fitness(along_x(base + [4.6, 4.6])) == 0.0                   # ... and 3.0 would keep this one
-    assert fitness(along_x([0.0] + [1.0] * 149 + [3.0])) == 0.0  # the step from the origin (0) is the 2nd outlier
+    assert judge(along_y(base + [4.4, 4.6]))[0] == pytest.approx(231.0)  # 4.6 the one outlier: Tukey's 1.5 is not
+    assert judge(along_y(base + [4.6, 4.6]))[0] == 0.0                   # ... and 3.0 would keep this one
+    assert judge(along_y([0.0] + [1.0] * 149 + [3.0]))[0] == 0.0  # the step from the origin (0) is the 2nd outlier
 
 
 ### simulation.py: Revolve2's control and sampling instants (SPEC §3): the precomputed schedule against its loop
@@ -2530,76 +2547,145 @@ def tiny_whole_run(tmp_path_factory):
     return folder
 
 
-@pytest.mark.slow
-@pytest.mark.parametrize("controller", ["sine", "cpg"])
-def test_tiny_run_invariants(tiny_whole_run, controller):
-    paths = [path for path in run_files(tiny_whole_run) if os.path.basename(path).startswith(f"{controller}-")]
-    assert len(paths) == 3
-    for path in paths:
-        config, individuals, evaluations, populations = read_run(path)
-        store = ResultsStore.open(path)
+@dataclasses.dataclass
+class StoredRun:
+    """One tiny run's rows, read back (tests of the stored experiment's rules, one rule each)."""
+    config: dict
+    individuals: dict
+    evaluations: dict
+    populations: dict
+    trajectories: dict
+
+    def own(self, i: int) -> list[dict]:
+        return [e for e in self.evaluations[i] if e["kind"] != evolution.INHERITED]
+
+    def inherited(self, i: int) -> list[dict]:
+        return [e for e in self.evaluations[i] if e["kind"] == evolution.INHERITED]
+
+    def index(self, i: int) -> int:
+        """Offspring j of generation g has id population + (g - 1)·offspring + j; an initial robot i, index i."""
+        g = self.individuals[i]["generation"]
+        return i if g == 0 else i - self.config["population"] - (g - 1) * self.config["offspring"]
+
+    def learned_offspring(self):
+        """(id, row, the parent's own evaluations) of each offspring that learned from a parent that did."""
+        for i, row in self.individuals.items():
+            if row["parent"] is not None and self.own(i) and self.own(row["parent"]):
+                yield i, row, self.own(row["parent"])
+
+
+TINY_RUNS = [(controller, method) for controller in ("sine", "cpg") for method in evolution.METHODS]
+
+
+@pytest.fixture(scope="module", params=TINY_RUNS, ids=[f"{c}-{m}" for c, m in TINY_RUNS])
+def stored_run(request, tiny_whole_run):
+    controller, method = request.param
+    (path,) = [p for p in run_files(tiny_whole_run) if os.path.basename(p).startswith(f"{controller}-flat-{method}-")]
+    config, individuals, evaluations, populations = read_run(path)
+    with ResultsStore.open(path) as store:
         trajectories = {i: store.trajectory(i) for i in individuals}
-        store.close()
-        method, checked = config["method"], Counter()
-        assert config["controller"] == controller
-        for i, row in individuals.items():
-            own = [e for e in evaluations[i] if e["kind"] != evolution.INHERITED]
-            inherited = [e for e in evaluations[i] if e["kind"] == evolution.INHERITED]
-            # the budget is spent exactly (nothing at all without physical hinges)
-            assert len(own) == (config["budget"] if develop(from_json(row["genotype"])).hinges else 0)
-            if own:  # the search by hand, with SPEC §7's literal noises: inherited samples told as noise-2 priors
-                g = row["generation"]  # offspring j of generation g has id population + (g - 1)·offspring + j
-                index = i if g == 0 else i - config["population"] - (g - 1) * config["offspring"]
-                replay_search(Config(**config), g, index, inherited, own)
-                checked["searches"] += 1
-            # fitness is the best own evaluation; inherited values never count
-            assert row["fitness"] == max((e["fitness"] for e in own), default=0.0)
-            assert all(len(e["params"]) == 3 * row["hinges"] for e in evaluations[i])
-            assert all(0.0 <= p <= 1.0 for e in evaluations[i] for p in e["params"])
-            # why each evaluation scored what it did; the best one's trajectory is stored
-            assert all(e["reason"] in vocabulary.REASONS and e["failed"] == (e["reason"] == "unstable")
-                       and (e["reason"] == "ok" or e["fitness"] == 0.0) for e in evaluations[i])
-            assert (trajectories[i] is None) == (not own)
-            if own:
-                best = next(e for e in own if e["fitness"] == row["fitness"])
-                replayed = body_evaluator(from_json(row["genotype"]), Config(**config))(np.array(best["params"]))
-                np.testing.assert_array_equal(trajectories[i], replayed.trajectory.astype(np.float32))
-            if method != "inherit":
-                assert not inherited
-            parent = row["parent"]
-            if parent is None or not own:
-                continue
-            parent_own = [e for e in evaluations[parent] if e["kind"] != evolution.INHERITED]
-            if not parent_own:
-                continue
-            child_genotype, parent_genotype = from_json(row["genotype"]), from_json(individuals[parent]["genotype"])
-            expected = [remapped(e["params"], parent_genotype, child_genotype) for e in parent_own]
-            if method == "inherit":  # the parent's own samples with the parent's values, noise-2 priors
-                assert [e["fitness"] for e in inherited] == [e["fitness"] for e in parent_own]
-                assert [e["params"] for e in inherited] == expected
-                assert all(e["kind"] == evolution.OWN for e in own)
-            elif method == "reevaluate":  # evaluations 1-5 are the parent's 5 best, remapped
-                order = sorted(range(len(parent_own)), key=lambda k: -parent_own[k]["fitness"])[:5]
-                assert [e["params"] for e in own[:5]] == [expected[k] for k in order]
-                assert all(e["kind"] == evolution.REEVALUATED for e in own[:5])
-            else:  # evaluation 1 is the offspring genotype's own controller
-                assert own[0]["params"] == params_vector(child_genotype).tolist()
-            checked["offspring"] += 1
-        assert checked["searches"] > config["population"] and checked["offspring"] > 0, checked
-        # constant population size; each generation removes the oldest
-        sizes = {len(p) for p in populations.values()}
-        assert sizes == {config["population"]}
-        for g in range(1, len(populations)):
-            before = populations[g - 1]
-            born = [i for i, r in individuals.items() if r["generation"] == g]
-            assert set(born) <= set(populations[g])
-            removed = set(before) - set(populations[g])
-            kept_old = set(before) & set(populations[g])
-            assert len(removed) == config["offspring"]
-            for r in removed:
-                for k in kept_old:
-                    a, b = individuals[r], individuals[k]
-                    assert (a["generation"], a["fitness"]) <= (b["generation"], b["fitness"])
+    assert (config["controller"], config["method"]) == (controller, method)
+    return StoredRun(config, individuals, evaluations, populations, trajectories)
+
+
+@pytest.mark.slow
+def test_each_robot_spends_its_budget_exactly_and_nothing_without_hinges(stored_run):
+    for i, row in stored_run.individuals.items():
+        hinges = develop(from_json(row["genotype"])).hinges
+        assert len(stored_run.own(i)) == (stored_run.config["budget"] if hinges else 0)
+
+
+@pytest.mark.slow
+def test_each_search_is_the_bo_loop_redone_by_hand_with_specs_noises(stored_run):
+    searches = 0
+    for i, row in stored_run.individuals.items():
+        if stored_run.own(i):
+            replay_search(Config(**stored_run.config), row["generation"], stored_run.index(i),
+                          stored_run.inherited(i), stored_run.own(i))
+            searches += 1
+    assert searches > stored_run.config["population"]
+
+
+@pytest.mark.slow
+def test_fitness_is_the_best_own_evaluation_and_inherited_values_never_count(stored_run):
+    for i, row in stored_run.individuals.items():
+        assert row["fitness"] == max((e["fitness"] for e in stored_run.own(i)), default=0.0)
+
+
+@pytest.mark.slow
+def test_every_evaluation_has_three_parameters_per_hinge_in_0_1(stored_run):
+    for i, row in stored_run.individuals.items():
+        assert all(len(e["params"]) == 3 * row["hinges"] for e in stored_run.evaluations[i])
+        assert all(0.0 <= p <= 1.0 for e in stored_run.evaluations[i] for p in e["params"])
+
+
+@pytest.mark.slow
+def test_every_evaluation_says_why_it_scored_and_only_ok_scores_non_zero(stored_run):
+    for evaluations in stored_run.evaluations.values():
+        assert all(e["reason"] in vocabulary.REASONS and e["failed"] == (e["reason"] == "unstable")
+                   and (e["reason"] == "ok" or e["fitness"] == 0.0) for e in evaluations)
+
+
+@pytest.mark.slow
+def test_the_best_evaluations_trajectory_is_stored_and_replays(stored_run):
+    for i, row in stored_run.individuals.items():
+        own = stored_run.own(i)
+        assert (stored_run.trajectories[i] is None) == (not own)
+        if own:
+            best = next(e for e in own if e["fitness"] == row["fitness"])
+            evaluate = body_evaluator(from_json(row["genotype"]), Config(**stored_run.config))
+            np.testing.assert_array_equal(stored_run.trajectories[i],
+                                          evaluate(np.array(best["params"])).trajectory.astype(np.float32))
+
+
+@pytest.mark.slow
+def test_inherit_hands_over_the_parents_own_samples_with_their_values(stored_run):
+    if stored_run.config["method"] != "inherit":
+        assert not any(stored_run.inherited(i) for i in stored_run.individuals)  # only inherit inherits
+        return
+    for i, row, parent_own in stored_run.learned_offspring():
+        child, parent = from_json(row["genotype"]), from_json(stored_run.individuals[row["parent"]]["genotype"])
+        inherited = stored_run.inherited(i)
+        assert [e["fitness"] for e in inherited] == [e["fitness"] for e in parent_own]
+        assert [e["params"] for e in inherited] == [remapped(e["params"], parent, child) for e in parent_own]
+        assert all(e["kind"] == evolution.OWN for e in stored_run.own(i))
+
+
+@pytest.mark.slow
+def test_reevaluate_starts_with_the_parents_five_best_remapped(stored_run):
+    if stored_run.config["method"] != "reevaluate":
+        return
+    offspring = list(stored_run.learned_offspring())
+    for i, row, parent_own in offspring:
+        child, parent = from_json(row["genotype"]), from_json(stored_run.individuals[row["parent"]]["genotype"])
+        best = sorted(parent_own, key=lambda e: -e["fitness"])[:5]  # stable: the earlier sample wins ties
+        own = stored_run.own(i)
+        assert [e["params"] for e in own[:5]] == [remapped(e["params"], parent, child) for e in best]
+        assert all(e["kind"] == evolution.REEVALUATED for e in own[:5])
+    assert offspring
+
+
+@pytest.mark.slow
+def test_without_inheritance_evaluation_one_is_the_offsprings_own_controller(stored_run):
+    if stored_run.config["method"] != "none":
+        return
+    offspring = list(stored_run.learned_offspring())
+    for i, row, _ in offspring:
+        assert stored_run.own(i)[0]["params"] == params_vector(from_json(row["genotype"])).tolist()
+    assert offspring
+
+
+@pytest.mark.slow
+def test_the_population_keeps_its_size_and_each_generation_removes_the_oldest(stored_run):
+    config, individuals, populations = stored_run.config, stored_run.individuals, stored_run.populations
+    assert {len(p) for p in populations.values()} == {config["population"]}
+    for g in range(1, len(populations)):
+        before, after = set(populations[g - 1]), set(populations[g])
+        assert {i for i, r in individuals.items() if r["generation"] == g} <= after
+        assert len(before - after) == config["offspring"]
+        for removed, kept in itertools.product(before - after, before & after):
+            a, b = individuals[removed], individuals[kept]
+            assert (a["generation"], a["fitness"]) <= (b["generation"], b["fitness"])
 
 
 def remapped(params, parent_genotype, child_genotype):
@@ -2967,7 +3053,7 @@ def test_evolve_grid_equals_evolve_run_by_run(tmp_path):
             self.handed.append((task.config.method, task.generation))
             return super().submit(function, task)
     with Recording(2) as pool:
-        together = execution.evolve_grid([(c, evolution.evolution(c, s, None)) for c, s in zip(configs, grid)],
+        together = execution.evolve_grid([(c, bench.run_of(c, s)) for c, s in zip(configs, grid)],
                                          execution.Workers(pool, lambda: 2), lines.append)
     methods = [method for method, _ in Recording.handed]
     assert len(methods) == 3 * (3 + 2 * 2) and methods.index("inherit") < len(methods) - methods[::-1].index("none") - 1
@@ -4092,9 +4178,9 @@ def test_one_generation_hingeless_offspring_is_kept_counted_and_scores_zero(tmp_
     mutate_as_drawn, drawn = studies.mutate, []
 
     def second_is_bare(parent, rng, controller):
-        child = mutate_as_drawn(parent, rng, controller)
+        child, kind = mutate_as_drawn(parent, rng, controller)
         drawn.append(child)
-        return Genotype(Node("core"), child.alternating, child.next_gene) if len(drawn) == 2 else child
+        return (Genotype(Node("core"), child.alternating, child.next_gene), kind) if len(drawn) == 2 else (child, kind)
     monkeypatch.setattr(studies, "mutate", second_is_bare)
     loud = [flag for flag in ONE_GENERATION if flag != "--quiet"]
     assert reproduce.main([*loud, "--offspring", "3", "--out", str(tmp_path)]) == 0
@@ -5874,6 +5960,17 @@ def test_physics_from_the_documented_glob_takes_both_kinds_of_file_and_says_whic
         assert err.count("\n") == 1 and err.startswith("bench.py physics: error: ") and word in err, err
 
 
+def test_bench_without_a_benchmark_lists_them_with_their_times_and_runs_nothing(monkeypatch, capsys):
+    for work in ("bench_sim", "bench_gp", "bench_experiment", "bench_grid", "episode_summary", "bench_bodies"):
+        monkeypatch.setattr(bench, work, lambda *args, **kwargs: pytest.fail("the listing ran a benchmark"))
+    assert bench.main([]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    for name in bench.BENCHMARKS:
+        (line,) = [line for line in lines if line.split()[:1] == [name]]
+        assert re.search(r"\d+ (s|min|h)\b", line), line  # a measured duration beside each
+    assert any(line.split()[:1] == ["all"] for line in lines)
+
+
 @pytest.mark.parametrize("name", ["sim", "gp", "experiment", "grid", "physics", "all"])
 def test_benchmark_help_prints_its_flags_and_runs_nothing(name, monkeypatch, capsys):
     for work in ("bench_sim", "bench_gp", "bench_experiment", "bench_grid", "episode_summary"):
@@ -6230,7 +6327,9 @@ def tiny_commands(argv: list[str]) -> list[tuple[str, list[str]]] | str:
         paper = "--preset" in args and args[args.index("--preset") + 1] == "paper"
         return [(program, args + DOCUMENTED_TINY["run"] + (DOCUMENTED_TINY["paper"] if paper else []))]
     if program == "bench.py":
-        name = args[0] if args and not args[0].startswith("-") else "all"
+        if not args:
+            return [(program, [])]  # the listing: runs nothing
+        name = args[0] if not args[0].startswith("-") else "all"
         if name == "all":
             return [(program, [benchmark, *TINY_BENCHMARKS[benchmark]]) for benchmark in bench.ALL]
         return [(program, args + TINY_BENCHMARKS[name])]

@@ -8,7 +8,7 @@ OWN = "own"                  # evaluated by this robot: BO point, or the genotyp
 REEVALUATED = "reevaluated"  # evaluated by this robot: one of the parent's 5 best, re-run (method reevaluate)
 INHERITED = "inherited"      # the parent's sample with the parent's value, a noisy prior (method inherit)
 
-# Why an episode scored what it scored (evaluations.reason; simulation.fitness and run_episode decide).
+# Why an episode scored what it scored (evaluations.reason; simulation.judge and run_episode decide).
 OK, FELL, OUTLIER, UNSTABLE = "ok", "fell", "outlier", "unstable"
 REASONS = (OK, FELL, OUTLIER, UNSTABLE)  # OK (scored), FELL (fell off: 0), OUTLIER (> 1 outlier step: 0),
                                          # UNSTABLE (physics failed: 0)
