@@ -1091,28 +1091,33 @@ def check_limits(args, limits: dict[str, tuple[int, int]]) -> None:
             raise command.UsageError(f"--{name} must be in {lowest}..{highest}, not {getattr(args, name)}")
 
 
-EXPERIMENT_CPU, GRID_CPU = "?", "?"  # TEMP until measured
-BENCHMARKS = {  # name: (its command line, argv after the name; what it measures; CPU time at its default sizes)
+BENCHMARKS = {  # name: (its command line, argv after the name; what it measures; s of CPU at its default sizes)
     "sim": (main_sim, "episode time per terrain, ratio to a bare mj_step loop, the authors' fields vs boxes",
-            "4 min"),
-    "gp": (main_gp, "ask() cost and share of learning, exact vs authors; UCB and BO vs bayes_opt 2.0.4", "8 min"),
+            236),
+    "gp": (main_gp, "ask() cost and share of learning, exact vs authors; UCB and BO vs bayes_opt 2.0.4", 464),
     "experiment": (main_experiment, "--workers 2 vs 1, time outside the simulator, core-hours of a paper run",
-                   EXPERIMENT_CPU),
-    "grid": (main_grid, "busy fraction of the workers: a grid run by run vs on one pool", GRID_CPU),
-    "physics": (main_physics, "the physics-fidelity study's figures, from its committed rows (--from)", "1 s"),
-    "platform": (main_platform, "the pinned numeric platform's cost: its kernels vs this machine's own", "1 min"),
-    "bodies": (main_bodies, "random bodies, mutation sizes, parent distances, moved nodes (SPEC §5, §11)", "4 s"),
+                   991),
+    "grid": (main_grid, "busy fraction of the workers: a grid run by run vs on one pool", 103),
+    "physics": (main_physics, "the physics-fidelity study's figures, from its committed rows (--from)", 1.7),
+    "platform": (main_platform, "the pinned numeric platform's cost: its kernels vs this machine's own", 58),
+    "bodies": (main_bodies, "random bodies, mutation sizes, parent distances, moved nodes (SPEC §5, §11)", 3.9),
 }
 ALL = ("sim", "gp", "experiment")  # what `all` runs
 MEASURED_WITH = ("CPU time of all its processes (/usr/bin/time), MuJoCo 2.3.7, on the 2-core development machine "
                  "beside other work: docs/measured.md")
 
 
+def about(seconds: float) -> str:
+    """A measured duration, rounded for reading: "4 s", "2 min"."""
+    return f"{seconds:.0f} s" if seconds < 90 else f"{seconds / 60:.0f} min"
+
+
 def listing() -> str:
     """What `python bench.py` prints: each benchmark, what it measures and how long it takes."""
     lines = ["python bench.py NAME runs one benchmark at its default sizes (NAME --help: its flags):", ""]
-    lines += [f"  {name:<11} {cpu:>7}  {what}" for name, (_, what, cpu) in BENCHMARKS.items()]
-    lines += [f"  {'all':<11} {'':>7}  {', '.join(ALL)}, one after another", "", f"Times: {MEASURED_WITH}."]
+    lines += [f"  {name:<11} {about(cpu):>7}  {what}" for name, (_, what, cpu) in BENCHMARKS.items()]
+    lines += [f"  {'all':<11} {about(sum(BENCHMARKS[name][2] for name in ALL)):>7}  {', '.join(ALL)}, one after "
+              f"another", "", f"Times: {MEASURED_WITH}."]
     return "\n".join(lines) + "\n"
 
 
