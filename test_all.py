@@ -2450,9 +2450,9 @@ def test_noisy_points_move_the_posterior_less():
         mu, sigma = bo.predict([x_new])
         moved[label] = (abs(mu[0] - before), sigma[0])
         # SPEC §7's noises, written out
-        told = {"own": 1e-10, "inherited": 2.0}[label]
+        its_noise = {"own": 1e-10, "inherited": 2.0}[label]
         reference = naive_posterior(np.vstack([X, x_new]), np.append(y, y_new),
-                                    np.append(noise, told), [x_new])
+                                    np.append(noise, its_noise), [x_new])
         np.testing.assert_allclose((mu[0], sigma[0]), (reference[0][0], reference[1][0]), rtol=0,
                                    atol=1e-8)
     assert moved["inherited"][0] < 0.8 * moved["own"][0]     # mean pulled less towards y_new
