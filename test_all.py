@@ -640,6 +640,12 @@ def reference_axis(attachment_frame, roll):
     return [int(v) for v in attachment_frame @ rolled]
 
 
+def rolled(rotation: float) -> np.ndarray:
+    """The integer rotation about local +x by `rotation` rad, a multiple of π/2 (written out)."""
+    c, s = round(math.cos(rotation)), round(math.sin(rotation))
+    return np.array([[1, 0, 0], [0, c, -s], [0, s, c]])
+
+
 def measured_modules(body, alternating, controller):
     """Every module of a developed body as the reference lists it, sorted as the file sorts them."""
     modules, hinges = [], iter(body.hinges)
@@ -653,7 +659,7 @@ def measured_modules(body, alternating, controller):
             modules.append(["hinge", list(cell), axis, h.gene, flipped])
         else:
             modules.append([node["type"], list(cell)])
-        frame = attachment @ genotype._roll(node["rotation"])
+        frame = attachment @ rolled(node["rotation"])
         for face, child in node.get("children", {}).items():
             child_attachment = frame @ genotype.FACE_FRAMES[face]
             child_cell = tuple(int(v) for v in np.add(cell, child_attachment[:, 0]))
@@ -665,7 +671,7 @@ def measured_modules(body, alternating, controller):
 
 def test_reference_axis_is_the_exact_axis_unless_the_hinge_is_rolled_a_quarter_turn():
     for k in range(4):
-        exact = genotype._roll(k * math.pi / 2)[:, 1].tolist()
+        exact = rolled(k * math.pi / 2)[:, 1].tolist()
         measured = reference_axis(np.eye(3, dtype=int), k * math.pi / 2)
         assert measured == (exact if k % 2 == 0 else [0, 0, 0])
 
@@ -1000,8 +1006,19 @@ def test_same_seed_same_offspring():
 
 ### genotype.py: the authors' rules (SPEC §5, §11): remove, mutations, their sizes, their developer
 
+def _at(node, path):
+    """The node at `path` (slots from `node`)."""
+    for slot in path:
+        node = node.child(slot)
+    return node
+
+
 def _without(body, path):
-    return genotype._replace(body, path, None) if path else None
+    """`body` without the subtree at `path` (None for the root), written out independently."""
+    if not path:
+        return None
+    children = ((s, _without(c, path[1:]) if s == path[0] else c) for s, c in body.children)
+    return dataclasses.replace(body, children=tuple((s, c) for s, c in children if c is not None))
 
 
 def _expected_slot(parent, removed, s, c):
@@ -1033,9 +1050,9 @@ def test_remove_follows_the_rules_on_evolved_bodies():
             if not path:
                 continue
             parent_path, s = path[:-1], path[-1]
-            parent = genotype._subtree(g.body, parent_path)
+            parent = _at(g.body, parent_path)
             child = remove_node(g, path)
-            new_parent = genotype._subtree(child.body, parent_path)
+            new_parent = _at(child.body, parent_path)
             # outside P: untouched
             assert _without(child.body, parent_path) == _without(g.body, parent_path)
             expected = [(slot, node) for slot, node in parent.children if slot != s]
