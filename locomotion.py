@@ -10,6 +10,7 @@ strips/NAME.png before the rules were run).
     python locomotion.py --validate data/locomotion            # confusion tables: hand label × rule label
     python locomotion.py --features data/locomotion/robots.jsonl --out runs/gaits.csv   # one CSV row per robot
     python locomotion.py --strips data/locomotion              # re-render the strips (needs OpenGL)
+    python locomotion.py --gather runs/quick data/one-generation-fields --out runs/robots.jsonl   # good movers
 
 Features, over the episode after its first SETTLE_S (the drop from the spawn height); d is the direction
 of the core's net planar displacement:

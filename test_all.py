@@ -5775,7 +5775,8 @@ def test_analysis_names_the_folder_that_lacks_a_study(experiment, tmp_path, caps
 
 ### locomotion.py: gait features and rules on hand-made cases, regression on the labelled robots
 
-LOCOMOTION = DATA / "locomotion"
+# the first validation set (labels made under rules version 3): the rules' regression, format tests
+LOCOMOTION = DATA / "locomotion-rules3"
 
 
 def one_module_record(R, xyz, core_on_ground=True):
@@ -5864,14 +5865,14 @@ EVERY_LABEL = ["sine-run00-best-id17", "cpg-run00-best-id32", "sine-run01-best-i
 
 needs_authors_mujoco = pytest.mark.skipif(
     mujoco.__version__ != numeric_platform.AUTHORS_MUJOCO,
-    reason=(f"data/locomotion/features.csv was measured under the authors' MuJoCo "
+    reason=(f"data/locomotion-rules3/features.csv was measured under the authors' MuJoCo "
             f"{numeric_platform.AUTHORS_MUJOCO}, not {mujoco.__version__}"))
 
 
 @needs_authors_mujoco
 def test_labelled_robots_keep_their_features_and_rule_labels():
     """One robot of every rule label, the runs' best among them:
-    recomputed = data/locomotion/features.csv."""
+    recomputed = data/locomotion-rules3/features.csv."""
     check_against_committed(EVERY_LABEL)
 
 
@@ -5973,8 +5974,8 @@ def test_locomotion_command_line_errors_are_one_line(tmp_path, capsys):
 
 
 def robot_line(kind="tree", **changes) -> str:
-    """A robots.jsonl line of data/locomotion (the first robot: a body tree; the last: a genotype),
-    5 s long, with `changes`."""
+    """A robots.jsonl line of data/locomotion-rules3 (the first robot: a body tree; the last: a
+    genotype), 5 s long, with `changes`."""
     lines = (LOCOMOTION / "robots.jsonl").read_text().splitlines()
     row = json.loads(lines[0] if kind == "tree" else lines[-1])
     return json.dumps({**row, "duration": locomotion.MIN_EPISODE_S, **changes})
